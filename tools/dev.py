@@ -1,0 +1,241 @@
+#!/usr/bin/env python3
+"""The developer's entry point: the project's virtual environments and its checks.
+
+Needs only a python3 (3.8 or newer) and git; it creates or refreshes the
+virtual environments by itself.
+
+    python3 tools/dev.py onboard ARGS...   run `onboard ARGS...` from .venv
+    python3 tools/dev.py check             everything CI runs (what .ci/run calls)
+    python3 tools/dev.py venv              create or refresh the environments only
+
+Two environments, both an editable install of this checkout with the `dev`
+extra:
+
+    .venv        the python3 that runs this script (the machine's default)
+    .venv-py3.8  Python 3.8, the Jetson's (JetPack 5.1) interpreter
+
+An environment is rebuilt when its interpreter, pyproject.toml or the
+checkout's location changes; otherwise it is reused as it is.
+
+Python 3.8 is looked for as $ONBOARD_PYTHON38, a working `python3.8` on PATH,
+then pyenv (`pyenv prefix 3.8`). A check run without it fails and says so.
+
+Standard library only, and Python 3.8 syntax: this file runs before any
+environment exists.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import List, Optional, Sequence, Tuple
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_VENV = ROOT / ".venv"
+PY38_VENV = ROOT / ".venv-py3.8"
+STAMP_NAME = ".onboard-stamp"
+
+
+def say(message: str) -> None:
+    """Progress goes to stderr, so that `onboard ... --json` keeps a clean stdout."""
+    print(f"dev: {message}", file=sys.stderr, flush=True)
+
+
+class DevError(Exception):
+    """A problem with the set-up itself; printed as one line, exit status 2."""
+
+
+def interpreter_version(python: str) -> Optional[Tuple[int, int, int]]:
+    """The interpreter's version, or None when it does not run (a pyenv shim may refuse)."""
+    try:
+        done = subprocess.run(
+            [python, "-c", "import sys; print(*sys.version_info[:3])"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=False,
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    if done.returncode != 0:
+        return None
+    major, minor, micro = (int(part) for part in done.stdout.split())
+    return (major, minor, micro)
+
+
+def find_python38() -> str:
+    """The path of a working Python 3.8, or a DevError that says where it looked."""
+    candidates: List[str] = []
+    override = os.environ.get("ONBOARD_PYTHON38")
+    if override:
+        candidates.append(override)
+    on_path = shutil.which("python3.8")
+    if on_path:
+        candidates.append(on_path)
+    if shutil.which("pyenv"):
+        done = subprocess.run(
+            ["pyenv", "prefix", "3.8"], capture_output=True, text=True, check=False
+        )
+        if done.returncode == 0 and done.stdout.strip():
+            candidates.append(str(Path(done.stdout.strip().splitlines()[0]) / "bin" / "python3.8"))
+    for candidate in candidates:
+        version = interpreter_version(candidate)
+        if version is not None and version[:2] == (3, 8):
+            return candidate
+    raise DevError(
+        "Python 3.8 (the Jetson's interpreter) was not found: tried $ONBOARD_PYTHON38, "
+        "python3.8 on PATH and `pyenv prefix 3.8`; install it (e.g. `pyenv install 3.8`) "
+        "or set ONBOARD_PYTHON38=/path/to/python3.8"
+    )
+
+
+def venv_python(venv: Path) -> Path:
+    return venv / "bin" / "python"
+
+
+def wanted_stamp(python: str) -> str:
+    version = interpreter_version(python)
+    digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
+    return f"python {version}\npyproject {digest}\nroot {ROOT}\n"
+
+
+def ensure_venv(venv: Path, python: str) -> Path:
+    """Create or refresh one environment; returns its interpreter."""
+    stamp = venv / STAMP_NAME
+    wanted = wanted_stamp(python)
+    current = stamp.read_text() if stamp.exists() else None
+    if current == wanted and interpreter_version(str(venv_python(venv))) is not None:
+        return venv_python(venv)
+    if venv.exists():
+        say(f"refreshing {venv.name} (its interpreter, pyproject.toml or location changed)")
+        shutil.rmtree(venv)
+    say(f"creating {venv.name} with {python}")
+    created = subprocess.run([python, "-m", "venv", str(venv)], check=False)
+    if created.returncode != 0:
+        raise DevError(
+            f"`{python} -m venv {venv}` failed; on Debian/Ubuntu install the venv module "
+            "(apt-get install python3-venv)"
+        )
+    say(f"installing onboard-detector[dev] into {venv.name} (a few minutes on a fresh machine)")
+    installed = subprocess.run(
+        [str(venv_python(venv)), "-m", "pip", "install", "--quiet", "-e", f"{ROOT}[dev]"],
+        cwd=ROOT,
+        check=False,
+    )
+    if installed.returncode != 0:
+        raise DevError(f"installing the project into {venv.name} failed (pip's output is above)")
+    stamp.write_text(wanted)
+    return venv_python(venv)
+
+
+def default_is_38() -> bool:
+    return sys.version_info[:2] == (3, 8)
+
+
+def cmd_venv() -> int:
+    ensure_venv(DEFAULT_VENV, sys.executable)
+    if not default_is_38():
+        ensure_venv(PY38_VENV, find_python38())
+    return 0
+
+
+def cmd_onboard(args: Sequence[str]) -> int:
+    python = ensure_venv(DEFAULT_VENV, sys.executable)
+    # `python -m onboard` rather than the entry-point script: it survives a
+    # moved checkout, whose scripts' shebangs would point at the old place.
+    os.execv(str(python), [str(python), "-m", "onboard", *args])
+    return 0  # not reached
+
+
+def run_step(name: str, argv: Sequence[str]) -> Tuple[str, bool, float]:
+    print(f"\n=== {name}: {' '.join(argv)}", flush=True)
+    started = time.monotonic()
+    ok = subprocess.run(list(argv), cwd=ROOT, check=False).returncode == 0
+    return name, ok, time.monotonic() - started
+
+
+def cmd_check() -> int:
+    default_python = str(ensure_venv(DEFAULT_VENV, sys.executable))
+    default_version = ".".join(str(v) for v in sys.version_info[:3])
+    python38_problem: Optional[str] = None
+    if default_is_38():
+        python38 = default_python
+        say("the default python3 is 3.8 itself: the suite runs once")
+    else:
+        try:
+            python38 = str(ensure_venv(PY38_VENV, find_python38()))
+        except DevError as error:
+            python38, python38_problem = "", str(error)
+    lint_targets = ["onboard", "tools", "tests"]
+    steps: List[Tuple[str, List[str]]] = [
+        ("ruff check (py38 rules)", [default_python, "-m", "ruff", "check", "."]),
+        ("ruff format", [default_python, "-m", "ruff", "format", "--check", "."]),
+        (
+            "vermin (3.8 and newer)",
+            [
+                str(DEFAULT_VENV / "bin" / "vermin"),
+                "--target=3.8-",
+                "--eval-annotations",
+                "--violations",
+                "--no-tips",
+                *lint_targets,
+            ],
+        ),
+    ]
+    if python38:
+        steps += [
+            ("mypy (python_version 3.8)", [python38, "-m", "mypy"]),
+            ("pytest on Python 3.8", [python38, "-m", "pytest", "-p", "no:cacheprovider"]),
+        ]
+    if not default_is_38():
+        steps.append(
+            (
+                f"pytest on Python {default_version}",
+                [default_python, "-m", "pytest", "-p", "no:cacheprovider"],
+            )
+        )
+    results = [run_step(name, argv) for name, argv in steps]
+    print("\n=== summary", flush=True)
+    for name, ok, seconds in results:
+        print(f"  {'ok    ' if ok else 'FAILED'} {name} ({seconds:.1f} s)")
+    if python38_problem:
+        print(f"  FAILED Python 3.8 checks: {python38_problem}")
+    failed = [name for name, ok, _ in results if not ok]
+    if python38_problem:
+        failed.append("Python 3.8")
+    if failed:
+        print(f"check: {len(failed)} of {len(results) + bool(python38_problem)} steps failed")
+        return 1
+    print(f"check: every step succeeded ({len(results)} steps)")
+    return 0
+
+
+def main(argv: Sequence[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return 0 if argv else 2
+    command, rest = argv[0], argv[1:]
+    try:
+        if command == "onboard":
+            return cmd_onboard(rest)
+        if command == "check" and not rest:
+            return cmd_check()
+        if command == "venv" and not rest:
+            return cmd_venv()
+    except DevError as error:
+        print(f"dev: {error}", file=sys.stderr)
+        return 2
+    print(
+        f"dev: unknown command {' '.join(argv)!r}; see `python3 tools/dev.py --help`",
+        file=sys.stderr,
+    )
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
