@@ -1,0 +1,225 @@
+"""Resize plans: from a frame's GSD to the model input, and boxes both ways.
+
+A plan resizes a frame by one scale (its aspect kept) so that its GSD becomes
+the target GSD, then bounds the result (maximum upscale, minimum and maximum
+side) and fits it into the model input: each side rounded up to the model
+stride and, with size buckets, the longer side moved up to the nearest
+bucket. The resized image sits at the top-left corner of the input and the
+rest is padding; nothing is ever stretched.
+
+Buckets exist for TensorRT: an engine is built per input shape, and a shape
+first seen in flight would stall the detector for seconds. With buckets, a
+frame geometry has a small, known set of input shapes
+(:func:`bucket_shapes`), all of which can be built and warmed up at start.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import List, Optional, Tuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from onboard.core.gsd import ground_sample_distance, target_gsd_m_per_px
+from onboard.types import AdaptiveConfig, Camera, ResizePlan, SizeWH
+
+FloatArray = NDArray[np.float64]
+
+
+def policy_target_gsd_m_per_px(policy: AdaptiveConfig) -> float:
+    """The policy's target GSD (method 1, from its reference object and area)."""
+    return target_gsd_m_per_px(
+        policy.reference_length_m, policy.reference_width_m, policy.reference_area_px2
+    )
+
+
+def _round_half_up(value: float) -> int:
+    # Python's round() rounds half to even; a plan must not depend on parity.
+    return math.floor(value + 0.5)
+
+
+def _ceil_to_multiple(value: int, multiple: int) -> int:
+    return -(-value // multiple) * multiple
+
+
+def _check_native_wh(native_wh: SizeWH) -> None:
+    width_px, height_px = native_wh
+    if width_px <= 0 or height_px <= 0:
+        raise ValueError(f"frame size must be positive, got {width_px}×{height_px}")
+
+
+def _bounded_scale(
+    ideal_scale: float, native_wh: SizeWH, policy: AdaptiveConfig
+) -> Tuple[float, Optional[str]]:
+    """Apply the clamps; later ones take precedence over earlier ones.
+
+    The maximum side is a hard resource limit (memory, time), the minimum side
+    one of the network (below it the feature map vanishes), the maximum
+    upscale a preference (enlarging adds no information). Only when a frame's
+    aspect ratio exceeds max/min side can the last two conflict; then the
+    maximum side wins.
+    """
+    short_px, long_px = sorted(native_wh)
+    scale, clamp = ideal_scale, None
+    if scale > policy.max_upscale:
+        scale, clamp = policy.max_upscale, "max_upscale"
+    if short_px * scale < policy.min_input_side_px:
+        scale, clamp = policy.min_input_side_px / short_px, "min_side"
+    if long_px * scale > policy.max_input_side_px:
+        scale, clamp = policy.max_input_side_px / long_px, "max_side"
+    return scale, clamp
+
+
+def _resized_wh(native_wh: SizeWH, scale: float, policy: AdaptiveConfig) -> SizeWH:
+    width_px = max(1, _round_half_up(native_wh[0] * scale))
+    height_px = max(1, _round_half_up(native_wh[1] * scale))
+    # A scale set by the maximum side can land a hair above it in floating
+    # point; the bound is exact in pixels.
+    if max(width_px, height_px) > policy.max_input_side_px:
+        if width_px >= height_px:
+            width_px = policy.max_input_side_px
+        else:
+            height_px = policy.max_input_side_px
+    return (width_px, height_px)
+
+
+def _bucket_input_wh(native_wh: SizeWH, bucket_px: int, stride_px: int) -> SizeWH:
+    """The input shape of one bucket: the longer side is the bucket, the shorter
+    follows the frame's aspect ratio, rounded up to the stride."""
+    width_px, height_px = native_wh
+    if width_px >= height_px:
+        short_px = math.ceil(bucket_px * height_px / width_px)
+        return (bucket_px, _ceil_to_multiple(short_px, stride_px))
+    short_px = math.ceil(bucket_px * width_px / height_px)
+    return (_ceil_to_multiple(short_px, stride_px), bucket_px)
+
+
+def _input_wh(
+    native_wh: SizeWH, resized_wh: SizeWH, policy: AdaptiveConfig
+) -> Tuple[SizeWH, Optional[int]]:
+    stride = policy.stride_px
+    stride_wh = (
+        _ceil_to_multiple(resized_wh[0], stride),
+        _ceil_to_multiple(resized_wh[1], stride),
+    )
+    if not policy.buckets_px:
+        return stride_wh, None
+    needed_long_px = max(stride_wh)
+    bucket_px = next((b for b in policy.buckets_px if b >= needed_long_px), None)
+    if bucket_px is None:
+        # The configuration guarantees that the largest bucket is the maximum
+        # side, so every bounded frame fits; reaching this is a policy that
+        # bypassed validation.
+        raise ValueError(
+            f"no size bucket holds {needed_long_px} px (largest {policy.buckets_px[-1]} px)"
+        )
+    bucket_wh = _bucket_input_wh(native_wh, bucket_px, stride)
+    # Rounding the resized size to whole pixels never exceeds the bucket's
+    # shorter side (the shape is a ceiling of the same product); max() keeps
+    # that a guarantee rather than an argument.
+    return (max(bucket_wh[0], stride_wh[0]), max(bucket_wh[1], stride_wh[1])), bucket_px
+
+
+def _interpolation(native_wh: SizeWH, resized_wh: SizeWH) -> str:
+    if resized_wh == native_wh:
+        return "none"
+    return "area" if resized_wh[0] * resized_wh[1] < native_wh[0] * native_wh[1] else "linear"
+
+
+def plan_for_scale(native_wh: SizeWH, ideal_scale: float, policy: AdaptiveConfig) -> ResizePlan:
+    """Plan the resize of a frame by a given ideal side-length scale.
+
+    The scale may come from the altitude (:func:`plan_for_altitude`) or, for a
+    dataset image, from its boxes (method 2,
+    :func:`onboard.core.gsd.scale_from_box_areas`); the plan then records the
+    native GSD that scale implies. Raises ValueError for a non-positive size
+    or scale.
+    """
+    _check_native_wh(native_wh)
+    if not (math.isfinite(ideal_scale) and ideal_scale > 0.0):
+        raise ValueError(f"scale must be > 0, got {ideal_scale!r}")
+    target_gsd = policy_target_gsd_m_per_px(policy)
+    scale, clamp = _bounded_scale(ideal_scale, native_wh, policy)
+    resized_wh = _resized_wh(native_wh, scale, policy)
+    input_wh, bucket_px = _input_wh(native_wh, resized_wh, policy)
+    return ResizePlan(
+        native_wh=(int(native_wh[0]), int(native_wh[1])),
+        gsd_native_m_per_px=ideal_scale * target_gsd,
+        gsd_target_m_per_px=target_gsd,
+        ideal_scale=ideal_scale,
+        scale=scale,
+        clamp=clamp,
+        resized_wh=resized_wh,
+        input_wh=input_wh,
+        bucket_px=bucket_px,
+        interpolation=_interpolation(native_wh, resized_wh),
+    )
+
+
+def plan_for_altitude(
+    native_wh: SizeWH, altitude_agl_m: float, camera: Camera, policy: AdaptiveConfig
+) -> ResizePlan:
+    """Plan the resize of a nadir frame taken ``altitude_agl_m`` above the ground.
+
+    The ideal scale is native GSD / target GSD, with the native GSD of eq. (1)
+    for this frame size (geometric mean of the two axes; they agree for square
+    pixels, which the configuration checks). Raises ValueError for an
+    altitude that is not positive.
+    """
+    _check_native_wh(native_wh)
+    gsd = ground_sample_distance(camera, altitude_agl_m, native_wh).mean_m_per_px
+    return plan_for_scale(native_wh, gsd / policy_target_gsd_m_per_px(policy), policy)
+
+
+def bucket_shapes(native_wh: SizeWH, policy: AdaptiveConfig) -> List[SizeWH]:
+    """Every input shape a frame of this size can be given, smallest first.
+
+    Empty without buckets (the shapes then vary with the altitude in steps of
+    the stride). With buckets, every plan's ``input_wh`` for this frame size is
+    one of these: they are the shapes to build and warm up before flight.
+    """
+    _check_native_wh(native_wh)
+    return [_bucket_input_wh(native_wh, b, policy.stride_px) for b in policy.buckets_px]
+
+
+def _as_boxes(boxes_xyxy: FloatArray) -> FloatArray:
+    boxes = np.asarray(boxes_xyxy, dtype=np.float64)
+    if boxes.shape[-1:] != (4,):
+        raise ValueError(f"boxes must have shape (..., 4) as x1, y1, x2, y2; got {boxes.shape}")
+    return boxes
+
+
+def _axis_factors(plan: ResizePlan) -> FloatArray:
+    scale_x, scale_y = plan.scale_xy
+    return np.array([scale_x, scale_y, scale_x, scale_y], dtype=np.float64)
+
+
+def boxes_native_to_input(boxes_xyxy: FloatArray, plan: ResizePlan) -> FloatArray:
+    """Map boxes (x1, y1, x2, y2) from native pixels to model-input pixels.
+
+    Uses the exact per-axis factors after rounding, so that
+    :func:`boxes_input_to_native` undoes it to float precision.
+    """
+    return _as_boxes(boxes_xyxy) * _axis_factors(plan)
+
+
+def boxes_input_to_native(
+    boxes_xyxy: FloatArray, plan: ResizePlan, clip: bool = True
+) -> FloatArray:
+    """Map boxes (x1, y1, x2, y2) from model-input pixels back to native pixels.
+
+    With ``clip`` (the default) boxes are clipped to the native frame: a model
+    may reach into the padding, which shows nothing of the frame.
+    """
+    native = _as_boxes(boxes_xyxy) / _axis_factors(plan)
+    if clip:
+        width_px, height_px = plan.native_wh
+        upper = np.array([width_px, height_px, width_px, height_px], dtype=np.float64)
+        native = np.clip(native, 0.0, upper)
+    return native
+
+
+def reference_length_px(plan: ResizePlan, reference_length_m: float) -> float:
+    """The reference object's length in model-input pixels under this plan."""
+    return reference_length_m / plan.gsd_model_m_per_px

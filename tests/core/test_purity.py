@@ -1,0 +1,72 @@
+"""The core stays pure: numpy and side-effect-free standard modules only."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+from typing import Set
+
+import pytest
+
+from tests.helpers import ROOT
+
+CORE = ROOT / "onboard" / "core"
+
+# No sockets, files, clocks, processes or asyncio: time is an argument here.
+ALLOWED_MODULES = {
+    "__future__",
+    "dataclasses",
+    "math",
+    "typing",
+    "enum",
+    "functools",
+    "itertools",
+    "collections",
+    "bisect",
+    "numpy",
+    "numpy.typing",
+    "onboard.types",
+}
+FORBIDDEN_CALLS = {"open", "print", "input", "exec", "eval"}
+
+
+def imported_modules(path: Path) -> Set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names: Set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+def called_names(path: Path) -> Set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    return {
+        node.func.id
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+    }
+
+
+CORE_FILES = sorted(CORE.glob("*.py"))
+
+
+@pytest.mark.parametrize("path", CORE_FILES, ids=lambda p: p.name)
+def test_core_modules_import_nothing_with_side_effects(path: Path) -> None:
+    foreign = {
+        name
+        for name in imported_modules(path)
+        if name not in ALLOWED_MODULES and not name.startswith("onboard.core")
+    }
+    assert not foreign, f"{path.name} imports {sorted(foreign)}"
+
+
+@pytest.mark.parametrize("path", CORE_FILES, ids=lambda p: p.name)
+def test_core_modules_do_no_io(path: Path) -> None:
+    assert not called_names(path) & FORBIDDEN_CALLS
+
+
+def test_the_check_sees_the_core() -> None:
+    assert {p.name for p in CORE_FILES} >= {"gsd.py", "resize.py", "messages.py"}
