@@ -1,0 +1,155 @@
+"""`onboard plan` and `onboard config`, run as a user runs them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import List
+
+import pytest
+
+from onboard import __version__
+from onboard.config import default_config, load_config, render_example
+from onboard.core.resize import bucket_shapes, plan_for_altitude
+from tests.conftest import WriteToml
+from tests.helpers import EXAMPLE_CONFIG, ROOT, assert_one_line_error, run_onboard
+
+DEFAULTS = default_config()
+
+
+def test_plan_json_is_the_core_plan() -> None:
+    done = run_onboard("plan", "--altitude-m", "50", "--config", str(EXAMPLE_CONFIG), "--json")
+    assert done.returncode == 0, done.stderr
+    record = json.loads(done.stdout)
+    plan = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, DEFAULTS.adaptive)
+    assert record["altitude_agl_m"] == 50.0
+    assert record["gsd_native_m_per_px"] == pytest.approx(plan.gsd_native_m_per_px)
+    assert record["gsd_target_m_per_px"] == pytest.approx(plan.gsd_target_m_per_px)
+    assert record["scale"] == pytest.approx(plan.scale)
+    assert record["resized_wh"] == list(plan.resized_wh)
+    assert record["input_wh"] == list(plan.input_wh)
+    assert record["clamped"] is False
+    assert record["clamp"] is None
+    assert len(record["gsd_native_xy_m_per_px"]) == 2
+    assert record["reference_length_px"] == pytest.approx(50.6, abs=0.05)
+
+
+def test_plan_json_reports_a_clamp() -> None:
+    done = run_onboard("plan", "--altitude-m", "2", "--json")
+    record = json.loads(done.stdout)
+    assert record["clamped"] is True
+    assert record["clamp"] == "min_side"
+    assert record["scale"] > record["ideal_scale"]
+
+
+def test_plan_text_names_the_figures_a_user_checks() -> None:
+    done = run_onboard("plan", "--altitude-m", "50")
+    assert done.returncode == 0, done.stderr
+    plan = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, DEFAULTS.adaptive)
+    for needle in (
+        "native GSD",
+        "target GSD",
+        "built-in defaults",
+        f"{plan.resized_wh[0]} × {plan.resized_wh[1]} px",
+        f"{plan.input_wh[0]} × {plan.input_wh[1]} px, bucket {plan.bucket_px}",
+    ):
+        assert needle in done.stdout, needle
+
+
+def test_plan_for_another_frame_size() -> None:
+    done = run_onboard("plan", "--altitude-m", "50", "--frame", "640x360", "--json")
+    record = json.loads(done.stdout)
+    assert record["native_wh"] == [640, 360]
+    full = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, DEFAULTS.adaptive)
+    # Half the pixels over the same sensor: twice the GSD, twice the scale.
+    assert record["scale"] == pytest.approx(2 * full.scale)
+
+
+def test_sweep_table_covers_every_altitude_and_lists_the_shapes_to_warm_up() -> None:
+    done = run_onboard("plan", "--sweep", "5:120:5", "--config", str(EXAMPLE_CONFIG))
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.split()[:1] == ["alt_m"])
+    rows = [line.split() for line in lines[header + 1 :] if line.split()[0].isdigit()]
+    assert [float(r[0]) for r in rows] == [float(a) for a in range(5, 121, 5)]
+    shapes = bucket_shapes((1280, 720), load_config(EXAMPLE_CONFIG).adaptive)
+    assert f"Input shapes to build and warm up: {len(shapes)} buckets" in done.stdout
+    for width, height in shapes:
+        assert f"{width}×{height}" in lines[-1]
+
+
+def test_sweep_json_has_one_record_per_altitude() -> None:
+    done = run_onboard("plan", "--sweep", "10:20:2.5", "--json")
+    records = json.loads(done.stdout)
+    assert [r["altitude_agl_m"] for r in records] == [10.0, 12.5, 15.0, 17.5, 20.0]
+    for record in records:
+        plan = plan_for_altitude(
+            (1280, 720), record["altitude_agl_m"], DEFAULTS.camera, DEFAULTS.adaptive
+        )
+        assert record["input_wh"] == list(plan.input_wh)
+
+
+def test_sweep_steps_do_not_drift() -> None:
+    records = json.loads(run_onboard("plan", "--sweep", "1:2:0.1", "--json").stdout)
+    assert len(records) == 11
+    assert records[-1]["altitude_agl_m"] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--sweep", "5:120"], "--sweep must be START:STOP:STEP"),
+        (["--sweep", "a:b:c"], "--sweep must be START:STOP:STEP"),
+        (["--sweep", "0:120:5"], "--sweep START must be > 0 m above ground, got 0"),
+        (["--sweep", "50:10:5"], "--sweep STOP must be >= START (50), got 10"),
+        (["--sweep", "5:120:0"], "--sweep STEP must be > 0, got 0"),
+        (["--sweep", "1:100000:0.001"], "more than 10000"),
+        (["--altitude-m", "0"], "--altitude-m must be > 0 m above ground, got 0"),
+        (["--altitude-m", "-3"], "--altitude-m must be > 0 m above ground, got -3"),
+        (["--altitude-m", "nan"], "--altitude-m must be > 0 m above ground, got nan"),
+        (["--altitude-m", "50", "--frame", "1280"], "--frame must be WIDTHxHEIGHT"),
+        (["--altitude-m", "50", "--frame", "0x720"], "--frame must be WIDTHxHEIGHT"),
+    ],
+)
+def test_bad_plan_arguments_get_one_line(args: List[str], fragment: str) -> None:
+    line = assert_one_line_error(run_onboard("plan", *args), fragment)
+    assert line.startswith("onboard plan: ")
+
+
+def test_config_example_prints_the_documented_file() -> None:
+    done = run_onboard("config", "example")
+    assert done.returncode == 0
+    assert done.stdout == render_example() == EXAMPLE_CONFIG.read_text(encoding="utf-8")
+
+
+def test_config_check_accepts_the_example(write_toml: WriteToml) -> None:
+    done = run_onboard("config", "check", str(EXAMPLE_CONFIG))
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(f"{EXAMPLE_CONFIG}: valid")
+    # A file of the user's own, with a fixed camera, is summarised too.
+    path = write_toml('[camera]\nmount = "fixed"\n')
+    done = run_onboard("config", "check", str(path))
+    assert "fixed mount" in done.stdout
+
+
+def test_version() -> None:
+    done = run_onboard("--version")
+    assert done.returncode == 0
+    assert done.stdout.strip() == f"onboard-detector {__version__}"
+
+
+def test_the_console_command_is_installed() -> None:
+    # `pip install` put `onboard` beside this interpreter.
+    command = Path(sys.executable).parent / "onboard"
+    assert command.exists(), command
+    done = subprocess.run(
+        [str(command), "plan", "--altitude-m", "30", "--json"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["altitude_agl_m"] == 30.0
