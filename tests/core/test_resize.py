@@ -149,7 +149,8 @@ def test_unclamped_plans_bring_the_reference_object_to_the_reference_box(
     short_px, long_px = sorted(camera.image_wh)
     lowest = policy.min_input_side_px / short_px
     highest = min(policy.max_upscale, policy.max_input_side_px / long_px)
-    assume(lowest < highest)
+    # A margin, so that the round trip through the altitude stays inside.
+    assume(highest > lowest * 1.001)
     scale = lowest + where * (highest - lowest)
     target = policy_target_gsd_m_per_px(policy)
     altitude_m = altitude_agl_m_for_gsd(camera, scale * target)
