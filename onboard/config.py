@@ -337,8 +337,9 @@ def _load_section(section: Section, table: Any, source: str) -> Any:
     for key in section.keys:
         where = f"{source}: {section.name}.{key.name}"
         if key.name not in table:
-            default = key.default
-            values[key.name] = tuple(default) if isinstance(default, list) else default
+            # Defaults take the same conversion as the file's values (a list
+            # becomes a tuple, an integer default of a number key a float).
+            values[key.name] = None if key.default is None else _convert(key, key.default)[0]
             continue
         raw = table[key.name]
         value, problem = _convert(key, raw)
