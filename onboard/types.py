@@ -15,6 +15,9 @@ from typing import Optional, Tuple
 #: Image or input size as (width, height) in pixels.
 SizeWH = Tuple[int, int]
 
+#: Unit quaternion (w, x, y, z).
+Quaternion = Tuple[float, float, float, float]
+
 MOUNT_KINDS = ("gimbal", "fixed")
 
 
@@ -143,3 +146,86 @@ class ResizePlan:
         """Share of the input canvas that is padding, 0 to 1."""
         used = self.resized_wh[0] * self.resized_wh[1]
         return 1.0 - used / (self.input_wh[0] * self.input_wh[1])
+
+
+#: Sources of the altitude above ground, as the configuration names them.
+ALTITUDE_SOURCES = ("rangefinder", "terrain", "relative", "barometric")
+BACKENDS = ("pymavlink", "mavsdk")
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    """The link to the autopilot and how its telemetry becomes a vehicle state
+    (the ``[telemetry]`` section)."""
+
+    backend: str
+    #: pymavlink connection string: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT,
+    #: or a serial device with its baud rate, /dev/ttyTHS0,921600.
+    connection: str
+    #: 0: lock onto the first autopilot heard; else only this system id.
+    system_id: int
+    #: Our own identity on the link (191 = MAV_COMP_ID_ONBOARD_COMPUTER).
+    source_system: int
+    source_component: int
+    heartbeat_hz: float
+    timesync_hz: float
+    #: Ask the autopilot for the streams needed (MAV_CMD_SET_MESSAGE_INTERVAL).
+    request_streams: bool
+    altitude_priority: Tuple[str, ...]
+    #: Rangefinder readings above this (m) are not trusted, whatever the sensor says.
+    rangefinder_max_m: float
+    max_age_ms: float
+    max_extrapolation_ms: float
+    #: Pressure samples averaged as the ground reference of barometric altitude.
+    ground_pressure_samples: int
+    #: No message for this long: the link is down.
+    link_timeout_ms: float
+    history_s: float
+
+
+@dataclass(frozen=True)
+class Sourced:
+    """A value with where it came from and how old it was at the instant asked."""
+
+    value: float
+    source: str
+    age_ns: int
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """What the vehicle was doing at one local instant (``t_local_ns``, CLOCK_MONOTONIC).
+
+    Every part is None when no fresh enough data supports it; ``stale`` names
+    the parts that had data, but too old.
+    """
+
+    t_local_ns: int
+    #: The autopilot's own time of this instant, if the clock is synchronised.
+    t_boot_ns: Optional[int]
+    altitude_agl: Optional[Sourced]
+    #: Every altitude-above-ground candidate, in priority order, fresh or not.
+    altitude_candidates: Tuple[Sourced, ...]
+    altitude_relative_m: Optional[float]
+    altitude_amsl_m: Optional[float]
+    altitude_gps_m: Optional[float]
+    lat_deg: Optional[float]
+    lon_deg: Optional[float]
+    attitude: Optional[Quaternion]
+    attitude_age_ns: Optional[int]
+    #: The camera's attitude as reported (gimbal) or configured (fixed mount).
+    gimbal: Optional[Quaternion]
+    #: "yaw_vehicle", "yaw_earth" (gimbal) or "body" (fixed mount).
+    gimbal_frame: Optional[str]
+    gimbal_age_ns: Optional[int]
+    camera_to_ned: Optional[Quaternion]
+    off_nadir_deg: Optional[float]
+    stale: Tuple[str, ...]
+
+    @property
+    def altitude_agl_m(self) -> Optional[float]:
+        return None if self.altitude_agl is None else self.altitude_agl.value
+
+    @property
+    def altitude_source(self) -> Optional[str]:
+        return None if self.altitude_agl is None else self.altitude_agl.source

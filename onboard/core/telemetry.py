@@ -1,0 +1,242 @@
+"""The vehicle state at any local instant, from the messages the autopilot sent.
+
+:class:`Telemetry` takes decoded messages with their arrival times (through
+the table in :mod:`onboard.core.mavlink_map`) and TIMESYNC exchanges (through
+:class:`onboard.core.clock.ClockSync`), keeps one timeline per quantity in
+local time, and answers :meth:`Telemetry.state_at` for a frame's exposure
+instant.
+
+Altitude above ground: the first fresh source in the configured priority —
+a down rangefinder within its range (corrected for tilt), terrain clearance,
+height above home, height above the ground pressure taken at start. Every
+value carries its source and its age.
+
+Pure: no sockets and no clock; the adapters pass every time in.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Dict, List, Optional, Tuple
+
+from onboard.core.clock import ClockEstimate, ClockSync
+from onboard.core.geometry import (
+    camera_to_ned,
+    off_nadir_deg,
+    quat_from_euler_deg,
+    quat_to_euler,
+)
+from onboard.core.isa import height_above_reference_m
+from onboard.core.mavlink_map import Observation, observations
+from onboard.core.timeline import QuaternionTimeline, Reading, VectorTimeline
+from onboard.types import Camera, Quaternion, Sourced, TelemetryConfig, VehicleState
+
+_SCALAR_CHANNELS = (
+    "position", "altitude_amsl", "altitude_relative", "altitude_gps", "rangefinder", "terrain",
+    "pressure",
+)  # fmt: skip
+
+
+class Telemetry:
+    """Timelines of every quantity, and the vehicle state read from them."""
+
+    def __init__(self, config: TelemetryConfig, camera: Camera) -> None:
+        self.config = config
+        self.camera = camera
+        self.clock = ClockSync()
+        history = max(2, int(config.history_s * 50))
+        extrapolation_ns = int(config.max_extrapolation_ms * 1e6)
+        self._max_age_ns = int(config.max_age_ms * 1e6)
+        self._vectors: Dict[str, VectorTimeline] = {
+            name: VectorTimeline(history, extrapolation_ns) for name in _SCALAR_CHANNELS
+        }
+        self._attitude = QuaternionTimeline(history, extrapolation_ns)
+        self._gimbal = QuaternionTimeline(history, extrapolation_ns)
+        self._gimbal_frame: Optional[str] = None
+        self._ground_pressures: List[float] = []
+        self.ground_pressure_hpa: Optional[float] = None
+        self.home: Optional[Tuple[float, ...]] = None
+        self.counts: Dict[str, int] = {}
+        self.unusable = 0
+        self._fixed_mount: Optional[Quaternion] = (
+            quat_from_euler_deg(camera.fixed_roll_deg, camera.fixed_pitch_deg, camera.fixed_yaw_deg)
+            if camera.mount == "fixed"
+            else None
+        )
+
+    # -- input ---------------------------------------------------------------
+
+    def clock_estimate(self, now_ns: Optional[int] = None) -> Optional[ClockEstimate]:
+        return self.clock.estimate(now_ns)
+
+    def to_local_ns(self, remote_ns: Optional[int], arrival_local_ns: int) -> int:
+        """A message time in local time; its arrival when the clock is not known yet."""
+        if remote_ns is None:
+            return arrival_local_ns
+        estimate = self.clock.estimate(arrival_local_ns)
+        if estimate is None:
+            return arrival_local_ns
+        local = estimate.to_local_ns(remote_ns)
+        # A message cannot have been sent after it arrived: an estimate not yet
+        # settled must not stamp it in the future.
+        return min(local, arrival_local_ns)
+
+    def handle(self, msg_type: str, msg: Any, arrival_local_ns: int) -> int:
+        """Take one decoded message; returns how many observations it gave."""
+        self.counts[msg_type] = self.counts.get(msg_type, 0) + 1
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if isinstance(boot_ms, int) and boot_ms > 0:
+            self.clock.add_message_time(boot_ms * 1_000_000, arrival_local_ns)
+        found = observations(msg_type, msg)
+        for observation in found:
+            self._store(observation, self.to_local_ns(observation.remote_ns, arrival_local_ns))
+        return len(found)
+
+    def _store(self, observation: Observation, t_local_ns: int) -> None:
+        channel = observation.channel
+        if channel == "attitude":
+            self._attitude.add(t_local_ns, _quaternion(observation.value))
+        elif channel == "gimbal":
+            self._gimbal.add(t_local_ns, _quaternion(observation.value))
+            self._gimbal_frame = observation.frame
+        elif channel == "home":
+            self.home = observation.value
+        else:
+            if channel == "pressure" and self.ground_pressure_hpa is None:
+                self._ground_pressures.append(observation.value[0])
+                if len(self._ground_pressures) >= self.config.ground_pressure_samples:
+                    count = len(self._ground_pressures)
+                    self.ground_pressure_hpa = sum(self._ground_pressures) / count
+            self._vectors[channel].add(t_local_ns, observation.value)
+
+    def add_timesync(self, sent_local_ns: int, remote_ns: int, received_local_ns: int) -> bool:
+        return self.clock.add_timesync(sent_local_ns, remote_ns, received_local_ns)
+
+    # -- output --------------------------------------------------------------
+
+    def _lookup(self, timeline: Any, t_ns: int) -> Tuple[Optional[Reading[Any]], bool]:
+        """(reading, fresh): past the extrapolation limit, the newest sample held, not fresh."""
+        reading = timeline.at(t_ns)
+        if reading is None:
+            latest = timeline.latest()
+            if latest is None or latest[0] > t_ns:
+                return None, False
+            return Reading(latest[1], t_ns - latest[0], True), False
+        return reading, reading.age_ns <= self._max_age_ns
+
+    def _read(
+        self, channel: str, t_ns: int, stale: List[str]
+    ) -> Optional[Tuple[Tuple[float, ...], int]]:
+        reading, fresh = self._lookup(self._vectors[channel], t_ns)
+        if reading is None:
+            return None
+        if not fresh:
+            stale.append(channel)
+            return None
+        return reading.value, reading.age_ns
+
+    def _altitude_candidates(
+        self, t_ns: int, attitude: Optional[Quaternion]
+    ) -> List[Tuple[Sourced, bool]]:
+        """(candidate, fresh and valid) for every configured source that has data."""
+        found: List[Tuple[Sourced, bool]] = []
+        for source in self.config.altitude_priority:
+            reading, fresh = self._lookup(self._vectors[_SOURCE_CHANNEL[source]], t_ns)
+            if reading is None:
+                continue
+            value: float
+            if source == "rangefinder":
+                distance_m, min_m, max_m = reading.value
+                # A reading at the sensor's limit is "nothing in range", not a distance.
+                valid = min_m < distance_m < min(max_m, self.config.rangefinder_max_m)
+                tilt = 1.0
+                if attitude is not None:
+                    roll, pitch, _ = quat_to_euler(attitude)
+                    tilt = math.cos(roll) * math.cos(pitch)
+                value = distance_m * tilt
+                fresh = fresh and valid
+            elif source == "barometric":
+                if self.ground_pressure_hpa is None:
+                    continue
+                value = height_above_reference_m(reading.value[0], self.ground_pressure_hpa)
+            else:
+                value = reading.value[0]
+            found.append((Sourced(value, source, reading.age_ns), fresh))
+        return found
+
+    def state_at(self, t_local_ns: int) -> VehicleState:
+        """The vehicle's state at a local instant, from the data that supports it."""
+        stale: List[str] = []
+        attitude_reading, attitude_fresh = self._lookup(self._attitude, t_local_ns)
+        attitude: Optional[Quaternion] = None
+        attitude_age: Optional[int] = None
+        if attitude_reading is not None:
+            if attitude_fresh:
+                attitude, attitude_age = attitude_reading.value, attitude_reading.age_ns
+            else:
+                stale.append("attitude")
+
+        candidates = self._altitude_candidates(t_local_ns, attitude)
+        chosen = next((c for c, ok in candidates if ok), None)
+        if chosen is None and candidates:
+            stale.append("altitude_agl")
+
+        def scalar(channel: str) -> Optional[float]:
+            read = self._read(channel, t_local_ns, stale)
+            return None if read is None else read[0][0]
+
+        position = self._read("position", t_local_ns, stale)
+
+        gimbal: Optional[Quaternion] = None
+        gimbal_frame: Optional[str] = None
+        gimbal_age: Optional[int] = None
+        if self._fixed_mount is not None:
+            gimbal, gimbal_frame, gimbal_age = self._fixed_mount, "body", 0
+        else:
+            gimbal_reading, gimbal_fresh = self._lookup(self._gimbal, t_local_ns)
+            if gimbal_reading is not None:
+                if gimbal_fresh:
+                    gimbal, gimbal_age = gimbal_reading.value, gimbal_reading.age_ns
+                    gimbal_frame = self._gimbal_frame
+                else:
+                    stale.append("gimbal")
+
+        camera: Optional[Quaternion] = None
+        if gimbal is not None and gimbal_frame is not None:
+            if gimbal_frame == "yaw_earth":
+                camera = camera_to_ned(attitude or (1.0, 0.0, 0.0, 0.0), gimbal, gimbal_frame)
+            elif attitude is not None:
+                camera = camera_to_ned(attitude, gimbal, gimbal_frame)
+
+        estimate = self.clock.estimate(t_local_ns)
+        return VehicleState(
+            t_local_ns=t_local_ns,
+            t_boot_ns=None if estimate is None else t_local_ns - estimate.offset_at(t_local_ns),
+            altitude_agl=chosen,
+            altitude_candidates=tuple(c for c, _ in candidates),
+            altitude_relative_m=scalar("altitude_relative"),
+            altitude_amsl_m=scalar("altitude_amsl"),
+            altitude_gps_m=scalar("altitude_gps"),
+            lat_deg=None if position is None else position[0][0],
+            lon_deg=None if position is None else position[0][1],
+            attitude=attitude,
+            attitude_age_ns=attitude_age,
+            gimbal=gimbal,
+            gimbal_frame=gimbal_frame,
+            gimbal_age_ns=gimbal_age,
+            camera_to_ned=camera,
+            off_nadir_deg=None if camera is None else off_nadir_deg(camera),
+            stale=tuple(stale),
+        )
+
+
+_SOURCE_CHANNEL = {
+    "rangefinder": "rangefinder",
+    "terrain": "terrain",
+    "relative": "altitude_relative",
+    "barometric": "pressure",
+}
+
+
+def _quaternion(value: Tuple[float, ...]) -> Quaternion:
+    return (value[0], value[1], value[2], value[3])

@@ -1,0 +1,280 @@
+"""The message table and the vehicle state: altitude sources, their priority, gimbal frames."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+from onboard.config import default_config
+from onboard.core.geometry import quat_from_euler_deg
+from onboard.core.isa import pressure_hpa_at
+from onboard.core.mavlink_map import HANDLERS, observations
+from onboard.core.telemetry import Telemetry
+
+MS = 1_000_000
+DEFAULTS = default_config()
+
+
+def msg(**fields: Any) -> SimpleNamespace:
+    return SimpleNamespace(**fields)
+
+
+def position(t_ms: int, relative_m: float, amsl_m: float = 400.0) -> SimpleNamespace:
+    return msg(
+        time_boot_ms=t_ms,
+        lat=485216000,
+        lon=90576000,
+        alt=int(amsl_m * 1000),
+        relative_alt=int(relative_m * 1000),
+        vx=0,
+        vy=0,
+        vz=0,
+        hdg=0,
+    )
+
+
+def rangefinder(
+    t_ms: int, distance_m: float, max_m: float = 50.0, orientation: int = 25
+) -> SimpleNamespace:
+    return msg(
+        time_boot_ms=t_ms,
+        min_distance=20,
+        max_distance=int(max_m * 100),
+        current_distance=int(distance_m * 100),
+        orientation=orientation,
+    )
+
+
+def attitude(
+    t_ms: int, roll_deg: float = 0.0, pitch_deg: float = 0.0, yaw_deg: float = 0.0
+) -> SimpleNamespace:
+    return msg(
+        time_boot_ms=t_ms,
+        roll=math.radians(roll_deg),
+        pitch=math.radians(pitch_deg),
+        yaw=math.radians(yaw_deg),
+    )
+
+
+def feed(telemetry: Telemetry, kind: str, message: SimpleNamespace, arrival_ms: int) -> None:
+    telemetry.handle(kind, message, arrival_ms * MS)
+
+
+def test_every_handler_survives_a_message_without_fields() -> None:
+    for kind in HANDLERS:
+        assert observations(kind, msg()) == []
+    assert observations("NOT_A_MESSAGE", msg()) == []
+
+
+def test_relative_altitude_is_above_home_not_the_ground() -> None:
+    found = observations("GLOBAL_POSITION_INT", position(1000, 42.5))
+    by_channel = {o.channel: o for o in found}
+    assert by_channel["altitude_relative"].value == (42.5,)
+    assert by_channel["altitude_amsl"].value == (400.0,)
+    assert by_channel["altitude_relative"].remote_ns == 1000 * MS
+
+
+def test_side_looking_rangefinders_are_not_altitude() -> None:
+    assert observations("DISTANCE_SENSOR", rangefinder(10, 12.0, orientation=0)) == []
+
+
+def test_px4_altitude_nan_terrain_is_unknown() -> None:
+    found = observations(
+        "ALTITUDE",
+        msg(
+            time_usec=5_000_000,
+            altitude_monotonic=1.0,
+            altitude_amsl=400.0,
+            altitude_local=1.0,
+            altitude_relative=1.0,
+            altitude_terrain=math.nan,
+            bottom_clearance=math.nan,
+        ),
+    )
+    assert [o.channel for o in found] == ["altitude_amsl"]
+
+
+def test_gimbal_flags_choose_the_frame() -> None:
+    q = list(quat_from_euler_deg(0, -45, 0))
+    vehicle = observations("GIMBAL_DEVICE_ATTITUDE_STATUS", msg(time_boot_ms=1, flags=32, q=q))
+    earth = observations("GIMBAL_DEVICE_ATTITUDE_STATUS", msg(time_boot_ms=1, flags=64, q=q))
+    legacy_lock = observations("GIMBAL_DEVICE_ATTITUDE_STATUS", msg(time_boot_ms=1, flags=16, q=q))
+    assert vehicle[0].frame == "yaw_vehicle"
+    assert earth[0].frame == "yaw_earth"
+    assert legacy_lock[0].frame == "yaw_earth"
+
+
+def flying(config_changes: Any = None) -> Telemetry:
+    telemetry_config = (
+        DEFAULTS.telemetry
+        if config_changes is None
+        else replace(DEFAULTS.telemetry, **config_changes)
+    )
+    telemetry = Telemetry(telemetry_config, DEFAULTS.camera)
+    # Ten pressure samples on the ground first: the barometric reference.
+    for i in range(10):
+        feed(
+            telemetry,
+            "SCALED_PRESSURE",
+            msg(time_boot_ms=100 + i, press_abs=pressure_hpa_at(400.0)),
+            100 + i,
+        )
+    return telemetry
+
+
+def test_the_rangefinder_wins_within_its_range_corrected_for_tilt() -> None:
+    telemetry = flying()
+    for t in (1000, 1100):
+        feed(telemetry, "ATTITUDE", attitude(t, roll_deg=10.0), t)
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 30.0), t)
+        feed(telemetry, "DISTANCE_SENSOR", rangefinder(t, 20.0), t)
+    state = telemetry.state_at(1100 * MS)
+    assert state.altitude_source == "rangefinder"
+    assert state.altitude_agl_m == pytest.approx(20.0 * math.cos(math.radians(10.0)), abs=1e-3)
+    assert state.altitude_relative_m == pytest.approx(30.0)
+    # Every source with data is listed; the barometer's last sample is from the
+    # ground a second ago: listed with its age, not chosen.
+    assert [c.source for c in state.altitude_candidates] == [
+        "rangefinder",
+        "relative",
+        "barometric",
+    ]
+    assert state.altitude_candidates[2].age_ns > DEFAULTS.telemetry.max_age_ms * MS
+
+
+def test_out_of_range_falls_back_to_terrain_then_relative() -> None:
+    telemetry = flying()
+    for t in (1000, 1100):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 90.0), t)
+        feed(telemetry, "DISTANCE_SENSOR", rangefinder(t, 50.01, max_m=50.0), t)
+    assert telemetry.state_at(1100 * MS).altitude_source == "relative"
+    feed(
+        telemetry,
+        "TERRAIN_REPORT",
+        msg(
+            lat=0,
+            lon=0,
+            spacing=100,
+            terrain_height=420.0,
+            current_height=71.0,
+            pending=0,
+            loaded=504,
+        ),
+        1100,
+    )
+    state = telemetry.state_at(1100 * MS)
+    assert state.altitude_source == "terrain"
+    assert state.altitude_agl_m == 71.0
+
+
+def test_configured_priority_is_obeyed() -> None:
+    telemetry = flying({"altitude_priority": ("barometric", "rangefinder")})
+    amsl = 400.0 + 25.0
+    for t in (1000, 1100):
+        feed(telemetry, "SCALED_PRESSURE", msg(time_boot_ms=t, press_abs=pressure_hpa_at(amsl)), t)
+        feed(telemetry, "DISTANCE_SENSOR", rangefinder(t, 24.0), t)
+    state = telemetry.state_at(1100 * MS)
+    assert state.altitude_source == "barometric"
+    assert state.altitude_agl_m == pytest.approx(25.0, abs=0.01)
+
+
+def test_a_stale_source_is_skipped_and_named() -> None:
+    telemetry = flying()
+    feed(telemetry, "DISTANCE_SENSOR", rangefinder(1000, 20.0), 1000)
+    feed(telemetry, "GLOBAL_POSITION_INT", position(1000, 30.0), 1000)
+    feed(telemetry, "GLOBAL_POSITION_INT", position(2500, 31.0), 2500)
+    feed(telemetry, "GLOBAL_POSITION_INT", position(2600, 31.5), 2600)
+    state = telemetry.state_at(2600 * MS)
+    # The rangefinder's last word is 1.6 s old (max_age 500 ms): not used.
+    assert state.altitude_source == "relative"
+    assert state.altitude_agl_m == pytest.approx(31.5)
+    assert state.altitude_candidates[0].source == "rangefinder"
+
+
+def test_nothing_known_is_none_not_a_guess() -> None:
+    state = Telemetry(DEFAULTS.telemetry, DEFAULTS.camera).state_at(5 * MS)
+    assert state.altitude_agl is None
+    assert state.off_nadir_deg is None
+    assert state.attitude is None
+
+
+def test_state_between_messages_is_interpolated() -> None:
+    telemetry = flying()
+    feed(telemetry, "GLOBAL_POSITION_INT", position(1000, 10.0), 1000)
+    feed(telemetry, "GLOBAL_POSITION_INT", position(1100, 10.5), 1100)  # a 5 m/s climb
+    state = telemetry.state_at(1040 * MS)
+    assert state.altitude_relative_m == pytest.approx(10.2)
+
+
+def test_gimbal_off_nadir_with_vehicle_yaw() -> None:
+    telemetry = flying()
+    q = list(quat_from_euler_deg(0, -60, 0))
+    for t in (1000, 1100):
+        feed(telemetry, "ATTITUDE", attitude(t, roll_deg=5.0, pitch_deg=-8.0, yaw_deg=120.0), t)
+        feed(telemetry, "GIMBAL_DEVICE_ATTITUDE_STATUS", msg(time_boot_ms=t, flags=32, q=q), t)
+    state = telemetry.state_at(1050 * MS)
+    assert state.gimbal_frame == "yaw_vehicle"
+    assert state.off_nadir_deg == pytest.approx(30.0)
+
+
+def test_legacy_mount_status_in_centidegrees() -> None:
+    telemetry = flying()
+    for t in (1000, 1100):
+        feed(telemetry, "ATTITUDE", attitude(t), t)
+        feed(
+            telemetry,
+            "MOUNT_STATUS",
+            msg(target_system=0, target_component=0, pointing_a=-7000, pointing_b=0, pointing_c=0),
+            t,
+        )
+    assert telemetry.state_at(1100 * MS).off_nadir_deg == pytest.approx(20.0)
+
+
+def test_fixed_mount_tilts_with_the_airframe() -> None:
+    camera = replace(DEFAULTS.camera, mount="fixed", fixed_pitch_deg=-90.0)
+    telemetry = Telemetry(DEFAULTS.telemetry, camera)
+    for t in (1000, 1100):
+        feed(telemetry, "ATTITUDE", attitude(t, pitch_deg=-12.0), t)
+    state = telemetry.state_at(1100 * MS)
+    assert state.gimbal_frame == "body"
+    assert state.off_nadir_deg == pytest.approx(12.0)
+
+
+def test_timesync_moves_samples_to_when_they_were_taken() -> None:
+    telemetry = flying()
+    # The autopilot's clock reads local - 100 s; messages arrive 30 ms late.
+    for i in range(20):
+        t_local_ms = 200_000 + 50 * i
+        sent = (t_local_ms - 1) * MS
+        telemetry.add_timesync(sent, sent + MS - 100_000 * MS, sent + 2 * MS)
+        feed(
+            telemetry,
+            "GLOBAL_POSITION_INT",
+            position(t_local_ms - 100_000, float(i)),
+            t_local_ms + 30,
+        )
+    state = telemetry.state_at((200_000 + 50 * 10) * MS)
+    assert state.altitude_relative_m == pytest.approx(10.0, abs=1e-6)
+
+
+def test_without_timesync_the_fastest_latency_is_the_offset() -> None:
+    telemetry = flying()
+    # Without TIMESYNC a constant latency cannot be told from the offset: the
+    # samples sit at their arrival less nothing (here 30 ms late, 0.6 of a step).
+    for i in range(20):
+        t_local_ms = 200_000 + 50 * i
+        feed(
+            telemetry,
+            "GLOBAL_POSITION_INT",
+            position(t_local_ms - 100_000, float(i)),
+            t_local_ms + 30,
+        )
+    state = telemetry.state_at((200_000 + 50 * 10) * MS)
+    assert state.altitude_relative_m == pytest.approx(10.0 - 30 / 50, abs=1e-6)
+    estimate = telemetry.clock_estimate()
+    assert estimate is not None
+    assert estimate.source == "message_times"
