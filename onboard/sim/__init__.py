@@ -1,0 +1,1 @@
+"""The simulated vehicle: its world and flight (truth), and an autopilot that speaks MAVLink."""
