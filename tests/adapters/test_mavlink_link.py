@@ -1,0 +1,194 @@
+"""The pymavlink link against the simulated autopilot: real MAVLink bytes on loopback UDP."""
+
+from __future__ import annotations
+
+import socket
+import time
+from dataclasses import replace
+from typing import Any, Dict, Optional
+
+import pytest
+
+from onboard.adapters.pymavlink_import import mavutil
+from onboard.core.telemetry import Telemetry
+from onboard.sim.autopilot import SimAutopilot
+from tests.adapters.harness import DEFAULTS, fly
+
+MS = 1_000_000
+
+
+def agl_error(
+    now_ns: int, telemetry: Telemetry, autopilot: SimAutopilot, link: Any
+) -> Optional[Dict[str, Any]]:
+    probe_ns = now_ns - 50 * MS
+    state = telemetry.state_at(probe_ns)
+    if state.altitude_agl is None:
+        return None
+    truth = autopilot.truth(probe_ns)
+    return {
+        "source": state.altitude_source,
+        "error_m": state.altitude_agl.value - truth.altitude_agl_m,
+        "off_nadir": state.off_nadir_deg,
+        "true_off_nadir": truth.off_nadir_deg(),
+    }
+
+
+def test_climbing_the_state_follows_the_truth() -> None:
+    flown = fly(5.0, probe=agl_error, start_at_s=5.2)  # in the 5 m/s take-off climb
+    health = flown.health
+    assert health.state == "ok"
+    assert health.system_id == 1
+    assert flown.link.autopilot_type == mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    # After the first second, when TIMESYNC has settled the clock.
+    errors = [abs(p["error_m"]) for p in flown.probes[10:] if p["source"] == "rangefinder"]
+    assert len(errors) > 15
+    assert max(errors) < 0.2
+    estimate = flown.telemetry.clock_estimate()
+    assert estimate is not None
+    assert estimate.source == "timesync"
+
+
+def test_companion_identity_and_stream_requests() -> None:
+    heard: Dict[str, Any] = {}
+
+    def listen(autopilot: SimAutopilot) -> None:
+        heard["autopilot"] = autopilot
+
+    flown = fly(2.5, before_link=listen)
+    autopilot = flown.autopilot
+    # It asked for streams; the sim acknowledged what an ArduPilot has.
+    requested = {int(p1) for _, p1, _ in autopilot.commands}
+    assert {30, 31, 33, 132, 285} <= requested
+    assert flown.link.stream_acks.get(0, 0) > 0  # MAV_RESULT_ACCEPTED
+    assert flown.link.stream_acks.get(3, 0) > 0  # UNSUPPORTED: ALTITUDE on ArduPilot
+    # ATTITUDE_QUATERNION is off after boot and came because we asked.
+    assert flown.telemetry.counts.get("ATTITUDE_QUATERNION", 0) > 0
+    assert autopilot.timesync_answers > 5
+
+
+def test_mavlink1_frames_are_read() -> None:
+    flown = fly(2.5, mavlink1=True, gimbal="legacy")
+    assert flown.health.state == "ok"
+    counts = flown.telemetry.counts
+    assert counts.get("ATTITUDE", 0) > 20
+    assert counts.get("MOUNT_STATUS", 0) > 5  # id 158 fits MAVLink 1
+    assert "GIMBAL_DEVICE_ATTITUDE_STATUS" not in counts
+    state = flown.telemetry.state_at(time.monotonic_ns() - 100 * MS)
+    assert state.off_nadir_deg == pytest.approx(0.0, abs=0.5)
+
+
+def test_px4_profile_gives_altitude_and_no_terrain_report() -> None:
+    flown = fly(2.5, profile="px4", start_at_s=10.0)
+    counts = flown.telemetry.counts
+    assert counts.get("ALTITUDE", 0) > 10
+    assert "TERRAIN_REPORT" not in counts
+    assert flown.link.autopilot_type == mavutil.mavlink.MAV_AUTOPILOT_PX4
+
+
+def test_garbage_and_crc_errors_are_counted_and_survived() -> None:
+    flown = fly(
+        3.0, probe=agl_error, garbage_every_s=0.2, jitter_ms=20.0, loss=0.05, start_at_s=6.0
+    )
+    health = flown.health
+    assert health.state == "ok"
+    assert health.bad_frames > 5
+    assert 0.0 < health.loss_fraction < 0.15
+    assert max(abs(p["error_m"]) for p in flown.probes[-10:]) < 0.3
+
+
+def test_a_second_autopilot_is_ignored() -> None:
+    def intruder(autopilot: SimAutopilot) -> None:
+        # Another flight controller (system 2) on the same link, claiming 999 m.
+        port = int(autopilot.options.connection.rsplit(":", 1)[1])
+        other = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=2)
+
+        def chatter() -> None:
+            time.sleep(1.5)  # system 1 has been heard and locked onto by now
+            for i in range(60):
+                other.mav.heartbeat_send(2, 3, 0, 0, 4)
+                other.mav.global_position_int_send(i * 50, 0, 0, 999_000, 999_000, 0, 0, 0, 0)
+                time.sleep(0.04)
+            other.close()
+
+        import threading
+
+        threading.Thread(target=chatter, daemon=True).start()
+
+    flown = fly(4.5, before_link=intruder, start_at_s=8.0)
+    assert flown.health.system_id == 1
+    assert flown.health.other_systems > 20
+    state = flown.telemetry.state_at(time.monotonic_ns() - 100 * MS)
+    assert state.altitude_relative_m is not None
+    assert state.altitude_relative_m < 100.0
+
+
+def test_the_configured_system_id_is_the_one_locked() -> None:
+    flown = fly(2.0, system_id=7, telemetry_changes={"system_id": 7})
+    assert flown.health.system_id == 7
+    flown = fly(2.0, system_id=7, telemetry_changes={"system_id": 3})
+    assert flown.health.state == "waiting"
+    assert flown.health.other_systems > 0
+
+
+def test_a_reboot_is_detected_and_streams_are_asked_for_again() -> None:
+    flown = fly(6.0, reboot_at_s=2.0, start_at_s=0.0)
+    assert flown.autopilot.reboots == 1
+    assert flown.health.reboots == 1
+    # Streams were requested at lock and again after the reboot.
+    requests = [c for c in flown.autopilot.commands if int(c[1]) == 31]
+    assert len(requests) >= 2
+    assert flown.health.state == "ok"
+    estimate = flown.telemetry.clock_estimate()
+    assert estimate is not None
+    assert estimate.reboots == 1
+
+
+def test_a_silent_link_is_lost_and_comes_back() -> None:
+    # Locked by 2 s (heartbeats come at 1 Hz), silent from 2.5 to 5 s.
+    flown = fly(7.0, silence_at_s=2.5, silence_s=2.5, telemetry_changes={"link_timeout_ms": 1000.0})
+    assert flown.health.link_losses == 1
+    assert flown.health.state == "ok"
+    requests = [c for c in flown.autopilot.commands if int(c[1]) == 31]
+    assert len(requests) >= 2  # asked again when the link came back
+
+
+def test_without_timesync_message_times_keep_the_clock() -> None:
+    flown = fly(2.5, answer_timesync=False)
+    estimate = flown.telemetry.clock_estimate()
+    assert estimate is not None
+    assert estimate.source == "message_times"
+    true_offset = time.monotonic_ns() - flown.autopilot.boot_ns(time.monotonic_ns())
+    assert abs(estimate.offset_at(time.monotonic_ns()) - true_offset) < 20 * MS
+
+
+def test_fixed_camera_off_nadir_follows_the_airframe() -> None:
+    camera = replace(DEFAULTS.camera, mount="fixed")
+
+    def compare(
+        now_ns: int, telemetry: Telemetry, autopilot: SimAutopilot, link: Any
+    ) -> Optional[Dict[str, Any]]:
+        state = telemetry.state_at(now_ns - 50 * MS)
+        if state.off_nadir_deg is None:
+            return None
+        return {
+            "error": state.off_nadir_deg - autopilot.truth(now_ns - 50 * MS).off_nadir_deg(True)
+        }
+
+    flown = fly(2.5, gimbal="fixed", camera=camera, probe=compare, start_at_s=40.0)
+    assert "GIMBAL_DEVICE_ATTITUDE_STATUS" not in flown.telemetry.counts
+    assert len(flown.probes) > 10
+    assert max(abs(p["error"]) for p in flown.probes) < 0.5
+
+
+def test_random_bytes_from_a_stranger_do_not_break_the_link() -> None:
+    def noise(autopilot: SimAutopilot) -> None:
+        port = int(autopilot.options.connection.rsplit(":", 1)[1])
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+            import random
+
+            rng = random.Random(9)
+            for _ in range(50):
+                sender.sendto(bytes(rng.getrandbits(8) for _ in range(64)), ("127.0.0.1", port))
+
+    flown = fly(2.0, before_link=noise)
+    assert flown.health.state == "ok"
