@@ -216,6 +216,91 @@ def _cmd_config_example(args: argparse.Namespace, out: IO[str]) -> int:
     return 0
 
 
+def _cmd_sim_autopilot(args: argparse.Namespace, out: IO[str]) -> int:
+    from onboard.sim.autopilot import SimAutopilot, SimOptions
+
+    options = SimOptions(
+        connection=args.mavlink,
+        profile=args.profile,
+        gimbal=args.gimbal,
+        seed=args.seed,
+        duration_s=args.duration,
+        system_id=args.system_id,
+        mavlink1=args.mavlink1,
+        clock_drift_ppm=args.clock_drift_ppm,
+        jitter_ms=args.jitter_ms,
+        loss=args.loss,
+        garbage_every_s=args.garbage_every_s,
+        reboot_at_s=args.reboot_at_s,
+        silence_at_s=args.silence_at_s,
+        silence_s=args.silence_s,
+        start_at_s=args.start_at_s,
+    )
+    if not 0.0 <= args.loss < 1.0:
+        raise OnboardError(
+            f"onboard sim-autopilot: --loss must be within [0, 1), got {args.loss:g}"
+        )
+    for name in ("duration", "jitter_ms", "garbage_every_s", "silence_s"):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            flag = "--" + name.replace("_", "-")
+            raise OnboardError(f"onboard sim-autopilot: {flag} must be >= 0, got {value:g}")
+    autopilot = SimAutopilot(options)
+    try:
+        autopilot.open()
+    except Exception as error:  # pymavlink's errors for a bad connection string vary
+        raise OnboardError(
+            f"onboard sim-autopilot: --mavlink {args.mavlink!r} cannot be opened: {error}"
+        ) from None
+    flight_s = autopilot.flight.duration_s
+    print(
+        f"sim-autopilot: {args.profile} profile, gimbal {args.gimbal}, seed {args.seed}, "
+        f"MAVLink {'1' if args.mavlink1 else '2'} to {args.mavlink}; mission {flight_s:.0f} s"
+        + (f", stopping after {args.duration:g} s" if args.duration is not None else "")
+        + "; Ctrl-C stops",
+        file=out,
+        flush=True,
+    )
+    try:
+        autopilot.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        autopilot.close()
+    sent = sum(v for k, v in autopilot.sent.items() if k != "GARBAGE")
+    print(
+        f"sim-autopilot: sent {sent} messages ({autopilot.dropped} dropped on purpose), "
+        f"answered {autopilot.timesync_answers} TIMESYNC, {len(autopilot.commands)} interval "
+        f"requests, {autopilot.reboots} reboots",
+        file=out,
+    )
+    return 0
+
+
+def _cmd_telemetry(args: argparse.Namespace, out: IO[str]) -> int:
+    import asyncio
+    import dataclasses
+
+    from onboard.telemetry_view import watch
+
+    config, _ = _load(args.config)
+    overrides = {}
+    if args.mavlink is not None:
+        overrides["connection"] = args.mavlink
+    if args.backend is not None:
+        overrides["backend"] = args.backend
+    if overrides:
+        config = dataclasses.replace(
+            config, telemetry=dataclasses.replace(config.telemetry, **overrides)
+        )
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise OnboardError(f"onboard telemetry: --duration must be > 0 s, got {args.duration:g}")
+    try:
+        return asyncio.run(watch(config, args.duration, args.json, args.rate_hz, out))
+    except KeyboardInterrupt:
+        return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="onboard",
@@ -255,6 +340,67 @@ def build_parser() -> argparse.ArgumentParser:
         "example", help="print a configuration with every key, its unit and default"
     )
     example.set_defaults(handler=_cmd_config_example)
+
+    sim = commands.add_parser(
+        "sim-autopilot",
+        help="a simulated ArduPilot/PX4 flying the survey mission over real MAVLink",
+        description="Fly the scripted survey and stream it as an ArduPilot or PX4 flight "
+        "controller does, on real MAVLink; answers TIMESYNC and SET_MESSAGE_INTERVAL.",
+    )
+    sim.add_argument(
+        "--mavlink",
+        default="udpout:127.0.0.1:14550",
+        metavar="URL",
+        help="pymavlink connection string (default: udpout:127.0.0.1:14550)",
+    )
+    sim.add_argument("--profile", choices=["ardupilot", "px4"], default="ardupilot")
+    sim.add_argument(
+        "--gimbal",
+        choices=["v2", "legacy", "fixed"],
+        default="v2",
+        help="v2: GIMBAL_DEVICE_ATTITUDE_STATUS; legacy: MOUNT_ORIENTATION and "
+        "MOUNT_STATUS; fixed: no gimbal messages",
+    )
+    sim.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--system-id", type=int, default=1)
+    sim.add_argument("--mavlink1", action="store_true", help="send MAVLink 1 frames")
+    sim.add_argument("--clock-drift-ppm", type=float, default=0.0)
+    sim.add_argument("--jitter-ms", type=float, default=0.0, help="latency jitter, uniform")
+    sim.add_argument("--loss", type=float, default=0.0, help="fraction of packets dropped")
+    sim.add_argument(
+        "--garbage-every-s",
+        type=float,
+        default=0.0,
+        help="send random bytes and a CRC-bad frame this often",
+    )
+    sim.add_argument(
+        "--reboot-at-s",
+        type=float,
+        metavar="T",
+        help="reboot at flight time T (2 s down, clock from zero)",
+    )
+    sim.add_argument("--silence-at-s", type=float, metavar="T", help="fall silent at T")
+    sim.add_argument("--silence-s", type=float, default=10.0, help="for this long")
+    sim.add_argument("--start-at-s", type=float, default=0.0, help="flight time to start at")
+    sim.set_defaults(handler=_cmd_sim_autopilot)
+
+    telemetry = commands.add_parser(
+        "telemetry",
+        help="live view of the vehicle state and the link",
+        description="Connect to the autopilot and print, per tick, the altitude above "
+        "ground with its source, the gimbal, the camera's off-nadir angle, the clock offset "
+        "and the link's health.",
+    )
+    telemetry.add_argument(
+        "--mavlink", metavar="URL", help="connection string (default: telemetry.connection)"
+    )
+    telemetry.add_argument("--backend", choices=["pymavlink", "mavsdk"])
+    telemetry.add_argument("--config", metavar="F")
+    telemetry.add_argument("--duration", type=float, metavar="S")
+    telemetry.add_argument("--rate-hz", type=float, default=2.0)
+    telemetry.add_argument("--json", action="store_true", help="one JSON object per line")
+    telemetry.set_defaults(handler=_cmd_telemetry)
     return parser
 
 

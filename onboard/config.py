@@ -18,7 +18,14 @@ from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Type, Union
 
 from onboard.errors import OnboardError
-from onboard.types import MOUNT_KINDS, AdaptiveConfig, Camera
+from onboard.types import (
+    ALTITUDE_SOURCES,
+    BACKENDS,
+    MOUNT_KINDS,
+    AdaptiveConfig,
+    Camera,
+    TelemetryConfig,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -42,6 +49,7 @@ class Config:
 
     camera: Camera
     adaptive: AdaptiveConfig
+    telemetry: TelemetryConfig
 
 
 # ---------------------------------------------------------------------------
@@ -91,7 +99,7 @@ def _strictly_increasing(values: Sequence[float]) -> Optional[str]:
 
 
 #: Type names as the errors and the example say them.
-KINDS = ("number", "integer", "string", "number list", "integer list")
+KINDS = ("number", "integer", "string", "boolean", "number list", "integer list", "string list")
 
 
 @dataclass(frozen=True)
@@ -248,6 +256,66 @@ SCHEMA: Tuple[Section, ...] = (
         ),
         cross_checks=(_adaptive_cross_checks,),
     ),
+    Section(
+        name="telemetry",
+        doc="The link to the autopilot, and how its telemetry becomes the vehicle state at "
+        "each frame's exposure. Defaults listen on loopback UDP for a simulated or "
+        "forwarded autopilot.",
+        type=TelemetryConfig,
+        keys=(
+            Key("backend", "string", "",
+                '"pymavlink" (complete: timesync, every altitude source, link health) or '
+                '"mavsdk" (the MAVSDK library; see the README for what it cannot give).',
+                "pymavlink", (_one_of(BACKENDS),)),
+            Key("connection", "string", "",
+                "pymavlink connection string: udpin:HOST:PORT, udpout:HOST:PORT, "
+                "tcp:HOST:PORT, or a serial port with its baud rate such as "
+                "/dev/ttyTHS0,921600.", "udpin:127.0.0.1:14550",
+                (lambda v: None if v.strip() else "must not be empty",)),
+            Key("system_id", "integer", "",
+                "Autopilot system id to lock onto; 0: the first autopilot heard.", 0,
+                (_within(0, 255),)),
+            Key("source_system", "integer", "",
+                "Our own system id (the vehicle's, usually 1).", 1, (_within(1, 255),)),
+            Key("source_component", "integer", "",
+                "Our component id; 191 is MAV_COMP_ID_ONBOARD_COMPUTER.", 191,
+                (_within(1, 255),)),
+            Key("heartbeat_hz", "number", "Hz", "Rate of our HEARTBEAT.", 1.0,
+                (_greater_than(0),)),
+            Key("timesync_hz", "number", "Hz",
+                "Rate of our TIMESYNC requests; more exchanges, a better best round trip.", 10.0,
+                (_greater_than(0),)),
+            Key("request_streams", "boolean", "",
+                "Ask the autopilot for the streams needed (MAV_CMD_SET_MESSAGE_INTERVAL), "
+                "at lock and again after a reboot or a lost link.", True),
+            Key("altitude_priority", "string list", "",
+                "Sources of the altitude above ground, best first; the first fresh one "
+                "is used: rangefinder (down, within range), terrain (terrain database or "
+                "bottom clearance), relative (above home), barometric (above the ground "
+                "pressure at start).", ["rangefinder", "terrain", "relative", "barometric"],
+                (_each(_one_of(ALTITUDE_SOURCES)),
+                 lambda v: None if len(set(v)) == len(v) and v else "must list each source "
+                 "at most once, and at least one")),
+            Key("rangefinder_max_m", "number", "m",
+                "Rangefinder readings beyond this are not used, whatever the sensor's own "
+                "maximum.", 40.0, (_greater_than(0),)),
+            Key("max_age_ms", "number", "ms",
+                "A value older than this at a frame's exposure is stale and not used.",
+                500.0, (_greater_than(0),)),
+            Key("max_extrapolation_ms", "number", "ms",
+                "A value is extrapolated past its newest sample by at most this.", 150.0,
+                (_at_least(0),)),
+            Key("ground_pressure_samples", "integer", "",
+                "Pressure samples averaged at start as the ground reference of "
+                "barometric altitude (start the service on the ground).", 10,
+                (_greater_than(0),)),
+            Key("link_timeout_ms", "number", "ms",
+                "No message from the autopilot for this long: the link is lost.", 3000.0,
+                (_greater_than(0),)),
+            Key("history_s", "number", "s", "Telemetry kept for interpolation.", 20.0,
+                (_greater_than(0),)),
+        ),
+    ),
 )
 # fmt: on
 
@@ -306,6 +374,14 @@ def _convert(key: Key, value: Any) -> Tuple[Any, Optional[str]]:
         if not isinstance(value, str):
             return None, f"must be a string, got {_describe(value)}"
         return value, None
+    if key.kind == "boolean":
+        if not isinstance(value, bool):
+            return None, f"must be true or false, got {_describe(value)}"
+        return value, None
+    if key.kind == "string list":
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            return None, f"must be a list of strings, got {_describe(value)}"
+        return tuple(value), None
     element_ok, element = (
         (_is_integer, "integers") if key.kind == "integer list" else (_is_number, "numbers")
     )

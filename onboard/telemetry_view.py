@@ -1,0 +1,90 @@
+"""``onboard telemetry``: the live view an integrator watches while wiring a vehicle.
+
+One line (or one JSON object) per tick: altitude above ground with its source
+and age, height above home, gimbal pitch, the camera axis's off-nadir angle,
+the clock offset to the autopilot, and the link's health.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import time
+from typing import IO, Any, Dict, Optional
+
+from onboard.config import Config
+from onboard.core.messages import link_health_record, vehicle_state_record
+from onboard.core.telemetry import Telemetry
+from onboard.errors import OnboardError
+
+
+def telemetry_record(telemetry: Telemetry, health: Any, now_ns: int) -> Dict[str, Any]:
+    """The view's JSON object: the state now, the clock, the link."""
+    state = telemetry.state_at(now_ns)
+    estimate = telemetry.clock_estimate(now_ns)
+    record = vehicle_state_record(state)
+    record["clock_offset_ns"] = None if estimate is None else estimate.offset_at(now_ns)
+    record["clock_source"] = "none" if estimate is None else estimate.source
+    record["clock_drift_ppm"] = None if estimate is None else estimate.drift * 1e6
+    record["clock_best_rtt_ms"] = None if estimate is None else estimate.best_rtt_ns / 1e6
+    record["link_ok"] = health.ok
+    record["link"] = link_health_record(health)
+    return record
+
+
+def _fmt(value: Optional[float], spec: str, unit: str = "") -> str:
+    return "—" if value is None or not math.isfinite(value) else f"{value:{spec}}{unit}"
+
+
+def format_line(record: Dict[str, Any], start_ns: int) -> str:
+    age = record["altitude_age_ms"]
+    source = record["altitude_source"]
+    link = record["link"]
+    total_rate = sum(rate for _, rate in link["rates_hz"])
+    offset = record["clock_offset_ns"]
+    return (
+        f"t+{(record['t_local_ns'] - start_ns) / 1e9:6.1f}s "
+        f"AGL {_fmt(record['altitude_agl_m'], '6.1f', ' m')} "
+        f"({source or 'none'}{'' if age is None else f', {age:.0f} ms'})  "
+        f"rel {_fmt(record['altitude_relative_m'], '6.1f', ' m')}  "
+        f"gimbal {_fmt(record['gimbal_pitch_deg'], '6.1f', '°')}  "
+        f"off-nadir {_fmt(record['off_nadir_deg'], '5.1f', '°')}  "
+        f"clock {'—' if offset is None else f'{offset / 1e9:+.6f} s'} ({record['clock_source']})  "
+        f"link {link['state']} {total_rate:.0f} msg/s, lost {100 * link['loss_fraction']:.1f} %, "
+        f"bad {link['bad_frames']}, others {link['other_systems']}, reboots {link['reboots']}"
+    )
+
+
+async def watch(
+    config: Config, duration_s: Optional[float], as_json: bool, rate_hz: float, out: IO[str]
+) -> int:
+    """Run the view until the duration ends (or forever); returns the exit status."""
+    from onboard.adapters.telemetry_source import open_link
+
+    telemetry = Telemetry(config.telemetry, config.camera)
+    start = time.monotonic_ns()
+    deadline = None if duration_s is None else start + int(duration_s * 1e9)
+    period = 1.0 / rate_hz
+    async with open_link(config.telemetry, telemetry) as link:
+        if not as_json:
+            print(
+                f"onboard telemetry: {config.telemetry.backend} on "
+                f"{config.telemetry.connection}; Ctrl-C stops",
+                file=out,
+                flush=True,
+            )
+        while deadline is None or time.monotonic_ns() < deadline:
+            await asyncio.sleep(period)
+            now = time.monotonic_ns()
+            record = telemetry_record(telemetry, link.health(), now)
+            if as_json:
+                print(json.dumps(record), file=out, flush=True)
+            else:
+                print(format_line(record, start), file=out, flush=True)
+        if link.health().system_id is None:
+            raise OnboardError(
+                f"onboard telemetry: no autopilot heard on {config.telemetry.connection} "
+                f"within {duration_s:g} s"
+            )
+    return 0

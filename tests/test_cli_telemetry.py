@@ -1,0 +1,104 @@
+"""`onboard sim-autopilot` and `onboard telemetry`, as processes talking real MAVLink."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from typing import List
+
+import pytest
+
+from tests.adapters.harness import free_udp_port
+from tests.helpers import ROOT, assert_one_line_error, run_onboard
+
+
+def start_sim(port: int, *args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "onboard", "sim-autopilot", "--mavlink",
+         f"udpout:127.0.0.1:{port}", *args],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_telemetry_json_lines_from_a_simulated_autopilot(backend: str) -> None:
+    port = free_udp_port()
+    sim = start_sim(port, "--duration", "8", "--start-at-s", "20", "--profile", "px4")
+    try:
+        done = run_onboard(
+            "telemetry",
+            "--mavlink",
+            f"udpin:127.0.0.1:{port}",
+            "--backend",
+            backend,
+            "--duration",
+            "4",
+            "--json",
+            "--rate-hz",
+            "4",
+        )
+    finally:
+        sim.wait(20)
+    assert done.returncode == 0, done.stderr
+    records = [json.loads(line) for line in done.stdout.splitlines()]
+    assert len(records) >= 10
+    last = records[-1]
+    for key in (
+        "t_local_ns",
+        "altitude_agl_m",
+        "altitude_source",
+        "altitude_relative_m",
+        "gimbal_pitch_deg",
+        "off_nadir_deg",
+        "clock_offset_ns",
+        "link_ok",
+    ):
+        assert key in last
+    assert last["link_ok"] is True
+    assert last["altitude_source"] == "rangefinder"
+    assert 20.0 < last["altitude_agl_m"] < 45.0
+    assert last["gimbal_pitch_deg"] == pytest.approx(-90.0, abs=0.5)
+    assert last["off_nadir_deg"] == pytest.approx(0.0, abs=0.5)
+    assert last["clock_offset_ns"] is not None
+    assert sim.returncode == 0
+    assert "sim-autopilot: px4 profile" in (sim.stdout.read() if sim.stdout else "")
+
+
+def test_telemetry_text_view() -> None:
+    port = free_udp_port()
+    sim = start_sim(port, "--duration", "5", "--gimbal", "legacy")
+    try:
+        done = run_onboard("telemetry", "--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "3")
+    finally:
+        sim.wait(20)
+    assert done.returncode == 0, done.stderr
+    last = done.stdout.splitlines()[-1]
+    assert "AGL" in last
+    assert "link ok" in last
+
+
+def test_no_autopilot_is_one_line() -> None:
+    port = free_udp_port()
+    done = run_onboard(
+        "telemetry", "--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "1", "--json"
+    )
+    line = done.stderr.strip().splitlines()[-1]
+    assert done.returncode == 2
+    assert line == f"onboard telemetry: no autopilot heard on udpin:127.0.0.1:{port} within 1 s"
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["sim-autopilot", "--loss", "1.5"], "--loss must be within [0, 1), got 1.5"),
+        (["sim-autopilot", "--jitter-ms", "-1"], "--jitter-ms must be >= 0, got -1"),
+        (
+            ["sim-autopilot", "--mavlink", "nonsense:xyz"],
+            "--mavlink 'nonsense:xyz' cannot be opened",
+        ),
+        (["telemetry", "--duration", "0"], "--duration must be > 0 s, got 0"),
+    ],
+)
+def test_bad_arguments_get_one_line(args: List[str], fragment: str) -> None:
+    assert_one_line_error(run_onboard(*args), fragment)
