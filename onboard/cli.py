@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
 from typing import IO, Any, Dict, List, Optional, Sequence, Tuple
 
@@ -253,6 +254,10 @@ def _cmd_sim_autopilot(args: argparse.Namespace, out: IO[str]) -> int:
             f"onboard sim-autopilot: --mavlink {args.mavlink!r} cannot be opened: {error}"
         ) from None
     flight_s = autopilot.flight.duration_s
+    if args.announce:
+        # One JSON line with the clocks, so that another process (a benchmark)
+        # can compute this flight's truth: CLOCK_MONOTONIC is system-wide.
+        print(json.dumps(autopilot.clocks()), file=out, flush=True)
     print(
         f"sim-autopilot: {args.profile} profile, gimbal {args.gimbal}, seed {args.seed}, "
         f"MAVLink {'1' if args.mavlink1 else '2'} to {args.mavlink}; mission {flight_s:.0f} s"
@@ -261,6 +266,8 @@ def _cmd_sim_autopilot(args: argparse.Namespace, out: IO[str]) -> int:
         file=out,
         flush=True,
     )
+    # SIGTERM (systemd, a test harness) ends the flight as Ctrl-C does.
+    signal.signal(signal.SIGTERM, lambda *_: autopilot.stop())
     try:
         autopilot.run()
     except KeyboardInterrupt:
@@ -383,6 +390,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--silence-at-s", type=float, metavar="T", help="fall silent at T")
     sim.add_argument("--silence-s", type=float, default=10.0, help="for this long")
     sim.add_argument("--start-at-s", type=float, default=0.0, help="flight time to start at")
+    sim.add_argument(
+        "--announce",
+        action="store_true",
+        help="first print the clocks as one JSON line (for benchmarks)",
+    )
     sim.set_defaults(handler=_cmd_sim_autopilot)
 
     telemetry = commands.add_parser(

@@ -7,6 +7,7 @@ virtual environments by itself.
     python3 tools/dev.py onboard ARGS...   run `onboard ARGS...` from .venv
     python3 tools/dev.py check             everything CI runs (what .ci/run calls)
     python3 tools/dev.py venv              create or refresh the environments only
+    python3 tools/dev.py bench NAME ARGS   run tools/bench_NAME.py from .venv (figures)
 
 Two environments, both an editable install of this checkout with the `dev`
 extra:
@@ -152,6 +153,18 @@ def cmd_onboard(args: Sequence[str]) -> int:
     return 0  # not reached
 
 
+def cmd_bench(args: Sequence[str]) -> int:
+    if not args:
+        names = sorted(p.stem[len("bench_") :] for p in (ROOT / "tools").glob("bench_*.py"))
+        raise DevError(f"bench needs a name: {', '.join(names)}")
+    script = ROOT / "tools" / f"bench_{args[0]}.py"
+    if not script.exists():
+        raise DevError(f"no benchmark {args[0]!r} (no {script.relative_to(ROOT)})")
+    python = ensure_venv(DEFAULT_VENV, sys.executable)
+    os.execv(str(python), [str(python), str(script), *args[1:]])
+    return 0  # not reached
+
+
 def run_step(name: str, argv: Sequence[str]) -> Tuple[str, bool, float]:
     print(f"\n=== {name}: {' '.join(argv)}", flush=True)
     started = time.monotonic()
@@ -223,6 +236,8 @@ def main(argv: Sequence[str]) -> int:
     try:
         if command == "onboard":
             return cmd_onboard(rest)
+        if command == "bench":
+            return cmd_bench(rest)
         if command == "check" and not rest:
             return cmd_check()
         if command == "venv" and not rest:

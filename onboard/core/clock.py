@@ -29,6 +29,7 @@ from typing import Deque, List, Optional, Tuple
 
 SOURCES = ("timesync", "message_times", "none")
 MAX_DRIFT = 200e-6
+ARRIVAL_REFIT_NS = 200_000_000
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,10 @@ class ClockSync:
         self._arrivals: Deque[_Sample] = deque(maxlen=max_samples)
         self._last_remote_ns: Optional[int] = None
         self.reboots = 0
+        # Estimates are cached: every message carries a time, and refitting on
+        # each would cost more than the rest of the telemetry together.
+        self._timesync_estimate: Optional[ClockEstimate] = None
+        self._arrival_estimate: Optional[ClockEstimate] = None
 
     # -- samples -----------------------------------------------------------
 
@@ -117,6 +122,7 @@ class ClockSync:
             self.reboots += 1
             self._timesync.clear()
             self._arrivals.clear()
+            self._timesync_estimate = self._arrival_estimate = None
             last = None
         # Jitter reorders messages by milliseconds: keep the newest time seen.
         self._last_remote_ns = remote_ns if last is None else max(last, remote_ns)
@@ -130,6 +136,7 @@ class ClockSync:
         midpoint = sent_local_ns + rtt // 2
         self._timesync.append(_Sample(midpoint, midpoint - remote_ns, rtt))
         self._trim(self._timesync, midpoint)
+        self._timesync_estimate = None
         return True
 
     def add_message_time(self, remote_ns: int, arrival_local_ns: int) -> None:
@@ -137,8 +144,16 @@ class ClockSync:
         if remote_ns <= 0:
             return
         self._note_remote(remote_ns)
-        self._arrivals.append(_Sample(arrival_local_ns, arrival_local_ns - remote_ns, 0))
+        sample = _Sample(arrival_local_ns, arrival_local_ns - remote_ns, 0)
+        self._arrivals.append(sample)
         self._trim(self._arrivals, arrival_local_ns)
+        cached = self._arrival_estimate
+        # A faster message lowers the envelope at once; otherwise refit at 5 Hz.
+        if cached is not None and (
+            sample.offset_ns < cached.offset_at(arrival_local_ns)
+            or arrival_local_ns - cached.reference_local_ns > ARRIVAL_REFIT_NS
+        ):
+            self._arrival_estimate = None
 
     def _trim(self, samples: Deque[_Sample], now_ns: int) -> None:
         while samples and samples[0].local_ns < now_ns - self._window_ns:
@@ -155,9 +170,13 @@ class ClockSync:
         if self._timesync:
             newest = self._timesync[-1].local_ns
             if now_ns is None or now_ns - newest <= self._timesync_stale_ns:
-                return self._from_timesync()
+                if self._timesync_estimate is None:
+                    self._timesync_estimate = self._from_timesync()
+                return self._timesync_estimate
         if self._arrivals:
-            return self._from_arrivals()
+            if self._arrival_estimate is None:
+                self._arrival_estimate = self._from_arrivals()
+            return self._arrival_estimate
         return None
 
     def _from_timesync(self) -> ClockEstimate:

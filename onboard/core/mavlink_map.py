@@ -40,6 +40,7 @@ CHANNELS = (
     "altitude_gps",  # (m,) GPS MSL
     "rangefinder",  # (distance_m, min_m, max_m)
     "terrain",  # (height above terrain m,)
+    "ground_amsl",  # (terrain height AMSL m,) under the vehicle
     "pressure",  # (hPa,)
     "home",  # (lat_deg, lon_deg, altitude_amsl_m)
     "gimbal",  # quaternion, with its frame
@@ -124,9 +125,12 @@ def _distance_sensor(msg: Any) -> List[Observation]:
 def _terrain_report(msg: Any) -> List[Observation]:
     # pending > 0: tiles still loading; current_height is then unreliable.
     height = float(msg.current_height)
-    if int(msg.pending) or not _finite(height):
+    ground = float(msg.terrain_height)
+    if int(msg.pending) or not _finite(height, ground):
         return []
-    return [Observation("terrain", (height,))]
+    # TERRAIN_REPORT has no time of its own; the ground's height changes slowly,
+    # so the telemetry prefers it against the timestamped AMSL altitude.
+    return [Observation("terrain", (height,)), Observation("ground_amsl", (ground,))]
 
 
 def _altitude(msg: Any) -> List[Observation]:

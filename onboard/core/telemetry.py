@@ -33,7 +33,7 @@ from onboard.types import Camera, Quaternion, Sourced, TelemetryConfig, VehicleS
 
 _SCALAR_CHANNELS = (
     "position", "altitude_amsl", "altitude_relative", "altitude_gps", "rangefinder", "terrain",
-    "pressure",
+    "ground_amsl", "pressure",
 )  # fmt: skip
 
 
@@ -155,6 +155,18 @@ class Telemetry:
                     tilt = math.cos(roll) * math.cos(pitch)
                 value = distance_m * tilt
                 fresh = fresh and valid
+            elif source == "terrain":
+                value = reading.value[0]
+                # Better than the report's own height, which has no timestamp:
+                # the timestamped AMSL altitude over the (slowly changing) ground.
+                ground, ground_fresh = self._lookup(self._vectors["ground_amsl"], t_ns)
+                amsl, amsl_fresh = self._lookup(self._vectors["altitude_amsl"], t_ns)
+                if ground is not None and amsl is not None and ground_fresh and amsl_fresh:
+                    composed = amsl.value[0] - ground.value[0]
+                    # Below the ground is a datum mismatch, not a height: keep the report's.
+                    if composed >= 0.0:
+                        value = composed
+                        reading = Reading(reading.value, max(ground.age_ns, amsl.age_ns), False)
             elif source == "barometric":
                 if self.ground_pressure_hpa is None:
                     continue

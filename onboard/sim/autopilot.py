@@ -183,9 +183,25 @@ class SimAutopilot:
                 if end_ns is not None and now >= end_ns:
                     break
                 self.step(now)
-                self._stop.wait(0.002)
+                # Sleep until the next message is due, but wake at once for a
+                # request: a TIMESYNC answered late would bias the clock sync.
+                self._conn.select(max(0.0, min(0.002, (self._next_event_ns() - now) / 1e9)))
         finally:
             self.close()
+
+    def _next_event_ns(self) -> int:
+        due = [due for name, due in self._next_due_ns.items() if self._rates_hz.get(name, 0) > 0]
+        if self._outbox:
+            due.append(self._outbox[0][0])
+        return min(due) if due else self._now_ns() + 2_000_000
+
+    def adopt_clocks(self, start_local_ns: int, boot_local_ns: int) -> None:
+        """Take another process's clocks, to compute its truth (``--announce``)."""
+        self.start_local_ns = start_local_ns
+        self._boot_local_ns = boot_local_ns
+
+    def clocks(self) -> Dict[str, int]:
+        return {"start_local_ns": self.start_local_ns, "boot_local_ns": self._boot_local_ns}
 
     # -- one tick -----------------------------------------------------------------
 

@@ -149,7 +149,7 @@ def test_the_rangefinder_wins_within_its_range_corrected_for_tilt() -> None:
 def test_out_of_range_falls_back_to_terrain_then_relative() -> None:
     telemetry = flying()
     for t in (1000, 1100):
-        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 90.0), t)
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 90.0, amsl_m=491.0), t)
         feed(telemetry, "DISTANCE_SENSOR", rangefinder(t, 50.01, max_m=50.0), t)
     assert telemetry.state_at(1100 * MS).altitude_source == "relative"
     feed(
@@ -169,6 +169,31 @@ def test_out_of_range_falls_back_to_terrain_then_relative() -> None:
     state = telemetry.state_at(1100 * MS)
     assert state.altitude_source == "terrain"
     assert state.altitude_agl_m == 71.0
+
+
+def test_terrain_uses_the_timestamped_amsl_over_the_reported_ground() -> None:
+    telemetry = flying()
+    # Climbing at 5 m/s over ground at 420 m AMSL; the report (no timestamp)
+    # arrives late and says 70 m, the position says 495.5 m at the instant.
+    for t, amsl in ((1000, 495.0), (1100, 495.5)):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 90.0, amsl_m=amsl), t)
+    feed(
+        telemetry,
+        "TERRAIN_REPORT",
+        msg(
+            lat=0,
+            lon=0,
+            spacing=100,
+            terrain_height=420.0,
+            current_height=70.0,
+            pending=0,
+            loaded=504,
+        ),
+        1100,
+    )
+    state = telemetry.state_at(1100 * MS)
+    assert state.altitude_source == "terrain"
+    assert state.altitude_agl_m == pytest.approx(75.5)
 
 
 def test_configured_priority_is_obeyed() -> None:
