@@ -303,7 +303,8 @@ SCHEMA: Tuple[Section, ...] = (
                 "A value older than this at a frame's exposure is stale and not used.",
                 500.0, (_greater_than(0),)),
             Key("max_extrapolation_ms", "number", "ms",
-                "A value is extrapolated past its newest sample by at most this.", 150.0,
+                "A value is extrapolated past its newest sample by at most this (300 ms "
+                "rides out two lost packets of a 10 Hz stream).", 300.0,
                 (_at_least(0),)),
             Key("ground_pressure_samples", "integer", "",
                 "Pressure samples averaged at start as the ground reference of "

@@ -180,15 +180,110 @@ def test_fixed_camera_off_nadir_follows_the_airframe() -> None:
     assert max(abs(p["error"]) for p in flown.probes) < 0.5
 
 
-def test_random_bytes_from_a_stranger_do_not_break_the_link() -> None:
+def unknown_id_frame(message_id: int) -> bytes:
+    """A well-formed MAVLink 2 frame of a message id no dialect knows."""
+    import struct
+
+    from pymavlink.generator import mavcrc
+
+    payload = bytes(range(10))
+    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 7, 1, 1,
+                         message_id & 0xFFFF, message_id >> 16)  # fmt: skip
+    crc = mavcrc.x25crc(header[1:] + payload)
+    return header + payload + struct.pack("<H", crc.crc)
+
+
+def test_random_bytes_and_unknown_ids_do_not_break_the_link() -> None:
     def noise(autopilot: SimAutopilot) -> None:
         port = int(autopilot.options.connection.rsplit(":", 1)[1])
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+
+        def send() -> None:
             import random
 
+            time.sleep(1.5)  # after the lock: the link is listening and counting
             rng = random.Random(9)
-            for _ in range(50):
-                sender.sendto(bytes(rng.getrandbits(8) for _ in range(64)), ("127.0.0.1", port))
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+                for i in range(50):
+                    sender.sendto(bytes(rng.getrandbits(8) for _ in range(64)),
+                                  ("127.0.0.1", port))  # fmt: skip
+                    sender.sendto(unknown_id_frame(42000 + i), ("127.0.0.1", port))
+                    time.sleep(0.01)
 
-    flown = fly(2.0, before_link=noise)
+        import threading
+
+        threading.Thread(target=send, daemon=True).start()
+
+    flown = fly(3.0, before_link=noise)
     assert flown.health.state == "ok"
+    # A random start byte can swallow the frame after it (then a bad frame):
+    # some unknown ids are counted as such, the rest inside bad frames.
+    assert flown.health.unknown_ids >= 10
+    assert flown.health.bad_frames > 0
+    assert flown.telemetry.counts.get("ATTITUDE", 0) > 20
+
+
+def test_a_serial_port_is_read(tmp_path: Any) -> None:
+    # A pseudo-terminal stands in for the Jetson's UART (/dev/ttyTHS0,921600):
+    # the link opens the slave side as a serial port through pyserial, an
+    # "autopilot" writes MAVLink into the master side.
+    import asyncio
+    import os
+    import pty
+    import threading
+
+    from onboard.adapters.mavlink_link import MavlinkLink
+
+    master, slave = pty.openpty()
+    device = os.ttyname(slave)
+    stop = threading.Event()
+
+    def autopilot() -> None:
+        sender = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        i = 0
+        while not stop.is_set():
+            for message in (
+                sender.heartbeat_encode(2, 3, 0, 0, 4),
+                sender.attitude_encode(1000 + 50 * i, 0.0, -0.1, 0.5, 0, 0, 0),
+            ):
+                os.write(master, message.pack(sender))
+                sender.seq = (sender.seq + 1) % 256
+            i += 1
+            time.sleep(0.05)
+
+    writer = threading.Thread(target=autopilot, daemon=True)
+    writer.start()
+    config = replace(DEFAULTS.telemetry, connection=f"{device},921600")
+    telemetry = Telemetry(config, DEFAULTS.camera)
+
+    async def run() -> Any:
+        async with MavlinkLink(config, telemetry) as link:
+            assert await link.wait_locked(5.0)
+            await asyncio.sleep(1.0)
+            return link.health()
+
+    try:
+        health = asyncio.run(run())
+    finally:
+        stop.set()
+        writer.join(2)
+        os.close(master)
+        os.close(slave)
+    assert health.system_id == 1
+    assert telemetry.counts.get("ATTITUDE", 0) > 10
+    state = telemetry.state_at(time.monotonic_ns() - 100 * MS)
+    assert state.attitude is not None
+
+
+def test_a_connection_that_cannot_open_is_one_line() -> None:
+    import asyncio
+
+    from onboard.adapters.mavlink_link import MavlinkLink, MavlinkLinkError
+
+    config = replace(DEFAULTS.telemetry, connection="/dev/does-not-exist,921600")
+
+    async def run() -> None:
+        async with MavlinkLink(config, Telemetry(config, DEFAULTS.camera)):
+            pass
+
+    with pytest.raises(MavlinkLinkError, match="'/dev/does-not-exist,921600' cannot be opened"):
+        asyncio.run(run())
