@@ -229,6 +229,7 @@ def _cmd_sim_autopilot(args: argparse.Namespace, out: IO[str]) -> int:
         system_id=args.system_id,
         mavlink1=args.mavlink1,
         clock_drift_ppm=args.clock_drift_ppm,
+        boot_age_s=args.boot_age_s,
         jitter_ms=args.jitter_ms,
         loss=args.loss,
         garbage_every_s=args.garbage_every_s,
@@ -241,7 +242,7 @@ def _cmd_sim_autopilot(args: argparse.Namespace, out: IO[str]) -> int:
         raise OnboardError(
             f"onboard sim-autopilot: --loss must be within [0, 1), got {args.loss:g}"
         )
-    for name in ("duration", "jitter_ms", "garbage_every_s", "silence_s"):
+    for name in ("duration", "jitter_ms", "garbage_every_s", "silence_s", "boot_age_s"):
         value = getattr(args, name)
         if value is not None and not (math.isfinite(value) and value >= 0):
             flag = "--" + name.replace("_", "-")
@@ -373,6 +374,12 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--system-id", type=int, default=1)
     sim.add_argument("--mavlink1", action="store_true", help="send MAVLink 1 frames")
     sim.add_argument("--clock-drift-ppm", type=float, default=0.0)
+    sim.add_argument(
+        "--boot-age-s",
+        type=float,
+        default=123.456,
+        help="how long the autopilot has been up at the start: its clock offset",
+    )
     sim.add_argument("--jitter-ms", type=float, default=0.0, help="latency jitter, uniform")
     sim.add_argument("--loss", type=float, default=0.0, help="fraction of packets dropped")
     sim.add_argument(

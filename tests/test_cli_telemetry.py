@@ -93,6 +93,7 @@ def test_no_autopilot_is_one_line() -> None:
     [
         (["sim-autopilot", "--loss", "1.5"], "--loss must be within [0, 1), got 1.5"),
         (["sim-autopilot", "--jitter-ms", "-1"], "--jitter-ms must be >= 0, got -1"),
+        (["sim-autopilot", "--boot-age-s", "-1"], "--boot-age-s must be >= 0, got -1"),
         (
             ["sim-autopilot", "--mavlink", "nonsense:xyz"],
             "--mavlink 'nonsense:xyz' cannot be opened",
