@@ -57,7 +57,6 @@ class Telemetry:
         self.ground_pressure_hpa: Optional[float] = None
         self.home: Optional[Tuple[float, ...]] = None
         self.counts: Dict[str, int] = {}
-        self.unusable = 0
         self._fixed_mount: Optional[Quaternion] = (
             quat_from_euler_deg(camera.fixed_roll_deg, camera.fixed_pitch_deg, camera.fixed_yaw_deg)
             if camera.mount == "fixed"
