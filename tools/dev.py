@@ -8,6 +8,7 @@ virtual environments by itself.
     python3 tools/dev.py check             everything CI runs (what .ci/run calls)
     python3 tools/dev.py venv              create or refresh the environments only
     python3 tools/dev.py bench NAME ARGS   run tools/bench_NAME.py from .venv (figures)
+    python3 tools/dev.py tool NAME ARGS    run tools/NAME.py from .venv (make_dataset, ...)
 
 Two environments, both an editable install of this checkout with the `dev`
 extra:
@@ -153,13 +154,18 @@ def cmd_onboard(args: Sequence[str]) -> int:
     return 0  # not reached
 
 
-def cmd_bench(args: Sequence[str]) -> int:
+def cmd_script(prefix: str, args: Sequence[str]) -> int:
+    """Run tools/<prefix><NAME>.py from .venv with the remaining arguments."""
+    what = "benchmark" if prefix else "tool"
+    scripts = (ROOT / "tools").glob(f"{prefix}*.py")
+    candidates = sorted(
+        p.stem[len(prefix) :] for p in scripts if p.stem != "dev" and not p.stem.startswith("_")
+    )
     if not args:
-        names = sorted(p.stem[len("bench_") :] for p in (ROOT / "tools").glob("bench_*.py"))
-        raise DevError(f"bench needs a name: {', '.join(names)}")
-    script = ROOT / "tools" / f"bench_{args[0]}.py"
-    if not script.exists():
-        raise DevError(f"no benchmark {args[0]!r} (no {script.relative_to(ROOT)})")
+        raise DevError(f"{what} needs a name: {', '.join(candidates)}")
+    script = ROOT / "tools" / f"{prefix}{args[0]}.py"
+    if not script.exists() or args[0] not in candidates:
+        raise DevError(f"no {what} {args[0]!r}; there are: {', '.join(candidates)}")
     python = ensure_venv(DEFAULT_VENV, sys.executable)
     os.execv(str(python), [str(python), str(script), *args[1:]])
     return 0  # not reached
@@ -237,7 +243,9 @@ def main(argv: Sequence[str]) -> int:
         if command == "onboard":
             return cmd_onboard(rest)
         if command == "bench":
-            return cmd_bench(rest)
+            return cmd_script("bench_", rest)
+        if command == "tool":
+            return cmd_script("", rest)
         if command == "check" and not rest:
             return cmd_check()
         if command == "venv" and not rest:

@@ -21,6 +21,9 @@ import random
 from dataclasses import dataclass
 from typing import List, Tuple
 
+import numpy as np
+from numpy.typing import NDArray
+
 from onboard.core.geometry import (
     Quaternion,
     camera_to_ned,
@@ -54,6 +57,16 @@ class Terrain:
     def height_m(self, north_m: float, east_m: float) -> float:
         d2 = (north_m - self.hill_north_m) ** 2 + (east_m - self.hill_east_m) ** 2
         return self.hill_height_m * math.exp(-d2 / (2.0 * self.hill_sigma_m**2))
+
+    def heights_m(
+        self, north_m: NDArray[np.float64], east_m: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """:meth:`height_m` for arrays of points (the camera's rays)."""
+        d2 = (north_m - self.hill_north_m) ** 2 + (east_m - self.hill_east_m) ** 2
+        heights: NDArray[np.float64] = self.hill_height_m * np.exp(
+            -d2 / (2.0 * self.hill_sigma_m**2)
+        )
+        return heights
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,329 @@
+"""The synthetic camera: renders the simulated ground at a pose, with the true boxes.
+
+The ground is found per pixel by intersecting rays with the terrain on a
+coarse grid (exact over flat ground, and smooth over the hill), interpolated
+to every pixel and sampled from the scene's land-use map and a tileable
+detail texture with ``cv2.remap``. Painted lines, trees and objects are
+ground polygons projected through the same pinhole model, so the true box of
+every object is the box of its projected footprint — exact, at any altitude
+and angle. Pixels whose rays miss the ground (an oblique view's horizon)
+are sky.
+
+Deterministic: the same scene, pose and seed give the same image.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import List, Optional, Tuple
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from onboard.core.camera_model import Intrinsics, intersect_ground, pixel_rays, project
+from onboard.core.geometry import Quaternion
+from onboard.sim.scene import AREA_MIN, CLASSES, GRASS, LANDUSE_M_PER_PX, Scene
+from onboard.sim.world import TrueState
+from onboard.types import Camera, SizeWH
+
+SKY = np.array([215, 180, 150], dtype=np.float32)  # BGR, a pale blue
+DETAIL_M_PER_PX = 0.02
+DETAIL_SIZE_PX = 512
+#: An object counts as visible when this much of its box is inside the frame.
+MIN_VISIBLE_FRACTION = 0.5
+#: Where shadows fall: metres of ground per metre of height (sun in the south-west).
+SHADOW_NE_PER_M = np.array([0.45, 0.35])
+HEIGHTS_M = {"car": 1.5, "van": 2.0, "truck": 3.2, "person": 1.7, "distractor": 0.0}
+
+
+@dataclass(frozen=True)
+class RenderedFrame:
+    """One synthetic frame and its truth."""
+
+    image: NDArray[np.uint8]  # H × W × 3, BGR
+    boxes_xyxy: NDArray[np.float64]  # N × 4 in native pixels, clipped to the frame
+    categories: Tuple[str, ...]
+    object_ids: Tuple[int, ...]
+
+
+def _bgr(colour: Tuple[int, int, int]) -> Tuple[float, float, float]:
+    return (float(colour[0]), float(colour[1]), float(colour[2]))
+
+
+def _detail_texture(seed: int) -> List[NDArray[np.float32]]:
+    """Tileable brightness detail (mean 1), and its pyramid for coarser views."""
+    rng = np.random.default_rng(seed + 101)
+    detail = np.zeros((DETAIL_SIZE_PX, DETAIL_SIZE_PX), np.float32)
+    for cells, weight in ((8, 0.5), (32, 0.3), (128, 0.2), (512, 0.15)):
+        coarse = rng.normal(0.0, 1.0, (cells, cells)).astype(np.float32)
+        # Wrap before resizing so that the texture tiles without a seam.
+        tiled = np.tile(coarse, (3, 3))
+        big = cv2.resize(tiled, (3 * DETAIL_SIZE_PX, 3 * DETAIL_SIZE_PX),
+                         interpolation=cv2.INTER_CUBIC)  # fmt: skip
+        detail += (
+            weight * big[DETAIL_SIZE_PX : 2 * DETAIL_SIZE_PX, DETAIL_SIZE_PX : 2 * DETAIL_SIZE_PX]
+        )
+    detail = 1.0 + 0.18 * detail / (np.abs(detail).max() + 1e-6)
+    levels = [detail]
+    while levels[-1].shape[0] > 16:
+        levels.append(cv2.pyrDown(levels[-1]))
+    return levels
+
+
+class SyntheticCamera:
+    """Renders :class:`Scene` through a pinhole :class:`~onboard.types.Camera`."""
+
+    def __init__(
+        self, camera: Camera, scene: Scene, frame_wh: Optional[SizeWH] = None,
+        grid: Tuple[int, int] = (40, 24), seed: int = 0,
+    ) -> None:  # fmt: skip
+        self.camera = camera
+        self.scene = scene
+        self.intrinsics = Intrinsics.from_camera(camera, frame_wh)
+        self.seed = seed
+        self._detail = _detail_texture(seed)
+        width, height = self.intrinsics.width_px, self.intrinsics.height_px
+        gu = np.linspace(0.0, width - 1.0, grid[0] + 1)
+        gv = np.linspace(0.0, height - 1.0, grid[1] + 1)
+        self._grid_shape = (grid[1] + 1, grid[0] + 1)
+        uu, vv = np.meshgrid(gu, gv)
+        self._grid_uv = np.stack([uu.ravel(), vv.ravel()], axis=1)
+        # Where each pixel falls in the coarse grid, corners aligned (cv2.resize
+        # aligns pixel centres instead, which smears the frame's edges).
+        px_u, px_v = np.meshgrid(np.arange(width, dtype=np.float32),
+                                 np.arange(height, dtype=np.float32))  # fmt: skip
+        self._grid_map_x = px_u * np.float32(grid[0] / (width - 1.0))
+        self._grid_map_y = px_v * np.float32(grid[1] / (height - 1.0))
+        self._tree_rings, self._tree_shadows = self._tree_polygons(scene)
+        self._shadows, self._glass = self._object_polygons(scene)
+        self._noise: Optional[NDArray[np.float32]] = None
+        self._markings = scene.markings()
+        self._marking_points = np.concatenate(self._markings)
+
+    def _noise_field(self) -> NDArray[np.float32]:
+        if self._noise is None:
+            width, height = self.frame_wh
+            rng = np.random.default_rng(self.seed + 7)
+            self._noise = rng.standard_normal((height + 97, width + 131, 3), dtype=np.float32)
+        return self._noise
+
+    @property
+    def frame_wh(self) -> SizeWH:
+        return (self.intrinsics.width_px, self.intrinsics.height_px)
+
+    def _heights(
+        self, north: NDArray[np.float64], east: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        return self.scene.terrain.heights_m(north, east)
+
+    def _to_ned(self, ne: NDArray[np.float64]) -> NDArray[np.float64]:
+        flat = ne.reshape(-1, 2)
+        down = -self._heights(flat[:, 0], flat[:, 1])
+        return np.column_stack([flat, down])
+
+    # -- the ground ------------------------------------------------------------------
+
+    def _ground(
+        self, position: NDArray[np.float64], attitude: Quaternion, gsd_m: float
+    ) -> NDArray[np.float32]:
+        rays = pixel_rays(self._grid_uv, attitude, self.intrinsics)
+        points, hits = intersect_ground(position, rays, self._heights)
+        rows, cols = self._grid_shape
+        north = points[:, 0].reshape(rows, cols).astype(np.float32)
+        east = points[:, 1].reshape(rows, cols).astype(np.float32)
+        hit = hits.reshape(rows, cols).astype(np.float32)
+        north_px, east_px, hit_px = (
+            np.asarray(cv2.remap(a, self._grid_map_x, self._grid_map_y, cv2.INTER_LINEAR,
+                                 borderMode=cv2.BORDER_REPLICATE), dtype=np.float32)
+            for a in (north, east, hit)
+        )  # fmt: skip
+        # In place: at 1280 × 720 each temporary array costs a millisecond.
+        map_x = east_px - np.float32(AREA_MIN[1])
+        map_x *= np.float32(1.0 / LANDUSE_M_PER_PX)
+        map_y = north_px - np.float32(AREA_MIN[0])
+        map_y *= np.float32(1.0 / LANDUSE_M_PER_PX)
+        base = cv2.remap(self.scene.landuse, map_x, map_y, cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=GRASS)  # fmt: skip
+        # Detail at the pyramid level nearest the ground's resolution in view.
+        level = int(np.clip(math.floor(math.log2(max(gsd_m, DETAIL_M_PER_PX) / DETAIL_M_PER_PX)),
+                            0, len(self._detail) - 1))  # fmt: skip
+        detail = self._detail[level]
+        inverse_scale = np.float32(1.0 / (DETAIL_M_PER_PX * (2**level)))
+        east_px *= inverse_scale
+        north_px *= inverse_scale
+        # BORDER_WRAP tiles the texture: no modulo needed.
+        detail_px = cv2.remap(detail, east_px, north_px, cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_WRAP)  # fmt: skip
+        image: NDArray[np.float32] = np.asarray(
+            cv2.multiply(base.astype(np.float32), cv2.merge((detail_px, detail_px, detail_px))),
+            dtype=np.float32,
+        )
+        sky = hit_px < 0.5
+        if np.any(sky):
+            image[sky] = SKY
+        return image
+
+    # -- polygons on the ground ------------------------------------------------------------
+
+    @staticmethod
+    def _tree_polygons(scene: Scene) -> Tuple[NDArray[np.float64], NDArray[np.float64]]:
+        angles = np.linspace(0.0, 2 * math.pi, 12, endpoint=False)
+        rings = np.stack([
+            np.column_stack([t.north_m + t.radius_m * np.cos(angles),
+                             t.east_m + t.radius_m * np.sin(angles)])
+            for t in scene.trees
+        ])  # fmt: skip
+        return rings, rings + SHADOW_NE_PER_M * 2.5
+
+    @staticmethod
+    def _object_polygons(scene: Scene) -> Tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Every object's shadow and windscreen, on the ground (N × 4 × 2 each)."""
+        corners = scene.corners
+        lift = np.array([HEIGHTS_M[o.category] * (1.0 if o.category == "person" else 0.5)
+                         for o in scene.objects])  # fmt: skip
+        shadows = corners + SHADOW_NE_PER_M[None, None, :] * lift[:, None, None]
+        front_mid = (corners[:, 0] + corners[:, 1]) / 2
+        axis = (corners[:, 2] + corners[:, 3]) / 2 - front_mid
+        centre = corners.mean(axis=1)
+        glass = np.stack(
+            [
+                corners[:, 0] + 0.18 * axis,
+                corners[:, 1] + 0.18 * axis,
+                corners[:, 1] + 0.34 * axis,
+                corners[:, 0] + 0.34 * axis,
+            ],
+            axis=1,
+        )
+        glass = glass * 0.88 + centre[:, None, :] * 0.12
+        return shadows, glass
+
+    def _project_ne(
+        self, ne: NDArray[np.float64], position: NDArray[np.float64], attitude: Quaternion
+    ) -> Tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        uv, front = project(self._to_ned(ne), position, attitude, self.intrinsics)
+        return uv, front
+
+    def _visible(self, uv: NDArray[np.float64], front: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """Per polygon (uv: P × K × 2): in front of the camera and overlapping the frame."""
+        width, height = self.frame_wh
+        return (
+            front.all(axis=1)
+            & (uv[:, :, 0].max(axis=1) > 0) & (uv[:, :, 0].min(axis=1) < width)
+            & (uv[:, :, 1].max(axis=1) > 0) & (uv[:, :, 1].min(axis=1) < height)
+        )  # fmt: skip
+
+    def _fill(
+        self,
+        image: NDArray[np.float32],
+        polygons: List[NDArray[np.float64]],
+        colour: Tuple[float, float, float],
+    ) -> None:
+        if polygons:
+            cv2.fillPoly(image, [np.round(p * 16).astype(np.int32) for p in polygons], colour,
+                         lineType=cv2.LINE_AA, shift=4)  # fmt: skip
+
+    def render(
+        self, position_ned: Tuple[float, float, float], camera_to_ned: Quaternion,
+        noise_sigma: float = 0.0, motion_blur_px: int = 0, exposure: float = 1.0,
+        jpeg_quality: Optional[int] = None,
+    ) -> RenderedFrame:  # fmt: skip
+        """The frame a camera at ``position_ned`` with attitude ``camera_to_ned`` takes."""
+        position = np.asarray(position_ned, dtype=np.float64)
+        agl = -position[2] - float(self._heights(position[:1], position[1:2])[0])
+        gsd = (
+            self.camera.sensor_width_mm
+            / self.camera.focal_length_mm
+            * max(agl, 0.1)
+            / self.frame_wh[0]
+        )
+        image = self._ground(position, camera_to_ned, gsd)
+        scene = self.scene
+
+        # Painted lines.
+        count = len(self._markings)
+        uv, front = self._project_ne(self._marking_points, position, camera_to_ned)
+        uv, front = uv.reshape(count, 4, 2), front.reshape(count, 4)
+        visible = self._visible(uv, front)
+        self._fill(image, [uv[i] for i in np.flatnonzero(visible)], (215.0, 215.0, 215.0))
+
+        # Objects: shadow, body, glass; all projected at once.
+        count = len(scene.objects)
+        stacked = np.concatenate([scene.corners, self._shadows, self._glass])
+        uv_all, front_all = self._project_ne(stacked, position, camera_to_ned)
+        uv_all, front_all = uv_all.reshape(3 * count, 4, 2), front_all.reshape(3 * count, 4)
+        uv, shadow_uv, glass_uv = uv_all[:count], uv_all[count : 2 * count], uv_all[2 * count :]
+        visible = self._visible(uv, front_all[:count])
+        visible_ids = np.flatnonzero(visible)
+        self._fill(
+            image,
+            [shadow_uv[i] for i in visible_ids if HEIGHTS_M[scene.objects[i].category] > 0],
+            (25.0, 30.0, 30.0),
+        )
+        boxes: List[Tuple[float, float, float, float]] = []
+        categories: List[str] = []
+        ids: List[int] = []
+        width, height = self.frame_wh
+        for index in visible_ids:
+            thing = scene.objects[index]
+            self._fill(image, [uv[index]], _bgr(thing.colour))
+            if thing.category in ("car", "van", "truck"):
+                self._fill(image, [glass_uv[index]], (45.0, 40.0, 35.0))
+            if thing.category in CLASSES:
+                x0, y0 = uv[index].min(axis=0)
+                x1, y1 = uv[index].max(axis=0)
+                full = (x1 - x0) * (y1 - y0)
+                cx0, cy0 = max(0.0, x0), max(0.0, y0)
+                cx1, cy1 = min(float(width), x1), min(float(height), y1)
+                clipped = max(0.0, cx1 - cx0) * max(0.0, cy1 - cy0)
+                if full > 0 and clipped >= MIN_VISIBLE_FRACTION * full:
+                    boxes.append((cx0, cy0, cx1, cy1))
+                    categories.append(thing.category)
+                    ids.append(thing.object_id)
+
+        # Trees last: they stand above the ground (and may hide a little of a car).
+        trees = len(scene.trees)
+        rings = np.concatenate([self._tree_rings, self._tree_shadows])
+        ring_uv, ring_front = self._project_ne(rings, position, camera_to_ned)
+        ring_uv, ring_front = ring_uv.reshape(2 * trees, 12, 2), ring_front.reshape(2 * trees, 12)
+        shown = np.flatnonzero(self._visible(ring_uv[:trees], ring_front[:trees]))
+        self._fill(image, [ring_uv[trees + i] for i in shown], (20.0, 40.0, 25.0))
+        for i in shown:
+            self._fill(image, [ring_uv[i]], _bgr(scene.trees[i].colour))
+
+        if exposure != 1.0:
+            image *= np.float32(exposure)
+        if motion_blur_px > 1:
+            # Along the image rows: a box filter is the blur of a straight pan.
+            image = cv2.blur(image, (int(motion_blur_px), 1))
+        if noise_sigma > 0:
+            # A window of a unit-noise field made once, at an offset drawn from
+            # the pose: fresh noise each frame, deterministic, and a tenth of
+            # the cost of drawing 2.8 million normals per frame.
+            field = self._noise_field()
+            pick = np.random.default_rng(
+                (self.seed * 1_000_003 + hash(tuple(np.round(position, 3)))) % 2**32
+            )
+            dy = int(pick.integers(0, field.shape[0] - height + 1))
+            dx = int(pick.integers(0, field.shape[1] - width + 1))
+            image += np.float32(noise_sigma) * field[dy : dy + height, dx : dx + width]
+        np.clip(image, 0, 255, out=image)
+        out = image.astype(np.uint8)
+        if jpeg_quality is not None:
+            ok, encoded = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+            if ok:
+                out = cv2.imdecode(encoded, cv2.IMREAD_COLOR)
+        return RenderedFrame(
+            image=out,
+            boxes_xyxy=np.array(boxes, dtype=np.float64).reshape(-1, 4),
+            categories=tuple(categories),
+            object_ids=tuple(ids),
+        )
+
+    def render_state(
+        self, state: TrueState, fixed_mount: bool = False, **effects: float
+    ) -> RenderedFrame:
+        """The frame of the simulated flight at one true state."""
+        position = (state.north_m, state.east_m, -state.altitude_rel_m)
+        return self.render(position, state.camera_to_ned(fixed_mount), **effects)  # type: ignore[arg-type]

@@ -1,0 +1,113 @@
+"""The synthetic camera: exact boxes at nadir, clipping, oblique views, determinism."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from onboard.config import default_config
+from onboard.core.geometry import quat_from_euler_deg
+from onboard.core.gsd import ground_sample_distance
+from onboard.sim.camera import SyntheticCamera
+from onboard.sim.scene import GroundObject, Scene
+from onboard.sim.world import Flight
+
+CAMERA = default_config().camera
+FLIGHT = Flight(0)
+SCENE = Scene(FLIGHT.terrain, 0)
+RENDERER = SyntheticCamera(CAMERA, SCENE)
+NADIR = quat_from_euler_deg(0, -90, 0)
+
+
+def a_car(heading_rad: float) -> GroundObject:
+    """A car heading (about) along heading_rad, on flat ground."""
+    for thing in SCENE.objects:
+        off_hill = (
+            math.hypot(
+                thing.north_m - FLIGHT.terrain.hill_north_m,
+                thing.east_m - FLIGHT.terrain.hill_east_m,
+            )
+            > 250
+        )
+        along = abs(math.sin(thing.heading_rad - heading_rad)) < 1e-9
+        if thing.category == "car" and off_hill and along:
+            return thing
+    raise AssertionError("the scene has no such car")
+
+
+@pytest.mark.parametrize("altitude_m", [5.0, 10.0, 20.0, 35.0, 50.0, 80.0, 120.0])
+@pytest.mark.parametrize("heading_rad", [0.0, math.pi / 2])
+def test_at_nadir_a_cars_box_is_its_size_over_the_gsd(
+    altitude_m: float, heading_rad: float
+) -> None:
+    car = a_car(heading_rad)
+    ground_m = FLIGHT.terrain.height_m(car.north_m, car.east_m)
+    frame = RENDERER.render((car.north_m, car.east_m, -(ground_m + altitude_m)), NADIR)
+    index = frame.object_ids.index(car.object_id)
+    x0, y0, x1, y1 = frame.boxes_xyxy[index]
+    gsd = ground_sample_distance(CAMERA, altitude_m)
+    along_north = abs(math.cos(car.heading_rad)) > 0.5
+    height_m, width_m = (car.length_m, car.width_m) if along_north else (car.width_m, car.length_m)
+    # Centred in the frame; a car longer than the frame is clipped to it.
+    expected_w = min(width_m / gsd.x_m_per_px, CAMERA.image_width_px)
+    expected_h = min(height_m / gsd.y_m_per_px, CAMERA.image_height_px)
+    assert x1 - x0 == pytest.approx(expected_w, abs=1.0)
+    assert y1 - y0 == pytest.approx(expected_h, abs=1.0)
+
+
+def test_rendering_is_deterministic() -> None:
+    state = FLIGHT.state(60.0)
+    a, b = RENDERER.render_state(state), RENDERER.render_state(state)
+    assert np.array_equal(a.image, b.image)
+    np.testing.assert_array_equal(a.boxes_xyxy, b.boxes_xyxy)
+    other = SyntheticCamera(CAMERA, Scene(FLIGHT.terrain, 1)).render_state(state)
+    assert not np.array_equal(a.image, other.image)
+
+
+def test_boxes_are_clipped_and_half_hidden_objects_dropped() -> None:
+    car = a_car(0.0)
+    # The car's centre on the frame's left edge: half of it is out of view.
+    gsd = ground_sample_distance(CAMERA, 20.0).x_m_per_px
+    shift_m = (CAMERA.image_width_px / 2) * gsd
+    frame = RENDERER.render((car.north_m, car.east_m + shift_m, -20.0), NADIR)
+    assert (frame.boxes_xyxy[:, [0, 2]] >= 0).all()
+    assert (frame.boxes_xyxy[:, [0, 2]] <= CAMERA.image_width_px).all()
+    assert (frame.boxes_xyxy[:, [1, 3]] <= CAMERA.image_height_px).all()
+    # Exactly half visible passes the 50 % rule; a little further it does not.
+    further = RENDERER.render((car.north_m, car.east_m + shift_m + 0.3, -20.0), NADIR)
+    assert car.object_id not in further.object_ids
+
+
+def test_an_oblique_view_shows_the_horizon_and_many_objects() -> None:
+    frame = RENDERER.render((60.0, 20.0, -60.0), quat_from_euler_deg(0, -12, 60))
+    top = frame.image[:40].reshape(-1, 3).mean(axis=0)
+    assert top[0] > top[1] > 100  # pale blue sky (BGR) above the horizon
+    assert len(frame.boxes_xyxy) > 50
+    widths = frame.boxes_xyxy[:, 2] - frame.boxes_xyxy[:, 0]
+    assert (widths > 0).all()
+
+
+def test_effects_change_the_image_not_the_truth() -> None:
+    state = FLIGHT.state(60.0)
+    clean = RENDERER.render_state(state)
+    noisy = RENDERER.render_state(
+        state, noise_sigma=4.0, motion_blur_px=5, exposure=0.8, jpeg_quality=60
+    )
+    assert not np.array_equal(clean.image, noisy.image)
+    assert noisy.image.mean() < clean.image.mean()
+    np.testing.assert_array_equal(clean.boxes_xyxy, noisy.boxes_xyxy)
+
+
+def test_a_downscaled_camera_gives_scaled_boxes() -> None:
+    car = a_car(0.0)
+    small = SyntheticCamera(CAMERA, SCENE, frame_wh=(640, 360))
+    pose = ((car.north_m, car.east_m, -30.0), NADIR)
+    full = RENDERER.render(*pose)
+    half = small.render(*pose)
+    i, j = full.object_ids.index(car.object_id), half.object_ids.index(car.object_id)
+    np.testing.assert_allclose(half.boxes_xyxy[j], full.boxes_xyxy[i] / 2, atol=0.5)
+    assert half.image.shape == (360, 640, 3)
+    assert replace(CAMERA).image_wh == (1280, 720)
