@@ -1,0 +1,267 @@
+"""Readers for the datasets users have on disk, into one COCO-shaped form; filters and splits.
+
+    python3 tools/dev.py tool datasets convert --format visdrone|uavdt|coco --root DIR
+        --out annotations.json [--bev-only] [--pseudo-altitude] [--height-split below25]
+
+The one internal form is COCO's dictionary: ``images`` (with optional
+``altitude_agl_m``, ``off_nadir_deg``, ``view`` and ``pseudo_altitude_m``),
+``annotations`` (``bbox`` [x, y, w, h] in pixels) and ``categories``.
+
+Where each format is specified:
+
+- **VisDrone-DET** — the VisDrone2018/2019-DET toolkit's README
+  (github.com/VisDrone/VisDrone2018-DET-toolkit): one ``annotations/<image>.txt``
+  per ``images/<image>.jpg``, a line per box:
+  ``bbox_left,bbox_top,bbox_width,bbox_height,score,object_category,truncation,occlusion``;
+  score 0 marks a region to ignore; categories 0 ignored region, 1 pedestrian,
+  2 people, 3 bicycle, 4 car, 5 van, 6 truck, 7 tricycle, 8 awning-tricycle,
+  9 bus, 10 motor, 11 others.
+- **UAVDT** (benchmark "DET" ground truth, Du et al., ECCV 2018, the dataset's
+  readme): ``<seq>/img<frame:06d>.jpg`` and ``<seq>_gt_whole.txt`` with
+  ``frame_index,target_id,bbox_left,bbox_top,bbox_width,bbox_height,out_of_view,occlusion,object_category``
+  (1 car, 2 truck, 3 bus); ``<seq>_attr.txt`` holds one line of nine 0/1 flags:
+  daylight, night, fog, low-alt, medium-alt, high-alt, front-view, side-view,
+  bird-view.
+- **COCO** — cocodataset.org/#format-data; extra image keys pass through.
+
+A malformed line is an error naming the file, the line and what is wrong.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import cv2
+
+from onboard.config import default_config
+from onboard.core.dataset_splits import HEIGHT_SPLITS, height_split, is_birds_eye, pseudo_altitude_m
+
+VISDRONE_CATEGORIES = ("ignored", "pedestrian", "people", "bicycle", "car", "van", "truck",
+                       "tricycle", "awning-tricycle", "bus", "motor", "others")  # fmt: skip
+UAVDT_CATEGORIES = ("", "car", "truck", "bus")
+UAVDT_FLAGS = ("daylight", "night", "fog", "low-alt", "medium-alt", "high-alt",
+               "front-view", "side-view", "bird-view")  # fmt: skip
+
+Dataset = Dict[str, Any]
+
+
+class DatasetError(Exception):
+    """A file that is not what its format says; the message names file, line and problem."""
+
+
+def _numbers(path: Path, line_no: int, line: str, count: int) -> List[int]:
+    fields = line.strip().rstrip(",").split(",")
+    if len(fields) < count:
+        raise DatasetError(f"{path}:{line_no}: expected {count} comma-separated fields, got "
+                           f"{len(fields)}: {line.strip()!r}")  # fmt: skip
+    try:
+        return [int(float(f)) for f in fields[:count]]
+    except ValueError:
+        raise DatasetError(f"{path}:{line_no}: not a number in {line.strip()!r}") from None
+
+
+def _image_size(path: Path) -> Tuple[int, int]:
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise DatasetError(f"{path}: not a readable image")
+    return int(image.shape[1]), int(image.shape[0])
+
+
+def _categories(names: Sequence[str], skip: Sequence[str]) -> List[Dict[str, Any]]:
+    return [{"id": i, "name": n} for i, n in enumerate(names) if n and n not in skip]
+
+
+def read_visdrone(root: Path) -> Dataset:
+    """``root/images/*.jpg`` with ``root/annotations/*.txt``."""
+    images: List[Dict[str, Any]] = []
+    annotations: List[Dict[str, Any]] = []
+    for image_path in sorted((root / "images").glob("*.jpg")):
+        label_path = root / "annotations" / f"{image_path.stem}.txt"
+        if not label_path.exists():
+            raise DatasetError(f"{label_path}: missing (every VisDrone image has its .txt)")
+        width, height = _image_size(image_path)
+        image_id = len(images) + 1
+        images.append({"id": image_id, "file_name": f"images/{image_path.name}",
+                       "width": width, "height": height})  # fmt: skip
+        for line_no, line in enumerate(label_path.read_text().splitlines(), 1):
+            if not line.strip():
+                continue
+            left, top, w, h, score, category, _, _ = _numbers(label_path, line_no, line, 8)
+            if not 0 <= category < len(VISDRONE_CATEGORIES):
+                raise DatasetError(f"{label_path}:{line_no}: object_category {category} is not "
+                                   f"0–{len(VISDRONE_CATEGORIES) - 1}")  # fmt: skip
+            if score == 0 or category in (0, 11):
+                continue  # ignored regions and "others" are not objects to learn
+            annotations.append({"id": len(annotations) + 1, "image_id": image_id,
+                                "category_id": category, "bbox": [left, top, w, h],
+                                "area": w * h, "iscrowd": 0})  # fmt: skip
+    return {"images": images, "annotations": annotations,
+            "categories": _categories(VISDRONE_CATEGORIES, ("ignored", "others"))}  # fmt: skip
+
+
+def read_uavdt(root: Path, gt_root: Optional[Path] = None) -> Dataset:
+    """Sequences ``root/<seq>/img*.jpg``; ground truth ``<seq>_gt_whole.txt`` and ``<seq>_attr.txt``
+    in ``gt_root`` (default: ``root``)."""
+    gt_root = gt_root or root
+    images: List[Dict[str, Any]] = []
+    annotations: List[Dict[str, Any]] = []
+    for sequence in sorted(p for p in root.iterdir() if p.is_dir()):
+        gt_path = gt_root / f"{sequence.name}_gt_whole.txt"
+        if not gt_path.exists():
+            raise DatasetError(f"{gt_path}: missing ground truth for sequence {sequence.name}")
+        attributes: Dict[str, Any] = {}
+        attr_path = gt_root / f"{sequence.name}_attr.txt"
+        if attr_path.exists():
+            flags = _numbers(attr_path, 1, attr_path.read_text().splitlines()[0], 9)
+            attributes = {name: bool(value) for name, value in zip(UAVDT_FLAGS, flags)}
+        view = next((v for v in ("bird", "front", "side") if attributes.get(f"{v}-view")), None)
+        frames: Dict[int, int] = {}
+        for frame_path in sorted(sequence.glob("img*.jpg")):
+            frame = int(frame_path.stem[3:])
+            width, height = _image_size(frame_path)
+            frames[frame] = len(images) + 1
+            record: Dict[str, Any] = {"id": len(images) + 1, "width": width, "height": height,
+                                      "file_name": f"{sequence.name}/{frame_path.name}",
+                                      "sequence": sequence.name}  # fmt: skip
+            if view is not None:
+                record["view"] = view
+            altitude = next(
+                (a for a in ("low", "medium", "high") if attributes.get(f"{a}-alt")), None
+            )
+            if altitude is not None:
+                record["altitude_class"] = altitude
+            images.append(record)
+        for line_no, line in enumerate(gt_path.read_text().splitlines(), 1):
+            if not line.strip():
+                continue
+            frame, _, left, top, w, h, _, _, category = _numbers(gt_path, line_no, line, 9)
+            if frame not in frames:
+                raise DatasetError(f"{gt_path}:{line_no}: frame {frame} has no image "
+                                   f"{sequence.name}/img{frame:06d}.jpg")  # fmt: skip
+            if not 1 <= category <= 3:
+                raise DatasetError(f"{gt_path}:{line_no}: object_category {category} is not 1–3")
+            annotations.append({"id": len(annotations) + 1, "image_id": frames[frame],
+                                "category_id": category, "bbox": [left, top, w, h],
+                                "area": w * h, "iscrowd": 0})  # fmt: skip
+    return {"images": images, "annotations": annotations,
+            "categories": _categories(UAVDT_CATEGORIES, ())}  # fmt: skip
+
+
+def read_coco(path: Path) -> Dataset:
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise DatasetError(f"{path}: not JSON ({error.msg} at line {error.lineno})") from None
+    for key in ("images", "annotations", "categories"):
+        if not isinstance(data.get(key), list):
+            raise DatasetError(f"{path}: COCO needs a list {key!r}")
+    return dict(data)
+
+
+def bev_only(dataset: Dataset, max_off_nadir_deg: float = 15.0) -> Tuple[Dataset, int]:
+    """The bird's-eye-view portion, and how many images could not be judged (kept out)."""
+    keep, unknown = [], 0
+    for image in dataset["images"]:
+        verdict = is_birds_eye(image, max_off_nadir_deg)
+        unknown += verdict is None
+        if verdict:
+            keep.append(image)
+    ids = {i["id"] for i in keep}
+    return dict(
+        dataset,
+        images=keep,
+        annotations=[a for a in dataset["annotations"] if a["image_id"] in ids],
+    ), unknown
+
+
+def add_pseudo_altitudes(dataset: Dataset, reference_class: str) -> int:
+    """Method 2: ``pseudo_altitude_m`` on every image with boxes of the reference class.
+
+    Returns how many images got none (no box of that class: no scale is invented).
+    """
+    config = default_config()
+    category_ids = {c["id"] for c in dataset["categories"] if c["name"] == reference_class}
+    if not category_ids:
+        raise DatasetError(f"no category named {reference_class!r} in this dataset")
+    areas: Dict[int, List[float]] = {}
+    for annotation in dataset["annotations"]:
+        if annotation["category_id"] in category_ids:
+            w, h = annotation["bbox"][2], annotation["bbox"][3]
+            areas.setdefault(annotation["image_id"], []).append(float(w * h))
+    without = 0
+    for image in dataset["images"]:
+        altitude = pseudo_altitude_m(areas.get(image["id"], []), config.adaptive, config.camera,
+                                     (image["width"], image["height"]))  # fmt: skip
+        if altitude is None:
+            without += 1
+            image.pop("pseudo_altitude_m", None)
+        else:
+            image["pseudo_altitude_m"] = altitude
+    return without
+
+
+def main(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(prog="datasets", description=__doc__.split("\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    convert = commands.add_parser("convert", help="read a dataset and write one COCO file")
+    convert.add_argument("--format", choices=["visdrone", "uavdt", "coco"], required=True)
+    convert.add_argument(
+        "--root",
+        type=Path,
+        required=True,
+        help="the dataset folder (a COCO file for --format coco)",
+    )
+    convert.add_argument("--gt-root", type=Path, help="UAVDT: where the *_gt_whole.txt are")
+    convert.add_argument("--out", type=Path, required=True)
+    convert.add_argument("--bev-only", action="store_true")
+    convert.add_argument(
+        "--pseudo-altitude",
+        action="store_true",
+        help="method 2: altitudes from the reference class's boxes",
+    )
+    convert.add_argument("--reference-class", default="car")
+    convert.add_argument("--height-split", choices=sorted(HEIGHT_SPLITS))
+    args = parser.parse_args(argv)
+    try:
+        if args.format == "visdrone":
+            dataset = read_visdrone(args.root)
+        elif args.format == "uavdt":
+            dataset = read_uavdt(args.root, args.gt_root)
+        else:
+            dataset = read_coco(args.root)
+        notes = [f"{len(dataset['images'])} images, {len(dataset['annotations'])} boxes"]
+        if args.bev_only:
+            dataset, unknown = bev_only(dataset)
+            notes.append(f"bird's-eye view: {len(dataset['images'])} kept, {unknown} without "
+                         "view metadata left out")  # fmt: skip
+        if args.pseudo_altitude:
+            without = add_pseudo_altitudes(dataset, args.reference_class)
+            placed = len(dataset["images"]) - without
+            notes.append(f"pseudo-altitudes: {placed} images, {without} without a "
+                         f"{args.reference_class} (no scale invented)")  # fmt: skip
+            for image in dataset["images"]:
+                if "altitude_agl_m" not in image and "pseudo_altitude_m" in image:
+                    image["altitude_agl_m"] = image["pseudo_altitude_m"]
+        if args.height_split:
+            kept = height_split(dataset["images"], args.height_split)
+            ids = {i["id"] for i in kept}
+            dataset = dict(
+                dataset,
+                images=kept,
+                annotations=[a for a in dataset["annotations"] if a["image_id"] in ids],
+            )
+            notes.append(f"{args.height_split}: {len(kept)} images")
+    except DatasetError as error:
+        print(f"datasets: {error}", file=sys.stderr)
+        return 2
+    args.out.write_text(json.dumps(dataset))
+    print(f"datasets: {'; '.join(notes)}; written to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
