@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import cv2
 import numpy as np
@@ -265,11 +265,14 @@ class SyntheticCamera:
         categories: List[str] = []
         ids: List[int] = []
         width, height = self.frame_wh
+        # One fillPoly per colour: an oblique frame shows hundreds of objects.
+        by_colour: Dict[Tuple[int, int, int], List[NDArray[np.float64]]] = {}
+        glass: List[NDArray[np.float64]] = []
         for index in visible_ids:
             thing = scene.objects[index]
-            self._fill(image, [uv[index]], _bgr(thing.colour))
+            by_colour.setdefault(thing.colour, []).append(uv[index])
             if thing.category in ("car", "van", "truck"):
-                self._fill(image, [glass_uv[index]], (45.0, 40.0, 35.0))
+                glass.append(glass_uv[index])
             if thing.category in CLASSES:
                 x0, y0 = uv[index].min(axis=0)
                 x1, y1 = uv[index].max(axis=0)
@@ -281,6 +284,9 @@ class SyntheticCamera:
                     boxes.append((cx0, cy0, cx1, cy1))
                     categories.append(thing.category)
                     ids.append(thing.object_id)
+        for colour, polygons in by_colour.items():
+            self._fill(image, polygons, _bgr(colour))
+        self._fill(image, glass, (45.0, 40.0, 35.0))
 
         # Trees last: they stand above the ground (and may hide a little of a car).
         trees = len(scene.trees)
@@ -289,8 +295,11 @@ class SyntheticCamera:
         ring_uv, ring_front = ring_uv.reshape(2 * trees, 12, 2), ring_front.reshape(2 * trees, 12)
         shown = np.flatnonzero(self._visible(ring_uv[:trees], ring_front[:trees]))
         self._fill(image, [ring_uv[trees + i] for i in shown], (20.0, 40.0, 25.0))
+        crowns: Dict[Tuple[int, int, int], List[NDArray[np.float64]]] = {}
         for i in shown:
-            self._fill(image, [ring_uv[i]], _bgr(scene.trees[i].colour))
+            crowns.setdefault(scene.trees[i].colour, []).append(ring_uv[i])
+        for colour, polygons in crowns.items():
+            self._fill(image, polygons, _bgr(colour))
 
         if exposure != 1.0:
             image *= np.float32(exposure)

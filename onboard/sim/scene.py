@@ -36,6 +36,9 @@ CAR_COLOURS: Tuple[Color, ...] = (
     (30, 110, 200), (60, 140, 60), (200, 200, 60), (90, 90, 100), (40, 180, 230),
 )  # fmt: skip
 
+TREE_COLOURS: Tuple[Color, ...] = ((30, 80, 30), (40, 100, 35), (35, 120, 45), (25, 90, 50),
+                                   (45, 110, 30))  # fmt: skip
+
 SIZES_M = {  # class: (length range, width range)
     "car": ((3.9, 4.9), (1.7, 1.9)),
     "van": ((4.9, 5.9), (1.9, 2.1)),
@@ -178,7 +181,7 @@ class Scene:
         self.objects = objects
         self.trees = [
             Tree(rng.uniform(AREA_MIN[0], AREA_MAX[0]), rng.uniform(AREA_MIN[1], AREA_MAX[1]),
-                 rng.uniform(1.5, 4.0), (30 + rng.randint(0, 20), 80 + rng.randint(0, 40), 30))
+                 rng.uniform(1.5, 4.0), rng.choice(TREE_COLOURS))
             for _ in range(260)
         ]  # fmt: skip
         # Trees do not stand on roads or cars.

@@ -1,0 +1,127 @@
+"""tools/evaluate: the reference COCO AP, per altitude bin, and the plots."""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+from pathlib import Path
+from typing import Any, Dict, List
+
+import cv2
+import pytest
+
+from tools.evaluate import by_altitude, coco_scores, input_sides, main
+
+
+def ground_truth() -> Dict[str, Any]:
+    images: List[Dict[str, Any]] = []
+    annotations: List[Dict[str, Any]] = []
+    for i, altitude in enumerate([12.0, 30.0, 60.0, 90.0, 110.0], 1):
+        images.append({"id": i, "width": 1280, "height": 720, "file_name": f"{i}.jpg",
+                       "altitude_agl_m": altitude})  # fmt: skip
+        for k in range(4):
+            annotations.append({"id": len(annotations) + 1, "image_id": i, "category_id": 1,
+                                "bbox": [100.0 + 200 * k, 100.0, 60.0, 30.0], "area": 1800.0,
+                                "iscrowd": 0})  # fmt: skip
+    return {"images": images, "annotations": annotations,
+            "categories": [{"id": 1, "name": "car"}]}  # fmt: skip
+
+
+def perfect(gt: Dict[str, Any]) -> List[Dict[str, Any]]:
+    return [{"image_id": a["image_id"], "category_id": 1, "bbox": a["bbox"], "score": 0.9}
+            for a in gt["annotations"]]  # fmt: skip
+
+
+def test_perfect_predictions_score_one() -> None:
+    gt = ground_truth()
+    scores = coco_scores(gt, perfect(gt))
+    assert scores["AP50"] == pytest.approx(1.0)
+    assert scores["AP70"] == pytest.approx(1.0)
+    assert scores["mAP"] == pytest.approx(1.0)
+
+
+def test_a_shift_fails_the_strict_thresholds_first() -> None:
+    gt = ground_truth()
+    # Shifted by 12 px of a 60 px box: IoU 0.67 — past 0.5, short of 0.7.
+    shifted = [dict(p, bbox=[p["bbox"][0] + 12, *p["bbox"][1:]]) for p in perfect(gt)]
+    scores = coco_scores(gt, shifted)
+    assert scores["AP50"] == pytest.approx(1.0)
+    assert scores["AP70"] == pytest.approx(0.0)
+    assert 0.0 < scores["mAP"] < 0.5
+
+
+def test_per_altitude_bins() -> None:
+    gt = ground_truth()
+    # Miss everything above 75 m.
+    predictions = [p for p in perfect(gt) if p["image_id"] <= 3]
+    rows = by_altitude(gt, predictions)
+    assert [r["images"] for r in rows] == [1, 1, 1, 1, 1]
+    assert [r["AP50"] for r in rows[:3]] == pytest.approx([1.0, 1.0, 1.0])
+    assert all(math.isnan(r["AP50"]) or r["AP50"] == 0.0 for r in rows[3:])
+
+
+def test_input_sizes_follow_the_resizer() -> None:
+    sides = input_sides(ground_truth())
+    assert sides == sorted(sides)  # higher: larger input, as the plan says
+    assert len(set(sides)) > 1
+
+
+def test_the_command_prints_the_table_and_writes_plots(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    gt = ground_truth()
+    (tmp_path / "gt.json").write_text(json.dumps(gt))
+    rng = random.Random(1)
+    noisy = [dict(p, bbox=[v + rng.uniform(-3, 3) for v in p["bbox"]]) for p in perfect(gt)]
+    (tmp_path / "pred.json").write_text(json.dumps(noisy))
+    (tmp_path / "times.json").write_text(json.dumps({"320": 4.0, "640": 9.0}))
+    assert (
+        main(
+            [
+                "--dataset",
+                str(tmp_path / "gt.json"),
+                "--predictions",
+                str(tmp_path / "pred.json"),
+                "--out",
+                str(tmp_path / "out"),
+                "--times",
+                str(tmp_path / "times.json"),
+            ]
+        )
+        == 0
+    )
+    printed = capsys.readouterr().out
+    assert "AP50" in printed
+    assert "0–25 m" in printed
+    for name in ("ap50_by_altitude.png", "input_sizes.png"):
+        image = cv2.imread(str(tmp_path / "out" / name))
+        assert image is not None
+        assert image.shape[0] > 100
+    results = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert results["overall"]["AP50"] == pytest.approx(1.0)
+
+
+def test_bad_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    gt = ground_truth()
+    (tmp_path / "gt.json").write_text(json.dumps(gt))
+    (tmp_path / "pred.json").write_text(
+        json.dumps([{"image_id": 77, "category_id": 1, "bbox": [0, 0, 1, 1], "score": 1}])
+    )
+    assert (
+        main(["--dataset", str(tmp_path / "gt.json"), "--predictions", str(tmp_path / "pred.json")])
+        == 2
+    )
+    assert "image_id 77 is not in" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "--dataset",
+                str(tmp_path / "missing.json"),
+                "--predictions",
+                str(tmp_path / "pred.json"),
+            ]
+        )
+        == 2
+    )
+    assert "missing.json: no such dataset file" in capsys.readouterr().err

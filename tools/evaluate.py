@@ -1,0 +1,204 @@
+"""COCO-standard evaluation, overall and per altitude bin, with the paper's plots.
+
+    python3 tools/dev.py tool evaluate --dataset annotations.json --predictions P.json [--out DIR]
+
+AP50, AP70 and COCO mAP (AP at IoU 0.50:0.95) come from pycocotools' COCOeval,
+the reference implementation: nothing here computes an AP of its own; AP70
+is read from COCOeval's precision table at IoU 0.70 exactly as its summary
+reads AP50 and AP75. Per altitude bin, the same evaluation runs on that
+bin's images. Predictions are COCO results: a list of ``{"image_id",
+"category_id", "bbox": [x, y, w, h], "score"}``.
+
+With ``--out`` it writes ``ap50_by_altitude.png`` and ``input_sizes.png`` —
+the paper's Fig. 4: the longer side of the model input after adaptive
+resizing over the evaluated images (from each image's altitude), with the
+inference time over it when ``--times`` gives a JSON of ``{side: ms}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import sys
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from onboard.config import default_config
+from onboard.core.dataset_splits import is_birds_eye
+from onboard.core.resize import plan_for_altitude
+
+ALTITUDE_BINS_M: Tuple[Tuple[float, float], ...] = (
+    (0.0, 25.0), (25.0, 50.0), (50.0, 75.0), (75.0, 100.0), (100.0, 125.0),
+)  # fmt: skip
+
+
+class EvaluationError(Exception):
+    """Input the evaluation cannot use; the message names the file and the problem."""
+
+
+def _load(path: Path, what: str) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise EvaluationError(f"{path}: no such {what} file") from None
+    except json.JSONDecodeError as error:
+        raise EvaluationError(f"{path}: not JSON ({error.msg} at line {error.lineno})") from None
+
+
+def coco_scores(ground_truth: Dict[str, Any], predictions: List[Dict[str, Any]],
+                image_ids: Optional[Sequence[int]] = None) -> Dict[str, float]:  # fmt: skip
+    """AP50, AP70 and mAP from COCOeval over the given images (all by default)."""
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints progress
+        coco = COCO()
+        coco.dataset = ground_truth
+        coco.createIndex()
+        ids = list(image_ids) if image_ids is not None else coco.getImgIds()
+        chosen = [p for p in predictions if p["image_id"] in set(ids)]
+        if not chosen or not ids:
+            return {"AP50": float("nan"), "AP70": float("nan"), "mAP": float("nan"),
+                    "images": float(len(ids))}  # fmt: skip
+        detections = coco.loadRes(chosen)
+        evaluation = COCOeval(coco, detections, "bbox")
+        evaluation.params.imgIds = ids
+        evaluation.evaluate()
+        evaluation.accumulate()
+        evaluation.summarize()
+    # precision[T, R, K, A, M]: IoU threshold, recall, class, area "all", maxDets 100.
+    precision = evaluation.eval["precision"]
+    thresholds = evaluation.params.iouThrs
+
+    def at(iou: float) -> float:
+        cell = precision[int(np.argmin(np.abs(thresholds - iou))), :, :, 0, -1]
+        valid = cell[cell > -1]
+        return float(valid.mean()) if valid.size else float("nan")
+
+    return {"AP50": at(0.50), "AP70": at(0.70), "mAP": float(evaluation.stats[0]),
+            "images": float(len(ids))}  # fmt: skip
+
+
+def by_altitude(
+    ground_truth: Dict[str, Any], predictions: List[Dict[str, Any]]
+) -> List[Dict[str, Any]]:
+    rows = []
+    for low, high in ALTITUDE_BINS_M:
+        ids = [
+            i["id"]
+            for i in ground_truth["images"]
+            if i.get("altitude_agl_m") is not None and low <= i["altitude_agl_m"] < high
+        ]
+        rows.append({"bin_m": [low, high], **coco_scores(ground_truth, predictions, ids)})
+    return rows
+
+
+def input_sides(ground_truth: Dict[str, Any]) -> List[int]:
+    """The longer side of each nadir image's model input after adaptive resizing (Fig. 4).
+
+    Oblique images (off-nadir above 15°, where known) go to the baseline expert,
+    not through the resizer, and are left out.
+    """
+    config = default_config()
+    sides = []
+    for image in ground_truth["images"]:
+        altitude = image.get("altitude_agl_m")
+        if altitude is None or altitude <= 0 or is_birds_eye(image) is False:
+            continue
+        plan = plan_for_altitude((image["width"], image["height"]), altitude, config.camera,
+                                 config.adaptive)  # fmt: skip
+        sides.append(max(plan.input_wh))
+    return sides
+
+
+def plot(out: Path, rows: List[Dict[str, Any]], sides: List[int],
+         times_ms: Optional[Dict[int, float]] = None) -> List[Path]:  # fmt: skip
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    figure, axis = plt.subplots(figsize=(6, 4))
+    centres = [(r["bin_m"][0] + r["bin_m"][1]) / 2 for r in rows]
+    axis.plot(centres, [100 * r["AP50"] for r in rows], marker="o")
+    axis.set_xlabel("altitude above ground (m)")
+    axis.set_ylabel("AP50 (%)")
+    axis.set_title("AP50 by altitude")
+    axis.grid(True, alpha=0.3)
+    path = out / "ap50_by_altitude.png"
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    written.append(path)
+
+    figure, axis = plt.subplots(figsize=(6, 4))
+    values, counts = np.unique(np.array(sides), return_counts=True) if sides else ([], [])
+    axis.bar([str(v) for v in values], counts, color="tab:blue")
+    axis.set_xlabel("longer side of the model input (px)")
+    axis.set_ylabel("images", color="tab:blue")
+    axis.set_title("Model input sizes after adaptive resizing")
+    if times_ms:
+        twin = axis.twinx()
+        twin.plot([str(v) for v in values], [times_ms.get(int(v), float("nan")) for v in values],
+                  color="tab:red", marker="o")  # fmt: skip
+        twin.set_ylabel("inference time (ms)", color="tab:red")
+    path = out / "input_sizes.png"
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    written.append(path)
+    return written
+
+
+def _format(value: float) -> str:
+    return "   —" if value != value else f"{100 * value:5.1f}"
+
+
+def main(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(prog="evaluate", description=__doc__.split("\n")[0])
+    parser.add_argument("--dataset", type=Path, required=True, help="COCO ground truth")
+    parser.add_argument("--predictions", type=Path, required=True, help="COCO results")
+    parser.add_argument("--out", type=Path, help="folder for the plots and results.json")
+    parser.add_argument("--times", type=Path, help="JSON {input side px: inference ms}")
+    args = parser.parse_args(argv)
+    try:
+        ground_truth = _load(args.dataset, "dataset")
+        predictions = _load(args.predictions, "predictions")
+        if not isinstance(predictions, list):
+            raise EvaluationError(f"{args.predictions}: COCO results are a list of detections")
+        known = {i["id"] for i in ground_truth["images"]}
+        strangers = sorted({p["image_id"] for p in predictions} - known)
+        if strangers:
+            raise EvaluationError(f"{args.predictions}: image_id {strangers[0]} is not in "
+                                  f"{args.dataset}")  # fmt: skip
+        times = ({int(k): float(v) for k, v in _load(args.times, "times").items()}
+                 if args.times else None)  # fmt: skip
+    except EvaluationError as error:
+        print(f"evaluate: {error}", file=sys.stderr)
+        return 2
+    overall = coco_scores(ground_truth, predictions)
+    rows = by_altitude(ground_truth, predictions)
+    print(f"{'altitude':>12} {'images':>7} {'AP50':>6} {'AP70':>6} {'mAP':>6}")
+    print(f"{'all':>12} {overall['images']:7.0f} {_format(overall['AP50'])} "
+          f"{_format(overall['AP70'])} {_format(overall['mAP'])}")  # fmt: skip
+    for row in rows:
+        low, high = row["bin_m"]
+        print(f"{f'{low:g}–{high:g} m':>12} {row['images']:7.0f} {_format(row['AP50'])} "
+              f"{_format(row['AP70'])} {_format(row['mAP'])}")  # fmt: skip
+    if args.out:
+        written = plot(args.out, rows, input_sides(ground_truth), times)
+        (args.out / "results.json").write_text(
+            json.dumps({"overall": overall, "by_altitude": rows})
+        )
+        print("plots: " + ", ".join(str(p) for p in written))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
