@@ -1,0 +1,159 @@
+"""Detector outputs to boxes: decoding of the common ONNX layouts, score filters, per-class NMS.
+
+Pure numpy, shared by training evaluation and the service. Boxes are
+(x1, y1, x2, y2) in model-input pixels here; :mod:`onboard.core.resize`
+takes them back to native pixels.
+
+Layouts (bring your own model):
+
+- ``yolov8`` — Ultralytics YOLOv8/v11 export: ``[1, 4 + nc, N]``, rows
+  cx, cy, w, h then one score per class (already sigmoid), no objectness;
+- ``yolov5`` — Ultralytics YOLOv5 export: ``[1, N, 5 + nc]``, cx, cy, w, h,
+  objectness, class scores (sigmoid applied); score = objectness × class;
+- ``yolox`` — YOLOX export without decoding (``decode_in_inference=False``):
+  ``[1, N, 5 + nc]`` of raw grid offsets over strides 8, 16, 32 (row-major per
+  level), cx = (x + grid_x) · stride, w = exp(w) · stride, scores as yolov5.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+LAYOUTS = ("yolov8", "yolov5", "yolox")
+
+
+@dataclass(frozen=True)
+class Detections:
+    """Boxes (N × 4, x1 y1 x2 y2), their scores (N) and class indices (N)."""
+
+    boxes_xyxy: FloatArray
+    scores: FloatArray
+    classes: IntArray
+
+    def __len__(self) -> int:
+        return len(self.scores)
+
+    def take(self, index: NDArray[np.int64]) -> Detections:
+        return Detections(self.boxes_xyxy[index], self.scores[index], self.classes[index])
+
+
+def empty() -> Detections:
+    return Detections(np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=np.int64))
+
+
+def cxcywh_to_xyxy(boxes: FloatArray) -> FloatArray:
+    cx, cy, w, h = boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3]
+    return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)
+
+
+def iou_matrix(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Intersection over union of every box of ``a`` with every box of ``b``."""
+    area_a = np.clip(a[:, 2] - a[:, 0], 0, None) * np.clip(a[:, 3] - a[:, 1], 0, None)
+    area_b = np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None)
+    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
+    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
+    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
+    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
+    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
+    union = area_a[:, None] + area_b[None, :] - inter
+    result: FloatArray = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+    return result
+
+
+def nms(boxes_xyxy: FloatArray, scores: FloatArray, iou_threshold: float) -> IntArray:
+    """Greedy non-maximum suppression: indices kept, highest score first.
+
+    A box is suppressed when its IoU with a kept, higher-scoring box exceeds
+    ``iou_threshold``. Ties in score keep the lower index (stable order).
+    """
+    order = np.argsort(-scores, kind="stable")
+    keep = []
+    while order.size:
+        best = order[0]
+        keep.append(best)
+        if order.size == 1:
+            break
+        overlaps = iou_matrix(boxes_xyxy[best : best + 1], boxes_xyxy[order[1:]])[0]
+        order = order[1:][overlaps <= iou_threshold]
+    return np.array(keep, dtype=np.int64)
+
+
+def batched_nms(detections: Detections, iou_threshold: float) -> Detections:
+    """NMS within each class: a car never suppresses a person."""
+    if not len(detections):
+        return detections
+    kept = [
+        np.flatnonzero(detections.classes == c)[
+            nms(detections.boxes_xyxy[detections.classes == c],
+                detections.scores[detections.classes == c], iou_threshold)
+        ]
+        for c in np.unique(detections.classes)
+    ]  # fmt: skip
+    index = np.concatenate(kept)
+    index = index[np.argsort(-detections.scores[index], kind="stable")]
+    return detections.take(index)
+
+
+def score_filter(
+    detections: Detections, threshold: float, per_class: Optional[Sequence[float]] = None
+) -> Detections:
+    """Keep detections at or above their class's threshold (or the common one)."""
+    if per_class is not None:
+        limits = np.asarray(per_class, dtype=np.float64)[detections.classes]
+    else:
+        limits = np.full(len(detections), threshold)
+    return detections.take(np.flatnonzero(detections.scores >= limits))
+
+
+def _best_class(boxes_cxcywh: FloatArray, class_scores: FloatArray) -> Detections:
+    classes = np.argmax(class_scores, axis=1).astype(np.int64)
+    scores = class_scores[np.arange(len(classes)), classes]
+    return Detections(cxcywh_to_xyxy(boxes_cxcywh), scores.astype(np.float64), classes)
+
+
+def decode_yolov8(output: FloatArray) -> Detections:
+    """``[1, 4 + nc, N]`` → detections, the best class of each candidate."""
+    rows = np.asarray(output, dtype=np.float64)[0].T  # N × (4 + nc)
+    return _best_class(rows[:, :4], rows[:, 4:])
+
+
+def decode_yolov5(output: FloatArray) -> Detections:
+    """``[1, N, 5 + nc]`` → detections; score = objectness × class score."""
+    rows = np.asarray(output, dtype=np.float64)[0]
+    return _best_class(rows[:, :4], rows[:, 4:5] * rows[:, 5:])
+
+
+def yolox_grid(
+    input_hw: Tuple[int, int], strides: Sequence[int] = (8, 16, 32)
+) -> Tuple[FloatArray, FloatArray]:
+    """Grid cell origins (N × 2, x y) and their strides (N) in YOLOX's output order."""
+    cells, steps = [], []
+    for stride in strides:
+        rows, cols = input_hw[0] // stride, input_hw[1] // stride
+        ys, xs = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+        cells.append(np.stack([xs.ravel(), ys.ravel()], axis=1))
+        steps.append(np.full(rows * cols, stride))
+    return np.concatenate(cells).astype(np.float64), np.concatenate(steps).astype(np.float64)
+
+
+def decode_yolox(output: FloatArray, input_hw: Tuple[int, int],
+                 strides: Sequence[int] = (8, 16, 32)) -> Detections:  # fmt: skip
+    """Raw YOLOX ``[1, N, 5 + nc]`` → detections in input pixels."""
+    rows = np.asarray(output, dtype=np.float64)[0]
+    cells, steps = yolox_grid(input_hw, strides)
+    if len(cells) != len(rows):
+        raise ValueError(
+            f"YOLOX output has {len(rows)} candidates, but a {input_hw[1]}×{input_hw[0]} input "
+            f"over strides {tuple(strides)} has {len(cells)}"
+        )
+    centres = (rows[:, :2] + cells) * steps[:, None]
+    sizes = np.exp(rows[:, 2:4]) * steps[:, None]
+    boxes = np.concatenate([centres, sizes], axis=1)
+    return _best_class(boxes, rows[:, 4:5] * rows[:, 5:])
