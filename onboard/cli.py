@@ -309,6 +309,60 @@ def _cmd_telemetry(args: argparse.Namespace, out: IO[str]) -> int:
         return 0
 
 
+def _cmd_detect(args: argparse.Namespace, out: IO[str]) -> int:
+    import cv2
+
+    from onboard.adapters.detector import OnnxDetector
+
+    config, _ = _load(args.config)
+    if args.model is None:
+        raise OnboardError(
+            "onboard detect: no bundled model yet (the detector issue ships them); "
+            "pass --model F.onnx [--layout yolov8|yolov5|yolox]"
+        )
+    if not (math.isfinite(args.altitude_m) and args.altitude_m > 0):
+        raise OnboardError(
+            f"onboard detect: --altitude-m must be > 0 m above ground, got {args.altitude_m:g}"
+        )
+    if args.draw is not None and len(args.images) != 1:
+        raise OnboardError("onboard detect: --draw takes one image, got "
+                           f"{len(args.images)}")  # fmt: skip
+    detector = OnnxDetector(args.model, config.detector, layout=args.layout)
+    results = []
+    for name in args.images:
+        image = cv2.imread(name, cv2.IMREAD_COLOR)
+        if image is None:
+            raise OnboardError(f"{name}: not a readable image")
+        native_wh = (image.shape[1], image.shape[0])
+        adaptive = None
+        if detector.spec.fixed_input_wh is None:
+            adaptive = plan_for_altitude(native_wh, args.altitude_m, config.camera, config.adaptive)
+        plan = detector.plan(adaptive, native_wh)
+        found = detector.detect(image, plan)
+        for box, score, index in zip(found.boxes_xyxy, found.scores, found.classes):
+            results.append({
+                "image": name, "class": detector.class_name(int(index)), "score": float(score),
+                "box_xyxy": [float(v) for v in box],
+            })  # fmt: skip
+        if args.draw is not None:
+            for box, index in zip(found.boxes_xyxy.astype(int), found.classes):
+                cv2.rectangle(image, (box[0], box[1]), (box[2], box[3]), (0, 0, 255), 2)
+                cv2.putText(image, detector.class_name(int(index)), (box[0], max(0, box[1] - 4)),
+                            cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 255), 1)  # fmt: skip
+            if not cv2.imwrite(args.draw, image):
+                raise OnboardError(f"{args.draw}: cannot write the image")
+        if not args.json:
+            print(f"{name}: {len(found)} detections, model input {_wh(plan.input_wh)} "
+                  f"({detector.spec.name}, {detector.providers[0]})", file=out)  # fmt: skip
+            for record in (r for r in results if r["image"] == name):
+                x0, y0, x1, y1 = record["box_xyxy"]
+                print(f"  {record['class']:<10} {record['score']:.2f}  "
+                      f"[{x0:.1f}, {y0:.1f}, {x1:.1f}, {y1:.1f}]", file=out)  # fmt: skip
+    if args.json:
+        print(json.dumps(results), file=out)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="onboard",
@@ -420,6 +474,27 @@ def build_parser() -> argparse.ArgumentParser:
     telemetry.add_argument("--rate-hz", type=float, default=2.0)
     telemetry.add_argument("--json", action="store_true", help="one JSON object per line")
     telemetry.set_defaults(handler=_cmd_telemetry)
+
+    detect = commands.add_parser(
+        "detect",
+        help="run images through the detector path and print the boxes",
+        description="Resize each image for its altitude (or letterbox it into a fixed-size "
+        "model), run the ONNX model, decode, NMS, and print boxes in native pixels.",
+    )
+    detect.add_argument("images", nargs="+", metavar="IMAGE")
+    detect.add_argument("--altitude-m", type=float, required=True, metavar="A")
+    detect.add_argument("--model", metavar="F", help="an ONNX model (of your own, for now)")
+    detect.add_argument(
+        "--layout",
+        choices=["yolov8", "yolov5", "yolox"],
+        help="output layout when the model's metadata does not say",
+    )
+    detect.add_argument("--config", metavar="F")
+    detect.add_argument(
+        "--json", action="store_true", help="a list of {image, class, score, box_xyxy}"
+    )
+    detect.add_argument("--draw", metavar="OUT.png", help="write the image with its boxes")
+    detect.set_defaults(handler=_cmd_detect)
     return parser
 
 

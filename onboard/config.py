@@ -24,6 +24,7 @@ from onboard.types import (
     MOUNT_KINDS,
     AdaptiveConfig,
     Camera,
+    DetectorConfig,
     TelemetryConfig,
 )
 
@@ -50,6 +51,7 @@ class Config:
     camera: Camera
     adaptive: AdaptiveConfig
     telemetry: TelemetryConfig
+    detector: DetectorConfig
 
 
 # ---------------------------------------------------------------------------
@@ -315,6 +317,32 @@ SCHEMA: Tuple[Section, ...] = (
                 (_greater_than(0),)),
             Key("history_s", "number", "s", "Telemetry kept for interpolation.", 20.0,
                 (_greater_than(0),)),
+        ),
+    ),
+    Section(
+        name="detector",
+        doc="How the ONNX models run. On a Jetson: TensorRT (FP16, engines cached per input "
+        "shape), then CUDA, then CPU; elsewhere the CPU provider.",
+        type=DetectorConfig,
+        keys=(
+            Key("providers", "string list", "",
+                "onnxruntime execution providers, best first; unavailable ones are skipped "
+                "with a logged reason.",
+                ["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"],
+                (lambda v: None if v else "must name at least one provider",)),
+            Key("tensorrt_fp16", "boolean", "", "Let TensorRT run in half precision.", True),
+            Key("engine_cache_dir", "string", "",
+                "Where TensorRT keeps the engines it builds (one per input shape).",
+                "/var/cache/onboard/trt"),
+            Key("intra_op_threads", "integer", "",
+                "Threads within an operator; 0: onnxruntime's default.", 0, (_at_least(0),)),
+            Key("inter_op_threads", "integer", "",
+                "Threads across operators; 0: onnxruntime's default.", 0, (_at_least(0),)),
+            Key("score_threshold", "number", "", "Detections scoring below this are dropped.",
+                0.3, (_within(0, 1),)),
+            Key("iou_threshold", "number", "",
+                "Per-class NMS: a box overlapping a better one by more than this is dropped.",
+                0.5, (_within(0, 1),)),
         ),
     ),
 )

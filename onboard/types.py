@@ -229,3 +229,20 @@ class VehicleState:
     @property
     def altitude_source(self) -> Optional[str]:
         return None if self.altitude_agl is None else self.altitude_agl.source
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """How the ONNX models run (the ``[detector]`` section)."""
+
+    #: Execution providers in order of preference; unavailable ones are skipped
+    #: with a logged reason, and the CPU provider is always the last resort.
+    providers: Tuple[str, ...]
+    tensorrt_fp16: bool
+    #: TensorRT engine cache; engines are built once per input shape and kept here.
+    engine_cache_dir: str
+    #: 0: onnxruntime's default.
+    intra_op_threads: int
+    inter_op_threads: int
+    score_threshold: float
+    iou_threshold: float

@@ -172,6 +172,35 @@ def plan_for_altitude(
     return plan_for_scale(native_wh, gsd / policy_target_gsd_m_per_px(policy), policy)
 
 
+def plan_letterbox(native_wh: SizeWH, input_wh: SizeWH) -> ResizePlan:
+    """Fit a frame into a fixed model input (the baseline expert, a bring-your-own model).
+
+    The largest scale at which the whole frame fits, aspect kept, padded on the
+    right and bottom, as the adaptive plans are. There is no GSD target: the
+    GSD fields are NaN.
+    """
+    _check_native_wh(native_wh)
+    if input_wh[0] <= 0 or input_wh[1] <= 0:
+        raise ValueError(f"input size must be positive, got {input_wh[0]}×{input_wh[1]}")
+    scale = min(input_wh[0] / native_wh[0], input_wh[1] / native_wh[1])
+    resized = (
+        min(input_wh[0], max(1, _round_half_up(native_wh[0] * scale))),
+        min(input_wh[1], max(1, _round_half_up(native_wh[1] * scale))),
+    )
+    return ResizePlan(
+        native_wh=(int(native_wh[0]), int(native_wh[1])),
+        gsd_native_m_per_px=math.nan,
+        gsd_target_m_per_px=math.nan,
+        ideal_scale=scale,
+        scale=scale,
+        clamp=None,
+        resized_wh=resized,
+        input_wh=(int(input_wh[0]), int(input_wh[1])),
+        bucket_px=None,
+        interpolation=_interpolation(native_wh, resized),
+    )
+
+
 def bucket_shapes(native_wh: SizeWH, policy: AdaptiveConfig) -> List[SizeWH]:
     """Every input shape a frame of this size can be given, smallest first.
 

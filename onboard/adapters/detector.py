@@ -1,0 +1,230 @@
+"""The ONNX Runtime detector: one session per model, providers with fallback, warm-up.
+
+Owns one onnxruntime session. What the model is comes from the model itself
+(its ``metadata_props``), not from a second copy in the configuration:
+
+- ``onboard.layout`` (or ``--layout`` for a model of your own): yolov8,
+  yolov5 or yolox — how to decode the output (:mod:`onboard.core.boxes`);
+- ``onboard.classes`` — a JSON list of class names (Ultralytics exports carry
+  ``names`` instead, a Python dict literal; both are read);
+- ``onboard.input`` — JSON ``{"channels": "rgb"|"bgr", "scale": 1/255, "pad_value": 114}``;
+  without it the layout's own pre-processing applies (YOLOX: BGR 0–255, pad
+  114; Ultralytics: RGB /255, pad 114).
+
+A model whose input height and width are symbolic takes the adaptive plan's
+input size; one with a fixed input is letterboxed into it. The providers come
+from the configuration in order; one this onnxruntime build lacks is skipped
+with its reason kept in ``provider_notes`` (the pip wheel has only the CPU
+provider; a Jetson's has TensorRT and CUDA).
+"""
+
+from __future__ import annotations
+
+import ast
+import asyncio
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from onboard.core.boxes import (
+    LAYOUTS,
+    Detections,
+    batched_nms,
+    decode_yolov5,
+    decode_yolov8,
+    decode_yolox,
+    score_filter,
+)
+from onboard.core.resize import boxes_input_to_native, plan_letterbox
+from onboard.errors import OnboardError
+from onboard.types import DetectorConfig, ResizePlan, SizeWH
+
+LOG = logging.getLogger("onboard.detector")
+
+#: Each layout's own pre-processing, used when the model does not say.
+LAYOUT_INPUT = {
+    "yolov8": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 114},
+    "yolov5": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 114},
+    "yolox": {"channels": "bgr", "scale": 1.0, "pad_value": 114},
+}
+
+
+class DetectorError(OnboardError):
+    """A model that cannot be loaded or understood; the message names the file."""
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """What the runtime knows of a model, from its metadata."""
+
+    path: str
+    name: str
+    layout: str
+    classes: Tuple[str, ...]
+    channels: str
+    input_scale: float
+    pad_value: float
+    input_name: str
+    #: (width, height) for a fixed-size model; None when height and width are dynamic.
+    fixed_input_wh: Optional[SizeWH]
+    metadata: Dict[str, str]
+
+
+def _classes(metadata: Dict[str, str], path: str) -> Tuple[str, ...]:
+    if "onboard.classes" in metadata:
+        return tuple(json.loads(metadata["onboard.classes"]))
+    if "names" in metadata:  # Ultralytics: "{0: 'person', 1: 'bicycle', ...}"
+        try:
+            names = ast.literal_eval(metadata["names"])
+        except (ValueError, SyntaxError):
+            raise DetectorError(f"{path}: metadata 'names' is not a dict of class names") from None
+        return tuple(str(names[k]) for k in sorted(names))
+    return ()
+
+
+def _provider_options(name: str, config: DetectorConfig) -> Dict[str, Any]:
+    if name == "TensorrtExecutionProvider":
+        return {
+            "trt_fp16_enable": config.tensorrt_fp16,
+            "trt_engine_cache_enable": True,
+            "trt_engine_cache_path": config.engine_cache_dir,
+        }
+    return {}
+
+
+class OnnxDetector:
+    """One model in one onnxruntime session."""
+
+    def __init__(
+        self, path: Union[str, Path], config: DetectorConfig, layout: Optional[str] = None
+    ) -> None:
+        import onnxruntime as ort
+
+        self.config = config
+        self.path = str(path)
+        if not Path(path).is_file():
+            raise DetectorError(f"{path}: no such model file")
+        available = set(ort.get_available_providers())
+        providers: List[Any] = []
+        self.provider_notes: List[str] = []
+        for name in config.providers:
+            if name in available:
+                providers.append((name, _provider_options(name, config)))
+            else:
+                self.provider_notes.append(f"{name} is not in this onnxruntime build")
+        if not any(p[0] == "CPUExecutionProvider" for p in providers):
+            providers.append(("CPUExecutionProvider", {}))
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = config.intra_op_threads
+        options.inter_op_num_threads = config.inter_op_threads
+        try:
+            self.session = ort.InferenceSession(self.path, options, providers=providers)
+        except Exception as error:  # onnxruntime raises its own exception types
+            raise DetectorError(f"{path}: onnxruntime cannot load it: {error}") from None
+        for note in self.provider_notes:
+            LOG.info("%s: %s", self.path, note)
+        self.providers = tuple(self.session.get_providers())
+        self.spec = self._spec(layout)
+
+    def _spec(self, layout: Optional[str]) -> ModelSpec:
+        metadata = dict(self.session.get_modelmeta().custom_metadata_map)
+        chosen = layout or metadata.get("onboard.layout")
+        if chosen not in LAYOUTS:
+            raise DetectorError(
+                f"{self.path}: output layout {chosen!r} unknown; give one of {', '.join(LAYOUTS)} "
+                "(the model's metadata onboard.layout, or --layout)"
+            )
+        preprocessing: Dict[str, Any] = dict(LAYOUT_INPUT[chosen])
+        if "onboard.input" in metadata:
+            preprocessing.update(json.loads(metadata["onboard.input"]))
+        model_input = self.session.get_inputs()[0]
+        shape = list(model_input.shape)
+        if len(shape) != 4:
+            raise DetectorError(f"{self.path}: input {model_input.name!r} is not NCHW: {shape}")
+        height, width = shape[2], shape[3]
+        fixed = (width, height) if isinstance(width, int) and isinstance(height, int) else None
+        return ModelSpec(
+            path=self.path,
+            name=metadata.get("onboard.name", Path(self.path).stem),
+            layout=chosen,
+            classes=_classes(metadata, self.path),
+            channels=str(preprocessing["channels"]),
+            input_scale=float(preprocessing["scale"]),
+            pad_value=float(preprocessing["pad_value"]),
+            input_name=model_input.name,
+            fixed_input_wh=fixed,
+            metadata=metadata,
+        )
+
+    # -- one frame ---------------------------------------------------------------------
+
+    def plan(self, adaptive: Optional[ResizePlan], native_wh: SizeWH) -> ResizePlan:
+        """The adaptive plan for a dynamic model; a letterbox into a fixed one."""
+        if self.spec.fixed_input_wh is not None:
+            return plan_letterbox(native_wh, self.spec.fixed_input_wh)
+        if adaptive is None:
+            raise DetectorError(f"{self.path}: a dynamic-size model needs an adaptive plan")
+        return adaptive
+
+    def prepare(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.float32]:
+        """Resize, pad and normalise a frame into the model's NCHW float input."""
+        interpolation = {"area": cv2.INTER_AREA, "linear": cv2.INTER_LINEAR}.get(plan.interpolation)
+        resized = image_bgr if interpolation is None else cv2.resize(
+            image_bgr, plan.resized_wh, interpolation=interpolation)  # fmt: skip
+        width, height = plan.input_wh
+        canvas = np.full((height, width, 3), self.spec.pad_value, dtype=np.float32)
+        canvas[: resized.shape[0], : resized.shape[1]] = resized
+        if self.spec.channels == "rgb":
+            canvas = canvas[:, :, ::-1]
+        canvas *= np.float32(self.spec.input_scale)
+        return np.ascontiguousarray(canvas.transpose(2, 0, 1)[None])
+
+    def infer(self, tensor: NDArray[np.float32]) -> NDArray[np.float64]:
+        output = self.session.run(None, {self.spec.input_name: tensor})[0]
+        return np.asarray(output, dtype=np.float64)
+
+    def decode(self, output: NDArray[np.float64], plan: ResizePlan) -> Detections:
+        """Raw output → thresholded, per-class NMS'd detections in native pixels."""
+        layout = self.spec.layout
+        if layout == "yolov8":
+            found = decode_yolov8(output)
+        elif layout == "yolov5":
+            found = decode_yolov5(output)
+        else:
+            found = decode_yolox(output, (plan.input_wh[1], plan.input_wh[0]))
+        found = score_filter(found, self.config.score_threshold)
+        found = Detections(boxes_input_to_native(found.boxes_xyxy, plan), found.scores,
+                           found.classes)  # fmt: skip
+        kept = batched_nms(found, self.config.iou_threshold)
+        # A box wholly in the padding maps to nothing in the frame.
+        area = (kept.boxes_xyxy[:, 2] - kept.boxes_xyxy[:, 0]) * (
+            kept.boxes_xyxy[:, 3] - kept.boxes_xyxy[:, 1])  # fmt: skip
+        return kept.take(np.flatnonzero(area > 0))
+
+    def detect(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> Detections:
+        return self.decode(self.infer(self.prepare(image_bgr, plan)), plan)
+
+    async def detect_async(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> Detections:
+        """:meth:`detect` on a worker thread: the only await of a frame's path."""
+        loop = asyncio.get_running_loop()
+        return await loop.run_in_executor(None, self.detect, image_bgr, plan)
+
+    def warm_up(self, shapes: Sequence[SizeWH]) -> List[SizeWH]:
+        """Run every input shape once, so that no engine is built in flight.
+
+        Returns the shapes run. A fixed-size model has one shape, its own.
+        """
+        wanted = [self.spec.fixed_input_wh] if self.spec.fixed_input_wh else list(shapes)
+        for width, height in wanted:
+            self.infer(np.zeros((1, 3, height, width), dtype=np.float32))
+        return [s for s in wanted if s is not None]
+
+    def class_name(self, index: int) -> str:
+        classes = self.spec.classes
+        return classes[index] if 0 <= index < len(classes) else str(index)

@@ -1,0 +1,52 @@
+"""Small ONNX models built here, run for real by onnxruntime in the tests.
+
+Each outputs fixed candidates (a constant) added to 0 × the input's mean, so
+that the graph depends on its input and onnxruntime runs it whole.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Dict, Optional, Sequence, Union
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+
+def constant_detector(
+    path: Path, candidates: np.ndarray, input_hw: Sequence[Union[int, str]] = ("h", "w"),
+    metadata: Optional[Dict[str, str]] = None,
+) -> Path:  # fmt: skip
+    """A model whose output is ``candidates`` (any layout's array), whatever the image."""
+    images = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, *input_hw])
+    output = helper.make_tensor_value_info("output", TensorProto.FLOAT, list(candidates.shape))
+    const = numpy_helper.from_array(candidates.astype(np.float32), name="candidates")
+    nodes = [
+        helper.make_node("ReduceMean", ["images"], ["mean"], axes=[1, 2, 3], keepdims=0),
+        helper.make_node("Mul", ["mean", "zero"], ["nothing"]),
+        helper.make_node("Add", ["candidates", "nothing"], ["output"]),
+    ]
+    zero = numpy_helper.from_array(np.zeros(1, np.float32), name="zero")
+    graph = helper.make_graph(nodes, "constant_detector", [images], [output], [const, zero])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8  # readable by onnxruntime 1.19 (the Jetson's) and newer
+    for key, value in (metadata or {}).items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path
+
+
+def yolov8_candidates(
+    boxes_cxcywh: Sequence[Sequence[float]], scores: Sequence[Sequence[float]]
+) -> np.ndarray:
+    rows = [list(b) + list(s) for b, s in zip(boxes_cxcywh, scores)]
+    return np.array(rows, dtype=np.float64).T[None]  # [1, 4 + nc, N]
+
+
+def onboard_metadata(layout: str, classes: Sequence[str]) -> Dict[str, str]:
+    return {"onboard.layout": layout, "onboard.classes": json.dumps(list(classes)),
+            "onboard.name": "test-model"}  # fmt: skip

@@ -1,0 +1,97 @@
+"""The ONNX Runtime detector on real (small) ONNX models: providers, plans, decoding, NMS."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from onboard.adapters.detector import DetectorError, OnnxDetector
+from onboard.config import default_config
+from onboard.core.resize import bucket_shapes, plan_for_altitude
+from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
+
+DEFAULTS = default_config()
+IMAGE = np.full((720, 1280, 3), 90, dtype=np.uint8)
+
+
+def adaptive_model(tmp_path: Path) -> Path:
+    # Two overlapping cars, a person, and a weak car; in model-input pixels.
+    candidates = yolov8_candidates(
+        [[100, 50, 30, 12], [102, 51, 30, 12], [300, 200, 4, 4], [500, 300, 30, 12]],
+        [[0.9, 0.0], [0.8, 0.0], [0.0, 0.7], [0.1, 0.0]],
+    )
+    return constant_detector(tmp_path / "bev.onnx", candidates,
+                             metadata=onboard_metadata("yolov8", ["car", "person"]))  # fmt: skip
+
+
+def test_a_dynamic_model_takes_the_adaptive_plan(tmp_path: Path) -> None:
+    detector = OnnxDetector(adaptive_model(tmp_path), DEFAULTS.detector)
+    assert detector.spec.fixed_input_wh is None
+    assert detector.spec.classes == ("car", "person")
+    assert detector.providers[-1] == "CPUExecutionProvider"
+    adaptive = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, DEFAULTS.adaptive)
+    plan = detector.plan(adaptive, (1280, 720))
+    assert plan == adaptive
+    found = detector.detect(IMAGE, plan)
+    # NMS merged the two cars; the score threshold dropped the weak one.
+    assert [detector.class_name(c) for c in found.classes] == ["car", "person"]
+    scale_x, scale_y = plan.scale_xy
+    expected = [85 / scale_x, 44 / scale_y, 115 / scale_x, 56 / scale_y]
+    np.testing.assert_allclose(found.boxes_xyxy[0], expected)
+    assert found.scores.tolist() == pytest.approx([0.9, 0.7])
+
+
+def test_missing_providers_fall_back_with_a_reason(tmp_path: Path) -> None:
+    detector = OnnxDetector(adaptive_model(tmp_path), DEFAULTS.detector)
+    import onnxruntime
+
+    if "TensorrtExecutionProvider" not in onnxruntime.get_available_providers():
+        assert any("TensorrtExecutionProvider" in n for n in detector.provider_notes)
+    assert "CPUExecutionProvider" in detector.providers
+
+
+def test_warm_up_runs_every_bucket(tmp_path: Path) -> None:
+    detector = OnnxDetector(adaptive_model(tmp_path), DEFAULTS.detector)
+    shapes = bucket_shapes((1280, 720), DEFAULTS.adaptive)
+    assert detector.warm_up(shapes) == shapes
+
+
+def test_a_fixed_model_is_letterboxed(tmp_path: Path) -> None:
+    candidates = yolov8_candidates([[320, 100, 64, 32]], [[0.95]])
+    path = constant_detector(
+        tmp_path / "fixed.onnx", candidates, input_hw=(640, 640), metadata={"names": "{0: 'car'}"}
+    )  # an Ultralytics-style export
+    detector = OnnxDetector(path, DEFAULTS.detector, layout="yolov8")
+    assert detector.spec.fixed_input_wh == (640, 640)
+    assert detector.spec.classes == ("car",)
+    plan = detector.plan(None, (1280, 720))
+    assert plan.resized_wh == (640, 360)
+    found = detector.detect(IMAGE, plan)
+    np.testing.assert_allclose(found.boxes_xyxy[0], [576, 168, 704, 232])  # × 2 back to native
+    assert detector.warm_up([]) == [(640, 640)]
+
+
+def test_a_model_without_a_layout_is_refused(tmp_path: Path) -> None:
+    path = constant_detector(tmp_path / "mystery.onnx", yolov8_candidates([[1, 1, 1, 1]], [[1]]))
+    with pytest.raises(DetectorError, match="output layout None unknown"):
+        OnnxDetector(path, DEFAULTS.detector)
+
+
+def test_files_that_are_not_models(tmp_path: Path) -> None:
+    with pytest.raises(DetectorError, match="no such model file"):
+        OnnxDetector(tmp_path / "none.onnx", DEFAULTS.detector)
+    (tmp_path / "junk.onnx").write_bytes(b"not a model")
+    with pytest.raises(DetectorError, match="onnxruntime cannot load it"):
+        OnnxDetector(tmp_path / "junk.onnx", DEFAULTS.detector)
+
+
+def test_the_async_path_gives_the_same(tmp_path: Path) -> None:
+    import asyncio
+
+    detector = OnnxDetector(adaptive_model(tmp_path), DEFAULTS.detector)
+    plan = plan_for_altitude((1280, 720), 30.0, DEFAULTS.camera, DEFAULTS.adaptive)
+    sync = detector.detect(IMAGE, plan)
+    other = asyncio.run(detector.detect_async(IMAGE, plan))
+    np.testing.assert_array_equal(sync.boxes_xyxy, other.boxes_xyxy)

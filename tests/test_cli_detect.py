@@ -1,0 +1,71 @@
+"""`onboard detect`, run as a user runs it, on a real (small) ONNX model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import List
+
+import cv2
+import numpy as np
+import pytest
+
+from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
+from tests.helpers import assert_one_line_error, run_onboard
+
+
+@pytest.fixture
+def model(tmp_path: Path) -> Path:
+    candidates = yolov8_candidates([[100, 50, 30, 12], [300, 200, 4, 4]], [[0.9, 0.0], [0.0, 0.7]])
+    return constant_detector(tmp_path / "m.onnx", candidates,
+                             metadata=onboard_metadata("yolov8", ["car", "person"]))  # fmt: skip
+
+
+@pytest.fixture
+def image(tmp_path: Path) -> Path:
+    path = tmp_path / "frame.png"
+    cv2.imwrite(str(path), np.full((720, 1280, 3), 100, np.uint8))
+    return path
+
+
+def test_json_boxes_in_native_pixels(model: Path, image: Path, tmp_path: Path) -> None:
+    drawn = tmp_path / "boxes.png"
+    done = run_onboard("detect", str(image), "--altitude-m", "50", "--model", str(model),
+                       "--json", "--draw", str(drawn))  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    records = json.loads(done.stdout)
+    assert [r["class"] for r in records] == ["car", "person"]
+    assert set(records[0]) == {"image", "class", "score", "box_xyxy"}
+    x0, _, x1, _ = records[0]["box_xyxy"]
+    assert x1 - x0 > 30  # enlarged back from the 0.6-scale model input
+    assert cv2.imread(str(drawn)).shape == (720, 1280, 3)
+
+
+def test_text_output(model: Path, image: Path) -> None:
+    done = run_onboard("detect", str(image), "--altitude-m", "50", "--model", str(model))
+    assert done.returncode == 0, done.stderr
+    assert "2 detections, model input 896 × 504" in done.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--altitude-m", "50"], "no bundled model yet"),
+        (["--altitude-m", "0", "--model", "MODEL"], "--altitude-m must be > 0"),
+        (["--altitude-m", "50", "--model", "nowhere.onnx"], "nowhere.onnx: no such model file"),
+    ],
+)
+def test_bad_arguments_get_one_line(
+    model: Path, image: Path, args: List[str], fragment: str
+) -> None:
+    args = [str(model) if a == "MODEL" else a for a in args]
+    assert_one_line_error(run_onboard("detect", str(image), *args), fragment)
+
+
+def test_an_unreadable_image(model: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"nope")
+    assert_one_line_error(
+        run_onboard("detect", str(bad), "--altitude-m", "50", "--model", str(model)),
+        "bad.png: not a readable image",
+    )
