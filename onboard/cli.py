@@ -313,6 +313,7 @@ def _cmd_detect(args: argparse.Namespace, out: IO[str]) -> int:
     import cv2
 
     from onboard.adapters.detector import OnnxDetector
+    from onboard.pipeline import detect_frame, detection_records
 
     config, _ = _load(args.config)
     if args.model is None:
@@ -333,28 +334,21 @@ def _cmd_detect(args: argparse.Namespace, out: IO[str]) -> int:
         image = cv2.imread(name, cv2.IMREAD_COLOR)
         if image is None:
             raise OnboardError(f"{name}: not a readable image")
-        native_wh = (image.shape[1], image.shape[0])
-        adaptive = None
-        if detector.spec.fixed_input_wh is None:
-            adaptive = plan_for_altitude(native_wh, args.altitude_m, config.camera, config.adaptive)
-        plan = detector.plan(adaptive, native_wh)
-        found = detector.detect(image, plan)
-        for box, score, index in zip(found.boxes_xyxy, found.scores, found.classes):
-            results.append({
-                "image": name, "class": detector.class_name(int(index)), "score": float(score),
-                "box_xyxy": [float(v) for v in box],
-            })  # fmt: skip
+        frame = detect_frame(detector, image, args.altitude_m, config)
+        records = [{"image": name, **r} for r in detection_records(detector, frame.detections)]
+        results += records
         if args.draw is not None:
-            for box, index in zip(found.boxes_xyxy.astype(int), found.classes):
-                cv2.rectangle(image, (box[0], box[1]), (box[2], box[3]), (0, 0, 255), 2)
-                cv2.putText(image, detector.class_name(int(index)), (box[0], max(0, box[1] - 4)),
+            for record in records:
+                x0, y0, x1, y1 = (int(v) for v in record["box_xyxy"])
+                cv2.rectangle(image, (x0, y0), (x1, y1), (0, 0, 255), 2)
+                cv2.putText(image, record["class"], (x0, max(0, y0 - 4)),
                             cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 255), 1)  # fmt: skip
             if not cv2.imwrite(args.draw, image):
                 raise OnboardError(f"{args.draw}: cannot write the image")
         if not args.json:
-            print(f"{name}: {len(found)} detections, model input {_wh(plan.input_wh)} "
+            print(f"{name}: {len(records)} detections, model input {_wh(frame.plan.input_wh)} "
                   f"({detector.spec.name}, {detector.providers[0]})", file=out)  # fmt: skip
-            for record in (r for r in results if r["image"] == name):
+            for record in records:
                 x0, y0, x1, y1 = record["box_xyxy"]
                 print(f"  {record['class']:<10} {record['score']:.2f}  "
                       f"[{x0:.1f}, {y0:.1f}, {x1:.1f}, {y1:.1f}]", file=out)  # fmt: skip
