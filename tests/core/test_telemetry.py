@@ -60,6 +60,11 @@ def attitude(
     )
 
 
+def terrain_report(ground_amsl_m: float, height_m: float) -> SimpleNamespace:
+    return msg(lat=0, lon=0, spacing=100, terrain_height=ground_amsl_m,
+               current_height=height_m, pending=0, loaded=504)  # fmt: skip
+
+
 def feed(telemetry: Telemetry, kind: str, message: SimpleNamespace, arrival_ms: int) -> None:
     telemetry.handle(kind, message, arrival_ms * MS)
 
@@ -152,20 +157,7 @@ def test_out_of_range_falls_back_to_terrain_then_relative() -> None:
         feed(telemetry, "GLOBAL_POSITION_INT", position(t, 90.0, amsl_m=491.0), t)
         feed(telemetry, "DISTANCE_SENSOR", rangefinder(t, 50.01, max_m=50.0), t)
     assert telemetry.state_at(1100 * MS).altitude_source == "relative"
-    feed(
-        telemetry,
-        "TERRAIN_REPORT",
-        msg(
-            lat=0,
-            lon=0,
-            spacing=100,
-            terrain_height=420.0,
-            current_height=71.0,
-            pending=0,
-            loaded=504,
-        ),
-        1100,
-    )
+    feed(telemetry, "TERRAIN_REPORT", terrain_report(420.0, 71.0), 1100)
     state = telemetry.state_at(1100 * MS)
     assert state.altitude_source == "terrain"
     assert state.altitude_agl_m == 71.0
@@ -177,20 +169,7 @@ def test_terrain_uses_the_timestamped_amsl_over_the_reported_ground() -> None:
     # arrives late and says 70 m, the position says 495.5 m at the instant.
     for t, amsl in ((1000, 495.0), (1100, 495.5)):
         feed(telemetry, "GLOBAL_POSITION_INT", position(t, 90.0, amsl_m=amsl), t)
-    feed(
-        telemetry,
-        "TERRAIN_REPORT",
-        msg(
-            lat=0,
-            lon=0,
-            spacing=100,
-            terrain_height=420.0,
-            current_height=70.0,
-            pending=0,
-            loaded=504,
-        ),
-        1100,
-    )
+    feed(telemetry, "TERRAIN_REPORT", terrain_report(420.0, 70.0), 1100)
     state = telemetry.state_at(1100 * MS)
     assert state.altitude_source == "terrain"
     assert state.altitude_agl_m == pytest.approx(75.5)
