@@ -44,10 +44,6 @@ class Detections:
         return Detections(self.boxes_xyxy[index], self.scores[index], self.classes[index])
 
 
-def empty() -> Detections:
-    return Detections(np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=np.int64))
-
-
 def cxcywh_to_xyxy(boxes: FloatArray) -> FloatArray:
     cx, cy, w, h = boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3]
     return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)

@@ -42,10 +42,6 @@ def quat_multiply(a: Quaternion, b: Quaternion) -> Quaternion:
     )
 
 
-def quat_conjugate(q: Quaternion) -> Quaternion:
-    return (q[0], -q[1], -q[2], -q[3])
-
-
 def quat_rotate(q: Quaternion, v: Vector3) -> Vector3:
     """The vector ``v`` rotated by the unit quaternion ``q``."""
     w, x, y, z = q

@@ -50,10 +50,6 @@ class _Timeline(Generic[V]):
         self._times.clear()
         self._values.clear()
 
-    @property
-    def newest_ns(self) -> Optional[int]:
-        return self._times[-1] if self._times else None
-
     def latest(self) -> Optional[Tuple[int, V]]:
         return (self._times[-1], self._values[-1]) if self._times else None
 

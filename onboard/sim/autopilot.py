@@ -128,9 +128,6 @@ class SimAutopilot:
         """Flight time of a local instant (the truth's time axis)."""
         return self.options.start_at_s + (local_ns - self.start_local_ns) / 1e9
 
-    def local_ns_of(self, flight_time_s: float) -> int:
-        return self.start_local_ns + int((flight_time_s - self.options.start_at_s) * 1e9)
-
     def truth(self, local_ns: int) -> TrueState:
         """The true state at a local instant: what tests compare estimates against."""
         return self.flight.state(self.flight_time_s(local_ns))
