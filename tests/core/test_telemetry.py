@@ -248,35 +248,29 @@ def test_fixed_mount_tilts_with_the_airframe() -> None:
     assert state.off_nadir_deg == pytest.approx(12.0)
 
 
-def test_timesync_moves_samples_to_when_they_were_taken() -> None:
+def climb_late(with_timesync: bool) -> Telemetry:
+    """1 m per 50 ms; the autopilot's clock reads local - 100 s; messages arrive 30 ms late."""
     telemetry = flying()
-    # The autopilot's clock reads local - 100 s; messages arrive 30 ms late.
     for i in range(20):
         t_local_ms = 200_000 + 50 * i
-        sent = (t_local_ms - 1) * MS
-        telemetry.add_timesync(sent, sent + MS - 100_000 * MS, sent + 2 * MS)
-        feed(
-            telemetry,
-            "GLOBAL_POSITION_INT",
-            position(t_local_ms - 100_000, float(i)),
-            t_local_ms + 30,
-        )
+        if with_timesync:
+            sent = (t_local_ms - 1) * MS
+            telemetry.add_timesync(sent, sent + MS - 100_000 * MS, sent + 2 * MS)
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t_local_ms - 100_000, float(i)),
+             t_local_ms + 30)  # fmt: skip
+    return telemetry
+
+
+def test_timesync_moves_samples_to_when_they_were_taken() -> None:
+    telemetry = climb_late(with_timesync=True)
     state = telemetry.state_at((200_000 + 50 * 10) * MS)
     assert state.altitude_relative_m == pytest.approx(10.0, abs=1e-6)
 
 
 def test_without_timesync_the_fastest_latency_is_the_offset() -> None:
-    telemetry = flying()
     # Without TIMESYNC a constant latency cannot be told from the offset: the
     # samples sit at their arrival less nothing (here 30 ms late, 0.6 of a step).
-    for i in range(20):
-        t_local_ms = 200_000 + 50 * i
-        feed(
-            telemetry,
-            "GLOBAL_POSITION_INT",
-            position(t_local_ms - 100_000, float(i)),
-            t_local_ms + 30,
-        )
+    telemetry = climb_late(with_timesync=False)
     state = telemetry.state_at((200_000 + 50 * 10) * MS)
     assert state.altitude_relative_m == pytest.approx(10.0 - 30 / 50, abs=1e-6)
     estimate = telemetry.clock_estimate()
