@@ -12,21 +12,30 @@ Layouts (bring your own model):
   objectness, class scores (sigmoid applied); score = objectness × class;
 - ``yolox`` — YOLOX export without decoding (``decode_in_inference=False``):
   ``[1, N, 5 + nc]`` of raw grid offsets over strides 8, 16, 32 (row-major per
-  level), cx = (x + grid_x) · stride, w = exp(w) · stride, scores as yolov5.
+  level), cx = (x + grid_x) · stride, w = exp(w) · stride, scores as yolov5;
+- ``onboard`` — our own detectors (``tools/nets.py``): one raw map per
+  feature level, ``[1, 4 + nc, H/s, W/s]``: the box centre's offset from the
+  cell centre in strides (2), log width and height in strides (2), then class
+  logits (sigmoid here, not in the graph). One prediction per cell.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Sequence, Tuple
+from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+#: Model outputs as they come: float32 or float64.
+RawArray = NDArray[np.floating[Any]]
 IntArray = NDArray[np.int64]
 
-LAYOUTS = ("yolov8", "yolov5", "yolox")
+LAYOUTS = ("onboard", "yolov8", "yolov5", "yolox")
+
+#: ``onboard`` layout: log sizes are clamped here before exp, in training and decoding.
+LOG_SIZE_LIMIT = 6.0
 
 
 @dataclass(frozen=True)
@@ -114,13 +123,13 @@ def _best_class(boxes_cxcywh: FloatArray, class_scores: FloatArray) -> Detection
     return Detections(cxcywh_to_xyxy(boxes_cxcywh), scores.astype(np.float64), classes)
 
 
-def decode_yolov8(output: FloatArray) -> Detections:
+def decode_yolov8(output: RawArray) -> Detections:
     """``[1, 4 + nc, N]`` → detections, the best class of each candidate."""
     rows = np.asarray(output, dtype=np.float64)[0].T  # N × (4 + nc)
     return _best_class(rows[:, :4], rows[:, 4:])
 
 
-def decode_yolov5(output: FloatArray) -> Detections:
+def decode_yolov5(output: RawArray) -> Detections:
     """``[1, N, 5 + nc]`` → detections; score = objectness × class score."""
     rows = np.asarray(output, dtype=np.float64)[0]
     return _best_class(rows[:, :4], rows[:, 4:5] * rows[:, 5:])
@@ -139,7 +148,7 @@ def yolox_grid(
     return np.concatenate(cells).astype(np.float64), np.concatenate(steps).astype(np.float64)
 
 
-def decode_yolox(output: FloatArray, input_hw: Tuple[int, int],
+def decode_yolox(output: RawArray, input_hw: Tuple[int, int],
                  strides: Sequence[int] = (8, 16, 32)) -> Detections:  # fmt: skip
     """Raw YOLOX ``[1, N, 5 + nc]`` → detections in input pixels."""
     rows = np.asarray(output, dtype=np.float64)[0]
@@ -153,3 +162,42 @@ def decode_yolox(output: FloatArray, input_hw: Tuple[int, int],
     sizes = np.exp(rows[:, 2:4]) * steps[:, None]
     boxes = np.concatenate([centres, sizes], axis=1)
     return _best_class(boxes, rows[:, 4:5] * rows[:, 5:])
+
+
+def _logit(probability: float) -> float:
+    p = min(max(probability, 1e-9), 1.0 - 1e-9)
+    return float(np.log(p / (1.0 - p)))
+
+
+def decode_onboard(
+    maps: Sequence[RawArray], strides: Sequence[int], min_score: float = 0.0
+) -> Detections:
+    """``onboard`` maps → detections in input pixels, the best class of each cell.
+
+    Cells whose best score is below ``min_score`` are dropped before any
+    exponential is taken (the threshold is compared in logit space), which
+    keeps decoding cheap on large inputs.
+    """
+    if len(maps) != len(strides):
+        raise ValueError(f"{len(maps)} output maps but {len(strides)} strides")
+    parts = []
+    limit = _logit(min_score) if min_score > 0.0 else -np.inf
+    for level_map, stride in zip(maps, strides):
+        level = np.asarray(level_map, dtype=np.float64)
+        if level.ndim != 4 or level.shape[0] != 1 or level.shape[1] < 5:
+            raise ValueError(f"an onboard map is [1, 4 + nc, H, W], got {list(level.shape)}")
+        channels = level.shape[1]
+        cells = level[0].reshape(channels, -1).T  # (H·W) × (4 + nc)
+        best_logit = cells[:, 4:].max(axis=1)
+        index = np.flatnonzero(best_logit >= limit)
+        rows, cols = np.divmod(index, level.shape[3])
+        chosen = cells[index]
+        sizes = np.exp(np.clip(chosen[:, 2:4], -LOG_SIZE_LIMIT, LOG_SIZE_LIMIT)) * stride
+        centres = np.stack([cols + 0.5 + chosen[:, 0], rows + 0.5 + chosen[:, 1]], axis=1)
+        boxes = np.concatenate([centres * stride, sizes], axis=1)
+        parts.append(_best_class(boxes, 1.0 / (1.0 + np.exp(-chosen[:, 4:]))))
+    return Detections(
+        np.concatenate([p.boxes_xyxy for p in parts]).reshape(-1, 4),
+        np.concatenate([p.scores for p in parts]),
+        np.concatenate([p.classes for p in parts]),
+    )

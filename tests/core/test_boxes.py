@@ -11,8 +11,10 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from onboard.core.boxes import (
+    LOG_SIZE_LIMIT,
     Detections,
     batched_nms,
+    decode_onboard,
     decode_yolov5,
     decode_yolov8,
     decode_yolox,
@@ -97,3 +99,63 @@ def test_yolox_grid_decoding() -> None:
     assert decoded.boxes_xyxy[best].tolist() == pytest.approx([40 - 16, 24 - 24, 40 + 16, 24 + 24])
     with pytest.raises(ValueError, match="YOLOX output has 3 candidates"):
         decode_yolox(np.zeros((1, 3, 6)), input_hw)
+
+
+def _onboard_map(rows: int, cols: int, classes: int) -> np.ndarray:
+    level = np.zeros((1, 4 + classes, rows, cols))
+    level[0, 4:] = -20.0  # every cell background
+    return level
+
+
+@given(
+    st.integers(0, 9),
+    st.integers(0, 7),
+    st.floats(-0.5, 0.5),
+    st.floats(-0.5, 0.5),
+    st.floats(0.5, 60.0),
+    st.floats(0.5, 60.0),
+    st.sampled_from([8, 16, 32]),
+)
+def test_onboard_layout_decodes_one_cell_to_its_box(
+    col: int, row: int, dx: float, dy: float, width: float, height: float, stride: int
+) -> None:
+    level = _onboard_map(8, 10, 3)
+    level[0, :4, row, col] = [dx, dy, np.log(width / stride), np.log(height / stride)]
+    level[0, 4 + 2, row, col] = 3.0
+    found = decode_onboard([level], [stride], 0.5)
+    cx, cy = (col + 0.5 + dx) * stride, (row + 0.5 + dy) * stride
+    assert len(found) == 1
+    np.testing.assert_allclose(
+        found.boxes_xyxy[0],
+        [cx - width / 2, cy - height / 2, cx + width / 2, cy + height / 2],
+        rtol=1e-9,
+        atol=1e-9,
+    )
+    assert found.classes[0] == 2
+    assert found.scores[0] == pytest.approx(1 / (1 + np.exp(-3.0)))
+
+
+def test_onboard_layout_thresholds_and_levels() -> None:
+    fine, coarse = _onboard_map(4, 4, 2), _onboard_map(2, 2, 2)
+    fine[0, 4, 0, 0] = 0.0  # score 0.5
+    fine[0, 5, 3, 3] = -1.0  # score 0.27
+    coarse[0, 5, 1, 0] = 2.0  # score 0.88
+    found = decode_onboard([fine, coarse], [8, 16], 0.4)
+    assert sorted(found.scores.round(2).tolist()) == [0.5, 0.88]
+    assert sorted(found.classes.tolist()) == [0, 1]
+    # The coarse cell (row 1, col 0) at stride 16 has its centre at (8, 24).
+    centre = found.boxes_xyxy[found.classes == 1][0]
+    assert ((centre[0] + centre[2]) / 2, (centre[1] + centre[3]) / 2) == (8.0, 24.0)
+    assert len(decode_onboard([fine, coarse], [8, 16], 0.0)) == 16 + 4
+
+
+def test_onboard_layout_clamps_sizes_and_checks_shapes() -> None:
+    level = _onboard_map(1, 1, 1)
+    level[0, 2:4, 0, 0] = 80.0  # exp(80) would overflow any box
+    level[0, 4, 0, 0] = 5.0
+    box = decode_onboard([level], [8], 0.5).boxes_xyxy[0]
+    assert box[2] - box[0] == pytest.approx(np.exp(LOG_SIZE_LIMIT) * 8)
+    with pytest.raises(ValueError, match="2 strides"):
+        decode_onboard([level], [8, 16])
+    with pytest.raises(ValueError, match=r"\[1, 4 \+ nc, H, W\]"):
+        decode_onboard([np.zeros((1, 4, 2, 2))], [8])
