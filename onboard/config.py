@@ -25,6 +25,7 @@ from onboard.types import (
     AdaptiveConfig,
     Camera,
     DetectorConfig,
+    ExpertsConfig,
     TelemetryConfig,
 )
 
@@ -52,6 +53,7 @@ class Config:
     adaptive: AdaptiveConfig
     telemetry: TelemetryConfig
     detector: DetectorConfig
+    experts: ExpertsConfig
 
 
 # ---------------------------------------------------------------------------
@@ -95,13 +97,33 @@ def _each(check: Check) -> Check:
     return check_each
 
 
+def _each_value(check: Check) -> Check:
+    def checked(pairs: Sequence[Tuple[str, float]]) -> Optional[str]:
+        for name, value in pairs:
+            problem = check(value)
+            if problem is not None:
+                return f"{name} {problem}"
+        return None
+
+    return checked
+
+
 def _strictly_increasing(values: Sequence[float]) -> Optional[str]:
     ok = all(a < b for a, b in zip(values, values[1:]))
     return None if ok else "must be strictly increasing"
 
 
 #: Type names as the errors and the example say them.
-KINDS = ("number", "integer", "string", "boolean", "number list", "integer list", "string list")
+KINDS = (
+    "number",
+    "integer",
+    "string",
+    "boolean",
+    "number list",
+    "integer list",
+    "string list",
+    "number table",
+)
 
 
 @dataclass(frozen=True)
@@ -236,8 +258,10 @@ SCHEMA: Tuple[Section, ...] = (
             Key("reference_width_m", "number", "m", "Typical width of the reference object.",
                 1.8, (_greater_than(0),)),
             Key("reference_area_px2", "number", "px²",
-                "Area the reference object shall cover in the model input (1024 = 32 × 32).",
-                1024.0, (_greater_than(0),)),
+                "Area the reference object shall cover in the model input. A model that "
+                "carries its own reference (onboard.reference, as the bundled BEV expert "
+                "does) runs at that one instead; 450 is the bundled model's.",
+                450.0, (_greater_than(0),)),
             Key("stride_px", "integer", "px",
                 "Model stride: every input side is a multiple of it.", 8, (_greater_than(0),)),
             Key("min_input_side_px", "integer", "px",
@@ -340,9 +364,33 @@ SCHEMA: Tuple[Section, ...] = (
                 "Threads across operators; 0: onnxruntime's default.", 0, (_at_least(0),)),
             Key("score_threshold", "number", "", "Detections scoring below this are dropped.",
                 0.3, (_within(0, 1),)),
+            Key("class_score_thresholds", "number table", "",
+                "Per-class score thresholds, by class name, in place of score_threshold "
+                "(an inline table such as { person = 0.2, car = 0.4 }).",
+                {}, (_each_value(_within(0, 1)),)),
             Key("iou_threshold", "number", "",
                 "Per-class NMS: a box overlapping a better one by more than this is dropped.",
                 0.5, (_within(0, 1),)),
+        ),
+    ),
+    Section(
+        name="experts",
+        doc="The two detectors: the BEV adaptive expert for frames looking straight down, "
+        "the baseline expert (fixed input size) for oblique ones or when the altitude is "
+        "unknown. Empty paths mean the models bundled with the package.",
+        type=ExpertsConfig,
+        keys=(
+            Key("bev_model", "string", "",
+                "ONNX file of the BEV adaptive expert; empty: the bundled one.", ""),
+            Key("baseline_model", "string", "",
+                "ONNX file of the baseline expert; empty: the bundled one.", ""),
+            Key("bev_max_off_nadir_deg", "number", "deg",
+                "Frames whose camera axis is within this angle of straight down go to the "
+                "BEV expert.", 15.0, (_within(0, 90),)),
+            Key("hysteresis_deg", "number", "deg",
+                "A frame leaves the BEV expert only beyond bev_max_off_nadir_deg plus this, "
+                "so that a gimbal at the threshold does not flip experts every frame.",
+                3.0, (_within(0, 30),)),
         ),
     ),
 )
@@ -369,7 +417,11 @@ def _toml(value: Any) -> str:
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{...}"
+        return (
+            "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + " }"
+            if value
+            else "{}"
+        )
     return str(value)
 
 
@@ -407,6 +459,12 @@ def _convert(key: Key, value: Any) -> Tuple[Any, Optional[str]]:
         if not isinstance(value, bool):
             return None, f"must be true or false, got {_describe(value)}"
         return value, None
+    if key.kind == "number table":
+        if not isinstance(value, dict) or not all(
+            _is_number(v) and math.isfinite(v) for v in value.values()
+        ):
+            return None, f"must be a table of finite numbers, got {_describe(value)}"
+        return tuple((str(k), float(v)) for k, v in value.items()), None
     if key.kind == "string list":
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             return None, f"must be a list of strings, got {_describe(value)}"

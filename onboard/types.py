@@ -245,4 +245,19 @@ class DetectorConfig:
     intra_op_threads: int
     inter_op_threads: int
     score_threshold: float
+    #: (class name, threshold) pairs overriding score_threshold per class.
+    class_score_thresholds: Tuple[Tuple[str, float], ...]
     iou_threshold: float
+
+
+@dataclass(frozen=True)
+class ExpertsConfig:
+    """Which model sees which frame (the ``[experts]`` section)."""
+
+    #: ONNX files; "" means the model bundled with the package.
+    bev_model: str
+    baseline_model: str
+    #: The BEV adaptive expert takes frames whose camera axis is within this of nadir.
+    bev_max_off_nadir_deg: float
+    #: Once on the BEV expert, a frame leaves it only beyond max + hysteresis.
+    hysteresis_deg: float

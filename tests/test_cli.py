@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -33,7 +34,11 @@ def test_plan_json_is_the_core_plan() -> None:
     assert record["clamped"] is False
     assert record["clamp"] is None
     assert len(record["gsd_native_xy_m_per_px"]) == 2
-    assert record["reference_length_px"] == pytest.approx(50.6, abs=0.05)
+    policy = DEFAULTS.adaptive
+    car_length_px = math.sqrt(
+        policy.reference_area_px2 * policy.reference_length_m / policy.reference_width_m
+    )
+    assert record["reference_length_px"] == pytest.approx(car_length_px, rel=1e-3)
 
 
 def test_plan_json_reports_a_clamp() -> None:

@@ -69,6 +69,27 @@ def test_schema_and_value_types_name_the_same_keys() -> None:
 
 BAD_FILES = [
     pytest.param(
+        "[detector]\nclass_score_thresholds = { person = 1.5 }\n",
+        "onboard.toml: detector.class_score_thresholds person must be within [0, 1], "
+        "got { person = 1.5 }",
+        id="class-threshold-range",
+    ),
+    pytest.param(
+        '[detector]\nclass_score_thresholds = { person = "high" }\n',
+        "onboard.toml: detector.class_score_thresholds must be a table of finite numbers",
+        id="class-threshold-type",
+    ),
+    pytest.param(
+        "[experts]\nbev_max_off_nadir_deg = 95\n",
+        "onboard.toml: experts.bev_max_off_nadir_deg must be within [0, 90], got 95",
+        id="expert-threshold",
+    ),
+    pytest.param(
+        "[experts]\nbev_modle = 'x.onnx'\n",
+        "onboard.toml: unknown key experts.bev_modle (did you mean experts.bev_model?)",
+        id="expert-typo",
+    ),
+    pytest.param(
         "[camera]\nfocal_length_mm = -4\n",
         "onboard.toml: camera.focal_length_mm must be > 0, got -4",
         id="out-of-range",
@@ -238,3 +259,10 @@ def test_the_command_line_prints_one_line_and_exits_2(
     args = [*command, *where]
     line = assert_one_line_error(run_onboard(*args), fragment)
     assert line.startswith(f"{path}: ")
+
+
+def test_per_class_thresholds_are_an_inline_table(write_toml: WriteToml) -> None:
+    config = load_config(
+        write_toml("[detector]\nclass_score_thresholds = { person = 0.2, car = 0.45 }\n")
+    )
+    assert config.detector.class_score_thresholds == (("person", 0.2), ("car", 0.45))
