@@ -309,33 +309,48 @@ def _cmd_telemetry(args: argparse.Namespace, out: IO[str]) -> int:
         return 0
 
 
+def _detect_expert(args: argparse.Namespace, config: Any) -> Tuple[str, str]:
+    """The expert ``onboard detect`` uses, and why (auto: the service's own choice)."""
+    from onboard.core.experts import choose_expert
+
+    if args.expert != "auto":
+        return args.expert, "--expert"
+    choice = choose_expert(args.off_nadir_deg, args.altitude_m is not None, None, config.experts)
+    return choice.expert, choice.reason
+
+
 def _cmd_detect(args: argparse.Namespace, out: IO[str]) -> int:
     import cv2
 
-    from onboard.adapters.detector import OnnxDetector
-    from onboard.pipeline import detect_frame, detection_records
+    from onboard.pipeline import detect_frame, detection_records, open_expert
 
     config, _ = _load(args.config)
-    if args.model is None:
-        raise OnboardError(
-            "onboard detect: no bundled model yet (the detector issue ships them); "
-            "pass --model F.onnx [--layout yolov8|yolov5|yolox]"
-        )
-    if not (math.isfinite(args.altitude_m) and args.altitude_m > 0):
+    if args.altitude_m is not None and not (math.isfinite(args.altitude_m) and args.altitude_m > 0):
         raise OnboardError(
             f"onboard detect: --altitude-m must be > 0 m above ground, got {args.altitude_m:g}"
+        )
+    if not (math.isfinite(args.off_nadir_deg) and 0 <= args.off_nadir_deg <= 180):
+        raise OnboardError(
+            f"onboard detect: --off-nadir-deg must be within [0, 180], got {args.off_nadir_deg:g}"
         )
     if args.draw is not None and len(args.images) != 1:
         raise OnboardError("onboard detect: --draw takes one image, got "
                            f"{len(args.images)}")  # fmt: skip
-    detector = OnnxDetector(args.model, config.detector, layout=args.layout)
+    expert, reason = _detect_expert(args, config)
+    detector = open_expert(expert, config, args.model, args.layout)
+    if detector.spec.fixed_input_wh is None and args.altitude_m is None:
+        raise OnboardError(
+            f"onboard detect: {detector.path} resizes by altitude: give --altitude-m "
+            "(or --expert baseline)"
+        )
     results = []
     for name in args.images:
         image = cv2.imread(name, cv2.IMREAD_COLOR)
         if image is None:
             raise OnboardError(f"{name}: not a readable image")
         frame = detect_frame(detector, image, args.altitude_m, config)
-        records = [{"image": name, **r} for r in detection_records(detector, frame.detections)]
+        records = [{"image": name, "expert": expert, **r}
+                   for r in detection_records(detector, frame.detections)]  # fmt: skip
         results += records
         if args.draw is not None:
             for record in records:
@@ -346,8 +361,10 @@ def _cmd_detect(args: argparse.Namespace, out: IO[str]) -> int:
             if not cv2.imwrite(args.draw, image):
                 raise OnboardError(f"{args.draw}: cannot write the image")
         if not args.json:
-            print(f"{name}: {len(records)} detections, model input {_wh(frame.plan.input_wh)} "
-                  f"({detector.spec.name}, {detector.providers[0]})", file=out)  # fmt: skip
+            print(f"{name}: {len(records)} detections by {expert} ({reason}): "
+                  f"{detector.spec.name}, model input {_wh(frame.plan.input_wh)}, "
+                  f"{frame.times.total_ns / 1e6:.1f} ms on {detector.providers[0]}",
+                  file=out)  # fmt: skip
             for record in records:
                 x0, y0, x1, y1 = record["box_xyxy"]
                 print(f"  {record['class']:<10} {record['score']:.2f}  "
@@ -355,6 +372,15 @@ def _cmd_detect(args: argparse.Namespace, out: IO[str]) -> int:
     if args.json:
         print(json.dumps(results), file=out)
     return 0
+
+
+def _cmd_bench(args: argparse.Namespace, out: IO[str]) -> int:
+    from onboard.bench import bench_main
+
+    config, _ = _load(args.config)
+    if args.frames < 2:
+        raise OnboardError(f"onboard bench: --frames must be at least 2, got {args.frames}")
+    return bench_main(config, args.frames, args.json, out)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -476,11 +502,33 @@ def build_parser() -> argparse.ArgumentParser:
         "model), run the ONNX model, decode, NMS, and print boxes in native pixels.",
     )
     detect.add_argument("images", nargs="+", metavar="IMAGE")
-    detect.add_argument("--altitude-m", type=float, required=True, metavar="A")
-    detect.add_argument("--model", metavar="F", help="an ONNX model (of your own, for now)")
+    detect.add_argument(
+        "--altitude-m",
+        type=float,
+        metavar="A",
+        help="altitude above ground of the images (the BEV expert needs it)",
+    )
+    detect.add_argument(
+        "--expert",
+        choices=["auto", "bev", "baseline"],
+        default="auto",
+        help="auto (default): the service's choice from --off-nadir-deg and the altitude",
+    )
+    detect.add_argument(
+        "--off-nadir-deg",
+        type=float,
+        default=0.0,
+        metavar="D",
+        help="camera axis from straight down, for --expert auto (default 0)",
+    )
+    detect.add_argument(
+        "--model",
+        metavar="F",
+        help="an ONNX model of your own in place of the expert's bundled one",
+    )
     detect.add_argument(
         "--layout",
-        choices=["yolov8", "yolov5", "yolox"],
+        choices=["onboard", "yolov8", "yolov5", "yolox"],
         help="output layout when the model's metadata does not say",
     )
     detect.add_argument("--config", metavar="F")
@@ -489,6 +537,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     detect.add_argument("--draw", metavar="OUT.png", help="write the image with its boxes")
     detect.set_defaults(handler=_cmd_detect)
+
+    bench = commands.add_parser(
+        "bench",
+        help="both experts over the same simulated nadir survey: FPS, speedup, stages, memory",
+        description="Render FRAMES nadir frames from 10 to 120 m, run the BEV adaptive and "
+        "the baseline expert over them, and print each one's FPS, their ratio, the time of "
+        "each stage, peak RSS, and recall/precision against the truth.",
+    )
+    bench.add_argument("--frames", type=int, default=60)
+    bench.add_argument("--config", metavar="F")
+    bench.add_argument(
+        "--json",
+        action="store_true",
+        help="one JSON object (fps_adaptive, fps_baseline, speedup, ...)",
+    )
+    bench.set_defaults(handler=_cmd_bench)
     return parser
 
 

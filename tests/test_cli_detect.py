@@ -10,6 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
+from onboard.config import default_config
+from onboard.core.resize import plan_for_altitude
 from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
 from tests.helpers import assert_one_line_error, run_onboard
 
@@ -35,7 +37,8 @@ def test_json_boxes_in_native_pixels(model: Path, image: Path, tmp_path: Path) -
     assert done.returncode == 0, done.stderr
     records = json.loads(done.stdout)
     assert [r["class"] for r in records] == ["car", "person"]
-    assert set(records[0]) == {"image", "class", "score", "box_xyxy"}
+    assert set(records[0]) == {"image", "expert", "class", "score", "box_xyxy"}
+    assert records[0]["expert"] == "bev"  # auto: nadir (the default) with an altitude
     x0, _, x1, _ = records[0]["box_xyxy"]
     assert x1 - x0 > 30  # enlarged back from the 0.6-scale model input
     assert cv2.imread(str(drawn)).shape == (720, 1280, 3)
@@ -44,13 +47,19 @@ def test_json_boxes_in_native_pixels(model: Path, image: Path, tmp_path: Path) -
 def test_text_output(model: Path, image: Path) -> None:
     done = run_onboard("detect", str(image), "--altitude-m", "50", "--model", str(model))
     assert done.returncode == 0, done.stderr
-    assert "2 detections, model input 896 × 504" in done.stdout
+    config = default_config()
+    width, height = plan_for_altitude((1280, 720), 50.0, config.camera, config.adaptive).input_wh
+    assert (
+        f"2 detections by bev (off-nadir 0.0° ≤ 15°): test-model, model input {width} × {height}"
+        in done.stdout
+    )
 
 
 @pytest.mark.parametrize(
     ("args", "fragment"),
     [
-        (["--altitude-m", "50"], "no bundled model yet"),
+        (["--expert", "bev", "--model", "MODEL"], "resizes by altitude: give --altitude-m"),
+        (["--altitude-m", "50", "--off-nadir-deg", "200"], "--off-nadir-deg must be within"),
         (["--altitude-m", "0", "--model", "MODEL"], "--altitude-m must be > 0"),
         (["--altitude-m", "50", "--model", "nowhere.onnx"], "nowhere.onnx: no such model file"),
     ],
@@ -69,3 +78,20 @@ def test_an_unreadable_image(model: Path, tmp_path: Path) -> None:
         run_onboard("detect", str(bad), "--altitude-m", "50", "--model", str(model)),
         "bad.png: not a readable image",
     )
+
+
+@pytest.mark.parametrize(
+    ("args", "expert"),
+    [
+        (["--altitude-m", "40"], "bev"),
+        (["--altitude-m", "40", "--off-nadir-deg", "40"], "baseline"),
+        ([], "baseline"),  # no altitude: only the baseline can run
+        (["--expert", "baseline", "--altitude-m", "40"], "baseline"),
+    ],
+)
+def test_the_bundled_experts_by_choice(image: Path, args: List[str], expert: str) -> None:
+    done = run_onboard("detect", str(image), "--json", *args)
+    assert done.returncode == 0, done.stderr
+    assert isinstance(json.loads(done.stdout), list)
+    text = run_onboard("detect", str(image), *args)
+    assert f"detections by {expert} (" in text.stdout

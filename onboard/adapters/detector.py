@@ -3,13 +3,18 @@
 Owns one onnxruntime session. What the model is comes from the model itself
 (its ``metadata_props``), not from a second copy in the configuration:
 
-- ``onboard.layout`` (or ``--layout`` for a model of your own): yolov8,
-  yolov5 or yolox — how to decode the output (:mod:`onboard.core.boxes`);
+- ``onboard.layout`` (or ``--layout`` for a model of your own): onboard
+  (our detectors, with ``onboard.strides``), yolov8, yolov5 or yolox — how to
+  decode the output (:mod:`onboard.core.boxes`);
 - ``onboard.classes`` — a JSON list of class names (Ultralytics exports carry
   ``names`` instead, a Python dict literal; both are read);
 - ``onboard.input`` — JSON ``{"channels": "rgb"|"bgr", "scale": 1/255, "pad_value": 114}``;
   without it the layout's own pre-processing applies (YOLOX: BGR 0–255, pad
-  114; Ultralytics: RGB /255, pad 114).
+  114; Ultralytics: RGB /255, pad 114; ours: RGB /255, pad 0);
+- ``onboard.reference`` — JSON ``{"class", "length_m", "width_m",
+  "area_px2", "gsd_m_per_px"}``: the object size an adaptive model was
+  trained for. It replaces the configuration's reference, so that a model
+  always runs at the GSD it learnt (:meth:`OnnxDetector.policy`).
 
 A model whose input height and width are symbolic takes the adaptive plan's
 input size; one with a fixed input is letterboxed into it. The providers come
@@ -24,7 +29,7 @@ import ast
 import asyncio
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
@@ -36,6 +41,7 @@ from onboard.core.boxes import (
     LAYOUTS,
     Detections,
     batched_nms,
+    decode_onboard,
     decode_yolov5,
     decode_yolov8,
     decode_yolox,
@@ -43,16 +49,43 @@ from onboard.core.boxes import (
 )
 from onboard.core.resize import boxes_input_to_native, plan_letterbox
 from onboard.errors import OnboardError
-from onboard.types import DetectorConfig, ResizePlan, SizeWH
+from onboard.types import AdaptiveConfig, DetectorConfig, ResizePlan, SizeWH
 
 LOG = logging.getLogger("onboard.detector")
 
 #: Each layout's own pre-processing, used when the model does not say.
 LAYOUT_INPUT = {
+    "onboard": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 0},
     "yolov8": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 114},
     "yolov5": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 114},
     "yolox": {"channels": "bgr", "scale": 1.0, "pad_value": 114},
 }
+
+
+def resize_for_plan(image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.uint8]:
+    """The frame resized as the plan says (area for shrinking, linear for enlarging)."""
+    interpolation = {"area": cv2.INTER_AREA, "linear": cv2.INTER_LINEAR}.get(plan.interpolation)
+    if interpolation is None:
+        return image_bgr
+    return np.asarray(cv2.resize(image_bgr, plan.resized_wh, interpolation=interpolation))
+
+
+def prepare_input(
+    image_bgr: NDArray[np.uint8], plan: ResizePlan, channels: str, scale: float, pad_value: float
+) -> NDArray[np.float32]:
+    """A frame as the model input ``[1, 3, H, W]``: resized, top-left in the padding, scaled.
+
+    The one pre-processing of the project: training (``tools/train.py``)
+    calls it too, so a model sees in flight what it saw when it learnt.
+    """
+    resized = resize_for_plan(image_bgr, plan)
+    width, height = plan.input_wh
+    canvas = np.full((height, width, 3), pad_value, dtype=np.float32)
+    canvas[: resized.shape[0], : resized.shape[1]] = resized
+    if channels == "rgb":
+        canvas = canvas[:, :, ::-1]
+    canvas *= np.float32(scale)
+    return np.ascontiguousarray(canvas.transpose(2, 0, 1)[None])
 
 
 class DetectorError(OnboardError):
@@ -73,6 +106,10 @@ class ModelSpec:
     input_name: str
     #: (width, height) for a fixed-size model; None when height and width are dynamic.
     fixed_input_wh: Optional[SizeWH]
+    #: Feature-map strides of an ``onboard`` model, one per output.
+    strides: Tuple[int, ...]
+    #: The reference object an adaptive model was trained for (``onboard.reference``).
+    reference: Optional[Dict[str, Any]]
     metadata: Dict[str, str]
 
 
@@ -86,6 +123,13 @@ def _classes(metadata: Dict[str, str], path: str) -> Tuple[str, ...]:
             raise DetectorError(f"{path}: metadata 'names' is not a dict of class names") from None
         return tuple(str(names[k]) for k in sorted(names))
     return ()
+
+
+def _json_metadata(metadata: Dict[str, str], key: str, path: str) -> Any:
+    try:
+        return json.loads(metadata[key])
+    except json.JSONDecodeError as error:
+        raise DetectorError(f"{path}: metadata {key!r} is not JSON: {error.msg}") from None
 
 
 def _provider_options(name: str, config: DetectorConfig) -> Dict[str, Any]:
@@ -142,7 +186,20 @@ class OnnxDetector:
             )
         preprocessing: Dict[str, Any] = dict(LAYOUT_INPUT[chosen])
         if "onboard.input" in metadata:
-            preprocessing.update(json.loads(metadata["onboard.input"]))
+            preprocessing.update(_json_metadata(metadata, "onboard.input", self.path))
+        strides: Tuple[int, ...] = ()
+        if chosen == "onboard":
+            if "onboard.strides" not in metadata:
+                raise DetectorError(f"{self.path}: layout onboard needs metadata onboard.strides")
+            strides = tuple(int(s) for s in _json_metadata(metadata, "onboard.strides", self.path))
+            if len(strides) != len(self.session.get_outputs()):
+                raise DetectorError(
+                    f"{self.path}: {len(self.session.get_outputs())} outputs but "
+                    f"onboard.strides has {len(strides)}"
+                )
+        reference = None
+        if "onboard.reference" in metadata:
+            reference = _json_metadata(metadata, "onboard.reference", self.path)
         model_input = self.session.get_inputs()[0]
         shape = list(model_input.shape)
         if len(shape) != 4:
@@ -159,7 +216,27 @@ class OnnxDetector:
             pad_value=float(preprocessing["pad_value"]),
             input_name=model_input.name,
             fixed_input_wh=fixed,
+            strides=strides,
+            reference=reference,
             metadata=metadata,
+        )
+
+    def policy(self, configured: AdaptiveConfig) -> AdaptiveConfig:
+        """The resize policy for this model: the configured one, with the model's reference.
+
+        A model trained for cars of 450 px² must see cars of 450 px², whatever
+        the configuration says; bounds and buckets stay the configuration's
+        (they are the deployment's: memory, engines).
+        """
+        reference = self.spec.reference
+        if not reference:
+            return configured
+        return replace(
+            configured,
+            reference_class=str(reference.get("class", configured.reference_class)),
+            reference_length_m=float(reference.get("length_m", configured.reference_length_m)),
+            reference_width_m=float(reference.get("width_m", configured.reference_width_m)),
+            reference_area_px2=float(reference.get("area_px2", configured.reference_area_px2)),
         )
 
     # -- one frame ---------------------------------------------------------------------
@@ -174,31 +251,27 @@ class OnnxDetector:
 
     def prepare(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.float32]:
         """Resize, pad and normalise a frame into the model's NCHW float input."""
-        interpolation = {"area": cv2.INTER_AREA, "linear": cv2.INTER_LINEAR}.get(plan.interpolation)
-        resized = image_bgr if interpolation is None else cv2.resize(
-            image_bgr, plan.resized_wh, interpolation=interpolation)  # fmt: skip
-        width, height = plan.input_wh
-        canvas = np.full((height, width, 3), self.spec.pad_value, dtype=np.float32)
-        canvas[: resized.shape[0], : resized.shape[1]] = resized
-        if self.spec.channels == "rgb":
-            canvas = canvas[:, :, ::-1]
-        canvas *= np.float32(self.spec.input_scale)
-        return np.ascontiguousarray(canvas.transpose(2, 0, 1)[None])
+        spec = self.spec
+        return prepare_input(image_bgr, plan, spec.channels, spec.input_scale, spec.pad_value)
 
-    def infer(self, tensor: NDArray[np.float32]) -> NDArray[np.float64]:
-        output = self.session.run(None, {self.spec.input_name: tensor})[0]
-        return np.asarray(output, dtype=np.float64)
+    def infer(self, tensor: NDArray[np.float32]) -> List[NDArray[np.float32]]:
+        """The model's raw outputs (one per level for ``onboard``, one for the others)."""
+        outputs = self.session.run(None, {self.spec.input_name: tensor})
+        return [np.asarray(o) for o in outputs]
 
-    def decode(self, output: NDArray[np.float64], plan: ResizePlan) -> Detections:
-        """Raw output → thresholded, per-class NMS'd detections in native pixels."""
+    def decode(self, outputs: Sequence[NDArray[np.float32]], plan: ResizePlan) -> Detections:
+        """Raw outputs → thresholded, per-class NMS'd detections in native pixels."""
         layout = self.spec.layout
-        if layout == "yolov8":
-            found = decode_yolov8(output)
+        thresholds = self.class_thresholds()
+        if layout == "onboard":
+            found = decode_onboard(outputs, self.spec.strides, min(thresholds))
+        elif layout == "yolov8":
+            found = decode_yolov8(outputs[0])
         elif layout == "yolov5":
-            found = decode_yolov5(output)
+            found = decode_yolov5(outputs[0])
         else:
-            found = decode_yolox(output, (plan.input_wh[1], plan.input_wh[0]))
-        found = score_filter(found, self.config.score_threshold)
+            found = decode_yolox(outputs[0], (plan.input_wh[1], plan.input_wh[0]))
+        found = score_filter(found, self.config.score_threshold, thresholds)
         found = Detections(boxes_input_to_native(found.boxes_xyxy, plan), found.scores,
                            found.classes)  # fmt: skip
         kept = batched_nms(found, self.config.iou_threshold)
@@ -224,6 +297,12 @@ class OnnxDetector:
         for width, height in wanted:
             self.infer(np.zeros((1, 3, height, width), dtype=np.float32))
         return [s for s in wanted if s is not None]
+
+    def class_thresholds(self) -> List[float]:
+        """Each class's score threshold: the configured per-class one, else the common one."""
+        by_class = dict(self.config.class_score_thresholds)
+        names = self.spec.classes or ("",)
+        return [by_class.get(name, self.config.score_threshold) for name in names]
 
     def class_name(self, index: int) -> str:
         classes = self.spec.classes

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -95,3 +96,48 @@ def test_the_async_path_gives_the_same(tmp_path: Path) -> None:
     sync = detector.detect(IMAGE, plan)
     other = asyncio.run(detector.detect_async(IMAGE, plan))
     np.testing.assert_array_equal(sync.boxes_xyxy, other.boxes_xyxy)
+
+
+def onboard_layout_model(tmp_path: Path, **extra: str) -> Path:
+    """A constant one-level ``onboard`` map: one car cell, one person cell, 40 × 40 cells."""
+    level = np.zeros((1, 6, 40, 40))
+    level[0, 4:] = -20.0
+    level[0, :, 2, 3] = [0.0, 0.0, np.log(30 / 8), np.log(12 / 8), 2.0, -20.0]  # car, 0.88
+    level[0, :, 10, 10] = [0.0, 0.0, 0.0, 0.0, -20.0, -0.5]  # person, 0.38
+    metadata = {**onboard_metadata("onboard", ["car", "person"]), "onboard.strides": "[8]",
+                **extra}  # fmt: skip
+    return constant_detector(tmp_path / "ours.onnx", level, metadata=metadata)
+
+
+def test_our_layout_takes_its_strides_and_reference_from_the_model(tmp_path: Path) -> None:
+    reference = '{"class": "car", "length_m": 4.5, "width_m": 1.8, "area_px2": 300}'
+    detector = OnnxDetector(onboard_layout_model(tmp_path, **{"onboard.reference": reference}),
+                            DEFAULTS.detector)  # fmt: skip
+    assert detector.spec.strides == (8,)
+    policy = detector.policy(DEFAULTS.adaptive)
+    assert policy.reference_area_px2 == 300.0
+    assert policy.buckets_px == DEFAULTS.adaptive.buckets_px  # the deployment's, kept
+    plan = plan_for_altitude((1280, 720), 60.0, DEFAULTS.camera, policy)
+    found = detector.detect(IMAGE, plan)
+    assert [detector.class_name(int(c)) for c in found.classes] == ["car", "person"]
+    centre_x = (found.boxes_xyxy[0, 0] + found.boxes_xyxy[0, 2]) / 2
+    # Cell 3's centre, back in native pixels through the resized width.
+    assert centre_x == pytest.approx(3.5 * 8 * 1280 / plan.resized_wh[0])
+
+
+def test_per_class_thresholds_replace_the_common_one(tmp_path: Path) -> None:
+    config = replace(DEFAULTS.detector, score_threshold=0.3,
+                     class_score_thresholds=(("person", 0.5),))  # fmt: skip
+    detector = OnnxDetector(onboard_layout_model(tmp_path), config)
+    assert detector.class_thresholds() == [0.3, 0.5]
+    plan = plan_for_altitude((1280, 720), 60.0, DEFAULTS.camera, DEFAULTS.adaptive)
+    assert [detector.class_name(int(c)) for c in detector.detect(IMAGE, plan).classes] == ["car"]
+
+
+def test_our_layout_needs_its_strides(tmp_path: Path) -> None:
+    path = onboard_layout_model(tmp_path, **{"onboard.strides": "[8, 16]"})
+    with pytest.raises(DetectorError, match=r"1 outputs but onboard.strides has 2"):
+        OnnxDetector(path, DEFAULTS.detector)
+    broken = onboard_layout_model(tmp_path, **{"onboard.reference": "{car"})
+    with pytest.raises(DetectorError, match=r"metadata 'onboard.reference' is not JSON"):
+        OnnxDetector(broken, DEFAULTS.detector)
