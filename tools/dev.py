@@ -123,9 +123,12 @@ def ensure_venv(venv: Path, python: str) -> Path:
             f"`{python} -m venv {venv}` failed; on Debian/Ubuntu install the venv module "
             "(apt-get install python3-venv)"
         )
-    say(f"installing onboard-detector[dev] into {venv.name} (a few minutes on a fresh machine)")
+    say(
+        f"installing onboard-detector[dev,train] into {venv.name} "
+        "(a few minutes on a fresh machine: torch is large)"
+    )
     installed = subprocess.run(
-        [str(venv_python(venv)), "-m", "pip", "install", "--quiet", "-e", f"{ROOT}[dev]"],
+        [str(venv_python(venv)), "-m", "pip", "install", "--quiet", "-e", f"{ROOT}[dev,train]"],
         cwd=ROOT,
         check=False,
     )

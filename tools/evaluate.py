@@ -49,6 +49,17 @@ def _load(path: Path, what: str) -> Any:
         raise EvaluationError(f"{path}: not JSON ({error.msg} at line {error.lineno})") from None
 
 
+def coco_results(image_id: int, detections: Any, limit: int = 100) -> List[Dict[str, Any]]:
+    """COCO results of one image from :class:`onboard.core.boxes.Detections` (best first)."""
+    rows = list(zip(detections.boxes_xyxy, detections.scores, detections.classes))[:limit]
+    return [
+        {"image_id": image_id, "category_id": int(cls) + 1,
+         "bbox": [float(box[0]), float(box[1]), float(box[2] - box[0]), float(box[3] - box[1])],
+         "score": float(score)}
+        for box, score, cls in rows
+    ]  # fmt: skip
+
+
 def coco_scores(ground_truth: Dict[str, Any], predictions: List[Dict[str, Any]],
                 image_ids: Optional[Sequence[int]] = None) -> Dict[str, float]:  # fmt: skip
     """AP50, AP70 and mAP from COCOeval over the given images (all by default)."""
@@ -115,27 +126,36 @@ def input_sides(ground_truth: Dict[str, Any]) -> List[int]:
     return sides
 
 
-def plot(out: Path, rows: List[Dict[str, Any]], sides: List[int],
-         times_ms: Optional[Dict[int, float]] = None) -> List[Path]:  # fmt: skip
+def plot_ap_by_altitude(path: Path, series: Dict[str, List[Dict[str, Any]]]) -> Path:
+    """AP50 over the altitude bins, one curve per named series (no legend for one unnamed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
     figure, axis = plt.subplots(figsize=(6, 4))
-    centres = [(r["bin_m"][0] + r["bin_m"][1]) / 2 for r in rows]
-    axis.plot(centres, [100 * r["AP50"] for r in rows], marker="o")
+    for name, rows in series.items():
+        centres = [(r["bin_m"][0] + r["bin_m"][1]) / 2 for r in rows]
+        axis.plot(centres, [100 * r["AP50"] for r in rows], marker="o", label=name or None)
     axis.set_xlabel("altitude above ground (m)")
     axis.set_ylabel("AP50 (%)")
     axis.set_title("AP50 by altitude")
     axis.grid(True, alpha=0.3)
-    path = out / "ap50_by_altitude.png"
+    if any(series):
+        axis.legend()
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
-    written.append(path)
+    return path
+
+
+def plot_input_sizes(path: Path, sides: List[int],
+                     times_ms: Optional[Dict[int, float]] = None) -> Path:  # fmt: skip
+    """Fig. 4: how many images got each longer input side, with the inference time over it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(6, 4))
     values, counts = np.unique(np.array(sides), return_counts=True) if sides else ([], [])
@@ -148,12 +168,17 @@ def plot(out: Path, rows: List[Dict[str, Any]], sides: List[int],
         twin.plot([str(v) for v in values], [times_ms.get(int(v), float("nan")) for v in values],
                   color="tab:red", marker="o")  # fmt: skip
         twin.set_ylabel("inference time (ms)", color="tab:red")
-    path = out / "input_sizes.png"
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
-    written.append(path)
-    return written
+    return path
+
+
+def plot(out: Path, rows: List[Dict[str, Any]], sides: List[int],
+         times_ms: Optional[Dict[int, float]] = None) -> List[Path]:  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    return [plot_ap_by_altitude(out / "ap50_by_altitude.png", {"": rows}),
+            plot_input_sizes(out / "input_sizes.png", sides, times_ms)]  # fmt: skip
 
 
 def _format(value: float) -> str:

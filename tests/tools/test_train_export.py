@@ -1,0 +1,161 @@
+"""tools/train and tools/export, for real and tiny: a few iterations, an ONNX file, the runtime.
+
+Training needs the ``train`` extra (torch, timm), which exists for the
+desktop Python only: on the Python 3.8 run these tests are skipped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Dict, List
+
+import cv2
+import pytest
+
+torch = pytest.importorskip("torch", reason="the train extra (torch) is for Python >= 3.10")
+pytest.importorskip("timm", reason="the train extra (timm) is for Python >= 3.10")
+
+from onboard.adapters.detector import OnnxDetector  # noqa: E402
+from onboard.config import default_config  # noqa: E402
+from onboard.pipeline import detect_frame  # noqa: E402
+from tools import export, nets, train  # noqa: E402
+from tools.make_dataset import make  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("ds")
+    make(root, 12, seed=3, frame_wh=(320, 180), oblique_fraction=0.3, progress=False)
+    return root
+
+
+def _train(dataset: Path, out: Path, *extra: str) -> Dict[str, Any]:
+    args = train.build_parser().parse_args(
+        [
+            "--dataset",
+            str(dataset),
+            "--out",
+            str(out),
+            "--iterations",
+            "2",
+            "--batch",
+            "2",
+            "--crop",
+            "96",
+            "--threads",
+            "1",
+            "--eval-split",
+            "val",
+            "--log-every",
+            "1",
+            *extra,
+        ]
+    )
+    return train.train(args)
+
+
+def _export(out: Path, name: str) -> Path:
+    model = out / f"{name}.onnx"
+    export.main(["--checkpoint", str(out / "checkpoint.pt"), "--out", str(model), "--name", name])
+    return model
+
+
+def test_bev_trains_exports_and_runs_in_the_service_path(dataset: Path, tmp_path: Path) -> None:
+    record = _train(dataset, tmp_path, "--net", "bev")
+    assert record["training"]["iterations"] == 2
+    assert record["resize"] == "adaptive"
+    assert record["data"]["nadir_only"] is True
+    assert (
+        record["data"]["sha256"]
+        == hashlib.sha256((dataset / "train.json").read_bytes()).hexdigest()
+    )
+    assert set(record["evaluation"]) >= {"AP50", "AP70", "mAP"}
+    model = _export(tmp_path, "tiny-bev")
+    config = default_config()
+    detector = OnnxDetector(model, config.detector)
+    spec = detector.spec
+    assert (spec.layout, spec.strides, spec.fixed_input_wh) == ("onboard", (8,), None)
+    assert spec.classes == ("car", "van", "truck", "person")
+    assert spec.reference is not None
+    assert spec.reference["area_px2"] == 450.0
+    assert detector.policy(config.adaptive).reference_area_px2 == 450.0
+    for key in (
+        "onboard.name",
+        "onboard.version",
+        "onboard.input",
+        "onboard.data",
+        "onboard.training",
+        "onboard.evaluation",
+        "onboard.resize",
+    ):
+        assert key in spec.metadata
+    assert json.loads(spec.metadata["onboard.data"])["sha256"] == record["data"]["sha256"]
+    image = cv2.imread(str(dataset / "images" / "train" / "000001.jpg"))
+    if image is None:  # the split of image 1 is drawn by the seed
+        image = cv2.imread(str(next((dataset / "images").rglob("*.jpg"))))
+    frame = detect_frame(detector, image, 40.0, config)
+    assert frame.plan.input_wh[0] % 8 == 0
+    assert frame.times.inference_ns > 0
+
+
+def test_the_fpn_baseline_exports_at_its_fixed_size_within_10_mb(
+    dataset: Path, tmp_path: Path
+) -> None:
+    record = _train(dataset, tmp_path, "--net", "fpn", "--input", "320x192")
+    assert record["resize"] == "fixed"
+    assert record["reference"] is None
+    assert record["data"]["nadir_only"] is False
+    model = _export(tmp_path, "tiny-fpn")
+    # A full B0 with its pyramid: float16 storage keeps it under the package limit.
+    assert model.stat().st_size < 10e6
+    detector = OnnxDetector(model, default_config().detector)
+    assert detector.spec.fixed_input_wh == (320, 192)
+    assert detector.spec.strides == (8, 16, 32)
+
+
+def test_a_few_steps_on_one_batch_lower_the_loss() -> None:
+    torch.manual_seed(0)
+    model = nets.build("bev", 2)
+    images = torch.rand(2, 3, 64, 64)
+    boxes = [torch.tensor([[10.0, 10.0, 40.0, 24.0]]), torch.tensor([[5.0, 30.0, 9.0, 34.0]])]
+    classes = [torch.tensor([0]), torch.tensor([1])]
+    optimiser = torch.optim.Adam(model.parameters(), 3e-3)
+    losses: List[float] = []
+    for _ in range(12):
+        loss, _ = train.detection_loss(model(images), [8], boxes, classes)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.7 * losses[0]
+
+
+def test_assignment_gives_every_object_a_cell_and_the_smaller_wins() -> None:
+    big = [0.0, 0.0, 64.0, 64.0]
+    tiny = [17.0, 17.0, 21.0, 21.0]  # 4 px: contains no cell centre of stride 8
+    owner, centres = train.assign(torch.tensor([big, tiny]), torch.tensor([0, 1]), 8, (8, 8), False)
+    tiny_cell = 2 * 8 + 2  # the cell holding (19, 19)
+    assert owner[tiny_cell] == 1
+    assert (owner == 0).sum() > 4
+    # Away from the big box's centre (beyond 1.5 strides) cells stay background.
+    assert owner[0] == -1
+    assert centres[tiny_cell].tolist() == [20.0, 20.0]
+
+
+def test_objects_go_to_the_level_of_their_size() -> None:
+    boxes = torch.tensor([[0.0, 0.0, 30.0, 30.0], [0.0, 0.0, 200.0, 200.0]])
+    classes = torch.tensor([0, 0])
+    fine, _ = train.assign(boxes, classes, 8, (32, 32), True)
+    coarse, _ = train.assign(boxes, classes, 32, (8, 8), True)
+    assert set(fine[fine >= 0].tolist()) == {0}
+    assert set(coarse[coarse >= 0].tolist()) == {1}
+
+
+def test_a_missing_split_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = train.main(["--dataset", str(tmp_path), "--net", "bev", "--out", str(tmp_path / "o")])
+    assert code == 2
+    assert capsys.readouterr().err.strip() == (
+        f"train: {tmp_path}/train.json: no such split file (write it with make_dataset)"
+    )

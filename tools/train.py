@@ -1,0 +1,526 @@
+"""Train a detector of ``tools/nets.py`` on a COCO dataset written by ``make_dataset``.
+
+    python3 tools/dev.py tool train --dataset DIR --net bev --out runs/train/bev
+        [--resize adaptive|fixed] [--input 1280x736] [--iterations 1500]
+        [--max-minutes 45] [--batch 16] [--crop 256] [--reference-area-px2 450]
+        [--train-split train] [--eval-split test] [--threads 2] [--seed 0]
+
+``--net bev`` (EfficientNet-B0 cut at stride 8, one head) trains by default
+on the nadir images only, each resized by the Adaptive Resizer core from its
+own altitude (``--resize adaptive``) so that a car covers
+``--reference-area-px2`` input pixels; ``--net fpn`` (B0 with a feature
+pyramid) trains by default on every image letterboxed to the fixed
+``--input`` size. Either net takes either resize (the paper's Table V trains
+the FPN net adaptively). Pre-processing is the runtime's own
+(:func:`onboard.adapters.detector.prepare_input`); training samples are
+random crops of it, flipped (and, for nadir images, rotated by quarter
+turns: the ground has no up).
+
+The loss is anchor-free: every object is assigned to the cells of its level
+(by its longer side: < 64 px stride 8, < 128 px stride 16, else stride 32)
+whose centres lie inside it within 1.5 strides of its centre, and always to
+the cell holding its centre (a 4-px person has no other); a cell claimed by
+two objects goes to the smaller. Sigmoid focal loss for the classes over
+every cell, GIoU loss for the boxes of the assigned cells; AdamW with warm-up
+and cosine decay; the weights kept are an exponential moving average.
+
+Written to ``--out``: ``checkpoint.pt`` (EMA weights and everything the
+export needs) and ``train.json`` (the command, losses, time, and the AP50 on
+``--eval-split`` through the project's own decoder and pycocotools).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import random
+import sys
+import time
+from pathlib import Path
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+# Run as a script, tools/ is on sys.path but the checkout is not.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from onboard.adapters.detector import prepare_input
+from onboard.config import default_config
+from onboard.core.boxes import LOG_SIZE_LIMIT, batched_nms, decode_onboard
+from onboard.core.dataset_splits import is_birds_eye
+from onboard.core.resize import (
+    boxes_input_to_native,
+    boxes_native_to_input,
+    plan_for_altitude,
+    plan_letterbox,
+    policy_target_gsd_m_per_px,
+)
+from onboard.types import AdaptiveConfig, Camera, ResizePlan
+from tools import nets
+from tools.evaluate import coco_results, coco_scores
+
+#: Input normalisation of our models: RGB scaled to 0–1, padding black.
+INPUT = {"channels": "rgb", "scale": 1.0 / 255.0, "pad_value": 0.0}
+#: Objects by their longer side (input pixels) go to these levels, as FCOS does.
+LEVEL_RANGES_PX = {8: (0.0, 64.0), 16: (64.0, 128.0), 32: (128.0, math.inf)}
+CENTRE_RADIUS_STRIDES = 1.5
+BOX_LOSS_WEIGHT = 2.0
+
+
+class TrainError(Exception):
+    """Input training cannot use; the message names it."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Recipe:
+    """How images become model inputs: the resize mode, and its parameters."""
+
+    resize: str  # "adaptive" or "fixed"
+    policy: AdaptiveConfig
+    fixed_input_wh: Tuple[int, int]
+    nadir_only: bool
+
+    def plan(self, image: Dict[str, Any]) -> ResizePlan:
+        native_wh = (int(image["width"]), int(image["height"]))
+        if self.resize == "fixed":
+            return plan_letterbox(native_wh, self.fixed_input_wh)
+        return plan_for_altitude(
+            native_wh, float(image["altitude_agl_m"]), camera_of(image), self.policy
+        )
+
+
+def camera_of(image: Dict[str, Any]) -> Camera:
+    """The image's camera (``make_dataset`` records it per image), else the default one."""
+    camera = default_config().camera
+    fields = {f.name for f in dataclasses.fields(camera)}
+    recorded = {k: v for k, v in image.get("camera", {}).items() if k in fields}
+    return dataclasses.replace(camera, **recorded)
+
+
+def reference_policy(area_px2: float) -> AdaptiveConfig:
+    return dataclasses.replace(default_config().adaptive, reference_area_px2=area_px2)
+
+
+# -- data ------------------------------------------------------------------------------
+
+
+class Dataset:
+    """One split of a ``make_dataset`` directory, with the recipe's image selection."""
+
+    def __init__(self, root: Path, split: str, recipe: Recipe) -> None:
+        path = root / f"{split}.json"
+        try:
+            raw = path.read_bytes()
+        except FileNotFoundError:
+            raise TrainError(f"{path}: no such split file (write it with make_dataset)") from None
+        self.fingerprint = hashlib.sha256(raw).hexdigest()
+        self.coco = json.loads(raw)
+        self.root, self.recipe = root, recipe
+        self.classes = [c["name"] for c in sorted(self.coco["categories"], key=lambda c: c["id"])]
+        images = self.coco["images"]
+        if recipe.nadir_only:
+            images = [i for i in images if is_birds_eye(i)]
+        if recipe.resize == "adaptive":
+            missing = [i["file_name"] for i in images if i.get("altitude_agl_m") is None]
+            if missing:
+                raise TrainError(f"{path}: image {missing[0]} has no altitude_agl_m")
+        if not images:
+            raise TrainError(f"{path}: no images left for this recipe")
+        self.images = images
+        self.boxes: Dict[int, List[Tuple[List[float], int]]] = {i["id"]: [] for i in images}
+        for a in self.coco["annotations"]:
+            if a["image_id"] in self.boxes:
+                x, y, w, h = a["bbox"]
+                self.boxes[a["image_id"]].append(([x, y, x + w, y + h], a["category_id"] - 1))
+
+    def ground_truth(self) -> Dict[str, Any]:
+        """The split's COCO dictionary restricted to the selected images."""
+        ids = {i["id"] for i in self.images}
+        return dict(
+            self.coco,
+            images=self.images,
+            annotations=[a for a in self.coco["annotations"] if a["image_id"] in ids],
+        )
+
+    def load(self, image: Dict[str, Any]) -> Tuple[np.ndarray, ResizePlan, np.ndarray, np.ndarray]:
+        """(input CHW float32, plan, boxes in input pixels N × 4, classes N)."""
+        path = self.root / image["file_name"]
+        frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if frame is None:
+            raise TrainError(f"{path}: cannot be read as an image")
+        plan = self.recipe.plan(image)
+        tensor = prepare_input(frame, plan, **INPUT)[0]  # type: ignore[arg-type]
+        pairs = self.boxes[image["id"]]
+        boxes = np.array([b for b, _ in pairs], dtype=np.float64).reshape(-1, 4)
+        classes = np.array([c for _, c in pairs], dtype=np.int64)
+        return tensor, plan, boxes_native_to_input(boxes, plan), classes
+
+
+def random_crop(
+    tensor: np.ndarray, boxes: np.ndarray, classes: np.ndarray, crop: int, rng: random.Random
+) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A crop × crop window (padded where the input is smaller); boxes cut to it.
+
+    An object keeps its box only when at least 40 % of it stays inside: a
+    sliver of a car is not a car.
+    """
+    _, height, width = tensor.shape
+    x0 = rng.randint(0, max(0, width - crop))
+    y0 = rng.randint(0, max(0, height - crop))
+    window = np.zeros((3, crop, crop), dtype=np.float32)
+    part = tensor[:, y0 : y0 + crop, x0 : x0 + crop]
+    window[:, : part.shape[1], : part.shape[2]] = part
+    moved: np.ndarray = boxes - np.array([x0, y0, x0, y0], dtype=np.float64)
+    clipped: np.ndarray = np.clip(moved, 0, crop)
+    area = np.prod(np.clip(moved[:, 2:] - moved[:, :2], 1e-9, None), axis=1)
+    kept_area = np.prod(np.clip(clipped[:, 2:] - clipped[:, :2], 0, None), axis=1)
+    keep = (kept_area >= 0.4 * area) & ((clipped[:, 2:] - clipped[:, :2]).min(axis=1) >= 1.0)
+    return window, clipped[keep], classes[keep]
+
+
+def augment(
+    window: np.ndarray, boxes: np.ndarray, nadir: bool, rng: random.Random
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Flips (and quarter turns for nadir images) of a square window and its boxes."""
+    size = window.shape[2]
+    if rng.random() < 0.5:  # mirror left–right
+        window = window[:, :, ::-1]
+        boxes = np.stack([size - boxes[:, 2], boxes[:, 1], size - boxes[:, 0], boxes[:, 3]], 1)
+    if nadir and rng.random() < 0.5:  # mirror top–bottom
+        window = window[:, ::-1, :]
+        boxes = np.stack([boxes[:, 0], size - boxes[:, 3], boxes[:, 2], size - boxes[:, 1]], 1)
+    if nadir and rng.random() < 0.5:  # transpose: with the flips, all eight symmetries
+        window = window.transpose(0, 2, 1)
+        boxes = boxes[:, [1, 0, 3, 2]]
+    return np.ascontiguousarray(window), boxes.reshape(-1, 4)
+
+
+def batches(
+    dataset: Dataset, batch: int, crop: int, seed: int
+) -> Iterator[Tuple[torch.Tensor, List[torch.Tensor], List[torch.Tensor]]]:
+    rng = random.Random(seed)
+    while True:
+        order = list(dataset.images)
+        rng.shuffle(order)
+        for start in range(0, len(order) - batch + 1, batch):
+            windows, all_boxes, all_classes = [], [], []
+            for image in order[start : start + batch]:
+                tensor, _, boxes, classes = dataset.load(image)
+                window, boxes, classes = random_crop(tensor, boxes, classes, crop, rng)
+                window, boxes = augment(window, boxes, bool(is_birds_eye(image)), rng)
+                windows.append(window)
+                all_boxes.append(torch.as_tensor(boxes, dtype=torch.float32))
+                all_classes.append(torch.as_tensor(classes, dtype=torch.int64))
+            yield torch.as_tensor(np.stack(windows)), all_boxes, all_classes
+
+
+# -- loss ------------------------------------------------------------------------------
+
+
+def assign(
+    boxes: torch.Tensor,
+    classes: torch.Tensor,
+    stride: int,
+    grid_hw: Tuple[int, int],
+    multi_level: bool,
+) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Each cell's object: (index into boxes, or −1 for background) and the cell centres."""
+    rows, cols = grid_hw
+    ys, xs = torch.meshgrid(torch.arange(rows), torch.arange(cols), indexing="ij")
+    centres = torch.stack([(xs.reshape(-1) + 0.5) * stride, (ys.reshape(-1) + 0.5) * stride], 1)
+    owner = torch.full((rows * cols,), -1, dtype=torch.int64)
+    if not len(boxes):
+        return owner, centres
+    sides = (boxes[:, 2:] - boxes[:, :2]).max(dim=1).values
+    low, high = LEVEL_RANGES_PX[stride] if multi_level else (0.0, math.inf)
+    on_level = (sides >= low) & (sides < high)
+    box_centres = (boxes[:, :2] + boxes[:, 2:]) / 2
+    cx, cy = centres[:, 0:1], centres[:, 1:2]
+    inside = (cx >= boxes[:, 0]) & (cx <= boxes[:, 2]) & (cy >= boxes[:, 1]) & (cy <= boxes[:, 3])
+    radius = CENTRE_RADIUS_STRIDES * stride
+    near = ((cx - box_centres[:, 0]).abs() <= radius) & ((cy - box_centres[:, 1]).abs() <= radius)
+    claims = inside & near
+    centre_cell = (
+        (box_centres[:, 1] // stride).clamp(0, rows - 1) * cols
+        + (box_centres[:, 0] // stride).clamp(0, cols - 1)
+    ).long()
+    claims[centre_cell, torch.arange(len(boxes))] = True
+    claims &= on_level[None, :]
+    areas = torch.prod(boxes[:, 2:] - boxes[:, :2], dim=1)
+    cost = torch.where(claims, areas[None, :], torch.full_like(claims, math.inf, dtype=areas.dtype))
+    best_cost, best = cost.min(dim=1)
+    owner = torch.where(torch.isfinite(best_cost), best, owner)
+    return owner, centres
+
+
+def decode_cells(raw: torch.Tensor, centres: torch.Tensor, stride: int) -> torch.Tensor:
+    """Raw box channels (K × 4) of cells with these centres → x1 y1 x2 y2 (the decoder's rule)."""
+    centre = centres + raw[:, :2] * stride
+    size = torch.exp(raw[:, 2:4].clamp(-LOG_SIZE_LIMIT, LOG_SIZE_LIMIT)) * stride
+    return torch.cat([centre - size / 2, centre + size / 2], dim=1)
+
+
+def giou_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    lt = torch.max(predicted[:, :2], target[:, :2])
+    rb = torch.min(predicted[:, 2:], target[:, 2:])
+    inter = (rb - lt).clamp(min=0).prod(dim=1)
+    area_p = (predicted[:, 2:] - predicted[:, :2]).clamp(min=0).prod(dim=1)
+    area_t = (target[:, 2:] - target[:, :2]).clamp(min=0).prod(dim=1)
+    union = area_p + area_t - inter + 1e-9
+    hull = torch.max(predicted[:, 2:], target[:, 2:]) - torch.min(predicted[:, :2], target[:, :2])
+    hull_area = hull.clamp(min=0).prod(dim=1) + 1e-9
+    giou = inter / union - (hull_area - union) / hull_area
+    return (1.0 - giou).sum()
+
+
+def detection_loss(
+    outputs: Sequence[torch.Tensor],
+    strides: Sequence[int],
+    boxes: Sequence[torch.Tensor],
+    classes: Sequence[torch.Tensor],
+) -> Tuple[torch.Tensor, Dict[str, float]]:
+    focal, box, positives = outputs[0].new_zeros(()), outputs[0].new_zeros(()), 0
+    multi_level = len(strides) > 1
+    for level, stride in zip(outputs, strides):
+        batch, channels, rows, cols = level.shape
+        cells = level.permute(0, 2, 3, 1).reshape(batch, rows * cols, channels)
+        for i in range(batch):
+            owner, centres = assign(boxes[i], classes[i], stride, (rows, cols), multi_level)
+            target = torch.zeros_like(cells[i, :, 4:])
+            positive = owner >= 0
+            target[positive, classes[i][owner[positive]]] = 1.0
+            logits = cells[i, :, 4:]
+            p = torch.sigmoid(logits)
+            ce = nn.functional.binary_cross_entropy_with_logits(logits, target, reduction="none")
+            p_t = p * target + (1 - p) * (1 - target)
+            alpha = 0.25 * target + 0.75 * (1 - target)
+            focal = focal + (alpha * (1 - p_t) ** 2 * ce).sum()
+            if positive.any():
+                predicted = decode_cells(cells[i, positive, :4], centres[positive], stride)
+                box = box + giou_loss(predicted, boxes[i][owner[positive]])
+                positives += int(positive.sum())
+    norm = max(1, positives)
+    loss = (focal + BOX_LOSS_WEIGHT * box) / norm
+    return loss, {
+        "focal": float(focal.detach()) / norm,
+        "giou": float(box.detach()) / norm,
+        "positives": positives,
+    }
+
+
+# -- evaluation ------------------------------------------------------------------------
+
+
+@torch.no_grad()
+def predict(
+    model: nn.Module,
+    dataset: Dataset,
+    images: Sequence[Dict[str, Any]],
+    strides: Sequence[int],
+    min_score: float = 0.05,
+    iou_threshold: float = 0.5,
+) -> List[Dict[str, Any]]:
+    """COCO results for the images, through the service's decoder and box mapping."""
+    model.eval()
+    results: List[Dict[str, Any]] = []
+    for image in images:
+        tensor, plan, _, _ = dataset.load(image)
+        maps = [m.numpy() for m in model(torch.as_tensor(tensor[None]))]
+        found = decode_onboard(maps, strides, min_score)
+        found = dataclasses.replace(found, boxes_xyxy=boxes_input_to_native(found.boxes_xyxy, plan))
+        found = batched_nms(found, iou_threshold)
+        results += coco_results(image["id"], found)
+    return results
+
+
+def evaluate(
+    model: nn.Module, dataset: Dataset, strides: Sequence[int], limit: Optional[int] = None
+) -> Dict[str, float]:
+    images = dataset.images[:limit] if limit else dataset.images
+    truth = dataset.ground_truth()
+    return coco_scores(truth, predict(model, dataset, images, strides), [i["id"] for i in images])
+
+
+# -- the run ---------------------------------------------------------------------------
+
+
+def parse_wh(text: str) -> Tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise TrainError(f"--input must be WIDTHxHEIGHT, got {text!r}") from None
+    if width % 32 or height % 32:
+        raise TrainError(f"--input sides must be multiples of 32 (the deepest stride), got {text}")
+    return width, height
+
+
+def learning_rate(iteration: int, total: int, peak: float, warmup: int) -> float:
+    if iteration < warmup:
+        return peak * (iteration + 1) / warmup
+    progress = (iteration - warmup) / max(1, total - warmup)
+    return peak * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * progress)))
+
+
+def train(args: argparse.Namespace) -> Dict[str, Any]:
+    torch.manual_seed(args.seed)
+    random.seed(args.seed)
+    torch.set_num_threads(args.threads or os.cpu_count() or 1)
+    resize = args.resize or ("adaptive" if args.net == "bev" else "fixed")
+    nadir_only = args.nadir_only if args.nadir_only is not None else resize == "adaptive"
+    recipe = Recipe(
+        resize, reference_policy(args.reference_area_px2), parse_wh(args.input), nadir_only
+    )
+    data = Dataset(args.dataset, args.train_split, recipe)
+    model = nets.build(args.net, len(data.classes))
+    strides = list(model.strides)
+    ema = copy.deepcopy(model).eval()
+    optimiser = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
+    started = time.monotonic()
+    history: List[Dict[str, float]] = []
+    stream = batches(data, args.batch, args.crop, args.seed)
+    iteration = 0
+    for iteration in range(args.iterations):
+        if time.monotonic() - started > args.max_minutes * 60:
+            print(f"train: stopped at --max-minutes {args.max_minutes:g}, iteration {iteration}")
+            break
+        for group in optimiser.param_groups:
+            group["lr"] = learning_rate(iteration, args.iterations, args.lr, args.warmup)
+        images, boxes, classes = next(stream)
+        model.train()
+        loss, parts = detection_loss(model(images), strides, boxes, classes)
+        optimiser.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+        optimiser.step()
+        decay = min(args.ema, (1 + iteration) / (10 + iteration))
+        with torch.no_grad():
+            for e, p in zip(ema.state_dict().values(), model.state_dict().values()):
+                if e.dtype.is_floating_point:
+                    e.mul_(decay).add_(p.detach(), alpha=1 - decay)
+                else:
+                    e.copy_(p)
+        if iteration % args.log_every == 0 or iteration == args.iterations - 1:
+            elapsed = time.monotonic() - started
+            history.append(
+                {"iteration": iteration, "loss": float(loss.detach()), "seconds": elapsed, **parts}
+            )
+            print(
+                f"train: it {iteration:5d}  loss {float(loss.detach()):.3f}  "
+                f"focal {parts['focal']:.3f}  giou {parts['giou']:.3f}  "
+                f"pos {parts['positives']:5d}  {elapsed:7.0f} s",
+                flush=True,
+            )
+    seconds = time.monotonic() - started
+    evaluation: Dict[str, Any] = {}
+    if args.eval_split:
+        test = Dataset(args.dataset, args.eval_split, recipe)
+        evaluation = {
+            "split": args.eval_split,
+            "images": len(test.images),
+            **evaluate(ema, test, strides, args.eval_limit),
+        }
+        print(
+            f"train: {args.eval_split} AP50 {evaluation['AP50']:.3f}  "
+            f"AP70 {evaluation['AP70']:.3f}  mAP {evaluation['mAP']:.3f}"
+        )
+    policy = recipe.policy
+    record = {
+        "net": args.net,
+        "classes": data.classes,
+        "strides": strides,
+        "parameters": nets.parameter_count(ema),
+        "input": dict(INPUT),
+        "resize": resize,
+        "fixed_input_wh": list(recipe.fixed_input_wh) if resize == "fixed" else None,
+        "reference": {
+            "class": policy.reference_class,
+            "length_m": policy.reference_length_m,
+            "width_m": policy.reference_width_m,
+            "area_px2": policy.reference_area_px2,
+            "gsd_m_per_px": policy_target_gsd_m_per_px(policy),
+        }
+        if resize == "adaptive"
+        else None,
+        "data": {
+            "split_file": f"{args.train_split}.json",
+            "sha256": data.fingerprint,
+            "images": len(data.images),
+            "nadir_only": nadir_only,
+            "dataset_info": data.coco.get("info", {}),
+        },
+        "training": {
+            "iterations": iteration + 1,
+            "seconds": round(seconds, 1),
+            "threads": torch.get_num_threads(),
+            "batch": args.batch,
+            "crop": args.crop,
+            "command": " ".join(sys.argv),
+            "torch": torch.__version__,
+        },
+        "evaluation": evaluation,
+        "history": history,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    torch.save({"state_dict": ema.state_dict(), "record": record}, args.out / "checkpoint.pt")
+    (args.out / "train.json").write_text(json.dumps(record, indent=1))
+    print(f"train: {iteration + 1} iterations in {seconds:.0f} s; wrote {args.out}/checkpoint.pt")
+    return record
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="train", description=__doc__.split("\n")[0])
+    parser.add_argument("--dataset", required=True, type=Path)
+    parser.add_argument("--net", choices=sorted(nets.ARCHITECTURES), required=True)
+    parser.add_argument("--out", required=True, type=Path)
+    parser.add_argument("--resize", choices=("adaptive", "fixed"))
+    parser.add_argument("--input", default="1280x736", help="fixed input WIDTHxHEIGHT")
+    parser.add_argument(
+        "--nadir-only",
+        action="store_true",
+        default=None,
+        help="train on nadir images only (the default for --resize adaptive)",
+    )
+    parser.add_argument(
+        "--all-views",
+        dest="nadir_only",
+        action="store_false",
+        default=None,
+        help="train on every image, oblique ones too",
+    )
+    parser.add_argument("--reference-area-px2", type=float, default=450.0)
+    parser.add_argument("--iterations", type=int, default=1500)
+    parser.add_argument("--max-minutes", type=float, default=45.0)
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--crop", type=int, default=256)
+    parser.add_argument("--lr", type=float, default=2e-3)
+    parser.add_argument("--warmup", type=int, default=50)
+    parser.add_argument("--ema", type=float, default=0.995)
+    parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--train-split", default="train")
+    parser.add_argument("--eval-split", default="test", help="'' for none")
+    parser.add_argument("--eval-limit", type=int, default=0, help="0: every image")
+    parser.add_argument("--log-every", type=int, default=25)
+    return parser
+
+
+def main(argv: Sequence[str]) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        train(args)
+    except TrainError as error:
+        print(f"train: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
