@@ -74,7 +74,7 @@ def coco_scores(ground_truth: Dict[str, Any], predictions: List[Dict[str, Any]],
         chosen = [p for p in predictions if p["image_id"] in set(ids)]
         if not chosen or not ids:
             return {"AP50": float("nan"), "AP70": float("nan"), "mAP": float("nan"),
-                    "images": float(len(ids))}  # fmt: skip
+                    "images": float(len(ids)), "AP50_by_class": {}}  # fmt: skip
         detections = coco.loadRes(chosen)
         evaluation = COCOeval(coco, detections, "bbox")
         evaluation.params.imgIds = ids
@@ -85,13 +85,18 @@ def coco_scores(ground_truth: Dict[str, Any], predictions: List[Dict[str, Any]],
     precision = evaluation.eval["precision"]
     thresholds = evaluation.params.iouThrs
 
-    def at(iou: float) -> float:
+    def at(iou: float, klass: Optional[int] = None) -> float:
         cell = precision[int(np.argmin(np.abs(thresholds - iou))), :, :, 0, -1]
+        if klass is not None:
+            cell = cell[:, klass]
         valid = cell[cell > -1]
         return float(valid.mean()) if valid.size else float("nan")
 
+    names = {c["id"]: c["name"] for c in ground_truth.get("categories", [])}
+    by_class = {names.get(cat, str(cat)): at(0.50, k)
+                for k, cat in enumerate(evaluation.params.catIds)}  # fmt: skip
     return {"AP50": at(0.50), "AP70": at(0.70), "mAP": float(evaluation.stats[0]),
-            "images": float(len(ids))}  # fmt: skip
+            "images": float(len(ids)), "AP50_by_class": by_class}  # fmt: skip
 
 
 def by_altitude(

@@ -41,8 +41,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tools import nets
 
-#: Agreement required between torch and onnxruntime on the check input.
-TOLERANCE = 2e-2
+#: Agreement required between torch and onnxruntime on the check input: the
+#: float16 storage of the weights moves logits by about 1e-2 in a deep net.
+ABSOLUTE_TOLERANCE = 5e-2
+RELATIVE_TOLERANCE = 1e-2
 
 
 def metadata(record: Dict[str, Any], name: str, version: str) -> Dict[str, str]:
@@ -136,7 +138,8 @@ def export(args: argparse.Namespace) -> Dict[str, Any]:
         expected = [t.numpy() for t in model(check)]
     got = session.run(None, {"images": check.numpy()})
     error = max(float(np.abs(e - g).max()) for e, g in zip(expected, got))
-    if error > TOLERANCE:
+    scale = max(float(np.abs(e).max()) for e in expected)
+    if error > ABSOLUTE_TOLERANCE + RELATIVE_TOLERANCE * scale:
         raise SystemExit(f"export: {args.out}: onnxruntime differs from torch by {error:.4f}")
     size_mb = args.out.stat().st_size / 1e6
     print(

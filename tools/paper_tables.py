@@ -64,60 +64,37 @@ class Variant:
 
 VARIANTS: Dict[str, Variant] = {
     "bev": Variant(
-        "adaptive, no FPN (BEV expert)",
-        "main",
-        ["--net", "bev", "--iterations", "500", "--batch", "16", "--crop", "256"],
-        "bev",
+        "adaptive, no FPN (BEV expert)", "main",
+        ["--net", "bev", "--iterations", "500", "--batch", "16", "--crop", "256"], "bev",
     ),
+    # The bundled baseline was trained in two runs (600, then 550 more with --init);
+    # one run of the same length stands in for them here.
     "fpn": Variant(
-        "baseline 1280×736 (FPN)",
-        "main",
-        ["--net", "fpn", "--iterations", "600", "--batch", "8", "--crop", "320"],
-        "baseline",
+        "baseline 1280×736 (FPN)", "main",
+        ["--net", "fpn", "--iterations", "1150", "--max-minutes", "45", "--batch", "8",
+         "--crop", "320"], "baseline",
     ),
     "fpn640": Variant(
-        "baseline 640×384 (FPN)",
-        "main",
-        [
-            "--net",
-            "fpn",
-            "--input",
-            "640x384",
-            "--iterations",
-            "500",
-            "--batch",
-            "8",
-            "--crop",
-            "320",
-        ],
+        "baseline 640×384 (FPN)", "main",
+        ["--net", "fpn", "--input", "640x384", "--iterations", "400", "--max-minutes", "10",
+         "--batch", "8", "--crop", "320"],
     ),
     "fpn_adaptive": Variant(
-        "adaptive with FPN",
-        "main",
-        [
-            "--net",
-            "fpn",
-            "--resize",
-            "adaptive",
-            "--iterations",
-            "400",
-            "--batch",
-            "16",
-            "--crop",
-            "256",
-        ],
+        "adaptive with FPN", "main",
+        ["--net", "fpn", "--resize", "adaptive", "--iterations", "300", "--max-minutes", "10",
+         "--batch", "16", "--crop", "256"],
     ),
     "shift_bev": Variant(
-        "adaptive, no FPN, trained 5–60 m",
-        "shift",
-        ["--net", "bev", "--iterations", "300", "--batch", "16", "--crop", "256"],
+        "adaptive, no FPN, trained 5–60 m", "shift",
+        ["--net", "bev", "--iterations", "250", "--max-minutes", "8", "--batch", "16",
+         "--crop", "256"],
     ),
     "shift_fpn": Variant(
-        "baseline 1280×736, trained 5–60 m",
-        "shift",
-        ["--net", "fpn", "--nadir-only", "--iterations", "400", "--batch", "8", "--crop", "320"],
+        "baseline 1280×736, trained 5–60 m", "shift",
+        ["--net", "fpn", "--nadir-only", "--iterations", "300", "--max-minutes", "10",
+         "--batch", "8", "--crop", "320"],
     ),
-}
+}  # fmt: skip
 
 
 def model_file(name: str, runs: Path) -> Path:
@@ -163,8 +140,18 @@ def evaluate_model(
         "fps": 1000.0 / float(np.mean(total_ms)),
         "ms_by_side": {side: float(np.mean(v)) for side, v in sorted(by_side.items())},
         "parameters": _training(metadata).get("parameters"),
+        "training": _budget(_training(metadata)),
         "model": str(model),
     }
+
+
+def _budget(training: Dict[str, Any]) -> str:
+    """'1150 it, 42 min' from a model's onboard.training (all its runs together)."""
+    iterations = training.get("total_iterations", training.get("iterations"))
+    seconds = training.get("total_seconds", training.get("seconds"))
+    if iterations is None or seconds is None:
+        return "—"
+    return f"{iterations} it, {float(seconds) / 60:.0f} min"
 
 
 def _training(metadata: Dict[str, str]) -> Dict[str, Any]:
@@ -186,9 +173,7 @@ def _pct(value: float) -> str:
     return "—" if value != value else f"{100 * value:.1f}"
 
 
-def render(
-    results: Dict[str, Dict[str, Dict[str, Any]]], args: argparse.Namespace, counts: Dict[str, int]
-) -> str:
+def render(results: Dict[str, Dict[str, Dict[str, Any]]], counts: Dict[str, int]) -> str:
     nadir = results["main_nadir"]
     shift = results["shift_nadir"]
     base_fps = nadir["fpn"]["fps"]
@@ -208,15 +193,28 @@ def render(
         "",
         "## Table I — baseline at two fixed sizes against adaptive resizing (nadir frames)",
         "",
-        "| model | AP50 | AP70 | mAP | FPS | speed-up vs baseline 1280 |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| model | training | AP50 | AP70 | mAP | FPS | speed-up vs baseline 1280 |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for name in ("fpn640", "fpn", "bev"):
         r = nadir[name]
         lines.append(
-            f"| {VARIANTS[name].label} | {_pct(r['AP50'])} | {_pct(r['AP70'])} | "
+            f"| {VARIANTS[name].label} | {r.get('training', '—')} | {_pct(r['AP50'])} | "
+            f"{_pct(r['AP70'])} | "
             f"{_pct(r['mAP'])} | {r['fps']:.1f} | {r['fps'] / base_fps:.2f}× |"
         )
+    classes = list(nadir["bev"].get("AP50_by_class", {}))
+    lines += [
+        "",
+        "AP50 by class, nadir frames:",
+        "",
+        "| model | " + " | ".join(classes) + " |",
+        "|---|" + "---:|" * len(classes),
+    ]
+    for name in ("fpn640", "fpn", "fpn_adaptive", "bev"):
+        by_class = nadir[name].get("AP50_by_class", {})
+        cells = " | ".join(_pct(by_class.get(c, float("nan"))) for c in classes)
+        lines.append(f"| {VARIANTS[name].label} | {cells} |")
     oblique = results["main_oblique"]
     lines += [
         "",
@@ -235,14 +233,14 @@ def render(
         "",
         "## Table V — adaptive resizing with and without the FPN (nadir frames)",
         "",
-        "| model | parameters | AP50 | AP70 | FPS |",
-        "|---|---:|---:|---:|---:|",
+        "| model | parameters | training | AP50 | AP70 | FPS |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for name in ("fpn_adaptive", "bev"):
         r = nadir[name]
         params = f"{r['parameters']:,}" if r.get("parameters") else "—"
         lines.append(
-            f"| {VARIANTS[name].label} | {params} | {_pct(r['AP50'])} | "
+            f"| {VARIANTS[name].label} | {params} | {r.get('training', '—')} | {_pct(r['AP50'])} | "
             f"{_pct(r['AP70'])} | {r['fps']:.1f} |"
         )
     lines += [
@@ -253,9 +251,11 @@ def render(
         "|---|---:|---:|---:|",
     ]
     for full, low in (("fpn", "shift_fpn"), ("bev", "shift_bev")):
-        a, b = shift[full]["AP50"], shift[low]["AP50"]
+        a, b = shift[full], shift[low]
         lines.append(
-            f"| {VARIANTS[full].label} | {_pct(a)} | {_pct(b)} | {100 * (b - a):+.1f} AP50 |"
+            f"| {VARIANTS[full].label} | {_pct(a['AP50'])} ({a.get('training', '—')}) | "
+            f"{_pct(b['AP50'])} ({b.get('training', '—')}) | "
+            f"{100 * (b['AP50'] - a['AP50']):+.1f} AP50 |"
         )
     lines += [
         "",
@@ -363,7 +363,7 @@ def main(argv: Sequence[str]) -> int:
     )
     sides = input_sides(load_split(args.dataset))  # nadir images only
     plot_input_sizes(plots / "input_sizes.png", sides, results["main_nadir"]["bev"]["ms_by_side"])
-    args.out.write_text(render(results, args, counts))
+    args.out.write_text(render(results, counts))
     print(f"paper_tables: wrote {args.out} and {plots}/")
     return 0
 

@@ -380,6 +380,20 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
     )
     data = Dataset(args.dataset, args.train_split, recipe)
     model = nets.build(args.net, len(data.classes))
+    previous: List[Dict[str, Any]] = []
+    if args.init:
+        # Continue from an earlier run's weights (a fresh optimiser and schedule):
+        # how a training is extended without starting again.
+        earlier = torch.load(args.init, map_location="cpu", weights_only=False)
+        if earlier["record"]["net"] != args.net:
+            raise TrainError(
+                f"{args.init}: a {earlier['record']['net']} checkpoint, not {args.net}"
+            )
+        model.load_state_dict(earlier["state_dict"])
+        previous = [
+            *earlier["record"]["training"].get("previous", []),
+            earlier["record"]["training"],
+        ]
     strides = list(model.strides)
     ema = copy.deepcopy(model).eval()
     optimiser = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
@@ -464,6 +478,9 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             "crop": args.crop,
             "command": " ".join(sys.argv),
             "torch": torch.__version__,
+            "previous": previous,
+            "total_iterations": iteration + 1 + sum(p["iterations"] for p in previous),
+            "total_seconds": round(seconds + sum(p["seconds"] for p in previous), 1),
         },
         "evaluation": evaluation,
         "history": history,
@@ -505,6 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ema", type=float, default=0.995)
     parser.add_argument("--threads", type=int, default=0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--init", type=Path, help="start from this checkpoint's weights")
     parser.add_argument("--train-split", default="train")
     parser.add_argument("--eval-split", default="test", help="'' for none")
     parser.add_argument("--eval-limit", type=int, default=0, help="0: every image")
