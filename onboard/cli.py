@@ -528,7 +528,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     detect.add_argument(
         "--layout",
-        choices=["onboard", "yolov8", "yolov5", "yolox"],
+        choices=["onboard", "yolov8", "yolov5", "yolox", "efficientdet"],
         help="output layout when the model's metadata does not say",
     )
     detect.add_argument("--config", metavar="F")

@@ -61,7 +61,7 @@ def coco_results(image_id: int, detections: Any, limit: int = 100) -> List[Dict[
 
 
 def coco_scores(ground_truth: Dict[str, Any], predictions: List[Dict[str, Any]],
-                image_ids: Optional[Sequence[int]] = None) -> Dict[str, float]:  # fmt: skip
+                image_ids: Optional[Sequence[int]] = None) -> Dict[str, Any]:  # fmt: skip
     """AP50, AP70 and mAP from COCOeval over the given images (all by default)."""
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval

@@ -4,11 +4,12 @@ Owns one onnxruntime session. What the model is comes from the model itself
 (its ``metadata_props``), not from a second copy in the configuration:
 
 - ``onboard.layout`` (or ``--layout`` for a model of your own): onboard
-  (our detectors, with ``onboard.strides``), yolov8, yolov5 or yolox — how to
-  decode the output (:mod:`onboard.core.boxes`);
+  (our detectors, with ``onboard.strides``), yolov8, yolov5, yolox or
+  efficientdet — how to decode the output (:mod:`onboard.core.boxes`);
 - ``onboard.classes`` — a JSON list of class names (Ultralytics exports carry
   ``names`` instead, a Python dict literal; both are read);
-- ``onboard.input`` — JSON ``{"channels": "rgb"|"bgr", "scale": 1/255, "pad_value": 114}``;
+- ``onboard.input`` — JSON ``{"channels": "rgb"|"bgr", "scale": 1/255, "pad_value": 114}``,
+  optionally with per-channel ``"mean"`` and ``"std"`` applied after the scale;
   without it the layout's own pre-processing applies (YOLOX: BGR 0–255, pad
   114; Ultralytics: RGB /255, pad 114; ours: RGB /255, pad 0);
 - ``onboard.reference`` — JSON ``{"class", "length_m", "width_m",
@@ -41,6 +42,7 @@ from onboard.core.boxes import (
     LAYOUTS,
     Detections,
     batched_nms,
+    decode_efficientdet,
     decode_onboard,
     decode_yolov5,
     decode_yolov8,
@@ -59,7 +61,10 @@ LAYOUT_INPUT = {
     "yolov8": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 114},
     "yolov5": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 114},
     "yolox": {"channels": "bgr", "scale": 1.0, "pad_value": 114},
-}
+    # zylo117's EfficientDet: ImageNet normalisation after scaling to 0–1.
+    "efficientdet": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 0,
+                     "mean": [0.485, 0.456, 0.406], "std": [0.229, 0.224, 0.225]},
+}  # fmt: skip
 
 
 def resize_for_plan(image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.uint8]:
@@ -71,9 +76,17 @@ def resize_for_plan(image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[n
 
 
 def prepare_input(
-    image_bgr: NDArray[np.uint8], plan: ResizePlan, channels: str, scale: float, pad_value: float
+    image_bgr: NDArray[np.uint8],
+    plan: ResizePlan,
+    channels: str,
+    scale: float,
+    pad_value: float,
+    mean: Optional[Sequence[float]] = None,
+    std: Optional[Sequence[float]] = None,
 ) -> NDArray[np.float32]:
-    """A frame as the model input ``[1, 3, H, W]``: resized, top-left in the padding, scaled.
+    """A frame as the model input ``[1, 3, H, W]``: resized, top-left in the padding, scaled
+    (then, for models that want it, less ``mean`` and over ``std`` per channel, in the
+    model's channel order).
 
     The one pre-processing of the project: training (``tools/train.py``)
     calls it too, so a model sees in flight what it saw when it learnt.
@@ -85,6 +98,10 @@ def prepare_input(
     if channels == "rgb":
         canvas = canvas[:, :, ::-1]
     canvas *= np.float32(scale)
+    if mean is not None:
+        canvas -= np.asarray(mean, dtype=np.float32)
+    if std is not None:
+        canvas /= np.asarray(std, dtype=np.float32)
     return np.ascontiguousarray(canvas.transpose(2, 0, 1)[None])
 
 
@@ -103,6 +120,9 @@ class ModelSpec:
     channels: str
     input_scale: float
     pad_value: float
+    #: Per-channel normalisation after scaling (None: none).
+    mean: Optional[Tuple[float, float, float]]
+    std: Optional[Tuple[float, float, float]]
     input_name: str
     #: (width, height) for a fixed-size model; None when height and width are dynamic.
     fixed_input_wh: Optional[SizeWH]
@@ -130,6 +150,14 @@ def _json_metadata(metadata: Dict[str, str], key: str, path: str) -> Any:
         return json.loads(metadata[key])
     except json.JSONDecodeError as error:
         raise DetectorError(f"{path}: metadata {key!r} is not JSON: {error.msg}") from None
+
+
+def _triple(value: Any, name: str, path: str) -> Optional[Tuple[float, float, float]]:
+    if value is None:
+        return None
+    if not (isinstance(value, list) and len(value) == 3):
+        raise DetectorError(f"{path}: onboard.input {name} must be three numbers, got {value!r}")
+    return (float(value[0]), float(value[1]), float(value[2]))
 
 
 def _provider_options(name: str, config: DetectorConfig) -> Dict[str, Any]:
@@ -214,6 +242,8 @@ class OnnxDetector:
             channels=str(preprocessing["channels"]),
             input_scale=float(preprocessing["scale"]),
             pad_value=float(preprocessing["pad_value"]),
+            mean=_triple(preprocessing.get("mean"), "mean", self.path),
+            std=_triple(preprocessing.get("std"), "std", self.path),
             input_name=model_input.name,
             fixed_input_wh=fixed,
             strides=strides,
@@ -252,7 +282,8 @@ class OnnxDetector:
     def prepare(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.float32]:
         """Resize, pad and normalise a frame into the model's NCHW float input."""
         spec = self.spec
-        return prepare_input(image_bgr, plan, spec.channels, spec.input_scale, spec.pad_value)
+        return prepare_input(image_bgr, plan, spec.channels, spec.input_scale, spec.pad_value,
+                             spec.mean, spec.std)  # fmt: skip
 
     def infer(self, tensor: NDArray[np.float32]) -> List[NDArray[np.float32]]:
         """The model's raw outputs (one per level for ``onboard``, one for the others)."""
@@ -269,8 +300,12 @@ class OnnxDetector:
             found = decode_yolov8(outputs[0])
         elif layout == "yolov5":
             found = decode_yolov5(outputs[0])
-        else:
+        elif layout == "yolox":
             found = decode_yolox(outputs[0], (plan.input_wh[1], plan.input_wh[0]))
+        else:
+            regression, classification = self._efficientdet_outputs(outputs)
+            found = decode_efficientdet(regression, classification,
+                                        (plan.input_wh[1], plan.input_wh[0]))  # fmt: skip
         found = score_filter(found, self.config.score_threshold, thresholds)
         found = Detections(boxes_input_to_native(found.boxes_xyxy, plan), found.scores,
                            found.classes)  # fmt: skip
@@ -279,6 +314,25 @@ class OnnxDetector:
         area = (kept.boxes_xyxy[:, 2] - kept.boxes_xyxy[:, 0]) * (
             kept.boxes_xyxy[:, 3] - kept.boxes_xyxy[:, 1])  # fmt: skip
         return kept.take(np.flatnonzero(area > 0))
+
+    def _efficientdet_outputs(
+        self, outputs: Sequence[NDArray[np.float32]]
+    ) -> Tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """(regression, classification): by output name, else the first ``[1, N, 4]`` first."""
+        names = [o.name.lower() for o in self.session.get_outputs()]
+        by_name = {("box" in n or "regress" in n): o for n, o in zip(names, outputs)
+                   if ("box" in n or "regress" in n or "class" in n or "score" in n)}  # fmt: skip
+        if len(by_name) == 2:
+            return by_name[True], by_name[False]
+        three_d = [o for o in outputs if o.ndim == 3]
+        boxes = next((o for o in three_d if o.shape[2] == 4), None)
+        if boxes is None or len(three_d) < 2:
+            raise DetectorError(
+                f"{self.path}: an efficientdet model returns regression [1, N, 4] and "
+                f"classification [1, N, nc]; got {[list(o.shape) for o in outputs]}"
+            )
+        others = [o for o in three_d if o is not boxes]
+        return boxes, others[0]
 
     def detect(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> Detections:
         return self.decode(self.infer(self.prepare(image_bgr, plan)), plan)

@@ -13,6 +13,11 @@ Layouts (bring your own model):
 - ``yolox`` — YOLOX export without decoding (``decode_in_inference=False``):
   ``[1, N, 5 + nc]`` of raw grid offsets over strides 8, 16, 32 (row-major per
   level), cx = (x + grid_x) · stride, w = exp(w) · stride, scores as yolov5;
+- ``efficientdet`` — EfficientDet exports (zylo117/Yet-Another-EfficientDet
+  style): ``regression [1, N, 4]`` as (dy, dx, dh, dw) against anchors and
+  ``classification [1, N, nc]`` (sigmoid applied); anchors over strides 8 to
+  128, scale 4, three octave scales × three aspect ratios per cell, cell by
+  cell in row-major order (:func:`efficientdet_anchors`);
 - ``onboard`` — our own detectors (``tools/nets.py``): one raw map per
   feature level, ``[1, 4 + nc, H/s, W/s]``: the box centre's offset from the
   cell centre in strides (2), log width and height in strides (2), then class
@@ -32,7 +37,13 @@ FloatArray = NDArray[np.float64]
 RawArray = NDArray[np.floating[Any]]
 IntArray = NDArray[np.int64]
 
-LAYOUTS = ("onboard", "yolov8", "yolov5", "yolox")
+LAYOUTS = ("onboard", "yolov8", "yolov5", "yolox", "efficientdet")
+
+#: EfficientDet's anchors (its defaults, as its exports use them).
+EFFICIENTDET_STRIDES = (8, 16, 32, 64, 128)
+EFFICIENTDET_ANCHOR_SCALE = 4.0
+EFFICIENTDET_OCTAVES = (1.0, 2.0 ** (1.0 / 3.0), 2.0 ** (2.0 / 3.0))
+EFFICIENTDET_RATIOS = ((1.0, 1.0), (1.4, 0.7), (0.7, 1.4))
 
 #: ``onboard`` layout: log sizes are clamped here before exp, in training and decoding.
 LOG_SIZE_LIMIT = 6.0
@@ -201,3 +212,52 @@ def decode_onboard(
         np.concatenate([p.scores for p in parts]),
         np.concatenate([p.classes for p in parts]),
     )
+
+
+def efficientdet_anchors(
+    input_hw: Tuple[int, int],
+    strides: Sequence[int] = EFFICIENTDET_STRIDES,
+    anchor_scale: float = EFFICIENTDET_ANCHOR_SCALE,
+    octaves: Sequence[float] = EFFICIENTDET_OCTAVES,
+    ratios: Sequence[Tuple[float, float]] = EFFICIENTDET_RATIOS,
+) -> FloatArray:
+    """Anchors (N × 4, x1 y1 x2 y2) in EfficientDet's order: level, cell (row-major), anchor."""
+    height, width = input_hw
+    levels = []
+    for stride in strides:
+        xs = np.arange(stride / 2.0, width, stride)
+        ys = np.arange(stride / 2.0, height, stride)
+        cx, cy = np.meshgrid(xs, ys)
+        per_anchor = []
+        for octave in octaves:
+            for ratio_x, ratio_y in ratios:
+                half_w = anchor_scale * stride * octave * ratio_x / 2.0
+                half_h = anchor_scale * stride * octave * ratio_y / 2.0
+                per_anchor.append(
+                    np.stack([cx - half_w, cy - half_h, cx + half_w, cy + half_h], axis=-1)
+                )
+        # cells × anchors × 4: the anchors of one cell are consecutive.
+        levels.append(np.stack(per_anchor, axis=2).reshape(-1, 4))
+    anchors: FloatArray = np.concatenate(levels).astype(np.float64)
+    return anchors
+
+
+def decode_efficientdet(
+    regression: RawArray, classification: RawArray, input_hw: Tuple[int, int]
+) -> Detections:
+    """EfficientDet ``[1, N, 4]`` (dy, dx, dh, dw) and ``[1, N, nc]`` → detections."""
+    deltas = np.asarray(regression, dtype=np.float64)[0]
+    scores = np.asarray(classification, dtype=np.float64)[0]
+    anchors = efficientdet_anchors(input_hw)
+    if len(anchors) != len(deltas) or len(deltas) != len(scores):
+        raise ValueError(
+            f"EfficientDet outputs have {len(deltas)} and {len(scores)} rows, but a "
+            f"{input_hw[1]}×{input_hw[0]} input has {len(anchors)} anchors"
+        )
+    anchor_wh = anchors[:, 2:] - anchors[:, :2]
+    anchor_centre = (anchors[:, :2] + anchors[:, 2:]) / 2
+    dxdy = deltas[:, [1, 0]]
+    dwdh = np.clip(deltas[:, [3, 2]], -LOG_SIZE_LIMIT, LOG_SIZE_LIMIT)
+    centres = anchor_centre + dxdy * anchor_wh
+    sizes = np.exp(dwdh) * anchor_wh
+    return _best_class(np.concatenate([centres, sizes], axis=1), scores)

@@ -16,20 +16,25 @@ from onnx import TensorProto, helper, numpy_helper
 
 
 def constant_detector(
-    path: Path, candidates: np.ndarray, input_hw: Sequence[Union[int, str]] = ("h", "w"),
-    metadata: Optional[Dict[str, str]] = None,
+    path: Path, candidates: Union[np.ndarray, Dict[str, np.ndarray]],
+    input_hw: Sequence[Union[int, str]] = ("h", "w"), metadata: Optional[Dict[str, str]] = None,
 ) -> Path:  # fmt: skip
-    """A model whose output is ``candidates`` (any layout's array), whatever the image."""
+    """A model whose output is ``candidates`` (any layout's array), whatever the image.
+
+    A dict gives several outputs, by name, in its order.
+    """
+    named = candidates if isinstance(candidates, dict) else {"output": candidates}
     images = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, *input_hw])
-    output = helper.make_tensor_value_info("output", TensorProto.FLOAT, list(candidates.shape))
-    const = numpy_helper.from_array(candidates.astype(np.float32), name="candidates")
     nodes = [
         helper.make_node("ReduceMean", ["images"], ["mean"], axes=[1, 2, 3], keepdims=0),
         helper.make_node("Mul", ["mean", "zero"], ["nothing"]),
-        helper.make_node("Add", ["candidates", "nothing"], ["output"]),
     ]
-    zero = numpy_helper.from_array(np.zeros(1, np.float32), name="zero")
-    graph = helper.make_graph(nodes, "constant_detector", [images], [output], [const, zero])
+    outputs, constants = [], [numpy_helper.from_array(np.zeros(1, np.float32), name="zero")]
+    for name, array in named.items():
+        outputs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, list(array.shape)))
+        constants.append(numpy_helper.from_array(array.astype(np.float32), name=f"{name}_value"))
+        nodes.append(helper.make_node("Add", [f"{name}_value", "nothing"], [name]))
+    graph = helper.make_graph(nodes, "constant_detector", [images], outputs, constants)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
     model.ir_version = 8  # readable by onnxruntime 1.19 (the Jetson's) and newer
     for key, value in (metadata or {}).items():

@@ -10,6 +10,7 @@ import pytest
 
 from onboard.adapters.detector import DetectorError, OnnxDetector
 from onboard.config import default_config
+from onboard.core.boxes import efficientdet_anchors
 from onboard.core.resize import bucket_shapes, plan_for_altitude
 from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
 
@@ -141,3 +142,22 @@ def test_our_layout_needs_its_strides(tmp_path: Path) -> None:
     broken = onboard_layout_model(tmp_path, **{"onboard.reference": "{car"})
     with pytest.raises(DetectorError, match=r"metadata 'onboard.reference' is not JSON"):
         OnnxDetector(broken, DEFAULTS.detector)
+
+
+def test_an_efficientdet_export_with_imagenet_normalisation(tmp_path: Path) -> None:
+    anchors = efficientdet_anchors((512, 512))
+    regression = np.zeros((1, len(anchors), 4))
+    classification = np.zeros((1, len(anchors), 3))
+    classification[0, 100, 2] = 0.8
+    path = constant_detector(
+        tmp_path / "d0.onnx", {"classification": classification, "regression": regression},
+        input_hw=(512, 512), metadata={"onboard.classes": '["a", "b", "c"]'},
+    )  # fmt: skip
+    detector = OnnxDetector(path, DEFAULTS.detector, layout="efficientdet")
+    assert detector.spec.mean == (0.485, 0.456, 0.406)
+    plan = detector.plan(None, (1280, 720))
+    tensor = detector.prepare(np.zeros((720, 1280, 3), np.uint8), plan)
+    assert tensor[0, 0, 0, 0] == pytest.approx(-0.485 / 0.229)  # black, normalised
+    found = detector.detect(IMAGE, plan)
+    assert [detector.class_name(int(c)) for c in found.classes] == ["c"]
+    np.testing.assert_allclose(found.boxes_xyxy[0], np.clip(anchors[100], 0, None) * 2.5)

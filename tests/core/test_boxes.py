@@ -14,10 +14,12 @@ from onboard.core.boxes import (
     LOG_SIZE_LIMIT,
     Detections,
     batched_nms,
+    decode_efficientdet,
     decode_onboard,
     decode_yolov5,
     decode_yolov8,
     decode_yolox,
+    efficientdet_anchors,
     iou_matrix,
     nms,
     score_filter,
@@ -159,3 +161,30 @@ def test_onboard_layout_clamps_sizes_and_checks_shapes() -> None:
         decode_onboard([level], [8, 16])
     with pytest.raises(ValueError, match=r"\[1, 4 \+ nc, H, W\]"):
         decode_onboard([np.zeros((1, 4, 2, 2))], [8])
+
+
+def test_efficientdet_anchors_match_the_published_count_and_order() -> None:
+    anchors = efficientdet_anchors((512, 512))
+    assert anchors.shape == (49104, 4)  # EfficientDet-D0 at 512 × 512
+    # The first cell's nine anchors are centred on (4, 4); the first is square, 32 px.
+    np.testing.assert_allclose(anchors[0], [-12.0, -12.0, 20.0, 20.0])
+    np.testing.assert_allclose((anchors[:9, :2] + anchors[:9, 2:]) / 2, np.full((9, 2), 4.0))
+    np.testing.assert_allclose((anchors[9, :2] + anchors[9, 2:]) / 2, [12.0, 4.0])
+
+
+def test_efficientdet_decoding_moves_and_scales_anchors() -> None:
+    anchors = efficientdet_anchors((128, 128))
+    deltas = np.zeros((1, len(anchors), 4))
+    scores = np.zeros((1, len(anchors), 2))
+    scores[0, 5, 1] = 0.9
+    deltas[0, 5] = [0.25, -0.5, np.log(2.0), 0.0]  # dy, dx, dh, dw
+    found = score_filter(decode_efficientdet(deltas, scores, (128, 128)), 0.5)
+    x1, y1, x2, y2 = anchors[5]
+    width, height = x2 - x1, y2 - y1
+    cx, cy = (x1 + x2) / 2 - 0.5 * width, (y1 + y2) / 2 + 0.25 * height
+    np.testing.assert_allclose(
+        found.boxes_xyxy[0], [cx - width / 2, cy - height, cx + width / 2, cy + height]
+    )
+    assert found.classes.tolist() == [1]
+    with pytest.raises(ValueError, match="anchors"):
+        decode_efficientdet(deltas, scores, (256, 128))
