@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from dataclasses import replace
 from typing import Optional, Tuple
@@ -31,7 +33,9 @@ from onboard.types import CLAMPS, AdaptiveConfig, Camera, ResizePlan
 
 DEFAULTS = default_config()
 CAMERA = DEFAULTS.camera
-POLICY = DEFAULTS.adaptive
+# The worked examples below are for a car covering 1024 px² (32 × 32), the
+# paper's usual choice, not the bundled model's 450 px².
+POLICY = dataclasses.replace(DEFAULTS.adaptive, reference_area_px2=1024.0)
 
 
 @st.composite
