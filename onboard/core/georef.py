@@ -1,0 +1,90 @@
+"""Pixels to the ground: latitude and longitude of a detection, with its uncertainty.
+
+The ground is taken as the horizontal plane ``altitude_agl_m`` below the
+camera — the plane the altitude source implies (the rangefinder's or the
+terrain's ground under the vehicle). A pixel's ray (pinhole model, camera
+attitude in NED) meets that plane at a north/east offset from the vehicle;
+the offset becomes latitude and longitude on the WGS-84 ellipsoid's local
+tangent plane (exact to centimetres over the few hundred metres a camera
+sees).
+
+The uncertainty is one standard deviation, horizontal, in metres, from three
+independent terms: the altitude's error (it scales the offset: the farther
+from nadir, the more), the attitude's (a ray tilted by δ moves its ground
+point by h·δ / cos²θ), and the vehicle's own position error.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Tuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from onboard.core.camera_model import Intrinsics, pixel_rays
+from onboard.core.geometry import Quaternion
+
+FloatArray = NDArray[np.float64]
+
+#: WGS-84 semi-major axis and first eccentricity squared.
+WGS84_A_M = 6378137.0
+WGS84_E2 = 6.69437999014e-3
+
+
+@dataclass(frozen=True)
+class GroundPoints:
+    """Ground positions of N pixels (NaN where a ray misses the ground)."""
+
+    north_m: FloatArray  # offsets from the vehicle
+    east_m: FloatArray
+    lat_deg: FloatArray
+    lon_deg: FloatArray
+    sigma_m: FloatArray  # 1-σ horizontal uncertainty
+    hits: NDArray[np.bool_]
+
+
+def meters_per_degree(lat_deg: float) -> Tuple[float, float]:
+    """(north, east) metres per degree of latitude and longitude at a latitude (WGS-84)."""
+    phi = math.radians(lat_deg)
+    w = 1.0 - WGS84_E2 * math.sin(phi) ** 2
+    meridian_m = WGS84_A_M * (1.0 - WGS84_E2) / w**1.5
+    prime_vertical_m = WGS84_A_M / math.sqrt(w)
+    return math.radians(1.0) * meridian_m, math.radians(1.0) * prime_vertical_m * math.cos(phi)
+
+
+def georeference(
+    uv: FloatArray,
+    camera_to_ned: Quaternion,
+    intrinsics: Intrinsics,
+    lat_deg: float,
+    lon_deg: float,
+    altitude_agl_m: float,
+    altitude_sigma_m: float = 0.0,
+    attitude_sigma_deg: float = 0.0,
+    position_sigma_m: float = 0.0,
+) -> GroundPoints:
+    """Where pixels (N × 2, native) lie on the ground below a camera at (lat, lon)."""
+    rays = pixel_rays(np.asarray(uv, dtype=np.float64).reshape(-1, 2), camera_to_ned, intrinsics)
+    down = rays[:, 2]
+    hits = down > 1e-6
+    safe_down = np.where(hits, down, 1.0)
+    distance = altitude_agl_m / safe_down
+    north = np.where(hits, distance * rays[:, 0], np.nan)
+    east = np.where(hits, distance * rays[:, 1], np.nan)
+    per_deg_north, per_deg_east = meters_per_degree(lat_deg)
+    horizontal_m = np.hypot(north, east)
+    # tan θ of the ray from the vertical: the offset per metre of altitude.
+    tan_theta = horizontal_m / max(altitude_agl_m, 1e-9)
+    sigma_altitude = altitude_sigma_m * tan_theta
+    sigma_attitude = altitude_agl_m * math.radians(attitude_sigma_deg) * (1.0 + tan_theta**2)
+    sigma = np.sqrt(sigma_altitude**2 + sigma_attitude**2 + position_sigma_m**2)
+    return GroundPoints(
+        north_m=north,
+        east_m=east,
+        lat_deg=lat_deg + north / per_deg_north,
+        lon_deg=lon_deg + east / per_deg_east,
+        sigma_m=np.where(hits, sigma, np.nan),
+        hits=hits,
+    )

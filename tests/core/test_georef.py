@@ -1,0 +1,77 @@
+"""Georeferencing: pixels to latitude/longitude on the plane the altitude implies."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from onboard.config import default_config
+from onboard.core.camera_model import Intrinsics, project
+from onboard.core.geometry import quat_from_euler_deg, quat_multiply
+from onboard.core.georef import georeference, meters_per_degree
+from onboard.core.gsd import ground_sample_distance
+
+CAMERA = default_config().camera
+INTRINSICS = Intrinsics.from_camera(CAMERA)
+
+
+def camera_attitude(pitch_deg: float, yaw_deg: float = 0.0) -> tuple:
+    return quat_multiply(quat_from_euler_deg(0.0, 0.0, yaw_deg),
+                         quat_from_euler_deg(0.0, pitch_deg, 0.0))  # fmt: skip
+
+
+def test_meters_per_degree_are_wgs84s() -> None:
+    north, east = meters_per_degree(0.0)
+    assert north == pytest.approx(110574.3, abs=0.1)
+    assert east == pytest.approx(111319.5, abs=0.1)
+    assert meters_per_degree(60.0)[1] == pytest.approx(55800.0, rel=2e-3)
+
+
+def test_the_image_centre_at_nadir_is_below_the_vehicle() -> None:
+    centre = np.array([[INTRINSICS.cx_px, INTRINSICS.cy_px]])
+    ground = georeference(centre, camera_attitude(-90.0), INTRINSICS, 48.5, 9.05, 50.0,
+                          attitude_sigma_deg=1.0)  # fmt: skip
+    assert ground.hits.tolist() == [True]
+    assert ground.lat_deg[0] == pytest.approx(48.5, abs=1e-9)
+    assert ground.lon_deg[0] == pytest.approx(9.05, abs=1e-9)
+    assert ground.sigma_m[0] == pytest.approx(50.0 * math.radians(1.0), rel=1e-6)
+
+
+def test_a_nadir_pixel_step_is_one_gsd() -> None:
+    gsd = ground_sample_distance(CAMERA, 40.0).x_m_per_px
+    uv = np.array(
+        [[INTRINSICS.cx_px, INTRINSICS.cy_px], [INTRINSICS.cx_px + 100, INTRINSICS.cy_px]]
+    )
+    ground = georeference(uv, camera_attitude(-90.0), INTRINSICS, 0.0, 0.0, 40.0)
+    step = math.hypot(ground.north_m[1] - ground.north_m[0], ground.east_m[1] - ground.east_m[0])
+    assert step == pytest.approx(100 * gsd, rel=1e-6)
+
+
+@given(st.floats(-89.0, -35.0), st.floats(-180.0, 180.0), st.floats(5.0, 150.0),
+       st.floats(0.0, 1279.0), st.floats(0.0, 719.0))  # fmt: skip
+def test_ground_points_project_back_to_their_pixels(
+    pitch: float, yaw: float, altitude: float, u: float, v: float
+) -> None:
+    attitude = camera_attitude(pitch, yaw)
+    ground = georeference(np.array([[u, v]]), attitude, INTRINSICS, 10.0, 20.0, altitude)
+    if not ground.hits[0]:
+        return  # above the horizon: nothing on the ground
+    point = np.array([[ground.north_m[0], ground.east_m[0], altitude]])  # camera at 0, 0, 0
+    pixels, in_front = project(point, np.zeros(3), attitude, INTRINSICS)
+    assert in_front[0]
+    np.testing.assert_allclose(pixels[0], [u, v], atol=1e-6)
+
+
+def test_uncertainty_grows_away_from_nadir_and_misses_are_nan() -> None:
+    uv = np.array([[640.0, 360.0], [640.0, 0.0]])
+    level = georeference(uv, camera_attitude(-90.0), INTRINSICS, 0.0, 0.0, 50.0, 1.0, 0.5, 2.0)
+    oblique = georeference(uv, camera_attitude(-40.0), INTRINSICS, 0.0, 0.0, 50.0, 1.0, 0.5, 2.0)
+    assert level.sigma_m[1] > level.sigma_m[0] >= 2.0
+    assert oblique.sigma_m[0] > level.sigma_m[0]
+    horizon = georeference(uv, camera_attitude(0.0), INTRINSICS, 0.0, 0.0, 50.0)
+    assert not horizon.hits[1]
+    assert math.isnan(horizon.lat_deg[1])
