@@ -20,7 +20,7 @@ from onboard.core.boxes import Detections
 from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
 from onboard.core.resize import bucket_shapes, plan_for_altitude
 from onboard.models import model_path
-from onboard.types import ResizePlan
+from onboard.types import ResizePlan, SizeWH
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ class FrameDetections:
 
 
 def frame_plan(
-    detector: OnnxDetector, native_wh: tuple, altitude_agl_m: Optional[float], config: Config
+    detector: OnnxDetector, native_wh: SizeWH, altitude_agl_m: Optional[float], config: Config
 ) -> ResizePlan:
     """The adaptive plan for a dynamic model (at the model's reference), else its letterbox."""
     adaptive = None

@@ -8,8 +8,8 @@ import numpy as np
 
 from onboard.adapters.detector import OnnxDetector
 from onboard.config import default_config
-from onboard.core.resize import plan_for_altitude
-from onboard.pipeline import detect_frame, detection_records
+from onboard.core.resize import bucket_shapes, plan_for_altitude
+from onboard.pipeline import Experts, detect_frame, detection_records, open_expert, warm_up
 from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
 
 CONFIG = default_config()
@@ -38,3 +38,20 @@ def test_fixed_models_are_letterboxed(tmp_path: Path) -> None:
     frame = detect_frame(OnnxDetector(path, CONFIG.detector), IMAGE, 50.0, CONFIG)
     assert frame.plan.input_wh == (320, 320)
     assert frame.plan.resized_wh == (320, 180)
+
+
+def test_both_bundled_experts_and_the_choice_between_them() -> None:
+    experts = Experts(CONFIG)
+    assert experts.detectors["bev"].spec.fixed_input_wh is None
+    assert experts.detectors["baseline"].spec.fixed_input_wh is not None
+    # The choice keeps its state across frames: hysteresis at the 15° threshold.
+    chosen = [experts.choose(angle, True).expert for angle in (5.0, 17.0, 19.0, 16.0)]
+    assert chosen == ["bev", "bev", "baseline", "baseline"]
+    assert experts.choose(2.0, False).reason == "altitude unknown or stale"
+
+
+def test_warm_up_covers_every_bucket_of_the_adaptive_expert() -> None:
+    bev = open_expert("bev", CONFIG)
+    shapes = bucket_shapes((1280, 720), bev.policy(CONFIG.adaptive))
+    assert warm_up(bev, CONFIG) == len(shapes)
+    assert warm_up(open_expert("baseline", CONFIG), CONFIG) == 1
