@@ -1,0 +1,56 @@
+"""The bundled experts: what their metadata promises, and that they find what they were made for.
+
+Frames come from the synthetic camera over a scene seed the training data
+did not use; the truth is exact. The recall floors are far below what the
+benchmark measures (see the model card): they catch a broken export, a wrong
+pre-processing or a decoder out of step with the nets, not a point of AP.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from onboard.bench import match_counts, survey_frames
+from onboard.config import default_config
+from onboard.models import BUNDLED, MODELS_DIR
+from onboard.pipeline import detect_frame, open_expert
+
+CONFIG = default_config()
+
+
+@pytest.fixture(scope="module")
+def frames() -> list:
+    return survey_frames(CONFIG, 4)  # 10, 47, 83 and 120 m
+
+
+@pytest.mark.parametrize("expert", sorted(BUNDLED))
+def test_metadata_says_what_the_runtime_needs(expert: str) -> None:
+    path = MODELS_DIR / BUNDLED[expert]
+    assert path.stat().st_size <= 10_000_000
+    spec = open_expert(expert, CONFIG).spec
+    assert spec.layout == "onboard"
+    assert spec.classes == ("car", "van", "truck", "person")
+    data = json.loads(spec.metadata["onboard.data"])
+    assert len(data["sha256"]) == 64
+    assert json.loads(spec.metadata["onboard.training"])["iterations"] > 0
+    if expert == "bev":
+        assert spec.fixed_input_wh is None
+        assert spec.strides == (8,)
+        assert spec.reference is not None
+    else:
+        assert spec.fixed_input_wh is not None
+        assert spec.strides == (8, 16, 32)
+
+
+@pytest.mark.parametrize("expert", sorted(BUNDLED))
+def test_each_expert_finds_most_vehicles_at_every_altitude(expert: str, frames: list) -> None:
+    detector = open_expert(expert, CONFIG)
+    hits = truths = 0
+    for frame in frames:
+        found = detect_frame(detector, frame.rendered.image, frame.altitude_agl_m, CONFIG)
+        tp, _, true = match_counts(found, frame.rendered, detector.spec.classes)
+        hits, truths = hits + tp, truths + true
+    assert truths > 20
+    assert hits / truths >= 0.3
