@@ -99,12 +99,12 @@ VARIANTS: Dict[str, Variant] = {
 
 def model_file(name: str, runs: Path) -> Path:
     """The variant's ONNX model: exported from its checkpoint, else the bundled expert."""
-    from tools import export  # the train extra (torch) is needed only to export
-
     run = runs / name
     onnx_path = run / "model.onnx"
     checkpoint = run / "checkpoint.pt"
     if checkpoint.exists():
+        from tools import export  # the train extra (torch) is needed only to export
+
         if not onnx_path.exists() or onnx_path.stat().st_mtime < checkpoint.stat().st_mtime:
             export.main(["--checkpoint", str(checkpoint), "--out", str(onnx_path), "--name", name])
         return onnx_path

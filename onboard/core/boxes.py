@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 #: Model outputs as they come: float32 or float64.
-RawArray = NDArray[np.floating[Any]]
+RawArray = NDArray[Any]
 IntArray = NDArray[np.int64]
 
 LAYOUTS = ("onboard", "yolov8", "yolov5", "yolox", "efficientdet")
