@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-
 import math
 from dataclasses import replace
 from typing import Optional, Tuple
