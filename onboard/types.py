@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import Any, Optional, Tuple
 
 #: Image or input size as (width, height) in pixels.
 SizeWH = Tuple[int, int]
@@ -261,3 +261,22 @@ class ExpertsConfig:
     bev_max_off_nadir_deg: float
     #: Once on the BEV expert, a frame leaves it only beyond max + hysteresis.
     hysteresis_deg: float
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One camera frame, numbered and stamped at capture.
+
+    ``t_local_ns`` is CLOCK_MONOTONIC at the exposure: the capture time less
+    the configured exposure-to-readout latency. ``image`` is H × W × 3 BGR
+    (uint8) and is not copied or changed after capture.
+    """
+
+    index: int
+    t_local_ns: int
+    image: Any
+    source: str
+
+    @property
+    def size_wh(self) -> SizeWH:
+        return (int(self.image.shape[1]), int(self.image.shape[0]))

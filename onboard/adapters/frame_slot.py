@@ -1,0 +1,61 @@
+"""The latest-frame slot between a capture thread and the detection task.
+
+Policy: keep the latest. A camera produces frames faster than the detector
+may take them; a frame the detector has not taken when the next arrives is
+replaced, and counted as dropped — the detector always works on the newest
+picture of the world, and the count says how much it missed. The capture
+side never blocks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from typing import Optional
+
+from onboard.types import Frame
+
+
+class LatestFrameSlot:
+    """One frame, overwritten by ``publish`` (any thread), taken by ``next_frame`` (asyncio)."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._lock = threading.Lock()
+        self._frame: Optional[Frame] = None
+        self._closed = False
+        self._ready = asyncio.Event()
+        self.published = 0
+        self.dropped = 0
+        self.taken = 0
+
+    def publish(self, frame: Frame) -> None:
+        """Put a frame in the slot, replacing (and counting) one not yet taken."""
+        with self._lock:
+            if self._closed:
+                return
+            if self._frame is not None:
+                self.dropped += 1
+            self._frame = frame
+            self.published += 1
+        self._loop.call_soon_threadsafe(self._ready.set)
+
+    def close(self) -> None:
+        """No more frames: a waiting ``next_frame`` returns None."""
+        with self._lock:
+            self._closed = True
+        self._loop.call_soon_threadsafe(self._ready.set)
+
+    async def next_frame(self) -> Optional[Frame]:
+        """The newest frame not taken yet, waiting for one; None once closed and empty."""
+        while True:
+            with self._lock:
+                frame, self._frame = self._frame, None
+                closed = self._closed
+                if frame is not None:
+                    self.taken += 1
+                    return frame
+                if closed:
+                    return None
+                self._ready.clear()
+            await self._ready.wait()
