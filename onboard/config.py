@@ -22,11 +22,13 @@ from onboard.types import (
     ALTITUDE_SOURCES,
     BACKENDS,
     MOUNT_KINDS,
+    ZENOH_MODES,
     AdaptiveConfig,
     Camera,
     DetectorConfig,
     ExpertsConfig,
     TelemetryConfig,
+    ZenohConfig,
 )
 
 if sys.version_info >= (3, 11):
@@ -54,6 +56,7 @@ class Config:
     telemetry: TelemetryConfig
     detector: DetectorConfig
     experts: ExpertsConfig
+    zenoh: ZenohConfig
 
 
 # ---------------------------------------------------------------------------
@@ -106,6 +109,19 @@ def _each_value(check: Check) -> Check:
         return None
 
     return checked
+
+
+def _zenoh_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
+    if bool(values["tls_certificate"]) != bool(values["tls_private_key"]):
+        return ("tls_private_key", "and tls_certificate must be given together")
+    if bool(values["username"]) != bool(values["password"]):
+        return ("password", "and username must be given together")
+    return None
+
+
+def _zenoh_chunk(value: str) -> Optional[str]:
+    ok = bool(value) and all(c.isalnum() or c in "-_" for c in value)
+    return None if ok else "must be letters, digits, '-' or '_'"
 
 
 def _strictly_increasing(values: Sequence[float]) -> Optional[str]:
@@ -391,6 +407,35 @@ SCHEMA: Tuple[Section, ...] = (
                 "A frame leaves the BEV expert only beyond bev_max_off_nadir_deg plus this, "
                 "so that a gimbal at the threshold does not flip experts every frame.",
                 3.0, (_within(0, 30),)),
+        ),
+    ),
+    Section(
+        name="zenoh",
+        doc="Detections and status to ground stations over Eclipse Zenoh. The default is a "
+        "peer listening on loopback with multicast scouting off: nothing leaves the machine "
+        "until endpoints are configured.",
+        type=ZenohConfig,
+        cross_checks=(_zenoh_cross_checks,),
+        keys=(
+            Key("vehicle_id", "string", "",
+                "This vehicle's name in the key expressions onboard/<vehicle_id>/...; "
+                "letters, digits, '-' and '_'.", "1", (_zenoh_chunk,)),
+            Key("mode", "string", "", "Zenoh mode: peer, or client of a router.", "peer",
+                (_one_of(ZENOH_MODES),)),
+            Key("listen", "string list", "",
+                "Endpoints to listen on, such as tcp/0.0.0.0:7447 or tls/...; empty: none.",
+                ["tcp/127.0.0.1:7447"]),
+            Key("connect", "string list", "",
+                "Endpoints (routers or peers) to connect to, such as tcp/192.168.1.10:7447.",
+                []),
+            Key("multicast_scouting", "boolean", "",
+                "Find peers by UDP multicast on the local network.", False),
+            Key("tls_root_ca", "string", "",
+                "TLS: the CA certificate (PEM) that signs the peers; empty: no TLS files.", ""),
+            Key("tls_certificate", "string", "", "TLS: this node's certificate (PEM).", ""),
+            Key("tls_private_key", "string", "", "TLS: this node's private key (PEM).", ""),
+            Key("username", "string", "", "User/password authentication: the user.", ""),
+            Key("password", "string", "", "User/password authentication: the password.", ""),
         ),
     ),
 )

@@ -263,6 +263,28 @@ class ExpertsConfig:
     hysteresis_deg: float
 
 
+ZENOH_MODES = ("peer", "client")
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    """The Zenoh session that publishes to ground stations (the ``[zenoh]`` section)."""
+
+    #: Key expressions are ``onboard/<vehicle_id>/...``.
+    vehicle_id: str
+    mode: str
+    listen: Tuple[str, ...]
+    connect: Tuple[str, ...]
+    multicast_scouting: bool
+    #: TLS files ("" for none): the CA that signs the peers, and our own certificate and key.
+    tls_root_ca: str
+    tls_certificate: str
+    tls_private_key: str
+    #: User/password authentication ("" for none).
+    username: str
+    password: str
+
+
 @dataclass(frozen=True)
 class Frame:
     """One camera frame, numbered and stamped at capture.

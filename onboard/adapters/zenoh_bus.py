@@ -1,0 +1,97 @@
+"""The Zenoh session: JSON messages under ``onboard/<vehicle_id>/``, a liveliness token, ``info``.
+
+Owns one session. Keys: ``onboard/<id>/<topic>`` for every published topic
+(``detections``, ``status``), the liveliness token ``onboard/<id>/alive``
+(ground stations see a vehicle appear and vanish, also when it dies without
+saying so), and the queryable ``onboard/<id>/info``, answered from a
+callable. Payloads are UTF-8 JSON. The session's configuration comes from
+``[zenoh]`` (:func:`session_entries`); the default is a peer on loopback
+with multicast scouting off.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Callable, Dict, List, Optional, Tuple
+
+import zenoh
+
+from onboard.types import ZenohConfig
+
+KEY_PREFIX = "onboard"
+
+
+def session_entries(config: ZenohConfig) -> List[Tuple[str, str]]:
+    """(key, JSON5 value) pairs for ``zenoh.Config.insert_json5``, from ``[zenoh]``."""
+    entries = [
+        ("mode", json.dumps(config.mode)),
+        ("scouting/multicast/enabled", json.dumps(config.multicast_scouting)),
+        ("listen/endpoints", json.dumps(list(config.listen))),
+        ("connect/endpoints", json.dumps(list(config.connect))),
+    ]
+    tls = {
+        "root_ca_certificate": config.tls_root_ca,
+        "listen_certificate": config.tls_certificate,
+        "listen_private_key": config.tls_private_key,
+        "connect_certificate": config.tls_certificate,
+        "connect_private_key": config.tls_private_key,
+    }
+    entries += [(f"transport/link/tls/{k}", json.dumps(v)) for k, v in tls.items() if v]
+    if config.username:
+        entries += [
+            ("transport/auth/usrpwd/user", json.dumps(config.username)),
+            ("transport/auth/usrpwd/password", json.dumps(config.password)),
+        ]
+    return entries
+
+
+def key(vehicle_id: str, topic: str) -> str:
+    return f"{KEY_PREFIX}/{vehicle_id}/{topic}"
+
+
+class ZenohBus:
+    """One Zenoh session for one vehicle; ``async with`` opens and closes it in order."""
+
+    def __init__(self, config: ZenohConfig,
+                 info: Optional[Callable[[], Dict[str, Any]]] = None) -> None:  # fmt: skip
+        self.config = config
+        self.info = info
+        self.published: Dict[str, int] = {}
+        self._session: Any = None
+        self._publishers: Dict[str, Any] = {}
+        self._declared: List[Any] = []
+
+    async def __aenter__(self) -> ZenohBus:
+        zconfig = zenoh.Config()
+        for name, value in session_entries(self.config):
+            zconfig.insert_json5(name, value)
+        self._session = zenoh.open(zconfig)
+        vehicle = self.config.vehicle_id
+        self._declared.append(self._session.liveliness().declare_token(key(vehicle, "alive")))
+        if self.info is not None:
+            self._declared.append(
+                self._session.declare_queryable(key(vehicle, "info"), self._answer_info)
+            )
+        return self
+
+    def _answer_info(self, query: Any) -> None:
+        assert self.info is not None
+        query.reply(key(self.config.vehicle_id, "info"), json.dumps(self.info()))
+
+    def publish(self, topic: str, record: Dict[str, Any]) -> None:
+        """Put one JSON message on ``onboard/<id>/<topic>``."""
+        publisher = self._publishers.get(topic)
+        if publisher is None:
+            publisher = self._session.declare_publisher(key(self.config.vehicle_id, topic))
+            self._publishers[topic] = publisher
+        publisher.put(json.dumps(record, separators=(",", ":")))
+        self.published[topic] = self.published.get(topic, 0) + 1
+
+    async def __aexit__(self, *exc: object) -> None:
+        # The token goes first: ground stations see the vehicle leave before its data stops.
+        for declared in [*self._declared, *self._publishers.values()]:
+            declared.undeclare()
+        self._declared, self._publishers = [], {}
+        if self._session is not None:
+            self._session.close()
+            self._session = None
