@@ -15,6 +15,8 @@ from typing import IO, Any, Dict, List, Optional, Sequence, Tuple
 
 from onboard import __version__
 from onboard.config import Config, default_config, load_config, render_example
+from onboard.core.boxes import LAYOUTS
+from onboard.core.experts import EXPERTS
 from onboard.core.gsd import ground_sample_distance, reference_box_px
 from onboard.core.messages import resize_plan_record
 from onboard.core.resize import bucket_shapes, plan_for_altitude, reference_length_px
@@ -510,7 +512,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     detect.add_argument(
         "--expert",
-        choices=["auto", "bev", "baseline"],
+        choices=["auto", *EXPERTS],
         default="auto",
         help="auto (default): the service's choice from --off-nadir-deg and the altitude",
     )
@@ -528,12 +530,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     detect.add_argument(
         "--layout",
-        choices=["onboard", "yolov8", "yolov5", "yolox", "efficientdet"],
+        choices=list(LAYOUTS),
         help="output layout when the model's metadata does not say",
     )
     detect.add_argument("--config", metavar="F")
     detect.add_argument(
-        "--json", action="store_true", help="a list of {image, class, score, box_xyxy}"
+        "--json", action="store_true", help="a list of {image, expert, class, score, box_xyxy}"
     )
     detect.add_argument("--draw", metavar="OUT.png", help="write the image with its boxes")
     detect.set_defaults(handler=_cmd_detect)

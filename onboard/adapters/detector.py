@@ -203,6 +203,9 @@ class OnnxDetector:
             LOG.info("%s: %s", self.path, note)
         self.providers = tuple(self.session.get_providers())
         self.spec = self._spec(layout)
+        # Fixed for the session's life: worked out once, not per frame.
+        self.thresholds = self.class_thresholds()
+        self._output_names = [o.name.lower() for o in self.session.get_outputs()]
 
     def _spec(self, layout: Optional[str]) -> ModelSpec:
         metadata = dict(self.session.get_modelmeta().custom_metadata_map)
@@ -293,7 +296,7 @@ class OnnxDetector:
     def decode(self, outputs: Sequence[NDArray[np.float32]], plan: ResizePlan) -> Detections:
         """Raw outputs → thresholded, per-class NMS'd detections in native pixels."""
         layout = self.spec.layout
-        thresholds = self.class_thresholds()
+        thresholds = self.thresholds
         if layout == "onboard":
             found = decode_onboard(outputs, self.spec.strides, min(thresholds))
         elif layout == "yolov8":
@@ -319,7 +322,7 @@ class OnnxDetector:
         self, outputs: Sequence[NDArray[np.float32]]
     ) -> Tuple[NDArray[np.float32], NDArray[np.float32]]:
         """(regression, classification): by output name, else the first ``[1, N, 4]`` first."""
-        names = [o.name.lower() for o in self.session.get_outputs()]
+        names = self._output_names
         by_name = {("box" in n or "regress" in n): o for n, o in zip(names, outputs)
                    if ("box" in n or "regress" in n or "class" in n or "score" in n)}  # fmt: skip
         if len(by_name) == 2:

@@ -27,6 +27,7 @@ Layouts (bring your own model):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
@@ -214,6 +215,7 @@ def decode_onboard(
     )
 
 
+@lru_cache(maxsize=16)
 def efficientdet_anchors(
     input_hw: Tuple[int, int],
     strides: Sequence[int] = EFFICIENTDET_STRIDES,
@@ -239,6 +241,8 @@ def efficientdet_anchors(
         # cells × anchors × 4: the anchors of one cell are consecutive.
         levels.append(np.stack(per_anchor, axis=2).reshape(-1, 4))
     anchors: FloatArray = np.concatenate(levels).astype(np.float64)
+    # Cached per input size (a frame's path asks for it every frame): read-only.
+    anchors.flags.writeable = False
     return anchors
 
 
