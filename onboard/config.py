@@ -25,8 +25,11 @@ from onboard.types import (
     ZENOH_MODES,
     AdaptiveConfig,
     Camera,
+    CaptureConfig,
     DetectorConfig,
     ExpertsConfig,
+    GeorefConfig,
+    ServiceConfig,
     TelemetryConfig,
     ZenohConfig,
 )
@@ -57,6 +60,9 @@ class Config:
     detector: DetectorConfig
     experts: ExpertsConfig
     zenoh: ZenohConfig
+    capture: CaptureConfig
+    georef: GeorefConfig
+    service: ServiceConfig
 
 
 # ---------------------------------------------------------------------------
@@ -116,6 +122,15 @@ def _zenoh_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
         return ("tls_private_key", "and tls_certificate must be given together")
     if bool(values["username"]) != bool(values["password"]):
         return ("password", "and username must be given together")
+    return None
+
+
+def _capture_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
+    if values["reopen_max_s"] < values["reopen_initial_s"]:
+        return "reopen_max_s", (
+            f"must be >= reopen_initial_s ({values['reopen_initial_s']:g}), "
+            f"got {values['reopen_max_s']:g}"
+        )
     return None
 
 
@@ -436,6 +451,72 @@ SCHEMA: Tuple[Section, ...] = (
             Key("tls_private_key", "string", "", "TLS: this node's private key (PEM).", ""),
             Key("username", "string", "", "User/password authentication: the user.", ""),
             Key("password", "string", "", "User/password authentication: the password.", ""),
+        ),
+    ),
+    Section(
+        name="capture",
+        doc="The camera. Frames are stamped at read time (CLOCK_MONOTONIC) less the exposure "
+        "latency, numbered, and reopened with back-off when the source fails.",
+        type=CaptureConfig,
+        cross_checks=(_capture_cross_checks,),
+        keys=(
+            Key("source", "string", "",
+                '"sim" (the synthetic camera, only inside onboard sim), a device index such '
+                'as "0", a V4L2 path, an RTSP/HTTP URL, a video file, a GStreamer pipeline '
+                '(needs an OpenCV built with GStreamer, as JetPack\'s is), or folder:DIR.',
+                "sim", (lambda v: None if v.strip() else "must not be empty",)),
+            Key("rate_hz", "number", "Hz",
+                "Frame rate of the synthetic camera; other sources deliver at their own rate.",
+                5.0, (_greater_than(0),)),
+            Key("exposure_latency_ms", "number", "ms",
+                "How long before the frame is read its exposure happened (sensor readout, "
+                "ISP, driver queue); measure it once per camera.", 0.0, (_at_least(0),)),
+            Key("reopen_initial_s", "number", "s",
+                "First wait before reopening a failed source; doubled on each failure.", 0.5,
+                (_greater_than(0),)),
+            Key("reopen_max_s", "number", "s", "Longest wait between reopening attempts.", 8.0,
+                (_greater_than(0),)),
+        ),
+    ),
+    Section(
+        name="georef",
+        doc="The 1-sigma errors behind the ground uncertainty of each detection's "
+        "latitude and longitude: attitude, the vehicle's position, and the altitude of each "
+        "source.",
+        type=GeorefConfig,
+        keys=(
+            Key("attitude_sigma_deg", "number", "deg",
+                "Camera-axis attitude error (vehicle attitude and gimbal together).", 1.0,
+                (_at_least(0),)),
+            Key("position_sigma_m", "number", "m", "Horizontal error of the vehicle's GPS fix.",
+                1.5, (_at_least(0),)),
+            Key("rangefinder_sigma_m", "number", "m", "Altitude error of the rangefinder.", 0.1,
+                (_at_least(0),)),
+            Key("terrain_sigma_m", "number", "m",
+                "Altitude error of terrain clearance (the terrain database's).", 3.0,
+                (_at_least(0),)),
+            Key("relative_sigma_m", "number", "m",
+                "Altitude error of height above home (flat ground assumed).", 2.0,
+                (_at_least(0),)),
+            Key("barometric_sigma_m", "number", "m",
+                "Altitude error of barometric height over the start's ground pressure.", 1.5,
+                (_at_least(0),)),
+        ),
+    ),
+    Section(
+        name="service",
+        doc="The service's rhythm and its queues.",
+        type=ServiceConfig,
+        keys=(
+            Key("status_hz", "number", "Hz", "Rate of the status message.", 1.0,
+                (_greater_than(0),)),
+            Key("publish_queue", "integer", "",
+                "Messages waiting for the publishers (Zenoh, the recorder); when full the "
+                "oldest is dropped, counted in status.", 64, (_within(1, 100_000),)),
+            Key("telemetry_wait_ms", "number", "ms",
+                "A frame waits at most this long for telemetry newer than its exposure, so "
+                "its state is interpolated rather than extrapolated.", 30.0,
+                (_within(0, 1000),)),
         ),
     ),
 )

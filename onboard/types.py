@@ -286,6 +286,48 @@ class ZenohConfig:
 
 
 @dataclass(frozen=True)
+class CaptureConfig:
+    """Where frames come from and how they are stamped (the ``[capture]`` section)."""
+
+    #: "sim" (the synthetic camera of ``onboard sim``), a device index, a V4L2 path,
+    #: an RTSP/HTTP URL, a video file, a GStreamer pipeline, or ``folder:DIR``.
+    source: str
+    #: The synthetic camera's frame rate; other sources deliver at their own.
+    rate_hz: float
+    exposure_latency_ms: float
+    reopen_initial_s: float
+    reopen_max_s: float
+
+
+@dataclass(frozen=True)
+class GeorefConfig:
+    """The 1-σ errors behind each detection's ground uncertainty (the ``[georef]`` section)."""
+
+    attitude_sigma_deg: float
+    position_sigma_m: float
+    rangefinder_sigma_m: float
+    terrain_sigma_m: float
+    relative_sigma_m: float
+    barometric_sigma_m: float
+
+    def altitude_sigma_m(self, source: str) -> float:
+        """The altitude error of one source (one of ALTITUDE_SOURCES)."""
+        sigma: float = getattr(self, f"{source}_sigma_m")
+        return sigma
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """The service's own rhythm and queues (the ``[service]`` section)."""
+
+    status_hz: float
+    #: Messages waiting for the publishers; full: the oldest is dropped and counted.
+    publish_queue: int
+    #: A frame waits at most this long for telemetry newer than its exposure.
+    telemetry_wait_ms: float
+
+
+@dataclass(frozen=True)
 class Frame:
     """One camera frame, numbered and stamped at capture.
 
@@ -298,6 +340,8 @@ class Frame:
     t_local_ns: int
     image: Any
     source: str
+    #: CLOCK_MONOTONIC when the frame was read (``t_local_ns`` + the exposure latency).
+    t_capture_ns: int = 0
 
     @property
     def size_wh(self) -> SizeWH:

@@ -220,7 +220,9 @@ STREAMS_HZ: Dict[str, Tuple[int, float]] = {
     "GPS_RAW_INT": (24, 5.0),
     "SCALED_PRESSURE": (29, 10.0),
     "DISTANCE_SENSOR": (132, 10.0),
-    "TERRAIN_REPORT": (136, 2.0),
+    # 5 Hz, not ArduPilot's default 2: at 2 Hz every report outlives the
+    # 300 ms extrapolation limit and the terrain source would flap to stale.
+    "TERRAIN_REPORT": (136, 5.0),
     "ALTITUDE": (141, 10.0),
     "HOME_POSITION": (242, 0.5),
     "SYSTEM_TIME": (2, 1.0),
