@@ -83,17 +83,17 @@ def _peak_rss_mb() -> float:
     return peak / (1024.0 * 1024.0 if sys.platform == "darwin" else 1024.0)
 
 
-def match_counts(
+def match_pairs(
     found: FrameDetections, truth: RenderedFrame, class_names: Sequence[str]
-) -> Tuple[int, int, int]:
-    """(true positives, detections, true objects): greedy, best score first, same class."""
+) -> List[Tuple[int, int]]:
+    """(detection, true object) index pairs: greedy, best score first, same class, IoU ≥ 0.5."""
     detections = found.detections
     names = [
         class_names[int(c)] if 0 <= int(c) < len(class_names) else "" for c in detections.classes
     ]
     true_boxes = np.asarray(truth.boxes_xyxy, dtype=np.float64).reshape(-1, 4)
     taken = np.zeros(len(true_boxes), dtype=bool)
-    hits = 0
+    pairs: List[Tuple[int, int]] = []
     if len(true_boxes) and len(detections):
         overlaps = iou_matrix(detections.boxes_xyxy, true_boxes)
         for index in np.argsort(-detections.scores, kind="stable"):
@@ -102,8 +102,16 @@ def match_counts(
             best = int(np.argmax(candidates))
             if candidates[best] >= MATCH_IOU:
                 taken[best] = True
-                hits += 1
-    return hits, len(detections), len(true_boxes)
+                pairs.append((int(index), best))
+    return pairs
+
+
+def match_counts(
+    found: FrameDetections, truth: RenderedFrame, class_names: Sequence[str]
+) -> Tuple[int, int, int]:
+    """(true positives, detections, true objects) of :func:`match_pairs`."""
+    hits = len(match_pairs(found, truth, class_names))
+    return hits, len(found.detections), len(np.asarray(truth.boxes_xyxy).reshape(-1, 4))
 
 
 def run_expert(expert: str, config: Config, frames: Sequence[SurveyFrame]) -> Dict[str, Any]:

@@ -7,7 +7,10 @@ Sources:
   pipeline string (passed through as it is: the pip wheel of OpenCV has no
   GStreamer, JetPack's has — a Jetson CSI camera needs it);
 - ``folder:DIR`` — the images of a folder in name order, once through
-  (for tests and bench work on stills).
+  (for tests and bench work on stills);
+- any reader an ``opener`` makes (the synthetic camera of ``onboard sim``):
+  ``read() -> (ok, image)`` and ``release()``, as VideoCapture's; a reader
+  that knows when its picture was taken says so in ``exposure_ns``.
 
 Each frame is stamped with CLOCK_MONOTONIC at read, less the configured
 exposure-to-readout latency, and numbered from 0 across reopenings. A source
@@ -23,7 +26,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, List, Optional
+from typing import Any, Callable, Iterator, List, Optional, Tuple
 
 import cv2
 
@@ -45,6 +48,8 @@ class CaptureStatus:
     connected: bool = False
     last_error: str = ""
     finished: bool = False
+    #: CPU time of the capture thread (decoding, rendering), set when it ends.
+    cpu_ns: int = 0
     history: List[str] = field(default_factory=list)
 
     def note(self, event: str) -> None:
@@ -69,14 +74,31 @@ class CaptureOptions:
     reopen_max_s: float = 8.0
 
 
+class FrameReader:
+    """What the capture thread reads from: VideoCapture's two methods, and an optional stamp."""
+
+    #: CLOCK_MONOTONIC of the last frame's exposure, when the reader knows it.
+    exposure_ns: Optional[int] = None
+    #: True once a failed read means the end (a recording), not a lost camera.
+    ended: bool = False
+
+    def read(self) -> Tuple[bool, Any]:
+        raise NotImplementedError
+
+    def release(self) -> None:
+        raise NotImplementedError
+
+
 class CameraCapture:
     """Owns one capture source and its thread; ``async with`` starts and stops it."""
 
     def __init__(
         self, source: str, slot: LatestFrameSlot, options: Optional[CaptureOptions] = None,
         clock_ns: Callable[[], int] = time.monotonic_ns,
+        opener: Optional[Callable[[], Optional[Any]]] = None,
     ) -> None:  # fmt: skip
         self.source, self.slot, self.clock_ns = source, slot, clock_ns
+        self._opener = opener
         self.options = options or CaptureOptions()
         self.status = CaptureStatus()
         self._stop = threading.Event()
@@ -93,18 +115,21 @@ class CameraCapture:
             self._thread.join(timeout=2.0)
         self.slot.close()
 
-    def _emit(self, image: Any) -> None:
-        stamp = self.clock_ns() - self.options.exposure_latency_ns
-        self.slot.publish(Frame(self.status.frames, stamp, image, self.source))
+    def _emit(self, image: Any, exposure_ns: Optional[int] = None) -> None:
+        read_ns = self.clock_ns()
+        stamp = read_ns - self.options.exposure_latency_ns if exposure_ns is None else exposure_ns
+        self.slot.publish(Frame(self.status.frames, stamp, image, self.source, read_ns))
         self.status.frames += 1
 
     def _run(self) -> None:
+        started = time.thread_time_ns()
         try:
             if self.source.startswith("folder:"):
                 self._run_folder(Path(self.source[len("folder:") :]))
             else:
                 self._run_video()
         finally:
+            self.status.cpu_ns = time.thread_time_ns() - started
             self.status.finished = True
             self.status.connected = False
             self.slot.close()
@@ -122,6 +147,8 @@ class CameraCapture:
             self._emit(image)
 
     def _open(self) -> Optional[Any]:
+        if self._opener is not None:
+            return self._opener()
         index = int(self.source) if self.source.isdigit() else None
         capture = cv2.VideoCapture(index if index is not None else self.source)
         if capture.isOpened():
@@ -147,17 +174,17 @@ class CameraCapture:
             self.status.opens += 1
             self.status.connected = True
             delay = self.options.reopen_initial_s
-            is_file = Path(self.source).is_file()
+            is_file = self._opener is None and Path(self.source).is_file()
             try:
                 while not self._stop.is_set():
                     ok, image = capture.read()
                     if not ok or image is None:
                         break
-                    self._emit(image)
+                    self._emit(image, getattr(capture, "exposure_ns", None))
             finally:
                 capture.release()
                 self.status.connected = False
-            if is_file and not self._stop.is_set():
+            if (is_file or getattr(capture, "ended", False)) and not self._stop.is_set():
                 return  # a file that ends has ended; a camera that stops is reopened
             self.status.read_failures += 1
             self.status.last_error = f"{self.source}: stopped delivering frames"

@@ -7,7 +7,7 @@ name and one unit everywhere.
 
 from __future__ import annotations
 
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Optional, Sequence
 
 from onboard.core.geometry import quat_to_euler_deg
 from onboard.core.link_health import LinkHealth
@@ -92,4 +92,70 @@ def link_health_record(health: LinkHealth) -> Dict[str, Any]:
         "link_losses": health.link_losses,
         "last_message_age_ms": health.last_message_age_ms,
         "queue_drops": health.queue_drops,
+    }
+
+
+# -- the service's messages ---------------------------------------------------------
+
+#: Schema names and versions of the messages on Zenoh (and in the flight log);
+#: their JSON Schema files are ``onboard/schemas/<topic>.schema.json``.
+SCHEMAS = {
+    "detections": "onboard.detections/1",
+    "status": "onboard.status/1",
+    "info": "onboard.info/1",
+}
+
+
+def _finite_or_none(value: float) -> Optional[float]:
+    return None if value != value else float(value)  # NaN → null: JSON has no NaN
+
+
+def box_records(
+    boxes_xyxy: Sequence[Sequence[float]],
+    scores: Sequence[float],
+    class_names: Sequence[str],
+    lat_deg: Sequence[float],
+    lon_deg: Sequence[float],
+    sigma_m: Sequence[float],
+) -> List[Dict[str, Any]]:
+    """One record per detection: class, score, native-pixel box, its centre on the ground."""
+    return [
+        {
+            "class": name,
+            "score": float(score),
+            "box_xyxy": [float(v) for v in box],
+            "lat_deg": _finite_or_none(lat),
+            "lon_deg": _finite_or_none(lon),
+            "sigma_m": _finite_or_none(sigma),
+        }
+        for box, score, name, lat, lon, sigma in zip(
+            boxes_xyxy, scores, class_names, lat_deg, lon_deg, sigma_m
+        )
+    ]
+
+
+def detection_message(
+    vehicle_id: str,
+    frame: Dict[str, Any],
+    state: VehicleState,
+    expert: Dict[str, Any],
+    plan: Optional[ResizePlan],
+    latency_ms: Dict[str, float],
+    georeference: str,
+    boxes: List[Dict[str, Any]],
+) -> Dict[str, Any]:
+    """The ``detections`` message of one processed frame (also when nothing was found).
+
+    ``georeference`` is "ok", or why the boxes have no latitude and longitude.
+    """
+    return {
+        "schema": SCHEMAS["detections"],
+        "vehicle_id": vehicle_id,
+        "frame": frame,
+        "vehicle": vehicle_state_record(state),
+        "expert": expert,
+        "plan": None if plan is None else resize_plan_record(plan),
+        "latency_ms": latency_ms,
+        "georeference": georeference,
+        "detections": boxes,
     }

@@ -113,6 +113,11 @@ class Telemetry:
 
     # -- output --------------------------------------------------------------
 
+    def covers(self, t_local_ns: int) -> bool:
+        """True when attitude newer than ``t_local_ns`` is in: the state there is interpolated."""
+        latest = self._attitude.latest()
+        return latest is not None and latest[0] >= t_local_ns
+
     def _lookup(self, timeline: Any, t_ns: int) -> Tuple[Optional[Reading[Any]], bool]:
         """(reading, fresh): past the extrapolation limit, the newest sample held, not fresh."""
         reading = timeline.at(t_ns)

@@ -118,6 +118,15 @@ class TrueState:
         return off_nadir_deg(self.camera_to_ned(fixed_mount))
 
 
+def lat_lon_of(north_m: float, east_m: float) -> Tuple[float, float]:
+    """The simulated world's latitude and longitude of a point north/east of home."""
+    lat = HOME_LAT_DEG + math.degrees(north_m / EARTH_RADIUS_M)
+    lon = HOME_LON_DEG + math.degrees(
+        east_m / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG)))
+    )
+    return lat, lon
+
+
 def _mission(rng: random.Random) -> Tuple[List[Waypoint], Tuple[float, float]]:
     """Waypoints at constant speed between them, and the oblique leg's time span."""
     points = [Waypoint(0.0, 0.0, 0.0, 0.0), Waypoint(5.0, 0.0, 0.0, 0.0)]
@@ -234,10 +243,7 @@ class Flight:
             gimbal_pitch = -90.0 + 45.0 * 0.5 * (
                 1.0 - math.cos(2 * math.pi * (t_s - start) / (end - start))
             )
-        lat = HOME_LAT_DEG + math.degrees(north / EARTH_RADIUS_M)
-        lon = HOME_LON_DEG + math.degrees(
-            east / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG)))
-        )
+        lat, lon = lat_lon_of(north, east)
         return TrueState(
             t_s=t_s,
             north_m=north,

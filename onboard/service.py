@@ -1,0 +1,556 @@
+"""The onboard service: frames in, detections out — one task group, one way through.
+
+    camera thread ─▶ latest-frame slot ─▶ detection ─▶ publish queue ─▶ publishing ─▶ sinks
+    MAVLink link ─▶ Telemetry ─────────────┘  (state at exposure)        ▲
+                                                              status ────┘
+
+Tasks (named, in one :class:`~onboard.runtime.TaskGroup`):
+
+- ``telemetry`` — watches the link (its reader thread and TIMESYNC tasks
+  belong to the link adapter) and notes changes of its state;
+- ``capture`` — watches the camera thread (it reopens a lost source itself);
+- ``detection`` — takes the newest frame, waits briefly for telemetry newer
+  than its exposure, reads the vehicle state there, chooses the expert,
+  then plans, resizes, infers, decodes and georeferences on a worker thread
+  (the event loop keeps stamping MAVLink meanwhile) and queues the message;
+- ``publishing`` — hands every message to every sink (Zenoh; the flight
+  recorder plugs in here as one more :class:`Sink`);
+- ``status`` — the status message at ``[service] status_hz``.
+
+Queues: frames keep the latest (drops counted); messages to the sinks are a
+bounded drop-oldest queue (drops counted and reported). Stop (SIGINT, SIGTERM,
+the duration, or the source's end): the camera stops, the frame in hand is
+finished, the queue is drained, a last status says "stopping", then the sinks
+close (the Zenoh liveliness token goes first), then the link.
+
+Replay swaps only :class:`ServiceSources`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import platform
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from onboard import __version__
+from onboard.adapters.frame_slot import LatestFrameSlot
+from onboard.config import Config
+from onboard.core.camera_model import Intrinsics
+from onboard.core.experts import ExpertChoice
+from onboard.core.georef import GroundPoints, georeference
+from onboard.core.messages import (
+    SCHEMAS,
+    box_records,
+    detection_message,
+    link_health_record,
+)
+from onboard.core.service_stats import FrameStat, StatsWindow, service_health
+from onboard.core.telemetry import Telemetry
+from onboard.pipeline import Experts, FrameDetections, detect_frame, warm_up
+from onboard.runtime import CpuMeter, DropOldestQueue, TaskGroup
+from onboard.types import Frame, SizeWH, VehicleState
+
+log = logging.getLogger("onboard.service")
+
+#: Status figures are over this window.
+STATUS_WINDOW_NS = 5_000_000_000
+_END: Tuple[str, Dict[str, Any], Any] = ("", {}, None)
+
+
+@dataclass(frozen=True)
+class ServiceSources:
+    """What the service reads: the telemetry link and the camera (replay swaps these).
+
+    ``open_link(telemetry)`` returns an async context manager whose value has
+    ``health()``; ``open_camera(slot)`` one whose value has a ``status``
+    (:class:`~onboard.adapters.camera.CaptureStatus`) and fills the slot.
+    """
+
+    open_link: Callable[[Telemetry], Any]
+    open_camera: Callable[[LatestFrameSlot], Any]
+    describe: Dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ProcessedFrame:
+    """Everything known about one frame after the pipeline: for sinks that want more than JSON."""
+
+    frame: Frame
+    state: VehicleState
+    choice: ExpertChoice
+    result: Optional[FrameDetections]
+    ground: Optional[GroundPoints]
+    class_names: Tuple[str, ...]
+    message: Dict[str, Any]
+
+
+class Sink:
+    """Where messages go. ``put`` runs on the publishing task and must not block for long."""
+
+    async def __aenter__(self) -> Sink:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        return None
+
+    def put(self, topic: str, message: Dict[str, Any]) -> None:
+        """One message: ``detections`` or ``status``."""
+
+    def frame(self, processed: ProcessedFrame) -> None:
+        """The frame behind the last ``detections`` message, with its image and arrays."""
+
+
+class BusSink(Sink):
+    """Publishes on the Zenoh bus (owns it: entering the sink opens the session)."""
+
+    def __init__(self, bus: Any) -> None:
+        self.bus = bus
+
+    async def __aenter__(self) -> BusSink:
+        await self.bus.__aenter__()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.bus.__aexit__(*exc)
+
+    def put(self, topic: str, message: Dict[str, Any]) -> None:
+        self.bus.publish(topic, message)
+
+
+@dataclass
+class ServiceReport:
+    """What a finished run did (for ``onboard sim``'s summary and the benchmarks)."""
+
+    frames_processed: int = 0
+    frames_captured: int = 0
+    frames_dropped: int = 0
+    frame_errors: int = 0
+    detections: int = 0
+    by_expert: Dict[str, int] = field(default_factory=dict)
+    published: Dict[str, int] = field(default_factory=dict)
+    publish_dropped: int = 0
+    wall_s: float = 0.0
+    cpu_s: Dict[str, float] = field(default_factory=dict)
+    stop_s: float = 0.0
+    last_status: Dict[str, Any] = field(default_factory=dict)
+
+
+def software_versions() -> Dict[str, str]:
+    """Versions of everything that changes what the service does."""
+    import cv2
+    import onnxruntime
+
+    versions = {
+        "onboard": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "onnxruntime": onnxruntime.__version__,
+        "opencv": cv2.__version__,
+    }
+    with contextlib.suppress(Exception):
+        import zenoh
+
+        versions["zenoh"] = str(getattr(zenoh, "__version__", "unknown"))
+    return versions
+
+
+class Service:
+    """The onboard service over given sources and sinks; :meth:`run` until ``stop`` is set."""
+
+    def __init__(
+        self,
+        config: Config,
+        sources: ServiceSources,
+        sinks: Sequence[Sink],
+        experts: Optional[Experts] = None,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        self.config = config
+        self.sources = sources
+        self.sinks = list(sinks)
+        self.experts = experts or Experts(config)
+        self.clock_ns = clock_ns
+        self.telemetry = Telemetry(config.telemetry, config.camera)
+        self.stats = StatsWindow(STATUS_WINDOW_NS)
+        self.cpu = CpuMeter()
+        self.report = ServiceReport()
+        self.frame_errors = 0
+        self.last_error = ""
+        self.started_ns = 0
+        self.stopping = False
+        self.events: List[str] = []
+        self._intrinsics: Dict[SizeWH, Intrinsics] = {}
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="detector")
+        self._link: Any = None
+        self._camera: Any = None
+        self._slot: Optional[LatestFrameSlot] = None
+        self._queue: Optional[DropOldestQueue[Tuple[str, Dict[str, Any], Any]]] = None
+        self._detection_done: Optional[asyncio.Event] = None
+        self.info = self._info()
+
+    # -- the parts of a frame -------------------------------------------------------
+
+    def _intrinsics_for(self, size_wh: SizeWH) -> Intrinsics:
+        found = self._intrinsics.get(size_wh)
+        if found is None:
+            found = Intrinsics.from_camera(self.config.camera, size_wh)
+            self._intrinsics[size_wh] = found
+        return found
+
+    def ground_of(
+        self, state: VehicleState, boxes_xyxy: Any, size_wh: SizeWH
+    ) -> Tuple[Optional[GroundPoints], str]:
+        """The ground under each box centre, or why there is none."""
+        agl = state.altitude_agl
+        if state.camera_to_ned is None:
+            return None, "no camera attitude"
+        if state.lat_deg is None or state.lon_deg is None:
+            return None, "no position"
+        if agl is None:
+            return None, "no altitude above ground"
+        boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+        centres = (boxes[:, :2] + boxes[:, 2:]) / 2.0
+        georef = self.config.georef
+        ground = georeference(
+            centres, state.camera_to_ned, self._intrinsics_for(size_wh), state.lat_deg,
+            state.lon_deg, agl.value, georef.altitude_sigma_m(agl.source),
+            georef.attitude_sigma_deg, georef.position_sigma_m,
+        )  # fmt: skip
+        return ground, "ok"
+
+    def _process(
+        self, frame: Frame, state: VehicleState, choice: ExpertChoice, taken_ns: int,
+        ready_ns: int,
+    ) -> ProcessedFrame:  # fmt: skip
+        """Plan, resize, infer, decode, georeference, and the message (on the worker thread)."""
+        detector = self.experts.detectors[choice.expert]
+        result = detect_frame(detector, frame.image, state.altitude_agl_m, self.config)
+        georef_started = self.clock_ns()
+        found = result.detections
+        ground, georef_reason = self.ground_of(state, found.boxes_xyxy, frame.size_wh)
+        names = tuple(detector.class_name(int(c)) for c in found.classes)
+        count = len(found)
+        nan = [float("nan")] * count
+        boxes = box_records(
+            found.boxes_xyxy.tolist(), found.scores.tolist(), names,
+            nan if ground is None else ground.lat_deg.tolist(),
+            nan if ground is None else ground.lon_deg.tolist(),
+            nan if ground is None else ground.sigma_m.tolist(),
+        )  # fmt: skip
+        done_ns = self.clock_ns()
+        times = result.times
+        capture_ns = frame.t_capture_ns or frame.t_local_ns
+        latency_ms = {
+            "slot_wait": (taken_ns - capture_ns) / 1e6,
+            "telemetry_wait": (ready_ns - taken_ns) / 1e6,
+            "resize": times.resize_ns / 1e6,
+            "inference": times.inference_ns / 1e6,
+            "decode": times.decode_ns / 1e6,
+            "georeference": (done_ns - georef_started) / 1e6,
+            "total": (done_ns - capture_ns) / 1e6,
+        }
+        width, height = frame.size_wh
+        frame_record = {
+            "index": frame.index,
+            "source": frame.source,
+            "width_px": width,
+            "height_px": height,
+            "t_exposure_local_ns": frame.t_local_ns,
+            "t_capture_local_ns": capture_ns,
+            "t_exposure_boot_ns": state.t_boot_ns,
+        }
+        expert = {"name": choice.expert, "reason": choice.reason, "model": detector.spec.name}
+        message = detection_message(
+            self.config.zenoh.vehicle_id, frame_record, state, expert, result.plan, latency_ms,
+            georef_reason, boxes,
+        )  # fmt: skip
+        return ProcessedFrame(frame, state, choice, result, ground, names, message)
+
+    # -- tasks ------------------------------------------------------------------------
+
+    async def _detection_task(self) -> None:
+        assert self._slot is not None
+        assert self._queue is not None
+        loop = asyncio.get_event_loop()
+        wait_ns = int(self.config.service.telemetry_wait_ms * 1e6)
+        try:
+            while True:
+                frame = await self._slot.next_frame()
+                if frame is None:
+                    return
+                taken_ns = self.clock_ns()
+                while not self.telemetry.covers(frame.t_local_ns):
+                    if self.clock_ns() - taken_ns >= wait_ns:
+                        break
+                    await asyncio.sleep(0.002)
+                ready_ns = self.clock_ns()
+                state = self.telemetry.state_at(frame.t_local_ns)
+                choice = self.experts.choose(state.off_nadir_deg, state.altitude_agl is not None)
+                try:
+                    processed = await loop.run_in_executor(
+                        self._executor, self._measured_process, frame, state, choice, taken_ns,
+                        ready_ns,
+                    )  # fmt: skip
+                except Exception as error:  # a bad frame must not end the flight
+                    self.frame_errors += 1
+                    self.last_error = f"frame {frame.index}: {type(error).__name__}: {error}"
+                    log.warning("%s", self.last_error)
+                    continue
+                result = processed.result
+                assert result is not None
+                self.stats.add(
+                    FrameStat(
+                        self.clock_ns(), choice.expert,
+                        int(processed.message["latency_ms"]["total"] * 1e6),
+                        result.times.inference_ns, len(result.detections),
+                    )
+                )  # fmt: skip
+                self._queue.put(("detections", processed.message, processed))
+        finally:
+            assert self._detection_done is not None
+            self._detection_done.set()
+
+    def _measured_process(self, *args: Any) -> ProcessedFrame:
+        return self.cpu.measure("detection", lambda: self._process(*args))
+
+    async def _publishing_task(self) -> None:
+        assert self._queue is not None
+        while True:
+            topic, message, processed = await self._queue.get()
+            if not topic:
+                return
+            started = time.thread_time_ns()
+            for sink in self.sinks:
+                try:
+                    sink.put(topic, message)
+                    if processed is not None:
+                        sink.frame(processed)
+                except Exception as error:  # one sink failing must not silence the others
+                    self.last_error = f"sink {type(sink).__name__}: {error}"
+                    log.warning("%s", self.last_error)
+            self.report.published[topic] = self.report.published.get(topic, 0) + 1
+            self.cpu.add("publishing", time.thread_time_ns() - started)
+
+    async def _status_task(self) -> None:
+        assert self._queue is not None
+        assert self._detection_done is not None
+        period = 1.0 / self.config.service.status_hz
+        while True:
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self._detection_done.wait(), period)
+            started = time.thread_time_ns()
+            finished = self._detection_done.is_set()
+            self.stopping = self.stopping or finished
+            status = self.status()
+            self.report.last_status = status
+            self._queue.put(("status", status, None))
+            self.cpu.add("status", time.thread_time_ns() - started)
+            if finished:
+                self._queue.put(_END)
+                return
+
+    async def _telemetry_task(self) -> None:
+        previous = None
+        while True:
+            state = self._link.health().state
+            if state != previous:
+                self._event(f"autopilot link {state}")
+                previous = state
+            await asyncio.sleep(0.2)
+
+    async def _capture_task(self) -> None:
+        seen = 0
+        while True:
+            history = self._camera.status.history
+            for event in history[seen:] if len(history) >= seen else history:
+                self._event(event)
+            seen = len(history)
+            await asyncio.sleep(0.2)
+
+    def _event(self, text: str) -> None:
+        self.events = [*self.events, text][-20:]
+        log.info("%s", text)
+
+    # -- status and info ----------------------------------------------------------------
+
+    def status(self) -> Dict[str, Any]:
+        """The ``status`` message now."""
+        now = self.clock_ns()
+        health = self._link.health()
+        camera = self._camera.status
+        state = self.telemetry.state_at(now)
+        assert self._slot is not None
+        assert self._queue is not None
+        queue_drops = int(getattr(health, "queue_drops", 0))
+        drops = [("messages to publishers", self._queue.dropped),
+                 ("MAVLink messages (reader queue full)", queue_drops)]  # fmt: skip
+        verdict, problems = service_health(
+            health.state, camera.connected, camera.finished, state.altitude_source, drops,
+            self.frame_errors,
+        )  # fmt: skip
+        summary = self.stats.summary(now, self.started_ns)
+        agl = state.altitude_agl
+        return {
+            "schema": SCHEMAS["status"],
+            "vehicle_id": self.config.zenoh.vehicle_id,
+            "t_local_ns": now,
+            "uptime_s": (now - self.started_ns) / 1e9,
+            "state": "stopping" if self.stopping else "running",
+            "health": verdict,
+            "problems": problems,
+            "fps": summary["fps"],
+            "window_s": summary["window_s"],
+            "latency_ms": summary["latency_ms"],
+            "inference_ms": summary["inference_ms"],
+            "expert_share": summary["expert_share"],
+            "frames": {
+                "captured": camera.frames,
+                "processed": sum(summary["frames_by_expert"].values()),
+                "dropped": self._slot.dropped,
+                "failed": self.frame_errors,
+                "by_expert": summary["frames_by_expert"],
+                "detections": summary["detections"],
+            },
+            "altitude": {
+                "source": None if agl is None else agl.source,
+                "altitude_agl_m": None if agl is None else agl.value,
+                "age_ms": None if agl is None else agl.age_ns / 1e6,
+            },
+            "link": link_health_record(health),
+            "camera": {
+                "source": self.config.capture.source,
+                "connected": camera.connected,
+                "finished": camera.finished,
+                "opens": camera.opens,
+                "open_failures": camera.open_failures,
+                "read_failures": camera.read_failures,
+                "reopens": camera.reopens,
+                "last_error": camera.last_error,
+            },
+            "publish": {"queued": len(self._queue), "dropped": self._queue.dropped},
+            "last_error": self.last_error,
+            "events": list(self.events),
+        }
+
+    def _info(self) -> Dict[str, Any]:
+        config = self.config
+        models = {}
+        for name, detector in self.experts.detectors.items():
+            models[name] = {
+                "name": detector.spec.name,
+                "path": str(detector.path),
+                "layout": detector.spec.layout,
+                "classes": list(detector.spec.classes),
+                "providers": list(detector.providers),
+                "fixed_input_wh": None
+                if detector.spec.fixed_input_wh is None
+                else list(detector.spec.fixed_input_wh),
+            }
+        camera = config.camera
+        return {
+            "schema": SCHEMAS["info"],
+            "vehicle_id": config.zenoh.vehicle_id,
+            "versions": software_versions(),
+            "models": models,
+            "config": {
+                "camera": {
+                    "image_wh": [camera.image_width_px, camera.image_height_px],
+                    "sensor_mm": [camera.sensor_width_mm, camera.sensor_height_mm],
+                    "focal_length_mm": camera.focal_length_mm,
+                    "mount": camera.mount,
+                },
+                "capture_source": config.capture.source,
+                "telemetry": {
+                    "backend": config.telemetry.backend,
+                    "connection": config.telemetry.connection,
+                    "altitude_priority": list(config.telemetry.altitude_priority),
+                },
+                "experts": {
+                    "bev_max_off_nadir_deg": config.experts.bev_max_off_nadir_deg,
+                    "hysteresis_deg": config.experts.hysteresis_deg,
+                },
+                "zenoh": {
+                    "mode": config.zenoh.mode,
+                    "listen": list(config.zenoh.listen),
+                    "connect": list(config.zenoh.connect),
+                    "tls": bool(config.zenoh.tls_root_ca),
+                },
+                "sources": dict(self.sources.describe),
+            },
+        }
+
+    # -- the run --------------------------------------------------------------------------
+
+    def warm_up(self) -> Dict[str, int]:
+        """Every input shape of both experts, before the first frame."""
+        return {name: warm_up(d, self.config) for name, d in self.experts.detectors.items()}
+
+    async def run(self, stop: asyncio.Event) -> ServiceReport:
+        """Run until ``stop`` is set or the camera source ends; then stop in order."""
+        loop = asyncio.get_event_loop()
+        self.started_ns = self.clock_ns()
+        loop_cpu_started = time.thread_time_ns()
+        process_cpu_started = time.process_time_ns()
+        self._slot = LatestFrameSlot(loop)
+        self._queue = DropOldestQueue(self.config.service.publish_queue)
+        self._detection_done = asyncio.Event()
+        stop_started = 0
+        try:
+            async with contextlib.AsyncExitStack() as stack:
+                self._link = await stack.enter_async_context(self.sources.open_link(self.telemetry))
+                for sink in self.sinks:
+                    await stack.enter_async_context(sink)
+                # Entered last, left first: no new frames once stopping.
+                self._camera = await stack.enter_async_context(self.sources.open_camera(self._slot))
+                async with TaskGroup() as group:
+                    watchers = [
+                        group.create_task(self._telemetry_task(), "telemetry"),
+                        group.create_task(self._capture_task(), "capture"),
+                    ]
+                    detection = group.create_task(self._detection_task(), "detection")
+                    group.create_task(self._publishing_task(), "publishing")
+                    group.create_task(self._status_task(), "status")
+                    stopper = asyncio.ensure_future(stop.wait())
+                    await asyncio.wait([stopper, detection], return_when=asyncio.FIRST_COMPLETED)
+                    stop_started = self.clock_ns()
+                    self.stopping = True
+                    stopper.cancel()
+                    self._slot.close()  # the frame in hand is finished; no new one is taken
+                    await asyncio.wait([detection])
+                    for watcher in watchers:
+                        watcher.cancel()
+        finally:
+            self._executor.shutdown(wait=True)
+            now = self.clock_ns()
+            report = self.report
+            report.stop_s = (now - stop_started) / 1e9 if stop_started else 0.0
+            report.wall_s = (now - self.started_ns) / 1e9
+            report.frames_processed = sum(self.stats.totals.values())
+            report.by_expert = dict(self.stats.totals)
+            report.detections = self.stats.detections_total
+            report.frame_errors = self.frame_errors
+            if self._slot is not None:
+                report.frames_dropped = self._slot.dropped
+            if self._camera is not None:
+                report.frames_captured = self._camera.status.frames
+                capture_cpu = getattr(self._camera.status, "cpu_ns", 0)
+                if capture_cpu:
+                    self.cpu.add("capture", capture_cpu)
+            report.publish_dropped = self._queue.dropped
+            self.cpu.add("event loop (telemetry, scheduling)", max(
+                0, time.thread_time_ns() - loop_cpu_started
+                - sum(v for k, v in self.cpu.cpu_ns.items()
+                      if k in ("publishing", "status"))))  # fmt: skip
+            measured = sum(self.cpu.cpu_ns.values())
+            total = time.process_time_ns() - process_cpu_started
+            self.cpu.add("other threads (ONNX Runtime pool, Zenoh, MAVLink reader)",
+                         max(0, total - measured))  # fmt: skip
+            report.cpu_s = {k: v / 1e9 for k, v in self.cpu.cpu_ns.items()}
+        return report
