@@ -385,6 +385,137 @@ def _cmd_bench(args: argparse.Namespace, out: IO[str]) -> int:
     return bench_main(config, args.frames, args.json, out)
 
 
+def _positive_duration(command: str, value: Optional[float]) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise OnboardError(f"onboard {command}: --duration must be > 0 s, got {value:g}")
+
+
+def _print_lines(lines: Sequence[str], out: IO[str]) -> None:
+    for line in lines:
+        print(line, file=out, flush=True)
+
+
+def _cmd_run(args: argparse.Namespace, out: IO[str]) -> int:
+    import asyncio
+    import logging
+
+    from onboard.adapters.camera import CameraCapture, CaptureOptions
+    from onboard.adapters.telemetry_source import open_link
+    from onboard.adapters.zenoh_bus import ZenohBus
+    from onboard.runtime import install_stop_signals
+    from onboard.service import BusSink, Service, ServiceSources
+    from onboard.sim.flight import LiveSummary, summary_lines
+
+    config, name = _load(args.config)
+    _positive_duration("run", args.duration)
+    capture = config.capture
+    if capture.source == "sim":
+        raise OnboardError(
+            f'{name}: capture.source "sim" is the synthetic camera of `onboard sim`; '
+            "set a camera (an index, a device, a URL, a GStreamer pipeline or folder:DIR) "
+            "for onboard run"
+        )
+    logging.basicConfig(level=logging.INFO, format="onboard: %(message)s")
+    options = CaptureOptions(
+        int(capture.exposure_latency_ms * 1e6), capture.reopen_initial_s, capture.reopen_max_s
+    )
+    sources = ServiceSources(
+        open_link=lambda telemetry: open_link(config.telemetry, telemetry),
+        open_camera=lambda slot: CameraCapture(capture.source, slot, options),
+        describe={"camera": capture.source, "autopilot": config.telemetry.connection},
+    )
+    print(f"onboard run: {name}; camera {capture.source}, autopilot "
+          f"{config.telemetry.backend} on {config.telemetry.connection}, Zenoh "
+          f"{config.zenoh.mode} {list(config.zenoh.listen) + list(config.zenoh.connect)} as "
+          f"onboard/{config.zenoh.vehicle_id}/; warming up the models", file=out,
+          flush=True)  # fmt: skip
+    service = Service(config, sources, [])
+    service.sinks = [BusSink(ZenohBus(config.zenoh, info=lambda: service.info)),
+                     LiveSummary(out, args.summary_every_s)]  # fmt: skip
+    service.warm_up()
+    print("onboard run: running; SIGINT or SIGTERM stops", file=out, flush=True)
+
+    async def main() -> Any:
+        stop = asyncio.Event()
+        restore = install_stop_signals(stop)
+        timer = None
+        if args.duration is not None:
+            timer = asyncio.get_event_loop().call_later(args.duration, stop.set)
+        try:
+            return await service.run(stop)
+        finally:
+            restore()
+            if timer is not None:
+                timer.cancel()
+
+    report = asyncio.run(main())
+    lines = summary_lines(report, None)
+    _print_lines(lines, out)
+    return 0
+
+
+def _cmd_sim(args: argparse.Namespace, out: IO[str]) -> int:
+    import asyncio
+    import dataclasses
+
+    from onboard.sim.flight import LiveSummary, build_sim, fly, summary_lines
+
+    config, name = _load(args.config)
+    _positive_duration("sim", args.duration)
+    if config.capture.source != "sim":
+        config = dataclasses.replace(
+            config, capture=dataclasses.replace(config.capture, source="sim")
+        )
+    endpoints = list(config.zenoh.listen) + list(config.zenoh.connect)
+    run = build_sim(config, args.seed, args.start_at_s,
+                    [LiveSummary(out, args.summary_every_s)])  # fmt: skip
+    print(
+        f"onboard sim: {name}; simulated autopilot on {config.telemetry.connection} "
+        f"(seed {args.seed}, from flight time {args.start_at_s:g} s), synthetic camera at "
+        f"{config.capture.rate_hz:g} Hz, bundled models, Zenoh on {', '.join(endpoints)} as "
+        f"onboard/{config.zenoh.vehicle_id}/; warming up the models",
+        file=out,
+        flush=True,
+    )
+    run.service.warm_up()
+    print(f"onboard sim: flying for {args.duration:g} s; in another terminal: onboard gcs "
+          f"--connect {endpoints[0] if endpoints else 'tcp/127.0.0.1:7447'}", file=out,
+          flush=True)  # fmt: skip
+    report = asyncio.run(fly(run, args.duration))
+    _print_lines(summary_lines(report, run.score.score), out)
+    if args.json:
+        recall, precision = run.score.score.rates()
+        print(json.dumps({
+            "frames_processed": report.frames_processed, "frames_captured": report.frames_captured,
+            "frames_dropped": report.frames_dropped, "detections": report.detections,
+            "fps": report.frames_processed / report.wall_s if report.wall_s else 0.0,
+            "by_expert": report.by_expert, "published": report.published,
+            "recall": recall, "precision": precision, "stop_s": report.stop_s,
+        }), file=out, flush=True)  # fmt: skip
+    return 0
+
+
+def _cmd_gcs(args: argparse.Namespace, out: IO[str]) -> int:
+    from onboard.gcs import watch
+
+    if args.count is not None and args.count < 1:
+        raise OnboardError(f"onboard gcs: --count must be at least 1, got {args.count}")
+    _positive_duration("gcs", args.duration)
+    vehicle = args.vehicle
+    if vehicle != "*" and not all(c.isalnum() or c in "-_" for c in vehicle):
+        raise OnboardError(
+            f"onboard gcs: --vehicle must be * or letters, digits, '-' and '_', got {vehicle!r}"
+        )
+    status, seen = watch(args.connect or ["tcp/127.0.0.1:7447"], vehicle, args.json, args.count,
+                         out, args.duration)  # fmt: skip
+    if args.count is not None and args.duration is not None and seen["detections"] < args.count:
+        raise OnboardError(
+            f"onboard gcs: {seen['detections']} of {args.count} detections messages arrived "
+            f"within {args.duration:g} s"
+        )
+    return status
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="onboard",
@@ -555,6 +686,53 @@ def build_parser() -> argparse.ArgumentParser:
         help="one JSON object (fps_adaptive, fps_baseline, speedup, ...)",
     )
     bench.set_defaults(handler=_cmd_bench)
+
+    run = commands.add_parser(
+        "run",
+        help="the onboard service: camera and autopilot in, detections out over Zenoh",
+        description="Run the service until SIGINT or SIGTERM (or --duration): frames from "
+        "[capture], the vehicle state from [telemetry], both experts, detections and status "
+        "on Zenoh under onboard/<vehicle_id>/.",
+    )
+    run.add_argument("--config", metavar="F", help="TOML configuration (default: built-in)")
+    run.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    run.add_argument("--summary-every-s", type=float, default=10.0, metavar="S",
+                     help="print a status line this often (default 10)")  # fmt: skip
+    run.set_defaults(handler=_cmd_run)
+
+    sim = commands.add_parser(
+        "sim",
+        help="the main job on one machine: simulated autopilot and camera, the service, Zenoh",
+        description="Fly the simulated survey: the simulated autopilot on real MAVLink over "
+        "loopback UDP, the synthetic camera rendering the world at its pose, and the service "
+        "(the code of onboard run) with the bundled models publishing on Zenoh. Prints a live "
+        "summary and, at the end, frames, detections, FPS, expert share and recall/precision "
+        "against the world's truth.",
+    )
+    sim.add_argument("--duration", type=float, default=60.0, metavar="S",
+                     help="seconds to fly (default 60)")  # fmt: skip
+    sim.add_argument("--config", metavar="F", help="TOML configuration (default: built-in)")
+    sim.add_argument("--seed", type=int, default=0, help="the world and the flight")
+    sim.add_argument("--start-at-s", type=float, default=80.0, metavar="T",
+                     help="flight time to start at (default 80: the 70 m leg's end, the climb, "
+                     "the oblique sweep)")  # fmt: skip
+    sim.add_argument("--summary-every-s", type=float, default=5.0, metavar="S")
+    sim.add_argument("--json", action="store_true", help="also print the summary as JSON")
+    sim.set_defaults(handler=_cmd_sim)
+
+    gcs = commands.add_parser(
+        "gcs",
+        help="a ground station: every vehicle's detections and status, live",
+        description="Connect to vehicles over Zenoh and print their detections, status and "
+        "presence; --json prints each message as one line.",
+    )
+    gcs.add_argument("--connect", action="append", metavar="ENDPOINT",
+                     help="Zenoh endpoint, repeatable (default tcp/127.0.0.1:7447)")  # fmt: skip
+    gcs.add_argument("--vehicle", default="*", metavar="ID", help="a vehicle id, or * (all)")
+    gcs.add_argument("--json", action="store_true", help="one message per line")
+    gcs.add_argument("--count", type=int, metavar="N", help="exit after N detections messages")
+    gcs.add_argument("--duration", type=float, metavar="S", help="exit after S seconds")
+    gcs.set_defaults(handler=_cmd_gcs)
     return parser
 
 

@@ -1,0 +1,152 @@
+"""``onboard gcs``: a ground station that watches every vehicle's detections and status.
+
+A Zenoh peer that connects to the given endpoints (no listening, no
+multicast scouting unless asked), subscribes to ``onboard/<vehicle>/detections``
+and ``.../status`` and to the vehicles' liveliness tokens. Without ``--json``
+it prints a live view: one line per status, a line when a vehicle appears or
+vanishes, and a line per detections message with what was found where. With
+``--json`` each message is printed as it came, one per line (presence
+changes as ``onboard.presence/1`` objects), for scripts.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import time
+from typing import IO, Any, Dict, List, Optional, Sequence, Tuple
+
+from onboard.core.messages import SCHEMAS
+from onboard.errors import OnboardError
+
+PRESENCE_SCHEMA = "onboard.presence/1"
+
+
+def _session(connect: Sequence[str]) -> Any:
+    import zenoh
+
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", "[]")
+    for endpoint in connect:
+        try:
+            config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        except Exception:  # zenoh.ZError: the endpoint's form
+            raise OnboardError(
+                f"onboard gcs: --connect {endpoint!r} is not a Zenoh endpoint "
+                "(PROTOCOL/ADDRESS:PORT, such as tcp/127.0.0.1:7447)"
+            ) from None
+    config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    try:
+        return zenoh.open(config)
+    except Exception as error:  # zenoh's errors carry the endpoint's problem
+        raise OnboardError(f"onboard gcs: cannot open a Zenoh session to {list(connect)}: "
+                           f"{error}") from None  # fmt: skip
+
+
+def _vehicle_of(key: str) -> str:
+    parts = key.split("/")
+    return parts[1] if len(parts) > 2 else key
+
+
+def detections_line(message: Dict[str, Any]) -> str:
+    """One terminal line for a detections message."""
+    boxes = message.get("detections", [])
+    frame = message.get("frame", {})
+    vehicle = message.get("vehicle", {})
+    expert = message.get("expert", {})
+    latency = message.get("latency_ms", {})
+    classes: Dict[str, int] = {}
+    for box in boxes:
+        classes[box["class"]] = classes.get(box["class"], 0) + 1
+    first = next((b for b in boxes if b.get("lat_deg") is not None), None)
+    where = (
+        f" first at {first['lat_deg']:.6f}, {first['lon_deg']:.6f} ±{first['sigma_m']:.1f} m"
+        if first
+        else ""
+    )
+    agl = vehicle.get("altitude_agl_m")
+    return (
+        f"[{message.get('vehicle_id')}] frame {frame.get('index')}: {len(boxes)} found "
+        f"({', '.join(f'{n} {k}' for k, n in sorted(classes.items())) or 'nothing'}) by "
+        f"{expert.get('name')} at AGL {'—' if agl is None else f'{agl:.1f} m'}, "
+        f"{latency.get('total', 0):.0f} ms{where}"
+    )
+
+
+def status_line(message: Dict[str, Any]) -> str:
+    share = message.get("expert_share", {})
+    return (
+        f"[{message.get('vehicle_id')}] status {message.get('health')} "
+        f"{message.get('fps', 0):.1f} fps, bev {100 * share.get('bev', 0):.0f} %, "
+        f"link {message.get('link', {}).get('state')}, camera "
+        f"{'ok' if message.get('camera', {}).get('connected') else 'down'}, "
+        f"altitude {message.get('altitude', {}).get('source') or 'none'}"
+        + (f" [{'; '.join(message['problems'])}]" if message.get("problems") else "")
+    )
+
+
+def watch(
+    connect: Sequence[str], vehicle: str, as_json: bool, count: Optional[int],
+    out: IO[str], duration_s: Optional[float] = None,
+) -> Tuple[int, Dict[str, int]]:  # fmt: skip
+    """Print what arrives until ``count`` detections messages, the duration, or Ctrl-C.
+
+    Returns the exit status and the messages seen per topic.
+    """
+    # (topic, key, payload) from Zenoh's threads; queue.Queue[...] is 3.9+ syntax.
+    inbox: Any = queue.Queue()
+    session = _session(connect)
+    declared: List[Any] = []
+    seen: Dict[str, int] = {"detections": 0, "status": 0, "presence": 0, "bad": 0}
+    try:
+        for topic in ("detections", "status"):
+            declared.append(session.declare_subscriber(
+                f"onboard/{vehicle}/{topic}",
+                lambda s, t=topic: inbox.put((t, str(s.key_expr), s.payload.to_bytes())),
+            ))  # fmt: skip
+        declared.append(session.liveliness().declare_subscriber(
+            f"onboard/{vehicle}/alive",
+            lambda s: inbox.put(("presence", str(s.key_expr), str(s.kind).encode())),
+            history=True,
+        ))  # fmt: skip
+        if not as_json:
+            print(f"onboard gcs: watching onboard/{vehicle}/ via {', '.join(connect)}; "
+                  "Ctrl-C stops", file=out, flush=True)  # fmt: skip
+        deadline = None if duration_s is None else time.monotonic() + duration_s
+        while count is None or seen["detections"] < count:
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            try:
+                topic, key, payload = inbox.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            seen[topic] += 1
+            if topic == "presence":
+                alive = payload.endswith(b"PUT")
+                record = {"schema": PRESENCE_SCHEMA, "vehicle_id": _vehicle_of(key), "alive": alive}
+                print(json.dumps(record) if as_json else
+                      f"[{record['vehicle_id']}] {'online' if alive else 'offline'}",
+                      file=out, flush=True)  # fmt: skip
+                continue
+            try:
+                message = json.loads(payload)
+            except ValueError:
+                seen["bad"] += 1
+                print(f"onboard gcs: {key}: not JSON ({len(payload)} bytes), ignored",
+                      file=out, flush=True)  # fmt: skip
+                continue
+            if as_json:
+                print(json.dumps(message, separators=(",", ":")), file=out, flush=True)
+            elif message.get("schema") == SCHEMAS["status"]:
+                print(status_line(message), file=out, flush=True)
+            else:
+                print(detections_line(message), file=out, flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for item in declared:
+            item.undeclare()
+        session.close()
+    return 0, seen

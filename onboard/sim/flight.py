@@ -1,0 +1,340 @@
+"""``onboard sim``: the whole service on one machine, against a simulated flight.
+
+On loopback: the simulated autopilot (real MAVLink over UDP, on its own
+thread), the synthetic camera rendering the world at the autopilot's true
+pose at each exposure, and :class:`onboard.service.Service` — the code path
+of ``onboard run`` — with the bundled models, publishing on Zenoh. Two more
+sinks watch it: a live summary on the terminal, and the score against the
+world's truth (recall, precision, and the georeferencing error at nadir).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import IO, Any, Dict, List, Optional, OrderedDict, Tuple
+
+import numpy as np
+
+from onboard.adapters.camera import CameraCapture, CaptureOptions, FrameReader
+from onboard.adapters.frame_slot import LatestFrameSlot
+from onboard.adapters.telemetry_source import open_link
+from onboard.adapters.zenoh_bus import ZenohBus
+from onboard.bench import match_pairs
+from onboard.config import Config
+from onboard.core.georef import meters_per_degree
+from onboard.errors import OnboardError
+from onboard.service import BusSink, ProcessedFrame, Service, ServiceReport, ServiceSources, Sink
+from onboard.sim.autopilot import SimAutopilot, SimOptions
+from onboard.sim.camera import RenderedFrame, SyntheticCamera
+from onboard.sim.scene import Scene
+from onboard.sim.world import TrueState, lat_lon_of
+
+#: Flight time the demo starts at: the end of the 70 m leg, the climb to 100 m,
+#: and the leg on which the gimbal sweeps to 45° oblique and back.
+DEFAULT_START_S = 80.0
+#: Frames this close to nadir (true camera axis) count for the georeferencing error.
+NADIR_DEG = 5.0
+TRUTH_KEPT = 512
+#: The truth kept per frame is its boxes, not its pixels.
+NO_IMAGE = np.zeros((0, 0, 3), np.uint8)
+
+
+class SimCameraReader(FrameReader):
+    """The synthetic camera as a capture source: renders the true pose at each tick."""
+
+    def __init__(
+        self, autopilot: SimAutopilot, camera: SyntheticCamera, rate_hz: float,
+        fixed_mount: bool = False, clock_ns: Any = time.monotonic_ns,
+    ) -> None:  # fmt: skip
+        self.autopilot, self.camera, self.fixed_mount = autopilot, camera, fixed_mount
+        self.period_ns = int(1e9 / rate_hz)
+        self.clock_ns = clock_ns
+        self._next_ns = clock_ns()
+        self._lock = threading.Lock()
+        self._truth: OrderedDict[int, Tuple[TrueState, RenderedFrame]] = OrderedDict()
+        self.exposure_ns: Optional[int] = None
+
+    def read(self) -> Tuple[bool, Any]:
+        delay_ns = self._next_ns - self.clock_ns()
+        if delay_ns > 0:
+            time.sleep(delay_ns / 1e9)
+        exposure = self.clock_ns()
+        # A camera too slow for its rate skips ticks rather than falling behind.
+        self._next_ns = max(self._next_ns + self.period_ns, exposure)
+        state = self.autopilot.truth(exposure)
+        rendered = self.camera.render_state(state, self.fixed_mount, noise_sigma=2.0)
+        with self._lock:
+            self._truth[exposure] = (state, dataclasses.replace(rendered, image=NO_IMAGE))
+            while len(self._truth) > TRUTH_KEPT:
+                self._truth.popitem(last=False)
+        self.exposure_ns = exposure
+        return True, rendered.image
+
+    def release(self) -> None:
+        return None
+
+    def truth(self, exposure_ns: int) -> Optional[Tuple[TrueState, RenderedFrame]]:
+        with self._lock:
+            return self._truth.get(exposure_ns)
+
+
+@dataclass
+class Score:
+    """Detections against the world's truth, per expert, and the georeferencing error."""
+
+    matched: Dict[str, int] = field(default_factory=dict)
+    found: Dict[str, int] = field(default_factory=dict)
+    true: Dict[str, int] = field(default_factory=dict)
+    #: Nadir frames: (error of the detection's ground point, its bound), metres.
+    nadir_errors_m: List[Tuple[float, float]] = field(default_factory=list)
+    #: The same through the true box centre: the georeferencing alone, no detector.
+    nadir_truth_box_errors_m: List[Tuple[float, float]] = field(default_factory=list)
+
+    def rates(self, expert: Optional[str] = None) -> Tuple[float, float]:
+        keys = [expert] if expert else list(self.true)
+        matched = sum(self.matched.get(k, 0) for k in keys)
+        found = sum(self.found.get(k, 0) for k in keys)
+        true = sum(self.true.get(k, 0) for k in keys)
+        return (matched / true if true else math.nan, matched / found if found else math.nan)
+
+
+def _error_m(lat: float, lon: float, true_lat: float, true_lon: float) -> float:
+    per_north, per_east = meters_per_degree(true_lat)
+    return math.hypot((lat - true_lat) * per_north, (lon - true_lon) * per_east)
+
+
+class ScoreSink(Sink):
+    """Scores every processed frame against the truth the synthetic camera kept."""
+
+    def __init__(self, reader: SimCameraReader, service: Service, scene: Scene) -> None:
+        self.reader, self.service, self.scene = reader, service, scene
+        self.objects = {o.object_id: o for o in scene.objects}
+        self.score = Score()
+
+    def frame(self, processed: ProcessedFrame) -> None:
+        found = self.reader.truth(processed.frame.t_local_ns)
+        if found is None or processed.result is None:
+            return
+        state, truth = found
+        expert = processed.choice.expert
+        detector = self.service.experts.detectors[expert]
+        pairs = match_pairs(processed.result, truth, detector.spec.classes)
+        score = self.score
+        score.matched[expert] = score.matched.get(expert, 0) + len(pairs)
+        score.found[expert] = score.found.get(expert, 0) + len(processed.result.detections)
+        score.true[expert] = score.true.get(expert, 0) + len(truth.categories)
+        if state.off_nadir_deg() > NADIR_DEG or not pairs or processed.ground is None:
+            return
+        gsd = processed.result.plan.gsd_model_m_per_px
+        estimated_agl = processed.state.altitude_agl_m or 0.0
+        true_boxes = np.asarray(truth.boxes_xyxy).reshape(-1, 4)
+        through_truth, _ = self.service.ground_of(
+            processed.state, true_boxes[[t for _, t in pairs]], processed.frame.size_wh
+        )
+        for k, (d, t) in enumerate(pairs):
+            thing = self.objects[truth.object_ids[t]]
+            true_lat, true_lon = lat_lon_of(thing.north_m, thing.east_m)
+            ground_here = self.scene.terrain.height_m(thing.north_m, thing.east_m)
+            true_agl_here = state.altitude_rel_m - ground_here
+            tan_theta = math.hypot(
+                thing.north_m - state.north_m, thing.east_m - state.east_m
+            ) / max(true_agl_here, 1e-6)
+            bound = 2.0 * gsd + abs(estimated_agl - true_agl_here) * tan_theta
+            ground = processed.ground
+            score.nadir_errors_m.append(
+                (_error_m(ground.lat_deg[d], ground.lon_deg[d], true_lat, true_lon), bound)
+            )
+            if through_truth is not None:
+                score.nadir_truth_box_errors_m.append(
+                    (
+                        _error_m(
+                            through_truth.lat_deg[k], through_truth.lon_deg[k], true_lat, true_lon
+                        ),
+                        bound,
+                    )
+                )
+
+
+def _fmt(value: Optional[float], spec: str) -> str:
+    return "—" if value is None or not math.isfinite(value) else format(value, spec)
+
+
+def status_line(status: Dict[str, Any]) -> str:
+    """One terminal line from a status message."""
+    share = status["expert_share"]
+    altitude = status["altitude"]
+    latency = status["latency_ms"]
+    frames = status["frames"]
+    return (
+        f"t+{status['uptime_s']:5.1f}s {status['health']:8s} {status['fps']:4.1f} fps  "
+        f"bev {100 * share['bev']:3.0f}% baseline {100 * share['baseline']:3.0f}%  "
+        f"frames {frames['processed']} (dropped {frames['dropped']})  "
+        f"detections {frames['detections']}  latency p50 {_fmt(latency['p50'], '.0f')} "
+        f"p99 {_fmt(latency['p99'], '.0f')} ms  AGL {_fmt(altitude['altitude_agl_m'], '.1f')} m "
+        f"({altitude['source'] or 'none'})  link {status['link']['state']}"
+        + (f"  [{'; '.join(status['problems'])}]" if status["problems"] else "")
+    )
+
+
+class LiveSummary(Sink):
+    """Prints a status line every ``every_s`` seconds."""
+
+    def __init__(self, out: IO[str], every_s: float) -> None:
+        self.out, self.every_s = out, every_s
+        self._next_s = 0.0
+
+    def put(self, topic: str, message: Dict[str, Any]) -> None:
+        if topic != "status":
+            return
+        if message["uptime_s"] >= self._next_s or message["state"] == "stopping":
+            self._next_s = message["uptime_s"] + self.every_s
+            print(status_line(message), file=self.out, flush=True)
+
+
+def autopilot_connection(connection: str) -> str:
+    """The autopilot's side of the service's UDP connection string."""
+    if connection.startswith("udpin:"):
+        return "udpout:" + connection[len("udpin:") :]
+    if connection.startswith("udpout:"):
+        return "udpin:" + connection[len("udpout:") :]
+    raise OnboardError(
+        f"onboard sim: telemetry.connection must be udpin:HOST:PORT or udpout:HOST:PORT "
+        f"for the simulated autopilot, got {connection!r}"
+    )
+
+
+@dataclass
+class SimRun:
+    """The pieces of one simulated flight, for the command and the benchmark."""
+
+    autopilot: SimAutopilot
+    reader: SimCameraReader
+    service: Service
+    score: ScoreSink
+
+
+def build_sim(
+    config: Config, seed: int, start_at_s: float, extra_sinks: Optional[List[Sink]] = None,
+    zenoh: bool = True, **misbehaviour: Any,
+) -> SimRun:  # fmt: skip
+    """The autopilot (not yet opened), camera, service and its sinks.
+
+    ``misbehaviour`` overrides :class:`SimOptions` (misbehaviour for tests:
+    garbage bytes, loss, a reboot).
+    """
+    options = SimOptions(**{
+        "connection": autopilot_connection(config.telemetry.connection),
+        "seed": seed,
+        "start_at_s": start_at_s,
+        "gimbal": "fixed" if config.camera.mount == "fixed" else "v2",
+        **misbehaviour,
+    })  # fmt: skip
+    autopilot = SimAutopilot(options)
+    scene = Scene(autopilot.flight.terrain, seed)
+    camera = SyntheticCamera(config.camera, scene, seed=seed)
+    fixed = config.camera.mount == "fixed"
+    reader = SimCameraReader(autopilot, camera, config.capture.rate_hz, fixed_mount=fixed)
+    capture = config.capture
+    options_capture = CaptureOptions(
+        int(capture.exposure_latency_ms * 1e6), capture.reopen_initial_s, capture.reopen_max_s
+    )
+
+    def open_camera(slot: LatestFrameSlot) -> CameraCapture:
+        return CameraCapture("sim", slot, options_capture, opener=lambda: reader)
+
+    sources = ServiceSources(
+        open_link=lambda telemetry: open_link(config.telemetry, telemetry),
+        open_camera=open_camera,
+        describe={
+            "autopilot": f"simulated ({options.profile}, seed {seed})",
+            "camera": f"synthetic, {capture.rate_hz:g} Hz",
+        },
+    )
+    sinks: List[Sink] = list(extra_sinks or [])
+    service = Service(config, sources, [])
+    if zenoh:
+        sinks.insert(0, BusSink(ZenohBus(config.zenoh, info=lambda: service.info)))
+    score = ScoreSink(reader, service, scene)
+    service.sinks = [*sinks, score]
+    return SimRun(autopilot, reader, service, score)
+
+
+async def fly(
+    run: SimRun, duration_s: float, stop: Optional[asyncio.Event] = None,
+    autopilot_thread: bool = True,
+) -> ServiceReport:  # fmt: skip
+    """Fly for ``duration_s`` (or until ``stop``): the autopilot on its thread, the service here.
+
+    ``autopilot_thread=False``: the autopilot flies elsewhere (another process,
+    whose clocks ``run.autopilot`` has adopted).
+    """
+    from onboard.runtime import install_stop_signals
+
+    stop = stop or asyncio.Event()
+    restore = install_stop_signals(stop)
+    thread = threading.Thread(target=run.autopilot.run, name="sim-autopilot", daemon=True)
+    if autopilot_thread:
+        try:
+            run.autopilot.open()
+        except Exception as error:
+            restore()
+            raise OnboardError(
+                f"onboard sim: the simulated autopilot cannot open "
+                f"{run.autopilot.options.connection!r}: {error}"
+            ) from None
+        thread.start()
+    loop = asyncio.get_event_loop()
+    timer = loop.call_later(duration_s, stop.set)
+    try:
+        return await run.service.run(stop)
+    finally:
+        timer.cancel()
+        restore()
+        run.autopilot.stop()
+        if autopilot_thread:
+            thread.join(timeout=2.0)
+
+
+def summary_lines(report: ServiceReport, score: Optional[Score]) -> List[str]:
+    """The end-of-flight summary."""
+    processed = report.frames_processed
+    lines = [
+        f"frames: {report.frames_captured} captured, {processed} processed, "
+        f"{report.frames_dropped} dropped by the latest-frame slot, {report.frame_errors} failed",
+        f"fps: {processed / report.wall_s if report.wall_s else 0:.2f} over {report.wall_s:.1f} s",
+        "experts: "
+        + ", ".join(
+            f"{name} {count} ({100 * count / processed if processed else 0:.0f} %)"
+            for name, count in report.by_expert.items()
+        ),
+        f"detections: {report.detections}; published "
+        + ", ".join(f"{k} {v}" for k, v in sorted(report.published.items()))
+        + f"; {report.publish_dropped} dropped before publishing",
+    ]
+    if score is None:
+        lines.append(f"stopped in {report.stop_s:.2f} s")
+        return lines
+    recall, precision = score.rates()
+    lines.append(f"against the truth: recall {_fmt(recall, '.2f')}, precision "
+                 f"{_fmt(precision, '.2f')}")  # fmt: skip
+    for name in sorted(score.true):
+        r, p = score.rates(name)
+        lines.append(f"  {name}: recall {_fmt(r, '.2f')}, precision {_fmt(p, '.2f')} "
+                     f"({score.true[name]} true objects)")  # fmt: skip
+    for label, errors in (("detected boxes", score.nadir_errors_m),
+                          ("true boxes", score.nadir_truth_box_errors_m)):  # fmt: skip
+        if errors:
+            values = np.array([e for e, _ in errors])
+            within = float(np.mean([e <= b for e, b in errors]))
+            lines.append(
+                f"georeferencing at nadir ({label}, {len(errors)}): median "
+                f"{np.median(values):.2f} m, p95 {np.percentile(values, 95):.2f} m, "
+                f"{100 * within:.0f} % within 2 GSD + the altitude term"
+            )
+    lines.append(f"stopped in {report.stop_s:.2f} s")
+    return lines

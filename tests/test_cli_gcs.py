@@ -1,0 +1,90 @@
+"""`onboard gcs` as a user runs it, against a vehicle publishing on loopback Zenoh."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+
+import pytest
+
+from onboard.core.messages import SCHEMAS
+from onboard.gcs import detections_line, status_line
+from onboard.sim.flight import build_sim, fly
+from tests.helpers import ROOT, assert_one_line_error, run_onboard
+from tests.test_service import loopback_config
+
+
+def test_gcs_prints_a_live_view_and_exits_after_count() -> None:
+    config = loopback_config(rate_hz=4.0)
+    endpoint = config.zenoh.listen[0]
+    run = build_sim(config, seed=0, start_at_s=85.0)
+    run.service.warm_up()
+
+    out = asyncio.run(_run_until_gcs_done(run, endpoint))
+    lines = out.splitlines()
+    assert lines[0].startswith("onboard gcs: watching onboard/uav-3/")
+    assert "[uav-3] online" in out
+    frames = [line for line in lines if line.startswith("[uav-3] frame ")]
+    assert len(frames) == 3
+    assert all(" found " in line and " by bev " in line for line in frames)
+
+
+async def _run_until_gcs_done(run: object, endpoint: str) -> str:
+    stop = asyncio.Event()
+    flight = asyncio.ensure_future(fly(run, 60.0, stop))  # type: ignore[arg-type]
+    await asyncio.sleep(0.5)
+    gcs = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "onboard", "gcs", "--connect", endpoint, "--vehicle", "uav-3",
+        "--count", "3", "--duration", "60", stdout=subprocess.PIPE, cwd=str(ROOT),
+    )  # fmt: skip
+    out, _ = await asyncio.wait_for(gcs.communicate(), 90)
+    stop.set()
+    await flight
+    assert gcs.returncode == 0
+    return out.decode()
+
+
+@pytest.mark.parametrize(
+    ("args", "fragments"),
+    [
+        (["--count", "0"], ["--count must be at least 1, got 0"]),
+        (["--vehicle", "a/b"], ["--vehicle must be * or letters", "'a/b'"]),
+        (["--connect", "nonsense"], ["--connect 'nonsense' is not a Zenoh endpoint"]),
+        (["--duration", "-1"], ["--duration must be > 0 s, got -1"]),
+    ],
+)
+def test_bad_gcs_arguments_are_one_line(args: list, fragments: list) -> None:
+    assert_one_line_error(run_onboard("gcs", *args), *fragments)
+
+
+def test_too_few_messages_within_the_duration_is_an_error() -> None:
+    done = run_onboard("gcs", "--connect", "tcp/127.0.0.1:9", "--count", "1", "--duration", "1")
+    assert done.returncode == 2
+    assert done.stderr == "onboard gcs: 0 of 1 detections messages arrived within 1 s\n"
+
+
+def test_view_lines_say_what_was_found_where() -> None:
+    message = {
+        "schema": SCHEMAS["detections"], "vehicle_id": "uav-3", "frame": {"index": 7},
+        "vehicle": {"altitude_agl_m": 41.5}, "expert": {"name": "bev"},
+        "latency_ms": {"total": 61.0},
+        "detections": [
+            {"class": "car", "lat_deg": 48.5, "lon_deg": 9.05, "sigma_m": 1.25},
+            {"class": "car", "lat_deg": None, "lon_deg": None, "sigma_m": None},
+            {"class": "person", "lat_deg": None, "lon_deg": None, "sigma_m": None},
+        ],
+    }  # fmt: skip
+    line = detections_line(message)
+    assert line == ("[uav-3] frame 7: 3 found (2 car, 1 person) by bev at AGL 41.5 m, 61 ms "
+                    "first at 48.500000, 9.050000 ±1.2 m")  # fmt: skip
+    status = {"vehicle_id": "uav-3", "health": "degraded", "fps": 4.5,
+              "expert_share": {"bev": 0.25}, "link": {"state": "lost"},
+              "camera": {"connected": True}, "altitude": {"source": None},
+              "problems": ["autopilot link lost"]}  # fmt: skip
+    assert status_line(status) == (
+        "[uav-3] status degraded 4.5 fps, bev 25 %, link lost, camera ok, altitude none "
+        "[autopilot link lost]"
+    )
+    assert json.loads(json.dumps(message)) == message

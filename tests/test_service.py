@@ -1,0 +1,319 @@
+"""The service end to end on loopback: simulated autopilot over real MAVLink, the synthetic
+camera, the bundled models, real Zenoh sessions, and a ground station that checks every
+message against the JSON Schema files we ship."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import io
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Dict, List
+
+import cv2
+import jsonschema
+import pytest
+
+from onboard.config import Config, default_config
+from onboard.gcs import watch
+from onboard.service import Sink
+from onboard.sim.flight import build_sim, fly
+from tests.adapters.harness import free_udp_port
+from tests.adapters.test_zenoh_bus import free_endpoint, ground_station, wait_for
+from tests.helpers import ROOT
+
+SCHEMAS = ROOT / "onboard" / "schemas"
+
+
+def validator(topic: str) -> Any:
+    schema = json.loads((SCHEMAS / f"{topic}.schema.json").read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    return jsonschema.Draft202012Validator(schema)
+
+
+def loopback_config(**capture: Any) -> Config:
+    """The defaults on ports of their own (tests run beside each other and beside a sim)."""
+    config = default_config()
+    return dataclasses.replace(
+        config,
+        telemetry=dataclasses.replace(
+            config.telemetry, connection=f"udpin:127.0.0.1:{free_udp_port()}"
+        ),
+        zenoh=dataclasses.replace(config.zenoh, vehicle_id="uav-3", listen=(free_endpoint(),)),
+        capture=dataclasses.replace(config.capture, **capture),
+    )
+
+
+def loopback_toml(folder: Path, config: Config, extra: str = "") -> Path:
+    """A configuration file with ``config``'s loopback ports, for the command line."""
+    toml = folder / "onboard.toml"
+    toml.write_text(
+        f'[telemetry]\nconnection = "{config.telemetry.connection}"\n'
+        f'[zenoh]\nvehicle_id = "uav-3"\nlisten = ["{config.zenoh.listen[0]}"]\n' + extra
+    )
+    return toml
+
+
+class KeepSink(Sink):
+    """Keeps every message, by topic."""
+
+    def __init__(self) -> None:
+        self.messages: Dict[str, List[Dict[str, Any]]] = {"detections": [], "status": []}
+
+    def put(self, topic: str, message: Dict[str, Any]) -> None:
+        self.messages[topic].append(message)
+
+
+class GroundStation:
+    """`onboard gcs --json` on a thread, its lines parsed."""
+
+    def __init__(self, endpoint: str, count: int) -> None:
+        self.out = io.StringIO()
+        self.thread = threading.Thread(
+            target=watch, args=([endpoint], "*", True, count, self.out, 60.0), daemon=True
+        )
+
+    def messages(self) -> List[Dict[str, Any]]:
+        return [json.loads(line) for line in self.out.getvalue().splitlines()]
+
+
+def test_simulated_flight_reaches_a_ground_station_with_valid_messages() -> None:
+    config = loopback_config(rate_hz=4.0)
+    endpoint = config.zenoh.listen[0]
+    # The end of the 70 m leg, nadir, with garbage on the link.
+    run = build_sim(config, seed=0, start_at_s=85.0, garbage_every_s=1.0)
+    run.service.warm_up()
+    station = GroundStation(endpoint, count=10_000)
+    info_replies: List[Any] = []
+
+    async def flight() -> Any:
+        stop = asyncio.Event()
+        task = asyncio.ensure_future(fly(run, 8.0, stop))
+        loop = asyncio.get_event_loop()
+        # The vehicle first, then the ground station, as in the field.
+        await asyncio.sleep(1.0)
+        station.thread.start()
+        gcs = await loop.run_in_executor(None, ground_station, endpoint)
+        await asyncio.sleep(2.0)
+        info_replies.extend(
+            json.loads(r.ok.payload.to_bytes()) for r in gcs.get("onboard/uav-3/info")
+        )
+        gcs.close()
+        return await task
+
+    report = asyncio.run(flight())
+    assert wait_for(lambda: '"alive": false' in station.out.getvalue(), 5.0)
+    messages = station.messages()
+    detections = [m for m in messages if m.get("schema") == "onboard.detections/1"]
+    statuses = [m for m in messages if m.get("schema") == "onboard.status/1"]
+    presence = [m for m in messages if m.get("schema") == "onboard.presence/1"]
+    for topic, found in (("detections", detections), ("status", statuses)):
+        check = validator(topic)
+        for message in found:
+            check.validate(message)
+    validator("info").validate(info_replies[0])
+    assert info_replies[0]["models"]["bev"]["name"] == "bev-adaptive"
+
+    assert [p["alive"] for p in presence] == [True, False]
+    assert detections, "no detections message arrived"
+    # Every processed frame is published, also those with nothing found; none dropped.
+    assert report.published["detections"] == report.frames_processed
+    assert report.publish_dropped == 0
+    indices = [m["frame"]["index"] for m in detections]
+    assert indices == sorted(indices)
+    # The last status says the service stopped; the garbage was counted, not fatal.
+    assert statuses[-1]["state"] == "stopping"
+    assert statuses[-1]["link"]["bad_frames"] > 0
+    assert report.frame_errors == 0
+    # The state used is the truth at the exposure (clock-synchronised, interpolated).
+    for message in detections[-5:]:
+        vehicle = message["vehicle"]
+        truth = run.reader.truth(message["frame"]["t_exposure_local_ns"])
+        assert truth is not None
+        state, _ = truth
+        assert vehicle["off_nadir_deg"] == pytest.approx(state.off_nadir_deg(), abs=1.0)
+        assert vehicle["altitude_relative_m"] == pytest.approx(state.altitude_rel_m, abs=0.5)
+        assert message["frame"]["t_exposure_boot_ns"] is not None
+    # Boxes carry ground positions with an uncertainty where the state allows.
+    boxes = [b for m in detections if m["georeference"] == "ok" for b in m["detections"]]
+    assert boxes
+    assert all(b["lat_deg"] is not None and b["sigma_m"] > 0 for b in boxes)
+    # Nadir frames: the georeferenced true boxes land within their stated bound.
+    errors = run.score.score.nadir_truth_box_errors_m
+    assert errors
+    within = sum(error <= bound for error, bound in errors) / len(errors)
+    assert within >= 0.9, within
+
+
+def test_experts_follow_the_gimbal_with_reasons() -> None:
+    config = loopback_config(rate_hz=3.0)
+    # The oblique leg: the gimbal sweeps from nadir to 45 degrees and back.
+    run = build_sim(config, seed=0, start_at_s=104.0, zenoh=False)
+    run.service.warm_up()
+    keep = KeepSink()
+    run.service.sinks.append(keep)
+    asyncio.run(fly(run, 9.0))
+    seen = keep.messages["detections"]
+    experts = {m["expert"]["name"] for m in seen if m["vehicle"]["off_nadir_deg"] is not None}
+    assert experts == {"bev", "baseline"}
+    limit = config.experts.bev_max_off_nadir_deg + config.experts.hysteresis_deg
+    for message in seen:
+        off_nadir = message["vehicle"]["off_nadir_deg"]
+        if message["expert"]["name"] == "bev":
+            assert off_nadir <= limit
+            assert (
+                message["plan"]["gsd_model_m_per_px"]
+                == pytest.approx(message["plan"]["gsd_target_m_per_px"], rel=0.05)
+                or message["plan"]["clamped"]
+            )
+        else:
+            assert message["plan"]["input_wh"] == [1280, 736]
+            assert (
+                "off-nadir" in message["expert"]["reason"]
+                or "unknown" in message["expert"]["reason"]
+            )
+
+
+def test_run_on_an_image_folder_ends_with_the_folder(tmp_path: Path) -> None:
+    """`onboard run` as a user runs it: a camera (here, a folder), an autopilot, Zenoh."""
+    from onboard.sim.autopilot import SimOptions, run_in_thread
+    from onboard.sim.camera import SyntheticCamera
+    from onboard.sim.scene import Scene
+    from onboard.sim.world import Flight
+
+    config = loopback_config()
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    flight = Flight(0)
+    camera = SyntheticCamera(config.camera, Scene(flight.terrain, 0))
+    for index in range(4):
+        rendered = camera.render_state(flight.state(40.0 + index))
+        cv2.imwrite(str(frames / f"{index:03d}.jpg"), rendered.image)
+    toml = loopback_toml(tmp_path, config, f'[capture]\nsource = "folder:{frames}"\n')
+    port = config.telemetry.connection.rsplit(":", 1)[1]
+    autopilot, thread = run_in_thread(
+        SimOptions(connection=f"udpout:127.0.0.1:{port}", start_at_s=40.0)
+    )
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "onboard", "run", "--config", str(toml), "--duration", "60"],
+            capture_output=True, text=True, timeout=120, check=False, cwd=str(ROOT),
+        )  # fmt: skip
+    finally:
+        autopilot.stop()
+        thread.join(timeout=5)
+    assert done.returncode == 0, done.stderr
+    assert "frames: 4 captured" in done.stdout
+    # A folder is read at once: frames the detector could not take were replaced, and counted.
+    line = next(x for x in done.stdout.splitlines() if x.startswith("frames:"))
+    processed = int(line.split(", ")[1].split()[0])
+    dropped = int(line.split(", ")[2].split()[0])
+    assert processed >= 1
+    assert processed + dropped == 4
+
+
+def test_run_refuses_the_synthetic_camera_in_one_line(tmp_path: Path) -> None:
+    from tests.helpers import assert_one_line_error, run_onboard
+
+    toml = tmp_path / "onboard.toml"
+    toml.write_text('[capture]\nsource = "sim"\n')
+    done = run_onboard("run", "--config", str(toml))
+    assert_one_line_error(done, str(toml), 'capture.source "sim"', "onboard sim")
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGTERM"), reason="POSIX signals")
+@pytest.mark.parametrize("which", [signal.SIGTERM, signal.SIGINT])
+def test_sim_stops_in_order_within_two_seconds(tmp_path: Path, which: int) -> None:
+    toml = loopback_toml(tmp_path, loopback_config())
+    process = subprocess.Popen(
+        [sys.executable, "-u", "-m", "onboard", "sim", "--config", str(toml), "--duration",
+         "120", "--summary-every-s", "1"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(ROOT),
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    assert process.stdout is not None
+    lines: List[str] = []
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        line = process.stdout.readline()
+        lines.append(line)
+        if line.startswith("t+") and " 0 (dropped" not in line and "frames 0" not in line:
+            break
+    sent = time.monotonic()
+    process.send_signal(which)
+    out, err = process.communicate(timeout=30)
+    took = time.monotonic() - sent
+    assert process.returncode == 0, err
+    assert "stopped in" in out, out
+    stopped = float(out.split("stopped in ")[1].split()[0])
+    assert stopped <= 2.0
+    # Interpreter teardown included, the process is gone soon after.
+    assert took < 10.0, took
+    assert not math.isnan(stopped)
+
+
+class FlakyCamera:
+    """Opens a reader that stops after some frames, then fails to open twice, then works."""
+
+    def __init__(self, reader: Any, frames_before_loss: int) -> None:
+        self.reader, self.left = reader, frames_before_loss
+        self.opens = 0
+
+    def __call__(self) -> Any:
+        self.opens += 1
+        if self.opens in (2, 3):
+            return None  # unplugged
+        return self
+
+    def read(self) -> Any:
+        if self.opens == 1:
+            if self.left == 0:
+                return False, None
+            self.left -= 1
+        ok, image = self.reader.read()
+        self.exposure_ns = self.reader.exposure_ns
+        return ok, image
+
+    def release(self) -> None:
+        return None
+
+
+def test_a_vanishing_camera_and_a_rebooting_autopilot_are_survived_and_reported() -> None:
+    from onboard.adapters.camera import CameraCapture, CaptureOptions
+    from onboard.service import ServiceSources
+
+    config = loopback_config(rate_hz=4.0, reopen_initial_s=0.3, reopen_max_s=0.6)
+    run = build_sim(config, seed=0, start_at_s=85.0, zenoh=False, reboot_at_s=88.0)
+    flaky = FlakyCamera(run.reader, frames_before_loss=4)
+    sources = run.service.sources
+    run.service.sources = ServiceSources(
+        sources.open_link,
+        lambda slot: CameraCapture("sim", slot, CaptureOptions(0, 0.3, 0.6), opener=flaky),
+    )
+    keep = KeepSink()
+    run.service.sinks.append(keep)
+    run.service.warm_up()
+    report = asyncio.run(fly(run, 9.0))
+    statuses = keep.messages["status"]
+    indices = [m["frame"]["index"] for m in keep.messages["detections"]]
+    camera = statuses[-1]["camera"]
+    assert camera["reopens"] >= 1
+    assert camera["open_failures"] == 2
+    assert camera["connected"]
+    assert any(s["health"] == "down" and "camera not delivering" in s["problems"]
+               for s in statuses)  # fmt: skip
+    # Frames after the camera came back, numbered on from before it left.
+    assert max(indices) > 4
+    assert indices == sorted(indices)
+    # The autopilot rebooted (2 s down, clock from zero): counted, and the link came back.
+    assert statuses[-1]["link"]["reboots"] == 1
+    assert statuses[-1]["link"]["state"] == "ok"
+    assert report.frame_errors == 0
