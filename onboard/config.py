@@ -514,8 +514,9 @@ SCHEMA: Tuple[Section, ...] = (
                 "Messages waiting for the publishers (Zenoh, the recorder); when full the "
                 "oldest is dropped, counted in status.", 64, (_within(1, 100_000),)),
             Key("telemetry_wait_ms", "number", "ms",
-                "A frame waits at most this long for telemetry newer than its exposure, so "
-                "its state is interpolated rather than extrapolated.", 30.0,
+                "After inference, the georeferencing waits at most this long for telemetry "
+                "newer than the frame's exposure, so that the attitude is interpolated "
+                "rather than extrapolated.", 30.0,
                 (_within(0, 1000),)),
         ),
     ),

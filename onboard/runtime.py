@@ -125,9 +125,10 @@ class CpuMeter:
     def add(self, name: str, cpu_ns: int) -> None:
         self.cpu_ns[name] = self.cpu_ns.get(name, 0) + cpu_ns
 
-    def measure(self, name: str, action: Callable[[], T]) -> T:
+    def measure(self, name: str, action: Callable[..., T], *args: Any) -> T:
+        """``action(*args)``, its CPU time on this thread added to ``name``."""
         started = time.thread_time_ns()
         try:
-            return action()
+            return action(*args)
         finally:
             self.add(name, time.thread_time_ns() - started)

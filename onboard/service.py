@@ -9,10 +9,10 @@ Tasks (named, in one :class:`~onboard.runtime.TaskGroup`):
 - ``telemetry`` — watches the link (its reader thread and TIMESYNC tasks
   belong to the link adapter) and notes changes of its state;
 - ``capture`` — watches the camera thread (it reopens a lost source itself);
-- ``detection`` — takes the newest frame, waits briefly for telemetry newer
-  than its exposure, reads the vehicle state there, chooses the expert,
-  then plans, resizes, infers, decodes and georeferences on a worker thread
-  (the event loop keeps stamping MAVLink meanwhile) and queues the message;
+- ``detection`` — takes the newest frame, chooses the expert and plans from
+  the state known then, resizes, infers and decodes on a worker thread (the
+  event loop keeps stamping MAVLink meanwhile), then georeferences the boxes
+  with the state interpolated at the exposure and queues the message;
 - ``publishing`` — hands every message to every sink (Zenoh; the flight
   recorder plugs in here as one more :class:`Sink`);
 - ``status`` — the status message at ``[service] status_hz``.
@@ -225,19 +225,17 @@ class Service:
         )  # fmt: skip
         return ground, "ok"
 
-    def _process(
-        self, frame: Frame, state: VehicleState, choice: ExpertChoice, taken_ns: int,
-        ready_ns: int,
+    def _finish(
+        self, frame: Frame, state: VehicleState, choice: ExpertChoice, result: FrameDetections,
+        times_ns: Tuple[int, int, int],
     ) -> ProcessedFrame:  # fmt: skip
-        """Plan, resize, infer, decode, georeference, and the message (on the worker thread)."""
+        """Georeference the boxes with the state at exposure, and the message."""
+        taken_ns, inferred_ns, ready_ns = times_ns
         detector = self.experts.detectors[choice.expert]
-        result = detect_frame(detector, frame.image, state.altitude_agl_m, self.config)
-        georef_started = self.clock_ns()
         found = result.detections
         ground, georef_reason = self.ground_of(state, found.boxes_xyxy, frame.size_wh)
         names = tuple(detector.class_name(int(c)) for c in found.classes)
-        count = len(found)
-        nan = [float("nan")] * count
+        nan = [float("nan")] * len(found)
         boxes = box_records(
             found.boxes_xyxy.tolist(), found.scores.tolist(), names,
             nan if ground is None else ground.lat_deg.tolist(),
@@ -249,11 +247,11 @@ class Service:
         capture_ns = frame.t_capture_ns or frame.t_local_ns
         latency_ms = {
             "slot_wait": (taken_ns - capture_ns) / 1e6,
-            "telemetry_wait": (ready_ns - taken_ns) / 1e6,
+            "telemetry_wait": (ready_ns - inferred_ns) / 1e6,
             "resize": times.resize_ns / 1e6,
             "inference": times.inference_ns / 1e6,
             "decode": times.decode_ns / 1e6,
-            "georeference": (done_ns - georef_started) / 1e6,
+            "georeference": (done_ns - ready_ns) / 1e6,
             "total": (done_ns - capture_ns) / 1e6,
         }
         width, height = frame.size_wh
@@ -275,7 +273,19 @@ class Service:
 
     # -- tasks ------------------------------------------------------------------------
 
+    def _detect(self, expert: str, image: Any, altitude_agl_m: Optional[float]) -> FrameDetections:
+        """Plan, resize, infer, decode: on the worker thread, its CPU time measured."""
+        detector = self.experts.detectors[expert]
+        return self.cpu.measure(
+            "detection", detect_frame, detector, image, altitude_agl_m, self.config
+        )
+
     async def _detection_task(self) -> None:
+        """Frame by frame: the expert and plan from the state known when the frame is taken
+        (altitude and off-nadir angle change slowly: a few tens of milliseconds of
+        extrapolation are centimetres), inference, then the boxes georeferenced with the
+        state *interpolated* at exposure — by then telemetry newer than the exposure has
+        arrived, so the detector never idles waiting for it."""
         assert self._slot is not None
         assert self._queue is not None
         loop = asyncio.get_event_loop()
@@ -286,25 +296,29 @@ class Service:
                 if frame is None:
                     return
                 taken_ns = self.clock_ns()
-                while not self.telemetry.covers(frame.t_local_ns):
-                    if self.clock_ns() - taken_ns >= wait_ns:
-                        break
-                    await asyncio.sleep(0.002)
-                ready_ns = self.clock_ns()
-                state = self.telemetry.state_at(frame.t_local_ns)
-                choice = self.experts.choose(state.off_nadir_deg, state.altitude_agl is not None)
+                known = self.telemetry.state_at(frame.t_local_ns)
+                choice = self.experts.choose(known.off_nadir_deg, known.altitude_agl is not None)
                 try:
-                    processed = await loop.run_in_executor(
-                        self._executor, self._measured_process, frame, state, choice, taken_ns,
-                        ready_ns,
+                    result = await loop.run_in_executor(
+                        self._executor, self._detect, choice.expert, frame.image,
+                        known.altitude_agl_m,
                     )  # fmt: skip
                 except Exception as error:  # a bad frame must not end the flight
                     self.frame_errors += 1
                     self.last_error = f"frame {frame.index}: {type(error).__name__}: {error}"
                     log.warning("%s", self.last_error)
                     continue
-                result = processed.result
-                assert result is not None
+                inferred_ns = self.clock_ns()
+                while self.telemetry.lags(frame.t_local_ns):
+                    if self.clock_ns() - inferred_ns >= wait_ns:
+                        break
+                    await asyncio.sleep(0.002)
+                ready_ns = self.clock_ns()
+                state = self.telemetry.state_at(frame.t_local_ns)
+                processed = self.cpu.measure(
+                    "georeference and message", self._finish, frame, state, choice, result,
+                    (taken_ns, inferred_ns, ready_ns),
+                )  # fmt: skip
                 self.stats.add(
                     FrameStat(
                         self.clock_ns(), choice.expert,
@@ -316,9 +330,6 @@ class Service:
         finally:
             assert self._detection_done is not None
             self._detection_done.set()
-
-    def _measured_process(self, *args: Any) -> ProcessedFrame:
-        return self.cpu.measure("detection", lambda: self._process(*args))
 
     async def _publishing_task(self) -> None:
         assert self._queue is not None
@@ -547,7 +558,7 @@ class Service:
             self.cpu.add("event loop (telemetry, scheduling)", max(
                 0, time.thread_time_ns() - loop_cpu_started
                 - sum(v for k, v in self.cpu.cpu_ns.items()
-                      if k in ("publishing", "status"))))  # fmt: skip
+                      if k in ("publishing", "status", "georeference and message"))))  # fmt: skip
             measured = sum(self.cpu.cpu_ns.values())
             total = time.process_time_ns() - process_cpu_started
             self.cpu.add("other threads (ONNX Runtime pool, Zenoh, MAVLink reader)",

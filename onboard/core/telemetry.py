@@ -46,6 +46,7 @@ class Telemetry:
         self.clock = ClockSync()
         history = max(2, int(config.history_s * 50))
         extrapolation_ns = int(config.max_extrapolation_ms * 1e6)
+        self._extrapolation_ns = extrapolation_ns
         self._max_age_ns = int(config.max_age_ms * 1e6)
         self._vectors: Dict[str, VectorTimeline] = {
             name: VectorTimeline(history, extrapolation_ns) for name in _SCALAR_CHANNELS
@@ -113,10 +114,14 @@ class Telemetry:
 
     # -- output --------------------------------------------------------------
 
-    def covers(self, t_local_ns: int) -> bool:
-        """True when attitude newer than ``t_local_ns`` is in: the state there is interpolated."""
+    def lags(self, t_local_ns: int) -> bool:
+        """True while attitude is streaming but has not yet reached ``t_local_ns``: a short
+        wait makes the state there interpolated. False once it has, and also when there is
+        no attitude, or none recent enough that waiting could help."""
         latest = self._attitude.latest()
-        return latest is not None and latest[0] >= t_local_ns
+        if latest is None or latest[0] >= t_local_ns:
+            return False
+        return t_local_ns - latest[0] <= self._extrapolation_ns
 
     def _lookup(self, timeline: Any, t_ns: int) -> Tuple[Optional[Reading[Any]], bool]:
         """(reading, fresh): past the extrapolation limit, the newest sample held, not fresh."""

@@ -276,3 +276,12 @@ def test_without_timesync_the_fastest_latency_is_the_offset() -> None:
     estimate = telemetry.clock_estimate()
     assert estimate is not None
     assert estimate.source == "message_times"
+
+
+def test_lags_only_while_streaming_attitude_has_not_reached_the_instant() -> None:
+    telemetry = flying()
+    assert not telemetry.lags(1000 * MS)  # no attitude at all: waiting cannot help
+    feed(telemetry, "ATTITUDE", attitude(1000), 1000)
+    assert telemetry.lags(1010 * MS)  # 10 ms past the newest sample: worth a short wait
+    assert not telemetry.lags(500 * MS)  # reached: the state there is interpolated
+    assert not telemetry.lags(6000 * MS)  # the stream stopped long ago: no use waiting

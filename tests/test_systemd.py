@@ -1,0 +1,43 @@
+"""The systemd unit: systemd accepts it, and it runs commands that exist."""
+
+from __future__ import annotations
+
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from onboard.cli import build_parser
+from tests.helpers import ROOT
+
+UNIT = ROOT / "systemd" / "onboard.service"
+INSTALLED = "/opt/onboard/venv/bin/onboard"
+
+
+def exec_lines() -> list:
+    return [line.split("=", 1)[1] for line in UNIT.read_text().splitlines()
+            if line.startswith(("ExecStart=", "ExecStartPre="))]  # fmt: skip
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
+def test_systemd_accepts_the_unit_without_a_word(tmp_path: Path) -> None:
+    # The unit names the Jetson's install path; here, this checkout's command.
+    here = str(Path(sys.executable).parent / "onboard")
+    unit = tmp_path / "onboard.service"
+    unit.write_text(UNIT.read_text().replace(INSTALLED, here))
+    done = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True,
+                          text=True, check=False)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout + done.stderr == ""
+
+
+def test_the_unit_runs_commands_the_cli_has() -> None:
+    parser = build_parser()
+    lines = exec_lines()
+    assert [shlex.split(line)[0] for line in lines] == [INSTALLED, INSTALLED]
+    for line in lines:
+        args = parser.parse_args(shlex.split(line)[1:])
+        assert args.config == "/etc/onboard/onboard.toml"

@@ -1,0 +1,325 @@
+"""End-to-end benchmark of the service: FPS against bare inference, latency to a ground
+station, CPU per task, georeferencing error at nadir.
+
+    python3 tools/dev.py bench service [--seconds 20] [--rate-hz 20] [--start-at-s 85] [--json]
+
+The simulated autopilot flies in real time over real MAVLink (loopback UDP);
+the service — the code of ``onboard run`` — runs with the bundled models and
+publishes on Zenoh; a ground-station session in this process, connected over
+loopback TCP, stamps each detections message on arrival. The frames are the
+synthetic camera's, rendered *before* the run at the flight times they are
+offered (so that rendering takes no CPU from the service) and offered at
+``--rate-hz`` with a 33 ms exposure-to-read latency, as a camera would.
+
+Then the same frames the service processed, with the same expert and
+altitude, run back to back through ``detect_frame`` alone: the bare
+inference. Prints figures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import subprocess
+import sys
+import time
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from onboard.config import default_config
+from onboard.pipeline import detect_frame
+from onboard.service import ProcessedFrame, Sink
+from onboard.sim.flight import SimCameraReader, build_sim, fly
+from onboard.sim.world import TrueState
+
+EXPOSURE_LATENCY_NS = 33_000_000
+
+
+Rendered = List[Tuple[float, TrueState, Any]]
+
+
+def render_frames(config: Any, start_at_s: float, seconds: float, rate_hz: float) -> Rendered:
+    """The synthetic camera's frames at the flight times they will be offered."""
+    run = build_sim(config, seed=0, start_at_s=start_at_s, zenoh=False)
+    flight, camera = run.autopilot.flight, run.reader.camera
+    frames = []
+    for k in range(int(seconds * rate_hz)):
+        t_s = start_at_s + k / rate_hz
+        state = flight.state(t_s)
+        frames.append((t_s, state, camera.render_state(state, noise_sigma=2.0)))
+    return frames
+
+
+class PrerenderedReader(SimCameraReader):
+    """Frames rendered beforehand, offered at their flight times (read 33 ms after exposure)."""
+
+    def __init__(self, base: SimCameraReader, frames: Rendered, start_at_s: float,
+                 rate_hz: float) -> None:  # fmt: skip
+        super().__init__(base.autopilot, base.camera, rate_hz, base.fixed_mount)
+        self.frames = frames
+        self.start_at_s = start_at_s
+        self.next_index = 0
+
+    def read(self) -> Tuple[bool, Any]:
+        if self.next_index >= len(self.frames):
+            self.ended = True
+            return False, None
+        t_s, state, rendered = self.frames[self.next_index]
+        self.next_index += 1
+        exposure = self.autopilot.start_local_ns + int((t_s - self.start_at_s) * 1e9)
+        delay_ns = exposure + EXPOSURE_LATENCY_NS - time.monotonic_ns()
+        if delay_ns > 0:
+            time.sleep(delay_ns / 1e9)
+        with self._lock:
+            self._truth[exposure] = (state, rendered)
+        self.exposure_ns = exposure
+        return True, rendered.image
+
+
+class Recorder(Sink):
+    """Keeps what the bare run needs: each processed frame's image, expert, altitude."""
+
+    def __init__(self) -> None:
+        self.frames: List[Tuple[Any, str, Optional[float], int]] = []
+
+    def frame(self, processed: ProcessedFrame) -> None:
+        self.frames.append((processed.frame.image, processed.choice.expert,
+                            processed.state.altitude_agl_m, time.monotonic_ns()))  # fmt: skip
+
+
+#: The ground station: its own process, stamping each detections message on arrival.
+GROUND_STATION = r"""
+import json, sys, time, zenoh
+config = zenoh.Config()
+config.insert_json5("mode", '"peer"')
+config.insert_json5("scouting/multicast/enabled", "false")
+config.insert_json5("listen/endpoints", "[]")
+config.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+session = zenoh.open(config)
+heard = []
+subscriber = session.declare_subscriber(
+    "onboard/*/detections", lambda s: heard.append((time.monotonic_ns(), s.payload.to_bytes())))
+print("ready", flush=True)
+sys.stdin.read()
+subscriber.undeclare()
+session.close()
+for arrived, payload in heard:
+    sys.stdout.write(f"{arrived}\t{payload.decode()}\n")
+"""
+
+
+def other_machine(command: List[str], nice: bool) -> Any:
+    """A process standing for another machine (the flight controller, the ground station):
+    niced, unless asked, so that on this one machine it takes only CPU the service leaves."""
+    return subprocess.Popen(
+        command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        preexec_fn=(lambda: os.nice(19)) if nice else None,
+    )  # fmt: skip
+
+
+def error_figures(prefix: str, errors: Sequence[Tuple[float, float]]) -> Dict[str, Any]:
+    """Median and p95 of (error, bound) pairs in metres, and the share within the bound."""
+    if not errors:
+        return {f"{prefix}_median_m": None, f"{prefix}_p95_m": None,
+                f"{prefix}_within_bound": None}  # fmt: skip
+    values = np.array([e for e, _ in errors])
+    return {
+        f"{prefix}_median_m": float(np.median(values)),
+        f"{prefix}_p95_m": float(np.percentile(values, 95)),
+        f"{prefix}_within_bound": float(np.mean([e <= b for e, b in errors])),
+    }
+
+
+def percentiles(values_ms: Sequence[float]) -> Tuple[float, float]:
+    if not values_ms:
+        return float("nan"), float("nan")
+    p50, p99 = np.percentile(np.asarray(values_ms), [50, 99])
+    return float(p50), float(p99)
+
+
+def autopilot_process(port: int, start_at_s: float, nice: bool) -> Tuple[Any, Dict[str, int]]:
+    """`onboard sim-autopilot` in its own process, as a flight controller is its own device."""
+    process = other_machine(
+        [sys.executable, "-m", "onboard", "sim-autopilot", "--mavlink",
+         f"udpout:127.0.0.1:{port}", "--start-at-s", str(start_at_s), "--announce"], nice,
+    )  # fmt: skip
+    clocks = json.loads(process.stdout.readline())
+    return process, clocks
+
+
+def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
+    """One run of the service over the frames, then the bare inference over those it took."""
+    from onboard.adapters.camera import CameraCapture, CaptureOptions
+    from onboard.service import ServiceSources
+
+    recorder = Recorder()
+    run = build_sim(config, seed=0, start_at_s=args.start_at_s, extra_sinks=[recorder])
+    reader = PrerenderedReader(run.reader, frames, args.start_at_s, args.rate_hz)
+    run.reader = reader
+    run.score.reader = reader
+    base = run.service.sources
+    run.service.sources = ServiceSources(
+        base.open_link,
+        lambda slot: CameraCapture(
+            "sim", slot, CaptureOptions(EXPOSURE_LATENCY_NS), opener=lambda: reader
+        ),
+        base.describe,
+    )
+    run.service.warm_up()
+    port = int(config.telemetry.connection.rsplit(":", 1)[1])
+    holder: Dict[str, Any] = {}
+    nice = not args.no_nice
+
+    async def flight() -> Any:
+        stop = asyncio.Event()
+        process, clocks = autopilot_process(port, args.start_at_s, nice)
+        holder["autopilot"] = process
+        run.autopilot.adopt_clocks(clocks["start_local_ns"], clocks["boot_local_ns"])
+        task = asyncio.ensure_future(fly(run, args.seconds + 5.0, stop, autopilot_thread=False))
+        await asyncio.sleep(0.3)
+        gcs = other_machine([sys.executable, "-c", GROUND_STATION, config.zenoh.listen[0]], nice)
+        holder["gcs"] = gcs
+        await asyncio.get_event_loop().run_in_executor(None, gcs.stdout.readline)
+        return await task
+
+    try:
+        report = asyncio.run(flight())
+    finally:
+        holder["autopilot"].terminate()
+        holder["autopilot"].wait(timeout=10)
+    time.sleep(0.5)
+    out, _ = holder["gcs"].communicate("", timeout=30)
+    heard = [(int(a), p.encode()) for a, p in (line.split("\t", 1) for line in out.splitlines())]
+
+    done_ns = [t for *_, t in recorder.frames]
+    service_fps = (len(done_ns) - 1) / ((done_ns[-1] - done_ns[0]) / 1e9)
+    bare_ms: List[float] = []
+    for image, expert, altitude, _ in recorder.frames:
+        result = detect_frame(run.service.experts.detectors[expert], image, altitude, config)
+        bare_ms.append(result.times.total_ns / 1e6)
+    bare_fps = len(bare_ms) / (sum(bare_ms) / 1e3)
+    messages = [(arrived, json.loads(payload)) for arrived, payload in heard]
+    capture_to_gcs = [(a - m["frame"]["t_capture_local_ns"]) / 1e6 for a, m in messages]
+    take_to_gcs = [c - m["latency_ms"]["slot_wait"] for c, (_, m) in zip(capture_to_gcs, messages)]
+    in_service_ms = [
+        m["latency_ms"]["resize"] + m["latency_ms"]["inference"] + m["latency_ms"]["decode"]
+        for _, m in messages
+    ]
+    wall = report.wall_s
+    recall, precision = run.score.score.rates()
+    figures: Dict[str, Any] = {
+        "frames_offered": len(frames),
+        "frames_processed": report.frames_processed,
+        "frames_dropped": report.frames_dropped,
+        "by_expert": report.by_expert,
+        "service_fps": service_fps,
+        "bare_fps": bare_fps,
+        "service_over_bare": service_fps / bare_fps,
+        # Where the difference goes: the same stages inside the service, per frame.
+        "frame_period_ms": 1e3 / service_fps,
+        "in_service_detect_mean_ms": float(np.mean(in_service_ms)) if in_service_ms else None,
+        "bare_detect_mean_ms": float(np.mean(bare_ms)),
+        "messages_heard": len(messages),
+        "cpu_share": {name: sec / wall for name, sec in sorted(report.cpu_s.items())},
+        "recall": recall,
+        "precision": precision,
+        "georef_pairs": len(run.score.score.nadir_errors_m),
+        **error_figures("georef_nadir", run.score.score.nadir_errors_m),
+        **error_figures("georef_truth_box", run.score.score.nadir_truth_box_errors_m),
+        "provider": run.service.experts.detectors["bev"].providers[0],
+    }
+    for name, values in (("bare", bare_ms), ("capture_to_gcs", capture_to_gcs),
+                         ("take_to_gcs", take_to_gcs),
+                         ("telemetry_wait", [m["latency_ms"]["telemetry_wait"]
+                                             for _, m in messages])):  # fmt: skip
+        figures[f"{name}_p50_ms"], figures[f"{name}_p99_ms"] = percentiles(values)
+    return figures
+
+
+def print_trial(index: int, f: Dict[str, Any]) -> None:
+    by_expert = f["by_expert"]
+    print(f"trial {index}: frames processed {f['frames_processed']} (bev {by_expert.get('bev', 0)},"
+          f" baseline {by_expert.get('baseline', 0)}), dropped by the latest-frame slot "
+          f"{f['frames_dropped']}")  # fmt: skip
+    print(
+        f"  service     {f['service_fps']:6.2f} fps   bare inference on the same frames "
+        f"{f['bare_fps']:6.2f} fps   ratio {100 * f['service_over_bare']:5.1f} %   goal >= 95 %"
+    )
+    print(
+        f"  per frame: {f['frame_period_ms']:.1f} ms in the service, of which resize+infer+"
+        f"decode {f['in_service_detect_mean_ms']:.1f} ms; the same stages bare "
+        f"{f['bare_detect_mean_ms']:.1f} ms"
+    )
+    print(
+        f"  latency capture -> ground station  p50 {f['capture_to_gcs_p50_ms']:6.1f} ms  "
+        f"p99 {f['capture_to_gcs_p99_ms']:6.1f} ms ({f['messages_heard']} messages heard)"
+    )
+    print(
+        f"  latency taken -> ground station    p50 {f['take_to_gcs_p50_ms']:6.1f} ms  "
+        f"p99 {f['take_to_gcs_p99_ms']:6.1f} ms (without the wait in the latest-frame slot)"
+    )
+    print(
+        f"  bare inference (resize+infer+decode) p50 {f['bare_p50_ms']:6.1f} ms  "
+        f"p99 {f['bare_p99_ms']:6.1f} ms   goal: p99 <= {f['bare_p99_ms'] + 10:.1f} ms"
+    )
+    print(
+        f"  telemetry wait (for attitude newer than the exposure) p50 "
+        f"{f['telemetry_wait_p50_ms']:.1f} ms  p99 {f['telemetry_wait_p99_ms']:.1f} ms"
+    )
+    print("  CPU share of one core per task:")
+    for name, share in f["cpu_share"].items():
+        print(f"    {name:58s} {100 * share:6.1f} %")
+    if f["georef_pairs"]:
+        print(f"  georeferencing at nadir, {f['georef_pairs']} matched detections: median "
+              f"{f['georef_nadir_median_m']:.2f} m, p95 {f['georef_nadir_p95_m']:.2f} m, "
+              f"{100 * f['georef_nadir_within_bound']:.0f} % within 2 GSD + the altitude term; "
+              f"through the true boxes: median {f['georef_truth_box_median_m']:.2f} m, "
+              f"{100 * f['georef_truth_box_within_bound']:.0f} % within")  # fmt: skip
+    print(f"  recall {f['recall']:.2f}, precision {f['precision']:.2f} against the world's truth")
+
+
+def main(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(prog="bench service", description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=12.0)
+    parser.add_argument("--rate-hz", type=float, default=40.0,
+                        help="frames offered per second (above the detector's rate)")  # fmt: skip
+    parser.add_argument("--start-at-s", type=float, default=85.0, help="flight time")
+    parser.add_argument("--trials", type=int, default=3)
+    parser.add_argument("--no-nice", action="store_true",
+                        help="the autopilot and ground station at normal priority")  # fmt: skip
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+
+    config = default_config()
+    render_started = time.perf_counter()
+    frames = render_frames(config, args.start_at_s, args.seconds, args.rate_hz)
+    render_s = time.perf_counter() - render_started
+    if not args.json:
+        print(f"bench service: {args.seconds:g} s of the simulated flight from t = "
+              f"{args.start_at_s:g} s, {len(frames)} frames offered at {args.rate_hz:g} Hz "
+              f"(rendered beforehand in {render_s:.1f} s); the autopilot in its own process; "
+              f"{args.trials} trials", flush=True)  # fmt: skip
+    trials = []
+    for index in range(1, args.trials + 1):
+        figures = trial(config, frames, args)
+        trials.append(figures)
+        if not args.json:
+            print_trial(index, figures)
+            sys.stdout.flush()
+    ratios = sorted(t["service_over_bare"] for t in trials)
+    median = float(np.median(ratios))
+    if args.json:
+        print(json.dumps({"trials": trials, "median_service_over_bare": median}))
+    else:
+        print(
+            f"median ratio over {len(trials)} trials: {100 * median:.1f} % "
+            f"(each: {', '.join(f'{100 * r:.1f} %' for r in ratios)})"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
