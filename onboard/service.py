@@ -32,8 +32,8 @@ import asyncio
 import contextlib
 import logging
 import platform
+import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -89,6 +89,8 @@ class ProcessedFrame:
     ground: Optional[GroundPoints]
     class_names: Tuple[str, ...]
     message: Dict[str, Any]
+    #: What the expert was chosen and the plan made from: (off-nadir deg, altitude m).
+    plan_inputs: Tuple[Optional[float], Optional[float]] = (None, None)
 
 
 class Sink:
@@ -187,7 +189,9 @@ class Service:
         self.stopping = False
         self.events: List[str] = []
         self._intrinsics: Dict[SizeWH, Intrinsics] = {}
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="detector")
+        #: (off-nadir deg, altitude above ground m) for the detector thread's expert and plan.
+        self._plan_inputs: Tuple[Optional[float], Optional[float]] = (None, None)
+        self._detected: Any = None
         self._link: Any = None
         self._camera: Any = None
         self._slot: Optional[LatestFrameSlot] = None
@@ -227,7 +231,7 @@ class Service:
 
     def _finish(
         self, frame: Frame, state: VehicleState, choice: ExpertChoice, result: FrameDetections,
-        times_ns: Tuple[int, int, int],
+        times_ns: Tuple[int, int, int], plan_inputs: Tuple[Optional[float], Optional[float]],
     ) -> ProcessedFrame:  # fmt: skip
         """Georeference the boxes with the state at exposure, and the message."""
         taken_ns, inferred_ns, ready_ns = times_ns
@@ -264,51 +268,74 @@ class Service:
             "t_capture_local_ns": capture_ns,
             "t_exposure_boot_ns": state.t_boot_ns,
         }
-        expert = {"name": choice.expert, "reason": choice.reason, "model": detector.spec.name}
+        expert = {
+            "name": choice.expert, "reason": choice.reason, "model": detector.spec.name,
+            "off_nadir_deg": plan_inputs[0], "altitude_agl_m": plan_inputs[1],
+        }  # fmt: skip
         message = detection_message(
             self.config.zenoh.vehicle_id, frame_record, state, expert, result.plan, latency_ms,
             georef_reason, boxes,
         )  # fmt: skip
-        return ProcessedFrame(frame, state, choice, result, ground, names, message)
+        return ProcessedFrame(frame, state, choice, result, ground, names, message, plan_inputs)
 
     # -- tasks ------------------------------------------------------------------------
 
-    def _detect(self, expert: str, image: Any, altitude_agl_m: Optional[float]) -> FrameDetections:
-        """Plan, resize, infer, decode: on the worker thread, its CPU time measured."""
-        detector = self.experts.detectors[expert]
-        return self.cpu.measure(
-            "detection", detect_frame, detector, image, altitude_agl_m, self.config
-        )
-
-    async def _detection_task(self) -> None:
-        """Frame by frame: the expert and plan from the state known when the frame is taken
-        (altitude and off-nadir angle change slowly: a few tens of milliseconds of
-        extrapolation are centimetres), inference, then the boxes georeferenced with the
-        state *interpolated* at exposure — by then telemetry newer than the exposure has
-        arrived, so the detector never idles waiting for it."""
+    def _detector_thread(self, loop: asyncio.AbstractEventLoop) -> None:
+        """The detector's own thread: newest frame, expert, plan, resize, infer, decode, and
+        straight on to the next frame; each result goes to the event loop, which
+        georeferences and publishes it meanwhile. The expert and the plan come from the
+        state the event loop last published (at most a frame old: altitude and off-nadir
+        angle change by centimetres and tenths of a degree in that time)."""
         assert self._slot is not None
-        assert self._queue is not None
-        loop = asyncio.get_event_loop()
-        wait_ns = int(self.config.service.telemetry_wait_ms * 1e6)
+        started = time.thread_time_ns()
         try:
             while True:
-                frame = await self._slot.next_frame()
+                frame = self._slot.wait_frame()
                 if frame is None:
                     return
                 taken_ns = self.clock_ns()
-                known = self.telemetry.state_at(frame.t_local_ns)
-                choice = self.experts.choose(known.off_nadir_deg, known.altitude_agl is not None)
+                plan_inputs = self._plan_inputs
+                off_nadir_deg, altitude_agl_m = plan_inputs
+                choice = self.experts.choose(off_nadir_deg, altitude_agl_m is not None)
+                detector = self.experts.detectors[choice.expert]
                 try:
-                    result = await loop.run_in_executor(
-                        self._executor, self._detect, choice.expert, frame.image,
-                        known.altitude_agl_m,
-                    )  # fmt: skip
+                    outcome: Any = detect_frame(detector, frame.image, altitude_agl_m, self.config)
                 except Exception as error:  # a bad frame must not end the flight
+                    outcome = error
+                done = (frame, choice, outcome, taken_ns, self.clock_ns(), plan_inputs)
+                loop.call_soon_threadsafe(self._detected.put, done)
+        finally:
+            self.cpu.add("detection", time.thread_time_ns() - started)
+            loop.call_soon_threadsafe(self._detected.put, None)
+
+    def _refresh_plan_inputs(self, state: VehicleState) -> None:
+        # One tuple, swapped whole: the detector thread reads it without a lock.
+        altitude = state.altitude_agl_m if state.altitude_agl is not None else None
+        self._plan_inputs = (state.off_nadir_deg, altitude)
+
+    async def _detection_task(self) -> None:
+        """Results of the detector thread, in order: the boxes georeferenced with the state
+        *interpolated* at the exposure (waiting, while attitude streams but is behind, at
+        most ``telemetry_wait_ms``), the message queued, the figures counted."""
+        assert self._queue is not None
+        loop = asyncio.get_event_loop()
+        wait_ns = int(self.config.service.telemetry_wait_ms * 1e6)
+        worker = threading.Thread(
+            target=self._detector_thread, args=(loop,), name="detector", daemon=True
+        )
+        self._refresh_plan_inputs(self.telemetry.state_at(self.clock_ns()))
+        worker.start()
+        try:
+            while True:
+                done = await self._detected.get()
+                if done is None:
+                    return
+                frame, choice, outcome, taken_ns, inferred_ns, plan_inputs = done
+                if isinstance(outcome, Exception):
                     self.frame_errors += 1
-                    self.last_error = f"frame {frame.index}: {type(error).__name__}: {error}"
+                    self.last_error = f"frame {frame.index}: {type(outcome).__name__}: {outcome}"
                     log.warning("%s", self.last_error)
                     continue
-                inferred_ns = self.clock_ns()
                 while self.telemetry.lags(frame.t_local_ns):
                     if self.clock_ns() - inferred_ns >= wait_ns:
                         break
@@ -316,18 +343,22 @@ class Service:
                 ready_ns = self.clock_ns()
                 state = self.telemetry.state_at(frame.t_local_ns)
                 processed = self.cpu.measure(
-                    "georeference and message", self._finish, frame, state, choice, result,
-                    (taken_ns, inferred_ns, ready_ns),
+                    "georeference and message", self._finish, frame, state, choice, outcome,
+                    (taken_ns, inferred_ns, ready_ns), plan_inputs,
                 )  # fmt: skip
+                self._refresh_plan_inputs(self.telemetry.state_at(self.clock_ns()))
                 self.stats.add(
                     FrameStat(
                         self.clock_ns(), choice.expert,
                         int(processed.message["latency_ms"]["total"] * 1e6),
-                        result.times.inference_ns, len(result.detections),
+                        outcome.times.inference_ns, len(outcome.detections),
                     )
                 )  # fmt: skip
                 self._queue.put(("detections", processed.message, processed))
         finally:
+            if self._slot is not None:
+                self._slot.close(discard=True)
+            await loop.run_in_executor(None, worker.join, 5.0)
             assert self._detection_done is not None
             self._detection_done.set()
 
@@ -368,13 +399,19 @@ class Service:
                 return
 
     async def _telemetry_task(self) -> None:
+        """Keeps the detector thread's plan inputs fresh (also when no frame comes), and notes
+        each change of the link's state."""
         previous = None
+        tick = 0
         while True:
-            state = self._link.health().state
-            if state != previous:
-                self._event(f"autopilot link {state}")
-                previous = state
-            await asyncio.sleep(0.2)
+            self._refresh_plan_inputs(self.telemetry.state_at(self.clock_ns()))
+            if tick % 4 == 0:
+                state = self._link.health().state
+                if state != previous:
+                    self._event(f"autopilot link {state}")
+                    previous = state
+            tick += 1
+            await asyncio.sleep(0.05)
 
     async def _capture_task(self) -> None:
         seen = 0
@@ -401,6 +438,7 @@ class Service:
         assert self._queue is not None
         queue_drops = int(getattr(health, "queue_drops", 0))
         drops = [("messages to publishers", self._queue.dropped),
+                 ("detector results", self._detected.dropped),
                  ("MAVLink messages (reader queue full)", queue_drops)]  # fmt: skip
         verdict, problems = service_health(
             health.state, camera.connected, camera.finished, state.altitude_source, drops,
@@ -512,6 +550,8 @@ class Service:
         self._slot = LatestFrameSlot(loop)
         self._queue = DropOldestQueue(self.config.service.publish_queue)
         self._detection_done = asyncio.Event()
+        # Detector results; the thread makes one per frame and this loop takes each at once.
+        self._detected = DropOldestQueue(64)
         stop_started = 0
         try:
             async with contextlib.AsyncExitStack() as stack:
@@ -533,12 +573,12 @@ class Service:
                     stop_started = self.clock_ns()
                     self.stopping = True
                     stopper.cancel()
-                    self._slot.close()  # the frame in hand is finished; no new one is taken
+                    # The frame in hand is finished; the one waiting is dropped, none is taken.
+                    self._slot.close(discard=True)
                     await asyncio.wait([detection])
                     for watcher in watchers:
                         watcher.cancel()
         finally:
-            self._executor.shutdown(wait=True)
             now = self.clock_ns()
             report = self.report
             report.stop_s = (now - stop_started) / 1e9 if stop_started else 0.0

@@ -166,9 +166,16 @@ def test_experts_follow_the_gimbal_with_reasons() -> None:
     assert experts == {"bev", "baseline"}
     limit = config.experts.bev_max_off_nadir_deg + config.experts.hysteresis_deg
     for message in seen:
+        # The expert was chosen from the state known when the frame was taken; the message
+        # carries the state interpolated at the exposure, a fraction of a second earlier.
         off_nadir = message["vehicle"]["off_nadir_deg"]
+        reason = message["expert"]["reason"]
+        if reason.startswith("off-nadir "):
+            chosen_at = float(reason.split()[1].rstrip("°"))
+            if off_nadir is not None:
+                assert chosen_at == pytest.approx(off_nadir, abs=2.0)
         if message["expert"]["name"] == "bev":
-            assert off_nadir <= limit
+            assert chosen_at <= limit
             assert (
                 message["plan"]["gsd_model_m_per_px"]
                 == pytest.approx(message["plan"]["gsd_target_m_per_px"], rel=0.05)
@@ -317,3 +324,23 @@ def test_a_vanishing_camera_and_a_rebooting_autopilot_are_survived_and_reported(
     assert statuses[-1]["link"]["reboots"] == 1
     assert statuses[-1]["link"]["state"] == "ok"
     assert report.frame_errors == 0
+
+
+def test_the_service_runs_on_the_mavsdk_backend_too() -> None:
+    config = loopback_config(rate_hz=3.0)
+    config = dataclasses.replace(
+        config, telemetry=dataclasses.replace(config.telemetry, backend="mavsdk")
+    )
+    run = build_sim(config, seed=0, start_at_s=85.0, zenoh=False)
+    keep = KeepSink()
+    run.service.sinks.append(keep)
+    run.service.warm_up()
+    report = asyncio.run(fly(run, 6.0))
+    detections = keep.messages["detections"]
+    assert report.frames_processed == len(detections) > 0
+    located = [m for m in detections if m["georeference"] == "ok"]
+    assert located, [m["georeference"] for m in detections]
+    assert {m["expert"]["name"] for m in located} == {"bev"}
+    check = validator("detections")
+    for message in detections:
+        check.validate(message)

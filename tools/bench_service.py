@@ -36,6 +36,10 @@ from onboard.sim.flight import SimCameraReader, build_sim, fly
 from onboard.sim.world import TrueState
 
 EXPOSURE_LATENCY_NS = 33_000_000
+#: The other machines' processes: at nice 10 they get the ~10 % of a core they need
+#: (CFS weight 110 against the service's 1024) without contending as equals; at 19
+#: they would starve, and late MAVLink and late arrivals would be measured instead.
+NICE = 10
 
 
 Rendered = List[Tuple[float, TrueState, Any]]
@@ -87,7 +91,7 @@ class Recorder(Sink):
 
     def frame(self, processed: ProcessedFrame) -> None:
         self.frames.append((processed.frame.image, processed.choice.expert,
-                            processed.state.altitude_agl_m, time.monotonic_ns()))  # fmt: skip
+                            processed.plan_inputs[1], time.monotonic_ns()))  # fmt: skip
 
 
 #: The ground station: its own process, stamping each detections message on arrival.
@@ -113,10 +117,11 @@ for arrived, payload in heard:
 
 def other_machine(command: List[str], nice: bool) -> Any:
     """A process standing for another machine (the flight controller, the ground station):
-    niced, unless asked, so that on this one machine it takes only CPU the service leaves."""
+    niced (unless asked not to), so that on this one machine it does not contend with the
+    service as an equal."""
     return subprocess.Popen(
         command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-        preexec_fn=(lambda: os.nice(19)) if nice else None,
+        preexec_fn=(lambda: os.nice(NICE)) if nice else None,
     )  # fmt: skip
 
 

@@ -1,4 +1,4 @@
-"""The latest-frame slot between a capture thread and the detection task.
+"""The latest-frame slot between a capture thread and the detector.
 
 Policy: keep the latest. A camera produces frames faster than the detector
 may take them; a frame the detector has not taken when the next arrives is
@@ -17,11 +17,12 @@ from onboard.types import Frame
 
 
 class LatestFrameSlot:
-    """One frame, overwritten by ``publish`` (any thread), taken by ``next_frame`` (asyncio)."""
+    """One frame, overwritten by ``publish`` (any thread), taken by ``next_frame`` (asyncio)
+    or ``wait_frame`` (a thread)."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
-        self._lock = threading.Lock()
+        self._lock = threading.Condition()
         self._frame: Optional[Frame] = None
         self._closed = False
         self._ready = asyncio.Event()
@@ -38,13 +39,40 @@ class LatestFrameSlot:
                 self.dropped += 1
             self._frame = frame
             self.published += 1
+            self._lock.notify_all()
         self._loop.call_soon_threadsafe(self._ready.set)
 
-    def close(self) -> None:
-        """No more frames: a waiting ``next_frame`` returns None."""
+    def close(self, discard: bool = False) -> None:
+        """No more frames: a waiting ``next_frame`` returns None once the slot is empty.
+
+        ``discard``: the frame waiting in the slot is dropped (and counted) too — a
+        stop, not the end of a source, whose last frame is still to be taken.
+        """
         with self._lock:
             self._closed = True
+            if discard and self._frame is not None:
+                self._frame = None
+                self.dropped += 1
+            self._lock.notify_all()
         self._loop.call_soon_threadsafe(self._ready.set)
+
+    def wait_frame(self, timeout_s: Optional[float] = None) -> Optional[Frame]:
+        """The newest frame not taken yet, blocking this thread until there is one; None
+        once closed and empty, or after ``timeout_s``."""
+        with self._lock:
+            self._lock.wait_for(lambda: self._frame is not None or self._closed, timeout_s)
+            frame, self._frame = self._frame, None
+            if frame is not None:
+                self.taken += 1
+            return frame
+
+    def take_nowait(self) -> Optional[Frame]:
+        """The newest frame not taken yet, or None at once when there is none."""
+        with self._lock:
+            frame, self._frame = self._frame, None
+            if frame is not None:
+                self.taken += 1
+            return frame
 
     async def next_frame(self) -> Optional[Frame]:
         """The newest frame not taken yet, waiting for one; None once closed and empty."""

@@ -67,3 +67,43 @@ def test_close_wakes_a_waiting_consumer_and_later_frames_are_ignored() -> None:
 
 def test_frames_know_their_size() -> None:
     assert _frame(0).size_wh == (6, 4)
+
+
+def test_take_nowait_and_a_stop_that_discards_the_waiting_frame() -> None:
+    async def main() -> None:
+        slot = LatestFrameSlot(asyncio.get_event_loop())
+        assert slot.take_nowait() is None
+        slot.publish(_frame(0))
+        taken = slot.take_nowait()
+        assert taken is not None
+        assert taken.index == 0
+        slot.publish(_frame(1))
+        slot.close(discard=True)
+        assert await slot.next_frame() is None
+        assert (slot.published, slot.taken, slot.dropped) == (2, 1, 1)
+
+    asyncio.run(main())
+
+
+def test_a_thread_waits_for_frames_and_for_the_close() -> None:
+    async def main() -> List[object]:
+        slot = LatestFrameSlot(asyncio.get_event_loop())
+        got: List[object] = []
+
+        def consumer() -> None:
+            while True:
+                frame = slot.wait_frame(timeout_s=5.0)
+                got.append(None if frame is None else frame.index)
+                if frame is None:
+                    return
+
+        thread = threading.Thread(target=consumer)
+        thread.start()
+        slot.publish(_frame(0))
+        await asyncio.sleep(0.05)
+        slot.close()
+        thread.join(timeout=5.0)
+        assert slot.wait_frame(timeout_s=0.01) is None
+        return got
+
+    assert asyncio.run(main()) == [0, None]
