@@ -1,18 +1,18 @@
 """The onboard service: frames in, detections out — one task group, one way through.
 
-    camera thread ─▶ latest-frame slot ─▶ detection ─▶ publish queue ─▶ publishing ─▶ sinks
-    MAVLink link ─▶ Telemetry ─────────────┘  (state at exposure)        ▲
-                                                              status ────┘
+    camera thread ─▶ latest-frame slot ─▶ detector thread ─▶ detection ─▶ publish queue ─▶ sinks
+    MAVLink link ─▶ Telemetry ─▶ (expert and plan inputs)   (state at exposure)   ▲ status
 
-Tasks (named, in one :class:`~onboard.runtime.TaskGroup`):
+The detector thread takes the newest frame, chooses the expert and plans from
+the off-nadir angle and altitude the event loop last published, resizes,
+infers and decodes, and goes straight on to the next frame. Tasks (named, in
+one :class:`~onboard.runtime.TaskGroup`):
 
-- ``telemetry`` — watches the link (its reader thread and TIMESYNC tasks
-  belong to the link adapter) and notes changes of its state;
+- ``telemetry`` — publishes those plan inputs every 50 ms and notes changes of
+  the link's state (its reader thread and TIMESYNC tasks belong to the link);
 - ``capture`` — watches the camera thread (it reopens a lost source itself);
-- ``detection`` — takes the newest frame, chooses the expert and plans from
-  the state known then, resizes, infers and decodes on a worker thread (the
-  event loop keeps stamping MAVLink meanwhile), then georeferences the boxes
-  with the state interpolated at the exposure and queues the message;
+- ``detection`` — takes each result of the detector thread, georeferences its
+  boxes with the state interpolated at the exposure and queues the message;
 - ``publishing`` — hands every message to every sink (Zenoh; the flight
   recorder plugs in here as one more :class:`Sink`);
 - ``status`` — the status message at ``[service] status_hz``.
