@@ -432,6 +432,9 @@ def _cmd_run(args: argparse.Namespace, out: IO[str]) -> int:
     service = Service(config, sources, [])
     service.sinks = [BusSink(ZenohBus(config.zenoh, info=lambda: service.info)),
                      LiveSummary(out, args.summary_every_s)]  # fmt: skip
+    from onboard.adapters.recorder import attach_recorder
+
+    attach_recorder(config, service, out)
     service.warm_up()
     print("onboard run: running; SIGINT or SIGTERM stops", file=out, flush=True)
 
@@ -468,7 +471,7 @@ def _cmd_sim(args: argparse.Namespace, out: IO[str]) -> int:
         )
     endpoints = list(config.zenoh.listen) + list(config.zenoh.connect)
     run = build_sim(config, args.seed, args.start_at_s,
-                    [LiveSummary(out, args.summary_every_s)])  # fmt: skip
+                    [LiveSummary(out, args.summary_every_s)], out=out)  # fmt: skip
     print(
         f"onboard sim: {name}; simulated autopilot on {config.telemetry.connection} "
         f"(seed {args.seed}, from flight time {args.start_at_s:g} s), synthetic camera at "
@@ -514,6 +517,13 @@ def _cmd_gcs(args: argparse.Namespace, out: IO[str]) -> int:
             f"within {args.duration:g} s"
         )
     return status
+
+
+def _cmd_log_info(args: argparse.Namespace, out: IO[str]) -> int:
+    from onboard.logs import print_info, read_summary
+
+    print_info(read_summary(args.file), args.json, out)
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -733,6 +743,15 @@ def build_parser() -> argparse.ArgumentParser:
     gcs.add_argument("--count", type=int, metavar="N", help="exit after N detections messages")
     gcs.add_argument("--duration", type=float, metavar="S", help="exit after S seconds")
     gcs.set_defaults(handler=_cmd_gcs)
+
+    log = commands.add_parser("log", help="flight logs (MCAP): what they hold")
+    log_commands = log.add_subparsers(dest="log_command", required=True, metavar="COMMAND")
+    info = log_commands.add_parser(
+        "info", help="channels, message counts, duration and gaps of a flight log"
+    )
+    info.add_argument("file", metavar="FILE")
+    info.add_argument("--json", action="store_true")
+    info.set_defaults(handler=_cmd_log_info)
     return parser
 
 

@@ -22,6 +22,7 @@ from onboard.types import (
     ALTITUDE_SOURCES,
     BACKENDS,
     MOUNT_KINDS,
+    RECORDER_COMPRESSIONS,
     ZENOH_MODES,
     AdaptiveConfig,
     Camera,
@@ -29,6 +30,7 @@ from onboard.types import (
     DetectorConfig,
     ExpertsConfig,
     GeorefConfig,
+    RecorderConfig,
     ServiceConfig,
     TelemetryConfig,
     ZenohConfig,
@@ -63,6 +65,7 @@ class Config:
     capture: CaptureConfig
     georef: GeorefConfig
     service: ServiceConfig
+    recorder: RecorderConfig
 
 
 # ---------------------------------------------------------------------------
@@ -518,6 +521,39 @@ SCHEMA: Tuple[Section, ...] = (
                 "newer than the frame's exposure, so that the attitude is interpolated "
                 "rather than extrapolated.", 30.0,
                 (_within(0, 1000),)),
+        ),
+    ),
+    Section(
+        name="recorder",
+        doc="The flight recorder: raw MAVLink, the state of each frame, frames as JPEG, "
+        "detections, annotations, positions, status and timings, to MCAP files that "
+        "Foxglove opens and onboard replay reads.",
+        type=RecorderConfig,
+        keys=(
+            Key("enabled", "boolean", "", "Record onboard run and onboard sim.", True),
+            Key("directory", "string", "", "Where the logs go (created if missing).", "runs",
+                (lambda v: None if v.strip() else "must not be empty",)),
+            Key("compression", "string", "", "Chunk compression: zstd, lz4 or none.", "zstd",
+                (_one_of(RECORDER_COMPRESSIONS),)),
+            Key("flush_s", "number", "s",
+                "The chunk in progress is written at least this often: what a crash can lose.",
+                0.5, (_within(0.05, 10),)),
+            Key("jpeg_quality", "integer", "", "JPEG quality of the logged frames.", 80,
+                (_within(1, 100),)),
+            Key("frame_every", "integer", "",
+                "Log the image of every n-th processed frame (detections: all).", 1,
+                (_within(1, 10_000),)),
+            Key("image_max_side_px", "integer", "px",
+                "Logged images are shrunk to this longer side; 0: as captured.", 1280,
+                (_within(0, 100_000),)),
+            Key("queue", "integer", "",
+                "Records waiting for the writer thread; beyond it new records are dropped "
+                "(counted, in status): logging never slows detection.", 512,
+                (_within(1, 1_000_000),)),
+            Key("rotate_mb", "number", "MB", "Start a new file after this size; 0: never.",
+                1024.0, (_at_least(0),)),
+            Key("rotate_s", "number", "s", "Start a new file after this long; 0: never.", 0.0,
+                (_at_least(0),)),
         ),
     ),
 )

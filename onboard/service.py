@@ -142,6 +142,8 @@ class ServiceReport:
     cpu_s: Dict[str, float] = field(default_factory=dict)
     stop_s: float = 0.0
     last_status: Dict[str, Any] = field(default_factory=dict)
+    #: The extra status parts (the recorder's) once every sink has closed.
+    extras: Dict[str, Any] = field(default_factory=dict)
 
 
 def software_versions() -> Dict[str, str]:
@@ -188,6 +190,8 @@ class Service:
         self.started_ns = 0
         self.stopping = False
         self.events: List[str] = []
+        #: More parts of the status message, by key (the recorder's).
+        self.extra_status: Dict[str, Callable[[], Dict[str, Any]]] = {}
         self._intrinsics: Dict[SizeWH, Intrinsics] = {}
         #: (off-nadir deg, altitude above ground m) for the detector thread's expert and plan.
         self._plan_inputs: Tuple[Optional[float], Optional[float]] = (None, None)
@@ -486,6 +490,7 @@ class Service:
             "publish": {"queued": len(self._queue), "dropped": self._queue.dropped},
             "last_error": self.last_error,
             "events": list(self.events),
+            **{name: part() for name, part in self.extra_status.items()},
         }
 
     def _info(self) -> Dict[str, Any]:
@@ -604,4 +609,5 @@ class Service:
             self.cpu.add("other threads (ONNX Runtime pool, Zenoh, MAVLink reader)",
                          max(0, total - measured))  # fmt: skip
             report.cpu_s = {k: v / 1e9 for k, v in self.cpu.cpu_ns.items()}
+            report.extras = {name: part() for name, part in self.extra_status.items()}
         return report

@@ -327,6 +327,32 @@ class ServiceConfig:
     telemetry_wait_ms: float
 
 
+RECORDER_COMPRESSIONS = ("zstd", "lz4", "none")
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The flight recorder: everything to MCAP (the ``[recorder]`` section)."""
+
+    enabled: bool
+    #: Where logs go; relative paths are from the working directory.
+    directory: str
+    compression: str
+    #: The chunk in progress is written (and flushed) at least this often: after a
+    #: crash at most this much is lost.
+    flush_s: float
+    jpeg_quality: int
+    #: Log every n-th processed frame's image (1: all); detections are always logged.
+    frame_every: int
+    #: Longer side of the logged images in pixels; 0: as captured.
+    image_max_side_px: int
+    #: Records waiting for the writer thread; when full, new ones are dropped and counted.
+    queue: int
+    #: A new file after this many megabytes, or this many seconds (0: never).
+    rotate_mb: float
+    rotate_s: float
+
+
 @dataclass(frozen=True)
 class Frame:
     """One camera frame, numbered and stamped at capture.

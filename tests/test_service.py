@@ -49,6 +49,8 @@ def loopback_config(**capture: Any) -> Config:
         ),
         zenoh=dataclasses.replace(config.zenoh, vehicle_id="uav-3", listen=(free_endpoint(),)),
         capture=dataclasses.replace(config.capture, **capture),
+        # Tests that record say where (tests/adapters/test_recorder.py).
+        recorder=dataclasses.replace(config.recorder, enabled=False),
     )
 
 
@@ -57,9 +59,29 @@ def loopback_toml(folder: Path, config: Config, extra: str = "") -> Path:
     toml = folder / "onboard.toml"
     toml.write_text(
         f'[telemetry]\nconnection = "{config.telemetry.connection}"\n'
-        f'[zenoh]\nvehicle_id = "uav-3"\nlisten = ["{config.zenoh.listen[0]}"]\n' + extra
+        f'[zenoh]\nvehicle_id = "uav-3"\nlisten = ["{config.zenoh.listen[0]}"]\n'
+        + ("" if "[recorder]" in extra else "[recorder]\nenabled = false\n")
+        + extra
     )
     return toml
+
+
+def start_sim(toml: Path, until_s: float) -> Any:
+    """`onboard sim` as a user starts it, returned once its status says ``until_s`` flown
+    with frames processed."""
+    process = subprocess.Popen(
+        [sys.executable, "-u", "-m", "onboard", "sim", "--config", str(toml), "--duration",
+         "120", "--summary-every-s", "1"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(ROOT),
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    assert process.stdout is not None
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        line = process.stdout.readline()
+        if line.startswith("t+") and float(line[2:7]) >= until_s and "frames 0 " not in line:
+            break
+    return process
 
 
 class KeepSink(Sink):
@@ -239,21 +261,7 @@ def test_run_refuses_the_synthetic_camera_in_one_line(tmp_path: Path) -> None:
 @pytest.mark.skipif(not hasattr(signal, "SIGTERM"), reason="POSIX signals")
 @pytest.mark.parametrize("which", [signal.SIGTERM, signal.SIGINT])
 def test_sim_stops_in_order_within_two_seconds(tmp_path: Path, which: int) -> None:
-    toml = loopback_toml(tmp_path, loopback_config())
-    process = subprocess.Popen(
-        [sys.executable, "-u", "-m", "onboard", "sim", "--config", str(toml), "--duration",
-         "120", "--summary-every-s", "1"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(ROOT),
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )  # fmt: skip
-    assert process.stdout is not None
-    lines: List[str] = []
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline:
-        line = process.stdout.readline()
-        lines.append(line)
-        if line.startswith("t+") and " 0 (dropped" not in line and "frames 0" not in line:
-            break
+    process = start_sim(loopback_toml(tmp_path, loopback_config()), until_s=1.0)
     sent = time.monotonic()
     process.send_signal(which)
     out, err = process.communicate(timeout=30)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import json
 import os
 import subprocess
@@ -295,10 +296,15 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--trials", type=int, default=3)
     parser.add_argument("--no-nice", action="store_true",
                         help="the autopilot and ground station at normal priority")  # fmt: skip
+    parser.add_argument("--record", action="store_true",
+                        help="with the flight recorder on (to ./runs): its cost")  # fmt: skip
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
     config = default_config()
+    config = dataclasses.replace(
+        config, recorder=dataclasses.replace(config.recorder, enabled=args.record)
+    )
     render_started = time.perf_counter()
     frames = render_frames(config, args.start_at_s, args.seconds, args.rate_hz)
     render_s = time.perf_counter() - render_started

@@ -6,18 +6,23 @@ Both backends are async context managers that feed a
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable, List, Optional
 
 from onboard.core.telemetry import Telemetry
 from onboard.types import TelemetryConfig
 
 
-def open_link(config: TelemetryConfig, telemetry: Telemetry) -> Any:
-    """The link of ``config.backend`` (not yet entered)."""
+def open_link(
+    config: TelemetryConfig, telemetry: Telemetry,
+    raw_listeners: Optional[List[Callable[[int, str, bytes], None]]] = None,
+) -> Any:  # fmt: skip
+    """The link of ``config.backend`` (not yet entered). ``raw_listeners`` get every MAVLink
+    frame's bytes as it crosses the link (the flight recorder); the MAVSDK backend has no
+    raw bytes to give, and ignores them."""
     if config.backend == "mavsdk":
         from onboard.adapters.mavsdk_link import MavsdkLink
 
         return MavsdkLink(config, telemetry)
     from onboard.adapters.mavlink_link import MavlinkLink
 
-    return MavlinkLink(config, telemetry)
+    return MavlinkLink(config, telemetry, raw_listeners=raw_listeners)

@@ -220,7 +220,7 @@ class SimRun:
 
 def build_sim(
     config: Config, seed: int, start_at_s: float, extra_sinks: Optional[List[Sink]] = None,
-    zenoh: bool = True, **misbehaviour: Any,
+    zenoh: bool = True, out: Optional[IO[str]] = None, **misbehaviour: Any,
 ) -> SimRun:  # fmt: skip
     """The autopilot (not yet opened), camera, service and its sinks.
 
@@ -261,6 +261,9 @@ def build_sim(
         sinks.insert(0, BusSink(ZenohBus(config.zenoh, info=lambda: service.info)))
     score = ScoreSink(reader, service, scene)
     service.sinks = [*sinks, score]
+    from onboard.adapters.recorder import attach_recorder
+
+    attach_recorder(config, service, out)
     return SimRun(autopilot, reader, service, score)
 
 
@@ -316,6 +319,15 @@ def summary_lines(report: ServiceReport, score: Optional[Score]) -> List[str]:
         + ", ".join(f"{k} {v}" for k, v in sorted(report.published.items()))
         + f"; {report.publish_dropped} dropped before publishing",
     ]
+    recorded = report.extras.get("recorder")
+    if recorded is not None:
+        dropped = ", ".join(f"{n} {k}" for k, n in sorted(recorded["dropped"].items())) or "none"
+        lines.append(
+            f"recorded: {recorded['records']} records ({recorded['frames_logged']} images), "
+            f"{recorded['bytes'] / 1e6:.1f} MB in {recorded['files']} file(s), last "
+            f"{recorded['file']}; dropped: {dropped}"
+            + ("; the disk filled up" if recorded["disk_full"] else "")
+        )
     if score is None:
         lines.append(f"stopped in {report.stop_s:.2f} s")
         return lines

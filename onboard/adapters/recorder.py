@@ -1,0 +1,370 @@
+"""The flight recorder: everything the service sees and does, to MCAP, from a writer thread.
+
+A :class:`~onboard.service.Sink` (detections, status, and each processed frame)
+and a raw-MAVLink listener of the pymavlink link. Records go through a bounded
+queue to one writer thread; when the queue is full a new record is dropped
+and counted by kind — logging never slows detection, and never drops
+silently. Channels:
+
+=========================  ===========================  =====================
+topic                      schema                       what
+=========================  ===========================  =====================
+``/mavlink/in``, ``/out``  (none; encoding ``mavlink``)  raw frames as they crossed the link
+``/onboard/detections``    ``onboard.detections/1``      the Zenoh message of every frame
+``/onboard/status``        ``onboard.status/1``          the status messages
+``/onboard/frame_state``   ``onboard.frame_state/1``     the vehicle state each frame used
+``/camera/image``          ``foxglove.CompressedImage``  frames as JPEG (every ``frame_every``-th)
+``/camera/annotations``    ``foxglove.ImageAnnotations``  the boxes, on the image's timestamp
+``/vehicle/fix``           ``foxglove.LocationFix``      the vehicle at each frame
+``/detections/fix``        ``foxglove.LocationFix``      each georeferenced detection
+=========================  ===========================  =====================
+
+``log_time`` is the wall clock (for Foxglove's timeline), ``publish_time``
+CLOCK_MONOTONIC — the clock every time inside the messages uses, and the one
+replay orders by. A metadata record ``onboard`` holds versions, the
+configuration, model fingerprints and the camera. Crash safety: the chunk in
+progress is written and flushed every ``flush_s``, so a killed process loses
+at most that much and the file reads up to its last whole chunk. Rotation by
+size and duration. A full disk (ENOSPC) stops frame images first; the rest
+goes on while it can, and the status says so.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Tuple
+
+import cv2
+
+from onboard.core import foxglove
+from onboard.core.messages import SCHEMAS, vehicle_state_record
+from onboard.service import Sink
+from onboard.types import RecorderConfig
+
+SCHEMA_DIR = Path(__file__).resolve().parent.parent / "schemas"
+FRAME_STATE_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "onboard.frame_state/1",
+    "description": "The vehicle state a frame used: interpolated at its exposure.",
+    "type": "object",
+    "properties": {"frame_index": {"type": "integer"}, "vehicle": {"type": "object"}},
+}
+_END = ("end",)
+
+
+def _compression(name: str) -> Any:
+    from mcap.writer import CompressionType
+
+    return {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE}[name]  # fmt: skip
+
+
+class FlightRecorder(Sink):
+    """MCAP files under ``config.directory``; ``async with`` starts and stops the writer."""
+
+    def __init__(
+        self,
+        config: RecorderConfig,
+        metadata: Dict[str, str],
+        name: str = "onboard",
+        on_file: Optional[Callable[[str], None]] = None,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        self.config = config
+        self.metadata = metadata
+        self.name = name
+        self.on_file = on_file
+        self.clock_ns = clock_ns
+        # Wall clock = monotonic + this, measured once: the log's timeline.
+        self._wall_offset_ns = time.time_ns() - time.monotonic_ns()
+        # (kind, ...) records; queue.Queue[...] is 3.9+ syntax.
+        self._queue: Any = queue.Queue(config.queue)
+        self._thread: Optional[threading.Thread] = None
+        self.files: List[str] = []
+        self.records = 0
+        self.bytes_written = 0
+        self.dropped: Dict[str, int] = {}
+        self.frames_logged = 0
+        self.disk_full = False
+        self.last_error = ""
+        self._writer: Any = None
+        self._stream: Any = None
+        self._channels: Dict[str, int] = {}
+        self._file_started_ns = 0
+        self._sequence = 0
+
+    # -- the service's side (any thread) -------------------------------------------------
+
+    def _enqueue(self, kind: str, item: Tuple[Any, ...]) -> None:
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped[kind] = self.dropped.get(kind, 0) + 1
+
+    def put(self, topic: str, message: Dict[str, Any]) -> None:
+        self._enqueue(topic, ("json", f"/onboard/{topic}", self.clock_ns(), message))
+
+    def frame(self, processed: Any) -> None:
+        self._enqueue("frames", ("frame", processed))
+
+    def raw_mavlink(self, arrival_ns: int, direction: str, data: bytes) -> None:
+        """The pymavlink link's raw listener: one frame as it crossed the link."""
+        self._enqueue("mavlink", ("raw", f"/mavlink/{direction}", arrival_ns, bytes(data)))
+
+    def status(self) -> Dict[str, Any]:
+        return {
+            "file": self.files[-1] if self.files else None,
+            "files": len(self.files),
+            "records": self.records,
+            "bytes": self.bytes_written,
+            "frames_logged": self.frames_logged,
+            "queued": self._queue.qsize(),
+            "dropped": dict(self.dropped),
+            "disk_full": self.disk_full,
+            "last_error": self.last_error,
+        }
+
+    async def __aenter__(self) -> FlightRecorder:
+        Path(self.config.directory).mkdir(parents=True, exist_ok=True)
+        self._open_file()
+        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
+        self._thread.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        import asyncio
+
+        # The end marker must get in, even into a full queue: wait for room.
+        await asyncio.get_event_loop().run_in_executor(None, self._queue.put, _END)
+        if self._thread is not None:
+            await asyncio.get_event_loop().run_in_executor(None, self._thread.join, 30.0)
+
+    # -- the writer thread ----------------------------------------------------------------
+
+    def _open_file(self) -> None:
+        from mcap.writer import Writer
+
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        self._sequence += 1
+        path = Path(self.config.directory) / f"{self.name}-{stamp}-{self._sequence:03d}.mcap"
+        self._stream = open(path, "wb")  # noqa: SIM115 - owned until _close_file
+        self._writer = Writer(
+            self._stream,
+            chunk_size=4 * 1024 * 1024,
+            compression=_compression(self.config.compression),
+        )
+        self._writer.start(profile="", library="onboard-detector")
+        self._channels = {}
+        self._writer.add_metadata("onboard", self.metadata)
+        self._file_started_ns = self.clock_ns()
+        self.files.append(str(path))
+        if self.on_file is not None:
+            self.on_file(str(path))
+
+    def _close_file(self) -> None:
+        if self._writer is not None:
+            try:
+                self._writer.finish()
+            finally:
+                self._stream.close()
+                self._writer = None
+
+    def _channel(self, topic: str, schema_name: str, schema: Optional[Dict[str, Any]],
+                 encoding: str = "json") -> int:  # fmt: skip
+        channel = self._channels.get(topic)
+        if channel is None:
+            schema_id = 0
+            if schema is not None:
+                schema_id = self._writer.register_schema(
+                    schema_name, "jsonschema", json.dumps(schema).encode()
+                )
+            channel = self._writer.register_channel(topic, encoding, schema_id)
+            self._channels[topic] = channel
+        return int(channel)
+
+    def _write(
+        self, topic: str, t_ns: int, data: bytes, schema_name: str = "",
+        schema: Optional[Dict[str, Any]] = None, encoding: str = "json",
+    ) -> None:  # fmt: skip
+        channel = self._channel(topic, schema_name, schema, encoding)
+        self._writer.add_message(channel, log_time=t_ns + self._wall_offset_ns, data=data,
+                                 publish_time=t_ns)  # fmt: skip
+        self.records += 1
+        self.bytes_written += len(data)
+
+    def _json(self, topic: str, t_ns: int, record: Dict[str, Any], schema_name: str,
+              schema: Dict[str, Any]) -> None:  # fmt: skip
+        data = json.dumps(record, separators=(",", ":")).encode()
+        self._write(topic, t_ns, data, schema_name, schema)
+
+    def _frame(self, processed: Any) -> None:
+        frame, state, result = processed.frame, processed.state, processed.result
+        t_ns = frame.t_local_ns
+        wall_ns = t_ns + self._wall_offset_ns
+        state_record = {"frame_index": frame.index, "vehicle": vehicle_state_record(state)}
+        self._json("/onboard/frame_state", t_ns, state_record, "onboard.frame_state/1",
+                   FRAME_STATE_SCHEMA)  # fmt: skip
+        if state.lat_deg is not None and state.lon_deg is not None:
+            fix = foxglove.location_fix(wall_ns, "vehicle", state.lat_deg, state.lon_deg,
+                                        state.altitude_amsl_m, None)  # fmt: skip
+            self._json("/vehicle/fix", t_ns, fix, "foxglove.LocationFix", _foxglove("LocationFix"))
+        ground = processed.ground
+        if ground is not None:
+            for lat, lon, sigma in zip(ground.lat_deg, ground.lon_deg, ground.sigma_m):
+                if lat == lat:  # not NaN
+                    fix = foxglove.location_fix(wall_ns, "detection", lat, lon, None, sigma)
+                    self._json("/detections/fix", t_ns, fix, "foxglove.LocationFix",
+                               _foxglove("LocationFix"))  # fmt: skip
+        if self.disk_full or frame.index % self.config.frame_every:
+            return
+        image = frame.image
+        scale = 1.0
+        longest = max(image.shape[0], image.shape[1])
+        if self.config.image_max_side_px and longest > self.config.image_max_side_px:
+            scale = self.config.image_max_side_px / longest
+            size = (round(image.shape[1] * scale), round(image.shape[0] * scale))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality])
+        if not ok:
+            return
+        self._json("/camera/image", t_ns, foxglove.compressed_image(wall_ns, "camera",
+                   jpeg.tobytes()), "foxglove.CompressedImage",
+                   _foxglove("CompressedImage"))  # fmt: skip
+        found = result.detections if result is not None else None
+        if found is not None:
+            annotations = foxglove.image_annotations(
+                wall_ns, found.boxes_xyxy.tolist(),
+                [f"{n} {s:.2f}" for n, s in zip(processed.class_names, found.scores.tolist())],
+                found.classes.tolist(), scale,
+            )  # fmt: skip
+            self._json("/camera/annotations", t_ns, annotations, "foxglove.ImageAnnotations",
+                       _foxglove("ImageAnnotations"))  # fmt: skip
+        self.frames_logged += 1
+
+    def _handle(self, item: Tuple[Any, ...]) -> None:
+        kind = item[0]
+        if kind == "raw":
+            _, topic, t_ns, data = item
+            self._write(topic, t_ns, data, encoding="mavlink")
+        elif kind == "json":
+            _, topic, t_ns, message = item
+            name = topic.rsplit("/", 1)[1]
+            self._json(topic, t_ns, message, SCHEMAS.get(name, name), _schema(name))
+        elif kind == "frame":
+            self._frame(item[1])
+
+    def _run(self) -> None:
+        flush_ns = int(self.config.flush_s * 1e9)
+        last_flush = self.clock_ns()
+        try:
+            while True:
+                try:
+                    item = self._queue.get(timeout=self.config.flush_s)
+                except queue.Empty:
+                    item = None
+                if item is _END:
+                    return
+                try:
+                    if item is not None and self._writer is not None:
+                        self._handle(item)
+                    now = self.clock_ns()
+                    if self._writer is not None and now - last_flush >= flush_ns:
+                        self._writer.flush()
+                        last_flush = now
+                        self._maybe_rotate(now)
+                except OSError as error:
+                    self._on_os_error(error)
+        finally:
+            try:
+                self._close_file()
+            except OSError as error:
+                self.last_error = f"closing {self.files[-1]}: {error}"
+
+    def _maybe_rotate(self, now_ns: int) -> None:
+        config = self._stream.tell() / 1e6 >= self.config.rotate_mb > 0 or (
+            self.config.rotate_s > 0
+            and now_ns - self._file_started_ns >= self.config.rotate_s * 1e9
+        )
+        if config:
+            self._close_file()
+            self._open_file()
+
+    def _on_os_error(self, error: OSError) -> None:
+        self.last_error = f"{self.files[-1] if self.files else self.config.directory}: {error}"
+        if error.errno == errno.ENOSPC:
+            # Images are most of the bytes: they go first; the rest goes on while it fits.
+            self.disk_full = True
+        self.dropped["write errors"] = self.dropped.get("write errors", 0) + 1
+
+
+_SCHEMA_CACHE: Dict[str, Dict[str, Any]] = {}
+
+
+def _schema(topic: str) -> Dict[str, Any]:
+    """The JSON Schema of one of the service's messages (``onboard/schemas``)."""
+    if topic not in _SCHEMA_CACHE:
+        path = SCHEMA_DIR / f"{topic}.schema.json"
+        _SCHEMA_CACHE[topic] = json.loads(path.read_text()) if path.exists() else {}
+    return _SCHEMA_CACHE[topic]
+
+
+def _foxglove(name: str) -> Dict[str, Any]:
+    key = f"foxglove/{name}"
+    if key not in _SCHEMA_CACHE:
+        _SCHEMA_CACHE[key] = json.loads((SCHEMA_DIR / "foxglove" / f"{name}.json").read_text())
+    return _SCHEMA_CACHE[key]
+
+
+def flight_metadata(config: Any, service: Any) -> Dict[str, str]:
+    """The ``onboard`` metadata record: versions, configuration, models, camera (as JSON)."""
+    import dataclasses
+    import hashlib
+
+    from onboard.service import software_versions
+
+    models = {}
+    for name, detector in service.experts.detectors.items():
+        digest = hashlib.sha256(Path(detector.path).read_bytes()).hexdigest()
+        models[name] = {"name": detector.spec.name, "path": str(detector.path), "sha256": digest,
+                        "providers": list(detector.providers)}  # fmt: skip
+    as_dict = dataclasses.asdict(config)
+    as_dict["zenoh"]["password"] = "***" if config.zenoh.password else ""
+    return {
+        "versions": json.dumps(software_versions()),
+        "config": json.dumps(as_dict),
+        "models": json.dumps(models),
+        "camera": json.dumps(as_dict["camera"]),
+        "sources": json.dumps(service.sources.describe),
+    }
+
+
+def attach_recorder(config: Any, service: Any, out: Any = None) -> Optional[FlightRecorder]:
+    """When ``[recorder] enabled``: a recorder as one more sink of ``service``, fed the raw
+    MAVLink of its link too, its figures in the status message; the path of each file it
+    starts is printed to ``out``."""
+    if not config.recorder.enabled:
+        return None
+    from onboard.adapters.telemetry_source import open_link
+    from onboard.service import ServiceSources
+
+    def announce(path: str) -> None:
+        if out is not None:
+            print(f"onboard: recording to {path}", file=out, flush=True)
+
+    recorder = FlightRecorder(
+        config.recorder, flight_metadata(config, service),
+        name=f"onboard-{config.zenoh.vehicle_id}", on_file=announce,
+    )  # fmt: skip
+    sources = service.sources
+    service.sources = ServiceSources(
+        lambda telemetry: open_link(config.telemetry, telemetry, [recorder.raw_mavlink]),
+        sources.open_camera, sources.describe,
+    )  # fmt: skip
+    service.sinks.append(recorder)
+    service.extra_status["recorder"] = recorder.status
+    return recorder

@@ -1,0 +1,96 @@
+"""Foxglove's well-known messages (JSON encoding), for the flight log.
+
+A flight log opened in Foxglove shows the video (``foxglove.CompressedImage``)
+with its boxes (``foxglove.ImageAnnotations`` on the image's timestamp and
+frame id) and the vehicle and each detection on the map
+(``foxglove.LocationFix``). These are the JSON forms; their schemas are
+``onboard/schemas/foxglove/*.json``. Times are integer nanoseconds in, Foxglove's
+``{sec, nsec}`` out. Pure: the JPEG bytes are passed in.
+"""
+
+from __future__ import annotations
+
+import base64
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+#: Outline colours per class index (RGBA, 0–1), cycling.
+PALETTE = (
+    (0.12, 0.75, 0.35, 1.0),
+    (0.95, 0.65, 0.10, 1.0),
+    (0.20, 0.55, 0.95, 1.0),
+    (0.90, 0.20, 0.30, 1.0),
+    (0.70, 0.35, 0.90, 1.0),
+)
+POINTS_LINE_LOOP = 2
+COVARIANCE_DIAGONAL_KNOWN = 2
+
+
+def stamp(t_ns: int) -> Dict[str, int]:
+    """Foxglove's time: whole seconds and nanoseconds."""
+    seconds, nanoseconds = divmod(int(t_ns), 1_000_000_000)
+    return {"sec": seconds, "nsec": nanoseconds}
+
+
+def compressed_image(t_ns: int, frame_id: str, jpeg: bytes) -> Dict[str, Any]:
+    return {
+        "timestamp": stamp(t_ns),
+        "frame_id": frame_id,
+        "data": base64.b64encode(jpeg).decode("ascii"),
+        "format": "jpeg",
+    }
+
+
+def _colour(rgba: Tuple[float, float, float, float]) -> Dict[str, float]:
+    return {"r": rgba[0], "g": rgba[1], "b": rgba[2], "a": rgba[3]}
+
+
+def image_annotations(
+    t_ns: int,
+    boxes_xyxy: Sequence[Sequence[float]],
+    labels: Sequence[str],
+    class_indices: Sequence[int],
+    scale: float = 1.0,
+) -> Dict[str, Any]:
+    """A box outline and a label per detection; ``scale`` maps native pixels to the logged
+    image's (a decimated log may store smaller images)."""
+    points: List[Dict[str, Any]] = []
+    texts: List[Dict[str, Any]] = []
+    for box, label, index in zip(boxes_xyxy, labels, class_indices):
+        x0, y0, x1, y1 = (float(v) * scale for v in box)
+        colour = _colour(PALETTE[int(index) % len(PALETTE)])
+        points.append({
+            "timestamp": stamp(t_ns),
+            "type": POINTS_LINE_LOOP,
+            "points": [{"x": x0, "y": y0}, {"x": x1, "y": y0}, {"x": x1, "y": y1},
+                       {"x": x0, "y": y1}],
+            "outline_color": colour,
+            "outline_colors": [],
+            "fill_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.0},
+            "thickness": 2.0,
+        })  # fmt: skip
+        texts.append({
+            "timestamp": stamp(t_ns),
+            "position": {"x": x0, "y": max(0.0, y0 - 2.0)},
+            "text": label,
+            "font_size": 12.0,
+            "text_color": colour,
+            "background_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.5},
+        })  # fmt: skip
+    return {"circles": [], "points": points, "texts": texts}
+
+
+def location_fix(
+    t_ns: int, frame_id: str, lat_deg: float, lon_deg: float, altitude_m: Optional[float],
+    sigma_m: Optional[float],
+) -> Dict[str, Any]:  # fmt: skip
+    """A position on the map; ``sigma_m`` (horizontal 1-σ) becomes a diagonal covariance."""
+    variance = 0.0 if sigma_m is None else float(sigma_m) ** 2
+    return {
+        "timestamp": stamp(t_ns),
+        "frame_id": frame_id,
+        "latitude": float(lat_deg),
+        "longitude": float(lon_deg),
+        "altitude": 0.0 if altitude_m is None else float(altitude_m),
+        "position_covariance": [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 0.0],
+        "position_covariance_type": COVARIANCE_DIAGONAL_KNOWN if sigma_m is not None else 0,
+    }

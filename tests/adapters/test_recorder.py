@@ -1,0 +1,186 @@
+"""The flight recorder on real flights: MCAP files read back by the mcap reader."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import Any, Dict, List
+
+import cv2
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from onboard.adapters.recorder import FlightRecorder
+from onboard.config import default_config
+from onboard.logs import read_summary
+from onboard.sim.flight import build_sim, fly
+from tests.helpers import assert_one_line_error, run_onboard
+from tests.test_service import KeepSink, loopback_config, loopback_toml, start_sim
+
+FOXGLOVE = {"/camera/image": "foxglove.CompressedImage",
+            "/camera/annotations": "foxglove.ImageAnnotations",
+            "/vehicle/fix": "foxglove.LocationFix", "/detections/fix": "foxglove.LocationFix",
+            "/onboard/detections": "onboard.detections/1", "/onboard/status": "onboard.status/1",
+            "/onboard/frame_state": "onboard.frame_state/1"}  # fmt: skip
+
+
+def recording_config(directory: Path, **recorder: Any) -> Any:
+    config = loopback_config(rate_hz=4.0)
+    return dataclasses.replace(
+        config,
+        recorder=dataclasses.replace(
+            config.recorder, enabled=True, directory=str(directory), **recorder
+        ),
+    )
+
+
+def test_a_flight_is_recorded_whole_and_reads_back(tmp_path: Path) -> None:
+    config = recording_config(tmp_path, flush_s=0.2)
+    run = build_sim(config, seed=0, start_at_s=85.0, zenoh=False)
+    keep = KeepSink()
+    run.service.sinks.insert(0, keep)
+    run.service.warm_up()
+    asyncio.run(fly(run, 5.0))
+    files = sorted(tmp_path.glob("*.mcap"))
+    assert len(files) == 1
+    by_topic: Dict[str, List[Any]] = {}
+    with open(files[0], "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        for schema, channel, message in reader.iter_messages():
+            by_topic.setdefault(channel.topic, []).append((schema, message))
+    assert set(FOXGLOVE) | {"/mavlink/in", "/mavlink/out"} == set(by_topic)
+    # Every JSON message is valid against the schema its channel names.
+    for topic, name in FOXGLOVE.items():
+        schema = by_topic[topic][0][0]
+        assert schema is not None
+        assert schema.name == name
+        check = jsonschema.Draft202012Validator(json.loads(schema.data))
+        for _, message in by_topic[topic]:
+            check.validate(json.loads(message.data))
+    # The detections on the log are the ones the sinks got, in order.
+    logged = [json.loads(m.data) for _, m in by_topic["/onboard/detections"]]
+    assert [m["frame"]["index"] for m in logged] == [
+        m["frame"]["index"] for m in keep.messages["detections"]
+    ]
+    # Images decode; their boxes share their timestamp; times are the frames' exposures.
+    images = [json.loads(m.data) for _, m in by_topic["/camera/image"]]
+    annotations = [json.loads(m.data) for _, m in by_topic["/camera/annotations"]]
+    assert [a["points"][0]["timestamp"] for a in annotations if a["points"]] == [
+        i["timestamp"] for i, a in zip(images, annotations) if a["points"]
+    ]
+    import base64
+
+    jpeg = np.frombuffer(base64.b64decode(images[0]["data"]), np.uint8)
+    assert cv2.imdecode(jpeg, cv2.IMREAD_COLOR).shape == (720, 1280, 3)
+    exposures = [m["frame"]["t_exposure_local_ns"] for m in logged]
+    assert [m.publish_time for _, m in by_topic["/onboard/frame_state"]] == exposures
+    # Raw MAVLink as it arrived: the autopilot's HEARTBEATs are in there (magic 0xFD).
+    assert all(m.data[0] in (0xFD, 0xFE) for _, m in by_topic["/mavlink/in"][:50])
+    assert json.loads(metadata["onboard"]["models"])["bev"]["sha256"]
+    assert json.loads(metadata["onboard"]["config"])["camera"]["image_width_px"] == 1280
+
+
+def test_a_full_queue_drops_new_records_and_counts_them(tmp_path: Path) -> None:
+    config = dataclasses.replace(default_config().recorder, directory=str(tmp_path), queue=4)
+    recorder = FlightRecorder(config, {"test": "1"})
+
+    async def main() -> None:
+        async with recorder:
+            for index in range(2000):
+                recorder.raw_mavlink(index, "in", b"\xfd" + bytes(20))
+
+    asyncio.run(main())
+    status = recorder.status()
+    assert status["dropped"].get("mavlink", 0) > 0
+    assert status["records"] + status["dropped"]["mavlink"] == 2000
+    assert read_summary(status["file"]).messages == status["records"]
+
+
+def test_files_rotate_by_duration_and_each_reads_whole(tmp_path: Path) -> None:
+    config = dataclasses.replace(default_config().recorder, directory=str(tmp_path),
+                                 rotate_s=0.3, flush_s=0.1)  # fmt: skip
+    recorder = FlightRecorder(config, {"test": "1"})
+
+    async def main() -> None:
+        async with recorder:
+            for index in range(20):
+                recorder.raw_mavlink(time.monotonic_ns(), "in", bytes([0xFD, index]))
+                await asyncio.sleep(0.05)
+
+    asyncio.run(main())
+    assert len(recorder.files) >= 2
+    counts = []
+    for path in recorder.files:
+        summary = read_summary(path)
+        assert summary.truncated is None
+        counts.append(summary.messages)
+    assert sum(counts) == 20
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="POSIX signals")
+def test_after_sigkill_the_log_reads_up_to_its_last_chunk(tmp_path: Path) -> None:
+    recorder = f'[recorder]\ndirectory = "{tmp_path / "runs"}"\nflush_s = 0.5\n'
+    toml = loopback_toml(tmp_path, loopback_config(), recorder)
+    process = start_sim(toml, until_s=4.0)
+    killed_ns = time.monotonic_ns()
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=30)
+    files = list((tmp_path / "runs").glob("*.mcap"))
+    assert len(files) == 1
+    summary = read_summary(str(files[0]))
+    assert summary.truncated is not None  # no footer: it was killed
+    assert summary.channels["/onboard/detections"].messages > 5
+    last_ns = max(c.last_ns for c in summary.channels.values())
+    lost_s = (killed_ns - last_ns) / 1e9
+    assert lost_s <= 1.0, lost_s
+    # `onboard log info` reads it too, and says it was cut short.
+    done = run_onboard("log", "info", str(files[0]))
+    assert done.returncode == 0
+    assert "truncated" in done.stdout
+
+
+def test_log_info_on_a_foreign_file_is_one_line(tmp_path: Path) -> None:
+    foreign = tmp_path / "flight.mcap"
+    foreign.write_bytes(b"PK\x03\x04" + bytes(4096))
+    assert_one_line_error(run_onboard("log", "info", str(foreign)), str(foreign),
+                          "not an MCAP file")  # fmt: skip
+    assert_one_line_error(run_onboard("log", "info", str(tmp_path / "none.mcap")),
+                          "no such file")  # fmt: skip
+
+
+@pytest.mark.skipif(os.geteuid() != 0 if hasattr(os, "geteuid") else True,
+                    reason="mounting a small tmpfs needs root")  # fmt: skip
+def test_a_full_disk_stops_images_first_and_detections_go_on(tmp_path: Path) -> None:
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)],
+                             capture_output=True, text=True, check=False)  # fmt: skip
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
+    try:
+        config = recording_config(disk, flush_s=0.1)
+        run = build_sim(config, seed=0, start_at_s=85.0, zenoh=False)
+        keep = KeepSink()
+        run.service.sinks.insert(0, keep)
+        run.service.warm_up()
+        report = asyncio.run(fly(run, 6.0))
+        recorder = next(s for s in run.service.sinks if isinstance(s, FlightRecorder))
+        status = recorder.status()
+        assert status["disk_full"]
+        assert "No space left" in status["last_error"]
+        # Detection went on: every processed frame reached the other sinks.
+        assert len(keep.messages["detections"]) == report.frames_processed > 10
+        assert any(s.get("recorder", {}).get("disk_full") for s in keep.messages["status"])
+    finally:
+        subprocess.run(["umount", str(disk)], check=False)
