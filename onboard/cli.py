@@ -519,6 +519,51 @@ def _cmd_gcs(args: argparse.Namespace, out: IO[str]) -> int:
     return status
 
 
+def _cmd_replay(args: argparse.Namespace, out: IO[str]) -> int:
+    import asyncio
+
+    from onboard.adapters.recorder import FlightRecorder, flight_metadata
+    from onboard.adapters.zenoh_bus import ZenohBus
+    from onboard.replay import compare, flight_messages, read_log, replay
+    from onboard.service import BusSink, Service, ServiceSources
+
+    config, name = _load(args.config)
+    log = read_log(args.log)
+    other = read_log(args.compare) if args.compare else None
+    if log.truncated:
+        print(f"onboard replay: warning: {args.log} is cut short ({log.truncated}); "
+              "replaying what can be read", file=sys.stderr)  # fmt: skip
+    if not log.frames:
+        raise OnboardError(f"{args.log}: no frames to replay (/camera/image is empty)")
+    service = Service(config, ServiceSources(lambda t: None, lambda s: None,
+                                             {"replay": args.log}), [])  # fmt: skip
+    sinks: List[Any] = []
+    if args.publish:
+        sinks.append(BusSink(ZenohBus(config.zenoh, info=lambda: service.info)))
+    if args.out:
+        metadata = {**flight_metadata(config, service), "replay_of": args.log}
+        sinks.append(FlightRecorder(config.recorder, metadata, path=args.out))
+    print(f"onboard replay: {args.log}: {len(log.frames)} frames, {len(log.mavlink)} MAVLink "
+          f"packets; {name}; speed {args.speed}"
+          + (f"; publishing as onboard/{config.zenoh.vehicle_id}/" if args.publish else "")
+          + (f"; writing {args.out}" if args.out else ""), file=out, flush=True)  # fmt: skip
+    report = asyncio.run(replay(log, config, args.speed, sinks, out, service))
+    fps = report.frames / report.wall_s if report.wall_s else 0.0
+    print(f"replayed {report.frames} frames in {report.wall_s:.1f} s ({fps:.2f} fps): "
+          f"{report.detections} detections; experts "
+          + ", ".join(f"{k} {v}" for k, v in sorted(report.by_expert.items()))
+          + f"; MAVLink {report.mavlink_messages} messages, {report.mavlink_bad} bad",
+          file=out)  # fmt: skip
+    if args.json:
+        for message in report.messages:
+            print(json.dumps(message, separators=(",", ":")), file=out)
+    if other is not None:
+        old = flight_messages(other)
+        print(f"against {args.compare} ({len(old)} frames):", file=out)
+        compare(report.messages, old, out)
+    return 0
+
+
 def _cmd_log_info(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.logs import print_info, read_summary
 
@@ -752,6 +797,26 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("file", metavar="FILE")
     info.add_argument("--json", action="store_true")
     info.set_defaults(handler=_cmd_log_info)
+
+    replay = commands.add_parser(
+        "replay",
+        help="a flight log through the same pipeline (software in the loop)",
+        description="Feed a log's raw MAVLink and frames, in log order, through the expert "
+        "choice, detection and georeferencing of the service; publish on Zenoh, write a new "
+        "log, and compare with another run.",
+    )
+    replay.add_argument("log", metavar="LOG.mcap")
+    replay.add_argument("--speed", choices=["1", "2", "max"], default="max",
+                        help="times real time, or as fast as it goes (default)")  # fmt: skip
+    replay.add_argument("--out", metavar="NEW.mcap", help="write the replay as a new log")
+    replay.add_argument("--publish", action="store_true", help="publish on Zenoh ([zenoh])")
+    replay.add_argument("--config", metavar="F", help="TOML configuration (default: built-in)")
+    replay.add_argument("--compare", metavar="OLD.mcap",
+                        help="per-frame differences and agreement with the detections of "
+                        "another log (the flight's own, or an earlier replay)")  # fmt: skip
+    replay.add_argument("--json", action="store_true",
+                        help="also print every detections message, one per line")  # fmt: skip
+    replay.set_defaults(handler=_cmd_replay)
     return parser
 
 

@@ -21,6 +21,7 @@ from onboard.errors import OnboardError
 from onboard.types import (
     ALTITUDE_SOURCES,
     BACKENDS,
+    IMAGE_FORMATS,
     MOUNT_KINDS,
     RECORDER_COMPRESSIONS,
     ZENOH_MODES,
@@ -538,6 +539,10 @@ SCHEMA: Tuple[Section, ...] = (
             Key("flush_s", "number", "s",
                 "The chunk in progress is written at least this often: what a crash can lose.",
                 0.5, (_within(0.05, 10),)),
+            Key("image_format", "string", "",
+                "Logged frames as jpeg (small), or png (lossless: a replay sees exactly the "
+                "flight's pixels and gives its detections; about 4 times the bytes and CPU).",
+                "jpeg", (_one_of(IMAGE_FORMATS),)),
             Key("jpeg_quality", "integer", "", "JPEG quality of the logged frames.", 80,
                 (_within(1, 100),)),
             Key("frame_every", "integer", "",

@@ -233,7 +233,7 @@ class Service:
         )  # fmt: skip
         return ground, "ok"
 
-    def _finish(
+    def finish_frame(
         self, frame: Frame, state: VehicleState, choice: ExpertChoice, result: FrameDetections,
         times_ns: Tuple[int, int, int], plan_inputs: Tuple[Optional[float], Optional[float]],
     ) -> ProcessedFrame:  # fmt: skip
@@ -347,7 +347,7 @@ class Service:
                 ready_ns = self.clock_ns()
                 state = self.telemetry.state_at(frame.t_local_ns)
                 processed = self.cpu.measure(
-                    "georeference and message", self._finish, frame, state, choice, outcome,
+                    "georeference and message", self.finish_frame, frame, state, choice, outcome,
                     (taken_ns, inferred_ns, ready_ns), plan_inputs,
                 )  # fmt: skip
                 self._refresh_plan_inputs(self.telemetry.state_at(self.clock_ns()))

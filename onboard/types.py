@@ -328,6 +328,7 @@ class ServiceConfig:
 
 
 RECORDER_COMPRESSIONS = ("zstd", "lz4", "none")
+IMAGE_FORMATS = ("jpeg", "png")
 
 
 @dataclass(frozen=True)
@@ -341,6 +342,8 @@ class RecorderConfig:
     #: The chunk in progress is written (and flushed) at least this often: after a
     #: crash at most this much is lost.
     flush_s: float
+    #: "jpeg" (small) or "png" (lossless: a replay then sees exactly the flight's pixels).
+    image_format: str
     jpeg_quality: int
     #: Log every n-th processed frame's image (1: all); detections are always logged.
     frame_every: int

@@ -74,8 +74,12 @@ class FlightRecorder(Sink):
         name: str = "onboard",
         on_file: Optional[Callable[[str], None]] = None,
         clock_ns: Callable[[], int] = time.monotonic_ns,
+        path: Optional[str] = None,
     ) -> None:
+        """``path``: write exactly this one file (no rotation), else files named
+        ``<name>-<UTC time>-<n>.mcap`` in ``config.directory``."""
         self.config = config
+        self.path = path
         self.metadata = metadata
         self.name = name
         self.on_file = on_file
@@ -107,7 +111,9 @@ class FlightRecorder(Sink):
             self.dropped[kind] = self.dropped.get(kind, 0) + 1
 
     def put(self, topic: str, message: Dict[str, Any]) -> None:
-        self._enqueue(topic, ("json", f"/onboard/{topic}", self.clock_ns(), message))
+        # A frame's message is logged at its exposure, beside its image; the rest when sent.
+        t_ns = message.get("frame", {}).get("t_exposure_local_ns") or message.get("t_local_ns")
+        self._enqueue(topic, ("json", f"/onboard/{topic}", t_ns or self.clock_ns(), message))
 
     def frame(self, processed: Any) -> None:
         self._enqueue("frames", ("frame", processed))
@@ -130,7 +136,8 @@ class FlightRecorder(Sink):
         }
 
     async def __aenter__(self) -> FlightRecorder:
-        Path(self.config.directory).mkdir(parents=True, exist_ok=True)
+        directory = Path(self.path).parent if self.path else Path(self.config.directory)
+        directory.mkdir(parents=True, exist_ok=True)
         self._open_file()
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
@@ -151,7 +158,11 @@ class FlightRecorder(Sink):
 
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
         self._sequence += 1
-        path = Path(self.config.directory) / f"{self.name}-{stamp}-{self._sequence:03d}.mcap"
+        path = (
+            Path(self.path)
+            if self.path
+            else Path(self.config.directory) / f"{self.name}-{stamp}-{self._sequence:03d}.mcap"
+        )
         self._stream = open(path, "wb")  # noqa: SIM115 - owned until _close_file
         self._writer = Writer(
             self._stream,
@@ -229,11 +240,16 @@ class FlightRecorder(Sink):
             scale = self.config.image_max_side_px / longest
             size = (round(image.shape[1] * scale), round(image.shape[0] * scale))
             image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality])
+        if self.config.image_format == "png":
+            ok, encoded = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        else:
+            quality = [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality]
+            ok, encoded = cv2.imencode(".jpg", image, quality)
         if not ok:
             return
-        self._json("/camera/image", t_ns, foxglove.compressed_image(wall_ns, "camera",
-                   jpeg.tobytes()), "foxglove.CompressedImage",
+        picture = foxglove.compressed_image(wall_ns, "camera", encoded.tobytes(),
+                                            self.config.image_format)  # fmt: skip
+        self._json("/camera/image", t_ns, picture, "foxglove.CompressedImage",
                    _foxglove("CompressedImage"))  # fmt: skip
         found = result.detections if result is not None else None
         if found is not None:
@@ -286,6 +302,8 @@ class FlightRecorder(Sink):
                 self.last_error = f"closing {self.files[-1]}: {error}"
 
     def _maybe_rotate(self, now_ns: int) -> None:
+        if self.path:
+            return  # one named file: no rotation
         config = self._stream.tell() / 1e6 >= self.config.rotate_mb > 0 or (
             self.config.rotate_s > 0
             and now_ns - self._file_started_ns >= self.config.rotate_s * 1e9

@@ -31,12 +31,14 @@ def stamp(t_ns: int) -> Dict[str, int]:
     return {"sec": seconds, "nsec": nanoseconds}
 
 
-def compressed_image(t_ns: int, frame_id: str, jpeg: bytes) -> Dict[str, Any]:
+def compressed_image(t_ns: int, frame_id: str, data: bytes, image_format: str = "jpeg"
+                     ) -> Dict[str, Any]:  # fmt: skip
+    """A frame as Foxglove shows it; ``image_format`` "jpeg" or "png"."""
     return {
         "timestamp": stamp(t_ns),
         "frame_id": frame_id,
-        "data": base64.b64encode(jpeg).decode("ascii"),
-        "format": "jpeg",
+        "data": base64.b64encode(data).decode("ascii"),
+        "format": image_format,
     }
 
 

@@ -1,0 +1,130 @@
+"""`onboard replay`: recorded flights through the same pipeline, deterministic, compared."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import io
+import json
+import threading
+from pathlib import Path
+from typing import Any, Dict, List
+
+import jsonschema
+import pytest
+
+from onboard.gcs import watch
+from onboard.logs import read_summary
+from onboard.replay import compare, flight_messages, read_log
+from onboard.sim.flight import build_sim, fly
+from tests.helpers import assert_one_line_error, run_onboard
+from tests.test_service import SCHEMAS, loopback_config, loopback_toml
+
+
+def record_flight(folder: Path, image_format: str) -> Path:
+    config = loopback_config(rate_hz=4.0)
+    config = dataclasses.replace(config, recorder=dataclasses.replace(
+        config.recorder, enabled=True, directory=str(folder), image_format=image_format,
+        flush_s=0.2))  # fmt: skip
+    run = build_sim(config, seed=0, start_at_s=104.0, zenoh=False)  # into the gimbal sweep
+    run.service.warm_up()
+    asyncio.run(fly(run, 4.0))
+    (path,) = folder.glob("*.mcap")
+    return path
+
+
+@pytest.fixture(scope="module")
+def png_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return record_flight(tmp_path_factory.mktemp("png"), "png")
+
+
+@pytest.fixture(scope="module")
+def jpeg_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return record_flight(tmp_path_factory.mktemp("jpeg"), "jpeg")
+
+
+def replay_messages(log: Path, *args: str) -> List[Dict[str, Any]]:
+    done = run_onboard("replay", str(log), "--json", *args)
+    assert done.returncode == 0, done.stderr
+    return [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+
+
+def test_a_lossless_log_replays_to_the_flights_own_detections(png_flight: Path) -> None:
+    flight = flight_messages(read_log(str(png_flight)))
+    replayed = replay_messages(png_flight)
+    assert len(replayed) == len(flight) > 5
+    out = io.StringIO()
+    assert compare(replayed, flight, out) == 1.0
+    check = jsonschema.Draft202012Validator(
+        json.loads((SCHEMAS / "detections.schema.json").read_text())
+    )
+    for new, old in zip(replayed, flight):
+        check.validate(new)
+        assert new["frame"]["t_exposure_local_ns"] == old["frame"]["t_exposure_local_ns"]
+        assert new["expert"]["name"] == old["expert"]["name"]
+        # The state at exposure is rebuilt from the logged MAVLink (clock sync included).
+        assert new["vehicle"]["t_boot_ns"] == pytest.approx(old["vehicle"]["t_boot_ns"], abs=2e6)
+        assert new["vehicle"]["altitude_agl_m"] == pytest.approx(
+            old["vehicle"]["altitude_agl_m"], abs=0.05
+        )
+        for a, b in zip(new["detections"], old["detections"]):
+            if a["lat_deg"] is not None and b["lat_deg"] is not None:
+                assert a["lat_deg"] == pytest.approx(b["lat_deg"], abs=2e-6)  # ~0.2 m
+
+
+def test_replays_are_deterministic_and_write_a_log_that_replays(
+    jpeg_flight: Path, tmp_path: Path
+) -> None:
+    first = replay_messages(jpeg_flight, "--out", str(tmp_path / "replay.mcap"))
+    second = replay_messages(jpeg_flight)
+    assert [m["detections"] for m in first] == [m["detections"] for m in second]
+    summary = read_summary(str(tmp_path / "replay.mcap"))
+    assert summary.truncated is None
+    assert summary.channels["/onboard/detections"].messages == len(first)
+    assert summary.channels["/mavlink/in"].messages == len(read_log(str(jpeg_flight)).mavlink)
+    done = run_onboard("replay", str(tmp_path / "replay.mcap"), "--compare", str(jpeg_flight))
+    assert done.returncode == 0, done.stderr
+    assert "agreement" in done.stdout
+
+
+def test_a_truncated_log_replays_what_can_be_read(jpeg_flight: Path, tmp_path: Path) -> None:
+    data = jpeg_flight.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    done = run_onboard("replay", str(cut))
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.startswith(f"onboard replay: warning: {cut} is cut short")
+    assert "Traceback" not in done.stderr
+    replayed = int(done.stdout.split("replayed ")[1].split()[0])
+    assert 0 < replayed < len(read_log(str(jpeg_flight)).frames)
+
+
+def test_foreign_and_empty_logs_are_one_line(tmp_path: Path) -> None:
+    foreign = tmp_path / "notes.mcap"
+    foreign.write_text("these are not the logs you are looking for\n" * 10)
+    assert_one_line_error(run_onboard("replay", str(foreign)), str(foreign), "not an MCAP file")
+    from mcap.writer import Writer
+
+    other = tmp_path / "other.mcap"
+    with open(other, "wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        channel = writer.register_channel("/lidar", "json", 0)
+        writer.add_message(channel, log_time=1, data=b"{}", publish_time=1)
+        writer.finish()
+    assert_one_line_error(run_onboard("replay", str(other)), str(other), "no onboard flight")
+
+
+def test_a_replay_publishes_on_zenoh(jpeg_flight: Path, tmp_path: Path) -> None:
+    config = loopback_config()
+    endpoint = config.zenoh.listen[0]
+    out = io.StringIO()
+    station = threading.Thread(target=watch, args=([endpoint], "uav-3", True, 3, out, 60.0),
+                               daemon=True)  # fmt: skip
+    station.start()
+    done = run_onboard("replay", str(jpeg_flight), "--publish", "--speed", "1", "--config",
+                       str(loopback_toml(tmp_path, config)))  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    station.join(timeout=30)
+    heard = [json.loads(line) for line in out.getvalue().splitlines()]
+    assert len([m for m in heard if m.get("schema") == "onboard.detections/1"]) == 3
