@@ -564,6 +564,18 @@ def _cmd_replay(args: argparse.Namespace, out: IO[str]) -> int:
     return 0
 
 
+def _cmd_log_recover(args: argparse.Namespace, out: IO[str]) -> int:
+    from onboard.logs import read_summary, recover
+
+    source, written = recover(args.file, args.out)
+    state = f"cut short ({source.truncated})" if source.truncated else "whole already"
+    print(f"{args.file}: {state}; wrote {written} messages to {args.out}", file=out)
+    recovered = read_summary(args.out)
+    print(f"{args.out}: {recovered.messages} messages over {recovered.duration_s:.1f} s, "
+          f"readable to the end", file=out)  # fmt: skip
+    return 0
+
+
 def _cmd_log_info(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.logs import print_info, read_summary
 
@@ -797,6 +809,12 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("file", metavar="FILE")
     info.add_argument("--json", action="store_true")
     info.set_defaults(handler=_cmd_log_info)
+    recover = log_commands.add_parser(
+        "recover", help="rewrite a log cut short (a crash) as a whole file with its summary"
+    )
+    recover.add_argument("file", metavar="FILE")
+    recover.add_argument("out", metavar="OUT")
+    recover.set_defaults(handler=_cmd_log_recover)
 
     replay = commands.add_parser(
         "replay",

@@ -1,4 +1,4 @@
-"""``onboard log info``: what a flight log holds — channels, counts, duration, gaps.
+"""``onboard log info`` and ``recover``: what a flight log holds; a cut-short log made whole.
 
 Reads the file front to back (the same path for a whole file and for one cut
 short by a crash: a truncated file is read up to its last whole chunk, and
@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Dict, List, Optional
+from typing import IO, Any, Dict, List, Optional, Tuple
 
 from onboard.errors import OnboardError
 
@@ -129,3 +129,56 @@ def print_info(summary: LogSummary, as_json: bool, out: IO[str]) -> None:
         print(f"  {channel['topic']:24s} {channel['schema'] or channel['encoding']:28s} "
               f"{channel['messages']:9d} {channel['largest_gap_s']:10.2f} s {channel['gaps']:8d}",
               file=out)  # fmt: skip
+
+
+def recover(path: str, out_path: str) -> Tuple[LogSummary, int]:
+    """Rewrite a log cut short (no footer, a torn last chunk) as a whole file: every message
+    up to the damage, its schemas, channels and metadata, then a summary and footer.
+    Returns the source's summary and the messages written."""
+    from mcap.exceptions import InvalidMagic
+    from mcap.reader import NonSeekingReader
+    from mcap.records import Metadata
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import Writer
+
+    source = read_summary(path)
+    if Path(out_path).resolve() == Path(path).resolve():
+        raise OnboardError(f"{out_path}: the recovered log must be a new file, not the source")
+    written = 0
+    with open(path, "rb") as stream, open(out_path, "wb") as target:
+        writer = Writer(target)
+        writer.start(profile="", library="onboard-detector (log recover)")
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Metadata):
+                    writer.add_metadata(record.name, dict(record.metadata))
+        except Exception:
+            pass
+        stream.seek(0)
+        schemas: Dict[int, int] = {}
+        channels: Dict[int, int] = {}
+        try:
+            for schema, channel, message in NonSeekingReader(stream).iter_messages(
+                log_time_order=False
+            ):
+                if channel.id not in channels:
+                    schema_id = 0
+                    if schema is not None:
+                        if schema.id not in schemas:
+                            schemas[schema.id] = writer.register_schema(
+                                schema.name, schema.encoding, schema.data
+                            )
+                        schema_id = schemas[schema.id]
+                    channels[channel.id] = writer.register_channel(
+                        channel.topic, channel.message_encoding, schema_id, channel.metadata
+                    )
+                writer.add_message(channels[channel.id], log_time=message.log_time,
+                                   data=message.data, publish_time=message.publish_time,
+                                   sequence=message.sequence)  # fmt: skip
+                written += 1
+        except InvalidMagic:
+            raise OnboardError(f"{path}: not an MCAP file (no MCAP magic bytes)") from None
+        except Exception:
+            pass
+        writer.finish()
+    return source, written

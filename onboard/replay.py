@@ -189,10 +189,16 @@ async def replay(
     factor = None if speed == "max" else float(speed)
     started = time.monotonic_ns()
     first = log.frames[0].capture_ns if log.frames else 0
+    # Frames are decoded ahead on a thread (OpenCV lets go of the GIL while it decodes),
+    # so that decoding overlaps the detection of the frame before.
+    from concurrent.futures import ThreadPoolExecutor
+
+    decoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="replay-decode")
+    decoded = [decoder.submit(f.image) for f in log.frames[:2]]
     for sink in sinks:
         await sink.__aenter__()
     try:
-        for logged in log.frames:
+        for position, logged in enumerate(log.frames):
             if factor is not None:
                 due = started + int((logged.capture_ns - first) / factor)
                 delay = due - time.monotonic_ns()
@@ -207,8 +213,11 @@ async def replay(
             detector = service.experts.detectors[choice.expert]
             from onboard.types import Frame
 
-            frame = Frame(max(logged.index, report.frames), logged.exposure_ns, logged.image(),
-                          "replay", logged.capture_ns)  # fmt: skip
+            image = decoded[position].result()
+            if position + 2 < len(log.frames):
+                decoded.append(decoder.submit(log.frames[position + 2].image))
+            frame = Frame(max(logged.index, report.frames), logged.exposure_ns, image, "replay",
+                          logged.capture_ns)  # fmt: skip
             taken = time.monotonic_ns()
             result = detect_frame(detector, frame.image, plan_inputs[1], config)
             inferred = time.monotonic_ns()
@@ -226,6 +235,7 @@ async def replay(
             report.by_expert[choice.expert] = report.by_expert.get(choice.expert, 0) + 1
         feed.until(2**63 - 1)  # what came after the last frame, for the new log
     finally:
+        decoder.shutdown(wait=False)
         for sink in reversed(list(sinks)):
             await sink.__aexit__(None, None, None)
     report.wall_s = (time.monotonic_ns() - started) / 1e9

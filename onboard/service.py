@@ -32,6 +32,7 @@ import asyncio
 import contextlib
 import logging
 import platform
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -59,6 +60,8 @@ from onboard.types import Frame, SizeWH, VehicleState
 
 log = logging.getLogger("onboard.service")
 
+#: The GIL's switch interval while the service runs (see Service.run).
+SWITCH_INTERVAL_S = 0.001
 #: Status figures are over this window.
 STATUS_WINDOW_NS = 5_000_000_000
 _END: Tuple[str, Dict[str, Any], Any] = ("", {}, None)
@@ -548,6 +551,11 @@ class Service:
 
     async def run(self, stop: asyncio.Event) -> ServiceReport:
         """Run until ``stop`` is set or the camera source ends; then stop in order."""
+        # The detector thread, the event loop, the MAVLink reader and the recorder share
+        # the GIL: a thread that wants it waits up to one switch interval for the holder
+        # (5 ms by default, an eighth of a frame). 1 ms keeps the detector's waits short.
+        switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         loop = asyncio.get_event_loop()
         self.started_ns = self.clock_ns()
         loop_cpu_started = time.thread_time_ns()
@@ -610,4 +618,5 @@ class Service:
                          max(0, total - measured))  # fmt: skip
             report.cpu_s = {k: v / 1e9 for k, v in self.cpu.cpu_ns.items()}
             report.extras = {name: part() for name, part in self.extra_status.items()}
+            sys.setswitchinterval(switch_interval)
         return report

@@ -236,6 +236,7 @@ def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
         **error_figures("georef_nadir", run.score.score.nadir_errors_m),
         **error_figures("georef_truth_box", run.score.score.nadir_truth_box_errors_m),
         "provider": run.service.experts.detectors["bev"].providers[0],
+        "recorder": report.extras.get("recorder"),
     }
     for name, values in (("bare", bare_ms), ("capture_to_gcs", capture_to_gcs),
                          ("take_to_gcs", take_to_gcs),

@@ -94,6 +94,8 @@ class FlightRecorder(Sink):
         self.bytes_written = 0
         self.dropped: Dict[str, int] = {}
         self.frames_logged = 0
+        #: CPU time of the writer thread (encoding, compressing, writing), updated as it goes.
+        self.cpu_ns = 0
         self.disk_full = False
         self.last_error = ""
         self._writer: Any = None
@@ -129,6 +131,7 @@ class FlightRecorder(Sink):
             "records": self.records,
             "bytes": self.bytes_written,
             "frames_logged": self.frames_logged,
+            "cpu_s": self.cpu_ns / 1e9,
             "queued": self._queue.qsize(),
             "dropped": dict(self.dropped),
             "disk_full": self.disk_full,
@@ -277,8 +280,10 @@ class FlightRecorder(Sink):
     def _run(self) -> None:
         flush_ns = int(self.config.flush_s * 1e9)
         last_flush = self.clock_ns()
+        cpu_started = time.thread_time_ns()
         try:
             while True:
+                self.cpu_ns = time.thread_time_ns() - cpu_started
                 try:
                     item = self._queue.get(timeout=self.config.flush_s)
                 except queue.Empty:

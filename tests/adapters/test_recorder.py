@@ -184,3 +184,74 @@ def test_a_full_disk_stops_images_first_and_detections_go_on(tmp_path: Path) -> 
         assert any(s.get("recorder", {}).get("disk_full") for s in keep.messages["status"])
     finally:
         subprocess.run(["umount", str(disk)], check=False)
+
+
+def test_recover_makes_a_cut_log_whole(tmp_path: Path) -> None:
+    config = dataclasses.replace(default_config().recorder, directory=str(tmp_path / "runs"),
+                                 flush_s=0.05)  # fmt: skip
+    recorder = FlightRecorder(config, {"camera": "test"})
+
+    async def main() -> None:
+        async with recorder:
+            for index in range(300):
+                recorder.raw_mavlink(1_000_000 * index, "in", bytes([0xFD, index % 256]) * 40)
+                if index % 50 == 0:
+                    await asyncio.sleep(0.1)  # some chunks are written meanwhile
+
+    asyncio.run(main())
+    whole = Path(recorder.files[0])
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole.read_bytes()[: whole.stat().st_size * 2 // 3])
+    assert read_summary(str(cut)).truncated is not None
+    done = run_onboard("log", "recover", str(cut), str(tmp_path / "whole.mcap"))
+    assert done.returncode == 0, done.stderr
+    with open(tmp_path / "whole.mcap", "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None
+        assert summary.statistics is not None
+        recovered = summary.statistics.message_count
+        assert [m.name for m in reader.iter_metadata()] == ["onboard"]
+    assert 0 < recovered == read_summary(str(cut)).messages < 300
+    assert_one_line_error(run_onboard("log", "recover", str(cut), str(cut)), "new file")
+
+
+def test_files_rotate_by_size(tmp_path: Path) -> None:
+    config = dataclasses.replace(default_config().recorder, directory=str(tmp_path),
+                                 rotate_mb=0.05, flush_s=0.05)  # fmt: skip
+    recorder = FlightRecorder(config, {"test": "1"})
+
+    async def main() -> None:
+        async with recorder:
+            for index in range(40):
+                recorder.raw_mavlink(index, "in", os.urandom(2048))  # 2 kB, incompressible
+                await asyncio.sleep(0.01)
+
+    asyncio.run(main())
+    assert len(recorder.files) >= 2
+    assert sum(read_summary(p).messages for p in recorder.files) == 40
+
+
+def test_a_log_damaged_in_the_middle_is_read_up_to_the_damage(tmp_path: Path) -> None:
+    config = dataclasses.replace(default_config().recorder, directory=str(tmp_path),
+                                 flush_s=0.05, compression="none")  # fmt: skip
+    recorder = FlightRecorder(config, {"test": "1"})
+
+    async def main() -> None:
+        async with recorder:
+            for index in range(60):
+                recorder.raw_mavlink(index, "in", bytes([0xFD]) * 500)
+                await asyncio.sleep(0.005)
+
+    asyncio.run(main())
+    data = bytearray(Path(recorder.files[0]).read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + 64] = b"\xff" * 64
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    summary = read_summary(str(damaged))
+    assert summary.truncated is not None
+    assert 0 < summary.messages < 60
+    done = run_onboard("log", "info", str(damaged))
+    assert done.returncode == 0
+    assert "Traceback" not in done.stdout + done.stderr

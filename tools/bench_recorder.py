@@ -1,0 +1,185 @@
+"""Flight recorder and replay benchmark: the recorder's cost on the service, replay at full
+speed against bare inference on the same frames, and what a SIGKILL loses.
+
+    python3 tools/dev.py bench recorder [--seconds 12] [--trials 2] [--json]
+
+1. The service benchmark (``bench service``: real MAVLink from an autopilot process,
+   frames offered at 40 Hz, Zenoh to a ground station) with the recorder off and on,
+   trials interleaved; the cost is 1 - FPS(on) / FPS(off), and the writer thread's CPU.
+2. The last recorded log replayed at ``--speed max`` (decoding its JPEG frames, feeding
+   its MAVLink, georeferencing, messages), against ``detect_frame`` alone on the same
+   decoded frames with the same experts and altitudes.
+3. ``onboard sim`` recording, killed with SIGKILL after 5 s: the seconds between the
+   kill and the log's last readable message.
+
+Prints figures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Sequence
+
+import bench_service  # type: ignore[import-not-found]  # tools/, beside this file
+import numpy as np
+
+from onboard.config import default_config
+from onboard.logs import read_summary
+from onboard.pipeline import detect_frame
+from onboard.replay import read_log, replay
+from onboard.service import Service, ServiceSources
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def replay_figures(path: str, config: Any) -> Dict[str, Any]:
+    log = read_log(path)
+    service = Service(config, ServiceSources(lambda t: None, lambda s: None), [])
+    for detector in service.experts.detectors.values():
+        from onboard.pipeline import warm_up
+
+        warm_up(detector, config)
+    report = asyncio.run(replay(log, config, "max", [], None, service))
+    replay_fps = report.frames / report.wall_s
+    bare_ms: List[float] = []
+    for logged, message in zip(log.frames, report.messages):
+        image = logged.image()
+        expert = message["expert"]
+        detector = service.experts.detectors[expert["name"]]
+        result = detect_frame(detector, image, expert["altitude_agl_m"], config)
+        bare_ms.append(result.times.total_ns / 1e6)
+    bare_fps = len(bare_ms) / (sum(bare_ms) / 1e3)
+    return {"frames": report.frames, "replay_fps": replay_fps, "bare_fps": bare_fps,
+            "replay_over_bare": replay_fps / bare_fps}  # fmt: skip
+
+
+def median_replay(path: str, config: Any, runs: int = 3) -> Dict[str, Any]:
+    """The replay run with the median ratio of ``runs`` (this VM's timings swing)."""
+    figures = sorted((replay_figures(path, config) for _ in range(runs)),
+                     key=lambda f: f["replay_over_bare"])  # fmt: skip
+    return figures[len(figures) // 2]
+
+
+def replay_in_a_fresh_process(path: str) -> Dict[str, Any]:
+    """:func:`median_replay` in a process of its own, as a user runs a replay: the trials'
+    sessions, threads and memory are not there to disturb it."""
+    done = subprocess.run([sys.executable, __file__, "--replay-only", path],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    figures: Dict[str, Any] = json.loads(done.stdout.splitlines()[-1])
+    return figures
+
+
+def sigkill_loss(folder: Path) -> Dict[str, Any]:
+    toml = folder / "kill.toml"
+    toml.write_text(f'[recorder]\ndirectory = "{folder / "killed"}"\n'
+                    '[zenoh]\nlisten = ["tcp/127.0.0.1:17447"]\n'
+                    '[telemetry]\nconnection = "udpin:127.0.0.1:14577"\n')  # fmt: skip
+    process = subprocess.Popen(
+        [sys.executable, "-u", "-m", "onboard", "sim", "--config", str(toml), "--duration",
+         "120", "--summary-every-s", "1"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=str(ROOT),
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    assert process.stdout is not None
+    for line in process.stdout:
+        if line.startswith("t+") and float(line[2:7]) >= 5.0:
+            break
+    killed_ns = time.monotonic_ns()
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=30)
+    (path,) = (folder / "killed").glob("*.mcap")
+    summary = read_summary(str(path))
+    last_ns = max(c.last_ns for c in summary.channels.values())
+    return {"lost_s": (killed_ns - last_ns) / 1e9, "messages_readable": summary.messages,
+            "truncated": summary.truncated}  # fmt: skip
+
+
+def main(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(prog="bench recorder", description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=12.0)
+    parser.add_argument("--trials", type=int, default=2)
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--replay-only", metavar="LOG", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.replay_only:
+        print(json.dumps(median_replay(args.replay_only, default_config())))
+        return 0
+    folder = Path(tempfile.mkdtemp(prefix="bench-recorder-"))
+    base = default_config()
+    configs = {
+        on: dataclasses.replace(base, recorder=dataclasses.replace(
+            base.recorder, enabled=on, directory=str(folder / "runs")))
+        for on in (False, True)
+    }  # fmt: skip
+    trial_args = argparse.Namespace(seconds=args.seconds, rate_hz=40.0, start_at_s=85.0,
+                                    no_nice=False)  # fmt: skip
+    frames = bench_service.render_frames(base, 85.0, args.seconds, 40.0)
+    fps: Dict[bool, List[float]] = {False: [], True: []}
+    recorded: List[Dict[str, Any]] = []
+    for _ in range(args.trials):
+        for on in (False, True):
+            figures = bench_service.trial(configs[on], frames, trial_args)
+            fps[on].append(figures["service_fps"])
+            if on:
+                recorded.append(figures["recorder"])
+    off_fps, on_fps = float(np.median(fps[False])), float(np.median(fps[True]))
+    last = recorded[-1]
+    wall_s = args.seconds + 5.0
+    result = {
+        "service_fps_recorder_off": fps[False],
+        "service_fps_recorder_on": fps[True],
+        "recorder_cost": 1.0 - on_fps / off_fps,
+        "recorder_cpu_share": last["cpu_s"] / wall_s,
+        "recorded_mb": last["bytes"] / 1e6,
+        "recorded_images": last["frames_logged"],
+        "recorder_dropped": last["dropped"],
+        **{f"replay_{k}": v for k, v in replay_in_a_fresh_process(last["file"]).items()},
+        **{f"sigkill_{k}": v for k, v in sigkill_loss(folder).items()},
+    }
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(
+        f"bench recorder: {args.trials} interleaved trials of bench service "
+        f"({args.seconds:g} s, frames offered at 40 Hz), recorder off and on"
+    )
+    print(
+        f"  service fps, recorder off: {', '.join(f'{v:.2f}' for v in fps[False])}  "
+        f"on: {', '.join(f'{v:.2f}' for v in fps[True])}"
+    )
+    print(
+        f"  recorder cost on the service's FPS (medians): {100 * result['recorder_cost']:.1f} %"
+        "   goal <= 3 %"
+    )
+    print(
+        f"  recorder writer thread: {100 * result['recorder_cpu_share']:.1f} % of one core; "
+        f"{result['recorded_mb']:.1f} MB, {result['recorded_images']} JPEG frames in "
+        f"{wall_s:g} s; dropped {result['recorder_dropped'] or 'nothing'}"
+    )
+    print(
+        f"  replay --speed max: {result['replay_frames']} frames at "
+        f"{result['replay_replay_fps']:.2f} fps; bare inference on the same frames "
+        f"{result['replay_bare_fps']:.2f} fps; "
+        f"ratio {100 * result['replay_replay_over_bare']:.1f} %"
+        "   goal >= 95 %"
+    )
+    print(
+        f"  SIGKILL after 5 s of onboard sim: {result['sigkill_lost_s']:.2f} s lost "
+        f"(flush_s {base.recorder.flush_s:g}); {result['sigkill_messages_readable']} messages "
+        f"readable   goal <= 1 s"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
