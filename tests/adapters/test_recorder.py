@@ -107,25 +107,26 @@ def test_a_full_queue_drops_new_records_and_counts_them(tmp_path: Path) -> None:
     assert read_summary(status["file"]).messages == status["records"]
 
 
-def test_files_rotate_by_duration_and_each_reads_whole(tmp_path: Path) -> None:
+@pytest.mark.parametrize("rotate", [{"rotate_s": 0.3}, {"rotate_mb": 0.05}])
+def test_files_rotate_by_duration_or_size_and_each_reads_whole(
+    tmp_path: Path, rotate: Dict[str, float]
+) -> None:
     config = dataclasses.replace(default_config().recorder, directory=str(tmp_path),
-                                 rotate_s=0.3, flush_s=0.1)  # fmt: skip
+                                 flush_s=0.1, **rotate)  # fmt: skip
     recorder = FlightRecorder(config, {"test": "1"})
 
     async def main() -> None:
         async with recorder:
-            for index in range(20):
-                recorder.raw_mavlink(time.monotonic_ns(), "in", bytes([0xFD, index]))
+            for _ in range(20):
+                # 2 kB of random bytes: zstd cannot shrink them below the size limit.
+                recorder.raw_mavlink(time.monotonic_ns(), "in", os.urandom(2048))
                 await asyncio.sleep(0.05)
 
     asyncio.run(main())
     assert len(recorder.files) >= 2
-    counts = []
-    for path in recorder.files:
-        summary = read_summary(path)
-        assert summary.truncated is None
-        counts.append(summary.messages)
-    assert sum(counts) == 20
+    summaries = [read_summary(path) for path in recorder.files]
+    assert all(s.truncated is None for s in summaries)
+    assert sum(s.messages for s in summaries) == 20
 
 
 @pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="POSIX signals")
@@ -214,22 +215,6 @@ def test_recover_makes_a_cut_log_whole(tmp_path: Path) -> None:
         assert [m.name for m in reader.iter_metadata()] == ["onboard"]
     assert 0 < recovered == read_summary(str(cut)).messages < 300
     assert_one_line_error(run_onboard("log", "recover", str(cut), str(cut)), "new file")
-
-
-def test_files_rotate_by_size(tmp_path: Path) -> None:
-    config = dataclasses.replace(default_config().recorder, directory=str(tmp_path),
-                                 rotate_mb=0.05, flush_s=0.05)  # fmt: skip
-    recorder = FlightRecorder(config, {"test": "1"})
-
-    async def main() -> None:
-        async with recorder:
-            for index in range(40):
-                recorder.raw_mavlink(index, "in", os.urandom(2048))  # 2 kB, incompressible
-                await asyncio.sleep(0.01)
-
-    asyncio.run(main())
-    assert len(recorder.files) >= 2
-    assert sum(read_summary(p).messages for p in recorder.files) == 40
 
 
 def test_a_log_damaged_in_the_middle_is_read_up_to_the_damage(tmp_path: Path) -> None:
