@@ -107,9 +107,9 @@ def test_a_full_queue_drops_new_records_and_counts_them(tmp_path: Path) -> None:
     assert read_summary(status["file"]).messages == status["records"]
 
 
-@pytest.mark.parametrize("rotate", [{"rotate_s": 0.3}, {"rotate_mb": 0.05}])
+@pytest.mark.parametrize("rotate", [{"rotate_s": 0.3}, {"rotate_mb": 0.015}])
 def test_files_rotate_by_duration_or_size_and_each_reads_whole(
-    tmp_path: Path, rotate: Dict[str, float]
+    tmp_path: Path, rotate: Dict[str, Any]
 ) -> None:
     config = dataclasses.replace(default_config().recorder, directory=str(tmp_path),
                                  flush_s=0.1, **rotate)  # fmt: skip

@@ -23,6 +23,8 @@ ALLOWED_MODULES = {
     "itertools",
     "collections",
     "bisect",
+    # Bytes to text for JSON (the flight log's images): no I/O.
+    "base64",
     "numpy",
     "numpy.typing",
     "onboard.types",
