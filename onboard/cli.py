@@ -404,7 +404,7 @@ def _cmd_run(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.adapters.zenoh_bus import ZenohBus
     from onboard.runtime import install_stop_signals
     from onboard.service import BusSink, Service, ServiceSources
-    from onboard.sim.flight import LiveSummary, summary_lines
+    from onboard.service_view import LiveSummary, summary_lines
 
     config, name = _load(args.config)
     _positive_duration("run", args.duration)
@@ -452,7 +452,7 @@ def _cmd_run(args: argparse.Namespace, out: IO[str]) -> int:
                 timer.cancel()
 
     report = asyncio.run(main())
-    lines = summary_lines(report, None)
+    lines = summary_lines(report)
     _print_lines(lines, out)
     return 0
 
@@ -461,7 +461,8 @@ def _cmd_sim(args: argparse.Namespace, out: IO[str]) -> int:
     import asyncio
     import dataclasses
 
-    from onboard.sim.flight import LiveSummary, build_sim, fly, summary_lines
+    from onboard.service_view import LiveSummary, summary_lines
+    from onboard.sim.flight import build_sim, fly, score_lines
 
     config, name = _load(args.config)
     _positive_duration("sim", args.duration)
@@ -485,7 +486,7 @@ def _cmd_sim(args: argparse.Namespace, out: IO[str]) -> int:
           f"--connect {endpoints[0] if endpoints else 'tcp/127.0.0.1:7447'}", file=out,
           flush=True)  # fmt: skip
     report = asyncio.run(fly(run, args.duration))
-    _print_lines(summary_lines(report, run.score.score), out)
+    _print_lines(summary_lines(report, score_lines(run.score.score)), out)
     if args.json:
         recall, precision = run.score.score.rates()
         print(json.dumps({

@@ -23,12 +23,19 @@ PRESENCE_SCHEMA = "onboard.presence/1"
 
 
 def _session(connect: Sequence[str]) -> Any:
+    """A peer that listens nowhere, scouts nothing, and connects to ``connect``: the
+    vehicle's own ``[zenoh]`` mapping (``session_entries``), with the ground station's
+    endpoints."""
+    import dataclasses
+
     import zenoh
 
+    from onboard.adapters.zenoh_bus import session_entries
+    from onboard.config import default_config
+
+    ours = dataclasses.replace(default_config().zenoh, mode="peer", listen=(),
+                               connect=tuple(connect), multicast_scouting=False)  # fmt: skip
     config = zenoh.Config()
-    config.insert_json5("mode", '"peer"')
-    config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("listen/endpoints", "[]")
     for endpoint in connect:
         try:
             config.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -37,7 +44,8 @@ def _session(connect: Sequence[str]) -> Any:
                 f"onboard gcs: --connect {endpoint!r} is not a Zenoh endpoint "
                 "(PROTOCOL/ADDRESS:PORT, such as tcp/127.0.0.1:7447)"
             ) from None
-    config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    for name, value in session_entries(ours):
+        config.insert_json5(name, value)
     try:
         return zenoh.open(config)
     except Exception as error:  # zenoh's errors carry the endpoint's problem

@@ -179,6 +179,7 @@ async def replay(
     from onboard.core.telemetry import Telemetry
     from onboard.pipeline import detect_frame
     from onboard.service import Service, ServiceSources
+    from onboard.types import Frame
 
     if service is None:
         service = Service(config, ServiceSources(lambda t: None, lambda s: None), [])
@@ -211,8 +212,6 @@ async def replay(
                 plan_inputs = (known.off_nadir_deg, known.altitude_agl_m)
             choice = service.experts.choose(plan_inputs[0], plan_inputs[1] is not None)
             detector = service.experts.detectors[choice.expert]
-            from onboard.types import Frame
-
             image = decoded[position].result()
             if position + 2 < len(log.frames):
                 decoded.append(decoder.submit(log.frames[position + 2].image))

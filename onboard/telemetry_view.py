@@ -33,7 +33,8 @@ def telemetry_record(telemetry: Telemetry, health: Any, now_ns: int) -> Dict[str
     return record
 
 
-def _fmt(value: Optional[float], spec: str, unit: str = "") -> str:
+def fmt_optional(value: Optional[float], spec: str, unit: str = "") -> str:
+    """A number formatted with ``spec`` and ``unit``, or — when unknown or not finite."""
     return "—" if value is None or not math.isfinite(value) else f"{value:{spec}}{unit}"
 
 
@@ -45,11 +46,11 @@ def format_line(record: Dict[str, Any], start_ns: int) -> str:
     offset = record["clock_offset_ns"]
     return (
         f"t+{(record['t_local_ns'] - start_ns) / 1e9:6.1f}s "
-        f"AGL {_fmt(record['altitude_agl_m'], '6.1f', ' m')} "
+        f"AGL {fmt_optional(record['altitude_agl_m'], '6.1f', ' m')} "
         f"({source or 'none'}{'' if age is None else f', {age:.0f} ms'})  "
-        f"rel {_fmt(record['altitude_relative_m'], '6.1f', ' m')}  "
-        f"gimbal {_fmt(record['gimbal_pitch_deg'], '6.1f', '°')}  "
-        f"off-nadir {_fmt(record['off_nadir_deg'], '5.1f', '°')}  "
+        f"rel {fmt_optional(record['altitude_relative_m'], '6.1f', ' m')}  "
+        f"gimbal {fmt_optional(record['gimbal_pitch_deg'], '6.1f', '°')}  "
+        f"off-nadir {fmt_optional(record['off_nadir_deg'], '5.1f', '°')}  "
         f"clock {'—' if offset is None else f'{offset / 1e9:+.6f} s'} ({record['clock_source']})  "
         f"link {link['state']} {total_rate:.0f} msg/s, lost {100 * link['loss_fraction']:.1f} %, "
         f"bad {link['bad_frames']}, others {link['other_systems']}, reboots {link['reboots']}"

@@ -33,6 +33,7 @@ from onboard.sim.autopilot import SimAutopilot, SimOptions
 from onboard.sim.camera import RenderedFrame, SyntheticCamera
 from onboard.sim.scene import Scene
 from onboard.sim.world import TrueState, lat_lon_of
+from onboard.telemetry_view import fmt_optional
 
 #: Flight time the demo starts at: the end of the 70 m leg, the climb to 100 m,
 #: and the leg on which the gimbal sweeps to 45° oblique and back.
@@ -160,42 +161,6 @@ class ScoreSink(Sink):
                 )
 
 
-def _fmt(value: Optional[float], spec: str) -> str:
-    return "—" if value is None or not math.isfinite(value) else format(value, spec)
-
-
-def status_line(status: Dict[str, Any]) -> str:
-    """One terminal line from a status message."""
-    share = status["expert_share"]
-    altitude = status["altitude"]
-    latency = status["latency_ms"]
-    frames = status["frames"]
-    return (
-        f"t+{status['uptime_s']:5.1f}s {status['health']:8s} {status['fps']:4.1f} fps  "
-        f"bev {100 * share['bev']:3.0f}% baseline {100 * share['baseline']:3.0f}%  "
-        f"frames {frames['processed']} (dropped {frames['dropped']})  "
-        f"detections {frames['detections']}  latency p50 {_fmt(latency['p50'], '.0f')} "
-        f"p99 {_fmt(latency['p99'], '.0f')} ms  AGL {_fmt(altitude['altitude_agl_m'], '.1f')} m "
-        f"({altitude['source'] or 'none'})  link {status['link']['state']}"
-        + (f"  [{'; '.join(status['problems'])}]" if status["problems"] else "")
-    )
-
-
-class LiveSummary(Sink):
-    """Prints a status line every ``every_s`` seconds."""
-
-    def __init__(self, out: IO[str], every_s: float) -> None:
-        self.out, self.every_s = out, every_s
-        self._next_s = 0.0
-
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
-        if topic != "status":
-            return
-        if message["uptime_s"] >= self._next_s or message["state"] == "stopping":
-            self._next_s = message["uptime_s"] + self.every_s
-            print(status_line(message), file=self.out, flush=True)
-
-
 def autopilot_connection(connection: str) -> str:
     """The autopilot's side of the service's UDP connection string."""
     if connection.startswith("udpin:"):
@@ -303,41 +268,15 @@ async def fly(
             thread.join(timeout=2.0)
 
 
-def summary_lines(report: ServiceReport, score: Optional[Score]) -> List[str]:
-    """The end-of-flight summary."""
-    processed = report.frames_processed
-    lines = [
-        f"frames: {report.frames_captured} captured, {processed} processed, "
-        f"{report.frames_dropped} dropped by the latest-frame slot, {report.frame_errors} failed",
-        f"fps: {processed / report.wall_s if report.wall_s else 0:.2f} over {report.wall_s:.1f} s",
-        "experts: "
-        + ", ".join(
-            f"{name} {count} ({100 * count / processed if processed else 0:.0f} %)"
-            for name, count in report.by_expert.items()
-        ),
-        f"detections: {report.detections}; published "
-        + ", ".join(f"{k} {v}" for k, v in sorted(report.published.items()))
-        + f"; {report.publish_dropped} dropped before publishing",
-    ]
-    recorded = report.extras.get("recorder")
-    if recorded is not None:
-        dropped = ", ".join(f"{n} {k}" for k, n in sorted(recorded["dropped"].items())) or "none"
-        lines.append(
-            f"recorded: {recorded['records']} records ({recorded['frames_logged']} images), "
-            f"{recorded['bytes'] / 1e6:.1f} MB in {recorded['files']} file(s), last "
-            f"{recorded['file']}; dropped: {dropped}"
-            + ("; the disk filled up" if recorded["disk_full"] else "")
-        )
-    if score is None:
-        lines.append(f"stopped in {report.stop_s:.2f} s")
-        return lines
+def score_lines(score: Score) -> List[str]:
+    """The flight against the world's truth: recall, precision, georeferencing at nadir."""
     recall, precision = score.rates()
-    lines.append(f"against the truth: recall {_fmt(recall, '.2f')}, precision "
-                 f"{_fmt(precision, '.2f')}")  # fmt: skip
+    lines = [f"against the truth: recall {fmt_optional(recall, '.2f')}, precision "
+             f"{fmt_optional(precision, '.2f')}"]  # fmt: skip
     for name in sorted(score.true):
         r, p = score.rates(name)
-        lines.append(f"  {name}: recall {_fmt(r, '.2f')}, precision {_fmt(p, '.2f')} "
-                     f"({score.true[name]} true objects)")  # fmt: skip
+        lines.append(f"  {name}: recall {fmt_optional(r, '.2f')}, precision "
+                     f"{fmt_optional(p, '.2f')} ({score.true[name]} true objects)")  # fmt: skip
     for label, errors in (("detected boxes", score.nadir_errors_m),
                           ("true boxes", score.nadir_truth_box_errors_m)):  # fmt: skip
         if errors:
@@ -348,5 +287,4 @@ def summary_lines(report: ServiceReport, score: Optional[Score]) -> List[str]:
                 f"{np.median(values):.2f} m, p95 {np.percentile(values, 95):.2f} m, "
                 f"{100 * within:.0f} % within 2 GSD + the altitude term"
             )
-    lines.append(f"stopped in {report.stop_s:.2f} s")
     return lines

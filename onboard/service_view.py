@@ -1,0 +1,75 @@
+"""The service on a terminal: a status line, the live summary sink, the end-of-run summary.
+
+What ``onboard run`` prints to the journal and ``onboard sim`` to its terminal;
+``onboard gcs`` has its own, shorter line per vehicle.
+"""
+
+from __future__ import annotations
+
+from typing import IO, Any, Dict, List, Sequence
+
+from onboard.service import ServiceReport, Sink
+from onboard.telemetry_view import fmt_optional
+
+
+def status_line(status: Dict[str, Any]) -> str:
+    """One terminal line from a status message."""
+    share = status["expert_share"]
+    altitude = status["altitude"]
+    latency = status["latency_ms"]
+    frames = status["frames"]
+    return (
+        f"t+{status['uptime_s']:5.1f}s {status['health']:8s} {status['fps']:4.1f} fps  "
+        f"bev {100 * share['bev']:3.0f}% baseline {100 * share['baseline']:3.0f}%  "
+        f"frames {frames['processed']} (dropped {frames['dropped']})  "
+        f"detections {frames['detections']}  latency p50 {fmt_optional(latency['p50'], '.0f')} "
+        f"p99 {fmt_optional(latency['p99'], '.0f')} ms  "
+        f"AGL {fmt_optional(altitude['altitude_agl_m'], '.1f')} m "
+        f"({altitude['source'] or 'none'})  link {status['link']['state']}"
+        + (f"  [{'; '.join(status['problems'])}]" if status["problems"] else "")
+    )
+
+
+class LiveSummary(Sink):
+    """Prints a status line every ``every_s`` seconds, and the last one."""
+
+    def __init__(self, out: IO[str], every_s: float) -> None:
+        self.out, self.every_s = out, every_s
+        self._next_s = 0.0
+
+    def put(self, topic: str, message: Dict[str, Any]) -> None:
+        if topic != "status":
+            return
+        if message["uptime_s"] >= self._next_s or message["state"] == "stopping":
+            self._next_s = message["uptime_s"] + self.every_s
+            print(status_line(message), file=self.out, flush=True)
+
+
+def summary_lines(report: ServiceReport, more: Sequence[str] = ()) -> List[str]:
+    """The end-of-run summary; ``more`` (the simulator's score) goes before the stop time."""
+    processed = report.frames_processed
+    lines = [
+        f"frames: {report.frames_captured} captured, {processed} processed, "
+        f"{report.frames_dropped} dropped by the latest-frame slot, {report.frame_errors} failed",
+        f"fps: {processed / report.wall_s if report.wall_s else 0:.2f} over {report.wall_s:.1f} s",
+        "experts: "
+        + ", ".join(
+            f"{name} {count} ({100 * count / processed if processed else 0:.0f} %)"
+            for name, count in report.by_expert.items()
+        ),
+        f"detections: {report.detections}; published "
+        + ", ".join(f"{k} {v}" for k, v in sorted(report.published.items()))
+        + f"; {report.publish_dropped} dropped before publishing",
+    ]
+    recorded = report.extras.get("recorder")
+    if recorded is not None:
+        dropped = ", ".join(f"{n} {k}" for k, n in sorted(recorded["dropped"].items())) or "none"
+        lines.append(
+            f"recorded: {recorded['records']} records ({recorded['frames_logged']} images), "
+            f"{recorded['bytes'] / 1e6:.1f} MB in {recorded['files']} file(s), last "
+            f"{recorded['file']}; dropped: {dropped}"
+            + ("; the disk filled up" if recorded["disk_full"] else "")
+        )
+    lines.extend(more)
+    lines.append(f"stopped in {report.stop_s:.2f} s")
+    return lines
