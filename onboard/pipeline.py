@@ -1,15 +1,16 @@
-"""The one path a frame takes: choose expert → plan → resize → infer → decode, in native pixels.
+"""The one path a frame takes: expert → plan → resize → infer → decode → georeference → message.
 
-``onboard detect`` and ``onboard bench`` run frames through it; the service
-adds the steps before (stamp, align with telemetry) and after (georeference,
-publish, log) around the same functions.
+:func:`process` is that path, whole: the service's detector thread calls it for
+every frame, live, simulated or replayed from a log; only where the plan
+inputs and the state at exposure come from differs (the sources decide).
+``onboard detect`` and ``onboard bench`` run stills through its detection
+half, :func:`detect_frame`.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Any, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,46 +18,33 @@ from numpy.typing import NDArray
 from onboard.adapters.detector import OnnxDetector
 from onboard.config import Config
 from onboard.core.boxes import Detections
+from onboard.core.camera_model import Intrinsics
 from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
-from onboard.core.resize import bucket_shapes, plan_for_altitude
+from onboard.core.georef import GroundPoints, georeference
+from onboard.core.messages import box_records, detection_message
+from onboard.core.resize import bucket_shapes, plan_for_altitude, plan_letterbox
 from onboard.models import model_path
-from onboard.types import ResizePlan, SizeWH
+from onboard.ports import FrameDetections, PlanInputs, ProcessedFrame, StageTimes
+from onboard.types import Frame, ResizePlan, SizeWH, VehicleState
 
-
-@dataclass(frozen=True)
-class StageTimes:
-    """Nanoseconds spent in each stage of one frame."""
-
-    resize_ns: int
-    inference_ns: int
-    decode_ns: int
-
-    @property
-    def total_ns(self) -> int:
-        return self.resize_ns + self.inference_ns + self.decode_ns
-
-
-@dataclass(frozen=True)
-class FrameDetections:
-    """A frame's plan, what was found in it, and what each stage cost."""
-
-    plan: ResizePlan
-    detections: Detections
-    times: StageTimes
+Clock = Callable[[], int]
 
 
 def frame_plan(
     detector: OnnxDetector, native_wh: SizeWH, altitude_agl_m: Optional[float], config: Config
 ) -> ResizePlan:
-    """The adaptive plan for a dynamic model (at the model's reference), else its letterbox."""
-    adaptive = None
-    if detector.spec.fixed_input_wh is None:
-        if altitude_agl_m is None:
-            raise ValueError(f"{detector.path}: an adaptive model needs the altitude")
-        adaptive = plan_for_altitude(
-            native_wh, altitude_agl_m, config.camera, detector.policy(config.adaptive)
-        )
-    return detector.plan(adaptive, native_wh)
+    """The letterbox into a fixed-size model; else the adaptive plan at the model's reference.
+
+    The one place that decides between the two.
+    """
+    fixed = detector.spec.fixed_input_wh
+    if fixed is not None:
+        return plan_letterbox(native_wh, fixed)
+    if altitude_agl_m is None:
+        raise ValueError(f"{detector.path}: an adaptive model needs the altitude")
+    return plan_for_altitude(
+        native_wh, altitude_agl_m, config.camera, detector.policy(config.adaptive)
+    )
 
 
 def detect_frame(
@@ -64,23 +52,25 @@ def detect_frame(
     image_bgr: NDArray[np.uint8],
     altitude_agl_m: Optional[float],
     config: Config,
+    clock_ns: Clock = time.perf_counter_ns,
 ) -> FrameDetections:
     """Plan for the altitude (or letterbox into a fixed-size model), then detect, timed."""
     native_wh = (int(image_bgr.shape[1]), int(image_bgr.shape[0]))
-    started = time.perf_counter_ns()
+    started = clock_ns()
     plan = frame_plan(detector, native_wh, altitude_agl_m, config)
     tensor = detector.prepare(image_bgr, plan)
-    resized = time.perf_counter_ns()
+    resized = clock_ns()
     outputs = detector.infer(tensor)
-    inferred = time.perf_counter_ns()
+    inferred = clock_ns()
     found = detector.decode(outputs, plan)
-    decoded = time.perf_counter_ns()
+    decoded = clock_ns()
     times = StageTimes(resized - started, inferred - resized, decoded - inferred)
     return FrameDetections(plan, found, times)
 
 
-def open_expert(expert: str, config: Config, model: Optional[str] = None,
-                layout: Optional[str] = None) -> OnnxDetector:  # fmt: skip
+def open_expert(
+    expert: str, config: Config, model: Optional[str] = None, layout: Optional[str] = None
+) -> OnnxDetector:
     """One expert's session: ``model`` (bring your own), else the configured or bundled file."""
     configured = config.experts.bev_model if expert == "bev" else config.experts.baseline_model
     path = model or str(model_path(expert, configured))
@@ -107,11 +97,137 @@ class Experts:
         self.previous = choice.expert
         return choice
 
+    def warm_up(self) -> Dict[str, int]:
+        """Every input shape of both experts, before the first frame."""
+        return {name: warm_up(d, self.config) for name, d in self.detectors.items()}
+
+
+class Georeferencer:
+    """Pixels of a frame to the ground, with the configured errors; intrinsics per frame size
+    worked out once."""
+
+    def __init__(self, config: Config) -> None:
+        self.config = config
+        self._intrinsics: Dict[SizeWH, Intrinsics] = {}
+
+    def intrinsics(self, size_wh: SizeWH) -> Intrinsics:
+        found = self._intrinsics.get(size_wh)
+        if found is None:
+            found = Intrinsics.from_camera(self.config.camera, size_wh)
+            self._intrinsics[size_wh] = found
+        return found
+
+    def ground_of(
+        self, state: VehicleState, boxes_xyxy: Any, size_wh: SizeWH
+    ) -> Tuple[Optional[GroundPoints], str]:
+        """The ground under each box centre, or why there is none."""
+        agl = state.altitude_agl
+        if state.camera_to_ned is None:
+            return None, "no camera attitude"
+        if state.lat_deg is None or state.lon_deg is None:
+            return None, "no position"
+        if agl is None:
+            return None, "no altitude above ground"
+        boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+        centres = (boxes[:, :2] + boxes[:, 2:]) / 2.0
+        georef = self.config.georef
+        ground = georeference(
+            centres,
+            state.camera_to_ned,
+            self.intrinsics(size_wh),
+            state.lat_deg,
+            state.lon_deg,
+            agl.value,
+            georef.altitude_sigma_m(agl.source),
+            georef.attitude_sigma_deg,
+            georef.position_sigma_m,
+        )
+        return ground, "ok"
+
+
+def process(
+    frame: Frame,
+    plan_inputs: PlanInputs,
+    state_at_exposure: Callable[[], VehicleState],
+    experts: Experts,
+    georeferencer: Georeferencer,
+    clock_ns: Clock = time.monotonic_ns,
+) -> ProcessedFrame:
+    """One frame, the whole way: the expert and plan from ``plan_inputs`` (off-nadir angle,
+    altitude above ground), resize, infer, decode; then the boxes georeferenced with the
+    state at the exposure — asked for only after inference, so that telemetry has had the
+    time to reach the exposure and the state is interpolated, not extrapolated — and the
+    ``detections`` message. Raises what a bad frame raises (the caller counts it)."""
+    config = experts.config
+    taken_ns = clock_ns()
+    off_nadir_deg, altitude_agl_m = plan_inputs
+    choice = experts.choose(off_nadir_deg, altitude_agl_m is not None)
+    detector = experts.detectors[choice.expert]
+    result = detect_frame(detector, frame.image, altitude_agl_m, config, clock_ns)
+    inferred_ns = clock_ns()
+    state = state_at_exposure()
+    ready_ns = clock_ns()
+    found = result.detections
+    ground, georef_reason = georeferencer.ground_of(state, found.boxes_xyxy, frame.size_wh)
+    names = tuple(detector.class_name(int(c)) for c in found.classes)
+    nan = [float("nan")] * len(found)
+    boxes = box_records(
+        found.boxes_xyxy.tolist(),
+        found.scores.tolist(),
+        names,
+        nan if ground is None else ground.lat_deg.tolist(),
+        nan if ground is None else ground.lon_deg.tolist(),
+        nan if ground is None else ground.sigma_m.tolist(),
+    )
+    done_ns = clock_ns()
+    times = result.times
+    capture_ns = frame.t_capture_ns or frame.t_local_ns
+    latency_ms = {
+        "slot_wait": (taken_ns - capture_ns) / 1e6,
+        "telemetry_wait": (ready_ns - inferred_ns) / 1e6,
+        "resize": times.resize_ns / 1e6,
+        "inference": times.inference_ns / 1e6,
+        "decode": times.decode_ns / 1e6,
+        "georeference": (done_ns - ready_ns) / 1e6,
+        "total": (done_ns - capture_ns) / 1e6,
+    }
+    width, height = frame.size_wh
+    frame_record = {
+        "index": frame.index,
+        "source": frame.source,
+        "width_px": width,
+        "height_px": height,
+        "t_exposure_local_ns": frame.t_local_ns,
+        "t_capture_local_ns": capture_ns,
+        "t_exposure_boot_ns": state.t_boot_ns,
+    }
+    expert = {
+        "name": choice.expert,
+        "reason": choice.reason,
+        "model": detector.spec.name,
+        "off_nadir_deg": off_nadir_deg,
+        "altitude_agl_m": altitude_agl_m,
+    }
+    message = detection_message(
+        config.zenoh.vehicle_id,
+        frame_record,
+        state,
+        expert,
+        result.plan,
+        latency_ms,
+        georef_reason,
+        boxes,
+    )
+    return ProcessedFrame(frame, state, choice, result, ground, names, message, plan_inputs)
+
 
 def detection_records(detector: OnnxDetector, found: Detections) -> List[Dict[str, Any]]:
     """Detections as JSON-ready records: class, score, box_xyxy in native pixels."""
     return [
-        {"class": detector.class_name(int(index)), "score": float(score),
-         "box_xyxy": [float(v) for v in box]}
+        {
+            "class": detector.class_name(int(index)),
+            "score": float(score),
+            "box_xyxy": [float(v) for v in box],
+        }
         for box, score, index in zip(found.boxes_xyxy, found.scores, found.classes)
-    ]  # fmt: skip
+    ]

@@ -1,14 +1,12 @@
-"""``onboard replay``: a recorded flight through the same per-frame pipeline, in log order.
+"""``onboard replay``: a recorded flight through the service again, in log order.
 
-The sources are swapped for the log: the raw MAVLink the autopilot sent
-(``/mavlink/in``) is parsed again and fed to a fresh
-:class:`~onboard.core.telemetry.Telemetry` with the arrival times it had in
-flight (TIMESYNC replies included, so the clock sync is rebuilt too), and the
-logged frames (``/camera/image``) are decoded and offered at their exposure.
-Each frame then goes through the service's own code — expert choice (with its
-hysteresis), :func:`~onboard.pipeline.detect_frame`, and
-:meth:`~onboard.service.Service.finish_frame` (georeferencing, the message) —
-to the same sinks: Zenoh when asked, a new MCAP log when asked.
+Replay swaps only the sources (:class:`LogPlayer`): the raw MAVLink the
+autopilot sent (``/mavlink/in``) is parsed again and routed into the
+service's telemetry with the arrival times it had in flight (TIMESYNC
+replies included, so the clock sync is rebuilt too), and the logged frames
+(``/camera/image``) are decoded and offered at their exposure. Everything
+after is the service's own code — :func:`onboard.pipeline.process` on the
+detector thread, the same sinks: Zenoh when asked, a new MCAP log when asked.
 
 Deterministic: frames are processed one by one in log order, none dropped;
 before a frame, the telemetry that had arrived by its read time is fed; the
@@ -24,16 +22,30 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import json
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Dict, List, Optional, Sequence, Tuple
+from typing import IO, Any, AsyncIterator, Dict, List, Optional, Sequence, Tuple
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
+from onboard.adapters.camera import CaptureStatus
+from onboard.adapters.frame_slot import LatestFrameSlot
+from onboard.adapters.link_base import route, undecodable
+from onboard.app import Recording, build_service, run_service
+from onboard.config import Config
+from onboard.core.boxes import match_boxes
+from onboard.core.link_health import LinkHealth, LinkStats
+from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
+from onboard.ports import PlanInputs, RawListener, Sink, Sources
+from onboard.service import ServiceReport
+from onboard.types import Frame, VehicleState
 
 SPEEDS = ("1", "2", "max")
 
@@ -52,7 +64,7 @@ class LoggedFrame:
     plan_inputs: Optional[Tuple[Optional[float], Optional[float]]] = None
     flight_message: Optional[Dict[str, Any]] = None
 
-    def image(self) -> Any:
+    def image(self) -> Optional[NDArray[np.uint8]]:
         return cv2.imdecode(np.frombuffer(self.encoded, np.uint8), cv2.IMREAD_COLOR)
 
 
@@ -118,155 +130,225 @@ def read_log(path: str) -> FlightLog:
     return log
 
 
-class MavlinkFeed:
-    """Raw MAVLink of a log into a Telemetry, as the pymavlink link fed it in flight."""
+class LogFeed:
+    """A log's raw MAVLink into the service's telemetry, as the pymavlink link fed it in
+    flight: parsed again, routed by :func:`~onboard.adapters.link_base.route`, each at
+    its logged arrival; every packet also goes to the raw listeners (a new log)."""
 
-    def __init__(self, telemetry: Any, packets: Sequence[Tuple[int, bytes]],
-                 raw_listeners: Sequence[Any] = ()) -> None:  # fmt: skip
+    def __init__(self, packets: Sequence[Tuple[int, bytes]], telemetry: Telemetry,
+                 raw_listeners: Sequence[RawListener], timeout_ms: float) -> None:  # fmt: skip
         from onboard.adapters.pymavlink_import import mavutil
 
-        self.telemetry = telemetry
         self.packets = packets
+        self.telemetry = telemetry
         self.raw_listeners = list(raw_listeners)
         self.next = 0
         self.parser = mavutil.mavlink.MAVLink(None)
         self.parser.robust_parsing = True
-        self.messages = 0
-        self.bad = 0
+        self.stats = LinkStats(int(timeout_ms * 1e6))
+        self._lock = threading.Lock()
 
     def until(self, t_ns: int) -> None:
-        """Feed every packet that had arrived by ``t_ns``."""
-        packets = self.packets
-        while self.next < len(packets) and packets[self.next][0] <= t_ns:
-            arrival_ns, data = packets[self.next]
-            self.next += 1
-            for listener in self.raw_listeners:
-                listener(arrival_ns, "in", data)
-            try:
-                parsed = self.parser.parse_buffer(data) or []
-            except Exception:
-                self.bad += 1
+        """Feed every packet that had arrived by ``t_ns`` (any thread)."""
+        with self._lock:
+            packets = self.packets
+            while self.next < len(packets) and packets[self.next][0] <= t_ns:
+                arrival_ns, data = packets[self.next]
+                self.next += 1
+                self._feed(arrival_ns, data)
+
+    def _feed(self, arrival_ns: int, data: bytes) -> None:
+        for listener in self.raw_listeners:
+            listener(arrival_ns, "in", data)
+        try:
+            parsed = self.parser.parse_buffer(data) or []
+        except Exception:
+            self.stats.bad_frames += 1
+            return
+        for msg in parsed:
+            kind = msg.get_type()
+            if undecodable(kind, self.stats):
                 continue
-            for msg in parsed:
-                kind = msg.get_type()
-                if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
-                    self.bad += 1
-                elif kind == "TIMESYNC":
-                    if msg.tc1 != 0:
-                        # ts1 is the time we sent the request: our clock, in the reply.
-                        self.telemetry.add_timesync(msg.ts1, msg.tc1, arrival_ns)
-                elif kind != "COMMAND_ACK":
-                    self.telemetry.handle(kind, msg, arrival_ns)
-                self.messages += 1
+            sender = (msg.get_srcSystem(), msg.get_srcComponent())
+            self.stats.system_id = sender[0]
+            self.stats.note_message(arrival_ns, sender, msg.get_seq(), kind)
+            route(kind, msg, arrival_ns, self.telemetry, self)
+
+    # -- the routes of what is not telemetry ---------------------------------------------
+
+    def on_timesync_request(self, ts1: int) -> None:
+        return None  # the flight answered it; the answer is in /mavlink/out
+
+    def on_timesync_reply(self, tc1: int, ts1: int, arrival_ns: int) -> None:
+        # ts1 is the time the flight sent its request: our clock, echoed in the reply.
+        self.telemetry.add_timesync(ts1, tc1, arrival_ns)
+
+    def on_command_ack(self, command: int, result: int) -> None:
+        return None
+
+    def health(self) -> LinkHealth:
+        with self._lock:
+            last = self.packets[self.next - 1][0] if self.next else 0
+            return self.stats.snapshot(last)
+
+
+class LogPlayer:
+    """A flight log as the service's sources: its MAVLink as the link, its frames as the
+    camera, each frame's plan inputs and state at exposure as the flight had them.
+
+    Deterministic: the slot is lossless (every frame, in log order); before a frame's
+    expert and plan, the telemetry that had arrived by its read time is fed, and the plan
+    inputs are those the flight recorded (for logs without them, the state at exposure);
+    before georeferencing, the telemetry that had arrived when the flight finished it.
+    """
+
+    def __init__(self, log: FlightLog, config: Config, speed: str) -> None:
+        self.log = log
+        self.config = config
+        self.factor = None if speed == "max" else float(speed)
+        self.feed: Optional[LogFeed] = None
+        self._frames = {f.exposure_ns: f for f in log.frames}
+
+    def sources(self) -> Sources:
+        return Sources(
+            open_link=self._open_link,
+            open_camera=lambda slot: LogCamera(self, slot),
+            describe={"replay": self.log.path},
+            timing=self,
+            lossless=True,
+        )
+
+    @contextlib.asynccontextmanager
+    async def _open_link(
+        self, telemetry: Telemetry, raw_listeners: Sequence[RawListener]
+    ) -> AsyncIterator[LogFeed]:
+        self.feed = LogFeed(self.log.mavlink, telemetry, raw_listeners,
+                            self.config.telemetry.link_timeout_ms)  # fmt: skip
+        yield self.feed
+
+    def plan_inputs(self, frame: Frame, telemetry: Telemetry) -> PlanInputs:
+        assert self.feed is not None
+        logged = self._frames[frame.t_local_ns]
+        self.feed.until(logged.capture_ns)
+        if logged.plan_inputs is not None:
+            return logged.plan_inputs
+        known = telemetry.state_at(logged.exposure_ns)
+        return (known.off_nadir_deg, known.altitude_agl_m)
+
+    def state_at_exposure(self, frame: Frame, telemetry: Telemetry) -> VehicleState:
+        assert self.feed is not None
+        logged = self._frames[frame.t_local_ns]
+        self.feed.until(max(logged.done_ns, logged.capture_ns))
+        return telemetry.state_at(logged.exposure_ns)
+
+
+class LogCamera:
+    """The log's frames into the (lossless) slot, decoded on a thread of their own, at the
+    flight's pace times ``speed`` or as fast as the detector takes them."""
+
+    def __init__(self, player: LogPlayer, slot: LatestFrameSlot) -> None:
+        self.player = player
+        self.slot = slot
+        self.status = CaptureStatus()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="replay-camera", daemon=True)
+
+    async def __aenter__(self) -> LogCamera:
+        self.status.opens = 1
+        self.status.connected = True
+        self._thread.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self._stop.set()
+        self.slot.close()
+        await asyncio.get_event_loop().run_in_executor(None, self._thread.join, 5.0)
+        if self.player.feed is not None and self.status.finished:
+            self.player.feed.until(2**63 - 1)  # what came after the last frame, for a new log
+
+    def _run(self) -> None:
+        started = time.thread_time_ns()
+        frames = self.player.log.frames
+        factor = self.player.factor
+        first = frames[0].capture_ns if frames else 0
+        wall_started = time.monotonic_ns()
+        try:
+            for position, logged in enumerate(frames):
+                if factor is not None:
+                    due = wall_started + int((logged.capture_ns - first) / factor)
+                    if self._stop.wait(max(0, due - time.monotonic_ns()) / 1e9):
+                        return
+                if self._stop.is_set():
+                    return
+                image = logged.image()
+                if image is None:
+                    self.status.read_failures += 1
+                    self.status.last_error = f"frame {logged.index}: not a decodable image"
+                    continue
+                index = logged.index if logged.index >= 0 else position
+                self.slot.publish(Frame(index, logged.exposure_ns, image, "replay",
+                                        logged.capture_ns))  # fmt: skip
+                self.status.frames += 1
+            self.status.finished = True
+        finally:
+            self.status.cpu_ns = time.thread_time_ns() - started
+            self.status.connected = False
+            self.slot.close()
+
+
+class KeepDetections(Sink):
+    """Keeps every detections message (for ``--json`` and ``--compare``)."""
+
+    def __init__(self) -> None:
+        self.messages: List[Dict[str, Any]] = []
+
+    def put(self, topic: str, message: Dict[str, Any]) -> None:
+        if topic == "detections":
+            self.messages.append(message)
 
 
 @dataclass
 class ReplayReport:
-    frames: int = 0
-    detections: int = 0
-    wall_s: float = 0.0
-    by_expert: Dict[str, int] = field(default_factory=dict)
-    messages: List[Dict[str, Any]] = field(default_factory=list)
-    mavlink_messages: int = 0
-    mavlink_bad: int = 0
+    """What a replay did: the service's report, every detections message, the MAVLink."""
+
+    service: ServiceReport
+    messages: List[Dict[str, Any]]
+    mavlink_messages: int
+    mavlink_bad: int
 
 
 async def replay(
-    log: FlightLog, config: Any, speed: str, sinks: Sequence[Any], out: Optional[IO[str]],
-    service: Any = None,
+    log: FlightLog, config: Config, speed: str, publish: bool = False,
+    out_path: Optional[str] = None,
 ) -> ReplayReport:  # fmt: skip
-    """Every frame of ``log`` through the pipeline, to ``sinks``, at ``speed`` (1, 2, max)."""
-    from onboard.core.telemetry import Telemetry
-    from onboard.pipeline import detect_frame
-    from onboard.service import Service, ServiceSources
-    from onboard.types import Frame
-
-    if service is None:
-        service = Service(config, ServiceSources(lambda t: None, lambda s: None), [])
-    telemetry = Telemetry(config.telemetry, config.camera)
-    raw = [s.raw_mavlink for s in sinks if hasattr(s, "raw_mavlink")]
-    feed = MavlinkFeed(telemetry, log.mavlink, raw)
-    report = ReplayReport()
-    factor = None if speed == "max" else float(speed)
-    started = time.monotonic_ns()
-    first = log.frames[0].capture_ns if log.frames else 0
-    # Frames are decoded ahead on a thread (OpenCV lets go of the GIL while it decodes),
-    # so that decoding overlaps the detection of the frame before.
-    from concurrent.futures import ThreadPoolExecutor
-
-    decoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="replay-decode")
-    decoded = [decoder.submit(f.image) for f in log.frames[:2]]
-    for sink in sinks:
-        await sink.__aenter__()
-    try:
-        for position, logged in enumerate(log.frames):
-            if factor is not None:
-                due = started + int((logged.capture_ns - first) / factor)
-                delay = due - time.monotonic_ns()
-                if delay > 0:
-                    await asyncio.sleep(delay / 1e9)
-            feed.until(logged.capture_ns)
-            plan_inputs = logged.plan_inputs
-            if plan_inputs is None:
-                known = telemetry.state_at(logged.exposure_ns)
-                plan_inputs = (known.off_nadir_deg, known.altitude_agl_m)
-            choice = service.experts.choose(plan_inputs[0], plan_inputs[1] is not None)
-            detector = service.experts.detectors[choice.expert]
-            image = decoded[position].result()
-            if position + 2 < len(log.frames):
-                decoded.append(decoder.submit(log.frames[position + 2].image))
-            frame = Frame(max(logged.index, report.frames), logged.exposure_ns, image, "replay",
-                          logged.capture_ns)  # fmt: skip
-            taken = time.monotonic_ns()
-            result = detect_frame(detector, frame.image, plan_inputs[1], config)
-            inferred = time.monotonic_ns()
-            feed.until(max(logged.done_ns, logged.capture_ns))
-            state = telemetry.state_at(logged.exposure_ns)
-            processed = service.finish_frame(frame, state, choice, result,
-                                             (taken, inferred, time.monotonic_ns()),
-                                             plan_inputs)  # fmt: skip
-            for sink in sinks:
-                sink.put("detections", processed.message)
-                sink.frame(processed)
-            report.messages.append(processed.message)
-            report.frames += 1
-            report.detections += len(result.detections)
-            report.by_expert[choice.expert] = report.by_expert.get(choice.expert, 0) + 1
-        feed.until(2**63 - 1)  # what came after the last frame, for the new log
-    finally:
-        decoder.shutdown(wait=False)
-        for sink in reversed(list(sinks)):
-            await sink.__aexit__(None, None, None)
-    report.wall_s = (time.monotonic_ns() - started) / 1e9
-    report.mavlink_messages, report.mavlink_bad = feed.messages, feed.bad
-    return report
+    """Every frame of ``log`` through the service at ``speed`` (1, 2, max); published on
+    Zenoh when ``publish``, recorded to ``out_path`` when given."""
+    player = LogPlayer(log, config, speed)
+    keep = KeepDetections()
+    recording = None if out_path is None else Recording(out_path, {"replay_of": log.path})
+    service = build_service(config, player.sources(), [keep], zenoh=publish, recording=recording)
+    report = await run_service(service)
+    health = player.feed.health() if player.feed is not None else None
+    return ReplayReport(
+        report,
+        keep.messages,
+        health.messages if health is not None else 0,
+        (health.bad_frames + health.unknown_ids) if health is not None else 0,
+    )
 
 
-def _boxes(message: Dict[str, Any]) -> Tuple[np.ndarray, List[str]]:
+def _boxes(message: Dict[str, Any]) -> Tuple[NDArray[np.float64], NDArray[np.float64], List[str]]:
     found = message.get("detections", [])
     boxes = np.array([d["box_xyxy"] for d in found], dtype=np.float64).reshape(-1, 4)
-    return boxes, [d["class"] for d in found]
+    scores = np.array([d["score"] for d in found], dtype=np.float64)
+    return boxes, scores, [d["class"] for d in found]
 
 
 def frame_agreement(a: Dict[str, Any], b: Dict[str, Any], iou: float = 0.5) -> Tuple[int, int, int]:
-    """(matched, only in a, only in b): same class, IoU ≥ ``iou``, greedy by overlap."""
-    from onboard.core.boxes import iou_matrix
-
-    boxes_a, classes_a = _boxes(a)
-    boxes_b, classes_b = _boxes(b)
-    if not len(boxes_a) or not len(boxes_b):
-        return 0, len(boxes_a), len(boxes_b)
-    overlaps = iou_matrix(boxes_a, boxes_b)
-    same = np.array([[ca == cb for cb in classes_b] for ca in classes_a])
-    overlaps = np.where(same, overlaps, 0.0)
-    matched = 0
-    while True:
-        i, j = np.unravel_index(int(np.argmax(overlaps)), overlaps.shape)
-        if overlaps[i, j] < iou:
-            break
-        matched += 1
-        overlaps[i, :] = 0.0
-        overlaps[:, j] = 0.0
+    """(matched, only in a, only in b): :func:`~onboard.core.boxes.match_boxes` of the two."""
+    boxes_a, scores_a, classes_a = _boxes(a)
+    boxes_b, _, classes_b = _boxes(b)
+    matched = len(match_boxes(boxes_a, scores_a, classes_a, boxes_b, classes_b, iou))
     return matched, len(boxes_a) - matched, len(boxes_b) - matched
 
 

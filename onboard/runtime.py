@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import asyncio
 import signal
+import threading
 import time
 from collections import deque
 from typing import Any, Awaitable, Callable, Deque, Dict, Generic, List, Optional, TypeVar
+
+from onboard.core.telemetry import Telemetry
+from onboard.types import Camera, TelemetryConfig, VehicleState
 
 T = TypeVar("T")
 
@@ -132,3 +136,32 @@ class CpuMeter:
             return action(*args)
         finally:
             self.add(name, time.thread_time_ns() - started)
+
+
+class SharedTelemetry(Telemetry):
+    """A :class:`~onboard.core.telemetry.Telemetry` that threads may share.
+
+    The event loop feeds it (the link), the detector thread reads the state at each
+    exposure and, replaying a log, feeds it too; one re-entrant lock around each call
+    keeps a reader from seeing a timeline half-updated.
+    """
+
+    def __init__(self, config: TelemetryConfig, camera: Camera) -> None:
+        super().__init__(config, camera)
+        self._lock = threading.RLock()
+
+    def handle(self, msg_type: str, msg: Any, arrival_local_ns: int) -> int:
+        with self._lock:
+            return super().handle(msg_type, msg, arrival_local_ns)
+
+    def add_timesync(self, sent_local_ns: int, remote_ns: int, received_local_ns: int) -> bool:
+        with self._lock:
+            return super().add_timesync(sent_local_ns, remote_ns, received_local_ns)
+
+    def lags(self, t_local_ns: int) -> bool:
+        with self._lock:
+            return super().lags(t_local_ns)
+
+    def state_at(self, t_local_ns: int) -> VehicleState:
+        with self._lock:
+            return super().state_at(t_local_ns)

@@ -1,29 +1,31 @@
 """The onboard service: frames in, detections out — one task group, one way through.
 
-    camera thread ─▶ latest-frame slot ─▶ detector thread ─▶ detection ─▶ publish queue ─▶ sinks
-    MAVLink link ─▶ Telemetry ─▶ (expert and plan inputs)   (state at exposure)   ▲ status
+    camera ─▶ latest-frame slot ─▶ detector thread: pipeline.process ─▶ publish queue ─▶ sinks
+    MAVLink link ─▶ Telemetry ─▶ (plan inputs; state at exposure)           ▲ status
 
-The detector thread takes the newest frame, chooses the expert and plans from
-the off-nadir angle and altitude the event loop last published, resizes,
-infers and decodes, and goes straight on to the next frame. Tasks (named, in
-one :class:`~onboard.runtime.TaskGroup`):
+Built by :func:`onboard.app.build_service` (the one place that wires it), never
+by hand. The detector thread takes the newest frame and runs
+:func:`onboard.pipeline.process` on it — the one path a frame takes — with the
+plan inputs the event loop last published and, after inference, the state
+interpolated at the exposure (waiting, while attitude streams but is behind,
+at most ``telemetry_wait_ms``); a source that times its own frames (a log)
+says where both come from instead. Tasks (named, in one
+:class:`~onboard.runtime.TaskGroup`):
 
-- ``telemetry`` — publishes those plan inputs every 50 ms and notes changes of
+- ``telemetry`` — publishes the plan inputs every 50 ms and notes changes of
   the link's state (its reader thread and TIMESYNC tasks belong to the link);
-- ``capture`` — watches the camera thread (it reopens a lost source itself);
-- ``detection`` — takes each result of the detector thread, georeferences its
-  boxes with the state interpolated at the exposure and queues the message;
-- ``publishing`` — hands every message to every sink (Zenoh; the flight
-  recorder plugs in here as one more :class:`Sink`);
+- ``capture`` — notes the camera's events (it reopens a lost source itself);
+- ``detection`` — takes each processed frame of the detector thread, counts
+  it and queues its message;
+- ``publishing`` — hands every message to every sink;
 - ``status`` — the status message at ``[service] status_hz``.
 
-Queues: frames keep the latest (drops counted); messages to the sinks are a
-bounded drop-oldest queue (drops counted and reported). Stop (SIGINT, SIGTERM,
-the duration, or the source's end): the camera stops, the frame in hand is
-finished, the queue is drained, a last status says "stopping", then the sinks
-close (the Zenoh liveliness token goes first), then the link.
-
-Replay swaps only :class:`ServiceSources`.
+Queues: frames keep the latest (drops counted), or, for a log, wait for the
+detector; messages to the sinks are a bounded drop-oldest queue (drops
+counted and reported). Stop (SIGINT, SIGTERM, the duration, or the source's
+end): the camera stops, the frame in hand is finished, the queue is drained,
+a last status says "stopping", then the sinks close (the Zenoh liveliness
+token goes first), then the link.
 """
 
 from __future__ import annotations
@@ -31,32 +33,20 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import platform
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
-import numpy as np
-
-from onboard import __version__
 from onboard.adapters.frame_slot import LatestFrameSlot
 from onboard.config import Config
-from onboard.core.camera_model import Intrinsics
-from onboard.core.experts import ExpertChoice
-from onboard.core.georef import GroundPoints, georeference
-from onboard.core.messages import (
-    SCHEMAS,
-    box_records,
-    detection_message,
-    link_health_record,
-)
+from onboard.core.messages import SCHEMAS, link_health_record
 from onboard.core.service_stats import FrameStat, StatsWindow, service_health
-from onboard.core.telemetry import Telemetry
-from onboard.pipeline import Experts, FrameDetections, detect_frame, warm_up
-from onboard.runtime import CpuMeter, DropOldestQueue, TaskGroup
-from onboard.types import Frame, SizeWH, VehicleState
+from onboard.pipeline import Experts, Georeferencer, process
+from onboard.ports import Camera, Link, PlanInputs, ProcessedFrame, Sink, Sources
+from onboard.runtime import CpuMeter, DropOldestQueue, SharedTelemetry, TaskGroup
+from onboard.types import Frame, VehicleState
 
 log = logging.getLogger("onboard.service")
 
@@ -64,74 +54,19 @@ log = logging.getLogger("onboard.service")
 SWITCH_INTERVAL_S = 0.001
 #: Status figures are over this window.
 STATUS_WINDOW_NS = 5_000_000_000
-_END: Tuple[str, Dict[str, Any], Any] = ("", {}, None)
+#: How often the detector thread looks again while telemetry lags the exposure.
+TELEMETRY_POLL_S = 0.002
 
-
-@dataclass(frozen=True)
-class ServiceSources:
-    """What the service reads: the telemetry link and the camera (replay swaps these).
-
-    ``open_link(telemetry)`` returns an async context manager whose value has
-    ``health()``; ``open_camera(slot)`` one whose value has a ``status``
-    (:class:`~onboard.adapters.camera.CaptureStatus`) and fills the slot.
-    """
-
-    open_link: Callable[[Telemetry], Any]
-    open_camera: Callable[[LatestFrameSlot], Any]
-    describe: Dict[str, str] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class ProcessedFrame:
-    """Everything known about one frame after the pipeline: for sinks that want more than JSON."""
-
-    frame: Frame
-    state: VehicleState
-    choice: ExpertChoice
-    result: Optional[FrameDetections]
-    ground: Optional[GroundPoints]
-    class_names: Tuple[str, ...]
-    message: Dict[str, Any]
-    #: What the expert was chosen and the plan made from: (off-nadir deg, altitude m).
-    plan_inputs: Tuple[Optional[float], Optional[float]] = (None, None)
-
-
-class Sink:
-    """Where messages go. ``put`` runs on the publishing task and must not block for long."""
-
-    async def __aenter__(self) -> Sink:
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        return None
-
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
-        """One message: ``detections`` or ``status``."""
-
-    def frame(self, processed: ProcessedFrame) -> None:
-        """The frame behind the last ``detections`` message, with its image and arrays."""
-
-
-class BusSink(Sink):
-    """Publishes on the Zenoh bus (owns it: entering the sink opens the session)."""
-
-    def __init__(self, bus: Any) -> None:
-        self.bus = bus
-
-    async def __aenter__(self) -> BusSink:
-        await self.bus.__aenter__()
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        await self.bus.__aexit__(*exc)
-
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
-        self.bus.publish(topic, message)
+#: (topic, message, the processed frame behind a detections message); "" topic ends.
+Outgoing = Tuple[str, Dict[str, Any], Optional[ProcessedFrame]]
+_END: Outgoing = ("", {}, None)
+#: What the detector thread hands the event loop: a processed frame, or a frame's failure.
+Detected = Optional[Union[ProcessedFrame, Tuple[Frame, Exception]]]
 
 
 @dataclass
 class ServiceReport:
-    """What a finished run did (for ``onboard sim``'s summary and the benchmarks)."""
+    """What a finished run did (for the end-of-run summary and the benchmarks)."""
 
     frames_processed: int = 0
     frames_captured: int = 0
@@ -145,27 +80,8 @@ class ServiceReport:
     cpu_s: Dict[str, float] = field(default_factory=dict)
     stop_s: float = 0.0
     last_status: Dict[str, Any] = field(default_factory=dict)
-    #: The extra status parts (the recorder's) once every sink has closed.
+    #: The sinks' parts of the status (the recorder's) once every sink has closed.
     extras: Dict[str, Any] = field(default_factory=dict)
-
-
-def software_versions() -> Dict[str, str]:
-    """Versions of everything that changes what the service does."""
-    import cv2
-    import onnxruntime
-
-    versions = {
-        "onboard": __version__,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "onnxruntime": onnxruntime.__version__,
-        "opencv": cv2.__version__,
-    }
-    with contextlib.suppress(Exception):
-        import zenoh
-
-        versions["zenoh"] = str(getattr(zenoh, "__version__", "unknown"))
-    return versions
 
 
 class Service:
@@ -174,17 +90,21 @@ class Service:
     def __init__(
         self,
         config: Config,
-        sources: ServiceSources,
+        sources: Sources,
         sinks: Sequence[Sink],
-        experts: Optional[Experts] = None,
+        experts: Experts,
+        info: Dict[str, Any],
         clock_ns: Callable[[], int] = time.monotonic_ns,
     ) -> None:
         self.config = config
         self.sources = sources
-        self.sinks = list(sinks)
-        self.experts = experts or Experts(config)
+        self.sinks: Tuple[Sink, ...] = tuple(sinks)
+        self.experts = experts
+        #: The ``info`` message: a function of the configuration, the models and the sources.
+        self.info = info
         self.clock_ns = clock_ns
-        self.telemetry = Telemetry(config.telemetry, config.camera)
+        self.telemetry = SharedTelemetry(config.telemetry, config.camera)
+        self.georeferencer = Georeferencer(config)
         self.stats = StatsWindow(STATUS_WINDOW_NS)
         self.cpu = CpuMeter()
         self.report = ServiceReport()
@@ -193,106 +113,49 @@ class Service:
         self.started_ns = 0
         self.stopping = False
         self.events: List[str] = []
-        #: More parts of the status message, by key (the recorder's).
-        self.extra_status: Dict[str, Callable[[], Dict[str, Any]]] = {}
-        self._intrinsics: Dict[SizeWH, Intrinsics] = {}
         #: (off-nadir deg, altitude above ground m) for the detector thread's expert and plan.
-        self._plan_inputs: Tuple[Optional[float], Optional[float]] = (None, None)
-        self._detected: Any = None
-        self._link: Any = None
-        self._camera: Any = None
+        self._plan_inputs: PlanInputs = (None, None)
+        self._wait_ns = int(config.service.telemetry_wait_ms * 1e6)
+        self._link: Optional[Link] = None
+        self._camera: Optional[Camera] = None
         self._slot: Optional[LatestFrameSlot] = None
-        self._queue: Optional[DropOldestQueue[Tuple[str, Dict[str, Any], Any]]] = None
+        self._queue: DropOldestQueue[Outgoing] = DropOldestQueue(config.service.publish_queue)
+        # Detector results; the thread makes one per frame and the loop takes each at once.
+        self._detected: DropOldestQueue[Detected] = DropOldestQueue(64)
         self._detection_done: Optional[asyncio.Event] = None
-        self.info = self._info()
 
-    # -- the parts of a frame -------------------------------------------------------
+    def warm_up(self) -> Dict[str, int]:
+        """Every input shape of both experts, before the first frame."""
+        return self.experts.warm_up()
 
-    def _intrinsics_for(self, size_wh: SizeWH) -> Intrinsics:
-        found = self._intrinsics.get(size_wh)
-        if found is None:
-            found = Intrinsics.from_camera(self.config.camera, size_wh)
-            self._intrinsics[size_wh] = found
-        return found
+    # -- the detector thread ---------------------------------------------------------------
 
-    def ground_of(
-        self, state: VehicleState, boxes_xyxy: Any, size_wh: SizeWH
-    ) -> Tuple[Optional[GroundPoints], str]:
-        """The ground under each box centre, or why there is none."""
-        agl = state.altitude_agl
-        if state.camera_to_ned is None:
-            return None, "no camera attitude"
-        if state.lat_deg is None or state.lon_deg is None:
-            return None, "no position"
-        if agl is None:
-            return None, "no altitude above ground"
-        boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
-        centres = (boxes[:, :2] + boxes[:, 2:]) / 2.0
-        georef = self.config.georef
-        ground = georeference(
-            centres, state.camera_to_ned, self._intrinsics_for(size_wh), state.lat_deg,
-            state.lon_deg, agl.value, georef.altitude_sigma_m(agl.source),
-            georef.attitude_sigma_deg, georef.position_sigma_m,
+    def _live_state(self, frame: Frame) -> VehicleState:
+        """The state at the exposure once telemetry has reached it (bounded wait)."""
+        deadline_ns = self.clock_ns() + self._wait_ns
+        while self.telemetry.lags(frame.t_local_ns) and self.clock_ns() < deadline_ns:
+            time.sleep(TELEMETRY_POLL_S)
+        return self.telemetry.state_at(frame.t_local_ns)
+
+    def _process(self, frame: Frame) -> ProcessedFrame:
+        timing = self.sources.timing
+        telemetry = self.telemetry
+        if timing is None:
+            # One tuple, swapped whole by the loop: read without a lock.
+            plan_inputs = self._plan_inputs
+            return process(
+                frame, plan_inputs, lambda: self._live_state(frame), self.experts,
+                self.georeferencer, self.clock_ns,
+            )  # fmt: skip
+        return process(
+            frame, timing.plan_inputs(frame, telemetry),
+            lambda: timing.state_at_exposure(frame, telemetry), self.experts,
+            self.georeferencer, self.clock_ns,
         )  # fmt: skip
-        return ground, "ok"
-
-    def finish_frame(
-        self, frame: Frame, state: VehicleState, choice: ExpertChoice, result: FrameDetections,
-        times_ns: Tuple[int, int, int], plan_inputs: Tuple[Optional[float], Optional[float]],
-    ) -> ProcessedFrame:  # fmt: skip
-        """Georeference the boxes with the state at exposure, and the message."""
-        taken_ns, inferred_ns, ready_ns = times_ns
-        detector = self.experts.detectors[choice.expert]
-        found = result.detections
-        ground, georef_reason = self.ground_of(state, found.boxes_xyxy, frame.size_wh)
-        names = tuple(detector.class_name(int(c)) for c in found.classes)
-        nan = [float("nan")] * len(found)
-        boxes = box_records(
-            found.boxes_xyxy.tolist(), found.scores.tolist(), names,
-            nan if ground is None else ground.lat_deg.tolist(),
-            nan if ground is None else ground.lon_deg.tolist(),
-            nan if ground is None else ground.sigma_m.tolist(),
-        )  # fmt: skip
-        done_ns = self.clock_ns()
-        times = result.times
-        capture_ns = frame.t_capture_ns or frame.t_local_ns
-        latency_ms = {
-            "slot_wait": (taken_ns - capture_ns) / 1e6,
-            "telemetry_wait": (ready_ns - inferred_ns) / 1e6,
-            "resize": times.resize_ns / 1e6,
-            "inference": times.inference_ns / 1e6,
-            "decode": times.decode_ns / 1e6,
-            "georeference": (done_ns - ready_ns) / 1e6,
-            "total": (done_ns - capture_ns) / 1e6,
-        }
-        width, height = frame.size_wh
-        frame_record = {
-            "index": frame.index,
-            "source": frame.source,
-            "width_px": width,
-            "height_px": height,
-            "t_exposure_local_ns": frame.t_local_ns,
-            "t_capture_local_ns": capture_ns,
-            "t_exposure_boot_ns": state.t_boot_ns,
-        }
-        expert = {
-            "name": choice.expert, "reason": choice.reason, "model": detector.spec.name,
-            "off_nadir_deg": plan_inputs[0], "altitude_agl_m": plan_inputs[1],
-        }  # fmt: skip
-        message = detection_message(
-            self.config.zenoh.vehicle_id, frame_record, state, expert, result.plan, latency_ms,
-            georef_reason, boxes,
-        )  # fmt: skip
-        return ProcessedFrame(frame, state, choice, result, ground, names, message, plan_inputs)
-
-    # -- tasks ------------------------------------------------------------------------
 
     def _detector_thread(self, loop: asyncio.AbstractEventLoop) -> None:
-        """The detector's own thread: newest frame, expert, plan, resize, infer, decode, and
-        straight on to the next frame; each result goes to the event loop, which
-        georeferences and publishes it meanwhile. The expert and the plan come from the
-        state the event loop last published (at most a frame old: altitude and off-nadir
-        angle change by centimetres and tenths of a degree in that time)."""
+        """Newest frame → :func:`~onboard.pipeline.process` → the event loop, and straight on
+        to the next frame."""
         assert self._slot is not None
         started = time.thread_time_ns()
         try:
@@ -300,68 +163,53 @@ class Service:
                 frame = self._slot.wait_frame()
                 if frame is None:
                     return
-                taken_ns = self.clock_ns()
-                plan_inputs = self._plan_inputs
-                off_nadir_deg, altitude_agl_m = plan_inputs
-                choice = self.experts.choose(off_nadir_deg, altitude_agl_m is not None)
-                detector = self.experts.detectors[choice.expert]
+                done: Detected
                 try:
-                    outcome: Any = detect_frame(detector, frame.image, altitude_agl_m, self.config)
+                    done = self._process(frame)
                 except Exception as error:  # a bad frame must not end the flight
-                    outcome = error
-                done = (frame, choice, outcome, taken_ns, self.clock_ns(), plan_inputs)
+                    done = (frame, error)
                 loop.call_soon_threadsafe(self._detected.put, done)
         finally:
             self.cpu.add("detection", time.thread_time_ns() - started)
             loop.call_soon_threadsafe(self._detected.put, None)
 
-    def _refresh_plan_inputs(self, state: VehicleState) -> None:
-        # One tuple, swapped whole: the detector thread reads it without a lock.
-        altitude = state.altitude_agl_m if state.altitude_agl is not None else None
-        self._plan_inputs = (state.off_nadir_deg, altitude)
+    # -- tasks ------------------------------------------------------------------------------
+
+    def _refresh_plan_inputs(self) -> None:
+        state = self.telemetry.state_at(self.clock_ns())
+        self._plan_inputs = (state.off_nadir_deg, state.altitude_agl_m)
 
     async def _detection_task(self) -> None:
-        """Results of the detector thread, in order: the boxes georeferenced with the state
-        *interpolated* at the exposure (waiting, while attitude streams but is behind, at
-        most ``telemetry_wait_ms``), the message queued, the figures counted."""
-        assert self._queue is not None
+        """Processed frames of the detector thread, in order: counted, their message queued."""
         loop = asyncio.get_event_loop()
-        wait_ns = int(self.config.service.telemetry_wait_ms * 1e6)
         worker = threading.Thread(
             target=self._detector_thread, args=(loop,), name="detector", daemon=True
         )
-        self._refresh_plan_inputs(self.telemetry.state_at(self.clock_ns()))
+        self._refresh_plan_inputs()
         worker.start()
         try:
             while True:
                 done = await self._detected.get()
                 if done is None:
                     return
-                frame, choice, outcome, taken_ns, inferred_ns, plan_inputs = done
-                if isinstance(outcome, Exception):
+                if isinstance(done, tuple):
+                    frame, error = done
                     self.frame_errors += 1
-                    self.last_error = f"frame {frame.index}: {type(outcome).__name__}: {outcome}"
+                    self.last_error = f"frame {frame.index}: {type(error).__name__}: {error}"
                     log.warning("%s", self.last_error)
                     continue
-                while self.telemetry.lags(frame.t_local_ns):
-                    if self.clock_ns() - inferred_ns >= wait_ns:
-                        break
-                    await asyncio.sleep(0.002)
-                ready_ns = self.clock_ns()
-                state = self.telemetry.state_at(frame.t_local_ns)
-                processed = self.cpu.measure(
-                    "georeference and message", self.finish_frame, frame, state, choice, outcome,
-                    (taken_ns, inferred_ns, ready_ns), plan_inputs,
-                )  # fmt: skip
-                self._refresh_plan_inputs(self.telemetry.state_at(self.clock_ns()))
+                self._refresh_plan_inputs()
+                result = done.result
                 self.stats.add(
                     FrameStat(
-                        self.clock_ns(), choice.expert,
-                        int(processed.message["latency_ms"]["total"] * 1e6),
-                        outcome.times.inference_ns, len(outcome.detections),
+                        self.clock_ns(),
+                        done.choice.expert,
+                        int(done.message["latency_ms"]["total"] * 1e6),
+                        result.times.inference_ns,
+                        len(result.detections),
                     )
-                )  # fmt: skip
-                self._queue.put(("detections", processed.message, processed))
+                )
+                self._queue.put(("detections", done.message, done))
         finally:
             if self._slot is not None:
                 self._slot.close(discard=True)
@@ -370,7 +218,6 @@ class Service:
             self._detection_done.set()
 
     async def _publishing_task(self) -> None:
-        assert self._queue is not None
         while True:
             topic, message, processed = await self._queue.get()
             if not topic:
@@ -388,7 +235,6 @@ class Service:
             self.cpu.add("publishing", time.thread_time_ns() - started)
 
     async def _status_task(self) -> None:
-        assert self._queue is not None
         assert self._detection_done is not None
         period = 1.0 / self.config.service.status_hz
         while True:
@@ -408,10 +254,11 @@ class Service:
     async def _telemetry_task(self) -> None:
         """Keeps the detector thread's plan inputs fresh (also when no frame comes), and notes
         each change of the link's state."""
+        assert self._link is not None
         previous = None
         tick = 0
         while True:
-            self._refresh_plan_inputs(self.telemetry.state_at(self.clock_ns()))
+            self._refresh_plan_inputs()
             if tick % 4 == 0:
                 state = self._link.health().state
                 if state != previous:
@@ -421,6 +268,7 @@ class Service:
             await asyncio.sleep(0.05)
 
     async def _capture_task(self) -> None:
+        assert self._camera is not None
         seen = 0
         while True:
             history = self._camera.status.history
@@ -433,24 +281,33 @@ class Service:
         self.events = [*self.events, text][-20:]
         log.info("%s", text)
 
-    # -- status and info ----------------------------------------------------------------
+    # -- status -----------------------------------------------------------------------------
+
+    def _sink_status(self) -> Dict[str, Any]:
+        return {s.status_name: s.status() for s in self.sinks if s.status_name is not None}
 
     def status(self) -> Dict[str, Any]:
         """The ``status`` message now."""
+        assert self._link is not None
+        assert self._camera is not None
+        assert self._slot is not None
         now = self.clock_ns()
         health = self._link.health()
         camera = self._camera.status
         state = self.telemetry.state_at(now)
-        assert self._slot is not None
-        assert self._queue is not None
-        queue_drops = int(getattr(health, "queue_drops", 0))
-        drops = [("messages to publishers", self._queue.dropped),
-                 ("detector results", self._detected.dropped),
-                 ("MAVLink messages (reader queue full)", queue_drops)]  # fmt: skip
+        drops = [
+            ("messages to publishers", self._queue.dropped),
+            ("detector results", self._detected.dropped),
+            ("MAVLink messages (reader queue full)", health.queue_drops),
+        ]
         verdict, problems = service_health(
-            health.state, camera.connected, camera.finished, state.altitude_source, drops,
+            health.state,
+            camera.connected,
+            camera.finished,
+            state.altitude_source,
+            drops,
             self.frame_errors,
-        )  # fmt: skip
+        )
         summary = self.stats.summary(now, self.started_ns)
         agl = state.altitude_agl
         return {
@@ -493,61 +350,10 @@ class Service:
             "publish": {"queued": len(self._queue), "dropped": self._queue.dropped},
             "last_error": self.last_error,
             "events": list(self.events),
-            **{name: part() for name, part in self.extra_status.items()},
+            **self._sink_status(),
         }
 
-    def _info(self) -> Dict[str, Any]:
-        config = self.config
-        models = {}
-        for name, detector in self.experts.detectors.items():
-            models[name] = {
-                "name": detector.spec.name,
-                "path": str(detector.path),
-                "layout": detector.spec.layout,
-                "classes": list(detector.spec.classes),
-                "providers": list(detector.providers),
-                "fixed_input_wh": None
-                if detector.spec.fixed_input_wh is None
-                else list(detector.spec.fixed_input_wh),
-            }
-        camera = config.camera
-        return {
-            "schema": SCHEMAS["info"],
-            "vehicle_id": config.zenoh.vehicle_id,
-            "versions": software_versions(),
-            "models": models,
-            "config": {
-                "camera": {
-                    "image_wh": [camera.image_width_px, camera.image_height_px],
-                    "sensor_mm": [camera.sensor_width_mm, camera.sensor_height_mm],
-                    "focal_length_mm": camera.focal_length_mm,
-                    "mount": camera.mount,
-                },
-                "capture_source": config.capture.source,
-                "telemetry": {
-                    "backend": config.telemetry.backend,
-                    "connection": config.telemetry.connection,
-                    "altitude_priority": list(config.telemetry.altitude_priority),
-                },
-                "experts": {
-                    "bev_max_off_nadir_deg": config.experts.bev_max_off_nadir_deg,
-                    "hysteresis_deg": config.experts.hysteresis_deg,
-                },
-                "zenoh": {
-                    "mode": config.zenoh.mode,
-                    "listen": list(config.zenoh.listen),
-                    "connect": list(config.zenoh.connect),
-                    "tls": bool(config.zenoh.tls_root_ca),
-                },
-                "sources": dict(self.sources.describe),
-            },
-        }
-
-    # -- the run --------------------------------------------------------------------------
-
-    def warm_up(self) -> Dict[str, int]:
-        """Every input shape of both experts, before the first frame."""
-        return {name: warm_up(d, self.config) for name, d in self.experts.detectors.items()}
+    # -- the run ----------------------------------------------------------------------------
 
     async def run(self, stop: asyncio.Event) -> ServiceReport:
         """Run until ``stop`` is set or the camera source ends; then stop in order."""
@@ -560,15 +366,15 @@ class Service:
         self.started_ns = self.clock_ns()
         loop_cpu_started = time.thread_time_ns()
         process_cpu_started = time.process_time_ns()
-        self._slot = LatestFrameSlot(loop)
-        self._queue = DropOldestQueue(self.config.service.publish_queue)
+        self._slot = LatestFrameSlot(loop, lossless=self.sources.lossless)
         self._detection_done = asyncio.Event()
-        # Detector results; the thread makes one per frame and this loop takes each at once.
-        self._detected = DropOldestQueue(64)
+        raw = [s.raw_mavlink for s in self.sinks if s.wants_raw_mavlink]
         stop_started = 0
         try:
             async with contextlib.AsyncExitStack() as stack:
-                self._link = await stack.enter_async_context(self.sources.open_link(self.telemetry))
+                self._link = await stack.enter_async_context(
+                    self.sources.open_link(self.telemetry, raw)
+                )
                 for sink in self.sinks:
                     await stack.enter_async_context(sink)
                 # Entered last, left first: no new frames once stopping.
@@ -592,31 +398,33 @@ class Service:
                     for watcher in watchers:
                         watcher.cancel()
         finally:
-            now = self.clock_ns()
-            report = self.report
-            report.stop_s = (now - stop_started) / 1e9 if stop_started else 0.0
-            report.wall_s = (now - self.started_ns) / 1e9
-            report.frames_processed = sum(self.stats.totals.values())
-            report.by_expert = dict(self.stats.totals)
-            report.detections = self.stats.detections_total
-            report.frame_errors = self.frame_errors
-            if self._slot is not None:
-                report.frames_dropped = self._slot.dropped
-            if self._camera is not None:
-                report.frames_captured = self._camera.status.frames
-                capture_cpu = getattr(self._camera.status, "cpu_ns", 0)
-                if capture_cpu:
-                    self.cpu.add("capture", capture_cpu)
-            report.publish_dropped = self._queue.dropped
-            self.cpu.add("event loop (telemetry, scheduling)", max(
-                0, time.thread_time_ns() - loop_cpu_started
-                - sum(v for k, v in self.cpu.cpu_ns.items()
-                      if k in ("publishing", "status", "georeference and message"))))  # fmt: skip
-            measured = sum(self.cpu.cpu_ns.values())
-            total = time.process_time_ns() - process_cpu_started
-            self.cpu.add("other threads (ONNX Runtime pool, Zenoh, MAVLink reader)",
-                         max(0, total - measured))  # fmt: skip
-            report.cpu_s = {k: v / 1e9 for k, v in self.cpu.cpu_ns.items()}
-            report.extras = {name: part() for name, part in self.extra_status.items()}
+            self._finish_report(stop_started, loop_cpu_started, process_cpu_started)
             sys.setswitchinterval(switch_interval)
-        return report
+        return self.report
+
+    def _finish_report(self, stop_started: int, loop_cpu_started: int, cpu_started: int) -> None:
+        now = self.clock_ns()
+        report = self.report
+        report.stop_s = (now - stop_started) / 1e9 if stop_started else 0.0
+        report.wall_s = (now - self.started_ns) / 1e9
+        report.frames_processed = sum(self.stats.totals.values())
+        report.by_expert = dict(self.stats.totals)
+        report.detections = self.stats.detections_total
+        report.frame_errors = self.frame_errors
+        if self._slot is not None:
+            report.frames_dropped = self._slot.dropped
+        if self._camera is not None:
+            report.frames_captured = self._camera.status.frames
+            if self._camera.status.cpu_ns:
+                self.cpu.add("capture", self._camera.status.cpu_ns)
+        report.publish_dropped = self._queue.dropped
+        on_loop = ("publishing", "status")
+        loop_cpu = time.thread_time_ns() - loop_cpu_started
+        loop_cpu -= sum(v for k, v in self.cpu.cpu_ns.items() if k in on_loop)
+        self.cpu.add("event loop (telemetry, scheduling)", max(0, loop_cpu))
+        measured = sum(self.cpu.cpu_ns.values())
+        total = time.process_time_ns() - cpu_started
+        others = "other threads (ONNX Runtime pool, Zenoh, MAVLink reader)"
+        self.cpu.add(others, max(0, total - measured))
+        report.cpu_s = {k: v / 1e9 for k, v in self.cpu.cpu_ns.items()}
+        report.extras = self._sink_status()

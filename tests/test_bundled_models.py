@@ -12,10 +12,11 @@ import json
 
 import pytest
 
-from onboard.bench import match_counts, survey_frames
+from onboard.commands.bench import survey_frames
 from onboard.config import default_config
 from onboard.models import BUNDLED, MODELS_DIR
 from onboard.pipeline import detect_frame, open_expert
+from onboard.sim.camera import match_counts
 
 CONFIG = default_config()
 

@@ -15,20 +15,46 @@ import pytest
 
 from onboard.gcs import watch
 from onboard.logs import read_summary
+from onboard.ports import Sink
 from onboard.replay import compare, flight_messages, read_log
 from onboard.sim.flight import build_sim, fly
 from tests.helpers import assert_one_line_error, run_onboard
 from tests.test_service import SCHEMAS, loopback_config, loopback_toml
 
+#: Frames a recorded flight has at least, however slow the machine.
+FLIGHT_FRAMES = 8
+
+
+class StopAfter(Sink):
+    """Ends the flight once ``frames`` detections messages have been published."""
+
+    def __init__(self, frames: int) -> None:
+        self.frames = frames
+        self.seen = 0
+        self.stop = asyncio.Event()
+
+    def put(self, topic: str, message: Dict[str, Any]) -> None:
+        self.seen += topic == "detections"
+        if self.seen >= self.frames:
+            self.stop.set()
+
 
 def record_flight(folder: Path, image_format: str) -> Path:
+    """A flight of at least FLIGHT_FRAMES processed frames (on any machine: counted, not
+    timed), recorded."""
     config = loopback_config(rate_hz=4.0)
     config = dataclasses.replace(config, recorder=dataclasses.replace(
         config.recorder, enabled=True, directory=str(folder), image_format=image_format,
         flush_s=0.2))  # fmt: skip
-    run = build_sim(config, seed=0, start_at_s=104.0, zenoh=False)  # into the gimbal sweep
-    run.service.warm_up()
-    asyncio.run(fly(run, 4.0))
+
+    async def flight() -> None:
+        stopper = StopAfter(FLIGHT_FRAMES)  # its Event binds to this loop (Python 3.8)
+        # Into the gimbal sweep; 120 s bounds a machine too slow to get there at all.
+        run = build_sim(config, seed=0, start_at_s=104.0, extra_sinks=[stopper], zenoh=False)
+        run.service.warm_up()
+        await fly(run, 120.0, stopper.stop)
+
+    asyncio.run(flight())
     (path,) = folder.glob("*.mcap")
     return path
 
@@ -52,7 +78,7 @@ def replay_messages(log: Path, *args: str) -> List[Dict[str, Any]]:
 def test_a_lossless_log_replays_to_the_flights_own_detections(png_flight: Path) -> None:
     flight = flight_messages(read_log(str(png_flight)))
     replayed = replay_messages(png_flight)
-    assert len(replayed) == len(flight) > 5
+    assert len(replayed) == len(flight) >= FLIGHT_FRAMES
     out = io.StringIO()
     assert compare(replayed, flight, out) == 1.0
     check = jsonschema.Draft202012Validator(

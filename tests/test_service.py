@@ -24,7 +24,7 @@ import pytest
 
 from onboard.config import Config, default_config
 from onboard.gcs import watch
-from onboard.service import Sink
+from onboard.ports import Sink
 from onboard.sim.flight import build_sim, fly
 from tests.adapters.harness import free_udp_port
 from tests.adapters.test_zenoh_bus import free_endpoint, ground_station, wait_for
@@ -178,10 +178,9 @@ def test_simulated_flight_reaches_a_ground_station_with_valid_messages() -> None
 def test_experts_follow_the_gimbal_with_reasons() -> None:
     config = loopback_config(rate_hz=3.0)
     # The oblique leg: the gimbal sweeps from nadir to 45 degrees and back.
-    run = build_sim(config, seed=0, start_at_s=104.0, zenoh=False)
-    run.service.warm_up()
     keep = KeepSink()
-    run.service.sinks.append(keep)
+    run = build_sim(config, seed=0, start_at_s=104.0, extra_sinks=[keep], zenoh=False)
+    run.service.warm_up()
     asyncio.run(fly(run, 9.0))
     seen = keep.messages["detections"]
     experts = {m["expert"]["name"] for m in seen if m["vehicle"]["off_nadir_deg"] is not None}
@@ -302,19 +301,12 @@ class FlakyCamera:
 
 
 def test_a_vanishing_camera_and_a_rebooting_autopilot_are_survived_and_reported() -> None:
-    from onboard.adapters.camera import CameraCapture, CaptureOptions
-    from onboard.service import ServiceSources
-
     config = loopback_config(rate_hz=4.0, reopen_initial_s=0.3, reopen_max_s=0.6)
-    run = build_sim(config, seed=0, start_at_s=85.0, zenoh=False, reboot_at_s=88.0)
-    flaky = FlakyCamera(run.reader, frames_before_loss=4)
-    sources = run.service.sources
-    run.service.sources = ServiceSources(
-        sources.open_link,
-        lambda slot: CameraCapture("sim", slot, CaptureOptions(0, 0.3, 0.6), opener=flaky),
-    )
     keep = KeepSink()
-    run.service.sinks.append(keep)
+    run = build_sim(
+        config, seed=0, start_at_s=85.0, extra_sinks=[keep], zenoh=False, reboot_at_s=88.0,
+        opener=lambda reader: FlakyCamera(reader, frames_before_loss=4),
+    )  # fmt: skip
     run.service.warm_up()
     report = asyncio.run(fly(run, 9.0))
     statuses = keep.messages["status"]
@@ -339,9 +331,8 @@ def test_the_service_runs_on_the_mavsdk_backend_too() -> None:
     config = dataclasses.replace(
         config, telemetry=dataclasses.replace(config.telemetry, backend="mavsdk")
     )
-    run = build_sim(config, seed=0, start_at_s=85.0, zenoh=False)
     keep = KeepSink()
-    run.service.sinks.append(keep)
+    run = build_sim(config, seed=0, start_at_s=85.0, extra_sinks=[keep], zenoh=False)
     run.service.warm_up()
     report = asyncio.run(fly(run, 6.0))
     detections = keep.messages["detections"]

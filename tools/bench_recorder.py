@@ -23,6 +23,7 @@ import dataclasses
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -30,37 +31,38 @@ import time
 from pathlib import Path
 from typing import Any, Dict, List, Sequence
 
-import bench_service  # type: ignore[import-not-found]  # tools/, beside this file
 import numpy as np
 
 from onboard.config import default_config
 from onboard.logs import read_summary
-from onboard.pipeline import detect_frame
+from onboard.pipeline import Experts, detect_frame
 from onboard.replay import read_log, replay
-from onboard.service import Service, ServiceSources
+from tools import bench_service
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def replay_figures(path: str, config: Any) -> Dict[str, Any]:
     log = read_log(path)
-    service = Service(config, ServiceSources(lambda t: None, lambda s: None), [])
-    for detector in service.experts.detectors.values():
-        from onboard.pipeline import warm_up
-
-        warm_up(detector, config)
-    report = asyncio.run(replay(log, config, "max", [], None, service))
-    replay_fps = report.frames / report.wall_s
+    experts = Experts(config)
+    experts.warm_up()
+    done = asyncio.run(replay(log, config, "max"))
+    replay_fps = done.service.frames_processed / done.service.wall_s
     bare_ms: List[float] = []
-    for logged, message in zip(log.frames, report.messages):
+    for logged, message in zip(log.frames, done.messages):
         image = logged.image()
+        assert image is not None
         expert = message["expert"]
-        detector = service.experts.detectors[expert["name"]]
+        detector = experts.detectors[expert["name"]]
         result = detect_frame(detector, image, expert["altitude_agl_m"], config)
         bare_ms.append(result.times.total_ns / 1e6)
     bare_fps = len(bare_ms) / (sum(bare_ms) / 1e3)
-    return {"frames": report.frames, "replay_fps": replay_fps, "bare_fps": bare_fps,
-            "replay_over_bare": replay_fps / bare_fps}  # fmt: skip
+    return {
+        "frames": done.service.frames_processed,
+        "replay_fps": replay_fps,
+        "bare_fps": bare_fps,
+        "replay_over_bare": replay_fps / bare_fps,
+    }
 
 
 def median_replay(path: str, config: Any, runs: int = 3) -> Dict[str, Any]:
@@ -73,17 +75,28 @@ def median_replay(path: str, config: Any, runs: int = 3) -> Dict[str, Any]:
 def replay_in_a_fresh_process(path: str) -> Dict[str, Any]:
     """:func:`median_replay` in a process of its own, as a user runs a replay: the trials'
     sessions, threads and memory are not there to disturb it."""
-    done = subprocess.run([sys.executable, __file__, "--replay-only", path],
-                          capture_output=True, text=True, check=True)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-m", "tools.bench_recorder", "--replay-only", path],
+        capture_output=True, text=True, check=True, cwd=str(ROOT),
+    )  # fmt: skip
     figures: Dict[str, Any] = json.loads(done.stdout.splitlines()[-1])
     return figures
 
 
+def free_port(kind: int) -> int:
+    """A loopback port nothing holds now (the benchmark never uses the defaults)."""
+    with socket.socket(socket.AF_INET, kind) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
 def sigkill_loss(folder: Path) -> Dict[str, Any]:
     toml = folder / "kill.toml"
-    toml.write_text(f'[recorder]\ndirectory = "{folder / "killed"}"\n'
-                    '[zenoh]\nlisten = ["tcp/127.0.0.1:17447"]\n'
-                    '[telemetry]\nconnection = "udpin:127.0.0.1:14577"\n')  # fmt: skip
+    toml.write_text(
+        f'[recorder]\ndirectory = "{folder / "killed"}"\n'
+        f'[zenoh]\nlisten = ["tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"]\n'
+        f'[telemetry]\nconnection = "udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}"\n'
+    )
     process = subprocess.Popen(
         [sys.executable, "-u", "-m", "onboard", "sim", "--config", str(toml), "--duration",
          "120", "--summary-every-s", "1"],

@@ -32,7 +32,7 @@ import numpy as np
 
 from onboard.config import default_config
 from onboard.pipeline import detect_frame
-from onboard.service import ProcessedFrame, Sink
+from onboard.ports import ProcessedFrame, Sink
 from onboard.sim.flight import SimCameraReader, build_sim, fly
 from onboard.sim.world import TrueState
 
@@ -158,22 +158,18 @@ def autopilot_process(port: int, start_at_s: float, nice: bool) -> Tuple[Any, Di
 
 def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
     """One run of the service over the frames, then the bare inference over those it took."""
-    from onboard.adapters.camera import CameraCapture, CaptureOptions
-    from onboard.service import ServiceSources
-
     recorder = Recorder()
-    run = build_sim(config, seed=0, start_at_s=args.start_at_s, extra_sinks=[recorder])
-    reader = PrerenderedReader(run.reader, frames, args.start_at_s, args.rate_hz)
-    run.reader = reader
-    run.score.reader = reader
-    base = run.service.sources
-    run.service.sources = ServiceSources(
-        base.open_link,
-        lambda slot: CameraCapture(
-            "sim", slot, CaptureOptions(EXPOSURE_LATENCY_NS), opener=lambda: reader
-        ),
-        base.describe,
-    )
+    played: List[PrerenderedReader] = []
+
+    def prerendered(base: SimCameraReader) -> Any:
+        played.append(PrerenderedReader(base, frames, args.start_at_s, args.rate_hz))
+        return lambda: played[0]
+
+    latency = dataclasses.replace(config.capture, exposure_latency_ms=EXPOSURE_LATENCY_NS / 1e6)
+    config = dataclasses.replace(config, capture=latency)
+    run = build_sim(config, seed=0, start_at_s=args.start_at_s, extra_sinks=[recorder],
+                    opener=prerendered)  # fmt: skip
+    run.reader = run.score.reader = played[0]
     run.service.warm_up()
     port = int(config.telemetry.connection.rsplit(":", 1)[1])
     holder: Dict[str, Any] = {}

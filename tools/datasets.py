@@ -38,7 +38,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import cv2
 
 from onboard.config import default_config
-from onboard.core.dataset_splits import HEIGHT_SPLITS, height_split, is_birds_eye, pseudo_altitude_m
+from tools.dataset_splits import HEIGHT_SPLITS, height_split, is_birds_eye, pseudo_altitude_m
 
 VISDRONE_CATEGORIES = ("ignored", "pedestrian", "people", "bicycle", "car", "van", "truck",
                        "tricycle", "awning-tricycle", "bus", "motor", "others")  # fmt: skip

@@ -7,17 +7,19 @@ virtual environments by itself.
     python3 tools/dev.py onboard ARGS...   run `onboard ARGS...` from .venv
     python3 tools/dev.py check             everything CI runs (what .ci/run calls)
     python3 tools/dev.py venv              create or refresh the environments only
-    python3 tools/dev.py bench NAME ARGS   run tools/bench_NAME.py from .venv (figures)
-    python3 tools/dev.py tool NAME ARGS    run tools/NAME.py from .venv (make_dataset, ...)
+    python3 tools/dev.py bench NAME ARGS   python -m tools.bench_NAME from .venv (figures)
+    python3 tools/dev.py tool NAME ARGS    python -m tools.NAME from .venv (make_dataset, ...)
 
-Two environments, both an editable install of this checkout with the `dev`
-extra:
+Two environments, both an editable install of this checkout:
 
     .venv        the python3 that runs this script (the machine's default)
     .venv-py3.8  Python 3.8, the Jetson's (JetPack 5.1) interpreter
 
-An environment is rebuilt when its interpreter, pyproject.toml or the
-checkout's location changes; otherwise it is reused as it is.
+`onboard` needs the service's dependencies only, and installs no more into a
+new .venv; `check`, `bench` and `tool` add the `dev` and `train` extras
+(linters, test tools, torch) to it. An environment is rebuilt when its
+interpreter, pyproject.toml or the checkout's location changes; otherwise it
+is reused, and only extras it lacks are added.
 
 Python 3.8 is looked for as $ONBOARD_PYTHON38, a working `python3.8` on PATH,
 then pyenv (`pyenv prefix 3.8`). A check run without it fails and says so.
@@ -100,18 +102,52 @@ def venv_python(venv: Path) -> Path:
     return venv / "bin" / "python"
 
 
+#: What the checks, the benchmarks and the tools need on top of the service's dependencies.
+CHECK_EXTRAS = ("dev", "train")
+
+
 def wanted_stamp(python: str) -> str:
     version = interpreter_version(python)
     digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
     return f"python {version}\npyproject {digest}\nroot {ROOT}\n"
 
 
-def ensure_venv(venv: Path, python: str) -> Path:
-    """Create or refresh one environment; returns its interpreter."""
+def installed_extras(stamp_text: str) -> Tuple[str, ...]:
+    """The extras a stamp says were installed (its ``extras`` line)."""
+    for line in stamp_text.splitlines():
+        if line.startswith("extras "):
+            return tuple(e for e in line[len("extras ") :].split(",") if e)
+    return ()
+
+
+def pip_install(venv: Path, extras: Sequence[str]) -> None:
+    target = f"{ROOT}[{','.join(extras)}]" if extras else str(ROOT)
+    what = f"onboard-detector[{','.join(extras)}]" if extras else "onboard-detector"
+    note = " (a few minutes on a fresh machine: torch is large)" if "train" in extras else ""
+    say(f"installing {what} into {venv.name}{note}")
+    installed = subprocess.run(
+        [str(venv_python(venv)), "-m", "pip", "install", "--quiet", "-e", target],
+        cwd=ROOT,
+        check=False,
+    )
+    if installed.returncode != 0:
+        raise DevError(f"installing the project into {venv.name} failed (pip's output is above)")
+
+
+def ensure_venv(venv: Path, python: str, extras: Sequence[str] = ()) -> Path:
+    """Create or refresh one environment with at least ``extras``; returns its interpreter."""
     stamp = venv / STAMP_NAME
     wanted = wanted_stamp(python)
-    current = stamp.read_text() if stamp.exists() else None
-    if current == wanted and interpreter_version(str(venv_python(venv))) is not None:
+    current = stamp.read_text() if stamp.exists() else ""
+    have = installed_extras(current)
+    usable = interpreter_version(str(venv_python(venv))) is not None
+    if usable and current.startswith(wanted):
+        missing = [e for e in extras if e not in have]
+        if not missing:
+            return venv_python(venv)
+        union = sorted({*have, *extras})
+        pip_install(venv, union)
+        stamp.write_text(f"{wanted}extras {','.join(union)}\n")
         return venv_python(venv)
     if venv.exists():
         say(f"refreshing {venv.name} (its interpreter, pyproject.toml or location changed)")
@@ -123,18 +159,8 @@ def ensure_venv(venv: Path, python: str) -> Path:
             f"`{python} -m venv {venv}` failed; on Debian/Ubuntu install the venv module "
             "(apt-get install python3-venv)"
         )
-    say(
-        f"installing onboard-detector[dev,train] into {venv.name} "
-        "(a few minutes on a fresh machine: torch is large)"
-    )
-    installed = subprocess.run(
-        [str(venv_python(venv)), "-m", "pip", "install", "--quiet", "-e", f"{ROOT}[dev,train]"],
-        cwd=ROOT,
-        check=False,
-    )
-    if installed.returncode != 0:
-        raise DevError(f"installing the project into {venv.name} failed (pip's output is above)")
-    stamp.write_text(wanted)
+    pip_install(venv, extras)
+    stamp.write_text(f"{wanted}extras {','.join(extras)}\n")
     return venv_python(venv)
 
 
@@ -143,9 +169,9 @@ def default_is_38() -> bool:
 
 
 def cmd_venv() -> int:
-    ensure_venv(DEFAULT_VENV, sys.executable)
+    ensure_venv(DEFAULT_VENV, sys.executable, CHECK_EXTRAS)
     if not default_is_38():
-        ensure_venv(PY38_VENV, find_python38())
+        ensure_venv(PY38_VENV, find_python38(), CHECK_EXTRAS)
     return 0
 
 
@@ -158,7 +184,7 @@ def cmd_onboard(args: Sequence[str]) -> int:
 
 
 def cmd_script(prefix: str, args: Sequence[str]) -> int:
-    """Run tools/<prefix><NAME>.py from .venv with the remaining arguments."""
+    """Run ``python -m tools.<prefix><NAME>`` from .venv with the remaining arguments."""
     what = "benchmark" if prefix else "tool"
     scripts = (ROOT / "tools").glob(f"{prefix}*.py")
     candidates = sorted(
@@ -169,8 +195,9 @@ def cmd_script(prefix: str, args: Sequence[str]) -> int:
     script = ROOT / "tools" / f"{prefix}{args[0]}.py"
     if not script.exists() or args[0] not in candidates:
         raise DevError(f"no {what} {args[0]!r}; there are: {', '.join(candidates)}")
-    python = ensure_venv(DEFAULT_VENV, sys.executable)
-    os.execv(str(python), [str(python), str(script), *args[1:]])
+    python = ensure_venv(DEFAULT_VENV, sys.executable, CHECK_EXTRAS)
+    os.chdir(ROOT)
+    os.execv(str(python), [str(python), "-m", f"tools.{script.stem}", *args[1:]])
     return 0  # not reached
 
 
@@ -182,7 +209,7 @@ def run_step(name: str, argv: Sequence[str]) -> Tuple[str, bool, float]:
 
 
 def cmd_check() -> int:
-    default_python = str(ensure_venv(DEFAULT_VENV, sys.executable))
+    default_python = str(ensure_venv(DEFAULT_VENV, sys.executable, CHECK_EXTRAS))
     default_version = ".".join(str(v) for v in sys.version_info[:3])
     python38_problem: Optional[str] = None
     if default_is_38():
@@ -190,7 +217,7 @@ def cmd_check() -> int:
         say("the default python3 is 3.8 itself: the suite runs once")
     else:
         try:
-            python38 = str(ensure_venv(PY38_VENV, find_python38()))
+            python38 = str(ensure_venv(PY38_VENV, find_python38(), CHECK_EXTRAS))
         except DevError as error:
             python38, python38_problem = "", str(error)
     lint_targets = ["onboard", "tools", "tests"]

@@ -28,8 +28,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from onboard.config import default_config
-from onboard.core.dataset_splits import is_birds_eye
 from onboard.core.resize import plan_for_altitude
+from tools.dataset_splits import is_birds_eye
 
 ALTITUDE_BINS_M: Tuple[Tuple[float, float], ...] = (
     (0.0, 25.0), (25.0, 50.0), (50.0, 75.0), (75.0, 100.0), (100.0, 125.0),

@@ -36,9 +36,6 @@ import onnx
 import torch
 from onnx import TensorProto, helper, numpy_helper
 
-# Run as a script, tools/ is on sys.path but the checkout is not.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from tools import nets
 
 #: Agreement required between torch and onnxruntime on the check input: the

@@ -35,14 +35,11 @@ from typing import Any, Dict, List, Optional, Sequence
 import cv2
 import numpy as np
 
-# Run as a script, tools/ is on sys.path but the checkout is not.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from onboard.adapters.detector import OnnxDetector
 from onboard.config import Config, default_config
-from onboard.core.dataset_splits import is_birds_eye
 from onboard.models import model_path
 from onboard.pipeline import detect_frame
+from tools.dataset_splits import is_birds_eye
 from tools.evaluate import (
     ALTITUDE_BINS_M,
     coco_results,

@@ -12,7 +12,7 @@ own altitude (``--resize adaptive``) so that a car covers
 pyramid) trains by default on every image letterboxed to the fixed
 ``--input`` size. Either net takes either resize (the paper's Table V trains
 the FPN net adaptively). Pre-processing is the runtime's own
-(:func:`onboard.adapters.detector.prepare_input`); training samples are
+(:func:`onboard.preprocess.prepare_input`); training samples are
 random crops of it, flipped (and, for nadir images, rotated by quarter
 turns: the ground has no up).
 
@@ -49,13 +49,8 @@ import numpy as np
 import torch
 from torch import nn
 
-# Run as a script, tools/ is on sys.path but the checkout is not.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from onboard.adapters.detector import prepare_input
 from onboard.config import default_config
 from onboard.core.boxes import LOG_SIZE_LIMIT, batched_nms, decode_onboard
-from onboard.core.dataset_splits import is_birds_eye
 from onboard.core.resize import (
     boxes_input_to_native,
     boxes_native_to_input,
@@ -63,8 +58,10 @@ from onboard.core.resize import (
     plan_letterbox,
     policy_target_gsd_m_per_px,
 )
+from onboard.preprocess import prepare_input
 from onboard.types import AdaptiveConfig, Camera, ResizePlan
 from tools import nets
+from tools.dataset_splits import is_birds_eye
 from tools.evaluate import coco_results, coco_scores
 
 #: Input normalisation of our models: RGB scaled to 0–1, padding black.

@@ -31,7 +31,7 @@ from typing import Any, Callable, Iterator, List, Optional, Tuple
 import cv2
 
 from onboard.adapters.frame_slot import LatestFrameSlot
-from onboard.types import Frame
+from onboard.types import CaptureConfig, Frame
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 
@@ -72,6 +72,13 @@ class CaptureOptions:
     #: First wait before reopening a failed source; doubled up to the maximum.
     reopen_initial_s: float = 0.5
     reopen_max_s: float = 8.0
+
+    @classmethod
+    def from_config(cls, capture: CaptureConfig) -> CaptureOptions:
+        """The options ``[capture]`` sets."""
+        return cls(
+            int(capture.exposure_latency_ms * 1e6), capture.reopen_initial_s, capture.reopen_max_s
+        )
 
 
 class FrameReader:

@@ -27,14 +27,12 @@ provider; a Jetson's has TensorRT and CUDA).
 from __future__ import annotations
 
 import ast
-import asyncio
 import json
 import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -49,8 +47,9 @@ from onboard.core.boxes import (
     decode_yolox,
     score_filter,
 )
-from onboard.core.resize import boxes_input_to_native, plan_letterbox
+from onboard.core.resize import boxes_input_to_native
 from onboard.errors import OnboardError
+from onboard.preprocess import prepare_input
 from onboard.types import AdaptiveConfig, DetectorConfig, ResizePlan, SizeWH
 
 LOG = logging.getLogger("onboard.detector")
@@ -65,44 +64,6 @@ LAYOUT_INPUT = {
     "efficientdet": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 0,
                      "mean": [0.485, 0.456, 0.406], "std": [0.229, 0.224, 0.225]},
 }  # fmt: skip
-
-
-def resize_for_plan(image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.uint8]:
-    """The frame resized as the plan says (area for shrinking, linear for enlarging)."""
-    interpolation = {"area": cv2.INTER_AREA, "linear": cv2.INTER_LINEAR}.get(plan.interpolation)
-    if interpolation is None:
-        return image_bgr
-    return np.asarray(cv2.resize(image_bgr, plan.resized_wh, interpolation=interpolation))
-
-
-def prepare_input(
-    image_bgr: NDArray[np.uint8],
-    plan: ResizePlan,
-    channels: str,
-    scale: float,
-    pad_value: float,
-    mean: Optional[Sequence[float]] = None,
-    std: Optional[Sequence[float]] = None,
-) -> NDArray[np.float32]:
-    """A frame as the model input ``[1, 3, H, W]``: resized, top-left in the padding, scaled
-    (then, for models that want it, less ``mean`` and over ``std`` per channel, in the
-    model's channel order).
-
-    The one pre-processing of the project: training (``tools/train.py``)
-    calls it too, so a model sees in flight what it saw when it learnt.
-    """
-    resized = resize_for_plan(image_bgr, plan)
-    width, height = plan.input_wh
-    canvas = np.full((height, width, 3), pad_value, dtype=np.float32)
-    canvas[: resized.shape[0], : resized.shape[1]] = resized
-    if channels == "rgb":
-        canvas = canvas[:, :, ::-1]
-    canvas *= np.float32(scale)
-    if mean is not None:
-        canvas -= np.asarray(mean, dtype=np.float32)
-    if std is not None:
-        canvas /= np.asarray(std, dtype=np.float32)
-    return np.ascontiguousarray(canvas.transpose(2, 0, 1)[None])
 
 
 class DetectorError(OnboardError):
@@ -274,14 +235,6 @@ class OnnxDetector:
 
     # -- one frame ---------------------------------------------------------------------
 
-    def plan(self, adaptive: Optional[ResizePlan], native_wh: SizeWH) -> ResizePlan:
-        """The adaptive plan for a dynamic model; a letterbox into a fixed one."""
-        if self.spec.fixed_input_wh is not None:
-            return plan_letterbox(native_wh, self.spec.fixed_input_wh)
-        if adaptive is None:
-            raise DetectorError(f"{self.path}: a dynamic-size model needs an adaptive plan")
-        return adaptive
-
     def prepare(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.float32]:
         """Resize, pad and normalise a frame into the model's NCHW float input."""
         spec = self.spec
@@ -339,11 +292,6 @@ class OnnxDetector:
 
     def detect(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> Detections:
         return self.decode(self.infer(self.prepare(image_bgr, plan)), plan)
-
-    async def detect_async(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> Detections:
-        """:meth:`detect` on a worker thread: the only await of a frame's path."""
-        loop = asyncio.get_running_loop()
-        return await loop.run_in_executor(None, self.detect, image_bgr, plan)
 
     def warm_up(self, shapes: Sequence[SizeWH]) -> List[SizeWH]:
         """Run every input shape once, so that no engine is built in flight.

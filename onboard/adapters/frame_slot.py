@@ -5,6 +5,9 @@ may take them; a frame the detector has not taken when the next arrives is
 replaced, and counted as dropped — the detector always works on the newest
 picture of the world, and the count says how much it missed. The capture
 side never blocks.
+
+Policy for a recording (``lossless``): the capture side waits until the
+frame before has been taken — a replay sees every frame, in order.
 """
 
 from __future__ import annotations
@@ -20,8 +23,9 @@ class LatestFrameSlot:
     """One frame, overwritten by ``publish`` (any thread), taken by ``next_frame`` (asyncio)
     or ``wait_frame`` (a thread)."""
 
-    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+    def __init__(self, loop: asyncio.AbstractEventLoop, lossless: bool = False) -> None:
         self._loop = loop
+        self.lossless = lossless
         self._lock = threading.Condition()
         self._frame: Optional[Frame] = None
         self._closed = False
@@ -31,8 +35,11 @@ class LatestFrameSlot:
         self.taken = 0
 
     def publish(self, frame: Frame) -> None:
-        """Put a frame in the slot, replacing (and counting) one not yet taken."""
+        """Put a frame in the slot, replacing (and counting) one not yet taken; ``lossless``:
+        waiting until it is taken."""
         with self._lock:
+            if self.lossless:
+                self._lock.wait_for(lambda: self._frame is None or self._closed)
             if self._closed:
                 return
             if self._frame is not None:
@@ -64,6 +71,7 @@ class LatestFrameSlot:
             frame, self._frame = self._frame, None
             if frame is not None:
                 self.taken += 1
+                self._lock.notify_all()
             return frame
 
     def take_nowait(self) -> Optional[Frame]:
@@ -72,6 +80,7 @@ class LatestFrameSlot:
             frame, self._frame = self._frame, None
             if frame is not None:
                 self.taken += 1
+                self._lock.notify_all()
             return frame
 
     async def next_frame(self) -> Optional[Frame]:
@@ -82,6 +91,7 @@ class LatestFrameSlot:
                 closed = self._closed
                 if frame is not None:
                     self.taken += 1
+                    self._lock.notify_all()
                     return frame
                 if closed:
                     return None

@@ -10,7 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Protocol
 
 from onboard.core.link_health import LinkHealth, LinkStats
 from onboard.core.telemetry import Telemetry
@@ -19,6 +19,47 @@ from onboard.types import TelemetryConfig
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 #: A TIMESYNC request not answered within this is forgotten (lost, or a deaf autopilot).
 TIMESYNC_FORGET_NS = 10_000_000_000
+
+
+class Routes(Protocol):
+    """Where :func:`route` sends what is not telemetry."""
+
+    def on_timesync_request(self, ts1: int) -> Any:
+        """The autopilot asks for our time (TIMESYNC with tc1 = 0)."""
+
+    def on_timesync_reply(self, tc1: int, ts1: int, arrival_ns: int) -> None:
+        """The autopilot answers one of our TIMESYNC requests (``ts1`` is ours)."""
+
+    def on_command_ack(self, command: int, result: int) -> None:
+        """A COMMAND_ACK (to our SET_MESSAGE_INTERVAL requests)."""
+
+
+def undecodable(kind: str, stats: LinkStats) -> bool:
+    """True, and counted, for what pymavlink could not decode: a bad frame (CRC, length)
+    or a message id its dialect lacks."""
+    if kind == "BAD_DATA":
+        stats.bad_frames += 1
+        return True
+    if kind.startswith("UNKNOWN"):
+        stats.unknown_ids += 1
+        return True
+    return False
+
+
+def route(kind: str, msg: Any, arrival_ns: int, telemetry: Telemetry, routes: Routes) -> Any:
+    """One message of the locked autopilot to where it belongs: TIMESYNC to the clock
+    sync, COMMAND_ACK to the book of requests, everything else through the core's table
+    into the telemetry. The one routing of both live backends and of a replayed log;
+    returns what ``on_timesync_request`` returns (an awaitable, for MAVSDK)."""
+    if kind == "TIMESYNC":
+        if int(msg.tc1) == 0:
+            return routes.on_timesync_request(int(msg.ts1))
+        routes.on_timesync_reply(int(msg.tc1), int(msg.ts1), arrival_ns)
+    elif kind == "COMMAND_ACK":
+        routes.on_command_ack(int(msg.command), int(msg.result))
+    else:
+        telemetry.handle(kind, msg, arrival_ns)
+    return None
 
 
 class TelemetryLinkBase:
@@ -45,6 +86,14 @@ class TelemetryLinkBase:
 
     # -- for subclasses ------------------------------------------------------------
 
+    async def __aenter__(self) -> TelemetryLinkBase:
+        """Open the connection, then ``_start`` the tasks."""
+        raise NotImplementedError
+
+    async def __aexit__(self, *exc: object) -> None:
+        """Stop the tasks, then close the connection."""
+        raise NotImplementedError
+
     def _start(self, *coroutines: Any) -> None:
         """Create the lock event and start the backend's tasks and the common ones."""
         self.locked = asyncio.Event()
@@ -69,11 +118,15 @@ class TelemetryLinkBase:
         """Ask for every stream in STREAMS_HZ; may return an awaitable."""
         raise NotImplementedError
 
-    def _note_ack(self, command: int, result: int) -> None:
+    def on_command_ack(self, command: int, result: int) -> None:
         if command == MAV_CMD_SET_MESSAGE_INTERVAL:
             self.stream_acks[result] = self.stream_acks.get(result, 0) + 1
 
-    def _on_timesync_reply(self, tc1: int, ts1: int, arrival_ns: int) -> None:
+    def on_timesync_request(self, ts1: int) -> Any:
+        """Not answered unless the backend can (pymavlink does)."""
+        return None
+
+    def on_timesync_reply(self, tc1: int, ts1: int, arrival_ns: int) -> None:
         sent = self._pending_timesync.pop(ts1, None)
         if sent is not None:
             self.telemetry.add_timesync(sent, tc1, arrival_ns)

@@ -23,13 +23,19 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
-from typing import Any, Callable, List, Optional, Tuple
+from typing import Any, Callable, Optional, Sequence, Tuple
 
-from onboard.adapters.link_base import MAV_CMD_SET_MESSAGE_INTERVAL, TelemetryLinkBase
+from onboard.adapters.link_base import (
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    TelemetryLinkBase,
+    route,
+    undecodable,
+)
 from onboard.adapters.pymavlink_import import mavutil
 from onboard.core.mavlink_map import STREAMS_HZ
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
+from onboard.ports import RawListener
 from onboard.types import TelemetryConfig
 
 QUEUE_LIMIT = 4096
@@ -41,9 +47,6 @@ NOT_AUTOPILOTS = {
     mavutil.mavlink.MAV_TYPE_CAMERA,
     mavutil.mavlink.MAV_TYPE_ADSB,
 }
-
-#: Called with (local arrival ns, "in" or "out", the frame's bytes): the recorder's seam.
-RawListener = Callable[[int, str, bytes], None]
 
 
 class MavlinkLinkError(OnboardError):
@@ -58,10 +61,10 @@ class MavlinkLink(TelemetryLinkBase):
         config: TelemetryConfig,
         telemetry: Telemetry,
         now_ns: Callable[[], int] = time.monotonic_ns,
-        raw_listeners: Optional[List[RawListener]] = None,
+        raw_listeners: Sequence[RawListener] = (),
     ) -> None:
         super().__init__(config, telemetry, now_ns)
-        self._raw_listeners = list(raw_listeners or [])
+        self._raw_listeners = list(raw_listeners)
         self._conn: Any = None
         self._queue: Optional[asyncio.Queue[Tuple[int, Any]]] = None
         self._loop: Optional[asyncio.AbstractEventLoop] = None
@@ -145,11 +148,7 @@ class MavlinkLink(TelemetryLinkBase):
 
     def _handle(self, arrival_ns: int, msg: Any) -> None:
         kind = msg.get_type()
-        if kind == "BAD_DATA":
-            self.stats.bad_frames += 1
-            return
-        if kind.startswith("UNKNOWN"):
-            self.stats.unknown_ids += 1
+        if undecodable(kind, self.stats):
             return
         sender = (msg.get_srcSystem(), msg.get_srcComponent())
         if self._target is None:
@@ -168,16 +167,7 @@ class MavlinkLink(TelemetryLinkBase):
         for listener in self._raw_listeners:
             listener(arrival_ns, "in", bytes(buf))
         recovered = self.stats.note_message(arrival_ns, sender, msg.get_seq(), kind)
-        if kind == "TIMESYNC":
-            if msg.tc1 == 0:
-                # The autopilot asks us: answer with our time, echoing its ts1.
-                self._send(self._conn.mav.timesync_encode(self._now_ns(), msg.ts1))
-            else:
-                self._on_timesync_reply(msg.tc1, msg.ts1, arrival_ns)
-        elif kind == "COMMAND_ACK":
-            self._note_ack(msg.command, msg.result)
-        else:
-            self.telemetry.handle(kind, msg, arrival_ns)
+        route(kind, msg, arrival_ns, self.telemetry, self)
         if self._needs_streams_again(recovered):
             self._request_streams()
 
@@ -223,6 +213,10 @@ class MavlinkLink(TelemetryLinkBase):
             mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
             0, 0, mavutil.mavlink.MAV_STATE_ACTIVE,
         ))  # fmt: skip
+
+    def on_timesync_request(self, ts1: int) -> None:
+        # The autopilot asks us: answer with our time, echoing its ts1.
+        self._send(self._conn.mav.timesync_encode(self._now_ns(), ts1))
 
     def _send_timesync(self, ts1: int) -> None:
         self._send(self._conn.mav.timesync_encode(0, ts1))

@@ -29,7 +29,7 @@ import time
 from types import SimpleNamespace
 from typing import Any, Callable, Dict, Optional
 
-from onboard.adapters.link_base import MAV_CMD_SET_MESSAGE_INTERVAL, TelemetryLinkBase
+from onboard.adapters.link_base import MAV_CMD_SET_MESSAGE_INTERVAL, TelemetryLinkBase, route
 from onboard.core.mavlink_map import STREAMS_HZ
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
@@ -177,13 +177,7 @@ class MavsdkLink(TelemetryLinkBase):
         recovered = self.stats.note_message(arrival_ns, sender, None, kind)
         if kind == "HEARTBEAT":
             self.autopilot_type = getattr(fields, "autopilot", None)
-        if kind == "TIMESYNC":
-            if fields.tc1 != 0:
-                self._on_timesync_reply(int(fields.tc1), int(fields.ts1), arrival_ns)
-        elif kind == "COMMAND_ACK":
-            self._note_ack(fields.command, fields.result)
-        else:
-            self.telemetry.handle(kind, fields, arrival_ns)
+        route(kind, fields, arrival_ns, self.telemetry, self)
         if self._needs_streams_again(recovered):
             await self._request_streams()
 

@@ -1,7 +1,7 @@
 """The flight recorder: everything the service sees and does, to MCAP, from a writer thread.
 
-A :class:`~onboard.service.Sink` (detections, status, and each processed frame)
-and a raw-MAVLink listener of the pymavlink link. Records go through a bounded
+A :class:`~onboard.ports.Sink` (detections, status, each processed frame, and
+the raw MAVLink of the pymavlink link). Records go through a bounded
 queue to one writer thread; when the queue is full a new record is dropped
 and counted by kind — logging never slows detection, and never drops
 silently. Channels:
@@ -43,7 +43,7 @@ import cv2
 
 from onboard.core import foxglove
 from onboard.core.messages import SCHEMAS, vehicle_state_record
-from onboard.service import Sink
+from onboard.ports import ProcessedFrame, Sink
 from onboard.types import RecorderConfig
 
 SCHEMA_DIR = Path(__file__).resolve().parent.parent / "schemas"
@@ -66,6 +66,9 @@ def _compression(name: str) -> Any:
 
 class FlightRecorder(Sink):
     """MCAP files under ``config.directory``; ``async with`` starts and stops the writer."""
+
+    status_name = "recorder"
+    wants_raw_mavlink = True
 
     def __init__(
         self,
@@ -117,7 +120,7 @@ class FlightRecorder(Sink):
         t_ns = message.get("frame", {}).get("t_exposure_local_ns") or message.get("t_local_ns")
         self._enqueue(topic, ("json", f"/onboard/{topic}", t_ns or self.clock_ns(), message))
 
-    def frame(self, processed: Any) -> None:
+    def frame(self, processed: ProcessedFrame) -> None:
         self._enqueue("frames", ("frame", processed))
 
     def raw_mavlink(self, arrival_ns: int, direction: str, data: bytes) -> None:
@@ -216,7 +219,7 @@ class FlightRecorder(Sink):
         data = json.dumps(record, separators=(",", ":")).encode()
         self._write(topic, t_ns, data, schema_name, schema)
 
-    def _frame(self, processed: Any) -> None:
+    def _frame(self, processed: ProcessedFrame) -> None:
         frame, state, result = processed.frame, processed.state, processed.result
         t_ns = frame.t_local_ns
         wall_ns = t_ns + self._wall_offset_ns
@@ -341,53 +344,3 @@ def _foxglove(name: str) -> Dict[str, Any]:
     if key not in _SCHEMA_CACHE:
         _SCHEMA_CACHE[key] = json.loads((SCHEMA_DIR / "foxglove" / f"{name}.json").read_text())
     return _SCHEMA_CACHE[key]
-
-
-def flight_metadata(config: Any, service: Any) -> Dict[str, str]:
-    """The ``onboard`` metadata record: versions, configuration, models, camera (as JSON)."""
-    import dataclasses
-    import hashlib
-
-    from onboard.service import software_versions
-
-    models = {}
-    for name, detector in service.experts.detectors.items():
-        digest = hashlib.sha256(Path(detector.path).read_bytes()).hexdigest()
-        models[name] = {"name": detector.spec.name, "path": str(detector.path), "sha256": digest,
-                        "providers": list(detector.providers)}  # fmt: skip
-    as_dict = dataclasses.asdict(config)
-    as_dict["zenoh"]["password"] = "***" if config.zenoh.password else ""
-    return {
-        "versions": json.dumps(software_versions()),
-        "config": json.dumps(as_dict),
-        "models": json.dumps(models),
-        "camera": json.dumps(as_dict["camera"]),
-        "sources": json.dumps(service.sources.describe),
-    }
-
-
-def attach_recorder(config: Any, service: Any, out: Any = None) -> Optional[FlightRecorder]:
-    """When ``[recorder] enabled``: a recorder as one more sink of ``service``, fed the raw
-    MAVLink of its link too, its figures in the status message; the path of each file it
-    starts is printed to ``out``."""
-    if not config.recorder.enabled:
-        return None
-    from onboard.adapters.telemetry_source import open_link
-    from onboard.service import ServiceSources
-
-    def announce(path: str) -> None:
-        if out is not None:
-            print(f"onboard: recording to {path}", file=out, flush=True)
-
-    recorder = FlightRecorder(
-        config.recorder, flight_metadata(config, service),
-        name=f"onboard-{config.zenoh.vehicle_id}", on_file=announce,
-    )  # fmt: skip
-    sources = service.sources
-    service.sources = ServiceSources(
-        lambda telemetry: open_link(config.telemetry, telemetry, [recorder.raw_mavlink]),
-        sources.open_camera, sources.describe,
-    )  # fmt: skip
-    service.sinks.append(recorder)
-    service.extra_status["recorder"] = recorder.status
-    return recorder

@@ -6,16 +6,18 @@ Both backends are async context managers that feed a
 
 from __future__ import annotations
 
-from typing import Any, Callable, List, Optional
+from typing import Sequence
 
+from onboard.adapters.link_base import TelemetryLinkBase
 from onboard.core.telemetry import Telemetry
+from onboard.ports import RawListener
 from onboard.types import TelemetryConfig
 
 
 def open_link(
     config: TelemetryConfig, telemetry: Telemetry,
-    raw_listeners: Optional[List[Callable[[int, str, bytes], None]]] = None,
-) -> Any:  # fmt: skip
+    raw_listeners: Sequence[RawListener] = (),
+) -> TelemetryLinkBase:  # fmt: skip
     """The link of ``config.backend`` (not yet entered). ``raw_listeners`` get every MAVLink
     frame's bytes as it crosses the link (the flight recorder); the MAVSDK backend has no
     raw bytes to give, and ignores them."""

@@ -16,6 +16,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import zenoh
 
+from onboard.ports import Sink
 from onboard.types import ZenohConfig
 
 KEY_PREFIX = "onboard"
@@ -49,8 +50,9 @@ def key(vehicle_id: str, topic: str) -> str:
     return f"{KEY_PREFIX}/{vehicle_id}/{topic}"
 
 
-class ZenohBus:
-    """One Zenoh session for one vehicle; ``async with`` opens and closes it in order."""
+class ZenohBus(Sink):
+    """One Zenoh session for one vehicle, as a sink of the service: ``async with`` opens
+    and closes it in order; every message it is given is published."""
 
     def __init__(self, config: ZenohConfig,
                  info: Optional[Callable[[], Dict[str, Any]]] = None) -> None:  # fmt: skip
@@ -86,6 +88,9 @@ class ZenohBus:
             self._publishers[topic] = publisher
         publisher.put(json.dumps(record, separators=(",", ":")))
         self.published[topic] = self.published.get(topic, 0) + 1
+
+    def put(self, topic: str, message: Dict[str, Any]) -> None:
+        self.publish(topic, message)
 
     async def __aexit__(self, *exc: object) -> None:
         # The token goes first: ground stations see the vehicle leave before its data stops.

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Optional, Sequence, Tuple
+from typing import Any, List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -82,6 +82,35 @@ def iou_matrix(a: FloatArray, b: FloatArray) -> FloatArray:
     union = area_a[:, None] + area_b[None, :] - inter
     result: FloatArray = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
     return result
+
+
+def match_boxes(
+    boxes_a: FloatArray,
+    scores_a: FloatArray,
+    classes_a: Sequence[str],
+    boxes_b: FloatArray,
+    classes_b: Sequence[str],
+    min_iou: float = 0.5,
+) -> List[Tuple[int, int]]:
+    """(index in a, index in b) pairs: greedy, the best-scoring box of ``a`` first, each to
+    the unmatched box of ``b`` of the same class it overlaps most, at IoU ≥ ``min_iou``.
+
+    The one matcher: detections against the truth (``onboard bench``, ``onboard sim``)
+    and one run against another (``onboard replay --compare``).
+    """
+    pairs: List[Tuple[int, int]] = []
+    if not len(boxes_a) or not len(boxes_b):
+        return pairs
+    overlaps = iou_matrix(boxes_a, boxes_b)
+    same = np.array([[a == b for b in classes_b] for a in classes_a], dtype=bool)
+    free = np.ones(len(boxes_b), dtype=bool)
+    for index in np.argsort(-np.asarray(scores_a), kind="stable"):
+        candidates = np.where(same[index] & free, overlaps[index], 0.0)
+        best = int(np.argmax(candidates))
+        if candidates[best] >= min_iou:
+            free[best] = False
+            pairs.append((int(index), best))
+    return pairs
 
 
 def nms(boxes_xyxy: FloatArray, scores: FloatArray, iou_threshold: float) -> IntArray:

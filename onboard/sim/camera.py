@@ -16,14 +16,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from onboard.core.boxes import match_boxes
 from onboard.core.camera_model import Intrinsics, intersect_ground, pixel_rays, project
 from onboard.core.geometry import Quaternion
+from onboard.ports import FrameDetections
 from onboard.sim.scene import AREA_MIN, CLASSES, GRASS, LANDUSE_M_PER_PX, Scene
 from onboard.sim.world import TrueState
 from onboard.types import Camera, SizeWH
@@ -336,3 +338,29 @@ class SyntheticCamera:
         """The frame of the simulated flight at one true state."""
         position = (state.north_m, state.east_m, -state.altitude_rel_m)
         return self.render(position, state.camera_to_ned(fixed_mount), **effects)  # type: ignore[arg-type]
+
+
+#: A detection matches a true object of its class at this IoU or more.
+MATCH_IOU = 0.5
+
+
+def match_pairs(
+    found: FrameDetections, truth: RenderedFrame, class_names: Sequence[str]
+) -> List[Tuple[int, int]]:
+    """(detection, true object) index pairs of :func:`~onboard.core.boxes.match_boxes`."""
+    detections = found.detections
+    names = [
+        class_names[int(c)] if 0 <= int(c) < len(class_names) else "" for c in detections.classes
+    ]
+    true_boxes = np.asarray(truth.boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+    return match_boxes(
+        detections.boxes_xyxy, detections.scores, names, true_boxes, truth.categories, MATCH_IOU
+    )
+
+
+def match_counts(
+    found: FrameDetections, truth: RenderedFrame, class_names: Sequence[str]
+) -> Tuple[int, int, int]:
+    """(true positives, detections, true objects) of :func:`match_pairs`."""
+    hits = len(match_pairs(found, truth, class_names))
+    return hits, len(found.detections), len(np.asarray(truth.boxes_xyxy).reshape(-1, 4))

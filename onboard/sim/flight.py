@@ -16,21 +16,22 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import IO, Any, Dict, List, Optional, OrderedDict, Tuple
+from typing import IO, Any, Callable, Dict, List, Optional, OrderedDict, Sequence, Tuple
 
 import numpy as np
 
 from onboard.adapters.camera import CameraCapture, CaptureOptions, FrameReader
 from onboard.adapters.frame_slot import LatestFrameSlot
 from onboard.adapters.telemetry_source import open_link
-from onboard.adapters.zenoh_bus import ZenohBus
-from onboard.bench import match_pairs
+from onboard.app import build_service, recording_of, run_service
 from onboard.config import Config
 from onboard.core.georef import meters_per_degree
 from onboard.errors import OnboardError
-from onboard.service import BusSink, ProcessedFrame, Service, ServiceReport, ServiceSources, Sink
+from onboard.pipeline import Experts, Georeferencer
+from onboard.ports import ProcessedFrame, Sink, Sources
+from onboard.service import Service, ServiceReport
 from onboard.sim.autopilot import SimAutopilot, SimOptions
-from onboard.sim.camera import RenderedFrame, SyntheticCamera
+from onboard.sim.camera import RenderedFrame, SyntheticCamera, match_pairs
 from onboard.sim.scene import Scene
 from onboard.sim.world import TrueState, lat_lon_of
 from onboard.telemetry_view import fmt_optional
@@ -112,18 +113,19 @@ def _error_m(lat: float, lon: float, true_lat: float, true_lon: float) -> float:
 class ScoreSink(Sink):
     """Scores every processed frame against the truth the synthetic camera kept."""
 
-    def __init__(self, reader: SimCameraReader, service: Service, scene: Scene) -> None:
-        self.reader, self.service, self.scene = reader, service, scene
+    def __init__(self, reader: SimCameraReader, experts: Experts, scene: Scene) -> None:
+        self.reader, self.experts, self.scene = reader, experts, scene
+        self.georeferencer = Georeferencer(experts.config)
         self.objects = {o.object_id: o for o in scene.objects}
         self.score = Score()
 
     def frame(self, processed: ProcessedFrame) -> None:
         found = self.reader.truth(processed.frame.t_local_ns)
-        if found is None or processed.result is None:
+        if found is None:
             return
         state, truth = found
         expert = processed.choice.expert
-        detector = self.service.experts.detectors[expert]
+        detector = self.experts.detectors[expert]
         pairs = match_pairs(processed.result, truth, detector.spec.classes)
         score = self.score
         score.matched[expert] = score.matched.get(expert, 0) + len(pairs)
@@ -134,7 +136,7 @@ class ScoreSink(Sink):
         gsd = processed.result.plan.gsd_model_m_per_px
         estimated_agl = processed.state.altitude_agl_m or 0.0
         true_boxes = np.asarray(truth.boxes_xyxy).reshape(-1, 4)
-        through_truth, _ = self.service.ground_of(
+        through_truth, _ = self.georeferencer.ground_of(
             processed.state, true_boxes[[t for _, t in pairs]], processed.frame.size_wh
         )
         for k, (d, t) in enumerate(pairs):
@@ -184,13 +186,21 @@ class SimRun:
 
 
 def build_sim(
-    config: Config, seed: int, start_at_s: float, extra_sinks: Optional[List[Sink]] = None,
-    zenoh: bool = True, out: Optional[IO[str]] = None, **misbehaviour: Any,
-) -> SimRun:  # fmt: skip
-    """The autopilot (not yet opened), camera, service and its sinks.
+    config: Config,
+    seed: int,
+    start_at_s: float,
+    extra_sinks: Sequence[Sink] = (),
+    zenoh: bool = True,
+    out: Optional[IO[str]] = None,
+    opener: Optional[Callable[[SimCameraReader], Callable[[], Optional[FrameReader]]]] = None,
+    **misbehaviour: Any,
+) -> SimRun:
+    """The autopilot (not yet opened), the synthetic camera and the service with its sinks
+    (:func:`onboard.app.build_service`), the score against the truth among them.
 
-    ``misbehaviour`` overrides :class:`SimOptions` (misbehaviour for tests:
-    garbage bytes, loss, a reboot).
+    ``opener(reader)`` gives the capture's opener in place of the synthetic camera's
+    reader itself (one that fails, one that plays prerendered frames); ``misbehaviour``
+    overrides :class:`SimOptions` (for tests: garbage bytes, loss, a reboot).
     """
     options = SimOptions(**{
         "connection": autopilot_connection(config.telemetry.connection),
@@ -205,30 +215,27 @@ def build_sim(
     fixed = config.camera.mount == "fixed"
     reader = SimCameraReader(autopilot, camera, config.capture.rate_hz, fixed_mount=fixed)
     capture = config.capture
-    options_capture = CaptureOptions(
-        int(capture.exposure_latency_ms * 1e6), capture.reopen_initial_s, capture.reopen_max_s
-    )
+    options_capture = CaptureOptions.from_config(capture)
+
+    opens = opener(reader) if opener is not None else lambda: reader
 
     def open_camera(slot: LatestFrameSlot) -> CameraCapture:
-        return CameraCapture("sim", slot, options_capture, opener=lambda: reader)
+        return CameraCapture("sim", slot, options_capture, opener=opens)
 
-    sources = ServiceSources(
-        open_link=lambda telemetry: open_link(config.telemetry, telemetry),
+    sources = Sources(
+        open_link=lambda telemetry, raw: open_link(config.telemetry, telemetry, raw),
         open_camera=open_camera,
         describe={
             "autopilot": f"simulated ({options.profile}, seed {seed})",
             "camera": f"synthetic, {capture.rate_hz:g} Hz",
         },
     )
-    sinks: List[Sink] = list(extra_sinks or [])
-    service = Service(config, sources, [])
-    if zenoh:
-        sinks.insert(0, BusSink(ZenohBus(config.zenoh, info=lambda: service.info)))
-    score = ScoreSink(reader, service, scene)
-    service.sinks = [*sinks, score]
-    from onboard.adapters.recorder import attach_recorder
-
-    attach_recorder(config, service, out)
+    experts = Experts(config)
+    score = ScoreSink(reader, experts, scene)
+    service = build_service(
+        config, sources, [*extra_sinks, score], zenoh=zenoh,
+        recording=recording_of(config), out=out, experts=experts,
+    )  # fmt: skip
     return SimRun(autopilot, reader, service, score)
 
 
@@ -241,28 +248,19 @@ async def fly(
     ``autopilot_thread=False``: the autopilot flies elsewhere (another process,
     whose clocks ``run.autopilot`` has adopted).
     """
-    from onboard.runtime import install_stop_signals
-
-    stop = stop or asyncio.Event()
-    restore = install_stop_signals(stop)
     thread = threading.Thread(target=run.autopilot.run, name="sim-autopilot", daemon=True)
     if autopilot_thread:
         try:
             run.autopilot.open()
         except Exception as error:
-            restore()
             raise OnboardError(
                 f"onboard sim: the simulated autopilot cannot open "
                 f"{run.autopilot.options.connection!r}: {error}"
             ) from None
         thread.start()
-    loop = asyncio.get_event_loop()
-    timer = loop.call_later(duration_s, stop.set)
     try:
-        return await run.service.run(stop)
+        return await run_service(run.service, duration_s, stop)
     finally:
-        timer.cancel()
-        restore()
         run.autopilot.stop()
         if autopilot_thread:
             thread.join(timeout=2.0)

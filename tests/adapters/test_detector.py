@@ -12,6 +12,7 @@ from onboard.adapters.detector import DetectorError, OnnxDetector
 from onboard.config import default_config
 from onboard.core.boxes import efficientdet_anchors
 from onboard.core.resize import bucket_shapes, plan_for_altitude
+from onboard.pipeline import frame_plan
 from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
 
 DEFAULTS = default_config()
@@ -34,7 +35,7 @@ def test_a_dynamic_model_takes_the_adaptive_plan(tmp_path: Path) -> None:
     assert detector.spec.classes == ("car", "person")
     assert detector.providers[-1] == "CPUExecutionProvider"
     adaptive = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, DEFAULTS.adaptive)
-    plan = detector.plan(adaptive, (1280, 720))
+    plan = frame_plan(detector, (1280, 720), 50.0, DEFAULTS)
     assert plan == adaptive
     found = detector.detect(IMAGE, plan)
     # NMS merged the two cars; the score threshold dropped the weak one.
@@ -68,7 +69,7 @@ def test_a_fixed_model_is_letterboxed(tmp_path: Path) -> None:
     detector = OnnxDetector(path, DEFAULTS.detector, layout="yolov8")
     assert detector.spec.fixed_input_wh == (640, 640)
     assert detector.spec.classes == ("car",)
-    plan = detector.plan(None, (1280, 720))
+    plan = frame_plan(detector, (1280, 720), None, DEFAULTS)
     assert plan.resized_wh == (640, 360)
     found = detector.detect(IMAGE, plan)
     np.testing.assert_allclose(found.boxes_xyxy[0], [576, 168, 704, 232])  # × 2 back to native
@@ -87,16 +88,6 @@ def test_files_that_are_not_models(tmp_path: Path) -> None:
     (tmp_path / "junk.onnx").write_bytes(b"not a model")
     with pytest.raises(DetectorError, match="onnxruntime cannot load it"):
         OnnxDetector(tmp_path / "junk.onnx", DEFAULTS.detector)
-
-
-def test_the_async_path_gives_the_same(tmp_path: Path) -> None:
-    import asyncio
-
-    detector = OnnxDetector(adaptive_model(tmp_path), DEFAULTS.detector)
-    plan = plan_for_altitude((1280, 720), 30.0, DEFAULTS.camera, DEFAULTS.adaptive)
-    sync = detector.detect(IMAGE, plan)
-    other = asyncio.run(detector.detect_async(IMAGE, plan))
-    np.testing.assert_array_equal(sync.boxes_xyxy, other.boxes_xyxy)
 
 
 def onboard_layout_model(tmp_path: Path, **extra: str) -> Path:
@@ -155,7 +146,7 @@ def test_an_efficientdet_export_with_imagenet_normalisation(tmp_path: Path) -> N
     )  # fmt: skip
     detector = OnnxDetector(path, DEFAULTS.detector, layout="efficientdet")
     assert detector.spec.mean == (0.485, 0.456, 0.406)
-    plan = detector.plan(None, (1280, 720))
+    plan = frame_plan(detector, (1280, 720), None, DEFAULTS)
     tensor = detector.prepare(np.zeros((720, 1280, 3), np.uint8), plan)
     assert tensor[0, 0, 0, 0] == pytest.approx(-0.485 / 0.229)  # black, normalised
     found = detector.detect(IMAGE, plan)

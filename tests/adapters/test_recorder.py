@@ -44,9 +44,8 @@ def recording_config(directory: Path, **recorder: Any) -> Any:
 
 def test_a_flight_is_recorded_whole_and_reads_back(tmp_path: Path) -> None:
     config = recording_config(tmp_path, flush_s=0.2)
-    run = build_sim(config, seed=0, start_at_s=85.0, zenoh=False)
     keep = KeepSink()
-    run.service.sinks.insert(0, keep)
+    run = build_sim(config, seed=0, start_at_s=85.0, extra_sinks=[keep], zenoh=False)
     run.service.warm_up()
     asyncio.run(fly(run, 5.0))
     files = sorted(tmp_path.glob("*.mcap"))
@@ -171,9 +170,8 @@ def test_a_full_disk_stops_images_first_and_detections_go_on(tmp_path: Path) -> 
         pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
     try:
         config = recording_config(disk, flush_s=0.1)
-        run = build_sim(config, seed=0, start_at_s=85.0, zenoh=False)
         keep = KeepSink()
-        run.service.sinks.insert(0, keep)
+        run = build_sim(config, seed=0, start_at_s=85.0, extra_sinks=[keep], zenoh=False)
         run.service.warm_up()
         report = asyncio.run(fly(run, 6.0))
         recorder = next(s for s in run.service.sinks if isinstance(s, FlightRecorder))

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from onboard.config import default_config
-from onboard.core.dataset_splits import height_split, is_birds_eye, pseudo_altitude_m
 from onboard.core.gsd import ground_sample_distance
 from onboard.core.resize import policy_target_gsd_m_per_px
+from tools.dataset_splits import height_split, is_birds_eye, pseudo_altitude_m
 from tools.datasets import (
     DatasetError,
     add_pseudo_altitudes,

@@ -13,28 +13,50 @@ detector that finds nothing would be no result.
 
 from __future__ import annotations
 
+import argparse
 import math
 import random
 import resource
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, Dict, List, Sequence, Tuple
+from typing import IO, Any, Dict, List, Sequence
 
 import numpy as np
 
+from onboard.commands.common import config_flag, json_flag, load
 from onboard.config import Config
-from onboard.core.boxes import iou_matrix
 from onboard.core.geometry import quat_from_euler_deg, quat_multiply
-from onboard.pipeline import FrameDetections, detect_frame, open_expert, warm_up
-from onboard.sim.camera import RenderedFrame, SyntheticCamera
+from onboard.errors import OnboardError
+from onboard.pipeline import detect_frame, open_expert, warm_up
+from onboard.sim.camera import RenderedFrame, SyntheticCamera, match_counts
 from onboard.sim.scene import CLASSES, Scene
 from onboard.sim.world import Flight
+
+NAME = "bench"
+HELP = "both experts over the same simulated nadir survey: FPS, speedup, stages, memory"
+PARENTS = (config_flag(), json_flag("one JSON object (fps_adaptive, fps_baseline, speedup, ...)"))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Render FRAMES nadir frames from 10 to 120 m, run the BEV adaptive and "
+        "the baseline expert over them, and print each one's FPS, their ratio, the time of "
+        "each stage, peak RSS, and recall/precision against the truth."
+    )
+    parser.add_argument("--frames", type=int, default=60)
+
+
+def run(args: argparse.Namespace, out: IO[str]) -> int:
+    config, _ = load(args.config)
+    if args.frames < 2:
+        raise OnboardError(f"onboard bench: --frames must be at least 2, got {args.frames}")
+    return bench_main(config, args.frames, args.json, out)
+
 
 #: A scene seed the bundled models' training data did not use.
 BENCH_SEED = 7
 ALTITUDE_RANGE_M = (10.0, 120.0)
-MATCH_IOU = 0.5
 
 
 @dataclass(frozen=True)
@@ -81,37 +103,6 @@ def _peak_rss_mb() -> float:
     # ru_maxrss: kilobytes on Linux, bytes on macOS; never reset.
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / (1024.0 * 1024.0 if sys.platform == "darwin" else 1024.0)
-
-
-def match_pairs(
-    found: FrameDetections, truth: RenderedFrame, class_names: Sequence[str]
-) -> List[Tuple[int, int]]:
-    """(detection, true object) index pairs: greedy, best score first, same class, IoU ≥ 0.5."""
-    detections = found.detections
-    names = [
-        class_names[int(c)] if 0 <= int(c) < len(class_names) else "" for c in detections.classes
-    ]
-    true_boxes = np.asarray(truth.boxes_xyxy, dtype=np.float64).reshape(-1, 4)
-    taken = np.zeros(len(true_boxes), dtype=bool)
-    pairs: List[Tuple[int, int]] = []
-    if len(true_boxes) and len(detections):
-        overlaps = iou_matrix(detections.boxes_xyxy, true_boxes)
-        for index in np.argsort(-detections.scores, kind="stable"):
-            same = np.array([c == names[index] for c in truth.categories]) & ~taken
-            candidates = np.where(same, overlaps[index], 0.0)
-            best = int(np.argmax(candidates))
-            if candidates[best] >= MATCH_IOU:
-                taken[best] = True
-                pairs.append((int(index), best))
-    return pairs
-
-
-def match_counts(
-    found: FrameDetections, truth: RenderedFrame, class_names: Sequence[str]
-) -> Tuple[int, int, int]:
-    """(true positives, detections, true objects) of :func:`match_pairs`."""
-    hits = len(match_pairs(found, truth, class_names))
-    return hits, len(found.detections), len(np.asarray(truth.boxes_xyxy).reshape(-1, 4))
 
 
 def run_expert(expert: str, config: Config, frames: Sequence[SurveyFrame]) -> Dict[str, Any]:

@@ -1,0 +1,41 @@
+"""``onboard config check F`` and ``onboard config example``."""
+
+from __future__ import annotations
+
+import argparse
+from typing import IO
+
+from onboard.commands.common import load, reference_line
+from onboard.config import render_example
+
+NAME = "config"
+HELP = "check a configuration, or print the example"
+PARENTS = ()
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    actions = parser.add_subparsers(dest="config_command", metavar="ACTION")
+    actions.required = True
+    check = actions.add_parser("check", help="validate a configuration file")
+    check.add_argument("config", metavar="F", help="TOML configuration")
+    check.set_defaults(handler=check_config)
+    example = actions.add_parser(
+        "example", help="print a configuration with every key, its unit and default"
+    )
+    example.set_defaults(handler=print_example)
+
+
+def check_config(args: argparse.Namespace, out: IO[str]) -> int:
+    config, source = load(args.config)
+    camera = config.camera
+    print(
+        f"{source}: valid; camera {camera.image_width_px}×{camera.image_height_px} px, "
+        f"{camera.mount} mount; reference {reference_line(config)}",
+        file=out,
+    )
+    return 0
+
+
+def print_example(args: argparse.Namespace, out: IO[str]) -> int:
+    out.write(render_example())
+    return 0

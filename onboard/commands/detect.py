@@ -1,0 +1,121 @@
+"""``onboard detect``: images through the detector path, boxes printed."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import IO, Tuple
+
+from onboard.commands.common import config_flag, json_flag, load, wh
+from onboard.config import Config
+from onboard.core.boxes import LAYOUTS
+from onboard.core.experts import EXPERTS
+from onboard.errors import OnboardError
+
+NAME = "detect"
+HELP = "run images through the detector path and print the boxes"
+PARENTS = (config_flag(), json_flag("a list of {image, expert, class, score, box_xyxy}"))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Resize each image for its altitude (or letterbox it into a fixed-size "
+        "model), run the ONNX model, decode, NMS, and print boxes in native pixels."
+    )
+    parser.add_argument("images", nargs="+", metavar="IMAGE")
+    parser.add_argument(
+        "--altitude-m",
+        type=float,
+        metavar="A",
+        help="altitude above ground of the images (the BEV expert needs it)",
+    )
+    parser.add_argument(
+        "--expert",
+        choices=["auto", *EXPERTS],
+        default="auto",
+        help="auto (default): the service's choice from --off-nadir-deg and the altitude",
+    )
+    parser.add_argument(
+        "--off-nadir-deg",
+        type=float,
+        default=0.0,
+        metavar="D",
+        help="camera axis from straight down, for --expert auto (default 0)",
+    )
+    parser.add_argument(
+        "--model",
+        metavar="F",
+        help="an ONNX model of your own in place of the expert's bundled one",
+    )
+    parser.add_argument(
+        "--layout",
+        choices=list(LAYOUTS),
+        help="output layout when the model's metadata does not say",
+    )
+    parser.add_argument("--draw", metavar="OUT.png", help="write the image with its boxes")
+
+
+def detect_expert(args: argparse.Namespace, config: Config) -> Tuple[str, str]:
+    """The expert ``onboard detect`` uses, and why (auto: the service's own choice)."""
+    from onboard.core.experts import choose_expert
+
+    if args.expert != "auto":
+        return args.expert, "--expert"
+    choice = choose_expert(args.off_nadir_deg, args.altitude_m is not None, None, config.experts)
+    return choice.expert, choice.reason
+
+
+def run(args: argparse.Namespace, out: IO[str]) -> int:
+    import cv2
+
+    from onboard.pipeline import detect_frame, detection_records, open_expert
+
+    config, _ = load(args.config)
+    if args.altitude_m is not None and not (math.isfinite(args.altitude_m) and args.altitude_m > 0):
+        raise OnboardError(
+            f"onboard detect: --altitude-m must be > 0 m above ground, got {args.altitude_m:g}"
+        )
+    if not (math.isfinite(args.off_nadir_deg) and 0 <= args.off_nadir_deg <= 180):
+        raise OnboardError(
+            f"onboard detect: --off-nadir-deg must be within [0, 180], got {args.off_nadir_deg:g}"
+        )
+    if args.draw is not None and len(args.images) != 1:
+        raise OnboardError("onboard detect: --draw takes one image, got "
+                           f"{len(args.images)}")  # fmt: skip
+    expert, reason = detect_expert(args, config)
+    detector = open_expert(expert, config, args.model, args.layout)
+    if detector.spec.fixed_input_wh is None and args.altitude_m is None:
+        raise OnboardError(
+            f"onboard detect: {detector.path} resizes by altitude: give --altitude-m "
+            "(or --expert baseline)"
+        )
+    results = []
+    for name in args.images:
+        image = cv2.imread(name, cv2.IMREAD_COLOR)
+        if image is None:
+            raise OnboardError(f"{name}: not a readable image")
+        frame = detect_frame(detector, image, args.altitude_m, config)
+        records = [{"image": name, "expert": expert, **r}
+                   for r in detection_records(detector, frame.detections)]  # fmt: skip
+        results += records
+        if args.draw is not None:
+            for record in records:
+                x0, y0, x1, y1 = (int(v) for v in record["box_xyxy"])
+                cv2.rectangle(image, (x0, y0), (x1, y1), (0, 0, 255), 2)
+                cv2.putText(image, record["class"], (x0, max(0, y0 - 4)),
+                            cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 255), 1)  # fmt: skip
+            if not cv2.imwrite(args.draw, image):
+                raise OnboardError(f"{args.draw}: cannot write the image")
+        if not args.json:
+            print(f"{name}: {len(records)} detections by {expert} ({reason}): "
+                  f"{detector.spec.name}, model input {wh(frame.plan.input_wh)}, "
+                  f"{frame.times.total_ns / 1e6:.1f} ms on {detector.providers[0]}",
+                  file=out)  # fmt: skip
+            for record in records:
+                x0, y0, x1, y1 = record["box_xyxy"]
+                print(f"  {record['class']:<10} {record['score']:.2f}  "
+                      f"[{x0:.1f}, {y0:.1f}, {x1:.1f}, {y1:.1f}]", file=out)  # fmt: skip
+    if args.json:
+        print(json.dumps(results), file=out)
+    return 0

@@ -1,0 +1,45 @@
+"""``onboard gcs``: a ground station of every vehicle's detections and status."""
+
+from __future__ import annotations
+
+import argparse
+from typing import IO
+
+from onboard.commands.common import duration_flag, json_flag, positive
+from onboard.errors import OnboardError
+
+NAME = "gcs"
+HELP = "a ground station: every vehicle's detections and status, live"
+PARENTS = (duration_flag(help_text="exit after S seconds"), json_flag("one message per line"))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Connect to vehicles over Zenoh and print their detections, status and "
+        "presence; --json prints each message as one line."
+    )
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT",
+                     help="Zenoh endpoint, repeatable (default tcp/127.0.0.1:7447)")  # fmt: skip
+    parser.add_argument("--vehicle", default="*", metavar="ID", help="a vehicle id, or * (all)")
+    parser.add_argument("--count", type=int, metavar="N", help="exit after N detections messages")
+
+
+def run(args: argparse.Namespace, out: IO[str]) -> int:
+    from onboard.gcs import watch
+
+    if args.count is not None and args.count < 1:
+        raise OnboardError(f"onboard gcs: --count must be at least 1, got {args.count}")
+    positive("gcs", "--duration", args.duration)
+    vehicle = args.vehicle
+    if vehicle != "*" and not all(c.isalnum() or c in "-_" for c in vehicle):
+        raise OnboardError(
+            f"onboard gcs: --vehicle must be * or letters, digits, '-' and '_', got {vehicle!r}"
+        )
+    status, seen = watch(args.connect or ["tcp/127.0.0.1:7447"], vehicle, args.json, args.count,
+                         out, args.duration)  # fmt: skip
+    if args.count is not None and args.duration is not None and seen["detections"] < args.count:
+        raise OnboardError(
+            f"onboard gcs: {seen['detections']} of {args.count} detections messages arrived "
+            f"within {args.duration:g} s"
+        )
+    return status

@@ -1,0 +1,78 @@
+"""``onboard replay``: a flight log through the service again (software in the loop)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+from typing import IO
+
+from onboard.commands.common import config_flag, json_flag, load
+from onboard.errors import OnboardError
+
+NAME = "replay"
+HELP = "a flight log through the same pipeline (software in the loop)"
+PARENTS = (config_flag(), json_flag("also print every detections message, one per line"))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Feed a log's raw MAVLink and frames, in log order, through the expert "
+        "choice, detection and georeferencing of the service; publish on Zenoh, write a new "
+        "log, and compare with another run."
+    )
+    parser.add_argument("log", metavar="LOG.mcap")
+    parser.add_argument(
+        "--speed", choices=["1", "2", "max"], default="max",
+        help="times real time, or as fast as it goes (default)",
+    )  # fmt: skip
+    parser.add_argument("--out", metavar="NEW.mcap", help="write the replay as a new log")
+    parser.add_argument("--publish", action="store_true", help="publish on Zenoh ([zenoh])")
+    parser.add_argument(
+        "--compare", metavar="OLD.mcap",
+        help="per-frame differences and agreement with the detections of another log (the "
+        "flight's own, or an earlier replay)",
+    )  # fmt: skip
+
+
+def run(args: argparse.Namespace, out: IO[str]) -> int:
+    from onboard.replay import compare, flight_messages, read_log, replay
+
+    config, name = load(args.config)
+    log = read_log(args.log)
+    other = read_log(args.compare) if args.compare else None
+    if log.truncated:
+        print(
+            f"onboard replay: warning: {args.log} is cut short ({log.truncated}); "
+            "replaying what can be read",
+            file=sys.stderr,
+        )
+    if not log.frames:
+        raise OnboardError(f"{args.log}: no frames to replay (/camera/image is empty)")
+    print(
+        f"onboard replay: {args.log}: {len(log.frames)} frames, {len(log.mavlink)} MAVLink "
+        f"packets; {name}; speed {args.speed}"
+        + (f"; publishing as onboard/{config.zenoh.vehicle_id}/" if args.publish else "")
+        + (f"; writing {args.out}" if args.out else ""),
+        file=out,
+        flush=True,
+    )
+    done = asyncio.run(replay(log, config, args.speed, args.publish, args.out))
+    report = done.service
+    fps = report.frames_processed / report.wall_s if report.wall_s else 0.0
+    experts = ", ".join(f"{k} {v}" for k, v in sorted(report.by_expert.items()))
+    print(
+        f"replayed {report.frames_processed} frames in {report.wall_s:.1f} s ({fps:.2f} fps): "
+        f"{report.detections} detections; experts {experts}; MAVLink {done.mavlink_messages} "
+        f"messages, {done.mavlink_bad} bad",
+        file=out,
+    )
+    if args.json:
+        for message in done.messages:
+            print(json.dumps(message, separators=(",", ":")), file=out)
+    if other is not None:
+        old = flight_messages(other)
+        print(f"against {args.compare} ({len(old)} frames):", file=out)
+        compare(done.messages, old, out)
+    return 0

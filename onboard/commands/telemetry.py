@@ -1,0 +1,51 @@
+"""``onboard telemetry``: live view of the vehicle state and the link."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import IO
+
+from onboard.commands.common import config_flag, duration_flag, json_flag, load
+from onboard.errors import OnboardError
+
+NAME = "telemetry"
+HELP = "live view of the vehicle state and the link"
+PARENTS = (config_flag(), duration_flag(), json_flag("one JSON object per line"))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Connect to the autopilot and print, per tick, the altitude above "
+        "ground with its source, the gimbal, the camera's off-nadir angle, the clock offset "
+        "and the link's health."
+    )
+    parser.add_argument(
+        "--mavlink", metavar="URL", help="connection string (default: telemetry.connection)"
+    )
+    parser.add_argument("--backend", choices=["pymavlink", "mavsdk"])
+    parser.add_argument("--rate-hz", type=float, default=2.0)
+
+
+def run(args: argparse.Namespace, out: IO[str]) -> int:
+    import asyncio
+    import dataclasses
+
+    from onboard.telemetry_view import watch
+
+    config, _ = load(args.config)
+    overrides = {}
+    if args.mavlink is not None:
+        overrides["connection"] = args.mavlink
+    if args.backend is not None:
+        overrides["backend"] = args.backend
+    if overrides:
+        config = dataclasses.replace(
+            config, telemetry=dataclasses.replace(config.telemetry, **overrides)
+        )
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise OnboardError(f"onboard telemetry: --duration must be > 0 s, got {args.duration:g}")
+    try:
+        return asyncio.run(watch(config, args.duration, args.json, args.rate_hz, out))
+    except KeyboardInterrupt:
+        return 0

@@ -1,0 +1,169 @@
+"""The interfaces the service, its sources and its sinks share.
+
+Adapters import this module, never :mod:`onboard.service`: a sink (the Zenoh
+bus, the flight recorder, the simulator's score) receives what
+:func:`onboard.pipeline.process` made of a frame; a source (the live link and
+camera, the simulated ones, a flight log) opens a telemetry link and a camera
+into the latest-frame slot, and may say how each frame's plan inputs and
+state at exposure are found (a log does: from what the flight recorded).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import (
+    TYPE_CHECKING,
+    Any,
+    AsyncContextManager,
+    Callable,
+    Dict,
+    List,
+    Optional,
+    Protocol,
+    Sequence,
+    Tuple,
+)
+
+from onboard.core.boxes import Detections
+from onboard.core.experts import ExpertChoice
+from onboard.core.georef import GroundPoints
+from onboard.core.link_health import LinkHealth
+from onboard.types import Frame, ResizePlan, VehicleState
+
+if TYPE_CHECKING:  # pragma: no cover - names for annotations only
+    from onboard.adapters.frame_slot import LatestFrameSlot
+    from onboard.core.telemetry import Telemetry
+
+#: (off-nadir angle deg, altitude above ground m): what a frame's expert and plan come from.
+PlanInputs = Tuple[Optional[float], Optional[float]]
+
+#: Called with (local arrival ns, "in" or "out", the frame's bytes) for every MAVLink frame.
+RawListener = Callable[[int, str, bytes], None]
+
+
+@dataclass(frozen=True)
+class StageTimes:
+    """Nanoseconds spent in each stage of one frame's detection."""
+
+    resize_ns: int
+    inference_ns: int
+    decode_ns: int
+
+    @property
+    def total_ns(self) -> int:
+        return self.resize_ns + self.inference_ns + self.decode_ns
+
+
+@dataclass(frozen=True)
+class FrameDetections:
+    """A frame's plan, what was found in it, and what each stage cost."""
+
+    plan: ResizePlan
+    detections: Detections
+    times: StageTimes
+
+
+@dataclass(frozen=True)
+class ProcessedFrame:
+    """Everything known about one frame after the pipeline: for sinks that want more than
+    its message (the image, the arrays, the state)."""
+
+    frame: Frame
+    state: VehicleState
+    choice: ExpertChoice
+    result: FrameDetections
+    ground: Optional[GroundPoints]
+    class_names: Tuple[str, ...]
+    message: Dict[str, Any]
+    plan_inputs: PlanInputs = (None, None)
+
+
+class Sink:
+    """Where the service's output goes; every method runs on the publishing task (or, for
+    ``raw_mavlink``, on the link's side) and must not block for long.
+
+    A sink that sets ``status_name`` adds ``status()`` to every status message under that
+    key; one that sets ``wants_raw_mavlink`` is given every MAVLink frame's bytes.
+    """
+
+    status_name: Optional[str] = None
+    wants_raw_mavlink = False
+
+    async def __aenter__(self) -> Sink:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        return None
+
+    def put(self, topic: str, message: Dict[str, Any]) -> None:
+        """One message: ``detections`` or ``status``."""
+
+    def frame(self, processed: ProcessedFrame) -> None:
+        """The frame behind the last ``detections`` message, with its image and arrays."""
+
+    def raw_mavlink(self, arrival_ns: int, direction: str, data: bytes) -> None:
+        """One MAVLink frame as it crossed the link (only when ``wants_raw_mavlink``)."""
+
+    def status(self) -> Dict[str, Any]:
+        """This sink's part of the status message (only with a ``status_name``)."""
+        return {}
+
+
+class Link(Protocol):
+    """What the service asks of an open telemetry link."""
+
+    def health(self) -> LinkHealth: ...
+
+
+class CaptureState(Protocol):
+    """What the service reads of a camera's status (``CaptureStatus``)."""
+
+    frames: int
+    connected: bool
+    finished: bool
+    opens: int
+    open_failures: int
+    read_failures: int
+    reopens: int
+    last_error: str
+    cpu_ns: int
+    history: List[str]
+
+
+class Camera(Protocol):
+    """An open camera: it fills the slot on its own thread, and reports its status."""
+
+    @property
+    def status(self) -> CaptureState: ...
+
+
+class FrameTiming(Protocol):
+    """How a source other than a live one gives each frame's inputs (a log: as recorded).
+
+    Both are called on the detector's thread, in frame order.
+    """
+
+    def plan_inputs(self, frame: Frame, telemetry: Telemetry) -> PlanInputs:
+        """The off-nadir angle and altitude the frame's expert and plan come from."""
+        ...
+
+    def state_at_exposure(self, frame: Frame, telemetry: Telemetry) -> VehicleState:
+        """The vehicle state the frame's boxes are georeferenced with."""
+        ...
+
+
+@dataclass(frozen=True)
+class Sources:
+    """What the service reads: a telemetry link and a camera, and how frames are timed.
+
+    ``open_link(telemetry, raw_listeners)`` and ``open_camera(slot)`` return async context
+    managers (entered by the service, in order). ``timing`` None: live — the plan inputs
+    the event loop last published, the state once telemetry has reached the exposure.
+    ``lossless``: the camera waits for the detector instead of replacing frames (a log).
+    """
+
+    open_link: Callable[[Telemetry, Sequence[RawListener]], AsyncContextManager[Link]]
+    open_camera: Callable[[LatestFrameSlot], AsyncContextManager[Camera]]
+    describe: Dict[str, str] = field(default_factory=dict)
+    timing: Optional[FrameTiming] = None
+    lossless: bool = False
