@@ -12,6 +12,21 @@ import math
 from dataclasses import dataclass
 from typing import Any, Optional, Tuple
 
+from onboard.settings import (
+    at_least,
+    each,
+    each_value,
+    greater_than,
+    length_in,
+    name_chunk,
+    not_empty,
+    one_of,
+    setting,
+    strictly_increasing,
+    unique_and_some,
+    within,
+)
+
 #: Image or input size as (width, height) in pixels.
 SizeWH = Tuple[int, int]
 
@@ -19,32 +34,50 @@ SizeWH = Tuple[int, int]
 Quaternion = Tuple[float, float, float, float]
 
 MOUNT_KINDS = ("gimbal", "fixed")
+#: OpenCV accepts these numbers of distortion coefficients.
+DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
 
 
+# The configuration's sections: each key declared once, with its type (the
+# annotation), default, unit, documentation and checks (onboard.settings). A table
+# reads best as a table: the formatter leaves these alone.
+# fmt: off
 @dataclass(frozen=True)
 class Camera:
-    """A pinhole camera and how it is mounted (the ``[camera]`` section).
+    """The camera: a pinhole model and its mount. The defaults describe the simulated camera
+    (a 1/2.3-inch sensor cropped to 16:9 behind a 4.5 mm lens); a real vehicle must set its
+    own."""
 
-    The sensor dimensions are those of the sensor area the image covers: for a
-    16:9 video mode of a 4:3 sensor, the cropped height, not the full one.
-    """
-
-    sensor_width_mm: float
-    sensor_height_mm: float
-    focal_length_mm: float
-    image_width_px: int
-    image_height_px: int
-    #: Principal point (cx, cy) in native pixels; None means the image centre.
-    principal_point_px: Optional[Tuple[float, float]]
-    #: OpenCV distortion coefficients (k1, k2, p1, p2[, k3, ...]); () means none.
-    distortion: Tuple[float, ...]
-    #: "gimbal": the attitude comes from the autopilot; "fixed": the angles below.
-    mount: str
-    #: Fixed mount's optical-axis angles relative to the vehicle body (FRD).
-    #: Pitch -90 is straight down (nadir), 0 is forward along the nose.
-    fixed_pitch_deg: float
-    fixed_roll_deg: float
-    fixed_yaw_deg: float
+    sensor_width_mm: float = setting(
+        6.17, "mm", "Width of the sensor area that the image covers.", greater_than(0))
+    sensor_height_mm: float = setting(
+        3.47, "mm", "Height of the sensor area that the image covers (cropped, for a 16:9 "
+        "mode of a 4:3 sensor).", greater_than(0))
+    focal_length_mm: float = setting(
+        4.5, "mm", "Focal length of the lens (the real one, not the 35 mm equivalent).",
+        greater_than(0))
+    image_width_px: int = setting(
+        1280, "px", "Width of the frames as captured.", greater_than(0))
+    image_height_px: int = setting(
+        720, "px", "Height of the frames as captured.", greater_than(0))
+    principal_point_px: Optional[Tuple[float, float]] = setting(
+        None, "px", "Principal point [cx, cy] in native pixels. Unset: the image centre.",
+        length_in((2,)), example=[640.0, 360.0])
+    distortion: Tuple[float, ...] = setting(
+        (), "", "OpenCV distortion coefficients [k1, k2, p1, p2(, k3, ...)]; empty: none.",
+        length_in(DISTORTION_LENGTHS))
+    mount: str = setting(
+        "gimbal", "", '"gimbal": the camera attitude comes from the autopilot\'s gimbal '
+        'messages; "fixed": the camera is fixed to the airframe at the angles below.',
+        one_of(MOUNT_KINDS))
+    fixed_pitch_deg: float = setting(
+        -90.0, "deg", "Fixed mount: optical-axis pitch relative to the airframe; -90 is "
+        "straight down (nadir), 0 along the nose.", within(-90, 90))
+    fixed_roll_deg: float = setting(
+        0.0, "deg", "Fixed mount: roll about the optical axis.", within(-180, 180))
+    fixed_yaw_deg: float = setting(
+        0.0, "deg", "Fixed mount: yaw relative to the nose, positive to the right.",
+        within(-180, 180))
 
     @property
     def image_wh(self) -> SizeWH:
@@ -53,24 +86,38 @@ class Camera:
 
 @dataclass(frozen=True)
 class AdaptiveConfig:
-    """The Adaptive Resizer's policy (the ``[adaptive]`` section).
+    """The Adaptive Resizer: every nadir frame is resized so that the reference object covers
+    the reference area in the model input, whatever the altitude."""
 
-    The reference object (e.g. a car, ``reference_length_m`` ×
-    ``reference_width_m``) shall cover ``reference_area_px2`` model pixels
-    after resizing; the sizes of the model input are bounded and quantised.
-    Defaults live in one place, the configuration schema (``onboard.config``).
-    """
-
-    reference_class: str
-    reference_length_m: float
-    reference_width_m: float
-    reference_area_px2: float
-    stride_px: int
-    min_input_side_px: int
-    max_input_side_px: int
-    max_upscale: float
-    #: Allowed lengths of the model input's longer side; () means stride rounding only.
-    buckets_px: Tuple[int, ...]
+    reference_class: str = setting(
+        "car", "", "Class whose typical size fixes the target ground sample distance.",
+        not_empty)
+    reference_length_m: float = setting(
+        4.5, "m", "Typical length of the reference object.", greater_than(0))
+    reference_width_m: float = setting(
+        1.8, "m", "Typical width of the reference object.", greater_than(0))
+    reference_area_px2: float = setting(
+        450.0, "px²", "Area the reference object shall cover in the model input. A model "
+        "that carries its own reference (onboard.reference, as the bundled BEV expert does) "
+        "runs at that one instead; 450 is the bundled model's.", greater_than(0))
+    stride_px: int = setting(
+        8, "px", "Model stride: every input side is a multiple of it.", greater_than(0))
+    min_input_side_px: int = setting(
+        64, "px", "Smallest shorter side of the model input (a multiple of stride_px).",
+        greater_than(0))
+    max_input_side_px: int = setting(
+        1536, "px", "Largest longer side of the model input (a multiple of stride_px).",
+        greater_than(0))
+    max_upscale: float = setting(
+        2.0, "", "Largest enlargement of a frame; above it the objects stay smaller than the "
+        "reference area.", at_least(1))
+    buckets_px: Tuple[int, ...] = setting(
+        (128, 192, 256, 320, 384, 512, 640, 768, 896, 1024, 1280, 1536), "px",
+        "Allowed lengths of the model input's longer side, increasing, multiples of "
+        "stride_px, the last equal to max_input_side_px; each is one TensorRT engine shape, "
+        "warmed up at start. Empty: stride rounding only.",
+        each(greater_than(0)), strictly_increasing)
+# fmt: on
 
 
 @dataclass(frozen=True)
@@ -153,34 +200,59 @@ ALTITUDE_SOURCES = ("rangefinder", "terrain", "relative", "barometric")
 BACKENDS = ("pymavlink", "mavsdk")
 
 
+# fmt: off
 @dataclass(frozen=True)
 class TelemetryConfig:
-    """The link to the autopilot and how its telemetry becomes a vehicle state
-    (the ``[telemetry]`` section)."""
+    """The link to the autopilot, and how its telemetry becomes the vehicle state at each
+    frame's exposure. Defaults listen on loopback UDP for a simulated or forwarded
+    autopilot."""
 
-    backend: str
-    #: pymavlink connection string: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT,
-    #: or a serial device with its baud rate, /dev/ttyTHS0,921600.
-    connection: str
-    #: 0: lock onto the first autopilot heard; else only this system id.
-    system_id: int
-    #: Our own identity on the link (191 = MAV_COMP_ID_ONBOARD_COMPUTER).
-    source_system: int
-    source_component: int
-    heartbeat_hz: float
-    timesync_hz: float
-    #: Ask the autopilot for the streams needed (MAV_CMD_SET_MESSAGE_INTERVAL).
-    request_streams: bool
-    altitude_priority: Tuple[str, ...]
-    #: Rangefinder readings above this (m) are not trusted, whatever the sensor says.
-    rangefinder_max_m: float
-    max_age_ms: float
-    max_extrapolation_ms: float
-    #: Pressure samples averaged as the ground reference of barometric altitude.
-    ground_pressure_samples: int
-    #: No message for this long: the link is down.
-    link_timeout_ms: float
-    history_s: float
+    backend: str = setting(
+        "pymavlink", "", '"pymavlink" (complete: timesync, every altitude source, link '
+        'health) or "mavsdk" (the MAVSDK library; see docs/telemetry.md for what it cannot '
+        'give).', one_of(BACKENDS))
+    connection: str = setting(
+        "udpin:127.0.0.1:14550", "", "pymavlink connection string: udpin:HOST:PORT, "
+        "udpout:HOST:PORT, tcp:HOST:PORT, or a serial port with its baud rate such as "
+        "/dev/ttyTHS0,921600.", not_empty)
+    system_id: int = setting(
+        0, "", "Autopilot system id to lock onto; 0: the first autopilot heard.",
+        within(0, 255))
+    source_system: int = setting(
+        1, "", "Our own system id (the vehicle's, usually 1).", within(1, 255))
+    source_component: int = setting(
+        191, "", "Our component id; 191 is MAV_COMP_ID_ONBOARD_COMPUTER.", within(1, 255))
+    heartbeat_hz: float = setting(1.0, "Hz", "Rate of our HEARTBEAT.", greater_than(0))
+    timesync_hz: float = setting(
+        10.0, "Hz", "Rate of our TIMESYNC requests; more exchanges, a better best round "
+        "trip.", greater_than(0))
+    request_streams: bool = setting(
+        True, "", "Ask the autopilot for the streams needed (MAV_CMD_SET_MESSAGE_INTERVAL), "
+        "at lock and again after a reboot or a lost link.")
+    altitude_priority: Tuple[str, ...] = setting(
+        ("rangefinder", "terrain", "relative", "barometric"), "",
+        "Sources of the altitude above ground, best first; the first fresh one is used: "
+        "rangefinder (down, within range), terrain (terrain database or bottom clearance), "
+        "relative (above home), barometric (above the ground pressure at start).",
+        each(one_of(ALTITUDE_SOURCES)), unique_and_some)
+    rangefinder_max_m: float = setting(
+        40.0, "m", "Rangefinder readings beyond this are not used, whatever the sensor's own "
+        "maximum.", greater_than(0))
+    max_age_ms: float = setting(
+        500.0, "ms", "A value older than this at a frame's exposure is stale and not used.",
+        greater_than(0))
+    max_extrapolation_ms: float = setting(
+        300.0, "ms", "A value is extrapolated past its newest sample by at most this (300 ms "
+        "rides out two lost packets of a 10 Hz stream).", at_least(0))
+    ground_pressure_samples: int = setting(
+        10, "", "Pressure samples averaged at start as the ground reference of barometric "
+        "altitude (start the service on the ground).", greater_than(0))
+    link_timeout_ms: float = setting(
+        3000.0, "ms", "No message from the autopilot for this long: the link is lost.",
+        greater_than(0))
+    history_s: float = setting(
+        20.0, "s", "Telemetry kept for interpolation.", greater_than(0))
+# fmt: on
 
 
 @dataclass(frozen=True)
@@ -231,84 +303,126 @@ class VehicleState:
         return None if self.altitude_agl is None else self.altitude_agl.source
 
 
+# fmt: off
 @dataclass(frozen=True)
 class DetectorConfig:
-    """How the ONNX models run (the ``[detector]`` section)."""
+    """How the ONNX models run. On a Jetson: TensorRT (FP16, engines cached per input shape),
+    then CUDA, then CPU; elsewhere the CPU provider."""
 
-    #: Execution providers in order of preference; unavailable ones are skipped
-    #: with a logged reason, and the CPU provider is always the last resort.
-    providers: Tuple[str, ...]
-    tensorrt_fp16: bool
-    #: TensorRT engine cache; engines are built once per input shape and kept here.
-    engine_cache_dir: str
-    #: 0: onnxruntime's default.
-    intra_op_threads: int
-    inter_op_threads: int
-    score_threshold: float
-    #: (class name, threshold) pairs overriding score_threshold per class.
-    class_score_thresholds: Tuple[Tuple[str, float], ...]
-    iou_threshold: float
+    providers: Tuple[str, ...] = setting(
+        ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"), "",
+        "onnxruntime execution providers, best first; unavailable ones are skipped with a "
+        "logged reason.", not_empty)
+    tensorrt_fp16: bool = setting(True, "", "Let TensorRT run in half precision.")
+    engine_cache_dir: str = setting(
+        "/var/cache/onboard/trt", "", "Where TensorRT keeps the engines it builds (one per "
+        "input shape).")
+    intra_op_threads: int = setting(
+        0, "", "Threads within an operator; 0: onnxruntime's default.", at_least(0))
+    inter_op_threads: int = setting(
+        0, "", "Threads across operators; 0: onnxruntime's default.", at_least(0))
+    score_threshold: float = setting(
+        0.3, "", "Detections scoring below this are dropped.", within(0, 1))
+    class_score_thresholds: Tuple[Tuple[str, float], ...] = setting(
+        (), "", "Per-class score thresholds, by class name, in place of score_threshold (an "
+        "inline table such as { person = 0.2, car = 0.4 }).", each_value(within(0, 1)))
+    iou_threshold: float = setting(
+        0.5, "", "Per-class NMS: a box overlapping a better one by more than this is dropped.",
+        within(0, 1))
 
 
 @dataclass(frozen=True)
 class ExpertsConfig:
-    """Which model sees which frame (the ``[experts]`` section)."""
+    """The two detectors: the BEV adaptive expert for frames looking straight down, the
+    baseline expert (fixed input size) for oblique ones or when the altitude is unknown.
+    Empty paths mean the models bundled with the package."""
 
-    #: ONNX files; "" means the model bundled with the package.
-    bev_model: str
-    baseline_model: str
-    #: The BEV adaptive expert takes frames whose camera axis is within this of nadir.
-    bev_max_off_nadir_deg: float
-    #: Once on the BEV expert, a frame leaves it only beyond max + hysteresis.
-    hysteresis_deg: float
+    bev_model: str = setting(
+        "", "", "ONNX file of the BEV adaptive expert; empty: the bundled one.")
+    baseline_model: str = setting(
+        "", "", "ONNX file of the baseline expert; empty: the bundled one.")
+    bev_max_off_nadir_deg: float = setting(
+        15.0, "deg", "Frames whose camera axis is within this angle of straight down go to "
+        "the BEV expert.", within(0, 90))
+    hysteresis_deg: float = setting(
+        3.0, "deg", "A frame leaves the BEV expert only beyond bev_max_off_nadir_deg plus "
+        "this, so that a gimbal at the threshold does not flip experts every frame.",
+        within(0, 30))
+# fmt: on
 
 
 ZENOH_MODES = ("peer", "client")
 
 
+# fmt: off
 @dataclass(frozen=True)
 class ZenohConfig:
-    """The Zenoh session that publishes to ground stations (the ``[zenoh]`` section)."""
+    """Detections and status to ground stations over Eclipse Zenoh. The default is a peer
+    listening on loopback with multicast scouting off: nothing leaves the machine until
+    endpoints are configured."""
 
-    #: Key expressions are ``onboard/<vehicle_id>/...``.
-    vehicle_id: str
-    mode: str
-    listen: Tuple[str, ...]
-    connect: Tuple[str, ...]
-    multicast_scouting: bool
-    #: TLS files ("" for none): the CA that signs the peers, and our own certificate and key.
-    tls_root_ca: str
-    tls_certificate: str
-    tls_private_key: str
-    #: User/password authentication ("" for none).
-    username: str
-    password: str
+    vehicle_id: str = setting(
+        "1", "", "This vehicle's name in the key expressions onboard/<vehicle_id>/...; "
+        "letters, digits, '-' and '_'.", name_chunk)
+    mode: str = setting(
+        "peer", "", "Zenoh mode: peer, or client of a router.", one_of(ZENOH_MODES))
+    listen: Tuple[str, ...] = setting(
+        ("tcp/127.0.0.1:7447",), "", "Endpoints to listen on, such as tcp/0.0.0.0:7447 or "
+        "tls/...; empty: none.")
+    connect: Tuple[str, ...] = setting(
+        (), "", "Endpoints (routers or peers) to connect to, such as tcp/192.168.1.10:7447.")
+    multicast_scouting: bool = setting(
+        False, "", "Find peers by UDP multicast on the local network.")
+    tls_root_ca: str = setting(
+        "", "", "TLS: the CA certificate (PEM) that signs the peers; empty: no TLS files.")
+    tls_certificate: str = setting("", "", "TLS: this node's certificate (PEM).")
+    tls_private_key: str = setting("", "", "TLS: this node's private key (PEM).")
+    username: str = setting("", "", "User/password authentication: the user.")
+    password: str = setting("", "", "User/password authentication: the password.")
 
 
 @dataclass(frozen=True)
 class CaptureConfig:
-    """Where frames come from and how they are stamped (the ``[capture]`` section)."""
+    """The camera. Frames are stamped at read time (CLOCK_MONOTONIC) less the exposure
+    latency, numbered, and reopened with back-off when the source fails."""
 
-    #: "sim" (the synthetic camera of ``onboard sim``), a device index, a V4L2 path,
-    #: an RTSP/HTTP URL, a video file, a GStreamer pipeline, or ``folder:DIR``.
-    source: str
-    #: The synthetic camera's frame rate; other sources deliver at their own.
-    rate_hz: float
-    exposure_latency_ms: float
-    reopen_initial_s: float
-    reopen_max_s: float
+    source: str = setting(
+        "sim", "", '"sim" (the synthetic camera, only inside onboard sim), a device index '
+        'such as "0", a V4L2 path, an RTSP/HTTP URL, a video file, a GStreamer pipeline '
+        '(needs an OpenCV built with GStreamer, as JetPack\'s is), or folder:DIR.', not_empty)
+    rate_hz: float = setting(
+        5.0, "Hz", "Frame rate of the synthetic camera; other sources deliver at their own "
+        "rate.", greater_than(0))
+    exposure_latency_ms: float = setting(
+        0.0, "ms", "How long before the frame is read its exposure happened (sensor readout, "
+        "ISP, driver queue); measure it once per camera.", at_least(0))
+    reopen_initial_s: float = setting(
+        0.5, "s", "First wait before reopening a failed source; doubled on each failure.",
+        greater_than(0))
+    reopen_max_s: float = setting(
+        8.0, "s", "Longest wait between reopening attempts.", greater_than(0))
 
 
 @dataclass(frozen=True)
 class GeorefConfig:
-    """The 1-σ errors behind each detection's ground uncertainty (the ``[georef]`` section)."""
+    """The 1-sigma errors behind the ground uncertainty of each detection's latitude and
+    longitude: attitude, the vehicle's position, and the altitude of each source."""
 
-    attitude_sigma_deg: float
-    position_sigma_m: float
-    rangefinder_sigma_m: float
-    terrain_sigma_m: float
-    relative_sigma_m: float
-    barometric_sigma_m: float
+    attitude_sigma_deg: float = setting(
+        1.0, "deg", "Camera-axis attitude error (vehicle attitude and gimbal together).",
+        at_least(0))
+    position_sigma_m: float = setting(
+        1.5, "m", "Horizontal error of the vehicle's GPS fix.", at_least(0))
+    rangefinder_sigma_m: float = setting(
+        0.1, "m", "Altitude error of the rangefinder.", at_least(0))
+    terrain_sigma_m: float = setting(
+        3.0, "m", "Altitude error of terrain clearance (the terrain database's).",
+        at_least(0))
+    relative_sigma_m: float = setting(
+        2.0, "m", "Altitude error of height above home (flat ground assumed).", at_least(0))
+    barometric_sigma_m: float = setting(
+        1.5, "m", "Altitude error of barometric height over the start's ground pressure.",
+        at_least(0))
 
     def altitude_sigma_m(self, source: str) -> float:
         """The altitude error of one source (one of ALTITUDE_SOURCES)."""
@@ -318,42 +432,58 @@ class GeorefConfig:
 
 @dataclass(frozen=True)
 class ServiceConfig:
-    """The service's own rhythm and queues (the ``[service]`` section)."""
+    """The service's rhythm and its queues."""
 
-    status_hz: float
-    #: Messages waiting for the publishers; full: the oldest is dropped and counted.
-    publish_queue: int
-    #: A frame waits at most this long for telemetry newer than its exposure.
-    telemetry_wait_ms: float
+    status_hz: float = setting(1.0, "Hz", "Rate of the status message.", greater_than(0))
+    publish_queue: int = setting(
+        64, "", "Messages waiting for the publishers (Zenoh, the recorder); when full the "
+        "oldest is dropped, counted in status.", within(1, 100_000))
+    telemetry_wait_ms: float = setting(
+        30.0, "ms", "After inference, the georeferencing waits at most this long for "
+        "telemetry newer than the frame's exposure, so that the attitude is interpolated "
+        "rather than extrapolated.", within(0, 1000))
+# fmt: on
 
 
 RECORDER_COMPRESSIONS = ("zstd", "lz4", "none")
 IMAGE_FORMATS = ("jpeg", "png")
 
 
+# fmt: off
 @dataclass(frozen=True)
 class RecorderConfig:
-    """The flight recorder: everything to MCAP (the ``[recorder]`` section)."""
+    """The flight recorder: raw MAVLink, the state of each frame, frames as JPEG, detections,
+    annotations, positions, status and timings, to MCAP files that Foxglove opens and
+    onboard replay reads."""
 
-    enabled: bool
-    #: Where logs go; relative paths are from the working directory.
-    directory: str
-    compression: str
-    #: The chunk in progress is written (and flushed) at least this often: after a
-    #: crash at most this much is lost.
-    flush_s: float
-    #: "jpeg" (small) or "png" (lossless: a replay then sees exactly the flight's pixels).
-    image_format: str
-    jpeg_quality: int
-    #: Log every n-th processed frame's image (1: all); detections are always logged.
-    frame_every: int
-    #: Longer side of the logged images in pixels; 0: as captured.
-    image_max_side_px: int
-    #: Records waiting for the writer thread; when full, new ones are dropped and counted.
-    queue: int
-    #: A new file after this many megabytes, or this many seconds (0: never).
-    rotate_mb: float
-    rotate_s: float
+    enabled: bool = setting(True, "", "Record onboard run and onboard sim.")
+    directory: str = setting(
+        "runs", "", "Where the logs go (created if missing).", not_empty)
+    compression: str = setting(
+        "zstd", "", "Chunk compression: zstd, lz4 or none.", one_of(RECORDER_COMPRESSIONS))
+    flush_s: float = setting(
+        0.5, "s", "The chunk in progress is written at least this often: what a crash can "
+        "lose.", within(0.05, 10))
+    image_format: str = setting(
+        "jpeg", "", "Logged frames as jpeg (small), or png (lossless: a replay sees exactly "
+        "the flight's pixels and gives its detections; about 4 times the bytes and CPU).",
+        one_of(IMAGE_FORMATS))
+    jpeg_quality: int = setting(
+        80, "", "JPEG quality of the logged frames.", within(1, 100))
+    frame_every: int = setting(
+        1, "", "Log the image of every n-th processed frame (detections: all).",
+        within(1, 10_000))
+    image_max_side_px: int = setting(
+        1280, "px", "Logged images are shrunk to this longer side; 0: as captured.",
+        within(0, 100_000))
+    queue: int = setting(
+        512, "", "Records waiting for the writer thread; beyond it new records are dropped "
+        "(counted, in status): logging never slows detection.", within(1, 1_000_000))
+    rotate_mb: float = setting(
+        1024.0, "MB", "Start a new file after this size; 0: never.", at_least(0))
+    rotate_s: float = setting(
+        0.0, "s", "Start a new file after this long; 0: never.", at_least(0))
+# fmt: on
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,110 @@
+"""How a configuration key is declared: once, as a field of its section's dataclass.
+
+``setting(default, unit, doc, *checks)`` is a :func:`dataclasses.field` whose
+metadata carries the unit, the documentation, the checks and, for an
+optional key, an example value. The field's annotation is its type, its name
+the key and the section's docstring the section's documentation; the loader,
+the one-line errors and the generated example (:mod:`onboard.config`) all
+read them from there. Standard library only: the value types use it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, Optional, Sequence, Tuple, TypeVar
+
+T = TypeVar("T")
+
+#: A check returns None when a value is acceptable, else what it must be.
+Check = Callable[[Any], Optional[str]]
+
+#: The key of a field's metadata that holds its :class:`Setting`.
+METADATA_KEY = "onboard.setting"
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """What a key's field says besides its type and default."""
+
+    unit: str
+    doc: str
+    checks: Tuple[Check, ...]
+    #: For an optional key (default None), a value to show, commented out, in the example.
+    example: Any = None
+
+
+def setting(default: T, unit: str, doc: str, *checks: Check, example: Any = None) -> T:
+    """A configuration key: its default, unit ("" for none), documentation and checks."""
+    meta = {METADATA_KEY: Setting(unit, doc, tuple(checks), example)}
+    field: T = dataclasses.field(default=default, metadata=meta)
+    return field
+
+
+def greater_than(limit: float) -> Check:
+    return lambda value: None if value > limit else f"must be > {limit:g}"
+
+
+def at_least(limit: float) -> Check:
+    return lambda value: None if value >= limit else f"must be >= {limit:g}"
+
+
+def within(low: float, high: float) -> Check:
+    return lambda value: None if low <= value <= high else f"must be within [{low:g}, {high:g}]"
+
+
+def one_of(choices: Sequence[str]) -> Check:
+    quoted = ", ".join(f'"{c}"' for c in choices)
+    return lambda value: None if value in choices else f"must be one of {quoted}"
+
+
+def length_in(lengths: Sequence[int]) -> Check:
+    allowed = ", ".join(str(n) for n in lengths)
+    return lambda value: None if len(value) in lengths else f"must have {allowed} values"
+
+
+def each(check: Check) -> Check:
+    """``check`` on every value of a list."""
+
+    def check_each(values: Sequence[Any]) -> Optional[str]:
+        for value in values:
+            problem = check(value)
+            if problem is not None:
+                return f"values {problem}"
+        return None
+
+    return check_each
+
+
+def each_value(check: Check) -> Check:
+    """``check`` on every value of a table (name, value pairs)."""
+
+    def checked(pairs: Sequence[Tuple[str, float]]) -> Optional[str]:
+        for name, value in pairs:
+            problem = check(value)
+            if problem is not None:
+                return f"{name} {problem}"
+        return None
+
+    return checked
+
+
+def not_empty(value: Any) -> Optional[str]:
+    if isinstance(value, str):
+        return None if value.strip() else "must not be empty"
+    return None if value else "must not be empty"
+
+
+def strictly_increasing(values: Sequence[float]) -> Optional[str]:
+    ok = all(a < b for a, b in zip(values, values[1:]))
+    return None if ok else "must be strictly increasing"
+
+
+def name_chunk(value: str) -> Optional[str]:
+    """A name that may stand as one chunk of a Zenoh key expression."""
+    ok = bool(value) and all(c.isalnum() or c in "-_" for c in value)
+    return None if ok else "must be letters, digits, '-' or '_'"
+
+
+def unique_and_some(values: Sequence[Any]) -> Optional[str]:
+    ok = bool(values) and len(set(values)) == len(values)
+    return None if ok else "must list each source at most once, and at least one"
