@@ -15,7 +15,7 @@ from __future__ import annotations
 import difflib
 import math
 import sys
-from dataclasses import Field, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Type, Union
 
@@ -157,19 +157,25 @@ class Section:
     cross_checks: Tuple[CrossCheck, ...] = ()
 
 
-def _key(field: Field[Any]) -> Key:
-    declared: Setting = field.metadata[METADATA_KEY]
-    annotation = field.type if isinstance(field.type, str) else field.type.__name__
-    return Key(
-        field.name, KIND_OF_ANNOTATION[annotation], declared.unit, declared.doc, field.default,
-        declared.checks, declared.example,
-    )  # fmt: skip
-
-
 def _section(name: str, section_type: Type[Any], *cross_checks: CrossCheck) -> Section:
     doc = " ".join((section_type.__doc__ or "").split())
-    keys = tuple(_key(f) for f in fields(section_type))
-    return Section(name, doc, section_type, keys, cross_checks)
+    keys = []
+    for field in fields(section_type):
+        declared: Setting = field.metadata[METADATA_KEY]
+        annotation = field.type if isinstance(field.type, str) else field.type.__name__
+        kind = KIND_OF_ANNOTATION[annotation]
+        keys.append(
+            Key(
+                field.name,
+                kind,
+                declared.unit,
+                declared.doc,
+                field.default,
+                declared.checks,
+                declared.example,
+            )
+        )
+    return Section(name, doc, section_type, tuple(keys), cross_checks)
 
 
 def _camera_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:

@@ -33,8 +33,13 @@ def _session(connect: Sequence[str]) -> Any:
     from onboard.adapters.zenoh_bus import session_entries
     from onboard.config import default_config
 
-    ours = dataclasses.replace(default_config().zenoh, mode="peer", listen=(),
-                               connect=tuple(connect), multicast_scouting=False)  # fmt: skip
+    ours = dataclasses.replace(
+        default_config().zenoh,
+        mode="peer",
+        listen=(),
+        connect=tuple(connect),
+        multicast_scouting=False,
+    )
     config = zenoh.Config()
     for endpoint in connect:
         try:
@@ -49,8 +54,9 @@ def _session(connect: Sequence[str]) -> Any:
     try:
         return zenoh.open(config)
     except Exception as error:  # zenoh's errors carry the endpoint's problem
-        raise OnboardError(f"onboard gcs: cannot open a Zenoh session to {list(connect)}: "
-                           f"{error}") from None  # fmt: skip
+        raise OnboardError(
+            f"onboard gcs: cannot open a Zenoh session to {list(connect)}: {error}"
+        ) from None
 
 
 def _vehicle_of(key: str) -> str:
@@ -96,9 +102,13 @@ def status_line(message: Dict[str, Any]) -> str:
 
 
 def watch(
-    connect: Sequence[str], vehicle: str, as_json: bool, count: Optional[int],
-    out: IO[str], duration_s: Optional[float] = None,
-) -> Tuple[int, Dict[str, int]]:  # fmt: skip
+    connect: Sequence[str],
+    vehicle: str,
+    as_json: bool,
+    count: Optional[int],
+    out: IO[str],
+    duration_s: Optional[float] = None,
+) -> Tuple[int, Dict[str, int]]:
     """Print what arrives until ``count`` detections messages, the duration, or Ctrl-C.
 
     Returns the exit status and the messages seen per topic.
@@ -110,18 +120,25 @@ def watch(
     seen: Dict[str, int] = {"detections": 0, "status": 0, "presence": 0, "bad": 0}
     try:
         for topic in ("detections", "status"):
-            declared.append(session.declare_subscriber(
-                f"onboard/{vehicle}/{topic}",
-                lambda s, t=topic: inbox.put((t, str(s.key_expr), s.payload.to_bytes())),
-            ))  # fmt: skip
-        declared.append(session.liveliness().declare_subscriber(
-            f"onboard/{vehicle}/alive",
-            lambda s: inbox.put(("presence", str(s.key_expr), str(s.kind).encode())),
-            history=True,
-        ))  # fmt: skip
+            declared.append(
+                session.declare_subscriber(
+                    f"onboard/{vehicle}/{topic}",
+                    lambda s, t=topic: inbox.put((t, str(s.key_expr), s.payload.to_bytes())),
+                )
+            )
+        declared.append(
+            session.liveliness().declare_subscriber(
+                f"onboard/{vehicle}/alive",
+                lambda s: inbox.put(("presence", str(s.key_expr), str(s.kind).encode())),
+                history=True,
+            )
+        )
         if not as_json:
-            print(f"onboard gcs: watching onboard/{vehicle}/ via {', '.join(connect)}; "
-                  "Ctrl-C stops", file=out, flush=True)  # fmt: skip
+            print(
+                f"onboard gcs: watching onboard/{vehicle}/ via {', '.join(connect)}; Ctrl-C stops",
+                file=out,
+                flush=True,
+            )
         deadline = None if duration_s is None else time.monotonic() + duration_s
         while count is None or seen["detections"] < count:
             if deadline is not None and time.monotonic() >= deadline:
@@ -134,16 +151,23 @@ def watch(
             if topic == "presence":
                 alive = payload.endswith(b"PUT")
                 record = {"schema": PRESENCE_SCHEMA, "vehicle_id": _vehicle_of(key), "alive": alive}
-                print(json.dumps(record) if as_json else
-                      f"[{record['vehicle_id']}] {'online' if alive else 'offline'}",
-                      file=out, flush=True)  # fmt: skip
+                print(
+                    json.dumps(record)
+                    if as_json
+                    else f"[{record['vehicle_id']}] {'online' if alive else 'offline'}",
+                    file=out,
+                    flush=True,
+                )
                 continue
             try:
                 message = json.loads(payload)
             except ValueError:
                 seen["bad"] += 1
-                print(f"onboard gcs: {key}: not JSON ({len(payload)} bytes), ignored",
-                      file=out, flush=True)  # fmt: skip
+                print(
+                    f"onboard gcs: {key}: not JSON ({len(payload)} bytes), ignored",
+                    file=out,
+                    flush=True,
+                )
                 continue
             if as_json:
                 print(json.dumps(message, separators=(",", ":")), file=out, flush=True)

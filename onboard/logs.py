@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Dict, List, Optional, Tuple
 
+from onboard.adapters.protocols import McapWriter
 from onboard.errors import OnboardError
 
 #: A channel silent for longer than this between two of its messages has a gap
@@ -106,11 +107,17 @@ def info_record(summary: LogSummary) -> Dict[str, Any]:
         "truncated": summary.truncated,
         "metadata": summary.metadata,
         "channels": [
-            {"topic": c.topic, "schema": c.schema, "encoding": c.encoding,
-             "messages": c.messages, "largest_gap_s": c.largest_gap_ns / 1e9, "gaps": c.gaps}
+            {
+                "topic": c.topic,
+                "schema": c.schema,
+                "encoding": c.encoding,
+                "messages": c.messages,
+                "largest_gap_s": c.largest_gap_ns / 1e9,
+                "gaps": c.gaps,
+            }
             for c in sorted(summary.channels.values(), key=lambda c: c.topic)
         ],
-    }  # fmt: skip
+    }
 
 
 def print_info(summary: LogSummary, as_json: bool, out: IO[str]) -> None:
@@ -118,17 +125,24 @@ def print_info(summary: LogSummary, as_json: bool, out: IO[str]) -> None:
     if as_json:
         print(json.dumps(record), file=out)
         return
-    print(f"{summary.path}: {summary.size_bytes / 1e6:.1f} MB, {summary.messages} messages "
-          f"over {summary.duration_s:.1f} s", file=out)  # fmt: skip
+    print(
+        f"{summary.path}: {summary.size_bytes / 1e6:.1f} MB, {summary.messages} messages "
+        f"over {summary.duration_s:.1f} s",
+        file=out,
+    )
     if summary.truncated:
         print(f"  truncated: read up to the last whole chunk ({summary.truncated})", file=out)
     print(f"  metadata: {', '.join(summary.metadata) or 'none'}", file=out)
-    print(f"  {'topic':24s} {'schema':28s} {'messages':>9s} {'largest gap':>12s} {'gaps>2s':>8s}",
-          file=out)  # fmt: skip
+    print(
+        f"  {'topic':24s} {'schema':28s} {'messages':>9s} {'largest gap':>12s} {'gaps>2s':>8s}",
+        file=out,
+    )
     for channel in record["channels"]:
-        print(f"  {channel['topic']:24s} {channel['schema'] or channel['encoding']:28s} "
-              f"{channel['messages']:9d} {channel['largest_gap_s']:10.2f} s {channel['gaps']:8d}",
-              file=out)  # fmt: skip
+        print(
+            f"  {channel['topic']:24s} {channel['schema'] or channel['encoding']:28s} "
+            f"{channel['messages']:9d} {channel['largest_gap_s']:10.2f} s {channel['gaps']:8d}",
+            file=out,
+        )
 
 
 def recover(path: str, out_path: str) -> Tuple[LogSummary, int]:
@@ -146,7 +160,7 @@ def recover(path: str, out_path: str) -> Tuple[LogSummary, int]:
         raise OnboardError(f"{out_path}: the recovered log must be a new file, not the source")
     written = 0
     with open(path, "rb") as stream, open(out_path, "wb") as target:
-        writer = Writer(target)
+        writer: McapWriter = Writer(target)
         writer.start(profile="", library="onboard-detector (log recover)")
         try:
             for record in StreamReader(stream).records:
@@ -172,9 +186,13 @@ def recover(path: str, out_path: str) -> Tuple[LogSummary, int]:
                     channels[channel.id] = writer.register_channel(
                         channel.topic, channel.message_encoding, schema_id, channel.metadata
                     )
-                writer.add_message(channels[channel.id], log_time=message.log_time,
-                                   data=message.data, publish_time=message.publish_time,
-                                   sequence=message.sequence)  # fmt: skip
+                writer.add_message(
+                    channels[channel.id],
+                    log_time=message.log_time,
+                    data=message.data,
+                    publish_time=message.publish_time,
+                    sequence=message.sequence,
+                )
                 written += 1
         except InvalidMagic:
             raise OnboardError(f"{path}: not an MCAP file (no MCAP magic bytes)") from None

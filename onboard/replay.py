@@ -135,8 +135,13 @@ class LogFeed:
     flight: parsed again, routed by :func:`~onboard.adapters.link_base.route`, each at
     its logged arrival; every packet also goes to the raw listeners (a new log)."""
 
-    def __init__(self, packets: Sequence[Tuple[int, bytes]], telemetry: Telemetry,
-                 raw_listeners: Sequence[RawListener], timeout_ms: float) -> None:  # fmt: skip
+    def __init__(
+        self,
+        packets: Sequence[Tuple[int, bytes]],
+        telemetry: Telemetry,
+        raw_listeners: Sequence[RawListener],
+        timeout_ms: float,
+    ) -> None:
         from onboard.adapters.pymavlink_import import mavutil
 
         self.packets = packets
@@ -222,8 +227,9 @@ class LogPlayer:
     async def _open_link(
         self, telemetry: Telemetry, raw_listeners: Sequence[RawListener]
     ) -> AsyncIterator[LogFeed]:
-        self.feed = LogFeed(self.log.mavlink, telemetry, raw_listeners,
-                            self.config.telemetry.link_timeout_ms)  # fmt: skip
+        self.feed = LogFeed(
+            self.log.mavlink, telemetry, raw_listeners, self.config.telemetry.link_timeout_ms
+        )
         yield self.feed
 
     def plan_inputs(self, frame: Frame, telemetry: Telemetry) -> PlanInputs:
@@ -286,8 +292,9 @@ class LogCamera:
                     self.status.last_error = f"frame {logged.index}: not a decodable image"
                     continue
                 index = logged.index if logged.index >= 0 else position
-                self.slot.publish(Frame(index, logged.exposure_ns, image, "replay",
-                                        logged.capture_ns))  # fmt: skip
+                self.slot.publish(
+                    Frame(index, logged.exposure_ns, image, "replay", logged.capture_ns)
+                )
                 self.status.frames += 1
             self.status.finished = True
         finally:
@@ -318,9 +325,12 @@ class ReplayReport:
 
 
 async def replay(
-    log: FlightLog, config: Config, speed: str, publish: bool = False,
+    log: FlightLog,
+    config: Config,
+    speed: str,
+    publish: bool = False,
     out_path: Optional[str] = None,
-) -> ReplayReport:  # fmt: skip
+) -> ReplayReport:
     """Every frame of ``log`` through the service at ``speed`` (1, 2, max); published on
     Zenoh when ``publish``, recorded to ``out_path`` when given."""
     player = LogPlayer(log, config, speed)
@@ -352,8 +362,7 @@ def frame_agreement(a: Dict[str, Any], b: Dict[str, Any], iou: float = 0.5) -> T
     return matched, len(boxes_a) - matched, len(boxes_b) - matched
 
 
-def compare(new: Sequence[Dict[str, Any]], old: Sequence[Dict[str, Any]],
-            out: IO[str]) -> float:  # fmt: skip
+def compare(new: Sequence[Dict[str, Any]], old: Sequence[Dict[str, Any]], out: IO[str]) -> float:
     """Per-frame differences of two runs over the same frames, and their agreement: matched
     boxes over all distinct boxes (1.0: the same detections)."""
     by_exposure = {m["frame"]["t_exposure_local_ns"]: m for m in old}
@@ -368,14 +377,23 @@ def compare(new: Sequence[Dict[str, Any]], old: Sequence[Dict[str, Any]],
         matched, only_new, only_old = matched + m, only_new + n, only_old + o
         changed = message["expert"]["name"] != other["expert"]["name"]
         if n or o or changed:
-            print(f"  frame {message['frame']['index']}: {m} same, {n} only in this run, "
-                  f"{o} only in the other"
-                  + (f"; expert {other['expert']['name']} -> {message['expert']['name']}"
-                     if changed else ""), file=out)  # fmt: skip
+            print(
+                f"  frame {message['frame']['index']}: {m} same, {n} only in this run, "
+                f"{o} only in the other"
+                + (
+                    f"; expert {other['expert']['name']} -> {message['expert']['name']}"
+                    if changed
+                    else ""
+                ),
+                file=out,
+            )
     total = matched + only_new + only_old
     agreement = matched / total if total else 1.0
-    print(f"compared {frames} frames: {matched} boxes the same, {only_new} only in this run, "
-          f"{only_old} only in the other; agreement {agreement:.3f}", file=out)  # fmt: skip
+    print(
+        f"compared {frames} frames: {matched} boxes the same, {only_new} only in this run, "
+        f"{only_old} only in the other; agreement {agreement:.3f}",
+        file=out,
+    )
     return agreement
 
 

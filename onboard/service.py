@@ -144,14 +144,21 @@ class Service:
             # One tuple, swapped whole by the loop: read without a lock.
             plan_inputs = self._plan_inputs
             return process(
-                frame, plan_inputs, lambda: self._live_state(frame), self.experts,
-                self.georeferencer, self.clock_ns,
-            )  # fmt: skip
+                frame,
+                plan_inputs,
+                lambda: self._live_state(frame),
+                self.experts,
+                self.georeferencer,
+                self.clock_ns,
+            )
         return process(
-            frame, timing.plan_inputs(frame, telemetry),
-            lambda: timing.state_at_exposure(frame, telemetry), self.experts,
-            self.georeferencer, self.clock_ns,
-        )  # fmt: skip
+            frame,
+            timing.plan_inputs(frame, telemetry),
+            lambda: timing.state_at_exposure(frame, telemetry),
+            self.experts,
+            self.georeferencer,
+            self.clock_ns,
+        )
 
     def _detector_thread(self, loop: asyncio.AbstractEventLoop) -> None:
         """Newest frame → :func:`~onboard.pipeline.process` → the event loop, and straight on

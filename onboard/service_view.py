@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from typing import IO, Any, Dict, List, Sequence
 
-from onboard.service import ServiceReport, Sink
+from onboard.ports import Sink
+from onboard.service import ServiceReport
 from onboard.telemetry_view import fmt_optional
 
 

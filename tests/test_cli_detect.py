@@ -19,8 +19,9 @@ from tests.helpers import assert_one_line_error, run_onboard
 @pytest.fixture
 def model(tmp_path: Path) -> Path:
     candidates = yolov8_candidates([[100, 50, 30, 12], [300, 200, 4, 4]], [[0.9, 0.0], [0.0, 0.7]])
-    return constant_detector(tmp_path / "m.onnx", candidates,
-                             metadata=onboard_metadata("yolov8", ["car", "person"]))  # fmt: skip
+    return constant_detector(
+        tmp_path / "m.onnx", candidates, metadata=onboard_metadata("yolov8", ["car", "person"])
+    )
 
 
 @pytest.fixture
@@ -32,8 +33,17 @@ def image(tmp_path: Path) -> Path:
 
 def test_json_boxes_in_native_pixels(model: Path, image: Path, tmp_path: Path) -> None:
     drawn = tmp_path / "boxes.png"
-    done = run_onboard("detect", str(image), "--altitude-m", "50", "--model", str(model),
-                       "--json", "--draw", str(drawn))  # fmt: skip
+    done = run_onboard(
+        "detect",
+        str(image),
+        "--altitude-m",
+        "50",
+        "--model",
+        str(model),
+        "--json",
+        "--draw",
+        str(drawn),
+    )
     assert done.returncode == 0, done.stderr
     records = json.loads(done.stdout)
     assert [r["class"] for r in records] == ["car", "person"]

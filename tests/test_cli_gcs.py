@@ -36,9 +36,21 @@ async def _run_until_gcs_done(run: object, endpoint: str) -> str:
     flight = asyncio.ensure_future(fly(run, 60.0, stop))  # type: ignore[arg-type]
     await asyncio.sleep(0.5)
     gcs = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "onboard", "gcs", "--connect", endpoint, "--vehicle", "uav-3",
-        "--count", "3", "--duration", "60", stdout=subprocess.PIPE, cwd=str(ROOT),
-    )  # fmt: skip
+        sys.executable,
+        "-m",
+        "onboard",
+        "gcs",
+        "--connect",
+        endpoint,
+        "--vehicle",
+        "uav-3",
+        "--count",
+        "3",
+        "--duration",
+        "60",
+        stdout=subprocess.PIPE,
+        cwd=str(ROOT),
+    )
     out, _ = await asyncio.wait_for(gcs.communicate(), 90)
     stop.set()
     await flight
@@ -67,22 +79,33 @@ def test_too_few_messages_within_the_duration_is_an_error() -> None:
 
 def test_view_lines_say_what_was_found_where() -> None:
     message = {
-        "schema": SCHEMAS["detections"], "vehicle_id": "uav-3", "frame": {"index": 7},
-        "vehicle": {"altitude_agl_m": 41.5}, "expert": {"name": "bev"},
+        "schema": SCHEMAS["detections"],
+        "vehicle_id": "uav-3",
+        "frame": {"index": 7},
+        "vehicle": {"altitude_agl_m": 41.5},
+        "expert": {"name": "bev"},
         "latency_ms": {"total": 61.0},
         "detections": [
             {"class": "car", "lat_deg": 48.5, "lon_deg": 9.05, "sigma_m": 1.25},
             {"class": "car", "lat_deg": None, "lon_deg": None, "sigma_m": None},
             {"class": "person", "lat_deg": None, "lon_deg": None, "sigma_m": None},
         ],
-    }  # fmt: skip
+    }
     line = detections_line(message)
-    assert line == ("[uav-3] frame 7: 3 found (2 car, 1 person) by bev at AGL 41.5 m, 61 ms "
-                    "first at 48.500000, 9.050000 ±1.2 m")  # fmt: skip
-    status = {"vehicle_id": "uav-3", "health": "degraded", "fps": 4.5,
-              "expert_share": {"bev": 0.25}, "link": {"state": "lost"},
-              "camera": {"connected": True}, "altitude": {"source": None},
-              "problems": ["autopilot link lost"]}  # fmt: skip
+    assert line == (
+        "[uav-3] frame 7: 3 found (2 car, 1 person) by bev at AGL 41.5 m, 61 ms "
+        "first at 48.500000, 9.050000 ±1.2 m"
+    )
+    status = {
+        "vehicle_id": "uav-3",
+        "health": "degraded",
+        "fps": 4.5,
+        "expert_share": {"bev": 0.25},
+        "link": {"state": "lost"},
+        "camera": {"connected": True},
+        "altitude": {"source": None},
+        "problems": ["autopilot link lost"],
+    }
     assert status_line(status) == (
         "[uav-3] status degraded 4.5 fps, bev 25 %, link lost, camera ok, altitude none "
         "[autopilot link lost]"

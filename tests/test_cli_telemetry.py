@@ -15,10 +15,20 @@ from tests.helpers import ROOT, assert_one_line_error, run_onboard
 
 def start_sim(port: int, *args: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "onboard", "sim-autopilot", "--mavlink",
-         f"udpout:127.0.0.1:{port}", *args],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "onboard",
+            "sim-autopilot",
+            "--mavlink",
+            f"udpout:127.0.0.1:{port}",
+            *args,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])

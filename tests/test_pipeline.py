@@ -18,8 +18,9 @@ IMAGE = np.zeros((720, 1280, 3), np.uint8)
 
 def test_dynamic_models_follow_the_altitude(tmp_path: Path) -> None:
     candidates = yolov8_candidates([[40, 30, 20, 10]], [[0.8]])
-    path = constant_detector(tmp_path / "m.onnx", candidates,
-                             metadata=onboard_metadata("yolov8", ["car"]))  # fmt: skip
+    path = constant_detector(
+        tmp_path / "m.onnx", candidates, metadata=onboard_metadata("yolov8", ["car"])
+    )
     detector = OnnxDetector(path, CONFIG.detector)
     low = detect_frame(detector, IMAGE, 20.0, CONFIG)
     high = detect_frame(detector, IMAGE, 80.0, CONFIG)
@@ -33,8 +34,12 @@ def test_dynamic_models_follow_the_altitude(tmp_path: Path) -> None:
 
 def test_fixed_models_are_letterboxed(tmp_path: Path) -> None:
     candidates = yolov8_candidates([[40, 30, 20, 10]], [[0.8]])
-    path = constant_detector(tmp_path / "f.onnx", candidates, input_hw=(320, 320),
-                             metadata=onboard_metadata("yolov8", ["car"]))  # fmt: skip
+    path = constant_detector(
+        tmp_path / "f.onnx",
+        candidates,
+        input_hw=(320, 320),
+        metadata=onboard_metadata("yolov8", ["car"]),
+    )
     frame = detect_frame(OnnxDetector(path, CONFIG.detector), IMAGE, 50.0, CONFIG)
     assert frame.plan.input_wh == (320, 320)
     assert frame.plan.resized_wh == (320, 180)

@@ -43,9 +43,16 @@ def record_flight(folder: Path, image_format: str) -> Path:
     """A flight of at least FLIGHT_FRAMES processed frames (on any machine: counted, not
     timed), recorded."""
     config = loopback_config(rate_hz=4.0)
-    config = dataclasses.replace(config, recorder=dataclasses.replace(
-        config.recorder, enabled=True, directory=str(folder), image_format=image_format,
-        flush_s=0.2))  # fmt: skip
+    config = dataclasses.replace(
+        config,
+        recorder=dataclasses.replace(
+            config.recorder,
+            enabled=True,
+            directory=str(folder),
+            image_format=image_format,
+            flush_s=0.2,
+        ),
+    )
 
     async def flight() -> None:
         stopper = StopAfter(FLIGHT_FRAMES)  # its Event binds to this loop (Python 3.8)
@@ -145,11 +152,19 @@ def test_a_replay_publishes_on_zenoh(jpeg_flight: Path, tmp_path: Path) -> None:
     config = loopback_config()
     endpoint = config.zenoh.listen[0]
     out = io.StringIO()
-    station = threading.Thread(target=watch, args=([endpoint], "uav-3", True, 3, out, 60.0),
-                               daemon=True)  # fmt: skip
+    station = threading.Thread(
+        target=watch, args=([endpoint], "uav-3", True, 3, out, 60.0), daemon=True
+    )
     station.start()
-    done = run_onboard("replay", str(jpeg_flight), "--publish", "--speed", "1", "--config",
-                       str(loopback_toml(tmp_path, config)))  # fmt: skip
+    done = run_onboard(
+        "replay",
+        str(jpeg_flight),
+        "--publish",
+        "--speed",
+        "1",
+        "--config",
+        str(loopback_toml(tmp_path, config)),
+    )
     assert done.returncode == 0, done.stderr
     station.join(timeout=30)
     heard = [json.loads(line) for line in out.getvalue().splitlines()]

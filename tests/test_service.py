@@ -70,11 +70,25 @@ def start_sim(toml: Path, until_s: float) -> Any:
     """`onboard sim` as a user starts it, returned once its status says ``until_s`` flown
     with frames processed."""
     process = subprocess.Popen(
-        [sys.executable, "-u", "-m", "onboard", "sim", "--config", str(toml), "--duration",
-         "120", "--summary-every-s", "1"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(ROOT),
+        [
+            sys.executable,
+            "-u",
+            "-m",
+            "onboard",
+            "sim",
+            "--config",
+            str(toml),
+            "--duration",
+            "120",
+            "--summary-every-s",
+            "1",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=str(ROOT),
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )  # fmt: skip
+    )
     assert process.stdout is not None
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline:
@@ -233,8 +247,12 @@ def test_run_on_an_image_folder_ends_with_the_folder(tmp_path: Path) -> None:
     try:
         done = subprocess.run(
             [sys.executable, "-m", "onboard", "run", "--config", str(toml), "--duration", "60"],
-            capture_output=True, text=True, timeout=120, check=False, cwd=str(ROOT),
-        )  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+            cwd=str(ROOT),
+        )
     finally:
         autopilot.stop()
         thread.join(timeout=5)
@@ -304,9 +322,14 @@ def test_a_vanishing_camera_and_a_rebooting_autopilot_are_survived_and_reported(
     config = loopback_config(rate_hz=4.0, reopen_initial_s=0.3, reopen_max_s=0.6)
     keep = KeepSink()
     run = build_sim(
-        config, seed=0, start_at_s=85.0, extra_sinks=[keep], zenoh=False, reboot_at_s=88.0,
+        config,
+        seed=0,
+        start_at_s=85.0,
+        extra_sinks=[keep],
+        zenoh=False,
+        reboot_at_s=88.0,
         opener=lambda reader: FlakyCamera(reader, frames_before_loss=4),
-    )  # fmt: skip
+    )
     run.service.warm_up()
     report = asyncio.run(fly(run, 9.0))
     statuses = keep.messages["status"]
@@ -315,8 +338,7 @@ def test_a_vanishing_camera_and_a_rebooting_autopilot_are_survived_and_reported(
     assert camera["reopens"] >= 1
     assert camera["open_failures"] == 2
     assert camera["connected"]
-    assert any(s["health"] == "down" and "camera not delivering" in s["problems"]
-               for s in statuses)  # fmt: skip
+    assert any(s["health"] == "down" and "camera not delivering" in s["problems"] for s in statuses)
     # Frames after the camera came back, numbered on from before it left.
     assert max(indices) > 4
     assert indices == sorted(indices)

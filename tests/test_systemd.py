@@ -18,8 +18,11 @@ INSTALLED = "/opt/onboard/venv/bin/onboard"
 
 
 def exec_lines() -> list:
-    return [line.split("=", 1)[1] for line in UNIT.read_text().splitlines()
-            if line.startswith(("ExecStart=", "ExecStartPre="))]  # fmt: skip
+    return [
+        line.split("=", 1)[1]
+        for line in UNIT.read_text().splitlines()
+        if line.startswith(("ExecStart=", "ExecStartPre="))
+    ]
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
@@ -28,8 +31,9 @@ def test_systemd_accepts_the_unit_without_a_word(tmp_path: Path) -> None:
     here = str(Path(sys.executable).parent / "onboard")
     unit = tmp_path / "onboard.service"
     unit.write_text(UNIT.read_text().replace(INSTALLED, here))
-    done = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True,
-                          text=True, check=False)  # fmt: skip
+    done = subprocess.run(
+        ["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, check=False
+    )
     assert done.returncode == 0, done.stderr
     assert done.stdout + done.stderr == ""
 

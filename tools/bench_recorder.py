@@ -67,8 +67,9 @@ def replay_figures(path: str, config: Any) -> Dict[str, Any]:
 
 def median_replay(path: str, config: Any, runs: int = 3) -> Dict[str, Any]:
     """The replay run with the median ratio of ``runs`` (this VM's timings swing)."""
-    figures = sorted((replay_figures(path, config) for _ in range(runs)),
-                     key=lambda f: f["replay_over_bare"])  # fmt: skip
+    figures = sorted(
+        (replay_figures(path, config) for _ in range(runs)), key=lambda f: f["replay_over_bare"]
+    )
     return figures[len(figures) // 2]
 
 
@@ -77,8 +78,11 @@ def replay_in_a_fresh_process(path: str) -> Dict[str, Any]:
     sessions, threads and memory are not there to disturb it."""
     done = subprocess.run(
         [sys.executable, "-m", "tools.bench_recorder", "--replay-only", path],
-        capture_output=True, text=True, check=True, cwd=str(ROOT),
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=str(ROOT),
+    )
     figures: Dict[str, Any] = json.loads(done.stdout.splitlines()[-1])
     return figures
 
@@ -98,11 +102,25 @@ def sigkill_loss(folder: Path) -> Dict[str, Any]:
         f'[telemetry]\nconnection = "udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}"\n'
     )
     process = subprocess.Popen(
-        [sys.executable, "-u", "-m", "onboard", "sim", "--config", str(toml), "--duration",
-         "120", "--summary-every-s", "1"],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=str(ROOT),
+        [
+            sys.executable,
+            "-u",
+            "-m",
+            "onboard",
+            "sim",
+            "--config",
+            str(toml),
+            "--duration",
+            "120",
+            "--summary-every-s",
+            "1",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        cwd=str(ROOT),
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )  # fmt: skip
+    )
     assert process.stdout is not None
     for line in process.stdout:
         if line.startswith("t+") and float(line[2:7]) >= 5.0:
@@ -113,8 +131,11 @@ def sigkill_loss(folder: Path) -> Dict[str, Any]:
     (path,) = (folder / "killed").glob("*.mcap")
     summary = read_summary(str(path))
     last_ns = max(c.last_ns for c in summary.channels.values())
-    return {"lost_s": (killed_ns - last_ns) / 1e9, "messages_readable": summary.messages,
-            "truncated": summary.truncated}  # fmt: skip
+    return {
+        "lost_s": (killed_ns - last_ns) / 1e9,
+        "messages_readable": summary.messages,
+        "truncated": summary.truncated,
+    }
 
 
 def main(argv: Sequence[str]) -> int:
@@ -130,12 +151,15 @@ def main(argv: Sequence[str]) -> int:
     folder = Path(tempfile.mkdtemp(prefix="bench-recorder-"))
     base = default_config()
     configs = {
-        on: dataclasses.replace(base, recorder=dataclasses.replace(
-            base.recorder, enabled=on, directory=str(folder / "runs")))
+        on: dataclasses.replace(
+            base,
+            recorder=dataclasses.replace(base.recorder, enabled=on, directory=str(folder / "runs")),
+        )
         for on in (False, True)
-    }  # fmt: skip
-    trial_args = argparse.Namespace(seconds=args.seconds, rate_hz=40.0, start_at_s=85.0,
-                                    no_nice=False)  # fmt: skip
+    }
+    trial_args = argparse.Namespace(
+        seconds=args.seconds, rate_hz=40.0, start_at_s=85.0, no_nice=False
+    )
     frames = bench_service.render_frames(base, 85.0, args.seconds, 40.0)
     fps: Dict[bool, List[float]] = {False: [], True: []}
     recorded: List[Dict[str, Any]] = []

@@ -61,8 +61,9 @@ def render_frames(config: Any, start_at_s: float, seconds: float, rate_hz: float
 class PrerenderedReader(SimCameraReader):
     """Frames rendered beforehand, offered at their flight times (read 33 ms after exposure)."""
 
-    def __init__(self, base: SimCameraReader, frames: Rendered, start_at_s: float,
-                 rate_hz: float) -> None:  # fmt: skip
+    def __init__(
+        self, base: SimCameraReader, frames: Rendered, start_at_s: float, rate_hz: float
+    ) -> None:
         super().__init__(base.autopilot, base.camera, rate_hz, base.fixed_mount)
         self.frames = frames
         self.start_at_s = start_at_s
@@ -91,8 +92,14 @@ class Recorder(Sink):
         self.frames: List[Tuple[Any, str, Optional[float], int]] = []
 
     def frame(self, processed: ProcessedFrame) -> None:
-        self.frames.append((processed.frame.image, processed.choice.expert,
-                            processed.plan_inputs[1], time.monotonic_ns()))  # fmt: skip
+        self.frames.append(
+            (
+                processed.frame.image,
+                processed.choice.expert,
+                processed.plan_inputs[1],
+                time.monotonic_ns(),
+            )
+        )
 
 
 #: The ground station: its own process, stamping each detections message on arrival.
@@ -121,16 +128,18 @@ def other_machine(command: List[str], nice: bool) -> Any:
     niced (unless asked not to), so that on this one machine it does not contend with the
     service as an equal."""
     return subprocess.Popen(
-        command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        command,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
         preexec_fn=(lambda: os.nice(NICE)) if nice else None,
-    )  # fmt: skip
+    )
 
 
 def error_figures(prefix: str, errors: Sequence[Tuple[float, float]]) -> Dict[str, Any]:
     """Median and p95 of (error, bound) pairs in metres, and the share within the bound."""
     if not errors:
-        return {f"{prefix}_median_m": None, f"{prefix}_p95_m": None,
-                f"{prefix}_within_bound": None}  # fmt: skip
+        return {f"{prefix}_median_m": None, f"{prefix}_p95_m": None, f"{prefix}_within_bound": None}
     values = np.array([e for e, _ in errors])
     return {
         f"{prefix}_median_m": float(np.median(values)),
@@ -149,9 +158,19 @@ def percentiles(values_ms: Sequence[float]) -> Tuple[float, float]:
 def autopilot_process(port: int, start_at_s: float, nice: bool) -> Tuple[Any, Dict[str, int]]:
     """`onboard sim-autopilot` in its own process, as a flight controller is its own device."""
     process = other_machine(
-        [sys.executable, "-m", "onboard", "sim-autopilot", "--mavlink",
-         f"udpout:127.0.0.1:{port}", "--start-at-s", str(start_at_s), "--announce"], nice,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "onboard",
+            "sim-autopilot",
+            "--mavlink",
+            f"udpout:127.0.0.1:{port}",
+            "--start-at-s",
+            str(start_at_s),
+            "--announce",
+        ],
+        nice,
+    )
     clocks = json.loads(process.stdout.readline())
     return process, clocks
 
@@ -167,8 +186,9 @@ def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
 
     latency = dataclasses.replace(config.capture, exposure_latency_ms=EXPOSURE_LATENCY_NS / 1e6)
     config = dataclasses.replace(config, capture=latency)
-    run = build_sim(config, seed=0, start_at_s=args.start_at_s, extra_sinks=[recorder],
-                    opener=prerendered)  # fmt: skip
+    run = build_sim(
+        config, seed=0, start_at_s=args.start_at_s, extra_sinks=[recorder], opener=prerendered
+    )
     run.reader = run.score.reader = played[0]
     run.service.warm_up()
     port = int(config.telemetry.connection.rsplit(":", 1)[1])
@@ -234,19 +254,23 @@ def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
         "provider": run.service.experts.detectors["bev"].providers[0],
         "recorder": report.extras.get("recorder"),
     }
-    for name, values in (("bare", bare_ms), ("capture_to_gcs", capture_to_gcs),
-                         ("take_to_gcs", take_to_gcs),
-                         ("telemetry_wait", [m["latency_ms"]["telemetry_wait"]
-                                             for _, m in messages])):  # fmt: skip
+    for name, values in (
+        ("bare", bare_ms),
+        ("capture_to_gcs", capture_to_gcs),
+        ("take_to_gcs", take_to_gcs),
+        ("telemetry_wait", [m["latency_ms"]["telemetry_wait"] for _, m in messages]),
+    ):
         figures[f"{name}_p50_ms"], figures[f"{name}_p99_ms"] = percentiles(values)
     return figures
 
 
 def print_trial(index: int, f: Dict[str, Any]) -> None:
     by_expert = f["by_expert"]
-    print(f"trial {index}: frames processed {f['frames_processed']} (bev {by_expert.get('bev', 0)},"
-          f" baseline {by_expert.get('baseline', 0)}), dropped by the latest-frame slot "
-          f"{f['frames_dropped']}")  # fmt: skip
+    print(
+        f"trial {index}: frames processed {f['frames_processed']} (bev {by_expert.get('bev', 0)},"
+        f" baseline {by_expert.get('baseline', 0)}), dropped by the latest-frame slot "
+        f"{f['frames_dropped']}"
+    )
     print(
         f"  service     {f['service_fps']:6.2f} fps   bare inference on the same frames "
         f"{f['bare_fps']:6.2f} fps   ratio {100 * f['service_over_bare']:5.1f} %   goal >= 95 %"
@@ -276,25 +300,33 @@ def print_trial(index: int, f: Dict[str, Any]) -> None:
     for name, share in f["cpu_share"].items():
         print(f"    {name:58s} {100 * share:6.1f} %")
     if f["georef_pairs"]:
-        print(f"  georeferencing at nadir, {f['georef_pairs']} matched detections: median "
-              f"{f['georef_nadir_median_m']:.2f} m, p95 {f['georef_nadir_p95_m']:.2f} m, "
-              f"{100 * f['georef_nadir_within_bound']:.0f} % within 2 GSD + the altitude term; "
-              f"through the true boxes: median {f['georef_truth_box_median_m']:.2f} m, "
-              f"{100 * f['georef_truth_box_within_bound']:.0f} % within")  # fmt: skip
+        print(
+            f"  georeferencing at nadir, {f['georef_pairs']} matched detections: median "
+            f"{f['georef_nadir_median_m']:.2f} m, p95 {f['georef_nadir_p95_m']:.2f} m, "
+            f"{100 * f['georef_nadir_within_bound']:.0f} % within 2 GSD + the altitude term; "
+            f"through the true boxes: median {f['georef_truth_box_median_m']:.2f} m, "
+            f"{100 * f['georef_truth_box_within_bound']:.0f} % within"
+        )
     print(f"  recall {f['recall']:.2f}, precision {f['precision']:.2f} against the world's truth")
 
 
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="bench service", description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=12.0)
-    parser.add_argument("--rate-hz", type=float, default=40.0,
-                        help="frames offered per second (above the detector's rate)")  # fmt: skip
+    parser.add_argument(
+        "--rate-hz",
+        type=float,
+        default=40.0,
+        help="frames offered per second (above the detector's rate)",
+    )
     parser.add_argument("--start-at-s", type=float, default=85.0, help="flight time")
     parser.add_argument("--trials", type=int, default=3)
-    parser.add_argument("--no-nice", action="store_true",
-                        help="the autopilot and ground station at normal priority")  # fmt: skip
-    parser.add_argument("--record", action="store_true",
-                        help="with the flight recorder on (to ./runs): its cost")  # fmt: skip
+    parser.add_argument(
+        "--no-nice", action="store_true", help="the autopilot and ground station at normal priority"
+    )
+    parser.add_argument(
+        "--record", action="store_true", help="with the flight recorder on (to ./runs): its cost"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
@@ -306,10 +338,13 @@ def main(argv: Sequence[str]) -> int:
     frames = render_frames(config, args.start_at_s, args.seconds, args.rate_hz)
     render_s = time.perf_counter() - render_started
     if not args.json:
-        print(f"bench service: {args.seconds:g} s of the simulated flight from t = "
-              f"{args.start_at_s:g} s, {len(frames)} frames offered at {args.rate_hz:g} Hz "
-              f"(rendered beforehand in {render_s:.1f} s); the autopilot in its own process; "
-              f"{args.trials} trials", flush=True)  # fmt: skip
+        print(
+            f"bench service: {args.seconds:g} s of the simulated flight from t = "
+            f"{args.start_at_s:g} s, {len(frames)} frames offered at {args.rate_hz:g} Hz "
+            f"(rendered beforehand in {render_s:.1f} s); the autopilot in its own process; "
+            f"{args.trials} trials",
+            flush=True,
+        )
     trials = []
     for index in range(1, args.trials + 1):
         figures = trial(config, frames, args)

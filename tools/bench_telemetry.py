@@ -68,17 +68,41 @@ async def fly(backend: str, duration_s: float, jitter_ms: float, loss: float) ->
         defaults.telemetry, backend=backend, connection=f"udpin:127.0.0.1:{port}"
     )
     telemetry = Telemetry(config, defaults.camera)
-    options = SimOptions(connection=f"udpout:127.0.0.1:{port}", jitter_ms=jitter_ms, loss=loss,
-                         clock_drift_ppm=20.0, start_at_s=4.0, seed=7)  # fmt: skip
+    options = SimOptions(
+        connection=f"udpout:127.0.0.1:{port}",
+        jitter_ms=jitter_ms,
+        loss=loss,
+        clock_drift_ppm=20.0,
+        start_at_s=4.0,
+        seed=7,
+    )
     # The autopilot is another process, as a real one is another machine: in
     # this process it would share the GIL, and its replies would wait for it.
     process = subprocess.Popen(
-        [sys.executable, "-m", "onboard", "sim-autopilot", "--announce",
-         "--mavlink", options.connection, "--jitter-ms", str(jitter_ms), "--loss", str(loss),
-         "--clock-drift-ppm", "20", "--start-at-s", "4", "--seed", "7",
-         "--duration", str(duration_s + 3)],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "onboard",
+            "sim-autopilot",
+            "--announce",
+            "--mavlink",
+            options.connection,
+            "--jitter-ms",
+            str(jitter_ms),
+            "--loss",
+            str(loss),
+            "--clock-drift-ppm",
+            "20",
+            "--start-at-s",
+            "4",
+            "--seed",
+            "7",
+            "--duration",
+            str(duration_s + 3),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     assert process.stdout is not None
     clocks = json.loads(process.stdout.readline())
     # The same options give the same flight: its truth, on its clocks.
@@ -190,8 +214,12 @@ def parser_rates(count: int) -> Dict[str, float]:
     rates: Dict[str, float] = {}
     try:
         for mode in ("fastcrc", "no-fastcrc"):
-            done = subprocess.run([sys.executable, "-c", PARSE_ONLY, mode, path],
-                                  capture_output=True, text=True, check=True)  # fmt: skip
+            done = subprocess.run(
+                [sys.executable, "-c", PARSE_ONLY, mode, path],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
             rates[mode] = float(done.stdout.strip())
     finally:
         os.unlink(path)
@@ -224,8 +252,10 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--messages", type=int, default=60_000, help="for the parser rate")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    results = [asyncio.run(fly(b, args.duration, args.jitter_ms, args.loss))
-               for b in ("pymavlink", "mavsdk")]  # fmt: skip
+    results = [
+        asyncio.run(fly(b, args.duration, args.jitter_ms, args.loss))
+        for b in ("pymavlink", "mavsdk")
+    ]
     rates = parser_rates(args.messages)
     if args.json:
         print(json.dumps({"flights": results, "parser_msgs_per_s": rates}))
@@ -236,8 +266,10 @@ def main(argv: Sequence[str]) -> int:
         f"(5 s settling), loopback UDP"
     )
     for result in results:
-        print(f"\n[{result['backend']}]  {result['messages']} messages received, "
-              f"link loss {100 * result['loss_fraction']:.1f} %")  # fmt: skip
+        print(
+            f"\n[{result['backend']}]  {result['messages']} messages received, "
+            f"link loss {100 * result['loss_fraction']:.1f} %"
+        )
         print(f"  clock offset error (ms)          {fmt(result['clock_error_ms'], 3)}  goal <= 1")
         print(f"  AGL error, 5 m/s climb (m)       {fmt(result['agl_error_m'], 3)}  goal <= 0.2")
         for source, stats in sorted(result["agl_error_by_source_m"].items()):

@@ -47,9 +47,11 @@ def pseudo_scale(box_areas_px2: Sequence[float], policy: AdaptiveConfig) -> Opti
 
 
 def pseudo_altitude_m(
-    box_areas_px2: Sequence[float], policy: AdaptiveConfig, camera: Camera,
+    box_areas_px2: Sequence[float],
+    policy: AdaptiveConfig,
+    camera: Camera,
     image_wh: Tuple[int, int],
-) -> Optional[float]:  # fmt: skip
+) -> Optional[float]:
     """The altitude at which the reference boxes would have the reference size.
 
     The image's GSD is its scale times the target GSD (a scale of 2 means the

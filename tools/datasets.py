@@ -40,11 +40,32 @@ import cv2
 from onboard.config import default_config
 from tools.dataset_splits import HEIGHT_SPLITS, height_split, is_birds_eye, pseudo_altitude_m
 
-VISDRONE_CATEGORIES = ("ignored", "pedestrian", "people", "bicycle", "car", "van", "truck",
-                       "tricycle", "awning-tricycle", "bus", "motor", "others")  # fmt: skip
+VISDRONE_CATEGORIES = (
+    "ignored",
+    "pedestrian",
+    "people",
+    "bicycle",
+    "car",
+    "van",
+    "truck",
+    "tricycle",
+    "awning-tricycle",
+    "bus",
+    "motor",
+    "others",
+)
 UAVDT_CATEGORIES = ("", "car", "truck", "bus")
-UAVDT_FLAGS = ("daylight", "night", "fog", "low-alt", "medium-alt", "high-alt",
-               "front-view", "side-view", "bird-view")  # fmt: skip
+UAVDT_FLAGS = (
+    "daylight",
+    "night",
+    "fog",
+    "low-alt",
+    "medium-alt",
+    "high-alt",
+    "front-view",
+    "side-view",
+    "bird-view",
+)
 
 Dataset = Dict[str, Any]
 
@@ -56,8 +77,10 @@ class DatasetError(Exception):
 def _numbers(path: Path, line_no: int, line: str, count: int) -> List[int]:
     fields = line.strip().rstrip(",").split(",")
     if len(fields) < count:
-        raise DatasetError(f"{path}:{line_no}: expected {count} comma-separated fields, got "
-                           f"{len(fields)}: {line.strip()!r}")  # fmt: skip
+        raise DatasetError(
+            f"{path}:{line_no}: expected {count} comma-separated fields, got "
+            f"{len(fields)}: {line.strip()!r}"
+        )
     try:
         return [int(float(f)) for f in fields[:count]]
     except ValueError:
@@ -85,22 +108,40 @@ def read_visdrone(root: Path) -> Dataset:
             raise DatasetError(f"{label_path}: missing (every VisDrone image has its .txt)")
         width, height = _image_size(image_path)
         image_id = len(images) + 1
-        images.append({"id": image_id, "file_name": f"images/{image_path.name}",
-                       "width": width, "height": height})  # fmt: skip
+        images.append(
+            {
+                "id": image_id,
+                "file_name": f"images/{image_path.name}",
+                "width": width,
+                "height": height,
+            }
+        )
         for line_no, line in enumerate(label_path.read_text().splitlines(), 1):
             if not line.strip():
                 continue
             left, top, w, h, score, category, _, _ = _numbers(label_path, line_no, line, 8)
             if not 0 <= category < len(VISDRONE_CATEGORIES):
-                raise DatasetError(f"{label_path}:{line_no}: object_category {category} is not "
-                                   f"0–{len(VISDRONE_CATEGORIES) - 1}")  # fmt: skip
+                raise DatasetError(
+                    f"{label_path}:{line_no}: object_category {category} is not "
+                    f"0–{len(VISDRONE_CATEGORIES) - 1}"
+                )
             if score == 0 or category in (0, 11):
                 continue  # ignored regions and "others" are not objects to learn
-            annotations.append({"id": len(annotations) + 1, "image_id": image_id,
-                                "category_id": category, "bbox": [left, top, w, h],
-                                "area": w * h, "iscrowd": 0})  # fmt: skip
-    return {"images": images, "annotations": annotations,
-            "categories": _categories(VISDRONE_CATEGORIES, ("ignored", "others"))}  # fmt: skip
+            annotations.append(
+                {
+                    "id": len(annotations) + 1,
+                    "image_id": image_id,
+                    "category_id": category,
+                    "bbox": [left, top, w, h],
+                    "area": w * h,
+                    "iscrowd": 0,
+                }
+            )
+    return {
+        "images": images,
+        "annotations": annotations,
+        "categories": _categories(VISDRONE_CATEGORIES, ("ignored", "others")),
+    }
 
 
 def read_uavdt(root: Path, gt_root: Optional[Path] = None) -> Dataset:
@@ -124,9 +165,13 @@ def read_uavdt(root: Path, gt_root: Optional[Path] = None) -> Dataset:
             frame = int(frame_path.stem[3:])
             width, height = _image_size(frame_path)
             frames[frame] = len(images) + 1
-            record: Dict[str, Any] = {"id": len(images) + 1, "width": width, "height": height,
-                                      "file_name": f"{sequence.name}/{frame_path.name}",
-                                      "sequence": sequence.name}  # fmt: skip
+            record: Dict[str, Any] = {
+                "id": len(images) + 1,
+                "width": width,
+                "height": height,
+                "file_name": f"{sequence.name}/{frame_path.name}",
+                "sequence": sequence.name,
+            }
             if view is not None:
                 record["view"] = view
             altitude = next(
@@ -140,15 +185,27 @@ def read_uavdt(root: Path, gt_root: Optional[Path] = None) -> Dataset:
                 continue
             frame, _, left, top, w, h, _, _, category = _numbers(gt_path, line_no, line, 9)
             if frame not in frames:
-                raise DatasetError(f"{gt_path}:{line_no}: frame {frame} has no image "
-                                   f"{sequence.name}/img{frame:06d}.jpg")  # fmt: skip
+                raise DatasetError(
+                    f"{gt_path}:{line_no}: frame {frame} has no image "
+                    f"{sequence.name}/img{frame:06d}.jpg"
+                )
             if not 1 <= category <= 3:
                 raise DatasetError(f"{gt_path}:{line_no}: object_category {category} is not 1–3")
-            annotations.append({"id": len(annotations) + 1, "image_id": frames[frame],
-                                "category_id": category, "bbox": [left, top, w, h],
-                                "area": w * h, "iscrowd": 0})  # fmt: skip
-    return {"images": images, "annotations": annotations,
-            "categories": _categories(UAVDT_CATEGORIES, ())}  # fmt: skip
+            annotations.append(
+                {
+                    "id": len(annotations) + 1,
+                    "image_id": frames[frame],
+                    "category_id": category,
+                    "bbox": [left, top, w, h],
+                    "area": w * h,
+                    "iscrowd": 0,
+                }
+            )
+    return {
+        "images": images,
+        "annotations": annotations,
+        "categories": _categories(UAVDT_CATEGORIES, ()),
+    }
 
 
 def read_coco(path: Path) -> Dataset:
@@ -194,8 +251,12 @@ def add_pseudo_altitudes(dataset: Dataset, reference_class: str) -> int:
             areas.setdefault(annotation["image_id"], []).append(float(w * h))
     without = 0
     for image in dataset["images"]:
-        altitude = pseudo_altitude_m(areas.get(image["id"], []), config.adaptive, config.camera,
-                                     (image["width"], image["height"]))  # fmt: skip
+        altitude = pseudo_altitude_m(
+            areas.get(image["id"], []),
+            config.adaptive,
+            config.camera,
+            (image["width"], image["height"]),
+        )
         if altitude is None:
             without += 1
             image.pop("pseudo_altitude_m", None)
@@ -236,13 +297,17 @@ def main(argv: Sequence[str]) -> int:
         notes = [f"{len(dataset['images'])} images, {len(dataset['annotations'])} boxes"]
         if args.bev_only:
             dataset, unknown = bev_only(dataset)
-            notes.append(f"bird's-eye view: {len(dataset['images'])} kept, {unknown} without "
-                         "view metadata left out")  # fmt: skip
+            notes.append(
+                f"bird's-eye view: {len(dataset['images'])} kept, {unknown} without "
+                "view metadata left out"
+            )
         if args.pseudo_altitude:
             without = add_pseudo_altitudes(dataset, args.reference_class)
             placed = len(dataset["images"]) - without
-            notes.append(f"pseudo-altitudes: {placed} images, {without} without a "
-                         f"{args.reference_class} (no scale invented)")  # fmt: skip
+            notes.append(
+                f"pseudo-altitudes: {placed} images, {without} without a "
+                f"{args.reference_class} (no scale invented)"
+            )
             for image in dataset["images"]:
                 if "altitude_agl_m" not in image and "pseudo_altitude_m" in image:
                     image["altitude_agl_m"] = image["pseudo_altitude_m"]

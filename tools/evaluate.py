@@ -32,8 +32,12 @@ from onboard.core.resize import plan_for_altitude
 from tools.dataset_splits import is_birds_eye
 
 ALTITUDE_BINS_M: Tuple[Tuple[float, float], ...] = (
-    (0.0, 25.0), (25.0, 50.0), (50.0, 75.0), (75.0, 100.0), (100.0, 125.0),
-)  # fmt: skip
+    (0.0, 25.0),
+    (25.0, 50.0),
+    (50.0, 75.0),
+    (75.0, 100.0),
+    (100.0, 125.0),
+)
 
 
 class EvaluationError(Exception):
@@ -53,15 +57,21 @@ def coco_results(image_id: int, detections: Any, limit: int = 100) -> List[Dict[
     """COCO results of one image from :class:`onboard.core.boxes.Detections` (best first)."""
     rows = list(zip(detections.boxes_xyxy, detections.scores, detections.classes))[:limit]
     return [
-        {"image_id": image_id, "category_id": int(cls) + 1,
-         "bbox": [float(box[0]), float(box[1]), float(box[2] - box[0]), float(box[3] - box[1])],
-         "score": float(score)}
+        {
+            "image_id": image_id,
+            "category_id": int(cls) + 1,
+            "bbox": [float(box[0]), float(box[1]), float(box[2] - box[0]), float(box[3] - box[1])],
+            "score": float(score),
+        }
         for box, score, cls in rows
-    ]  # fmt: skip
+    ]
 
 
-def coco_scores(ground_truth: Dict[str, Any], predictions: List[Dict[str, Any]],
-                image_ids: Optional[Sequence[int]] = None) -> Dict[str, Any]:  # fmt: skip
+def coco_scores(
+    ground_truth: Dict[str, Any],
+    predictions: List[Dict[str, Any]],
+    image_ids: Optional[Sequence[int]] = None,
+) -> Dict[str, Any]:
     """AP50, AP70 and mAP from COCOeval over the given images (all by default)."""
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
@@ -73,8 +83,13 @@ def coco_scores(ground_truth: Dict[str, Any], predictions: List[Dict[str, Any]],
         ids = list(image_ids) if image_ids is not None else coco.getImgIds()
         chosen = [p for p in predictions if p["image_id"] in set(ids)]
         if not chosen or not ids:
-            return {"AP50": float("nan"), "AP70": float("nan"), "mAP": float("nan"),
-                    "images": float(len(ids)), "AP50_by_class": {}}  # fmt: skip
+            return {
+                "AP50": float("nan"),
+                "AP70": float("nan"),
+                "mAP": float("nan"),
+                "images": float(len(ids)),
+                "AP50_by_class": {},
+            }
         detections = coco.loadRes(chosen)
         evaluation = COCOeval(coco, detections, "bbox")
         evaluation.params.imgIds = ids
@@ -93,10 +108,16 @@ def coco_scores(ground_truth: Dict[str, Any], predictions: List[Dict[str, Any]],
         return float(valid.mean()) if valid.size else float("nan")
 
     names = {c["id"]: c["name"] for c in ground_truth.get("categories", [])}
-    by_class = {names.get(cat, str(cat)): at(0.50, k)
-                for k, cat in enumerate(evaluation.params.catIds)}  # fmt: skip
-    return {"AP50": at(0.50), "AP70": at(0.70), "mAP": float(evaluation.stats[0]),
-            "images": float(len(ids)), "AP50_by_class": by_class}  # fmt: skip
+    by_class = {
+        names.get(cat, str(cat)): at(0.50, k) for k, cat in enumerate(evaluation.params.catIds)
+    }
+    return {
+        "AP50": at(0.50),
+        "AP70": at(0.70),
+        "mAP": float(evaluation.stats[0]),
+        "images": float(len(ids)),
+        "AP50_by_class": by_class,
+    }
 
 
 def by_altitude(
@@ -125,8 +146,9 @@ def input_sides(ground_truth: Dict[str, Any]) -> List[int]:
         altitude = image.get("altitude_agl_m")
         if altitude is None or altitude <= 0 or is_birds_eye(image) is False:
             continue
-        plan = plan_for_altitude((image["width"], image["height"]), altitude, config.camera,
-                                 config.adaptive)  # fmt: skip
+        plan = plan_for_altitude(
+            (image["width"], image["height"]), altitude, config.camera, config.adaptive
+        )
         sides.append(max(plan.input_wh))
     return sides
 
@@ -154,8 +176,9 @@ def plot_ap_by_altitude(path: Path, series: Dict[str, List[Dict[str, Any]]]) -> 
     return path
 
 
-def plot_input_sizes(path: Path, sides: List[int],
-                     times_ms: Optional[Dict[int, float]] = None) -> Path:  # fmt: skip
+def plot_input_sizes(
+    path: Path, sides: List[int], times_ms: Optional[Dict[int, float]] = None
+) -> Path:
     """Fig. 4: how many images got each longer input side, with the inference time over it."""
     import matplotlib
 
@@ -170,8 +193,12 @@ def plot_input_sizes(path: Path, sides: List[int],
     axis.set_title("Model input sizes after adaptive resizing")
     if times_ms:
         twin = axis.twinx()
-        twin.plot([str(v) for v in values], [times_ms.get(int(v), float("nan")) for v in values],
-                  color="tab:red", marker="o")  # fmt: skip
+        twin.plot(
+            [str(v) for v in values],
+            [times_ms.get(int(v), float("nan")) for v in values],
+            color="tab:red",
+            marker="o",
+        )
         twin.set_ylabel("inference time (ms)", color="tab:red")
     figure.tight_layout()
     figure.savefig(path, dpi=120)
@@ -179,11 +206,17 @@ def plot_input_sizes(path: Path, sides: List[int],
     return path
 
 
-def plot(out: Path, rows: List[Dict[str, Any]], sides: List[int],
-         times_ms: Optional[Dict[int, float]] = None) -> List[Path]:  # fmt: skip
+def plot(
+    out: Path,
+    rows: List[Dict[str, Any]],
+    sides: List[int],
+    times_ms: Optional[Dict[int, float]] = None,
+) -> List[Path]:
     out.mkdir(parents=True, exist_ok=True)
-    return [plot_ap_by_altitude(out / "ap50_by_altitude.png", {"": rows}),
-            plot_input_sizes(out / "input_sizes.png", sides, times_ms)]  # fmt: skip
+    return [
+        plot_ap_by_altitude(out / "ap50_by_altitude.png", {"": rows}),
+        plot_input_sizes(out / "input_sizes.png", sides, times_ms),
+    ]
 
 
 def _format(value: float) -> str:
@@ -205,22 +238,30 @@ def main(argv: Sequence[str]) -> int:
         known = {i["id"] for i in ground_truth["images"]}
         strangers = sorted({p["image_id"] for p in predictions} - known)
         if strangers:
-            raise EvaluationError(f"{args.predictions}: image_id {strangers[0]} is not in "
-                                  f"{args.dataset}")  # fmt: skip
-        times = ({int(k): float(v) for k, v in _load(args.times, "times").items()}
-                 if args.times else None)  # fmt: skip
+            raise EvaluationError(
+                f"{args.predictions}: image_id {strangers[0]} is not in {args.dataset}"
+            )
+        times = (
+            {int(k): float(v) for k, v in _load(args.times, "times").items()}
+            if args.times
+            else None
+        )
     except EvaluationError as error:
         print(f"evaluate: {error}", file=sys.stderr)
         return 2
     overall = coco_scores(ground_truth, predictions)
     rows = by_altitude(ground_truth, predictions)
     print(f"{'altitude':>12} {'images':>7} {'AP50':>6} {'AP70':>6} {'mAP':>6}")
-    print(f"{'all':>12} {overall['images']:7.0f} {_format(overall['AP50'])} "
-          f"{_format(overall['AP70'])} {_format(overall['mAP'])}")  # fmt: skip
+    print(
+        f"{'all':>12} {overall['images']:7.0f} {_format(overall['AP50'])} "
+        f"{_format(overall['AP70'])} {_format(overall['mAP'])}"
+    )
     for row in rows:
         low, high = row["bin_m"]
-        print(f"{f'{low:g}–{high:g} m':>12} {row['images']:7.0f} {_format(row['AP50'])} "
-              f"{_format(row['AP70'])} {_format(row['mAP'])}")  # fmt: skip
+        print(
+            f"{f'{low:g}–{high:g} m':>12} {row['images']:7.0f} {_format(row['AP50'])} "
+            f"{_format(row['AP70'])} {_format(row['mAP'])}"
+        )
     if args.out:
         written = plot(args.out, rows, input_sides(ground_truth), times)
         (args.out / "results.json").write_text(

@@ -43,8 +43,9 @@ from onboard.sim.world import Flight
 SPLITS = ("train", "val", "test")
 #: The survey area poses are drawn over (north, east), inside the scene.
 POSE_AREA = ((-50.0, 350.0), (-50.0, 300.0))
-CATEGORIES = [{"id": i + 1, "name": name, "supercategory": "object"}
-              for i, name in enumerate(CLASSES)]  # fmt: skip
+CATEGORIES = [
+    {"id": i + 1, "name": name, "supercategory": "object"} for i, name in enumerate(CLASSES)
+]
 
 
 class Progress:
@@ -57,8 +58,10 @@ class Progress:
         rate = done / max(1e-9, time.monotonic() - self.started)
         filled = int(30 * done / self.total)
         eta = (self.total - done) / rate if rate > 0 else 0.0
-        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (30 - filled)}] {done}/"
-                         f"{self.total} {rate:.1f}/s, {eta:.0f} s left ")  # fmt: skip
+        sys.stderr.write(
+            f"\r{self.label} [{'#' * filled}{'.' * (30 - filled)}] {done}/"
+            f"{self.total} {rate:.1f}/s, {eta:.0f} s left "
+        )
         if done == self.total:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -81,11 +84,16 @@ def draw_altitude_m(rng: random.Random, split: str, shift: bool) -> float:
 
 
 def make(
-    out: Path, count: int, seed: int, oblique_fraction: float = 0.3,
-    altitude_shift: bool = False, frame_wh: Optional[Tuple[int, int]] = None,
-    splits: Tuple[float, float, float] = (0.7, 0.15, 0.15), jpeg_quality: int = 90,
+    out: Path,
+    count: int,
+    seed: int,
+    oblique_fraction: float = 0.3,
+    altitude_shift: bool = False,
+    frame_wh: Optional[Tuple[int, int]] = None,
+    splits: Tuple[float, float, float] = (0.7, 0.15, 0.15),
+    jpeg_quality: int = 90,
     progress: bool = True,
-) -> Dict[str, Any]:  # fmt: skip
+) -> Dict[str, Any]:
     """Render and write the dataset; returns the whole COCO dictionary."""
     rng = random.Random(seed)
     camera_config = default_config().camera
@@ -116,36 +124,56 @@ def make(
         yaw = rng.uniform(-180.0, 180.0)
         heading = quat_from_euler_deg(0.0, 0.0, yaw)
         attitude = quat_multiply(heading, quat_from_euler_deg(rng.gauss(0.0, 1.0), pitch, 0.0))
-        frame = camera.render((north, east, -(ground + altitude)), attitude,
-                              noise_sigma=rng.uniform(0.0, 4.0),
-                              exposure=rng.uniform(0.85, 1.15))  # fmt: skip
+        frame = camera.render(
+            (north, east, -(ground + altitude)),
+            attitude,
+            noise_sigma=rng.uniform(0.0, 4.0),
+            exposure=rng.uniform(0.85, 1.15),
+        )
         name = f"images/{split}/{image_id:06d}.jpg"
         path = out / name
         path.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(path), frame.image, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
-        images.append({
-            "id": image_id, "file_name": name, "width": width, "height": height,
-            "split": split, "altitude_agl_m": altitude, "gimbal_pitch_deg": pitch,
-            "off_nadir_deg": off_nadir_deg(attitude),
-            "gsd_m_per_px": ground_sample_distance(
-                camera_config, altitude, (width, height)).mean_m_per_px,
-            "camera": camera_record,
-        })  # fmt: skip
+        images.append(
+            {
+                "id": image_id,
+                "file_name": name,
+                "width": width,
+                "height": height,
+                "split": split,
+                "altitude_agl_m": altitude,
+                "gimbal_pitch_deg": pitch,
+                "off_nadir_deg": off_nadir_deg(attitude),
+                "gsd_m_per_px": ground_sample_distance(
+                    camera_config, altitude, (width, height)
+                ).mean_m_per_px,
+                "camera": camera_record,
+            }
+        )
         for box, category, object_id in zip(frame.boxes_xyxy, frame.categories, frame.object_ids):
             x0, y0, x1, y1 = (float(v) for v in box)
-            annotations.append({
-                "id": len(annotations) + 1, "image_id": image_id,
-                "category_id": CLASSES.index(category) + 1,
-                "bbox": [x0, y0, x1 - x0, y1 - y0], "area": (x1 - x0) * (y1 - y0),
-                "iscrowd": 0, "object_id": object_id,
-            })  # fmt: skip
+            annotations.append(
+                {
+                    "id": len(annotations) + 1,
+                    "image_id": image_id,
+                    "category_id": CLASSES.index(category) + 1,
+                    "bbox": [x0, y0, x1 - x0, y1 - y0],
+                    "area": (x1 - x0) * (y1 - y0),
+                    "iscrowd": 0,
+                    "object_id": object_id,
+                }
+            )
         if bar is not None:
             bar.update(image_id)
-    info = {"description": "onboard-detector synthetic aerial dataset", "seed": seed,
-            "count": count, "oblique_fraction": oblique_fraction,
-            "altitude_shift": altitude_shift, "version": 1}  # fmt: skip
-    dataset = {"info": info, "images": images, "annotations": annotations,
-               "categories": CATEGORIES}  # fmt: skip
+    info = {
+        "description": "onboard-detector synthetic aerial dataset",
+        "seed": seed,
+        "count": count,
+        "oblique_fraction": oblique_fraction,
+        "altitude_shift": altitude_shift,
+        "version": 1,
+    }
+    dataset = {"info": info, "images": images, "annotations": annotations, "categories": CATEGORIES}
     out.mkdir(parents=True, exist_ok=True)
     (out / "annotations.json").write_text(json.dumps(dataset))
     for split in SPLITS:
@@ -185,14 +213,24 @@ def main(argv: Sequence[str]) -> int:
                 f"make_dataset: --frame must be WIDTHxHEIGHT, got {args.frame!r}"
             ) from None
         frame_wh = (w, h)
-    dataset = make(args.out, args.count, args.seed, args.oblique_fraction, args.altitude_shift,
-                   frame_wh, parse_splits(args.splits), args.jpeg_quality)  # fmt: skip
+    dataset = make(
+        args.out,
+        args.count,
+        args.seed,
+        args.oblique_fraction,
+        args.altitude_shift,
+        frame_wh,
+        parse_splits(args.splits),
+        args.jpeg_quality,
+    )
     per_split = {s: sum(1 for i in dataset["images"] if i["split"] == s) for s in SPLITS}
     altitudes = sorted(i["altitude_agl_m"] for i in dataset["images"])
     low, high, median = altitudes[0], altitudes[-1], altitudes[len(altitudes) // 2]
-    print(f"make_dataset: {len(dataset['images'])} images {per_split}, "
-          f"{len(dataset['annotations'])} boxes, altitudes {low:.1f}–{high:.1f} m "
-          f"(median {median:.1f}), written to {args.out}")  # fmt: skip
+    print(
+        f"make_dataset: {len(dataset['images'])} images {per_split}, "
+        f"{len(dataset['annotations'])} boxes, altitudes {low:.1f}–{high:.1f} m "
+        f"(median {median:.1f}), written to {args.out}"
+    )
     return 0
 
 

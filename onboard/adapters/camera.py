@@ -100,10 +100,13 @@ class CameraCapture:
     """Owns one capture source and its thread; ``async with`` starts and stops it."""
 
     def __init__(
-        self, source: str, slot: LatestFrameSlot, options: Optional[CaptureOptions] = None,
+        self,
+        source: str,
+        slot: LatestFrameSlot,
+        options: Optional[CaptureOptions] = None,
         clock_ns: Callable[[], int] = time.monotonic_ns,
         opener: Optional[Callable[[], Optional[Any]]] = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         self.source, self.slot, self.clock_ns = source, slot, clock_ns
         self._opener = opener
         self.options = options or CaptureOptions()

@@ -61,9 +61,14 @@ LAYOUT_INPUT = {
     "yolov5": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 114},
     "yolox": {"channels": "bgr", "scale": 1.0, "pad_value": 114},
     # zylo117's EfficientDet: ImageNet normalisation after scaling to 0–1.
-    "efficientdet": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 0,
-                     "mean": [0.485, 0.456, 0.406], "std": [0.229, 0.224, 0.225]},
-}  # fmt: skip
+    "efficientdet": {
+        "channels": "rgb",
+        "scale": 1 / 255.0,
+        "pad_value": 0,
+        "mean": [0.485, 0.456, 0.406],
+        "std": [0.229, 0.224, 0.225],
+    },
+}
 
 
 class DetectorError(OnboardError):
@@ -238,8 +243,9 @@ class OnnxDetector:
     def prepare(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.float32]:
         """Resize, pad and normalise a frame into the model's NCHW float input."""
         spec = self.spec
-        return prepare_input(image_bgr, plan, spec.channels, spec.input_scale, spec.pad_value,
-                             spec.mean, spec.std)  # fmt: skip
+        return prepare_input(
+            image_bgr, plan, spec.channels, spec.input_scale, spec.pad_value, spec.mean, spec.std
+        )
 
     def infer(self, tensor: NDArray[np.float32]) -> List[NDArray[np.float32]]:
         """The model's raw outputs (one per level for ``onboard``, one for the others)."""
@@ -260,15 +266,18 @@ class OnnxDetector:
             found = decode_yolox(outputs[0], (plan.input_wh[1], plan.input_wh[0]))
         else:
             regression, classification = self._efficientdet_outputs(outputs)
-            found = decode_efficientdet(regression, classification,
-                                        (plan.input_wh[1], plan.input_wh[0]))  # fmt: skip
+            found = decode_efficientdet(
+                regression, classification, (plan.input_wh[1], plan.input_wh[0])
+            )
         found = score_filter(found, self.config.score_threshold, thresholds)
-        found = Detections(boxes_input_to_native(found.boxes_xyxy, plan), found.scores,
-                           found.classes)  # fmt: skip
+        found = Detections(
+            boxes_input_to_native(found.boxes_xyxy, plan), found.scores, found.classes
+        )
         kept = batched_nms(found, self.config.iou_threshold)
         # A box wholly in the padding maps to nothing in the frame.
         area = (kept.boxes_xyxy[:, 2] - kept.boxes_xyxy[:, 0]) * (
-            kept.boxes_xyxy[:, 3] - kept.boxes_xyxy[:, 1])  # fmt: skip
+            kept.boxes_xyxy[:, 3] - kept.boxes_xyxy[:, 1]
+        )
         return kept.take(np.flatnonzero(area > 0))
 
     def _efficientdet_outputs(
@@ -276,8 +285,11 @@ class OnnxDetector:
     ) -> Tuple[NDArray[np.float32], NDArray[np.float32]]:
         """(regression, classification): by output name, else the first ``[1, N, 4]`` first."""
         names = self._output_names
-        by_name = {("box" in n or "regress" in n): o for n, o in zip(names, outputs)
-                   if ("box" in n or "regress" in n or "class" in n or "score" in n)}  # fmt: skip
+        by_name = {
+            ("box" in n or "regress" in n): o
+            for n, o in zip(names, outputs)
+            if ("box" in n or "regress" in n or "class" in n or "score" in n)
+        }
         if len(by_name) == 2:
             return by_name[True], by_name[False]
         three_d = [o for o in outputs if o.ndim == 3]

@@ -31,6 +31,7 @@ from onboard.adapters.link_base import (
     route,
     undecodable,
 )
+from onboard.adapters.protocols import MavlinkConnection
 from onboard.adapters.pymavlink_import import mavutil
 from onboard.core.mavlink_map import STREAMS_HZ
 from onboard.core.telemetry import Telemetry
@@ -65,13 +66,18 @@ class MavlinkLink(TelemetryLinkBase):
     ) -> None:
         super().__init__(config, telemetry, now_ns)
         self._raw_listeners = list(raw_listeners)
-        self._conn: Any = None
+        self._conn: Optional[MavlinkConnection] = None
         self._queue: Optional[asyncio.Queue[Tuple[int, Any]]] = None
         self._loop: Optional[asyncio.AbstractEventLoop] = None
         self._stop = threading.Event()
         self._reader: Optional[threading.Thread] = None
         self._target: Optional[Tuple[int, int]] = None
         self.streams_requested = 0
+
+    @property
+    def _connection(self) -> MavlinkConnection:
+        assert self._conn is not None, "use the link inside `async with`"
+        return self._conn
 
     # -- lifecycle ---------------------------------------------------------------
 
@@ -91,8 +97,9 @@ class MavlinkLink(TelemetryLinkBase):
             ) from None
         self._loop = asyncio.get_running_loop()
         self._queue = asyncio.Queue(QUEUE_LIMIT)
-        self._reader = threading.Thread(target=self._read_forever, name="mavlink-reader",
-                                        daemon=True)  # fmt: skip
+        self._reader = threading.Thread(
+            target=self._read_forever, name="mavlink-reader", daemon=True
+        )
         self._reader.start()
         self._start(self._consume(), self._every(1.0 / self.config.heartbeat_hz, self._heartbeat))
         return self
@@ -108,7 +115,7 @@ class MavlinkLink(TelemetryLinkBase):
     # -- the reader thread -------------------------------------------------------
 
     def _read_forever(self) -> None:
-        conn = self._conn
+        conn = self._connection
         while not self._stop.is_set():
             try:
                 msg = conn.recv_msg()
@@ -182,16 +189,16 @@ class MavlinkLink(TelemetryLinkBase):
         self._target = sender
         self.stats.system_id = sender[0]
         self.autopilot_type = heartbeat.autopilot
-        self._conn.target_system, self._conn.target_component = sender
+        self._connection.target_system, self._connection.target_component = sender
         assert self.locked is not None
         self.locked.set()
         self._request_streams()
 
     def _send(self, message: Any) -> None:
         try:
-            buf = message.pack(self._conn.mav)
-            self._conn.mav.seq = (self._conn.mav.seq + 1) % 256
-            self._conn.write(buf)
+            buf = message.pack(self._connection.mav)
+            self._connection.mav.seq = (self._connection.mav.seq + 1) % 256
+            self._connection.write(buf)
         except OSError:
             return  # nobody at the other end yet: the next beat tries again
         for listener in self._raw_listeners:
@@ -200,23 +207,39 @@ class MavlinkLink(TelemetryLinkBase):
     def _request_streams(self) -> None:
         if self._target is None or not self.config.request_streams:
             return
-        mav = self._conn.mav
+        mav = self._connection.mav
         for message_id, rate_hz in STREAMS_HZ.values():
-            self._send(mav.command_long_encode(
-                self._target[0], self._target[1], MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                message_id, 1e6 / rate_hz, 0, 0, 0, 0, 0,
-            ))  # fmt: skip
+            self._send(
+                mav.command_long_encode(
+                    self._target[0],
+                    self._target[1],
+                    MAV_CMD_SET_MESSAGE_INTERVAL,
+                    0,
+                    message_id,
+                    1e6 / rate_hz,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            )
             self.streams_requested += 1
 
     def _heartbeat(self) -> None:
-        self._send(self._conn.mav.heartbeat_encode(
-            mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
-            0, 0, mavutil.mavlink.MAV_STATE_ACTIVE,
-        ))  # fmt: skip
+        self._send(
+            self._connection.mav.heartbeat_encode(
+                mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+                0,
+                0,
+                mavutil.mavlink.MAV_STATE_ACTIVE,
+            )
+        )
 
     def on_timesync_request(self, ts1: int) -> None:
         # The autopilot asks us: answer with our time, echoing its ts1.
-        self._send(self._conn.mav.timesync_encode(self._now_ns(), ts1))
+        self._send(self._connection.mav.timesync_encode(self._now_ns(), ts1))
 
     def _send_timesync(self, ts1: int) -> None:
-        self._send(self._conn.mav.timesync_encode(0, ts1))
+        self._send(self._connection.mav.timesync_encode(0, ts1))

@@ -50,8 +50,13 @@ def mavsdk_url(connection: str) -> str:
     """
     if "://" in connection:
         return connection
-    for prefix, scheme in (("udpin:", "udpin"), ("udpout:", "udpout"), ("udp:", "udpin"),
-                           ("tcp:", "tcpout"), ("tcpin:", "tcpin")):  # fmt: skip
+    for prefix, scheme in (
+        ("udpin:", "udpin"),
+        ("udpout:", "udpout"),
+        ("udp:", "udpin"),
+        ("tcp:", "tcpout"),
+        ("tcpin:", "tcpin"),
+    ):
         if connection.startswith(prefix):
             return f"{scheme}://{connection[len(prefix) :]}"
     if connection.startswith("/dev/") or connection.startswith("COM"):
@@ -199,12 +204,22 @@ class MavsdkLink(TelemetryLinkBase):
         if not self.config.request_streams or self.stats.system_id is None:
             return
         for message_id, rate_hz in STREAMS_HZ.values():
-            await self._send("COMMAND_LONG", {
-                "target_system": self.stats.system_id, "target_component": 1,
-                "command": MAV_CMD_SET_MESSAGE_INTERVAL, "confirmation": 0,
-                "param1": float(message_id), "param2": 1e6 / rate_hz, "param3": 0.0,
-                "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0,
-            })  # fmt: skip
+            await self._send(
+                "COMMAND_LONG",
+                {
+                    "target_system": self.stats.system_id,
+                    "target_component": 1,
+                    "command": MAV_CMD_SET_MESSAGE_INTERVAL,
+                    "confirmation": 0,
+                    "param1": float(message_id),
+                    "param2": 1e6 / rate_hz,
+                    "param3": 0.0,
+                    "param4": 0.0,
+                    "param5": 0.0,
+                    "param6": 0.0,
+                    "param7": 0.0,
+                },
+            )
 
     async def _send_timesync(self, ts1: int) -> None:
         await self._send("TIMESYNC", {"tc1": 0, "ts1": ts1})

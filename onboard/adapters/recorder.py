@@ -37,10 +37,11 @@ import queue
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, BinaryIO, Callable, Dict, List, Optional, Tuple
 
 import cv2
 
+from onboard.adapters.protocols import McapWriter
 from onboard.core import foxglove
 from onboard.core.messages import SCHEMAS, vehicle_state_record
 from onboard.ports import ProcessedFrame, Sink
@@ -60,8 +61,9 @@ _END = ("end",)
 def _compression(name: str) -> Any:
     from mcap.writer import CompressionType
 
-    return {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-            "none": CompressionType.NONE}[name]  # fmt: skip
+    return {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[
+        name
+    ]
 
 
 class FlightRecorder(Sink):
@@ -101,8 +103,8 @@ class FlightRecorder(Sink):
         self.cpu_ns = 0
         self.disk_full = False
         self.last_error = ""
-        self._writer: Any = None
-        self._stream: Any = None
+        self._writer: Optional[McapWriter] = None
+        self._stream: Optional[BinaryIO] = None
         self._channels: Dict[str, int] = {}
         self._file_started_ns = 0
         self._sequence = 0
@@ -188,12 +190,15 @@ class FlightRecorder(Sink):
             try:
                 self._writer.finish()
             finally:
-                self._stream.close()
+                if self._stream is not None:
+                    self._stream.close()
                 self._writer = None
 
-    def _channel(self, topic: str, schema_name: str, schema: Optional[Dict[str, Any]],
-                 encoding: str = "json") -> int:  # fmt: skip
+    def _channel(
+        self, topic: str, schema_name: str, schema: Optional[Dict[str, Any]], encoding: str = "json"
+    ) -> int:
         channel = self._channels.get(topic)
+        assert self._writer is not None  # the writer thread writes only into an open file
         if channel is None:
             schema_id = 0
             if schema is not None:
@@ -205,17 +210,30 @@ class FlightRecorder(Sink):
         return int(channel)
 
     def _write(
-        self, topic: str, t_ns: int, data: bytes, schema_name: str = "",
-        schema: Optional[Dict[str, Any]] = None, encoding: str = "json",
-    ) -> None:  # fmt: skip
+        self,
+        topic: str,
+        t_ns: int,
+        data: bytes,
+        schema_name: str = "",
+        schema: Optional[Dict[str, Any]] = None,
+        encoding: str = "json",
+    ) -> None:
         channel = self._channel(topic, schema_name, schema, encoding)
-        self._writer.add_message(channel, log_time=t_ns + self._wall_offset_ns, data=data,
-                                 publish_time=t_ns)  # fmt: skip
+        assert self._writer is not None
+        self._writer.add_message(
+            channel, log_time=t_ns + self._wall_offset_ns, data=data, publish_time=t_ns
+        )
         self.records += 1
         self.bytes_written += len(data)
 
-    def _json(self, topic: str, t_ns: int, record: Dict[str, Any], schema_name: str,
-              schema: Dict[str, Any]) -> None:  # fmt: skip
+    def _json(
+        self,
+        topic: str,
+        t_ns: int,
+        record: Dict[str, Any],
+        schema_name: str,
+        schema: Dict[str, Any],
+    ) -> None:
         data = json.dumps(record, separators=(",", ":")).encode()
         self._write(topic, t_ns, data, schema_name, schema)
 
@@ -224,19 +242,26 @@ class FlightRecorder(Sink):
         t_ns = frame.t_local_ns
         wall_ns = t_ns + self._wall_offset_ns
         state_record = {"frame_index": frame.index, "vehicle": vehicle_state_record(state)}
-        self._json("/onboard/frame_state", t_ns, state_record, "onboard.frame_state/1",
-                   FRAME_STATE_SCHEMA)  # fmt: skip
+        self._json(
+            "/onboard/frame_state", t_ns, state_record, "onboard.frame_state/1", FRAME_STATE_SCHEMA
+        )
         if state.lat_deg is not None and state.lon_deg is not None:
-            fix = foxglove.location_fix(wall_ns, "vehicle", state.lat_deg, state.lon_deg,
-                                        state.altitude_amsl_m, None)  # fmt: skip
+            fix = foxglove.location_fix(
+                wall_ns, "vehicle", state.lat_deg, state.lon_deg, state.altitude_amsl_m, None
+            )
             self._json("/vehicle/fix", t_ns, fix, "foxglove.LocationFix", _foxglove("LocationFix"))
         ground = processed.ground
         if ground is not None:
             for lat, lon, sigma in zip(ground.lat_deg, ground.lon_deg, ground.sigma_m):
                 if lat == lat:  # not NaN
                     fix = foxglove.location_fix(wall_ns, "detection", lat, lon, None, sigma)
-                    self._json("/detections/fix", t_ns, fix, "foxglove.LocationFix",
-                               _foxglove("LocationFix"))  # fmt: skip
+                    self._json(
+                        "/detections/fix",
+                        t_ns,
+                        fix,
+                        "foxglove.LocationFix",
+                        _foxglove("LocationFix"),
+                    )
         if self.disk_full or frame.index % self.config.frame_every:
             return
         image = frame.image
@@ -253,19 +278,28 @@ class FlightRecorder(Sink):
             ok, encoded = cv2.imencode(".jpg", image, quality)
         if not ok:
             return
-        picture = foxglove.compressed_image(wall_ns, "camera", encoded.tobytes(),
-                                            self.config.image_format)  # fmt: skip
-        self._json("/camera/image", t_ns, picture, "foxglove.CompressedImage",
-                   _foxglove("CompressedImage"))  # fmt: skip
+        picture = foxglove.compressed_image(
+            wall_ns, "camera", encoded.tobytes(), self.config.image_format
+        )
+        self._json(
+            "/camera/image", t_ns, picture, "foxglove.CompressedImage", _foxglove("CompressedImage")
+        )
         found = result.detections if result is not None else None
         if found is not None:
             annotations = foxglove.image_annotations(
-                wall_ns, found.boxes_xyxy.tolist(),
+                wall_ns,
+                found.boxes_xyxy.tolist(),
                 [f"{n} {s:.2f}" for n, s in zip(processed.class_names, found.scores.tolist())],
-                found.classes.tolist(), scale,
-            )  # fmt: skip
-            self._json("/camera/annotations", t_ns, annotations, "foxglove.ImageAnnotations",
-                       _foxglove("ImageAnnotations"))  # fmt: skip
+                found.classes.tolist(),
+                scale,
+            )
+            self._json(
+                "/camera/annotations",
+                t_ns,
+                annotations,
+                "foxglove.ImageAnnotations",
+                _foxglove("ImageAnnotations"),
+            )
         self.frames_logged += 1
 
     def _handle(self, item: Tuple[Any, ...]) -> None:
@@ -312,6 +346,7 @@ class FlightRecorder(Sink):
     def _maybe_rotate(self, now_ns: int) -> None:
         if self.path:
             return  # one named file: no rotation
+        assert self._stream is not None
         config = self._stream.tell() / 1e6 >= self.config.rotate_mb > 0 or (
             self.config.rotate_s > 0
             and now_ns - self._file_started_ns >= self.config.rotate_s * 1e9

@@ -15,9 +15,10 @@ from onboard.types import TelemetryConfig
 
 
 def open_link(
-    config: TelemetryConfig, telemetry: Telemetry,
+    config: TelemetryConfig,
+    telemetry: Telemetry,
     raw_listeners: Sequence[RawListener] = (),
-) -> TelemetryLinkBase:  # fmt: skip
+) -> TelemetryLinkBase:
     """The link of ``config.backend`` (not yet entered). ``raw_listeners`` get every MAVLink
     frame's bytes as it crosses the link (the flight recorder); the MAVSDK backend has no
     raw bytes to give, and ignores them."""

@@ -12,10 +12,11 @@ with multicast scouting off.
 from __future__ import annotations
 
 import json
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
 import zenoh
 
+from onboard.adapters.protocols import Closable, Undeclarable
 from onboard.ports import Sink
 from onboard.types import ZenohConfig
 
@@ -54,25 +55,26 @@ class ZenohBus(Sink):
     """One Zenoh session for one vehicle, as a sink of the service: ``async with`` opens
     and closes it in order; every message it is given is published."""
 
-    def __init__(self, config: ZenohConfig,
-                 info: Optional[Callable[[], Dict[str, Any]]] = None) -> None:  # fmt: skip
+    def __init__(
+        self, config: ZenohConfig, info: Optional[Callable[[], Dict[str, Any]]] = None
+    ) -> None:
         self.config = config
         self.info = info
         self.published: Dict[str, int] = {}
-        self._session: Any = None
-        self._publishers: Dict[str, Any] = {}
-        self._declared: List[Any] = []
+        self._session: Optional[zenoh.Session] = None
+        self._publishers: Dict[str, zenoh.Publisher] = {}
+        self._declared: List[Union[zenoh.LivelinessToken, zenoh.Queryable[None]]] = []
 
     async def __aenter__(self) -> ZenohBus:
         zconfig = zenoh.Config()
         for name, value in session_entries(self.config):
             zconfig.insert_json5(name, value)
-        self._session = zenoh.open(zconfig)
+        session = self._session = zenoh.open(zconfig)
         vehicle = self.config.vehicle_id
-        self._declared.append(self._session.liveliness().declare_token(key(vehicle, "alive")))
+        self._declared.append(session.liveliness().declare_token(key(vehicle, "alive")))
         if self.info is not None:
             self._declared.append(
-                self._session.declare_queryable(key(vehicle, "info"), self._answer_info)
+                session.declare_queryable(key(vehicle, "info"), self._answer_info)
             )
         return self
 
@@ -84,6 +86,7 @@ class ZenohBus(Sink):
         """Put one JSON message on ``onboard/<id>/<topic>``."""
         publisher = self._publishers.get(topic)
         if publisher is None:
+            assert self._session is not None, "publish inside `async with`"
             publisher = self._session.declare_publisher(key(self.config.vehicle_id, topic))
             self._publishers[topic] = publisher
         publisher.put(json.dumps(record, separators=(",", ":")))
@@ -94,9 +97,11 @@ class ZenohBus(Sink):
 
     async def __aexit__(self, *exc: object) -> None:
         # The token goes first: ground stations see the vehicle leave before its data stops.
-        for declared in [*self._declared, *self._publishers.values()]:
-            declared.undeclare()
+        declared: List[Undeclarable] = [*self._declared, *self._publishers.values()]
+        for each in declared:
+            each.undeclare()
         self._declared, self._publishers = [], {}
         if self._session is not None:
-            self._session.close()
+            session: Closable = self._session
+            session.close()
             self._session = None

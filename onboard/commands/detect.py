@@ -81,8 +81,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
             f"onboard detect: --off-nadir-deg must be within [0, 180], got {args.off_nadir_deg:g}"
         )
     if args.draw is not None and len(args.images) != 1:
-        raise OnboardError("onboard detect: --draw takes one image, got "
-                           f"{len(args.images)}")  # fmt: skip
+        raise OnboardError(f"onboard detect: --draw takes one image, got {len(args.images)}")
     expert, reason = detect_expert(args, config)
     detector = open_expert(expert, config, args.model, args.layout)
     if detector.spec.fixed_input_wh is None and args.altitude_m is None:
@@ -96,26 +95,40 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         if image is None:
             raise OnboardError(f"{name}: not a readable image")
         frame = detect_frame(detector, image, args.altitude_m, config)
-        records = [{"image": name, "expert": expert, **r}
-                   for r in detection_records(detector, frame.detections)]  # fmt: skip
+        records = [
+            {"image": name, "expert": expert, **r}
+            for r in detection_records(detector, frame.detections)
+        ]
         results += records
         if args.draw is not None:
             for record in records:
                 x0, y0, x1, y1 = (int(v) for v in record["box_xyxy"])
                 cv2.rectangle(image, (x0, y0), (x1, y1), (0, 0, 255), 2)
-                cv2.putText(image, record["class"], (x0, max(0, y0 - 4)),
-                            cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 255), 1)  # fmt: skip
+                cv2.putText(
+                    image,
+                    record["class"],
+                    (x0, max(0, y0 - 4)),
+                    cv2.FONT_HERSHEY_SIMPLEX,
+                    0.5,
+                    (0, 0, 255),
+                    1,
+                )
             if not cv2.imwrite(args.draw, image):
                 raise OnboardError(f"{args.draw}: cannot write the image")
         if not args.json:
-            print(f"{name}: {len(records)} detections by {expert} ({reason}): "
-                  f"{detector.spec.name}, model input {wh(frame.plan.input_wh)}, "
-                  f"{frame.times.total_ns / 1e6:.1f} ms on {detector.providers[0]}",
-                  file=out)  # fmt: skip
+            print(
+                f"{name}: {len(records)} detections by {expert} ({reason}): "
+                f"{detector.spec.name}, model input {wh(frame.plan.input_wh)}, "
+                f"{frame.times.total_ns / 1e6:.1f} ms on {detector.providers[0]}",
+                file=out,
+            )
             for record in records:
                 x0, y0, x1, y1 = record["box_xyxy"]
-                print(f"  {record['class']:<10} {record['score']:.2f}  "
-                      f"[{x0:.1f}, {y0:.1f}, {x1:.1f}, {y1:.1f}]", file=out)  # fmt: skip
+                print(
+                    f"  {record['class']:<10} {record['score']:.2f}  "
+                    f"[{x0:.1f}, {y0:.1f}, {x1:.1f}, {y1:.1f}]",
+                    file=out,
+                )
     if args.json:
         print(json.dumps(results), file=out)
     return 0

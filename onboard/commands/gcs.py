@@ -18,8 +18,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "Connect to vehicles over Zenoh and print their detections, status and "
         "presence; --json prints each message as one line."
     )
-    parser.add_argument("--connect", action="append", metavar="ENDPOINT",
-                     help="Zenoh endpoint, repeatable (default tcp/127.0.0.1:7447)")  # fmt: skip
+    parser.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="Zenoh endpoint, repeatable (default tcp/127.0.0.1:7447)",
+    )
     parser.add_argument("--vehicle", default="*", metavar="ID", help="a vehicle id, or * (all)")
     parser.add_argument("--count", type=int, metavar="N", help="exit after N detections messages")
 
@@ -35,8 +39,9 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         raise OnboardError(
             f"onboard gcs: --vehicle must be * or letters, digits, '-' and '_', got {vehicle!r}"
         )
-    status, seen = watch(args.connect or ["tcp/127.0.0.1:7447"], vehicle, args.json, args.count,
-                         out, args.duration)  # fmt: skip
+    status, seen = watch(
+        args.connect or ["tcp/127.0.0.1:7447"], vehicle, args.json, args.count, out, args.duration
+    )
     if args.count is not None and args.duration is not None and seen["detections"] < args.count:
         raise OnboardError(
             f"onboard gcs: {seen['detections']} of {args.count} detections messages arrived "

@@ -17,9 +17,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     actions = parser.add_subparsers(dest="log_command", metavar="COMMAND")
     actions.required = True
     info = actions.add_parser(
-        "info", parents=[json_flag()],
+        "info",
+        parents=[json_flag()],
         help="channels, message counts, duration and gaps of a flight log",
-    )  # fmt: skip
+    )
     info.add_argument("file", metavar="FILE")
     info.set_defaults(handler=info_of)
     recover = actions.add_parser(
@@ -44,6 +45,9 @@ def recover_log(args: argparse.Namespace, out: IO[str]) -> int:
     state = f"cut short ({source.truncated})" if source.truncated else "whole already"
     print(f"{args.file}: {state}; wrote {written} messages to {args.out}", file=out)
     recovered = read_summary(args.out)
-    print(f"{args.out}: {recovered.messages} messages over {recovered.duration_s:.1f} s, "
-          f"readable to the end", file=out)  # fmt: skip
+    print(
+        f"{args.out}: {recovered.messages} messages over {recovered.duration_s:.1f} s, "
+        f"readable to the end",
+        file=out,
+    )
     return 0

@@ -24,16 +24,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("log", metavar="LOG.mcap")
     parser.add_argument(
-        "--speed", choices=["1", "2", "max"], default="max",
+        "--speed",
+        choices=["1", "2", "max"],
+        default="max",
         help="times real time, or as fast as it goes (default)",
-    )  # fmt: skip
+    )
     parser.add_argument("--out", metavar="NEW.mcap", help="write the replay as a new log")
     parser.add_argument("--publish", action="store_true", help="publish on Zenoh ([zenoh])")
     parser.add_argument(
-        "--compare", metavar="OLD.mcap",
+        "--compare",
+        metavar="OLD.mcap",
         help="per-frame differences and agreement with the detections of another log (the "
         "flight's own, or an earlier replay)",
-    )  # fmt: skip
+    )
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:

@@ -22,9 +22,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "on Zenoh under onboard/<vehicle_id>/, everything to the flight log."
     )
     parser.add_argument(
-        "--summary-every-s", type=float, default=10.0, metavar="S",
+        "--summary-every-s",
+        type=float,
+        default=10.0,
+        metavar="S",
         help="print a status line this often (default 10)",
-    )  # fmt: skip
+    )
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
@@ -50,9 +53,12 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         flush=True,
     )
     service = build_service(
-        config, live_sources(config), [LiveSummary(out, args.summary_every_s)],
-        recording=recording_of(config), out=out,
-    )  # fmt: skip
+        config,
+        live_sources(config),
+        [LiveSummary(out, args.summary_every_s)],
+        recording=recording_of(config),
+        out=out,
+    )
     service.warm_up()
     print("onboard run: running; SIGINT or SIGTERM stops", file=out, flush=True)
     report = asyncio.run(run_service(service, args.duration))

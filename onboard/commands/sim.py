@@ -36,10 +36,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="the world and the flight")
     parser.add_argument(
-        "--start-at-s", type=float, default=80.0, metavar="T",
+        "--start-at-s",
+        type=float,
+        default=80.0,
+        metavar="T",
         help="flight time to start at (default 80: the 70 m leg's end, the climb, the oblique "
         "sweep)",
-    )  # fmt: skip
+    )
     parser.add_argument("--summary-every-s", type=float, default=5.0, metavar="S")
 
 

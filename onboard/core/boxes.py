@@ -137,11 +137,14 @@ def batched_nms(detections: Detections, iou_threshold: float) -> Detections:
         return detections
     kept = [
         np.flatnonzero(detections.classes == c)[
-            nms(detections.boxes_xyxy[detections.classes == c],
-                detections.scores[detections.classes == c], iou_threshold)
+            nms(
+                detections.boxes_xyxy[detections.classes == c],
+                detections.scores[detections.classes == c],
+                iou_threshold,
+            )
         ]
         for c in np.unique(detections.classes)
-    ]  # fmt: skip
+    ]
     index = np.concatenate(kept)
     index = index[np.argsort(-detections.scores[index], kind="stable")]
     return detections.take(index)
@@ -189,8 +192,9 @@ def yolox_grid(
     return np.concatenate(cells).astype(np.float64), np.concatenate(steps).astype(np.float64)
 
 
-def decode_yolox(output: RawArray, input_hw: Tuple[int, int],
-                 strides: Sequence[int] = (8, 16, 32)) -> Detections:  # fmt: skip
+def decode_yolox(
+    output: RawArray, input_hw: Tuple[int, int], strides: Sequence[int] = (8, 16, 32)
+) -> Detections:
     """Raw YOLOX ``[1, N, 5 + nc]`` → detections in input pixels."""
     rows = np.asarray(output, dtype=np.float64)[0]
     cells, steps = yolox_grid(input_hw, strides)

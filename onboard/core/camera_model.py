@@ -70,9 +70,11 @@ class Intrinsics:
 
 
 def project(
-    points_ned: FloatArray, position_ned: FloatArray, camera_to_ned: Quaternion,
+    points_ned: FloatArray,
+    position_ned: FloatArray,
+    camera_to_ned: Quaternion,
     intrinsics: Intrinsics,
-) -> Tuple[FloatArray, NDArray[np.bool_]]:  # fmt: skip
+) -> Tuple[FloatArray, NDArray[np.bool_]]:
     """Pixels (N, 2) of world points (N, 3), and whether each is in front of the camera."""
     rotation = rotation_matrix(camera_to_ned)
     relative = np.asarray(points_ned, dtype=np.float64) - np.asarray(position_ned)
@@ -105,9 +107,11 @@ HeightField = Callable[[FloatArray, FloatArray], FloatArray]
 
 
 def intersect_ground(
-    position_ned: FloatArray, rays_ned: FloatArray, ground_height_m: HeightField,
+    position_ned: FloatArray,
+    rays_ned: FloatArray,
+    ground_height_m: HeightField,
     iterations: int = 6,
-) -> Tuple[FloatArray, NDArray[np.bool_]]:  # fmt: skip
+) -> Tuple[FloatArray, NDArray[np.bool_]]:
     """Where rays from the camera meet the ground (N, 3), and which rays do.
 
     ``ground_height_m(north, east)`` is the ground's height above home (up is

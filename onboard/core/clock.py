@@ -189,8 +189,9 @@ class ClockSync:
         recent = [s for s in samples if s.local_ns >= newest - self._recent_ns]
         best = min(recent, key=lambda s: s.rtt_ns)
         offset = int(best.offset_ns + drift * (newest - best.local_ns))
-        return ClockEstimate("timesync", offset, drift, newest, best.rtt_ns, len(samples),
-                             self.reboots)  # fmt: skip
+        return ClockEstimate(
+            "timesync", offset, drift, newest, best.rtt_ns, len(samples), self.reboots
+        )
 
     def _from_arrivals(self) -> ClockEstimate:
         samples = list(self._arrivals)
@@ -201,8 +202,9 @@ class ClockSync:
         best = min(recent, key=lambda s: s.offset_ns - drift * (s.local_ns - newest))
         offset = int(best.offset_ns + drift * (newest - best.local_ns))
         spread = max(s.offset_ns for s in recent) - best.offset_ns
-        return ClockEstimate("message_times", offset, drift, newest, spread, len(samples),
-                             self.reboots)  # fmt: skip
+        return ClockEstimate(
+            "message_times", offset, drift, newest, spread, len(samples), self.reboots
+        )
 
     def _drift(self, chosen: List[_Sample], samples: List[_Sample]) -> float:
         span = samples[-1].local_ns - samples[0].local_ns

@@ -31,8 +31,9 @@ def stamp(t_ns: int) -> Dict[str, int]:
     return {"sec": seconds, "nsec": nanoseconds}
 
 
-def compressed_image(t_ns: int, frame_id: str, data: bytes, image_format: str = "jpeg"
-                     ) -> Dict[str, Any]:  # fmt: skip
+def compressed_image(
+    t_ns: int, frame_id: str, data: bytes, image_format: str = "jpeg"
+) -> Dict[str, Any]:
     """A frame as Foxglove shows it; ``image_format`` "jpeg" or "png"."""
     return {
         "timestamp": stamp(t_ns),
@@ -60,31 +61,43 @@ def image_annotations(
     for box, label, index in zip(boxes_xyxy, labels, class_indices):
         x0, y0, x1, y1 = (float(v) * scale for v in box)
         colour = _colour(PALETTE[int(index) % len(PALETTE)])
-        points.append({
-            "timestamp": stamp(t_ns),
-            "type": POINTS_LINE_LOOP,
-            "points": [{"x": x0, "y": y0}, {"x": x1, "y": y0}, {"x": x1, "y": y1},
-                       {"x": x0, "y": y1}],
-            "outline_color": colour,
-            "outline_colors": [],
-            "fill_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.0},
-            "thickness": 2.0,
-        })  # fmt: skip
-        texts.append({
-            "timestamp": stamp(t_ns),
-            "position": {"x": x0, "y": max(0.0, y0 - 2.0)},
-            "text": label,
-            "font_size": 12.0,
-            "text_color": colour,
-            "background_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.5},
-        })  # fmt: skip
+        points.append(
+            {
+                "timestamp": stamp(t_ns),
+                "type": POINTS_LINE_LOOP,
+                "points": [
+                    {"x": x0, "y": y0},
+                    {"x": x1, "y": y0},
+                    {"x": x1, "y": y1},
+                    {"x": x0, "y": y1},
+                ],
+                "outline_color": colour,
+                "outline_colors": [],
+                "fill_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.0},
+                "thickness": 2.0,
+            }
+        )
+        texts.append(
+            {
+                "timestamp": stamp(t_ns),
+                "position": {"x": x0, "y": max(0.0, y0 - 2.0)},
+                "text": label,
+                "font_size": 12.0,
+                "text_color": colour,
+                "background_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.5},
+            }
+        )
     return {"circles": [], "points": points, "texts": texts}
 
 
 def location_fix(
-    t_ns: int, frame_id: str, lat_deg: float, lon_deg: float, altitude_m: Optional[float],
+    t_ns: int,
+    frame_id: str,
+    lat_deg: float,
+    lon_deg: float,
+    altitude_m: Optional[float],
     sigma_m: Optional[float],
-) -> Dict[str, Any]:  # fmt: skip
+) -> Dict[str, Any]:
     """A position on the map; ``sigma_m`` (horizontal 1-σ) becomes a diagonal covariance."""
     variance = 0.0 if sigma_m is None else float(sigma_m) ** 2
     return {

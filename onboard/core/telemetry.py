@@ -32,9 +32,15 @@ from onboard.core.timeline import QuaternionTimeline, Reading, VectorTimeline
 from onboard.types import Camera, Quaternion, Sourced, TelemetryConfig, VehicleState
 
 _SCALAR_CHANNELS = (
-    "position", "altitude_amsl", "altitude_relative", "altitude_gps", "rangefinder", "terrain",
-    "ground_amsl", "pressure",
-)  # fmt: skip
+    "position",
+    "altitude_amsl",
+    "altitude_relative",
+    "altitude_gps",
+    "rangefinder",
+    "terrain",
+    "ground_amsl",
+    "pressure",
+)
 
 
 class Telemetry:

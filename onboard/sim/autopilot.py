@@ -368,21 +368,40 @@ class SimAutopilot:
             return mav.system_time_encode(int(time.time() * 1e6), boot_ms)
         if name == "GLOBAL_POSITION_INT":
             return mav.global_position_int_encode(
-                boot_ms, lat_e7, lon_e7, int(state.altitude_amsl_m * 1000),
-                int(state.altitude_rel_m * 1000), int(vn * 100), int(ve * 100), int(vd * 100),
+                boot_ms,
+                lat_e7,
+                lon_e7,
+                int(state.altitude_amsl_m * 1000),
+                int(state.altitude_rel_m * 1000),
+                int(vn * 100),
+                int(ve * 100),
+                int(vd * 100),
                 int((state.yaw_deg % 360.0) * 100),
-            )  # fmt: skip
+            )
         if name == "GPS_RAW_INT":
             noisy_alt_m = state.altitude_amsl_m + self._rng.gauss(0.0, 1.5)
             return mav.gps_raw_int_encode(
-                self.boot_ns(now_ns) // 1000, 3, lat_e7, lon_e7, int(noisy_alt_m * 1000),
-                90, 140, int(math.hypot(vn, ve) * 100), int((state.yaw_deg % 360.0) * 100), 14,
-            )  # fmt: skip
+                self.boot_ns(now_ns) // 1000,
+                3,
+                lat_e7,
+                lon_e7,
+                int(noisy_alt_m * 1000),
+                90,
+                140,
+                int(math.hypot(vn, ve) * 100),
+                int((state.yaw_deg % 360.0) * 100),
+                14,
+            )
         if name == "ATTITUDE":
             return mav.attitude_encode(
-                boot_ms, math.radians(state.roll_deg), math.radians(state.pitch_deg),
-                math.radians(state.yaw_deg), 0.0, 0.0, 0.0,
-            )  # fmt: skip
+                boot_ms,
+                math.radians(state.roll_deg),
+                math.radians(state.pitch_deg),
+                math.radians(state.yaw_deg),
+                0.0,
+                0.0,
+                0.0,
+            )
         if name == "ATTITUDE_QUATERNION":
             w, x, y, z = state.attitude
             return mav.attitude_quaternion_encode(boot_ms, w, x, y, z, 0.0, 0.0, 0.0)
@@ -397,10 +416,15 @@ class SimAutopilot:
             max_cm = int(options.rangefinder_max_m * 100)
             distance_cm = round(slant_m * 100) if slant_m * 100 < max_cm else max_cm + 1
             return mav.distance_sensor_encode(
-                boot_ms, 20, max_cm, max(0, distance_cm),
-                mavutil.mavlink.MAV_DISTANCE_SENSOR_LASER, 0,
-                mavutil.mavlink.MAV_SENSOR_ROTATION_PITCH_270, 255,
-            )  # fmt: skip
+                boot_ms,
+                20,
+                max_cm,
+                max(0, distance_cm),
+                mavutil.mavlink.MAV_DISTANCE_SENSOR_LASER,
+                0,
+                mavutil.mavlink.MAV_SENSOR_ROTATION_PITCH_270,
+                255,
+            )
         if name == "TERRAIN_REPORT":
             ground_amsl = state.altitude_amsl_m - state.altitude_agl_m
             return mav.terrain_report_encode(
@@ -411,36 +435,58 @@ class SimAutopilot:
                 round(self.flight.state(0.0).lat_deg * 1e7),
                 round(self.flight.state(0.0).lon_deg * 1e7),
                 int((state.altitude_amsl_m - state.altitude_rel_m) * 1000),
-                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-            )  # fmt: skip
+                0.0,
+                0.0,
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+            )
         if name == "ALTITUDE":
             tilt = math.cos(math.radians(state.roll_deg)) * math.cos(math.radians(state.pitch_deg))
             in_range = state.altitude_agl_m / max(tilt, 0.1) < options.rangefinder_max_m
             return mav.altitude_encode(
-                self.boot_ns(now_ns) // 1000, state.altitude_amsl_m, state.altitude_amsl_m,
-                state.altitude_rel_m, state.altitude_rel_m,
+                self.boot_ns(now_ns) // 1000,
+                state.altitude_amsl_m,
+                state.altitude_amsl_m,
+                state.altitude_rel_m,
+                state.altitude_rel_m,
                 float("nan"),  # PX4 has no terrain database
                 state.altitude_agl_m if in_range else float("nan"),
-            )  # fmt: skip
+            )
         if name == "GIMBAL_DEVICE_ATTITUDE_STATUS":
             if options.mavlink1:
                 return None  # id 285 does not fit a MAVLink 1 frame
             return mav.gimbal_device_attitude_status_encode(
-                0, 0, boot_ms, GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME, list(state.gimbal),
-                0.0, 0.0, 0.0, 0,
-            )  # fmt: skip
+                0,
+                0,
+                boot_ms,
+                GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME,
+                list(state.gimbal),
+                0.0,
+                0.0,
+                0.0,
+                0,
+            )
         if name == "MOUNT_ORIENTATION":
             if options.mavlink1:
                 return None
             return mav.mount_orientation_encode(
-                boot_ms, state.gimbal_roll_deg, state.gimbal_pitch_deg, state.gimbal_yaw_deg,
+                boot_ms,
+                state.gimbal_roll_deg,
+                state.gimbal_pitch_deg,
+                state.gimbal_yaw_deg,
                 (state.yaw_deg + state.gimbal_yaw_deg) % 360.0,
-            )  # fmt: skip
+            )
         if name == "MOUNT_STATUS":
             return mav.mount_status_encode(
-                0, 0, int(state.gimbal_pitch_deg * 100), int(state.gimbal_roll_deg * 100),
+                0,
+                0,
+                int(state.gimbal_pitch_deg * 100),
+                int(state.gimbal_roll_deg * 100),
                 int(state.gimbal_yaw_deg * 100),
-            )  # fmt: skip
+            )
         return None
 
 

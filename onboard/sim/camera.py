@@ -62,8 +62,9 @@ def _detail_texture(seed: int) -> List[NDArray[np.float32]]:
         coarse = rng.normal(0.0, 1.0, (cells, cells)).astype(np.float32)
         # Wrap before resizing so that the texture tiles without a seam.
         tiled = np.tile(coarse, (3, 3))
-        big = cv2.resize(tiled, (3 * DETAIL_SIZE_PX, 3 * DETAIL_SIZE_PX),
-                         interpolation=cv2.INTER_CUBIC)  # fmt: skip
+        big = cv2.resize(
+            tiled, (3 * DETAIL_SIZE_PX, 3 * DETAIL_SIZE_PX), interpolation=cv2.INTER_CUBIC
+        )
         detail += (
             weight * big[DETAIL_SIZE_PX : 2 * DETAIL_SIZE_PX, DETAIL_SIZE_PX : 2 * DETAIL_SIZE_PX]
         )
@@ -78,9 +79,13 @@ class SyntheticCamera:
     """Renders :class:`Scene` through a pinhole :class:`~onboard.types.Camera`."""
 
     def __init__(
-        self, camera: Camera, scene: Scene, frame_wh: Optional[SizeWH] = None,
-        grid: Tuple[int, int] = (40, 24), seed: int = 0,
-    ) -> None:  # fmt: skip
+        self,
+        camera: Camera,
+        scene: Scene,
+        frame_wh: Optional[SizeWH] = None,
+        grid: Tuple[int, int] = (40, 24),
+        seed: int = 0,
+    ) -> None:
         self.camera = camera
         self.scene = scene
         self.intrinsics = Intrinsics.from_camera(camera, frame_wh)
@@ -94,8 +99,9 @@ class SyntheticCamera:
         self._grid_uv = np.stack([uu.ravel(), vv.ravel()], axis=1)
         # Where each pixel falls in the coarse grid, corners aligned (cv2.resize
         # aligns pixel centres instead, which smears the frame's edges).
-        px_u, px_v = np.meshgrid(np.arange(width, dtype=np.float32),
-                                 np.arange(height, dtype=np.float32))  # fmt: skip
+        px_u, px_v = np.meshgrid(
+            np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32)
+        )
         self._grid_map_x = px_u * np.float32(grid[0] / (width - 1.0))
         self._grid_map_y = px_v * np.float32(grid[1] / (height - 1.0))
         self._tree_rings, self._tree_shadows = self._tree_polygons(scene)
@@ -137,27 +143,47 @@ class SyntheticCamera:
         east = points[:, 1].reshape(rows, cols).astype(np.float32)
         hit = hits.reshape(rows, cols).astype(np.float32)
         north_px, east_px, hit_px = (
-            np.asarray(cv2.remap(a, self._grid_map_x, self._grid_map_y, cv2.INTER_LINEAR,
-                                 borderMode=cv2.BORDER_REPLICATE), dtype=np.float32)
+            np.asarray(
+                cv2.remap(
+                    a,
+                    self._grid_map_x,
+                    self._grid_map_y,
+                    cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE,
+                ),
+                dtype=np.float32,
+            )
             for a in (north, east, hit)
-        )  # fmt: skip
+        )
         # In place: at 1280 × 720 each temporary array costs a millisecond.
         map_x = east_px - np.float32(AREA_MIN[1])
         map_x *= np.float32(1.0 / LANDUSE_M_PER_PX)
         map_y = north_px - np.float32(AREA_MIN[0])
         map_y *= np.float32(1.0 / LANDUSE_M_PER_PX)
-        base = cv2.remap(self.scene.landuse, map_x, map_y, cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=GRASS)  # fmt: skip
+        base = cv2.remap(
+            self.scene.landuse,
+            map_x,
+            map_y,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=GRASS,
+        )
         # Detail at the pyramid level nearest the ground's resolution in view.
-        level = int(np.clip(math.floor(math.log2(max(gsd_m, DETAIL_M_PER_PX) / DETAIL_M_PER_PX)),
-                            0, len(self._detail) - 1))  # fmt: skip
+        level = int(
+            np.clip(
+                math.floor(math.log2(max(gsd_m, DETAIL_M_PER_PX) / DETAIL_M_PER_PX)),
+                0,
+                len(self._detail) - 1,
+            )
+        )
         detail = self._detail[level]
         inverse_scale = np.float32(1.0 / (DETAIL_M_PER_PX * (2**level)))
         east_px *= inverse_scale
         north_px *= inverse_scale
         # BORDER_WRAP tiles the texture: no modulo needed.
-        detail_px = cv2.remap(detail, east_px, north_px, cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_WRAP)  # fmt: skip
+        detail_px = cv2.remap(
+            detail, east_px, north_px, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+        )
         image: NDArray[np.float32] = np.asarray(
             cv2.multiply(base.astype(np.float32), cv2.merge((detail_px, detail_px, detail_px))),
             dtype=np.float32,
@@ -172,19 +198,29 @@ class SyntheticCamera:
     @staticmethod
     def _tree_polygons(scene: Scene) -> Tuple[NDArray[np.float64], NDArray[np.float64]]:
         angles = np.linspace(0.0, 2 * math.pi, 12, endpoint=False)
-        rings = np.stack([
-            np.column_stack([t.north_m + t.radius_m * np.cos(angles),
-                             t.east_m + t.radius_m * np.sin(angles)])
-            for t in scene.trees
-        ])  # fmt: skip
+        rings = np.stack(
+            [
+                np.column_stack(
+                    [
+                        t.north_m + t.radius_m * np.cos(angles),
+                        t.east_m + t.radius_m * np.sin(angles),
+                    ]
+                )
+                for t in scene.trees
+            ]
+        )
         return rings, rings + SHADOW_NE_PER_M * 2.5
 
     @staticmethod
     def _object_polygons(scene: Scene) -> Tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Every object's shadow and windscreen, on the ground (N × 4 × 2 each)."""
         corners = scene.corners
-        lift = np.array([HEIGHTS_M[o.category] * (1.0 if o.category == "person" else 0.5)
-                         for o in scene.objects])  # fmt: skip
+        lift = np.array(
+            [
+                HEIGHTS_M[o.category] * (1.0 if o.category == "person" else 0.5)
+                for o in scene.objects
+            ]
+        )
         shadows = corners + SHADOW_NE_PER_M[None, None, :] * lift[:, None, None]
         front_mid = (corners[:, 0] + corners[:, 1]) / 2
         axis = (corners[:, 2] + corners[:, 3]) / 2 - front_mid
@@ -210,11 +246,11 @@ class SyntheticCamera:
     def _visible(self, uv: NDArray[np.float64], front: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """Per polygon (uv: P × K × 2): in front of the camera and overlapping the frame."""
         width, height = self.frame_wh
-        return (
-            front.all(axis=1)
-            & (uv[:, :, 0].max(axis=1) > 0) & (uv[:, :, 0].min(axis=1) < width)
-            & (uv[:, :, 1].max(axis=1) > 0) & (uv[:, :, 1].min(axis=1) < height)
-        )  # fmt: skip
+        u, v = uv[:, :, 0], uv[:, :, 1]
+        inside_u = (u.max(axis=1) > 0) & (u.min(axis=1) < width)
+        inside_v = (v.max(axis=1) > 0) & (v.min(axis=1) < height)
+        visible: NDArray[np.bool_] = front.all(axis=1) & inside_u & inside_v
+        return visible
 
     def _fill(
         self,
@@ -223,14 +259,23 @@ class SyntheticCamera:
         colour: Tuple[float, float, float],
     ) -> None:
         if polygons:
-            cv2.fillPoly(image, [np.round(p * 16).astype(np.int32) for p in polygons], colour,
-                         lineType=cv2.LINE_AA, shift=4)  # fmt: skip
+            cv2.fillPoly(
+                image,
+                [np.round(p * 16).astype(np.int32) for p in polygons],
+                colour,
+                lineType=cv2.LINE_AA,
+                shift=4,
+            )
 
     def render(
-        self, position_ned: Tuple[float, float, float], camera_to_ned: Quaternion,
-        noise_sigma: float = 0.0, motion_blur_px: int = 0, exposure: float = 1.0,
+        self,
+        position_ned: Tuple[float, float, float],
+        camera_to_ned: Quaternion,
+        noise_sigma: float = 0.0,
+        motion_blur_px: int = 0,
+        exposure: float = 1.0,
         jpeg_quality: Optional[int] = None,
-    ) -> RenderedFrame:  # fmt: skip
+    ) -> RenderedFrame:
         """The frame a camera at ``position_ned`` with attitude ``camera_to_ned`` takes."""
         position = np.asarray(position_ned, dtype=np.float64)
         agl = -position[2] - float(self._heights(position[:1], position[1:2])[0])

@@ -50,9 +50,13 @@ class SimCameraReader(FrameReader):
     """The synthetic camera as a capture source: renders the true pose at each tick."""
 
     def __init__(
-        self, autopilot: SimAutopilot, camera: SyntheticCamera, rate_hz: float,
-        fixed_mount: bool = False, clock_ns: Any = time.monotonic_ns,
-    ) -> None:  # fmt: skip
+        self,
+        autopilot: SimAutopilot,
+        camera: SyntheticCamera,
+        rate_hz: float,
+        fixed_mount: bool = False,
+        clock_ns: Any = time.monotonic_ns,
+    ) -> None:
         self.autopilot, self.camera, self.fixed_mount = autopilot, camera, fixed_mount
         self.period_ns = int(1e9 / rate_hz)
         self.clock_ns = clock_ns
@@ -202,13 +206,15 @@ def build_sim(
     reader itself (one that fails, one that plays prerendered frames); ``misbehaviour``
     overrides :class:`SimOptions` (for tests: garbage bytes, loss, a reboot).
     """
-    options = SimOptions(**{
-        "connection": autopilot_connection(config.telemetry.connection),
-        "seed": seed,
-        "start_at_s": start_at_s,
-        "gimbal": "fixed" if config.camera.mount == "fixed" else "v2",
-        **misbehaviour,
-    })  # fmt: skip
+    options = SimOptions(
+        **{
+            "connection": autopilot_connection(config.telemetry.connection),
+            "seed": seed,
+            "start_at_s": start_at_s,
+            "gimbal": "fixed" if config.camera.mount == "fixed" else "v2",
+            **misbehaviour,
+        }
+    )
     autopilot = SimAutopilot(options)
     scene = Scene(autopilot.flight.terrain, seed)
     camera = SyntheticCamera(config.camera, scene, seed=seed)
@@ -233,16 +239,23 @@ def build_sim(
     experts = Experts(config)
     score = ScoreSink(reader, experts, scene)
     service = build_service(
-        config, sources, [*extra_sinks, score], zenoh=zenoh,
-        recording=recording_of(config), out=out, experts=experts,
-    )  # fmt: skip
+        config,
+        sources,
+        [*extra_sinks, score],
+        zenoh=zenoh,
+        recording=recording_of(config),
+        out=out,
+        experts=experts,
+    )
     return SimRun(autopilot, reader, service, score)
 
 
 async def fly(
-    run: SimRun, duration_s: float, stop: Optional[asyncio.Event] = None,
+    run: SimRun,
+    duration_s: float,
+    stop: Optional[asyncio.Event] = None,
     autopilot_thread: bool = True,
-) -> ServiceReport:  # fmt: skip
+) -> ServiceReport:
     """Fly for ``duration_s`` (or until ``stop``): the autopilot on its thread, the service here.
 
     ``autopilot_thread=False``: the autopilot flies elsewhere (another process,
@@ -269,14 +282,20 @@ async def fly(
 def score_lines(score: Score) -> List[str]:
     """The flight against the world's truth: recall, precision, georeferencing at nadir."""
     recall, precision = score.rates()
-    lines = [f"against the truth: recall {fmt_optional(recall, '.2f')}, precision "
-             f"{fmt_optional(precision, '.2f')}"]  # fmt: skip
+    lines = [
+        f"against the truth: recall {fmt_optional(recall, '.2f')}, precision "
+        f"{fmt_optional(precision, '.2f')}"
+    ]
     for name in sorted(score.true):
         r, p = score.rates(name)
-        lines.append(f"  {name}: recall {fmt_optional(r, '.2f')}, precision "
-                     f"{fmt_optional(p, '.2f')} ({score.true[name]} true objects)")  # fmt: skip
-    for label, errors in (("detected boxes", score.nadir_errors_m),
-                          ("true boxes", score.nadir_truth_box_errors_m)):  # fmt: skip
+        lines.append(
+            f"  {name}: recall {fmt_optional(r, '.2f')}, precision "
+            f"{fmt_optional(p, '.2f')} ({score.true[name]} true objects)"
+        )
+    for label, errors in (
+        ("detected boxes", score.nadir_errors_m),
+        ("true boxes", score.nadir_truth_box_errors_m),
+    ):
         if errors:
             values = np.array([e for e, _ in errors])
             within = float(np.mean([e <= b for e, b in errors]))

@@ -32,12 +32,25 @@ DIRT: Color = (80, 110, 140)
 ASPHALT: Color = (70, 70, 72)
 PARKING: Color = (95, 95, 98)
 CAR_COLOURS: Tuple[Color, ...] = (
-    (230, 230, 230), (20, 20, 20), (40, 40, 170), (160, 60, 30), (140, 140, 145),
-    (30, 110, 200), (60, 140, 60), (200, 200, 60), (90, 90, 100), (40, 180, 230),
-)  # fmt: skip
+    (230, 230, 230),
+    (20, 20, 20),
+    (40, 40, 170),
+    (160, 60, 30),
+    (140, 140, 145),
+    (30, 110, 200),
+    (60, 140, 60),
+    (200, 200, 60),
+    (90, 90, 100),
+    (40, 180, 230),
+)
 
-TREE_COLOURS: Tuple[Color, ...] = ((30, 80, 30), (40, 100, 35), (35, 120, 45), (25, 90, 50),
-                                   (45, 110, 30))  # fmt: skip
+TREE_COLOURS: Tuple[Color, ...] = (
+    (30, 80, 30),
+    (40, 100, 35),
+    (35, 120, 45),
+    (25, 90, 50),
+    (45, 110, 30),
+)
 
 SIZES_M = {  # class: (length range, width range)
     "car": ((3.9, 4.9), (1.7, 1.9)),
@@ -172,21 +185,35 @@ class Scene:
                 rng.uniform(-math.pi, math.pi),
             )
         for _ in range(40):  # things that are none of the classes
-            objects.append(GroundObject(
-                len(objects), "distractor", rng.uniform(AREA_MIN[0], AREA_MAX[0]),
-                rng.uniform(AREA_MIN[1], AREA_MAX[1]), rng.uniform(-math.pi, math.pi),
-                rng.uniform(1.0, 6.0), rng.uniform(0.6, 3.0),
-                rng.choice([(30, 80, 200), (200, 160, 40), (220, 220, 220), (20, 60, 20)]),
-            ))  # fmt: skip
+            objects.append(
+                GroundObject(
+                    len(objects),
+                    "distractor",
+                    rng.uniform(AREA_MIN[0], AREA_MAX[0]),
+                    rng.uniform(AREA_MIN[1], AREA_MAX[1]),
+                    rng.uniform(-math.pi, math.pi),
+                    rng.uniform(1.0, 6.0),
+                    rng.uniform(0.6, 3.0),
+                    rng.choice([(30, 80, 200), (200, 160, 40), (220, 220, 220), (20, 60, 20)]),
+                )
+            )
         self.objects = objects
         self.trees = [
-            Tree(rng.uniform(AREA_MIN[0], AREA_MAX[0]), rng.uniform(AREA_MIN[1], AREA_MAX[1]),
-                 rng.uniform(1.5, 4.0), rng.choice(TREE_COLOURS))
+            Tree(
+                rng.uniform(AREA_MIN[0], AREA_MAX[0]),
+                rng.uniform(AREA_MIN[1], AREA_MAX[1]),
+                rng.uniform(1.5, 4.0),
+                rng.choice(TREE_COLOURS),
+            )
             for _ in range(260)
-        ]  # fmt: skip
+        ]
         # Trees do not stand on roads or cars.
-        self.trees = [t for t in self.trees if not self._on_road(t.north_m, t.east_m, t.radius_m)
-                      and not self._in_parking(t.north_m, t.east_m, t.radius_m)]  # fmt: skip
+        self.trees = [
+            t
+            for t in self.trees
+            if not self._on_road(t.north_m, t.east_m, t.radius_m)
+            and not self._in_parking(t.north_m, t.east_m, t.radius_m)
+        ]
         self.landuse = self._landuse()
         self.centres = np.array([(o.north_m, o.east_m) for o in objects])
         self.corners = np.stack([o.corners_ne() for o in objects])
@@ -214,13 +241,18 @@ class Scene:
         cols = int((AREA_MAX[1] - AREA_MIN[1]) / LANDUSE_M_PER_PX)
         rng = np.random.default_rng(self.seed)
         # Grass with slow variation in hue and brightness.
-        low = cv2.resize(rng.normal(0.0, 1.0, (rows // 64, cols // 64, 3)).astype(np.float32),
-                         (cols, rows), interpolation=cv2.INTER_CUBIC)  # fmt: skip
+        low = cv2.resize(
+            rng.normal(0.0, 1.0, (rows // 64, cols // 64, 3)).astype(np.float32),
+            (cols, rows),
+            interpolation=cv2.INTER_CUBIC,
+        )
         image = np.clip(np.array(GRASS, np.float32) + 14.0 * low, 0, 255)
 
         def px(north: float, east: float) -> Tuple[int, int]:
-            return (int((east - AREA_MIN[1]) / LANDUSE_M_PER_PX),
-                    int((north - AREA_MIN[0]) / LANDUSE_M_PER_PX))  # fmt: skip
+            return (
+                int((east - AREA_MIN[1]) / LANDUSE_M_PER_PX),
+                int((north - AREA_MIN[0]) / LANDUSE_M_PER_PX),
+            )
 
         for north, east, radius in self.dirt_patches:
             cv2.circle(image, px(north, east), int(radius / LANDUSE_M_PER_PX), DIRT, -1)

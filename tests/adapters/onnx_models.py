@@ -16,9 +16,11 @@ from onnx import TensorProto, helper, numpy_helper
 
 
 def constant_detector(
-    path: Path, candidates: Union[np.ndarray, Dict[str, np.ndarray]],
-    input_hw: Sequence[Union[int, str]] = ("h", "w"), metadata: Optional[Dict[str, str]] = None,
-) -> Path:  # fmt: skip
+    path: Path,
+    candidates: Union[np.ndarray, Dict[str, np.ndarray]],
+    input_hw: Sequence[Union[int, str]] = ("h", "w"),
+    metadata: Optional[Dict[str, str]] = None,
+) -> Path:
     """A model whose output is ``candidates`` (any layout's array), whatever the image.
 
     A dict gives several outputs, by name, in its order.
@@ -53,5 +55,8 @@ def yolov8_candidates(
 
 
 def onboard_metadata(layout: str, classes: Sequence[str]) -> Dict[str, str]:
-    return {"onboard.layout": layout, "onboard.classes": json.dumps(list(classes)),
-            "onboard.name": "test-model"}  # fmt: skip
+    return {
+        "onboard.layout": layout,
+        "onboard.classes": json.dumps(list(classes)),
+        "onboard.name": "test-model",
+    }

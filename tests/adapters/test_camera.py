@@ -23,8 +23,9 @@ def _write_video(path: Path, count: int) -> None:
     writer.release()
 
 
-def _capture(source: str, options: Optional[CaptureOptions] = None,
-             **clock: object) -> Tuple[List[Frame], CameraCapture]:  # fmt: skip
+def _capture(
+    source: str, options: Optional[CaptureOptions] = None, **clock: object
+) -> Tuple[List[Frame], CameraCapture]:
     async def scenario() -> Tuple[List[Frame], CameraCapture]:
         slot = LatestFrameSlot(asyncio.get_running_loop())
         frames: List[Frame] = []
@@ -54,8 +55,9 @@ def test_a_video_file_is_stamped_at_exposure_and_numbered(tmp_path: Path) -> Non
     video = tmp_path / "flight.avi"
     _write_video(video, 12)
     ticks = itertools.count(1_000_000_000, 40_000_000)  # 25 fps of monotonic time
-    frames, camera = _capture(str(video), CaptureOptions(exposure_latency_ns=15_000_000),
-                              clock_ns=lambda: next(ticks))  # fmt: skip
+    frames, camera = _capture(
+        str(video), CaptureOptions(exposure_latency_ns=15_000_000), clock_ns=lambda: next(ticks)
+    )
     assert camera.status.frames == 12
     assert (camera.status.opens, camera.status.reopens) == (1, 0)
     for frame in frames:

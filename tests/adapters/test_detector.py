@@ -25,8 +25,9 @@ def adaptive_model(tmp_path: Path) -> Path:
         [[100, 50, 30, 12], [102, 51, 30, 12], [300, 200, 4, 4], [500, 300, 30, 12]],
         [[0.9, 0.0], [0.8, 0.0], [0.0, 0.7], [0.1, 0.0]],
     )
-    return constant_detector(tmp_path / "bev.onnx", candidates,
-                             metadata=onboard_metadata("yolov8", ["car", "person"]))  # fmt: skip
+    return constant_detector(
+        tmp_path / "bev.onnx", candidates, metadata=onboard_metadata("yolov8", ["car", "person"])
+    )
 
 
 def test_a_dynamic_model_takes_the_adaptive_plan(tmp_path: Path) -> None:
@@ -96,15 +97,15 @@ def onboard_layout_model(tmp_path: Path, **extra: str) -> Path:
     level[0, 4:] = -20.0
     level[0, :, 2, 3] = [0.0, 0.0, np.log(30 / 8), np.log(12 / 8), 2.0, -20.0]  # car, 0.88
     level[0, :, 10, 10] = [0.0, 0.0, 0.0, 0.0, -20.0, -0.5]  # person, 0.38
-    metadata = {**onboard_metadata("onboard", ["car", "person"]), "onboard.strides": "[8]",
-                **extra}  # fmt: skip
+    metadata = {**onboard_metadata("onboard", ["car", "person"]), "onboard.strides": "[8]", **extra}
     return constant_detector(tmp_path / "ours.onnx", level, metadata=metadata)
 
 
 def test_our_layout_takes_its_strides_and_reference_from_the_model(tmp_path: Path) -> None:
     reference = '{"class": "car", "length_m": 4.5, "width_m": 1.8, "area_px2": 300}'
-    detector = OnnxDetector(onboard_layout_model(tmp_path, **{"onboard.reference": reference}),
-                            DEFAULTS.detector)  # fmt: skip
+    detector = OnnxDetector(
+        onboard_layout_model(tmp_path, **{"onboard.reference": reference}), DEFAULTS.detector
+    )
     assert detector.spec.strides == (8,)
     policy = detector.policy(DEFAULTS.adaptive)
     assert policy.reference_area_px2 == 300.0
@@ -118,8 +119,9 @@ def test_our_layout_takes_its_strides_and_reference_from_the_model(tmp_path: Pat
 
 
 def test_per_class_thresholds_replace_the_common_one(tmp_path: Path) -> None:
-    config = replace(DEFAULTS.detector, score_threshold=0.3,
-                     class_score_thresholds=(("person", 0.5),))  # fmt: skip
+    config = replace(
+        DEFAULTS.detector, score_threshold=0.3, class_score_thresholds=(("person", 0.5),)
+    )
     detector = OnnxDetector(onboard_layout_model(tmp_path), config)
     assert detector.class_thresholds() == [0.3, 0.5]
     plan = plan_for_altitude((1280, 720), 60.0, DEFAULTS.camera, DEFAULTS.adaptive)
@@ -141,9 +143,11 @@ def test_an_efficientdet_export_with_imagenet_normalisation(tmp_path: Path) -> N
     classification = np.zeros((1, len(anchors), 3))
     classification[0, 100, 2] = 0.8
     path = constant_detector(
-        tmp_path / "d0.onnx", {"classification": classification, "regression": regression},
-        input_hw=(512, 512), metadata={"onboard.classes": '["a", "b", "c"]'},
-    )  # fmt: skip
+        tmp_path / "d0.onnx",
+        {"classification": classification, "regression": regression},
+        input_hw=(512, 512),
+        metadata={"onboard.classes": '["a", "b", "c"]'},
+    )
     detector = OnnxDetector(path, DEFAULTS.detector, layout="efficientdet")
     assert detector.spec.mean == (0.485, 0.456, 0.406)
     plan = frame_plan(detector, (1280, 720), None, DEFAULTS)

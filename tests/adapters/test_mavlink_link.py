@@ -187,8 +187,9 @@ def unknown_id_frame(message_id: int) -> bytes:
     from pymavlink.generator import mavcrc
 
     payload = bytes(range(10))
-    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 7, 1, 1,
-                         message_id & 0xFFFF, message_id >> 16)  # fmt: skip
+    header = struct.pack(
+        "<BBBBBBBHB", 0xFD, len(payload), 0, 0, 7, 1, 1, message_id & 0xFFFF, message_id >> 16
+    )
     crc = mavcrc.x25crc(header[1:] + payload)
     return header + payload + struct.pack("<H", crc.crc)
 
@@ -204,8 +205,7 @@ def test_random_bytes_and_unknown_ids_do_not_break_the_link() -> None:
             rng = random.Random(9)
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
                 for i in range(50):
-                    sender.sendto(bytes(rng.getrandbits(8) for _ in range(64)),
-                                  ("127.0.0.1", port))  # fmt: skip
+                    sender.sendto(bytes(rng.getrandbits(8) for _ in range(64)), ("127.0.0.1", port))
                     sender.sendto(unknown_id_frame(42000 + i), ("127.0.0.1", port))
                     time.sleep(0.01)
 

@@ -25,11 +25,15 @@ from onboard.sim.flight import build_sim, fly
 from tests.helpers import assert_one_line_error, run_onboard
 from tests.test_service import KeepSink, loopback_config, loopback_toml, start_sim
 
-FOXGLOVE = {"/camera/image": "foxglove.CompressedImage",
-            "/camera/annotations": "foxglove.ImageAnnotations",
-            "/vehicle/fix": "foxglove.LocationFix", "/detections/fix": "foxglove.LocationFix",
-            "/onboard/detections": "onboard.detections/1", "/onboard/status": "onboard.status/1",
-            "/onboard/frame_state": "onboard.frame_state/1"}  # fmt: skip
+FOXGLOVE = {
+    "/camera/image": "foxglove.CompressedImage",
+    "/camera/annotations": "foxglove.ImageAnnotations",
+    "/vehicle/fix": "foxglove.LocationFix",
+    "/detections/fix": "foxglove.LocationFix",
+    "/onboard/detections": "onboard.detections/1",
+    "/onboard/status": "onboard.status/1",
+    "/onboard/frame_state": "onboard.frame_state/1",
+}
 
 
 def recording_config(directory: Path, **recorder: Any) -> Any:
@@ -110,8 +114,9 @@ def test_a_full_queue_drops_new_records_and_counts_them(tmp_path: Path) -> None:
 def test_files_rotate_by_duration_or_size_and_each_reads_whole(
     tmp_path: Path, rotate: Dict[str, Any]
 ) -> None:
-    config = dataclasses.replace(default_config().recorder, directory=str(tmp_path),
-                                 flush_s=0.1, **rotate)  # fmt: skip
+    config = dataclasses.replace(
+        default_config().recorder, directory=str(tmp_path), flush_s=0.1, **rotate
+    )
     recorder = FlightRecorder(config, {"test": "1"})
 
     async def main() -> None:
@@ -153,19 +158,25 @@ def test_after_sigkill_the_log_reads_up_to_its_last_chunk(tmp_path: Path) -> Non
 def test_log_info_on_a_foreign_file_is_one_line(tmp_path: Path) -> None:
     foreign = tmp_path / "flight.mcap"
     foreign.write_bytes(b"PK\x03\x04" + bytes(4096))
-    assert_one_line_error(run_onboard("log", "info", str(foreign)), str(foreign),
-                          "not an MCAP file")  # fmt: skip
-    assert_one_line_error(run_onboard("log", "info", str(tmp_path / "none.mcap")),
-                          "no such file")  # fmt: skip
+    assert_one_line_error(
+        run_onboard("log", "info", str(foreign)), str(foreign), "not an MCAP file"
+    )
+    assert_one_line_error(run_onboard("log", "info", str(tmp_path / "none.mcap")), "no such file")
 
 
-@pytest.mark.skipif(os.geteuid() != 0 if hasattr(os, "geteuid") else True,
-                    reason="mounting a small tmpfs needs root")  # fmt: skip
+@pytest.mark.skipif(
+    os.geteuid() != 0 if hasattr(os, "geteuid") else True,
+    reason="mounting a small tmpfs needs root",
+)
 def test_a_full_disk_stops_images_first_and_detections_go_on(tmp_path: Path) -> None:
     disk = tmp_path / "disk"
     disk.mkdir()
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)],
-                             capture_output=True, text=True, check=False)  # fmt: skip
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     if mounted.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
     try:
@@ -186,8 +197,9 @@ def test_a_full_disk_stops_images_first_and_detections_go_on(tmp_path: Path) -> 
 
 
 def test_recover_makes_a_cut_log_whole(tmp_path: Path) -> None:
-    config = dataclasses.replace(default_config().recorder, directory=str(tmp_path / "runs"),
-                                 flush_s=0.05)  # fmt: skip
+    config = dataclasses.replace(
+        default_config().recorder, directory=str(tmp_path / "runs"), flush_s=0.05
+    )
     recorder = FlightRecorder(config, {"camera": "test"})
 
     async def main() -> None:
@@ -216,8 +228,9 @@ def test_recover_makes_a_cut_log_whole(tmp_path: Path) -> None:
 
 
 def test_a_log_damaged_in_the_middle_is_read_up_to_the_damage(tmp_path: Path) -> None:
-    config = dataclasses.replace(default_config().recorder, directory=str(tmp_path),
-                                 flush_s=0.05, compression="none")  # fmt: skip
+    config = dataclasses.replace(
+        default_config().recorder, directory=str(tmp_path), flush_s=0.05, compression="none"
+    )
     recorder = FlightRecorder(config, {"test": "1"})
 
     async def main() -> None:

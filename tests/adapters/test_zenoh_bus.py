@@ -61,10 +61,13 @@ def test_messages_liveliness_and_info_reach_a_ground_station() -> None:
                 )
             )
             # history: tokens declared before the ground station came are reported too.
-            subscribers.append(gcs.liveliness().declare_subscriber(
-                "onboard/*/alive", lambda s: presence.append((str(s.key_expr), str(s.kind))),
-                history=True,
-            ))  # fmt: skip
+            subscribers.append(
+                gcs.liveliness().declare_subscriber(
+                    "onboard/*/alive",
+                    lambda s: presence.append((str(s.key_expr), str(s.kind))),
+                    history=True,
+                )
+            )
             sessions.append(gcs)
             assert wait_for(lambda: len(presence) == 1), "no liveliness token seen"
 
@@ -80,8 +83,10 @@ def test_messages_liveliness_and_info_reach_a_ground_station() -> None:
 
     asyncio.run(fly())
     assert wait_for(lambda: len(presence) == 2)
-    assert presence == [("onboard/uav-7/alive", "SampleKind.PUT"),
-                        ("onboard/uav-7/alive", "SampleKind.DELETE")]  # fmt: skip
+    assert presence == [
+        ("onboard/uav-7/alive", "SampleKind.PUT"),
+        ("onboard/uav-7/alive", "SampleKind.DELETE"),
+    ]
     assert received[0] == ("onboard/uav-7/detections", b'{"frame":1}')
     for subscriber in subscribers:
         subscriber.undeclare()
@@ -90,10 +95,16 @@ def test_messages_liveliness_and_info_reach_a_ground_station() -> None:
 
 def test_tls_and_passwords_become_zenoh_keys_it_accepts() -> None:
     config = dataclasses.replace(
-        DEFAULTS, mode="client", connect=("tls/127.0.0.1:7448",), listen=(),
-        tls_root_ca="ca.pem", tls_certificate="me.pem", tls_private_key="me.key",
-        username="pilot", password="secret",
-    )  # fmt: skip
+        DEFAULTS,
+        mode="client",
+        connect=("tls/127.0.0.1:7448",),
+        listen=(),
+        tls_root_ca="ca.pem",
+        tls_certificate="me.pem",
+        tls_private_key="me.key",
+        username="pilot",
+        password="secret",
+    )
     entries = dict(session_entries(config))
     assert entries["mode"] == '"client"'
     assert entries["transport/link/tls/root_ca_certificate"] == '"ca.pem"'
@@ -107,13 +118,17 @@ def test_tls_and_passwords_become_zenoh_keys_it_accepts() -> None:
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ('[zenoh]\nvehicle_id = "a/b"\n',
-         "zenoh.vehicle_id must be letters, digits, '-' or '_', got " + '"a/b"'),
+        (
+            '[zenoh]\nvehicle_id = "a/b"\n',
+            "zenoh.vehicle_id must be letters, digits, '-' or '_', got " + '"a/b"',
+        ),
         ('[zenoh]\nmode = "router"\n', "zenoh.mode must be one of"),
-        ('[zenoh]\ntls_certificate = "me.pem"\n',
-         "zenoh.tls_private_key and tls_certificate must be given together"),
+        (
+            '[zenoh]\ntls_certificate = "me.pem"\n',
+            "zenoh.tls_private_key and tls_certificate must be given together",
+        ),
     ],
-)  # fmt: skip
+)
 def test_bad_zenoh_settings_are_one_line(write_toml: WriteToml, text: str, message: str) -> None:
     path = write_toml(text)
     with pytest.raises(ConfigError) as caught:

@@ -29,9 +29,13 @@ def test_nadir_image_top_is_north_and_right_is_east() -> None:
 
 
 @given(
-    st.floats(-60, 60), st.floats(-89, -20), st.floats(-180, 180),
-    st.floats(0, 1279), st.floats(0, 719), st.floats(5, 300),
-)  # fmt: skip
+    st.floats(-60, 60),
+    st.floats(-89, -20),
+    st.floats(-180, 180),
+    st.floats(0, 1279),
+    st.floats(0, 719),
+    st.floats(5, 300),
+)
 def test_a_pixel_ray_meets_the_ground_where_the_ground_projects_back(
     roll: float, pitch: float, yaw: float, u: float, v: float, altitude: float
 ) -> None:

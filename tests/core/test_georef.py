@@ -20,8 +20,9 @@ INTRINSICS = Intrinsics.from_camera(CAMERA)
 
 
 def camera_attitude(pitch_deg: float, yaw_deg: float = 0.0) -> tuple:
-    return quat_multiply(quat_from_euler_deg(0.0, 0.0, yaw_deg),
-                         quat_from_euler_deg(0.0, pitch_deg, 0.0))  # fmt: skip
+    return quat_multiply(
+        quat_from_euler_deg(0.0, 0.0, yaw_deg), quat_from_euler_deg(0.0, pitch_deg, 0.0)
+    )
 
 
 def test_meters_per_degree_are_wgs84s() -> None:
@@ -33,8 +34,9 @@ def test_meters_per_degree_are_wgs84s() -> None:
 
 def test_the_image_centre_at_nadir_is_below_the_vehicle() -> None:
     centre = np.array([[INTRINSICS.cx_px, INTRINSICS.cy_px]])
-    ground = georeference(centre, camera_attitude(-90.0), INTRINSICS, 48.5, 9.05, 50.0,
-                          attitude_sigma_deg=1.0)  # fmt: skip
+    ground = georeference(
+        centre, camera_attitude(-90.0), INTRINSICS, 48.5, 9.05, 50.0, attitude_sigma_deg=1.0
+    )
     assert ground.hits.tolist() == [True]
     assert ground.lat_deg[0] == pytest.approx(48.5, abs=1e-9)
     assert ground.lon_deg[0] == pytest.approx(9.05, abs=1e-9)
@@ -51,8 +53,13 @@ def test_a_nadir_pixel_step_is_one_gsd() -> None:
     assert step == pytest.approx(100 * gsd, rel=1e-6)
 
 
-@given(st.floats(-89.0, -35.0), st.floats(-180.0, 180.0), st.floats(5.0, 150.0),
-       st.floats(0.0, 1279.0), st.floats(0.0, 719.0))  # fmt: skip
+@given(
+    st.floats(-89.0, -35.0),
+    st.floats(-180.0, 180.0),
+    st.floats(5.0, 150.0),
+    st.floats(0.0, 1279.0),
+    st.floats(0.0, 719.0),
+)
 def test_ground_points_project_back_to_their_pixels(
     pitch: float, yaw: float, altitude: float, u: float, v: float
 ) -> None:

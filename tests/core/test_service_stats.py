@@ -45,5 +45,7 @@ def test_health_names_each_problem() -> None:
         "2 frames failed",
     ]
     assert service_health("ok", False, False, "terrain", [], 0) == (
-        "down", ["camera not delivering"])  # fmt: skip
+        "down",
+        ["camera not delivering"],
+    )
     assert service_health("ok", False, True, "terrain", [], 0)[0] == "degraded"

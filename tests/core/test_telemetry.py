@@ -61,8 +61,15 @@ def attitude(
 
 
 def terrain_report(ground_amsl_m: float, height_m: float) -> SimpleNamespace:
-    return msg(lat=0, lon=0, spacing=100, terrain_height=ground_amsl_m,
-               current_height=height_m, pending=0, loaded=504)  # fmt: skip
+    return msg(
+        lat=0,
+        lon=0,
+        spacing=100,
+        terrain_height=ground_amsl_m,
+        current_height=height_m,
+        pending=0,
+        loaded=504,
+    )
 
 
 def feed(telemetry: Telemetry, kind: str, message: SimpleNamespace, arrival_ms: int) -> None:
@@ -256,8 +263,12 @@ def climb_late(with_timesync: bool) -> Telemetry:
         if with_timesync:
             sent = (t_local_ms - 1) * MS
             telemetry.add_timesync(sent, sent + MS - 100_000 * MS, sent + 2 * MS)
-        feed(telemetry, "GLOBAL_POSITION_INT", position(t_local_ms - 100_000, float(i)),
-             t_local_ms + 30)  # fmt: skip
+        feed(
+            telemetry,
+            "GLOBAL_POSITION_INT",
+            position(t_local_ms - 100_000, float(i)),
+            t_local_ms + 30,
+        )
     return telemetry
 
 

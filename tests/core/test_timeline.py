@@ -13,9 +13,11 @@ MS = 1_000_000
 
 
 @given(
-    st.floats(-1000, 1000), st.floats(-50, 50), st.integers(1, 100),
+    st.floats(-1000, 1000),
+    st.floats(-50, 50),
+    st.integers(1, 100),
     st.floats(0.0, 1.0),
-)  # fmt: skip
+)
 def test_linear_motion_is_interpolated_exactly(
     start_m: float, speed_m_s: float, period_ms: int, where: float
 ) -> None:

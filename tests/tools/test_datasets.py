@@ -36,12 +36,12 @@ def test_visdrone(tmp_path: Path) -> None:
     write_image(tmp_path / "images" / "0000001_00000_d_0000001.jpg", 96, 54)
     (tmp_path / "annotations").mkdir()
     (tmp_path / "annotations" / "0000001_00000_d_0000001.txt").write_text(
-        "684,8,273,116,0,0,0,0\n"      # ignored region
-        "406,119,265,70,1,4,0,0\n"     # car
-        "255,22,119,128,1,5,0,1\n"     # van
-        "1,1,10,10,1,11,0,0\n"         # others: not an object to learn
-        "30,40,5,12,1,1,0,0,\n"        # pedestrian, trailing comma as in the files
-    )  # fmt: skip
+        "684,8,273,116,0,0,0,0\n"  # ignored region
+        "406,119,265,70,1,4,0,0\n"  # car
+        "255,22,119,128,1,5,0,1\n"  # van
+        "1,1,10,10,1,11,0,0\n"  # others: not an object to learn
+        "30,40,5,12,1,1,0,0,\n"  # pedestrian, trailing comma as in the files
+    )
     dataset = read_visdrone(tmp_path)
     assert dataset["images"][0]["width"] == 96
     boxes = [(a["category_id"], a["bbox"]) for a in dataset["annotations"]]
@@ -94,14 +94,31 @@ def test_uavdt_frame_without_image(tmp_path: Path) -> None:
 
 def test_coco_extra_keys_pass_through_and_bev_by_angle(tmp_path: Path) -> None:
     path = tmp_path / "a.json"
-    path.write_text(json.dumps({
-        "images": [
-            {"id": 1, "width": 10, "height": 10, "file_name": "a.jpg", "off_nadir_deg": 3.0},
-            {"id": 2, "width": 10, "height": 10, "file_name": "b.jpg", "off_nadir_deg": 40.0},
-            {"id": 3, "width": 10, "height": 10, "file_name": "c.jpg"},
-        ],
-        "annotations": [], "categories": [{"id": 1, "name": "car"}],
-    }))  # fmt: skip
+    path.write_text(
+        json.dumps(
+            {
+                "images": [
+                    {
+                        "id": 1,
+                        "width": 10,
+                        "height": 10,
+                        "file_name": "a.jpg",
+                        "off_nadir_deg": 3.0,
+                    },
+                    {
+                        "id": 2,
+                        "width": 10,
+                        "height": 10,
+                        "file_name": "b.jpg",
+                        "off_nadir_deg": 40.0,
+                    },
+                    {"id": 3, "width": 10, "height": 10, "file_name": "c.jpg"},
+                ],
+                "annotations": [],
+                "categories": [{"id": 1, "name": "car"}],
+            }
+        )
+    )
     dataset = read_coco(path)
     birds, unknown = bev_only(dataset)
     assert [i["id"] for i in birds["images"]] == [1]

@@ -18,19 +18,34 @@ def ground_truth() -> Dict[str, Any]:
     images: List[Dict[str, Any]] = []
     annotations: List[Dict[str, Any]] = []
     for i, altitude in enumerate([12.0, 30.0, 60.0, 90.0, 110.0], 1):
-        images.append({"id": i, "width": 1280, "height": 720, "file_name": f"{i}.jpg",
-                       "altitude_agl_m": altitude})  # fmt: skip
+        images.append(
+            {
+                "id": i,
+                "width": 1280,
+                "height": 720,
+                "file_name": f"{i}.jpg",
+                "altitude_agl_m": altitude,
+            }
+        )
         for k in range(4):
-            annotations.append({"id": len(annotations) + 1, "image_id": i, "category_id": 1,
-                                "bbox": [100.0 + 200 * k, 100.0, 60.0, 30.0], "area": 1800.0,
-                                "iscrowd": 0})  # fmt: skip
-    return {"images": images, "annotations": annotations,
-            "categories": [{"id": 1, "name": "car"}]}  # fmt: skip
+            annotations.append(
+                {
+                    "id": len(annotations) + 1,
+                    "image_id": i,
+                    "category_id": 1,
+                    "bbox": [100.0 + 200 * k, 100.0, 60.0, 30.0],
+                    "area": 1800.0,
+                    "iscrowd": 0,
+                }
+            )
+    return {"images": images, "annotations": annotations, "categories": [{"id": 1, "name": "car"}]}
 
 
 def perfect(gt: Dict[str, Any]) -> List[Dict[str, Any]]:
-    return [{"image_id": a["image_id"], "category_id": 1, "bbox": a["bbox"], "score": 0.9}
-            for a in gt["annotations"]]  # fmt: skip
+    return [
+        {"image_id": a["image_id"], "category_id": 1, "bbox": a["bbox"], "score": 0.9}
+        for a in gt["annotations"]
+    ]
 
 
 def test_perfect_predictions_score_one() -> None:
