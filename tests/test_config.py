@@ -8,10 +8,18 @@ from typing import List
 
 import pytest
 
-from onboard.config import SCHEMA, ConfigError, default_config, load_config, render_example
+from onboard.config import (
+    REFERENCE_HEADING,
+    SCHEMA,
+    ConfigError,
+    default_config,
+    load_config,
+    render_example,
+    render_reference,
+)
 from onboard.core.resize import plan_for_altitude
 from tests.conftest import WriteToml
-from tests.helpers import EXAMPLE_CONFIG, assert_one_line_error, run_onboard
+from tests.helpers import EXAMPLE_CONFIG, ROOT, assert_one_line_error, run_onboard
 
 
 def test_the_example_documents_every_key_of_the_schema() -> None:
@@ -266,3 +274,14 @@ def test_per_class_thresholds_are_an_inline_table(write_toml: WriteToml) -> None
         write_toml("[detector]\nclass_score_thresholds = { person = 0.2, car = 0.45 }\n")
     )
     assert config.detector.class_score_thresholds == (("person", 0.2), ("car", 0.45))
+
+
+def test_the_manual_lists_every_key_as_declared() -> None:
+    # Regenerate with `onboard config reference` (the page's part from REFERENCE_HEADING on).
+    page = (ROOT / "docs" / "configuration.md").read_text(encoding="utf-8")
+    assert REFERENCE_HEADING in page
+    assert page[page.index(REFERENCE_HEADING) :] == render_reference()
+    for section in SCHEMA:
+        assert f"### `[{section.name}]`" in page
+        for key in section.keys:
+            assert f"| `{key.name}` |" in page

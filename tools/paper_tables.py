@@ -39,6 +39,7 @@ from onboard.adapters.detector import OnnxDetector
 from onboard.config import Config, default_config
 from onboard.models import model_path
 from onboard.pipeline import detect_frame
+from tools import recorded_command
 from tools.dataset_splits import is_birds_eye
 from tools.evaluate import (
     ALTITUDE_BINS_M,
@@ -349,7 +350,7 @@ def render(results: Dict[str, Dict[str, Dict[str, Any]]], counts: Dict[str, int]
         + " | ".join(f"{v:.1f}" for v in nadir["bev"]["ms_by_side"].values())
         + " |",
         "",
-        f"Command: `{' '.join(sys.argv)}`",
+        f"Command: `{recorded_command('tools.paper_tables', sys.argv[1:])}`",
         "",
     ]
     return "\n".join(lines)

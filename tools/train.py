@@ -60,7 +60,7 @@ from onboard.core.resize import (
 )
 from onboard.preprocess import prepare_input
 from onboard.types import AdaptiveConfig, Camera, ResizePlan
-from tools import nets
+from tools import nets, recorded_command
 from tools.dataset_splits import is_birds_eye
 from tools.evaluate import coco_results, coco_scores
 
@@ -473,7 +473,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             "threads": torch.get_num_threads(),
             "batch": args.batch,
             "crop": args.crop,
-            "command": " ".join(sys.argv),
+            "command": recorded_command("tools.train", sys.argv[1:]),
             "torch": torch.__version__,
             "previous": previous,
             "total_iterations": iteration + 1 + sum(p["iterations"] for p in previous),

@@ -1,4 +1,4 @@
-"""``onboard config check F`` and ``onboard config example``."""
+"""``onboard config check F``, ``onboard config example`` and ``onboard config reference``."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 from typing import IO
 
 from onboard.commands.common import load, reference_line
-from onboard.config import render_example
+from onboard.config import render_example, render_reference
 
 NAME = "config"
 HELP = "check a configuration, or print the example"
@@ -23,6 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "example", help="print a configuration with every key, its unit and default"
     )
     example.set_defaults(handler=print_example)
+    reference = actions.add_parser(
+        "reference", help="print every key as Markdown tables (docs/configuration.md)"
+    )
+    reference.set_defaults(handler=print_reference)
 
 
 def check_config(args: argparse.Namespace, out: IO[str]) -> int:
@@ -38,4 +42,9 @@ def check_config(args: argparse.Namespace, out: IO[str]) -> int:
 
 def print_example(args: argparse.Namespace, out: IO[str]) -> int:
     out.write(render_example())
+    return 0
+
+
+def print_reference(args: argparse.Namespace, out: IO[str]) -> int:
+    out.write(render_reference())
     return 0
