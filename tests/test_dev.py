@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import importlib.util
+import subprocess
 import sys
+from pathlib import Path
 from types import ModuleType
+from typing import Any, List, Sequence, Tuple
 
 import pytest
 
@@ -57,3 +60,35 @@ def test_an_interpreter_that_does_not_run_has_no_version() -> None:
 def test_unknown_commands_are_refused(capsys: pytest.CaptureFixture[str]) -> None:
     assert dev.main(["deploy"]) == 2
     assert "unknown command 'deploy'" in capsys.readouterr().err
+
+
+def test_the_service_environment_has_no_training_stack_and_the_check_adds_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    installs: List[List[str]] = []
+
+    def fake_run(argv: Sequence[str], **_: object) -> Any:
+        if list(argv[1:3]) == ["-m", "venv"]:
+            Path(argv[3]).mkdir(parents=True)
+        return subprocess.CompletedProcess(list(argv), 0)
+
+    monkeypatch.setattr(dev, "pip_install", lambda venv, extras: installs.append(list(extras)))
+    monkeypatch.setattr(dev, "interpreter_version", lambda python: (3, 11, 7))
+    monkeypatch.setattr(dev.subprocess, "run", fake_run)
+    venv = tmp_path / "venv"
+    dev.ensure_venv(venv, "python3")  # what `dev.py onboard` asks for
+    dev.ensure_venv(venv, "python3")  # reused as it is
+    assert installs == [[]]
+    dev.ensure_venv(venv, "python3", dev.CHECK_EXTRAS)  # `dev.py check`: the extras added
+    dev.ensure_venv(venv, "python3")  # more than asked for serves
+    assert installs == [[], ["dev", "train"]]
+
+
+def test_dev_onboard_asks_for_the_service_dependencies_only(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    asked: List[Tuple[object, ...]] = []
+    monkeypatch.setattr(dev, "ensure_venv", lambda *args: asked.append(args) or Path("python"))
+    monkeypatch.setattr(dev.os, "execv", lambda *args: None)
+    dev.cmd_onboard(["sim"])
+    assert asked == [(dev.DEFAULT_VENV, sys.executable)]
