@@ -119,10 +119,22 @@ class Service:
         self._link: Optional[Link] = None
         self._camera: Optional[Camera] = None
         self._slot: Optional[LatestFrameSlot] = None
-        self._queue: DropOldestQueue[Outgoing] = DropOldestQueue(config.service.publish_queue)
-        # Detector results; the thread makes one per frame and the loop takes each at once.
-        self._detected: DropOldestQueue[Detected] = DropOldestQueue(64)
+        # Made in run(): before 3.10, asyncio objects bind to the loop there is when they
+        # are made, and the service is built before asyncio.run starts its loop.
+        self._queues: Optional[Tuple[DropOldestQueue[Outgoing], DropOldestQueue[Detected]]] = None
         self._detection_done: Optional[asyncio.Event] = None
+
+    @property
+    def _queue(self) -> DropOldestQueue[Outgoing]:
+        """Messages to the sinks (bounded, drop-oldest)."""
+        assert self._queues is not None, "inside run()"
+        return self._queues[0]
+
+    @property
+    def _detected(self) -> DropOldestQueue[Detected]:
+        """Detector results: the thread makes one per frame and the loop takes each at once."""
+        assert self._queues is not None, "inside run()"
+        return self._queues[1]
 
     def warm_up(self) -> Dict[str, int]:
         """Every input shape of both experts, before the first frame."""
@@ -374,6 +386,7 @@ class Service:
         loop_cpu_started = time.thread_time_ns()
         process_cpu_started = time.process_time_ns()
         self._slot = LatestFrameSlot(loop, lossless=self.sources.lossless)
+        self._queues = (DropOldestQueue(self.config.service.publish_queue), DropOldestQueue(64))
         self._detection_done = asyncio.Event()
         raw = [s.raw_mavlink for s in self.sinks if s.wants_raw_mavlink]
         stop_started = 0
@@ -424,7 +437,8 @@ class Service:
             report.frames_captured = self._camera.status.frames
             if self._camera.status.cpu_ns:
                 self.cpu.add("capture", self._camera.status.cpu_ns)
-        report.publish_dropped = self._queue.dropped
+        if self._queues is not None:
+            report.publish_dropped = self._queue.dropped
         on_loop = ("publishing", "status")
         loop_cpu = time.thread_time_ns() - loop_cpu_started
         loop_cpu -= sum(v for k, v in self.cpu.cpu_ns.items() if k in on_loop)

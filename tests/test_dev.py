@@ -88,7 +88,12 @@ def test_dev_onboard_asks_for_the_service_dependencies_only(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     asked: List[Tuple[object, ...]] = []
-    monkeypatch.setattr(dev, "ensure_venv", lambda *args: asked.append(args) or Path("python"))
+
+    def ensure_venv(*args: object) -> Path:
+        asked.append(args)
+        return Path("python")
+
+    monkeypatch.setattr(dev, "ensure_venv", ensure_venv)
     monkeypatch.setattr(dev.os, "execv", lambda *args: None)
     dev.cmd_onboard(["sim"])
     assert asked == [(dev.DEFAULT_VENV, sys.executable)]
