@@ -94,6 +94,20 @@ def _image_size(path: Path) -> Tuple[int, int]:
     return int(image.shape[1]), int(image.shape[0])
 
 
+def _annotation(
+    annotation_id: int, image_id: int, category: int, left: float, top: float, w: float, h: float
+) -> Dict[str, Any]:
+    """One COCO annotation of a box given by its left, top, width and height."""
+    return {
+        "id": annotation_id,
+        "image_id": image_id,
+        "category_id": category,
+        "bbox": [left, top, w, h],
+        "area": w * h,
+        "iscrowd": 0,
+    }
+
+
 def _categories(names: Sequence[str], skip: Sequence[str]) -> List[Dict[str, Any]]:
     return [{"id": i, "name": n} for i, n in enumerate(names) if n and n not in skip]
 
@@ -128,14 +142,7 @@ def read_visdrone(root: Path) -> Dataset:
             if score == 0 or category in (0, 11):
                 continue  # ignored regions and "others" are not objects to learn
             annotations.append(
-                {
-                    "id": len(annotations) + 1,
-                    "image_id": image_id,
-                    "category_id": category,
-                    "bbox": [left, top, w, h],
-                    "area": w * h,
-                    "iscrowd": 0,
-                }
+                _annotation(len(annotations) + 1, image_id, category, left, top, w, h)
             )
     return {
         "images": images,
@@ -192,14 +199,7 @@ def read_uavdt(root: Path, gt_root: Optional[Path] = None) -> Dataset:
             if not 1 <= category <= 3:
                 raise DatasetError(f"{gt_path}:{line_no}: object_category {category} is not 1–3")
             annotations.append(
-                {
-                    "id": len(annotations) + 1,
-                    "image_id": frames[frame],
-                    "category_id": category,
-                    "bbox": [left, top, w, h],
-                    "area": w * h,
-                    "iscrowd": 0,
-                }
+                _annotation(len(annotations) + 1, frames[frame], category, left, top, w, h)
             )
     return {
         "images": images,
