@@ -110,6 +110,7 @@ KINDS = (
     "integer list",
     "string list",
     "number table",
+    "string table",
 )
 
 
@@ -124,6 +125,7 @@ KIND_OF_ANNOTATION = {
     "Tuple[int, ...]": "integer list",
     "Tuple[str, ...]": "string list",
     "Tuple[Tuple[str, float], ...]": "number table",
+    "Tuple[Tuple[str, str], ...]": "string table",
 }
 
 
@@ -307,6 +309,10 @@ def _convert(key: Key, value: Any) -> Tuple[Any, Optional[str]]:
         ):
             return None, f"must be a table of finite numbers, got {_describe(value)}"
         return tuple((str(k), float(v)) for k, v in value.items()), None
+    if key.kind == "string table":
+        if not isinstance(value, dict) or not all(isinstance(v, str) for v in value.values()):
+            return None, f"must be a table of strings, got {_describe(value)}"
+        return tuple((str(k), v) for k, v in value.items()), None
     if key.kind == "string list":
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             return None, f"must be a list of strings, got {_describe(value)}"
@@ -423,7 +429,7 @@ def _wrap(text: str, width: int = 78) -> List[str]:
 
 
 def _example_value(key: Key) -> str:
-    if key.kind == "number table":
+    if key.kind in ("number table", "string table"):
         return _toml(dict(key.default))
     return _toml(key.default)
 

@@ -10,7 +10,7 @@ half, :func:`detect_frame`.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,10 +19,12 @@ from onboard.adapters.detector import OnnxDetector
 from onboard.config import Config
 from onboard.core.boxes import Detections
 from onboard.core.camera_model import Intrinsics
+from onboard.core.classes import unknown_threshold_class
 from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
 from onboard.core.georef import GroundPoints, georeference
 from onboard.core.messages import box_records, detection_message
 from onboard.core.resize import bucket_shapes, plan_for_altitude, plan_letterbox
+from onboard.errors import OnboardError
 from onboard.models import model_path
 from onboard.ports import FrameDetections, PlanInputs, ProcessedFrame, StageTimes
 from onboard.types import Frame, ResizePlan, SizeWH, VehicleState
@@ -71,10 +73,26 @@ def detect_frame(
 def open_expert(
     expert: str, config: Config, model: Optional[str] = None, layout: Optional[str] = None
 ) -> OnnxDetector:
-    """One expert's session: ``model`` (bring your own), else the configured or bundled file."""
-    configured = config.experts.bev_model if expert == "bev" else config.experts.baseline_model
-    path = model or str(model_path(expert, configured))
-    return OnnxDetector(path, config.detector, layout=layout)
+    """One expert's session: ``model`` (bring your own), else the configured or bundled file;
+    ``layout`` overrides the configured layout and the model's metadata."""
+    experts = config.experts
+    bev = expert == "bev"
+    path = model or str(model_path(expert, experts.bev_model if bev else experts.baseline_model))
+    configured_layout = experts.bev_layout if bev else experts.baseline_layout
+    labels = experts.bev_labels_file if bev else experts.baseline_labels_file
+    return OnnxDetector(path, config.detector, layout or configured_layout or None, labels)
+
+
+def check_thresholds(config: Config, detectors: Sequence[OnnxDetector]) -> None:
+    """A one-line error when ``[detector] class_score_thresholds`` names a class that none of
+    ``detectors`` has, under its own name or its mapped one."""
+    known = sorted(
+        {n for d in detectors for n in d.spec.classes}
+        | {m for d in detectors for m in d.mapped if m is not None}
+    )
+    problem = unknown_threshold_class(config.detector.class_score_thresholds, known)
+    if problem is not None:
+        raise OnboardError(f"[detector] {problem}")
 
 
 def warm_up(detector: OnnxDetector, config: Config) -> int:
@@ -91,6 +109,7 @@ class Experts:
         self.config = config
         self.detectors: Dict[str, OnnxDetector] = {e: open_expert(e, config) for e in EXPERTS}
         self.previous: Optional[str] = None
+        check_thresholds(config, list(self.detectors.values()))
 
     def choose(self, off_nadir_deg: Optional[float], altitude_fresh: bool) -> ExpertChoice:
         choice = choose_expert(off_nadir_deg, altitude_fresh, self.previous, self.config.experts)
@@ -169,12 +188,13 @@ def process(
     ready_ns = clock_ns()
     found = result.detections
     ground, georef_reason = georeferencer.ground_of(state, found.boxes_xyxy, frame.size_wh)
-    names = tuple(detector.class_name(int(c)) for c in found.classes)
+    names = tuple(detector.mapped_name(int(c)) for c in found.classes)
     nan = [float("nan")] * len(found)
     boxes = box_records(
         found.boxes_xyxy.tolist(),
         found.scores.tolist(),
         names,
+        [detector.class_name(int(c)) for c in found.classes],
         nan if ground is None else ground.lat_deg.tolist(),
         nan if ground is None else ground.lon_deg.tolist(),
         nan if ground is None else ground.sigma_m.tolist(),
@@ -225,7 +245,8 @@ def detection_records(detector: OnnxDetector, found: Detections) -> List[Dict[st
     """Detections as JSON-ready records: class, score, box_xyxy in native pixels."""
     return [
         {
-            "class": detector.class_name(int(index)),
+            "class": detector.mapped_name(int(index)),
+            "model_class": detector.class_name(int(index)),
             "score": float(score),
             "box_xyxy": [float(v) for v in box],
         }

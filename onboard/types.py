@@ -195,6 +195,11 @@ class ResizePlan:
         return 1.0 - used / (self.input_wh[0] * self.input_wh[1])
 
 
+#: Output layouts the detector decodes (onboard.core.boxes).
+LAYOUTS = ("onboard", "yolov8", "yolov5", "yolox", "efficientdet")
+#: What happens to the classes a class map does not name.
+UNMAPPED_POLICIES = ("keep", "drop")
+
 #: Sources of the altitude above ground, as the configuration names them.
 ALTITUDE_SOURCES = ("rangefinder", "terrain", "relative", "barometric")
 BACKENDS = ("pymavlink", "mavsdk")
@@ -329,6 +334,18 @@ class DetectorConfig:
     iou_threshold: float = setting(
         0.5, "", "Per-class NMS: a box overlapping a better one by more than this is dropped.",
         within(0, 1))
+    labels_file: str = setting(
+        "", "", "Class names, one a line in class order, for a model that carries none in "
+        "its metadata (ours or Ultralytics' names); empty: none. [experts] bev_labels_file "
+        "and baseline_labels_file override it per expert.")
+    class_map: Tuple[Tuple[str, str], ...] = setting(
+        (), "", "Model class → the service's class (an inline table such as { bus = "
+        "\"truck\", motorcycle = \"car\" }); messages carry both. Empty: a COCO model gets "
+        "the COCO map (car, motorcycle → car; truck, bus → truck; person), any other model "
+        "its own names.")
+    unmapped: str = setting(
+        "keep", "", 'Classes the class map does not name: "keep" them under their own name, '
+        'or "drop" them.', one_of(UNMAPPED_POLICIES))
 
 
 @dataclass(frozen=True)
@@ -341,6 +358,17 @@ class ExpertsConfig:
         "", "", "ONNX file of the BEV adaptive expert; empty: the bundled one.")
     baseline_model: str = setting(
         "", "", "ONNX file of the baseline expert; empty: the bundled one.")
+    bev_layout: str = setting(
+        "", "", "Output layout of the BEV model when its metadata does not say: "
+        + ", ".join(LAYOUTS) + "; empty: from the metadata.", one_of(("", *LAYOUTS)))
+    baseline_layout: str = setting(
+        "", "", "Output layout of the baseline model when its metadata does not say; empty: "
+        "from the metadata.", one_of(("", *LAYOUTS)))
+    bev_labels_file: str = setting(
+        "", "", "Class names of the BEV model (one a line), in place of [detector] "
+        "labels_file; empty: that one.")
+    baseline_labels_file: str = setting(
+        "", "", "Class names of the baseline model, in place of [detector] labels_file.")
     bev_max_off_nadir_deg: float = setting(
         15.0, "deg", "Frames whose camera axis is within this angle of straight down go to "
         "the BEV expert.", within(0, 90))

@@ -45,8 +45,10 @@ from onboard.core.boxes import (
     decode_yolov5,
     decode_yolov8,
     decode_yolox,
+    layout_class_count,
     score_filter,
 )
+from onboard.core.classes import default_map, map_classes, parse_labels, resolve_class_names
 from onboard.core.resize import boxes_input_to_native
 from onboard.errors import OnboardError
 from onboard.preprocess import prepare_input
@@ -83,6 +85,8 @@ class ModelSpec:
     name: str
     layout: str
     classes: Tuple[str, ...]
+    #: Where the names came from: metadata, a labels file, or placeholders.
+    classes_from: str
     channels: str
     input_scale: float
     pad_value: float
@@ -99,16 +103,37 @@ class ModelSpec:
     metadata: Dict[str, str]
 
 
-def _classes(metadata: Dict[str, str], path: str) -> Tuple[str, ...]:
+def _metadata_names(metadata: Dict[str, str], path: str) -> List[Tuple[str, Optional[List[str]]]]:
+    """The class names the model itself carries: ours, then Ultralytics' (each None when
+    absent)."""
+    ours: Optional[List[str]] = None
     if "onboard.classes" in metadata:
-        return tuple(json.loads(metadata["onboard.classes"]))
+        listed = _json_metadata(metadata, "onboard.classes", path)
+        if not (isinstance(listed, list) and all(isinstance(n, str) for n in listed)):
+            raise DetectorError(f"{path}: metadata onboard.classes is not a list of names")
+        ours = listed
+    theirs: Optional[List[str]] = None
     if "names" in metadata:  # Ultralytics: "{0: 'person', 1: 'bicycle', ...}"
         try:
             names = ast.literal_eval(metadata["names"])
-        except (ValueError, SyntaxError):
+            theirs = [str(names[k]) for k in sorted(names)]
+        except (ValueError, SyntaxError, TypeError, AttributeError):
             raise DetectorError(f"{path}: metadata 'names' is not a dict of class names") from None
-        return tuple(str(names[k]) for k in sorted(names))
-    return ()
+    return [("metadata onboard.classes", ours), ("metadata names", theirs)]
+
+
+def _labels_file(path: str) -> Optional[List[str]]:
+    """The names of a labels file (one a line), None for no file; a file that cannot be read
+    is a one-line error."""
+    if not path:
+        return None
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise DetectorError(f"{path}: no such labels file") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise DetectorError(f"{path}: cannot read the labels file: {error}") from None
+    return list(parse_labels(text))
 
 
 def _json_metadata(metadata: Dict[str, str], key: str, path: str) -> Any:
@@ -140,8 +165,14 @@ class OnnxDetector:
     """One model in one onnxruntime session."""
 
     def __init__(
-        self, path: Union[str, Path], config: DetectorConfig, layout: Optional[str] = None
+        self,
+        path: Union[str, Path],
+        config: DetectorConfig,
+        layout: Optional[str] = None,
+        labels_file: str = "",
     ) -> None:
+        """``layout`` and ``labels_file`` (empty: ``[detector] labels_file``) override what
+        the model's metadata says."""
         import onnxruntime as ort
 
         self.config = config
@@ -168,12 +199,18 @@ class OnnxDetector:
         for note in self.provider_notes:
             LOG.info("%s: %s", self.path, note)
         self.providers = tuple(self.session.get_providers())
-        self.spec = self._spec(layout)
+        self.spec = self._spec(layout, labels_file or config.labels_file)
+        class_map = dict(config.class_map) or default_map(self.spec.classes)
+        mapped, problem = map_classes(self.spec.classes, class_map, config.unmapped == "keep")
+        if problem is not None:
+            raise DetectorError(f"{self.path}: [detector] {problem}")
+        #: Each model class in the service's taxonomy; None: dropped.
+        self.mapped = mapped
         # Fixed for the session's life: worked out once, not per frame.
         self.thresholds = self.class_thresholds()
         self._output_names = [o.name.lower() for o in self.session.get_outputs()]
 
-    def _spec(self, layout: Optional[str]) -> ModelSpec:
+    def _spec(self, layout: Optional[str], labels_file: str) -> ModelSpec:
         metadata = dict(self.session.get_modelmeta().custom_metadata_map)
         chosen = layout or metadata.get("onboard.layout")
         if chosen not in LAYOUTS:
@@ -181,6 +218,17 @@ class OnnxDetector:
                 f"{self.path}: output layout {chosen!r} unknown; give one of {', '.join(LAYOUTS)} "
                 "(the model's metadata onboard.layout, or --layout)"
             )
+        shapes = [list(o.shape) for o in self.session.get_outputs()]
+        count, problem = layout_class_count(chosen, shapes)
+        if problem is not None:
+            raise DetectorError(f"{self.path}: {problem}")
+        candidates = _metadata_names(metadata, self.path)
+        candidates.append((f"labels file {labels_file}", _labels_file(labels_file)))
+        names, problem = resolve_class_names(candidates, count)
+        if names is None:
+            raise DetectorError(f"{self.path}: {problem}")
+        if names.warning is not None:
+            LOG.warning("%s: %s", self.path, names.warning)
         preprocessing: Dict[str, Any] = dict(LAYOUT_INPUT[chosen])
         if "onboard.input" in metadata:
             preprocessing.update(_json_metadata(metadata, "onboard.input", self.path))
@@ -207,7 +255,8 @@ class OnnxDetector:
             path=self.path,
             name=metadata.get("onboard.name", Path(self.path).stem),
             layout=chosen,
-            classes=_classes(metadata, self.path),
+            classes=names.names,
+            classes_from=names.source,
             channels=str(preprocessing["channels"]),
             input_scale=float(preprocessing["scale"]),
             pad_value=float(preprocessing["pad_value"]),
@@ -253,7 +302,26 @@ class OnnxDetector:
         return [np.asarray(o) for o in outputs]
 
     def decode(self, outputs: Sequence[NDArray[np.float32]], plan: ResizePlan) -> Detections:
-        """Raw outputs → thresholded, per-class NMS'd detections in native pixels."""
+        """Raw outputs → thresholded, per-class NMS'd detections in native pixels, the classes
+        the map drops left out; outputs that do not fit the layout are a DetectorError."""
+        try:
+            found = self._decode_layout(outputs, plan)
+        except (ValueError, IndexError) as error:
+            shapes = [list(o.shape) for o in outputs]
+            raise DetectorError(
+                f"{self.path}: outputs {shapes} do not fit layout {self.spec.layout}: {error}"
+            ) from None
+        if len(found) and int(found.classes.max()) >= len(self.spec.classes):
+            raise DetectorError(
+                f"{self.path}: the model's output has more classes than the "
+                f"{len(self.spec.classes)} names of its {self.spec.classes_from}"
+            )
+        found = found.take(np.flatnonzero([self.mapped[int(c)] is not None for c in found.classes]))
+        return self._finish(found, plan)
+
+    def _decode_layout(
+        self, outputs: Sequence[NDArray[np.float32]], plan: ResizePlan
+    ) -> Detections:
         layout = self.spec.layout
         thresholds = self.thresholds
         if layout == "onboard":
@@ -269,7 +337,10 @@ class OnnxDetector:
             found = decode_efficientdet(
                 regression, classification, (plan.input_wh[1], plan.input_wh[0])
             )
-        found = score_filter(found, self.config.score_threshold, thresholds)
+        return found
+
+    def _finish(self, found: Detections, plan: ResizePlan) -> Detections:
+        found = score_filter(found, self.config.score_threshold, self.thresholds)
         found = Detections(
             boxes_input_to_native(found.boxes_xyxy, plan), found.scores, found.classes
         )
@@ -316,11 +387,26 @@ class OnnxDetector:
         return [s for s in wanted if s is not None]
 
     def class_thresholds(self) -> List[float]:
-        """Each class's score threshold: the configured per-class one, else the common one."""
+        """Each class's score threshold: the configured one of its name, else of its mapped
+        name, else the common one."""
         by_class = dict(self.config.class_score_thresholds)
-        names = self.spec.classes or ("",)
-        return [by_class.get(name, self.config.score_threshold) for name in names]
+        common = self.config.score_threshold
+        return [
+            by_class.get(name, by_class.get(mapped or "", common))
+            for name, mapped in zip(self.spec.classes, self.mapped)
+        ]
 
     def class_name(self, index: int) -> str:
+        """The model's own name of a class."""
         classes = self.spec.classes
         return classes[index] if 0 <= index < len(classes) else str(index)
+
+    @property
+    def service_classes(self) -> Tuple[str, ...]:
+        """Every class's name in the service's taxonomy, by class index."""
+        return tuple(self.mapped_name(i) for i in range(len(self.spec.classes)))
+
+    def mapped_name(self, index: int) -> str:
+        """A class's name in the service's taxonomy (the class map's)."""
+        mapped = self.mapped[index] if 0 <= index < len(self.mapped) else None
+        return mapped if mapped is not None else self.class_name(index)

@@ -30,7 +30,7 @@ from onboard.core.geometry import quat_from_euler_deg, quat_multiply
 from onboard.errors import OnboardError
 from onboard.pipeline import detect_frame, open_expert, warm_up
 from onboard.sim.camera import RenderedFrame, SyntheticCamera, match_counts
-from onboard.sim.scene import CLASSES, Scene
+from onboard.sim.scene import Scene
 from onboard.sim.world import Flight
 
 NAME = "bench"
@@ -115,7 +115,7 @@ def run_expert(expert: str, config: Config, frames: Sequence[SurveyFrame]) -> Di
         result = detect_frame(detector, frame.rendered.image, frame.altitude_agl_m, config)
         times.append(result.times)
         inputs.append(result.plan.input_wh[0] * result.plan.input_wh[1])
-        tp, found, true = match_counts(result, frame.rendered, detector.spec.classes or CLASSES)
+        tp, found, true = match_counts(result, frame.rendered, detector.service_classes)
         hits, found_total, true_total = hits + tp, found_total + found, true_total + true
     total_s = sum(t.total_ns for t in times) / 1e9
     return {

@@ -69,7 +69,7 @@ def detect_expert(args: argparse.Namespace, config: Config) -> Tuple[str, str]:
 def run(args: argparse.Namespace, out: IO[str]) -> int:
     import cv2
 
-    from onboard.pipeline import detect_frame, detection_records, open_expert
+    from onboard.pipeline import check_thresholds, detect_frame, detection_records, open_expert
 
     config, _ = load(args.config)
     if args.altitude_m is not None and not (math.isfinite(args.altitude_m) and args.altitude_m > 0):
@@ -84,6 +84,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         raise OnboardError(f"onboard detect: --draw takes one image, got {len(args.images)}")
     expert, reason = detect_expert(args, config)
     detector = open_expert(expert, config, args.model, args.layout)
+    check_thresholds(config, [detector])
     if detector.spec.fixed_input_wh is None and args.altitude_m is None:
         raise OnboardError(
             f"onboard detect: {detector.path} resizes by altitude: give --altitude-m "

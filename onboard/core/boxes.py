@@ -28,17 +28,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, List, Optional, Sequence, Tuple
+from typing import Any, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
+
+from onboard.types import LAYOUTS as _LAYOUTS
 
 FloatArray = NDArray[np.float64]
 #: Model outputs as they come: float32 or float64.
 RawArray = NDArray[Any]
 IntArray = NDArray[np.int64]
 
-LAYOUTS = ("onboard", "yolov8", "yolov5", "yolox", "efficientdet")
+#: The layouts decoded here (declared with the configuration, which names them too).
+LAYOUTS = _LAYOUTS
 
 #: EfficientDet's anchors (its defaults, as its exports use them).
 EFFICIENTDET_STRIDES = (8, 16, 32, 64, 128)
@@ -63,6 +66,56 @@ class Detections:
 
     def take(self, index: NDArray[np.int64]) -> Detections:
         return Detections(self.boxes_xyxy[index], self.scores[index], self.classes[index])
+
+
+#: A dimension of an output's shape as onnxruntime reports it: a number, or a symbol.
+Dim = Union[int, str, None]
+
+
+def _fixed(dim: Dim) -> Optional[int]:
+    return dim if isinstance(dim, int) and dim > 0 else None
+
+
+def layout_class_count(
+    layout: str, output_shapes: Sequence[Sequence[Dim]]
+) -> Tuple[Optional[int], Optional[str]]:
+    """How many classes a model of ``layout`` with these outputs predicts (None: not known
+    before it runs), or the one-line reason its outputs do not fit the layout."""
+    expected = {
+        "onboard": "one [1, 4 + C, H/s, W/s] map per stride",
+        "yolov8": "[1, 4 + C, N]",
+        "yolov5": "[1, N, 5 + C]",
+        "yolox": "[1, N, 5 + C]",
+        "efficientdet": "regression [1, N, 4] and classification [1, N, C]",
+    }[layout]
+    shapes = [list(s) for s in output_shapes]
+    problem = f"outputs {shapes} do not fit layout {layout} ({expected})"
+    if not shapes:
+        return None, problem
+    if layout == "onboard":
+        if any(len(s) != 4 for s in shapes):
+            return None, problem
+        channels = {_fixed(s[1]) for s in shapes}
+        count = channels.pop() if len(channels) == 1 else None
+        extra = 4
+    elif layout == "efficientdet":
+        three_d = [s for s in shapes if len(s) == 3]
+        if len(three_d) < 2:
+            return None, problem
+        others = [s for s in three_d if _fixed(s[2]) != 4] or three_d[1:]
+        return _fixed(others[0][2]), None
+    else:
+        if len(shapes[0]) != 3:
+            return None, problem
+        count, extra = (
+            _fixed(shapes[0][1 if layout == "yolov8" else 2]),
+            (4 if layout == "yolov8" else 5),
+        )
+    if count is None:
+        return None, None
+    if count <= extra:
+        return None, problem
+    return count - extra, None
 
 
 def cxcywh_to_xyxy(boxes: FloatArray) -> FloatArray:

@@ -114,22 +114,25 @@ def box_records(
     boxes_xyxy: Sequence[Sequence[float]],
     scores: Sequence[float],
     class_names: Sequence[str],
+    model_classes: Sequence[str],
     lat_deg: Sequence[float],
     lon_deg: Sequence[float],
     sigma_m: Sequence[float],
 ) -> List[Dict[str, Any]]:
-    """One record per detection: class, score, native-pixel box, its centre on the ground."""
+    """One record per detection: class (the service's), the model's class, score,
+    native-pixel box, its centre on the ground."""
     return [
         {
             "class": name,
+            "model_class": model_class,
             "score": float(score),
             "box_xyxy": [float(v) for v in box],
             "lat_deg": _finite_or_none(lat),
             "lon_deg": _finite_or_none(lon),
             "sigma_m": _finite_or_none(sigma),
         }
-        for box, score, name, lat, lon, sigma in zip(
-            boxes_xyxy, scores, class_names, lat_deg, lon_deg, sigma_m
+        for box, score, name, model_class, lat, lon, sigma in zip(
+            boxes_xyxy, scores, class_names, model_classes, lat_deg, lon_deg, sigma_m
         )
     ]
 

@@ -23,6 +23,8 @@ ALLOWED_MODULES = {
     "itertools",
     "collections",
     "bisect",
+    # Did-you-mean for class names: string matching, no I/O.
+    "difflib",
     # Bytes to text for JSON (the flight log's images): no I/O.
     "base64",
     "numpy",
