@@ -23,7 +23,12 @@ from onboard.core.classes import unknown_threshold_class
 from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
 from onboard.core.georef import GroundPoints, georeference
 from onboard.core.messages import box_records, detection_message
-from onboard.core.resize import bucket_shapes, plan_for_altitude, plan_letterbox
+from onboard.core.resize import (
+    bucket_shapes,
+    plan_for_altitude,
+    plan_letterbox,
+    plan_tiles_for_altitude,
+)
 from onboard.errors import OnboardError
 from onboard.models import model_path
 from onboard.ports import FrameDetections, PlanInputs, ProcessedFrame, StageTimes
@@ -33,20 +38,28 @@ Clock = Callable[[], int]
 
 
 def frame_plan(
-    detector: OnnxDetector, native_wh: SizeWH, altitude_agl_m: Optional[float], config: Config
+    detector: OnnxDetector,
+    native_wh: SizeWH,
+    altitude_agl_m: Optional[float],
+    config: Config,
+    gsd_tiles: bool = False,
 ) -> ResizePlan:
-    """The letterbox into a fixed-size model; else the adaptive plan at the model's reference.
-
-    The one place that decides between the two.
-    """
+    """The one place that decides how a frame becomes the model input: a dynamic model gets
+    the adaptive plan at the model's reference; a fixed-input model GSD tiles where
+    ``gsd_tiles`` (the BEV expert's nadir frames, with an altitude) and ``[detector]
+    fixed_input = "tiles"``, else the letterbox."""
     fixed = detector.spec.fixed_input_wh
+    policy = detector.policy(config.adaptive)
     if fixed is not None:
+        tiles = gsd_tiles and config.detector.fixed_input == "tiles"
+        if tiles and altitude_agl_m is not None:
+            return plan_tiles_for_altitude(
+                native_wh, altitude_agl_m, config.camera, policy, fixed, config.detector.max_tiles
+            )
         return plan_letterbox(native_wh, fixed)
     if altitude_agl_m is None:
         raise ValueError(f"{detector.path}: an adaptive model needs the altitude")
-    return plan_for_altitude(
-        native_wh, altitude_agl_m, config.camera, detector.policy(config.adaptive)
-    )
+    return plan_for_altitude(native_wh, altitude_agl_m, config.camera, policy)
 
 
 def detect_frame(
@@ -55,11 +68,26 @@ def detect_frame(
     altitude_agl_m: Optional[float],
     config: Config,
     clock_ns: Clock = time.perf_counter_ns,
+    gsd_tiles: bool = False,
 ) -> FrameDetections:
-    """Plan for the altitude (or letterbox into a fixed-size model), then detect, timed."""
+    """Plan for the altitude (GSD tiles or a letterbox for a fixed-size model, see
+    :func:`frame_plan`), then detect, timed."""
     native_wh = (int(image_bgr.shape[1]), int(image_bgr.shape[0]))
     started = clock_ns()
-    plan = frame_plan(detector, native_wh, altitude_agl_m, config)
+    plan = frame_plan(detector, native_wh, altitude_agl_m, config, gsd_tiles)
+    return detect_with_plan(detector, image_bgr, plan, clock_ns, started)
+
+
+def detect_with_plan(
+    detector: OnnxDetector,
+    image_bgr: NDArray[np.uint8],
+    plan: ResizePlan,
+    clock_ns: Clock = time.perf_counter_ns,
+    started_ns: Optional[int] = None,
+) -> FrameDetections:
+    """Resize, infer and decode a frame as ``plan`` says, timed (from ``started_ns``, when
+    planning came first)."""
+    started = clock_ns() if started_ns is None else started_ns
     tensor = detector.prepare(image_bgr, plan)
     resized = clock_ns()
     outputs = detector.infer(tensor)
@@ -99,7 +127,8 @@ def warm_up(detector: OnnxDetector, config: Config) -> int:
     """Run every input shape the detector can meet, so none is first seen in flight."""
     native_wh = (config.camera.image_width_px, config.camera.image_height_px)
     shapes = bucket_shapes(native_wh, detector.policy(config.adaptive))
-    return len(detector.warm_up(shapes))
+    tiles = config.detector.max_tiles if config.detector.fixed_input == "tiles" else 1
+    return len(detector.warm_up(shapes, tiles))
 
 
 class Experts:
@@ -182,7 +211,8 @@ def process(
     off_nadir_deg, altitude_agl_m = plan_inputs
     choice = experts.choose(off_nadir_deg, altitude_agl_m is not None)
     detector = experts.detectors[choice.expert]
-    result = detect_frame(detector, frame.image, altitude_agl_m, config, clock_ns)
+    bev = choice.expert == "bev"
+    result = detect_frame(detector, frame.image, altitude_agl_m, config, clock_ns, gsd_tiles=bev)
     inferred_ns = clock_ns()
     state = state_at_exposure()
     ready_ns = clock_ns()

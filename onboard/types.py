@@ -133,8 +133,9 @@ class GroundSampleDistance:
         return math.sqrt(self.x_m_per_px * self.y_m_per_px)
 
 
-#: Clamps a resize plan can hit, in the order of precedence (last wins).
-CLAMPS = ("max_upscale", "min_side", "max_side")
+#: Clamps a resize plan can hit, in the order of precedence (last wins); GSD tiles have
+#: max_upscale and max_tiles.
+CLAMPS = ("max_upscale", "min_side", "max_side", "max_tiles")
 
 
 @dataclass(frozen=True)
@@ -163,6 +164,9 @@ class ResizePlan:
     bucket_px: Optional[int]
     #: "area" when shrinking, "linear" when enlarging, "none" when unchanged.
     interpolation: str
+    #: GSD tiles (a fixed-input model): the top-left corner of each ``input_wh`` tile in
+    #: resized pixels, row by row; () for one input holding the whole resized frame.
+    tiles: Tuple[Tuple[int, int], ...] = ()
 
     @property
     def clamped(self) -> bool:
@@ -183,20 +187,36 @@ class ResizePlan:
 
     @property
     def pad_wh(self) -> SizeWH:
+        """Padding right and below the resized frame in one input (0 where GSD tiles cut
+        a frame larger than the input)."""
         return (
-            self.input_wh[0] - self.resized_wh[0],
-            self.input_wh[1] - self.resized_wh[1],
+            max(0, self.input_wh[0] - self.resized_wh[0]),
+            max(0, self.input_wh[1] - self.resized_wh[1]),
         )
 
     @property
     def padding_fraction(self) -> float:
-        """Share of the input canvas that is padding, 0 to 1."""
-        used = self.resized_wh[0] * self.resized_wh[1]
-        return 1.0 - used / (self.input_wh[0] * self.input_wh[1])
+        """Share of the model input pixels (all tiles') that is padding, 0 to 1."""
+        tile_w, tile_h = self.input_wh
+        if not self.tiles:
+            return 1.0 - self.resized_wh[0] * self.resized_wh[1] / (tile_w * tile_h)
+        width, height = self.resized_wh
+        inside = sum(
+            max(0, min(x + tile_w, width) - x) * max(0, min(y + tile_h, height) - y)
+            for x, y in self.tiles
+        )
+        return 1.0 - inside / (len(self.tiles) * tile_w * tile_h)
+
+    @property
+    def model_runs(self) -> int:
+        """How many model inputs the frame makes: its tiles, or one."""
+        return max(1, len(self.tiles))
 
 
 #: Output layouts the detector decodes (onboard.core.boxes).
 LAYOUTS = ("onboard", "yolov8", "yolov5", "yolox", "efficientdet")
+#: How a fixed-input model sees a nadir frame.
+FIXED_INPUT_POLICIES = ("tiles", "letterbox")
 #: What happens to the classes a class map does not name.
 UNMAPPED_POLICIES = ("keep", "drop")
 
@@ -343,6 +363,14 @@ class DetectorConfig:
         "\"truck\", motorcycle = \"car\" }); messages carry both. Empty: a COCO model gets "
         "the COCO map (car, motorcycle → car; truck, bus → truck; person), any other model "
         "its own names.")
+    fixed_input: str = setting(
+        "tiles", "", 'A fixed-input model as the BEV expert: "tiles" — the frame resized to the '
+        'target GSD and covered by the fewest tiles of the model\'s input, overlapping by the '
+        'reference object\'s length — or "letterbox" (the whole frame scaled into one input).',
+        one_of(FIXED_INPUT_POLICIES))
+    max_tiles: int = setting(
+        16, "", "Most GSD tiles per frame (model runs); beyond it the scale is reduced, "
+        "recorded as the clamp max_tiles.", within(1, 256))
     unmapped: str = setting(
         "keep", "", 'Classes the class map does not name: "keep" them under their own name, '
         'or "drop" them.', one_of(UNMAPPED_POLICIES))

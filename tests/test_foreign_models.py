@@ -76,9 +76,16 @@ def test_a_coco_yolox_without_names_runs_with_placeholders_and_says_so(
     yolox_nano: Path, image: Path
 ) -> None:
     done = run_onboard(
-        "detect", str(image), "--expert", "baseline", "--model", str(yolox_nano),
-        "--layout", "yolox", "--json",
-    )  # fmt: skip
+        "detect",
+        str(image),
+        "--expert",
+        "baseline",
+        "--model",
+        str(yolox_nano),
+        "--layout",
+        "yolox",
+        "--json",
+    )
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
     assert "names none of its 80 classes" in done.stderr
@@ -137,9 +144,15 @@ def test_a_wrong_layout_on_the_bundled_baseline_is_one_line(
     image: Path, tmp_path: Path, toml: str, layout: str, fragments: List[str]
 ) -> None:
     done = run_onboard(
-        "detect", str(image), "--expert", "baseline", "--model",
-        str(MODELS_DIR / "baseline.onnx"), "--layout", layout,
-    )  # fmt: skip
+        "detect",
+        str(image),
+        "--expert",
+        "baseline",
+        "--model",
+        str(MODELS_DIR / "baseline.onnx"),
+        "--layout",
+        layout,
+    )
     assert_one_line_error(done, *fragments)
 
 
@@ -173,9 +186,14 @@ def test_a_wrong_layout_on_the_bundled_baseline_is_one_line(
     ],
 )
 def test_every_wrong_combination_is_one_line(
-    ultralytics_coco: Path, yolox_nano: Path, image: Path, tmp_path: Path,
-    labels: Optional[str], toml: str, fragments: List[str],
-) -> None:  # fmt: skip
+    ultralytics_coco: Path,
+    yolox_nano: Path,
+    image: Path,
+    tmp_path: Path,
+    labels: Optional[str],
+    toml: str,
+    fragments: List[str],
+) -> None:
     model = ultralytics_coco
     if labels is not None or "labels" in " ".join(fragments):
         model = yolox_nano  # no names of its own: the labels file counts

@@ -54,7 +54,8 @@ def replay_figures(path: str, config: Any) -> Dict[str, Any]:
         assert image is not None
         expert = message["expert"]
         detector = experts.detectors[expert["name"]]
-        result = detect_frame(detector, image, expert["altitude_agl_m"], config)
+        bev = expert["name"] == "bev"
+        result = detect_frame(detector, image, expert["altitude_agl_m"], config, gsd_tiles=bev)
         bare_ms.append(result.times.total_ns / 1e6)
     bare_fps = len(bare_ms) / (sum(bare_ms) / 1e3)
     return {

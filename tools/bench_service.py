@@ -220,7 +220,8 @@ def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
     service_fps = (len(done_ns) - 1) / ((done_ns[-1] - done_ns[0]) / 1e9)
     bare_ms: List[float] = []
     for image, expert, altitude, _ in recorder.frames:
-        result = detect_frame(run.service.experts.detectors[expert], image, altitude, config)
+        detector = run.service.experts.detectors[expert]
+        result = detect_frame(detector, image, altitude, config, gsd_tiles=expert == "bev")
         bare_ms.append(result.times.total_ns / 1e6)
     bare_fps = len(bare_ms) / (sum(bare_ms) / 1e3)
     messages = [(arrived, json.loads(payload)) for arrived, payload in heard]

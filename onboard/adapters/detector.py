@@ -40,6 +40,7 @@ from onboard.core.boxes import (
     LAYOUTS,
     Detections,
     batched_nms,
+    concatenate,
     decode_efficientdet,
     decode_onboard,
     decode_yolov5,
@@ -49,7 +50,7 @@ from onboard.core.boxes import (
     score_filter,
 )
 from onboard.core.classes import default_map, map_classes, parse_labels, resolve_class_names
-from onboard.core.resize import boxes_input_to_native
+from onboard.core.resize import boxes_input_to_native, cut_by_tile_edge, tile_boxes_to_native
 from onboard.errors import OnboardError
 from onboard.preprocess import prepare_input
 from onboard.types import AdaptiveConfig, DetectorConfig, ResizePlan, SizeWH
@@ -96,6 +97,8 @@ class ModelSpec:
     input_name: str
     #: (width, height) for a fixed-size model; None when height and width are dynamic.
     fixed_input_wh: Optional[SizeWH]
+    #: The batch dimension is symbolic: GSD tiles go through in one run.
+    dynamic_batch: bool
     #: Feature-map strides of an ``onboard`` model, one per output.
     strides: Tuple[int, ...]
     #: The reference object an adaptive model was trained for (``onboard.reference``).
@@ -251,6 +254,7 @@ class OnnxDetector:
             raise DetectorError(f"{self.path}: input {model_input.name!r} is not NCHW: {shape}")
         height, width = shape[2], shape[3]
         fixed = (width, height) if isinstance(width, int) and isinstance(height, int) else None
+        dynamic_batch = not (isinstance(shape[0], int) and shape[0] > 0)
         return ModelSpec(
             path=self.path,
             name=metadata.get("onboard.name", Path(self.path).stem),
@@ -264,6 +268,7 @@ class OnnxDetector:
             std=_triple(preprocessing.get("std"), "std", self.path),
             input_name=model_input.name,
             fixed_input_wh=fixed,
+            dynamic_batch=dynamic_batch,
             strides=strides,
             reference=reference,
             metadata=metadata,
@@ -297,13 +302,42 @@ class OnnxDetector:
         )
 
     def infer(self, tensor: NDArray[np.float32]) -> List[NDArray[np.float32]]:
-        """The model's raw outputs (one per level for ``onboard``, one for the others)."""
-        outputs = self.session.run(None, {self.spec.input_name: tensor})
-        return [np.asarray(o) for o in outputs]
+        """The model's raw outputs (one per level for ``onboard``, one for the others), for
+        a batch of inputs: in one run where the model's batch dimension is dynamic, else one
+        run per input, the outputs stacked."""
+        if len(tensor) == 1 or self.spec.dynamic_batch:
+            outputs = self.session.run(None, {self.spec.input_name: tensor})
+            return [np.asarray(o) for o in outputs]
+        runs = [self.session.run(None, {self.spec.input_name: t[None]}) for t in tensor]
+        return [np.concatenate([np.asarray(r[k]) for r in runs]) for k in range(len(runs[0]))]
 
     def decode(self, outputs: Sequence[NDArray[np.float32]], plan: ResizePlan) -> Detections:
         """Raw outputs → thresholded, per-class NMS'd detections in native pixels, the classes
-        the map drops left out; outputs that do not fit the layout are a DetectorError."""
+        the map drops left out; outputs that do not fit the layout are a DetectorError.
+
+        With GSD tiles, each tile's boxes are taken back to the frame, those cut by a tile
+        edge inside the frame dropped (a neighbour holds the whole object), then NMS runs
+        over the whole frame."""
+        found = []
+        for index, origin in enumerate(plan.tiles or ((0, 0),)):
+            item = self._decode_item([o[index : index + 1] for o in outputs], plan)
+            if plan.tiles:
+                whole = np.flatnonzero(~cut_by_tile_edge(item.boxes_xyxy, plan, origin))
+                item = item.take(whole)
+                boxes = tile_boxes_to_native(item.boxes_xyxy, plan, origin)
+            else:
+                boxes = boxes_input_to_native(item.boxes_xyxy, plan)
+            found.append(Detections(boxes, item.scores, item.classes))
+        kept = batched_nms(concatenate(found), self.config.iou_threshold)
+        # A box wholly in the padding maps to nothing in the frame.
+        area = (kept.boxes_xyxy[:, 2] - kept.boxes_xyxy[:, 0]) * (
+            kept.boxes_xyxy[:, 3] - kept.boxes_xyxy[:, 1]
+        )
+        return kept.take(np.flatnonzero(area > 0))
+
+    def _decode_item(self, outputs: Sequence[NDArray[np.float32]], plan: ResizePlan) -> Detections:
+        """One input's outputs → detections above their thresholds, of mapped classes, in
+        model-input pixels."""
         try:
             found = self._decode_layout(outputs, plan)
         except (ValueError, IndexError) as error:
@@ -317,7 +351,7 @@ class OnnxDetector:
                 f"{len(self.spec.classes)} names of its {self.spec.classes_from}"
             )
         found = found.take(np.flatnonzero([self.mapped[int(c)] is not None for c in found.classes]))
-        return self._finish(found, plan)
+        return score_filter(found, self.config.score_threshold, self.thresholds)
 
     def _decode_layout(
         self, outputs: Sequence[NDArray[np.float32]], plan: ResizePlan
@@ -338,18 +372,6 @@ class OnnxDetector:
                 regression, classification, (plan.input_wh[1], plan.input_wh[0])
             )
         return found
-
-    def _finish(self, found: Detections, plan: ResizePlan) -> Detections:
-        found = score_filter(found, self.config.score_threshold, self.thresholds)
-        found = Detections(
-            boxes_input_to_native(found.boxes_xyxy, plan), found.scores, found.classes
-        )
-        kept = batched_nms(found, self.config.iou_threshold)
-        # A box wholly in the padding maps to nothing in the frame.
-        area = (kept.boxes_xyxy[:, 2] - kept.boxes_xyxy[:, 0]) * (
-            kept.boxes_xyxy[:, 3] - kept.boxes_xyxy[:, 1]
-        )
-        return kept.take(np.flatnonzero(area > 0))
 
     def _efficientdet_outputs(
         self, outputs: Sequence[NDArray[np.float32]]
@@ -376,7 +398,7 @@ class OnnxDetector:
     def detect(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> Detections:
         return self.decode(self.infer(self.prepare(image_bgr, plan)), plan)
 
-    def warm_up(self, shapes: Sequence[SizeWH]) -> List[SizeWH]:
+    def warm_up(self, shapes: Sequence[SizeWH], max_batch: int = 1) -> List[SizeWH]:
         """Run every input shape once, so that no engine is built in flight.
 
         Returns the shapes run. A fixed-size model has one shape, its own.
@@ -384,6 +406,10 @@ class OnnxDetector:
         wanted = [self.spec.fixed_input_wh] if self.spec.fixed_input_wh else list(shapes)
         for width, height in wanted:
             self.infer(np.zeros((1, 3, height, width), dtype=np.float32))
+        if self.spec.fixed_input_wh and self.spec.dynamic_batch and max_batch > 1:
+            # GSD tiles go as one batch: its largest size too (the engine's profile range).
+            width, height = self.spec.fixed_input_wh
+            self.infer(np.zeros((max_batch, 3, height, width), dtype=np.float32))
         return [s for s in wanted if s is not None]
 
     def class_thresholds(self) -> List[float]:

@@ -112,7 +112,9 @@ def run_expert(expert: str, config: Config, frames: Sequence[SurveyFrame]) -> Di
     shapes = warm_up(detector, config)
     times, inputs, hits, found_total, true_total = [], [], 0, 0, 0
     for frame in frames:
-        result = detect_frame(detector, frame.rendered.image, frame.altitude_agl_m, config)
+        result = detect_frame(
+            detector, frame.rendered.image, frame.altitude_agl_m, config, gsd_tiles=expert == "bev"
+        )
         times.append(result.times)
         inputs.append(result.plan.input_wh[0] * result.plan.input_wh[1])
         tp, found, true = match_counts(result, frame.rendered, detector.service_classes)

@@ -95,7 +95,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         image = cv2.imread(name, cv2.IMREAD_COLOR)
         if image is None:
             raise OnboardError(f"{name}: not a readable image")
-        frame = detect_frame(detector, image, args.altitude_m, config)
+        frame = detect_frame(detector, image, args.altitude_m, config, gsd_tiles=expert == "bev")
         records = [
             {"image": name, "expert": expert, **r}
             for r in detection_records(detector, frame.detections)
@@ -119,7 +119,9 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         if not args.json:
             print(
                 f"{name}: {len(records)} detections by {expert} ({reason}): "
-                f"{detector.spec.name}, model input {wh(frame.plan.input_wh)}, "
+                f"{detector.spec.name}, model input {wh(frame.plan.input_wh)}"
+                + (f" × {len(frame.plan.tiles)} GSD tiles" if frame.plan.tiles else "")
+                + ", "
                 f"{frame.times.total_ns / 1e6:.1f} ms on {detector.providers[0]}",
                 file=out,
             )

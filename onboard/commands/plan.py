@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 from typing import IO, Any, Dict, List, Optional
 
+from onboard.adapters.detector import OnnxDetector
 from onboard.commands.common import config_flag, json_flag, load, reference_line, wh
 from onboard.config import Config
+from onboard.core.boxes import LAYOUTS
 from onboard.core.gsd import ground_sample_distance
 from onboard.core.messages import resize_plan_record
 from onboard.core.resize import bucket_shapes, plan_for_altitude, reference_length_px
 from onboard.errors import OnboardError
+from onboard.pipeline import frame_plan, open_expert
 from onboard.types import SizeWH
 
 NAME = "plan"
@@ -37,6 +41,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--frame", metavar="WxH", help="frame size in pixels (default: the camera's image size)"
     )
+    parser.add_argument(
+        "--model",
+        metavar="F",
+        help="the plan of this ONNX model as the BEV expert (its "
+        "reference; GSD tiles for a fixed input, with the number of model runs)",
+    )
+    parser.add_argument("--layout", choices=list(LAYOUTS), help="its layout, if no metadata")
 
 
 PARENTS = (config_flag(), json_flag())
@@ -82,8 +93,15 @@ def parse_frame(text: Optional[str], config: Config) -> SizeWH:
     return (width_px, height_px)
 
 
-def plan_record(config: Config, frame_wh: SizeWH, altitude_agl_m: float) -> Dict[str, Any]:
-    plan = plan_for_altitude(frame_wh, altitude_agl_m, config.camera, config.adaptive)
+def plan_record(
+    config: Config, frame_wh: SizeWH, altitude_agl_m: float, detector: Optional[OnnxDetector] = None
+) -> Dict[str, Any]:
+    """The plan at one altitude as a record; with ``detector``, the plan the BEV expert would
+    use with that model (``config`` then carries the model's reference)."""
+    if detector is None:
+        plan = plan_for_altitude(frame_wh, altitude_agl_m, config.camera, config.adaptive)
+    else:
+        plan = frame_plan(detector, frame_wh, altitude_agl_m, config, gsd_tiles=True)
     gsd = ground_sample_distance(config.camera, altitude_agl_m, frame_wh)
     record = {"altitude_agl_m": altitude_agl_m, **resize_plan_record(plan)}
     record["gsd_native_xy_m_per_px"] = [gsd.x_m_per_px, gsd.y_m_per_px]
@@ -125,6 +143,15 @@ def print_one(record: Dict[str, Any], config: Config, source: str, out: IO[str])
         ),
         ("interpolation", record["interpolation"]),
     ]
+    if record["tiles"]:
+        rows.insert(
+            5,
+            (
+                "GSD tiles",
+                f"{len(record['tiles'])} of {wh(record['input_wh'])} px: "
+                f"{record['model_runs']} model runs per frame",
+            ),
+        )
     print(f"Resize plan at {record['altitude_agl_m']:g} m above ground ({source})", file=out)
     for name, value in rows:
         print(f"  {name:<16} {value}", file=out)
@@ -144,7 +171,7 @@ def print_sweep(
     print(f"Target GSD {target_cm_per_px:.2f} cm/px: {reference_line(config)}", file=out)
     header = (
         f"{'alt_m':>7} {'gsd_cm/px':>9} {'scale':>7} {'clamp':<11} {'resized':>11} "
-        f"{'input':>11} {'pad_%':>6} {reference + '_px':>8}"
+        f"{'input':>11} {'pad_%':>6} {reference + '_px':>8} {'runs':>5}"
     )
     print(header, file=out)
     for r in records:
@@ -152,9 +179,17 @@ def print_sweep(
             f"{r['altitude_agl_m']:>7g} {100 * r['gsd_native_m_per_px']:>9.2f} "
             f"{r['scale']:>7.4f} {r['clamp'] or '-':<11} {wh(r['resized_wh']):>11} "
             f"{wh(r['input_wh']):>11} {100 * r['padding_fraction']:>6.1f} "
-            f"{r['reference_length_px']:>8.1f}",
+            f"{r['reference_length_px']:>8.1f} {r['model_runs']:>5}",
             file=out,
         )
+    if any(r["tiles"] for r in records):
+        runs = [r["model_runs"] for r in records]
+        print(
+            f"GSD tiles of {wh(records[0]['input_wh'])} px: {min(runs)} to {max(runs)} model runs "
+            f"per frame, {sum(runs) / len(runs):.1f} on average over this sweep",
+            file=out,
+        )
+        return
     used = {tuple(r["input_wh"]) for r in records}
     shapes = bucket_shapes(frame_wh, config.adaptive)
     if shapes:
@@ -174,18 +209,23 @@ def print_sweep(
 def run(args: argparse.Namespace, out: IO[str]) -> int:
     config, source = load(args.config)
     frame_wh = parse_frame(args.frame, config)
+    detector = None
+    if args.model is not None:
+        detector = open_expert("bev", config, args.model, args.layout)
+        config = dataclasses.replace(config, adaptive=detector.policy(config.adaptive))
+        source = f"{source}; model {args.model}"
     if args.sweep is None:
         if not (math.isfinite(args.altitude_m) and args.altitude_m > 0):
             raise OnboardError(
                 f"onboard plan: --altitude-m must be > 0 m above ground, got {args.altitude_m:g}"
             )
-        record = plan_record(config, frame_wh, args.altitude_m)
+        record = plan_record(config, frame_wh, args.altitude_m, detector)
         if args.json:
             print(json.dumps(record), file=out)
         else:
             print_one(record, config, source, out)
         return 0
-    records = [plan_record(config, frame_wh, a) for a in parse_sweep(args.sweep)]
+    records = [plan_record(config, frame_wh, a, detector) for a in parse_sweep(args.sweep)]
     if args.json:
         print(json.dumps(records), file=out)
     else:

@@ -118,6 +118,17 @@ def layout_class_count(
     return count - extra, None
 
 
+def concatenate(parts: Sequence[Detections]) -> Detections:
+    """One set of detections from several (the tiles of a frame)."""
+    if len(parts) == 1:
+        return parts[0]
+    return Detections(
+        np.concatenate([p.boxes_xyxy for p in parts]).reshape(-1, 4),
+        np.concatenate([p.scores for p in parts]),
+        np.concatenate([p.classes for p in parts]).astype(np.int64),
+    )
+
+
 def cxcywh_to_xyxy(boxes: FloatArray) -> FloatArray:
     cx, cy, w, h = boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3]
     return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)

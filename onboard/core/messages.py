@@ -31,6 +31,8 @@ def resize_plan_record(plan: ResizePlan) -> Dict[str, Any]:
         "pad_wh": list(plan.pad_wh),
         "padding_fraction": plan.padding_fraction,
         "interpolation": plan.interpolation,
+        "tiles": [list(origin) for origin in plan.tiles],
+        "model_runs": plan.model_runs,
     }
 
 

@@ -252,3 +252,136 @@ def boxes_input_to_native(
 def reference_length_px(plan: ResizePlan, reference_length_m: float) -> float:
     """The reference object's length in model-input pixels under this plan."""
     return reference_length_m / plan.gsd_model_m_per_px
+
+
+# -- GSD tiles: the method for models whose input shape cannot change ------------------------
+
+
+def _tile_origins(resized_px: int, tile_px: int, overlap_px: int) -> List[int]:
+    """The fewest tile starts covering ``resized_px`` with neighbours overlapping by at least
+    ``overlap_px``, spread evenly, the last flush with the end; one at 0 when it fits."""
+    if resized_px <= tile_px:
+        return [0]
+    step = tile_px - overlap_px
+    count = 1 + -(-(resized_px - tile_px) // step)
+    span = resized_px - tile_px
+    return [(span * i) // (count - 1) for i in range(count)]
+
+
+def tile_origins(
+    resized_wh: SizeWH, tile_wh: SizeWH, overlap_px: int
+) -> Tuple[Tuple[int, int], ...]:
+    """The tiles' top-left corners, row by row, covering ``resized_wh`` with neighbours
+    overlapping by at least ``overlap_px``."""
+    xs = _tile_origins(resized_wh[0], tile_wh[0], overlap_px)
+    ys = _tile_origins(resized_wh[1], tile_wh[1], overlap_px)
+    return tuple((x, y) for y in ys for x in xs)
+
+
+def plan_tiles_for_scale(
+    native_wh: SizeWH,
+    ideal_scale: float,
+    policy: AdaptiveConfig,
+    tile_wh: SizeWH,
+    max_tiles: int,
+) -> ResizePlan:
+    """GSD tiles for a fixed-input model: the frame resized to the target GSD (method 1),
+    then covered by the fewest ``tile_wh`` tiles that overlap by at least the reference
+    object's length (so that every object lies whole in some tile); a resized frame that
+    fits one tile is padded, never stretched.
+
+    Clamps: ``max_upscale``, then ``max_tiles`` — the largest scale whose tiles number at
+    most ``max_tiles`` (the reference object then smaller than its area). Raises
+    ValueError for a non-positive size, scale or tile count.
+    """
+    _check_native_wh(native_wh)
+    if not (math.isfinite(ideal_scale) and ideal_scale > 0.0):
+        raise ValueError(f"scale must be > 0, got {ideal_scale!r}")
+    if tile_wh[0] <= 0 or tile_wh[1] <= 0 or max_tiles < 1:
+        raise ValueError(f"tiles must be positive, got {tile_wh} × {max_tiles}")
+    target_gsd = policy_target_gsd_m_per_px(policy)
+    native_gsd = ideal_scale * target_gsd
+
+    def layout(scale: float) -> Tuple[SizeWH, Tuple[Tuple[int, int], ...]]:
+        resized = (
+            max(1, _round_half_up(native_wh[0] * scale)),
+            max(1, _round_half_up(native_wh[1] * scale)),
+        )
+        reference_px = policy.reference_length_m * scale / native_gsd
+        # An object longer than half a tile cannot be helped by overlap: cap it there.
+        overlap = min(math.ceil(reference_px), min(tile_wh) // 2)
+        return resized, tile_origins(resized, tile_wh, overlap)
+
+    scale, clamp = ideal_scale, None
+    if scale > policy.max_upscale:
+        scale, clamp = policy.max_upscale, "max_upscale"
+    resized, tiles = layout(scale)
+    if len(tiles) > max_tiles:
+        # The tile count grows with the scale: the largest scale that fits, by bisection.
+        low, high = 0.0, scale
+        for _ in range(40):
+            middle = (low + high) / 2
+            if len(layout(middle)[1]) <= max_tiles:
+                low = middle
+            else:
+                high = middle
+        scale, clamp = low, "max_tiles"
+        resized, tiles = layout(scale)
+    return ResizePlan(
+        native_wh=(int(native_wh[0]), int(native_wh[1])),
+        gsd_native_m_per_px=native_gsd,
+        gsd_target_m_per_px=target_gsd,
+        ideal_scale=ideal_scale,
+        scale=scale,
+        clamp=clamp,
+        resized_wh=resized,
+        input_wh=(int(tile_wh[0]), int(tile_wh[1])),
+        bucket_px=None,
+        interpolation=_interpolation(native_wh, resized),
+        tiles=tiles if len(tiles) > 1 else (),
+    )
+
+
+def plan_tiles_for_altitude(
+    native_wh: SizeWH,
+    altitude_agl_m: float,
+    camera: Camera,
+    policy: AdaptiveConfig,
+    tile_wh: SizeWH,
+    max_tiles: int,
+) -> ResizePlan:
+    """:func:`plan_tiles_for_scale` for a nadir frame taken ``altitude_agl_m`` above ground."""
+    _check_native_wh(native_wh)
+    gsd = ground_sample_distance(camera, altitude_agl_m, native_wh).mean_m_per_px
+    return plan_tiles_for_scale(
+        native_wh, gsd / policy_target_gsd_m_per_px(policy), policy, tile_wh, max_tiles
+    )
+
+
+def tile_boxes_to_native(
+    boxes_xyxy: FloatArray, plan: ResizePlan, origin: Tuple[int, int]
+) -> FloatArray:
+    """Boxes in one tile's input pixels → native pixels of the frame (clipped to it)."""
+    shifted = _as_boxes(boxes_xyxy) + np.array(
+        [origin[0], origin[1], origin[0], origin[1]], dtype=np.float64
+    )
+    return boxes_input_to_native(shifted, plan)
+
+
+def cut_by_tile_edge(
+    boxes_xyxy: FloatArray, plan: ResizePlan, origin: Tuple[int, int], margin_px: float = 1.0
+) -> NDArray[np.bool_]:
+    """Which boxes (in one tile's input pixels) touch an edge of the tile that lies inside
+    the resized frame: cut there, so a neighbouring tile, overlapping by the reference
+    object's length, holds the whole object — these are dropped before the frame's NMS."""
+    boxes = _as_boxes(boxes_xyxy)
+    tile_w, tile_h = plan.input_wh
+    width, height = plan.resized_wh
+    x, y = origin
+    cut: NDArray[np.bool_] = (
+        ((boxes[:, 0] <= margin_px) & (x > 0))
+        | ((boxes[:, 1] <= margin_px) & (y > 0))
+        | ((boxes[:, 2] >= tile_w - margin_px) & (x + tile_w < width))
+        | ((boxes[:, 3] >= tile_h - margin_px) & (y + tile_h < height))
+    )
+    return cut
