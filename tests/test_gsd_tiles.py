@@ -4,8 +4,10 @@ constant model whose boxes show how tile seams are handled."""
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 from pathlib import Path
+from typing import Any, Dict
 
 import numpy as np
 import pytest
@@ -113,3 +115,53 @@ def test_onboard_plan_prints_the_tiles_of_a_fixed_input_model(bev_320: Path) -> 
     )
     assert records["model_runs"] == len(records["tiles"]) > 1
     assert records["input_wh"] == [320, 320]
+
+
+def test_a_fixed_input_bev_expert_flies_and_replays_through_the_service(
+    bev_320: Path, tmp_path: Path
+) -> None:
+    import asyncio
+
+    import jsonschema
+
+    from onboard.replay import compare, flight_messages, read_log
+    from onboard.sim.flight import build_sim, fly
+    from tests.test_replay import StopAfter
+    from tests.test_service import SCHEMAS, loopback_config, loopback_toml
+
+    config = loopback_config(rate_hz=4.0)
+    config = dataclasses.replace(
+        config,
+        experts=dataclasses.replace(config.experts, bev_model=str(bev_320)),
+        recorder=dataclasses.replace(
+            config.recorder, enabled=True, directory=str(tmp_path / "runs"), image_format="png"
+        ),
+    )
+
+    class StopAfterBev(StopAfter):
+        def put(self, topic: str, message: Dict[str, Any]) -> None:
+            if topic == "detections" and message["expert"]["name"] == "bev":
+                super().put(topic, message)
+
+    async def flight() -> None:
+        stopper = StopAfterBev(4)
+        run = build_sim(config, seed=0, start_at_s=85.0, extra_sinks=[stopper], zenoh=False)
+        run.service.warm_up()
+        await fly(run, 120.0, stopper.stop)
+
+    asyncio.run(flight())
+    (log,) = (tmp_path / "runs").glob("*.mcap")
+    flown = flight_messages(read_log(str(log)))
+    check = jsonschema.Draft202012Validator(
+        json.loads((SCHEMAS / "detections.schema.json").read_text())
+    )
+    tiled = [m for m in flown if m["expert"]["name"] == "bev"]
+    assert tiled
+    for message in flown:
+        check.validate(message)
+    assert all(m["plan"]["model_runs"] == max(1, len(m["plan"]["tiles"])) > 1 for m in tiled)
+    toml = loopback_toml(tmp_path, config, f'[experts]\nbev_model = "{bev_320}"\n')
+    done = run_onboard("replay", str(log), "--config", str(toml), "--json")
+    assert done.returncode == 0, done.stderr
+    replayed = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+    assert compare(replayed, flown, io.StringIO()) == 1.0
