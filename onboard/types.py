@@ -214,7 +214,16 @@ class ResizePlan:
 
 
 #: Output layouts the detector decodes (onboard.core.boxes).
-LAYOUTS = ("onboard", "yolov8", "yolov5", "yolox", "efficientdet")
+LAYOUTS = (
+    "onboard",
+    "yolov8",
+    "yolov5",
+    "yolox",
+    "yolox-decoded",
+    "efficientdet",
+    "detr",
+    "nms",
+)
 #: How a fixed-input model sees a nadir frame.
 FIXED_INPUT_POLICIES = ("tiles", "letterbox")
 #: What happens to the classes a class map does not name.

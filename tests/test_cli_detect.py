@@ -47,7 +47,16 @@ def test_json_boxes_in_native_pixels(model: Path, image: Path, tmp_path: Path) -
     assert done.returncode == 0, done.stderr
     records = json.loads(done.stdout)
     assert [r["class"] for r in records] == ["car", "person"]
-    assert set(records[0]) == {"image", "expert", "class", "model_class", "score", "box_xyxy"}
+    assert set(records[0]) == {
+        "image",
+        "expert",
+        "class",
+        "model_class",
+        "score",
+        "box_xyxy",
+        "input",
+    }
+    assert records[0]["input"]["channels"] == "rgb"
     assert records[0]["expert"] == "bev"  # auto: nadir (the default) with an altitude
     x0, _, x1, _ = records[0]["box_xyxy"]
     assert x1 - x0 > 30  # enlarged back from the 0.6-scale model input

@@ -206,3 +206,106 @@ def test_every_wrong_combination_is_one_line(
     config = write_config(tmp_path, toml) if toml else None
     done = run_onboard(*args, "--layout", layout, *(["--config", config] if config else []))
     assert_one_line_error(done, *fragments)
+
+
+def test_a_dynamic_ultralytics_export_gets_the_adaptive_plan_at_its_stride(
+    tmp_path: Path,
+) -> None:
+    from onboard.config import default_config
+    from onboard.pipeline import detect_frame, open_expert
+
+    candidates = yolov8_candidates([[50, 50, 20, 10]], [one_hot(COCO, 2, 0.9)])
+    names = repr(dict(enumerate(COCO_CLASSES)))
+    model = constant_detector(
+        tmp_path / "dynamic.onnx", candidates, metadata={"names": names, "stride": "32"}
+    )
+    config = default_config()
+    detector = open_expert("bev", config, str(model), "yolov8")
+    assert detector.spec.stride_px == 32
+    for altitude in (15.0, 47.0, 100.0):
+        found = detect_frame(
+            detector, np.zeros((720, 1280, 3), np.uint8), altitude, config, gsd_tiles=True
+        )
+        assert found.plan.tiles == ()
+        assert found.plan.input_wh[0] % 32 == 0
+        assert found.plan.input_wh[1] % 32 == 0
+        assert [detector.mapped_name(int(c)) for c in found.detections.classes] == ["car"]
+
+
+def test_a_detr_style_model_runs_without_nms_of_its_own(image: Path, tmp_path: Path) -> None:
+    boxes = np.array([[[0.5, 0.5, 0.1, 0.1], [0.2, 0.2, 0.05, 0.05]]])  # normalised cx cy w h
+    logits = np.array([[[4.0, -4.0, -4.0], [-4.0, -4.0, -4.0]]])  # query 2: nothing
+    names = json.dumps(["car", "truck", "person"])
+    model = constant_detector(
+        tmp_path / "rtdetr.onnx",
+        {"pred_boxes": boxes, "pred_logits": logits},
+        input_hw=(640, 640),
+        metadata={"onboard.classes": names, "onboard.layout": "detr"},
+    )
+    (record,) = detect(model, image)
+    assert record["class"] == "car"
+    assert record["score"] == pytest.approx(1 / (1 + np.exp(-4.0)), rel=1e-5)
+    # 0.45–0.55 of a 640 input, letterboxed from 1280: × 2 back to native pixels.
+    np.testing.assert_allclose(record["box_xyxy"], [576, 576, 704, 704], atol=1e-3)
+
+
+def test_a_model_with_nms_in_its_graph_reports_only_its_valid_rows(
+    image: Path, tmp_path: Path
+) -> None:
+    outputs = {
+        "num_dets": np.array([[2]]),
+        "det_boxes": np.array([[[10, 10, 50, 30], [100, 100, 140, 160], [0, 0, 1, 1]]]),
+        "det_scores": np.array([[0.9, 0.8, 0.7]]),
+        "det_classes": np.array([[1, 0, 0]]),
+    }
+    names = json.dumps(["person", "car"])
+    model = constant_detector(
+        tmp_path / "nms.onnx",
+        outputs,
+        input_hw=(640, 640),
+        metadata={"onboard.classes": names, "onboard.layout": "nms"},
+    )
+    records = detect(model, image)
+    assert [r["class"] for r in records] == ["car", "person"]
+    np.testing.assert_allclose(records[0]["box_xyxy"], [20, 20, 100, 60], atol=1e-3)
+
+
+def test_a_model_with_nms_in_its_graph_needs_its_names(image: Path, tmp_path: Path) -> None:
+    outputs = {
+        "det_boxes": np.zeros((1, 3, 4)),
+        "det_scores": np.zeros((1, 3)),
+        "det_classes": np.zeros((1, 3)),
+    }
+    model = constant_detector(tmp_path / "nms.onnx", outputs, input_hw=(640, 640))
+    done = run_onboard(
+        "detect", str(image), "--expert", "baseline", "--model", str(model), "--layout", "nms"
+    )
+    assert_one_line_error(done, "nms.onnx: the model names no classes")
+
+
+def test_a_yolov8_export_is_recognised_from_its_outputs(
+    ultralytics_coco: Path, image: Path
+) -> None:
+    records = detect(ultralytics_coco, image)  # no --layout, no onboard.layout
+    assert records[0]["input"]["layout"] == "yolov8"
+    assert records[0]["input"]["classes_from"] == "metadata names"
+    assert (records[0]["input"]["channels"], records[0]["input"]["pad_value"]) == ("rgb", 114)
+
+
+def test_a_raw_yolox_is_not_guessed_and_says_how_to_name_it(yolox_nano: Path, image: Path) -> None:
+    done = run_onboard("detect", str(image), "--expert", "baseline", "--model", str(yolox_nano))
+    assert_one_line_error(done, "yolox_nano.onnx: output layout", "not recognised from its outputs")
+
+
+def test_a_yolox_with_decoding_in_its_graph(image: Path, tmp_path: Path) -> None:
+    rows = np.zeros((1, 10, 5 + 3))
+    rows[0, 0, :5] = [100.0, 60.0, 40.0, 20.0, 0.9]  # decoded: cx, cy, w, h in input pixels
+    rows[0, 0, 5 + 2] = 0.9
+    names = json.dumps(["car", "van", "person"])
+    model = constant_detector(
+        tmp_path / "yolox_s.onnx", rows, input_hw=(640, 640), metadata={"onboard.classes": names}
+    )
+    (record,) = detect(model, image, "--layout", "yolox-decoded")
+    assert record["class"] == "person"
+    assert record["input"]["channels"] == "bgr"
+    np.testing.assert_allclose(record["box_xyxy"], [160, 100, 240, 140], atol=1e-3)

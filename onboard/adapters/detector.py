@@ -41,16 +41,24 @@ from onboard.core.boxes import (
     Detections,
     batched_nms,
     concatenate,
+    decode_detr,
     decode_efficientdet,
+    decode_nms,
     decode_onboard,
     decode_yolov5,
     decode_yolov8,
     decode_yolox,
+    guess_layout,
     layout_class_count,
     score_filter,
 )
 from onboard.core.classes import default_map, map_classes, parse_labels, resolve_class_names
-from onboard.core.resize import boxes_input_to_native, cut_by_tile_edge, tile_boxes_to_native
+from onboard.core.resize import (
+    boxes_input_to_native,
+    cut_by_tile_edge,
+    policy_for_stride,
+    tile_boxes_to_native,
+)
 from onboard.errors import OnboardError
 from onboard.preprocess import prepare_input
 from onboard.types import AdaptiveConfig, DetectorConfig, ResizePlan, SizeWH
@@ -63,7 +71,12 @@ LAYOUT_INPUT = {
     "yolov8": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 114},
     "yolov5": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 114},
     "yolox": {"channels": "bgr", "scale": 1.0, "pad_value": 114},
+    "yolox-decoded": {"channels": "bgr", "scale": 1.0, "pad_value": 114},
     # zylo117's EfficientDet: ImageNet normalisation after scaling to 0–1.
+    # DETR-style exports (RT-DETR, D-FINE): RGB 0–1; RF-DETR's ImageNet mean/std come from
+    # onboard.input. Models with NMS in the graph: as the YOLOs they usually are.
+    "detr": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 0},
+    "nms": {"channels": "rgb", "scale": 1 / 255.0, "pad_value": 114},
     "efficientdet": {
         "channels": "rgb",
         "scale": 1 / 255.0,
@@ -101,6 +114,9 @@ class ModelSpec:
     dynamic_batch: bool
     #: Feature-map strides of an ``onboard`` model, one per output.
     strides: Tuple[int, ...]
+    #: What every input side must be a multiple of: the model's largest stride (ours from
+    #: onboard.strides, Ultralytics' metadata ``stride``); 1 when the model does not say.
+    stride_px: int
     #: The reference object an adaptive model was trained for (``onboard.reference``).
     reference: Optional[Dict[str, Any]]
     metadata: Dict[str, str]
@@ -123,6 +139,20 @@ def _metadata_names(metadata: Dict[str, str], path: str) -> List[Tuple[str, Opti
         except (ValueError, SyntaxError, TypeError, AttributeError):
             raise DetectorError(f"{path}: metadata 'names' is not a dict of class names") from None
     return [("metadata onboard.classes", ours), ("metadata names", theirs)]
+
+
+def _model_stride(metadata: Dict[str, str], strides: Tuple[int, ...], path: str) -> int:
+    if strides:
+        return max(strides)
+    if "stride" in metadata:  # Ultralytics: "32"
+        try:
+            stride = int(str(metadata["stride"]).strip())
+        except ValueError:
+            raise DetectorError(f"{path}: metadata 'stride' is not a number") from None
+        if stride <= 0:
+            raise DetectorError(f"{path}: metadata 'stride' must be > 0, got {stride}")
+        return stride
+    return 1
 
 
 def _labels_file(path: str) -> Optional[List[str]]:
@@ -215,17 +245,22 @@ class OnnxDetector:
 
     def _spec(self, layout: Optional[str], labels_file: str) -> ModelSpec:
         metadata = dict(self.session.get_modelmeta().custom_metadata_map)
-        chosen = layout or metadata.get("onboard.layout")
-        if chosen not in LAYOUTS:
-            raise DetectorError(
-                f"{self.path}: output layout {chosen!r} unknown; give one of {', '.join(LAYOUTS)} "
-                "(the model's metadata onboard.layout, or --layout)"
-            )
         shapes = [list(o.shape) for o in self.session.get_outputs()]
+        chosen = layout or metadata.get("onboard.layout")
+        candidates = _metadata_names(metadata, self.path)
+        if chosen is None:
+            outputs = [o.name for o in self.session.get_outputs()]
+            carried = next((len(n) for _, n in candidates if n), None)
+            chosen = guess_layout(outputs, shapes, carried)
+        if chosen not in LAYOUTS:
+            what = "unknown" if chosen is not None else "not recognised from its outputs"
+            raise DetectorError(
+                f"{self.path}: output layout {chosen or shapes} {what}; give one of "
+                f"{', '.join(LAYOUTS)} ([experts] bev_layout/baseline_layout, or --layout)"
+            )
         count, problem = layout_class_count(chosen, shapes)
         if problem is not None:
             raise DetectorError(f"{self.path}: {problem}")
-        candidates = _metadata_names(metadata, self.path)
         candidates.append((f"labels file {labels_file}", _labels_file(labels_file)))
         names, problem = resolve_class_names(candidates, count)
         if names is None:
@@ -270,6 +305,7 @@ class OnnxDetector:
             fixed_input_wh=fixed,
             dynamic_batch=dynamic_batch,
             strides=strides,
+            stride_px=_model_stride(metadata, strides, self.path),
             reference=reference,
             metadata=metadata,
         )
@@ -279,8 +315,10 @@ class OnnxDetector:
 
         A model trained for cars of 450 px² must see cars of 450 px², whatever
         the configuration says; bounds and buckets stay the configuration's
-        (they are the deployment's: memory, engines).
+        (they are the deployment's: memory, engines), rounded up to the model's stride
+        where it is coarser than the configured one (Ultralytics: 32).
         """
+        configured = policy_for_stride(configured, self.spec.stride_px)
         reference = self.spec.reference
         if not reference:
             return configured
@@ -362,26 +400,63 @@ class OnnxDetector:
             found = decode_onboard(outputs, self.spec.strides, min(thresholds))
         elif layout == "yolov8":
             found = decode_yolov8(outputs[0])
-        elif layout == "yolov5":
+        elif layout in ("yolov5", "yolox-decoded"):
+            # YOLOX exported with its decoding in the graph is YOLOv5's layout.
             found = decode_yolov5(outputs[0])
         elif layout == "yolox":
             found = decode_yolox(outputs[0], (plan.input_wh[1], plan.input_wh[0]))
+        elif layout == "detr":
+            boxes, logits = self._pair_outputs(outputs)
+            found = decode_detr(boxes, logits, (plan.input_wh[1], plan.input_wh[0]))
+        elif layout == "nms":
+            found = decode_nms(*self._nms_outputs(outputs))
         else:
-            regression, classification = self._efficientdet_outputs(outputs)
+            regression, classification = self._pair_outputs(outputs)
             found = decode_efficientdet(
                 regression, classification, (plan.input_wh[1], plan.input_wh[0])
             )
         return found
 
-    def _efficientdet_outputs(
+    def _nms_outputs(
+        self, outputs: Sequence[NDArray[np.float32]]
+    ) -> Tuple[NDArray[Any], NDArray[Any], NDArray[Any], Optional[NDArray[Any]]]:
+        """(boxes, scores, classes, count) of a model with NMS in its graph: by output name
+        (box, score, class/label, num), else by shape and type."""
+        named: Dict[str, NDArray[Any]] = {}
+        for name, output in zip(self._output_names, outputs):
+            for role, words in (
+                ("num", ("num",)),
+                ("boxes", ("box",)),
+                ("scores", ("score",)),
+                ("classes", ("class", "label")),
+            ):
+                if role not in named and any(w in name for w in words):
+                    named[role] = output
+                    break
+        if not {"boxes", "scores", "classes"} <= set(named):
+            boxes = [o for o in outputs if o.ndim == 3 and o.shape[-1] == 4]
+            flat = [o for o in outputs if o.ndim == 2 and o.size > 1]
+            counts = [o for o in outputs if o.size == 1]
+            if not boxes or len(flat) < 2:
+                raise ValueError("no boxes [1, K, 4], scores [1, K] and classes [1, K]")
+            floats = [o for o in flat if np.issubdtype(o.dtype, np.floating)]
+            ints = [o for o in flat if not np.issubdtype(o.dtype, np.floating)]
+            scores, classes = (floats[0], ints[0]) if floats and ints else (flat[0], flat[1])
+            named = {"boxes": boxes[0], "scores": scores, "classes": classes}
+            if counts:
+                named["num"] = counts[0]
+        return named["boxes"], named["scores"], named["classes"], named.get("num")
+
+    def _pair_outputs(
         self, outputs: Sequence[NDArray[np.float32]]
     ) -> Tuple[NDArray[np.float32], NDArray[np.float32]]:
-        """(regression, classification): by output name, else the first ``[1, N, 4]`` first."""
+        """(boxes, class scores) of EfficientDet or DETR: by output name, else the first
+        ``[1, N, 4]`` first."""
         names = self._output_names
         by_name = {
             ("box" in n or "regress" in n): o
             for n, o in zip(names, outputs)
-            if ("box" in n or "regress" in n or "class" in n or "score" in n)
+            if ("box" in n or "regress" in n or "class" in n or "score" in n or "logit" in n)
         }
         if len(by_name) == 2:
             return by_name[True], by_name[False]
@@ -389,8 +464,8 @@ class OnnxDetector:
         boxes = next((o for o in three_d if o.shape[2] == 4), None)
         if boxes is None or len(three_d) < 2:
             raise DetectorError(
-                f"{self.path}: an efficientdet model returns regression [1, N, 4] and "
-                f"classification [1, N, nc]; got {[list(o.shape) for o in outputs]}"
+                f"{self.path}: a {self.spec.layout} model returns boxes [1, N, 4] and "
+                f"class scores [1, N, nc]; got {[list(o.shape) for o in outputs]}"
             )
         others = [o for o in three_d if o is not boxes]
         return boxes, others[0]

@@ -90,6 +90,18 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
             f"onboard detect: {detector.path} resizes by altitude: give --altitude-m "
             "(or --expert baseline)"
         )
+    spec = detector.spec
+    # What the model was given, as the layout or its metadata says: stated with every box.
+    model_input = {
+        "layout": spec.layout,
+        "channels": spec.channels,
+        "scale": spec.input_scale,
+        "pad_value": spec.pad_value,
+        "mean": None if spec.mean is None else list(spec.mean),
+        "std": None if spec.std is None else list(spec.std),
+        "padding": "bottom-right",
+        "classes_from": spec.classes_from,
+    }
     results = []
     for name in args.images:
         image = cv2.imread(name, cv2.IMREAD_COLOR)
@@ -97,7 +109,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
             raise OnboardError(f"{name}: not a readable image")
         frame = detect_frame(detector, image, args.altitude_m, config, gsd_tiles=expert == "bev")
         records = [
-            {"image": name, "expert": expert, **r}
+            {"image": name, "expert": expert, **r, "input": model_input}
             for r in detection_records(detector, frame.detections)
         ]
         results += records

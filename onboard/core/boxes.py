@@ -86,7 +86,10 @@ def layout_class_count(
         "yolov8": "[1, 4 + C, N]",
         "yolov5": "[1, N, 5 + C]",
         "yolox": "[1, N, 5 + C]",
+        "yolox-decoded": "[1, N, 5 + C]",
         "efficientdet": "regression [1, N, 4] and classification [1, N, C]",
+        "detr": "pred_boxes [1, N, 4] and pred_logits [1, N, C]",
+        "nms": "boxes [1, K, 4], scores [1, K], classes [1, K] (and num [1])",
     }[layout]
     shapes = [list(s) for s in output_shapes]
     problem = f"outputs {shapes} do not fit layout {layout} ({expected})"
@@ -98,12 +101,17 @@ def layout_class_count(
         channels = {_fixed(s[1]) for s in shapes}
         count = channels.pop() if len(channels) == 1 else None
         extra = 4
-    elif layout == "efficientdet":
+    elif layout in ("efficientdet", "detr"):
         three_d = [s for s in shapes if len(s) == 3]
         if len(three_d) < 2:
             return None, problem
         others = [s for s in three_d if _fixed(s[2]) != 4] or three_d[1:]
         return _fixed(others[0][2]), None
+    elif layout == "nms":
+        boxes = [s for s in shapes if len(s) == 3 and _fixed(s[2]) == 4]
+        if not boxes or sum(len(s) == 2 for s in shapes) < 2:
+            return None, problem
+        return None, None  # the classes are numbers in an output: the names say how many
     else:
         if len(shapes[0]) != 3:
             return None, problem
@@ -362,3 +370,63 @@ def decode_efficientdet(
     centres = anchor_centre + dxdy * anchor_wh
     sizes = np.exp(dwdh) * anchor_wh
     return _best_class(np.concatenate([centres, sizes], axis=1), scores)
+
+
+def _sigmoid(values: FloatArray) -> FloatArray:
+    result: FloatArray = 1.0 / (1.0 + np.exp(-np.clip(values, -60.0, 60.0)))
+    return result
+
+
+def decode_detr(boxes: RawArray, logits: RawArray, input_hw: Tuple[int, int]) -> Detections:
+    """DETR-style end-to-end outputs (RT-DETR, RF-DETR, D-FINE: ``pred_boxes [1, N, 4]``
+    as cx, cy, w, h normalised to 0–1, ``pred_logits [1, N, C]`` before the sigmoid) →
+    the best class of each query, in input pixels. No NMS is needed: the model's queries
+    do not overlap by design."""
+    rows = np.asarray(boxes, dtype=np.float64)[0]
+    scores = _sigmoid(np.asarray(logits, dtype=np.float64)[0])
+    if rows.ndim != 2 or rows.shape[1] != 4 or len(rows) != len(scores):
+        raise ValueError(f"boxes {list(rows.shape)} and logits {list(scores.shape)} disagree")
+    height, width = input_hw
+    return _best_class(rows * np.array([width, height, width, height], dtype=np.float64), scores)
+
+
+def decode_nms(
+    boxes: RawArray, scores: RawArray, classes: RawArray, count: Optional[RawArray]
+) -> Detections:
+    """Outputs of a model with NMS in its graph (TensorRT's EfficientNMS, ONNX exports with
+    ``nms=True``): ``boxes [1, K, 4]`` x1, y1, x2, y2 in input pixels, ``scores [1, K]``,
+    ``classes [1, K]`` and, when present, the number of valid rows ``num [1]`` or
+    ``[1, 1]``."""
+    rows = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    best = np.asarray(scores, dtype=np.float64).reshape(-1)
+    labels = np.asarray(classes).reshape(-1)
+    if not (len(rows) == len(best) == len(labels)):
+        raise ValueError(f"{len(rows)} boxes, {len(best)} scores and {len(labels)} classes")
+    valid = len(rows) if count is None else int(np.asarray(count).reshape(-1)[0])
+    valid = max(0, min(valid, len(rows)))
+    return Detections(rows[:valid], best[:valid], labels[:valid].astype(np.int64))
+
+
+def guess_layout(
+    output_names: Sequence[str], shapes: Sequence[Sequence[Dim]], names_count: Optional[int]
+) -> Optional[str]:
+    """The layout a model's outputs show, for a model whose metadata does not name one
+    (``names_count``: how many class names it carries, e.g. Ultralytics' ``names``); None
+    where they could be more than one (a raw YOLOX and a YOLOv5 look alike)."""
+    names = [n.lower() for n in output_names]
+    if any("logit" in n for n in names) and any("box" in n for n in names):
+        return "detr"
+    if any("num" in n for n in names) and any("box" in n for n in names):
+        return "nms"
+    if any("regress" in n for n in names) and any("class" in n for n in names):
+        return "efficientdet"
+    if len(shapes) == 1 and len(shapes[0]) == 3:
+        rows, columns = _fixed(shapes[0][1]), _fixed(shapes[0][2])
+        if names_count is not None:
+            if rows == 4 + names_count:
+                return "yolov8"  # [1, 4 + C, N]: Ultralytics' YOLOv8/YOLO11
+            if columns == 5 + names_count:
+                return "yolov5"  # [1, N, 5 + C] with Ultralytics' names: YOLOv5's export
+        elif rows is not None and columns is not None and rows < columns:
+            return "yolov8"  # 84 × 8400: more candidates than rows
+    return None

@@ -15,6 +15,7 @@ frame geometry has a small, known set of input shapes
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import List, Optional, Tuple
 
@@ -125,6 +126,25 @@ def _interpolation(native_wh: SizeWH, resized_wh: SizeWH) -> str:
     if resized_wh == native_wh:
         return "none"
     return "area" if resized_wh[0] * resized_wh[1] < native_wh[0] * native_wh[1] else "linear"
+
+
+def policy_for_stride(policy: AdaptiveConfig, stride_px: int) -> AdaptiveConfig:
+    """The policy for a model whose input sides must be multiples of ``stride_px`` (an
+    Ultralytics export's 32): the policy's stride raised to the least common multiple, its
+    bounds and buckets rounded up to it (duplicates dropped). Unchanged when the policy's
+    stride already is a multiple."""
+    if stride_px <= 0 or policy.stride_px % stride_px == 0:
+        return policy
+    stride = policy.stride_px * stride_px // math.gcd(policy.stride_px, stride_px)
+    high = _ceil_to_multiple(policy.max_input_side_px, stride)
+    buckets = sorted({min(high, _ceil_to_multiple(b, stride)) for b in policy.buckets_px})
+    return dataclasses.replace(
+        policy,
+        stride_px=stride,
+        min_input_side_px=_ceil_to_multiple(policy.min_input_side_px, stride),
+        max_input_side_px=high,
+        buckets_px=tuple(buckets),
+    )
 
 
 def plan_for_scale(native_wh: SizeWH, ideal_scale: float, policy: AdaptiveConfig) -> ResizePlan:

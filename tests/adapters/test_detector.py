@@ -79,7 +79,7 @@ def test_a_fixed_model_is_letterboxed(tmp_path: Path) -> None:
 
 def test_a_model_without_a_layout_is_refused(tmp_path: Path) -> None:
     path = constant_detector(tmp_path / "mystery.onnx", yolov8_candidates([[1, 1, 1, 1]], [[1]]))
-    with pytest.raises(DetectorError, match="output layout None unknown"):
+    with pytest.raises(DetectorError, match="not recognised from its outputs"):
         OnnxDetector(path, DEFAULTS.detector)
 
 

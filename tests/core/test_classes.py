@@ -87,6 +87,8 @@ def test_unknown_names_in_a_map_or_a_threshold_table_are_named() -> None:
         ("onboard", [[1, 8, "h", "w"], [1, 8, "h2", "w2"]], 4),
         ("efficientdet", [[1, 100, 4], [1, 100, 90]], 90),
         ("yolov8", [[1, "c", 8400]], None),
+        ("detr", [[1, 300, 4], [1, 300, 80]], 80),
+        ("nms", [[1, 1], [1, 100, 4], [1, 100], [1, 100]], None),
     ],
 )
 def test_the_class_count_is_read_from_the_outputs(layout: str, shapes: list, count: object) -> None:
@@ -101,6 +103,8 @@ def test_the_class_count_is_read_from_the_outputs(layout: str, shapes: list, cou
         ("efficientdet", [[1, 8, 92, 160]]),
         ("onboard", [[1, 84, 8400]]),
         ("yolov5", [[1, 100, 5]]),
+        ("detr", [[1, 300, 4]]),
+        ("nms", [[1, 100, 4]]),
     ],
 )
 def test_outputs_that_do_not_fit_the_layout_are_named(layout: str, shapes: list) -> None:

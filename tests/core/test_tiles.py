@@ -105,3 +105,17 @@ def test_boxes_cut_by_an_inner_tile_edge_are_found_and_frame_edges_are_not() -> 
 def test_tiles_must_be_positive(bad: Tuple[int, int]) -> None:
     with pytest.raises(ValueError, match="tiles must be positive"):
         plan_tiles_for_scale(FRAME, 0.5, CONFIG.adaptive, bad, 4)
+
+
+def test_a_coarser_model_stride_rounds_the_policy_up() -> None:
+    from onboard.core.resize import plan_for_altitude, policy_for_stride
+
+    policy = policy_for_stride(CONFIG.adaptive, 32)
+    assert policy.stride_px == 32
+    assert all(b % 32 == 0 for b in policy.buckets_px)
+    assert policy.buckets_px[-1] == policy.max_input_side_px
+    assert policy_for_stride(CONFIG.adaptive, 4) == CONFIG.adaptive  # 8 is a multiple of 4
+    for altitude in (12.0, 47.0, 93.0, 120.0):
+        plan = plan_for_altitude(FRAME, altitude, CONFIG.camera, policy)
+        assert plan.input_wh[0] % 32 == 0
+        assert plan.input_wh[1] % 32 == 0
