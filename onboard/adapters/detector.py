@@ -239,6 +239,7 @@ class OnnxDetector:
             raise DetectorError(f"{self.path}: [detector] {problem}")
         #: Each model class in the service's taxonomy; None: dropped.
         self.mapped = mapped
+        self._mapped_kept = np.array([m is not None for m in mapped], dtype=bool)
         # Fixed for the session's life: worked out once, not per frame.
         self.thresholds = self.class_thresholds()
         self._output_names = [o.name.lower() for o in self.session.get_outputs()]
@@ -388,8 +389,8 @@ class OnnxDetector:
                 f"{self.path}: the model's output has more classes than the "
                 f"{len(self.spec.classes)} names of its {self.spec.classes_from}"
             )
-        found = found.take(np.flatnonzero([self.mapped[int(c)] is not None for c in found.classes]))
-        return score_filter(found, self.config.score_threshold, self.thresholds)
+        found = score_filter(found, self.config.score_threshold, self.thresholds)
+        return found.take(np.flatnonzero(self._mapped_kept[found.classes]))
 
     def _decode_layout(
         self, outputs: Sequence[NDArray[np.float32]], plan: ResizePlan
