@@ -17,7 +17,9 @@ Two environments, both an editable install of this checkout:
 
 `onboard` needs the service's dependencies only, and installs no more into a
 new .venv; `check`, `bench` and `tool` add the `dev` and `train` extras
-(linters, test tools, torch) to it. An environment is rebuilt when its
+(linters, test tools, torch) to it. `check` also keeps .venv-ultralytics, where
+the ultralytics package (a test tool, AGPL-3.0, never a dependency) builds the
+real exports the tests read from .cache/ultralytics-exports. An environment is rebuilt when its
 interpreter, pyproject.toml or the checkout's location changes; otherwise it
 is reused, and only extras it lacks are added.
 
@@ -105,6 +107,20 @@ def venv_python(venv: Path) -> Path:
 #: What the checks, the benchmarks and the tools need on top of the service's dependencies.
 CHECK_EXTRAS = ("dev", "train")
 
+#: The ultralytics package (AGPL-3.0) makes real exports for the tests, in an environment
+#: of its own: it is never a dependency of onboard, and its opencv-python would clash with
+#: the service's opencv-python-headless.
+ULTRALYTICS_VENV = ROOT / ".venv-ultralytics"
+ULTRALYTICS_PACKAGES = (
+    "ultralytics==8.4.190",
+    "torch==2.15.0",
+    "torchvision==0.29.2",
+    "onnx==1.23.2",
+)
+EXPORTS_DIR = ROOT / ".cache" / "ultralytics-exports"
+#: The tests find the exports here (tests/test_ultralytics_exports.py).
+EXPORTS_VARIABLE = "ONBOARD_ULTRALYTICS_EXPORTS"
+
 
 def wanted_stamp(python: str) -> str:
     version = interpreter_version(python)
@@ -164,6 +180,51 @@ def ensure_venv(venv: Path, python: str, extras: Sequence[str] = ()) -> Path:
     return venv_python(venv)
 
 
+def ensure_exports() -> Path:
+    """The ultralytics exports of the tests, made once per set of pinned packages in their
+    own environment (Python 3.10 or newer: the default python3)."""
+    wanted = f"{wanted_stamp(sys.executable)}packages {' '.join(ULTRALYTICS_PACKAGES)}\n"
+    stamp = EXPORTS_DIR / STAMP_NAME
+    if stamp.exists() and stamp.read_text() == wanted and (EXPORTS_DIR / "exports.json").exists():
+        return EXPORTS_DIR
+    venv_stamp = ULTRALYTICS_VENV / STAMP_NAME
+    if not (venv_stamp.exists() and venv_stamp.read_text() == wanted):
+        if ULTRALYTICS_VENV.exists():
+            shutil.rmtree(ULTRALYTICS_VENV)
+        say(f"creating {ULTRALYTICS_VENV.name} for the tests' ultralytics exports")
+        if subprocess.run([sys.executable, "-m", "venv", str(ULTRALYTICS_VENV)]).returncode:
+            raise DevError(f"`{sys.executable} -m venv {ULTRALYTICS_VENV}` failed")
+        installed = subprocess.run(
+            [
+                str(venv_python(ULTRALYTICS_VENV)),
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                *ULTRALYTICS_PACKAGES,
+            ],
+            check=False,
+        )
+        if installed.returncode != 0:
+            raise DevError(
+                f"installing {' '.join(ULTRALYTICS_PACKAGES)} failed (pip's output is above)"
+            )
+        venv_stamp.write_text(wanted)
+    if EXPORTS_DIR.exists():
+        shutil.rmtree(EXPORTS_DIR)
+    made = subprocess.run(
+        [str(venv_python(ULTRALYTICS_VENV)), "-m", "tools.ultralytics_exports", str(EXPORTS_DIR)],
+        cwd=ROOT,
+        check=False,
+        capture_output=True,
+        text=True,
+    )
+    if made.returncode != 0:
+        raise DevError(f"the ultralytics exports failed: {made.stderr.strip()[-400:]}")
+    stamp.write_text(wanted)
+    return EXPORTS_DIR
+
+
 def default_is_38() -> bool:
     return sys.version_info[:2] == (3, 8)
 
@@ -220,6 +281,14 @@ def cmd_check() -> int:
             python38 = str(ensure_venv(PY38_VENV, find_python38(), CHECK_EXTRAS))
         except DevError as error:
             python38, python38_problem = "", str(error)
+    exports_problem: Optional[str] = None
+    if sys.version_info >= (3, 10):
+        try:
+            os.environ[EXPORTS_VARIABLE] = str(ensure_exports())
+        except DevError as error:
+            exports_problem = str(error)
+    else:  # torch and ultralytics want 3.10: the tests of their exports are skipped, and say so
+        say("the ultralytics exports need a default python3 of 3.10 or newer: their tests skip")
     lint_targets = ["onboard", "tools", "tests"]
     steps: List[Tuple[str, List[str]]] = [
         ("ruff check (py38 rules)", [default_python, "-m", "ruff", "check", "."]),
@@ -254,11 +323,16 @@ def cmd_check() -> int:
         print(f"  {'ok    ' if ok else 'FAILED'} {name} ({seconds:.1f} s)")
     if python38_problem:
         print(f"  FAILED Python 3.8 checks: {python38_problem}")
+    if exports_problem:
+        print(f"  FAILED ultralytics exports: {exports_problem}")
     failed = [name for name, ok, _ in results if not ok]
     if python38_problem:
         failed.append("Python 3.8")
+    if exports_problem:
+        failed.append("ultralytics exports")
     if failed:
-        print(f"check: {len(failed)} of {len(results) + bool(python38_problem)} steps failed")
+        total = len(results) + bool(python38_problem) + bool(exports_problem)
+        print(f"check: {len(failed)} of {total} steps failed")
         return 1
     print(f"check: every step succeeded ({len(results)} steps)")
     return 0

@@ -252,7 +252,9 @@ class OnnxDetector:
         if chosen is None:
             outputs = [o.name for o in self.session.get_outputs()]
             carried = next((len(n) for _, n in candidates if n), None)
-            chosen = guess_layout(outputs, shapes, carried)
+            # The ultralytics package writes its task and version; YOLOv5's repository does not.
+            ultralytics = "task" in metadata and "names" in metadata
+            chosen = guess_layout(outputs, shapes, carried, ultralytics)
         if chosen not in LAYOUTS:
             what = "unknown" if chosen is not None else "not recognised from its outputs"
             raise DetectorError(

@@ -408,11 +408,16 @@ def decode_nms(
 
 
 def guess_layout(
-    output_names: Sequence[str], shapes: Sequence[Sequence[Dim]], names_count: Optional[int]
+    output_names: Sequence[str],
+    shapes: Sequence[Sequence[Dim]],
+    names_count: Optional[int],
+    ultralytics: bool = False,
 ) -> Optional[str]:
     """The layout a model's outputs show, for a model whose metadata does not name one
-    (``names_count``: how many class names it carries, e.g. Ultralytics' ``names``); None
-    where they could be more than one (a raw YOLOX and a YOLOv5 look alike)."""
+    (``names_count``: how many class names it carries, e.g. Ultralytics' ``names``;
+    ``ultralytics``: exported by the ``ultralytics`` package, whose detection heads are all
+    YOLOv8's); None where they could be more than one (a raw YOLOX and a YOLOv5 look
+    alike)."""
     names = [n.lower() for n in output_names]
     if any("logit" in n for n in names) and any("box" in n for n in names):
         return "detr"
@@ -427,6 +432,8 @@ def guess_layout(
                 return "yolov8"  # [1, 4 + C, N]: Ultralytics' YOLOv8/YOLO11
             if columns == 5 + names_count:
                 return "yolov5"  # [1, N, 5 + C] with Ultralytics' names: YOLOv5's export
+            if ultralytics and rows is None:
+                return "yolov8"  # a dynamic export: the class dimension is symbolic
         elif rows is not None and columns is not None and rows < columns:
             return "yolov8"  # 84 × 8400: more candidates than rows
     return None
