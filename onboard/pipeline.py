@@ -25,6 +25,7 @@ from onboard.core.georef import GroundPoints, georeference
 from onboard.core.messages import box_records, detection_message
 from onboard.core.resize import (
     bucket_shapes,
+    centred,
     plan_for_altitude,
     plan_letterbox,
     plan_tiles_for_altitude,
@@ -56,10 +57,12 @@ def frame_plan(
             return plan_tiles_for_altitude(
                 native_wh, altitude_agl_m, config.camera, policy, fixed, config.detector.max_tiles
             )
-        return plan_letterbox(native_wh, fixed)
-    if altitude_agl_m is None:
+        plan = plan_letterbox(native_wh, fixed)
+    elif altitude_agl_m is None:
         raise ValueError(f"{detector.path}: an adaptive model needs the altitude")
-    return plan_for_altitude(native_wh, altitude_agl_m, config.camera, policy)
+    else:
+        plan = plan_for_altitude(native_wh, altitude_agl_m, config.camera, policy)
+    return centred(plan) if detector.spec.padding == "centre" else plan
 
 
 def detect_frame(

@@ -36,18 +36,20 @@ def prepare_input(
     mean: Optional[Sequence[float]] = None,
     std: Optional[Sequence[float]] = None,
 ) -> NDArray[np.float32]:
-    """A frame as the model input ``[N, 3, H, W]``: resized, top-left in the padding, scaled
+    """A frame as the model input ``[N, 3, H, W]``: resized, placed at the plan's offset
+    in the padding (the top-left corner, or the middle), scaled
     (then, for models that want it, less ``mean`` and over ``std`` per channel, in the
     model's channel order). N is 1, or the plan's number of GSD tiles — each the window of
     the resized frame at its origin, padded where it passes the frame's edge."""
     resized = resize_for_plan(image_bgr, plan)
     origins = plan.tiles or ((0, 0),)
     width, height = plan.input_wh
+    left, top = plan.offset_xy
     batch = np.empty((len(origins), 3, height, width), dtype=np.float32)
     for index, (x, y) in enumerate(origins):
         window = resized[y : y + height, x : x + width]
         canvas = np.full((height, width, 3), pad_value, dtype=np.float32)
-        canvas[: window.shape[0], : window.shape[1]] = window
+        canvas[top : top + window.shape[0], left : left + window.shape[1]] = window
         if channels == "rgb":
             canvas = canvas[:, :, ::-1]
         canvas *= np.float32(scale)

@@ -167,6 +167,9 @@ class ResizePlan:
     #: GSD tiles (a fixed-input model): the top-left corner of each ``input_wh`` tile in
     #: resized pixels, row by row; () for one input holding the whole resized frame.
     tiles: Tuple[Tuple[int, int], ...] = ()
+    #: Where the resized frame's top-left corner sits in the model input: (0, 0) for
+    #: padding on the right and bottom; the middle for a model that wants it centred.
+    offset_xy: Tuple[int, int] = (0, 0)
 
     @property
     def clamped(self) -> bool:

@@ -309,3 +309,24 @@ def test_a_yolox_with_decoding_in_its_graph(image: Path, tmp_path: Path) -> None
     assert record["class"] == "person"
     assert record["input"]["channels"] == "bgr"
     np.testing.assert_allclose(record["box_xyxy"], [160, 100, 240, 140], atol=1e-3)
+
+
+def test_a_model_that_wants_centred_padding_gets_it(image: Path, tmp_path: Path) -> None:
+    # 1280 × 720 into 640 × 640: resized 640 × 360, 140 px of padding above and below.
+    candidates = yolov8_candidates([[100, 160, 40, 20]], [[0.9]])
+    metadata = {
+        "onboard.classes": json.dumps(["car"]),
+        "onboard.layout": "yolov8",
+        "onboard.input": json.dumps({"pad": "centre"}),
+    }
+    model = constant_detector(
+        tmp_path / "c.onnx", candidates, input_hw=(640, 640), metadata=metadata
+    )
+    (record,) = detect(model, image)
+    assert record["input"]["padding"] == "centre"
+    # Input box [80, 150, 120, 170] less the 140 px offset, × 2 back to native pixels.
+    np.testing.assert_allclose(record["box_xyxy"], [160, 20, 240, 60], atol=1e-3)
+    bad = {**metadata, "onboard.input": json.dumps({"pad": "middle"})}
+    model = constant_detector(tmp_path / "b.onnx", candidates, input_hw=(640, 640), metadata=bad)
+    done = run_onboard("detect", str(image), "--expert", "baseline", "--model", str(model))
+    assert_one_line_error(done, "b.onnx: onboard.input pad must be one of")

@@ -104,6 +104,8 @@ class ModelSpec:
     channels: str
     input_scale: float
     pad_value: float
+    #: "bottom-right" (the frame at the input's top-left corner) or "centre".
+    padding: str
     #: Per-channel normalisation after scaling (None: none).
     mean: Optional[Tuple[float, float, float]]
     std: Optional[Tuple[float, float, float]]
@@ -139,6 +141,23 @@ def _metadata_names(metadata: Dict[str, str], path: str) -> List[Tuple[str, Opti
         except (ValueError, SyntaxError, TypeError, AttributeError):
             raise DetectorError(f"{path}: metadata 'names' is not a dict of class names") from None
     return [("metadata onboard.classes", ours), ("metadata names", theirs)]
+
+
+#: Where a model wants the padding: metadata onboard.input "pad" → our name for it.
+PADDINGS = {
+    "bottom-right": "bottom-right",
+    "top-left": "bottom-right",
+    "centre": "centre",
+    "center": "centre",
+}
+
+
+def _padding(value: Any, path: str) -> str:
+    if value not in PADDINGS:
+        raise DetectorError(
+            f"{path}: onboard.input pad must be one of {', '.join(sorted(PADDINGS))}, got {value!r}"
+        )
+    return PADDINGS[value]
 
 
 def _model_stride(metadata: Dict[str, str], strides: Tuple[int, ...], path: str) -> int:
@@ -304,6 +323,7 @@ class OnnxDetector:
             pad_value=float(preprocessing["pad_value"]),
             mean=_triple(preprocessing.get("mean"), "mean", self.path),
             std=_triple(preprocessing.get("std"), "std", self.path),
+            padding=_padding(preprocessing.get("pad", "bottom-right"), self.path),
             input_name=model_input.name,
             fixed_input_wh=fixed,
             dynamic_batch=dynamic_batch,

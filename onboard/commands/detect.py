@@ -99,7 +99,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         "pad_value": spec.pad_value,
         "mean": None if spec.mean is None else list(spec.mean),
         "std": None if spec.std is None else list(spec.std),
-        "padding": "bottom-right",
+        "padding": spec.padding,
         "classes_from": spec.classes_from,
     }
     results = []

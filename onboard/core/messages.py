@@ -32,6 +32,7 @@ def resize_plan_record(plan: ResizePlan) -> Dict[str, Any]:
         "padding_fraction": plan.padding_fraction,
         "interpolation": plan.interpolation,
         "tiles": [list(origin) for origin in plan.tiles],
+        "offset_xy": list(plan.offset_xy),
         "model_runs": plan.model_runs,
     }
 

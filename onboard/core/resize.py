@@ -244,13 +244,28 @@ def _axis_factors(plan: ResizePlan) -> FloatArray:
     return np.array([scale_x, scale_y, scale_x, scale_y], dtype=np.float64)
 
 
+def _offsets(plan: ResizePlan) -> FloatArray:
+    x, y = plan.offset_xy
+    return np.array([x, y, x, y], dtype=np.float64)
+
+
+def centred(plan: ResizePlan) -> ResizePlan:
+    """The plan with the resized frame in the middle of the model input, the padding shared
+    on both sides (for models that learnt so, as Ultralytics' letterbox pads); GSD tiles
+    stay as they are."""
+    if plan.tiles:
+        return plan
+    pad_w, pad_h = plan.pad_wh
+    return dataclasses.replace(plan, offset_xy=(pad_w // 2, pad_h // 2))
+
+
 def boxes_native_to_input(boxes_xyxy: FloatArray, plan: ResizePlan) -> FloatArray:
     """Map boxes (x1, y1, x2, y2) from native pixels to model-input pixels.
 
     Uses the exact per-axis factors after rounding, so that
     :func:`boxes_input_to_native` undoes it to float precision.
     """
-    return _as_boxes(boxes_xyxy) * _axis_factors(plan)
+    return _as_boxes(boxes_xyxy) * _axis_factors(plan) + _offsets(plan)
 
 
 def boxes_input_to_native(
@@ -261,7 +276,7 @@ def boxes_input_to_native(
     With ``clip`` (the default) boxes are clipped to the native frame: a model
     may reach into the padding, which shows nothing of the frame.
     """
-    native = _as_boxes(boxes_xyxy) / _axis_factors(plan)
+    native = (_as_boxes(boxes_xyxy) - _offsets(plan)) / _axis_factors(plan)
     if clip:
         width_px, height_px = plan.native_wh
         upper = np.array([width_px, height_px, width_px, height_px], dtype=np.float64)

@@ -119,3 +119,20 @@ def test_a_coarser_model_stride_rounds_the_policy_up() -> None:
         plan = plan_for_altitude(FRAME, altitude, CONFIG.camera, policy)
         assert plan.input_wh[0] % 32 == 0
         assert plan.input_wh[1] % 32 == 0
+
+
+def test_centred_padding_round_trips_boxes() -> None:
+    from onboard.core.resize import (
+        boxes_input_to_native,
+        boxes_native_to_input,
+        centred,
+        plan_letterbox,
+    )
+
+    plan = centred(plan_letterbox(FRAME, (640, 640)))
+    assert plan.offset_xy == (0, 140)
+    boxes = np.array([[100.0, 50.0, 300.0, 200.0]])
+    np.testing.assert_allclose(
+        boxes_input_to_native(boxes_native_to_input(boxes, plan), plan), boxes
+    )
+    assert boxes_native_to_input(boxes, plan)[0, 1] == pytest.approx(50 * 0.5 + 140)
