@@ -259,6 +259,7 @@ class OnnxDetector:
         #: Each model class in the service's taxonomy; None: dropped.
         self.mapped = mapped
         self._mapped_kept = np.array([m is not None for m in mapped], dtype=bool)
+        self._policies: Dict[AdaptiveConfig, AdaptiveConfig] = {}
         # Fixed for the session's life: worked out once, not per frame.
         self.thresholds = self.class_thresholds()
         self._output_names = [o.name.lower() for o in self.session.get_outputs()]
@@ -341,6 +342,13 @@ class OnnxDetector:
         (they are the deployment's: memory, engines), rounded up to the model's stride
         where it is coarser than the configured one (Ultralytics: 32).
         """
+        # Asked for every frame, the same configured policy every time: worked out once.
+        found = self._policies.get(configured)
+        if found is None:
+            found = self._policies[configured] = self._policy(configured)
+        return found
+
+    def _policy(self, configured: AdaptiveConfig) -> AdaptiveConfig:
         configured = policy_for_stride(configured, self.spec.stride_px)
         reference = self.spec.reference
         if not reference:
