@@ -361,7 +361,15 @@ def test_the_service_runs_on_the_mavsdk_backend_too() -> None:
     assert report.frames_processed == len(detections) > 0
     located = [m for m in detections if m["georeference"] == "ok"]
     assert located, [m["georeference"] for m in detections]
-    assert {m["expert"]["name"] for m in located} == {"bev"}
+    # Nadir at 85 s: every frame whose expert was chosen with an altitude went to the BEV
+    # expert. A first frame taken before MAVSDK delivered one goes to the baseline (on a busy
+    # machine its state at exposure may still have an altitude by the time it is read).
+    chosen_with_altitude = [m for m in located if m["expert"]["altitude_agl_m"] is not None]
+    assert chosen_with_altitude
+    assert {m["expert"]["name"] for m in chosen_with_altitude} == {"bev"}
+    for message in located:
+        if message["expert"]["name"] == "baseline":
+            assert message["expert"]["altitude_agl_m"] is None
     check = validator("detections")
     for message in detections:
         check.validate(message)
