@@ -28,7 +28,14 @@ def test_gcs_prints_a_live_view_and_exits_after_count() -> None:
     assert "[uav-3] online" in out
     frames = [line for line in lines if line.startswith("[uav-3] frame ")]
     assert len(frames) == 3
-    assert all(" found " in line and " by bev " in line for line in frames)
+    assert all(" found " in line for line in frames), out
+    # Nadir at 85 s: frames go to the BEV expert once the altitude has arrived; on a busy
+    # machine the first frame may be taken before it did, and goes to the baseline.
+    bev = [line for line in frames if " by bev at AGL " in line and "AGL —" not in line]
+    baseline = [line for line in frames if " by baseline at AGL " in line]
+    assert bev, out
+    assert len(bev) + len(baseline) == len(frames), out
+    assert frames.index(bev[0]) + len(bev) == len(frames), out
 
 
 async def _run_until_gcs_done(run: object, endpoint: str) -> str:
