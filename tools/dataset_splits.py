@@ -83,3 +83,21 @@ def height_split(images: Sequence[Image], name: str) -> List[Image]:
     # Floor the start and ceil the end: a small set keeps at least one image.
     start, end = math.floor(low * len(placed)), math.ceil(high * len(placed))
     return list(placed[start:end])
+
+
+def below_altitude_fraction(images: Sequence[Image], fraction: float) -> List[Image]:
+    """The images flown below ``fraction`` of the altitude range (the issue's Table VI).
+
+    The range is the images' own, lowest to highest ``altitude_agl_m``: with
+    a set flown 5–120 m, 0.25 keeps those below 33.75 m. Images without an
+    altitude are left out; 1.0 keeps every placed image.
+    """
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"altitude fraction must be within (0, 1], got {fraction:g}")
+    placed = [i for i in images if i.get("altitude_agl_m") is not None]
+    if not placed:
+        return []
+    altitudes = [float(i["altitude_agl_m"]) for i in placed]
+    low, high = min(altitudes), max(altitudes)
+    limit = low + fraction * (high - low)
+    return [i for i, a in zip(placed, altitudes) if a <= limit]

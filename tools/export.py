@@ -48,6 +48,8 @@ def metadata(record: Dict[str, Any], name: str, version: str) -> Dict[str, str]:
     """The ``metadata_props`` of a model from its training record."""
     training = dict(record["training"])
     training["parameters"] = record["parameters"]
+    training["backbone"] = record.get("backbone", "b0")
+    training["pretrained"] = record.get("pretrained")
     props = {
         "onboard.name": name,
         "onboard.version": version,
@@ -92,7 +94,8 @@ def store_weights_fp16(model: onnx.ModelProto, min_elements: int = 64) -> int:
 def export(args: argparse.Namespace) -> Dict[str, Any]:
     checkpoint = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     record = checkpoint["record"]
-    model = nets.build(record["net"], len(record["classes"]))
+    # Checkpoints from before the pretrained backbone carry no "backbone": B0.
+    model = nets.build(record["net"], len(record["classes"]), record.get("backbone", "b0"))
     model.load_state_dict(checkpoint["state_dict"])
     model.eval()
     adaptive = record["resize"] == "adaptive"

@@ -61,7 +61,7 @@ from onboard.core.resize import (
 from onboard.preprocess import prepare_input
 from onboard.types import AdaptiveConfig, Camera, ResizePlan
 from tools import nets, recorded_command
-from tools.dataset_splits import is_birds_eye
+from tools.dataset_splits import below_altitude_fraction, is_birds_eye
 from tools.evaluate import coco_results, coco_scores
 
 #: Input normalisation of our models: RGB scaled to 0–1, padding black.
@@ -137,6 +137,18 @@ class Dataset:
             if a["image_id"] in self.boxes:
                 x, y, w, h = a["bbox"]
                 self.boxes[a["image_id"]].append(([x, y, x + w, y + h], a["category_id"] - 1))
+
+    def keep_low(self, fraction: float) -> None:
+        """Keep the images below ``fraction`` of the split's altitude range (Height Transfer)."""
+        kept = below_altitude_fraction(self.images, fraction)
+        if not kept:
+            raise TrainError(f"no training image below {fraction:g} of the altitude range")
+        self.images = kept
+        self.boxes = {i["id"]: self.boxes[i["id"]] for i in kept}
+
+    def altitude_span_m(self) -> Optional[List[float]]:
+        altitudes = [float(i["altitude_agl_m"]) for i in self.images if i.get("altitude_agl_m")]
+        return [round(min(altitudes), 2), round(max(altitudes), 2)] if altitudes else None
 
     def ground_truth(self) -> Dict[str, Any]:
         """The split's COCO dictionary restricted to the selected images."""
@@ -376,7 +388,13 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
         resize, reference_policy(args.reference_area_px2), parse_wh(args.input), nadir_only
     )
     data = Dataset(args.dataset, args.train_split, recipe)
-    model = nets.build(args.net, len(data.classes))
+    if args.below_altitude_fraction < 1.0:
+        data.keep_low(args.below_altitude_fraction)
+    pretrained = args.backbone == "lite0" and not args.scratch
+    try:
+        model = nets.build(args.net, len(data.classes), args.backbone, pretrained)
+    except nets.NetError as error:
+        raise TrainError(str(error)) from None
     previous: List[Dict[str, Any]] = []
     if args.init:
         # Continue from an earlier run's weights (a fresh optimiser and schedule):
@@ -386,6 +404,8 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             raise TrainError(
                 f"{args.init}: a {earlier['record']['net']} checkpoint, not {args.net}"
             )
+        if earlier["record"].get("backbone", "b0") != args.backbone:
+            raise TrainError(f"{args.init}: not a {args.backbone} checkpoint")
         model.load_state_dict(earlier["state_dict"])
         previous = [
             *earlier["record"]["training"].get("previous", []),
@@ -445,6 +465,14 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
     policy = recipe.policy
     record = {
         "net": args.net,
+        "backbone": args.backbone,
+        "pretrained": {
+            "package": nets.LITE0_CHECKPOINT[0],
+            "file": nets.LITE0_CHECKPOINT[1],
+            "sha256": nets.LITE0_CHECKPOINT[2],
+        }
+        if pretrained
+        else None,
         "classes": data.classes,
         "strides": strides,
         "parameters": nets.parameter_count(ema),
@@ -465,6 +493,8 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             "sha256": data.fingerprint,
             "images": len(data.images),
             "nadir_only": nadir_only,
+            "below_altitude_fraction": args.below_altitude_fraction,
+            "altitudes_m": data.altitude_span_m(),
             "dataset_info": data.coco.get("info", {}),
         },
         "training": {
@@ -508,6 +538,21 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_false",
         default=None,
         help="train on every image, oblique ones too",
+    )
+    parser.add_argument(
+        "--backbone",
+        choices=sorted(nets.BACKBONES),
+        default="lite0",
+        help="lite0: ImageNet-pretrained EfficientNet-Lite0 (the default); b0: from scratch",
+    )
+    parser.add_argument(
+        "--scratch", action="store_true", help="random initialisation for lite0 too"
+    )
+    parser.add_argument(
+        "--below-altitude-fraction",
+        type=float,
+        default=1.0,
+        help="train on the images below this fraction of the altitude range (Table VI)",
     )
     parser.add_argument("--reference-area-px2", type=float, default=450.0)
     parser.add_argument("--iterations", type=int, default=1500)

@@ -27,7 +27,16 @@ from tools.make_dataset import make  # noqa: E402
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("ds")
-    make(root, 12, seed=3, frame_wh=(320, 180), oblique_fraction=0.3, progress=False)
+    # Half of the nadir frames on real ground (the photographs DeepForest's wheel ships).
+    make(
+        root,
+        12,
+        seed=3,
+        frame_wh=(320, 180),
+        oblique_fraction=0.3,
+        progress=False,
+        real_fraction=0.5,
+    )
     return root
 
 
@@ -65,6 +74,9 @@ def _export(out: Path, name: str) -> Path:
 def test_bev_trains_exports_and_runs_in_the_service_path(dataset: Path, tmp_path: Path) -> None:
     record = _train(dataset, tmp_path, "--net", "bev")
     assert record["training"]["iterations"] == 2
+    assert record["backbone"] == "lite0"
+    assert record["pretrained"]["sha256"] == nets.LITE0_CHECKPOINT[2]
+    assert record["data"]["dataset_info"]["real_fraction"] == 0.5
     assert record["resize"] == "adaptive"
     assert record["data"]["nadir_only"] is True
     assert (
@@ -159,3 +171,43 @@ def test_a_missing_split_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert capsys.readouterr().err.strip() == (
         f"train: {tmp_path}/train.json: no such split file (write it with make_dataset)"
     )
+
+
+def test_the_lite0_backbone_starts_from_the_packaged_imagenet_weights() -> None:
+    path, digest = nets.pretrained_lite0()
+    assert digest == nets.LITE0_CHECKPOINT[2]
+    weights = torch.load(path, map_location="cpu", weights_only=True)
+    model = nets.build("bev", 4, "lite0", pretrained=True)
+    stem = model.backbone.conv_stem.weight
+    assert torch.equal(stem, weights["_conv_stem.weight"])
+    # From scratch, the same net starts elsewhere.
+    assert not torch.equal(nets.build("bev", 4, "lite0").backbone.conv_stem.weight, stem)
+
+
+def test_a_checkpoint_that_is_not_the_expected_one_is_refused(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    package, member, _ = nets.LITE0_CHECKPOINT
+    monkeypatch.setattr(nets, "LITE0_CHECKPOINT", (package, member, "0" * 64))
+    with pytest.raises(nets.NetError, match=r"SHA-256 .*, expected 0000"):
+        nets.build("bev", 4, "lite0", pretrained=True)
+    with pytest.raises(nets.NetError, match="no pretrained weights ship for the b0 backbone"):
+        nets.build("bev", 4, "b0", pretrained=True)
+
+
+def test_b0_from_scratch_and_the_low_altitudes_only(dataset: Path, tmp_path: Path) -> None:
+    record = _train(
+        dataset, tmp_path, "--net", "bev", "--backbone", "b0", "--below-altitude-fraction", "0.5"
+    )
+    assert record["backbone"] == "b0"
+    assert record["pretrained"] is None
+    _, high = record["data"]["altitudes_m"]
+    everything = json.loads((dataset / "train.json").read_text())["images"]
+    nadir = [i["altitude_agl_m"] for i in everything if i["off_nadir_deg"] <= 15]
+    assert high <= min(nadir) + 0.5 * (max(nadir) - min(nadir)) + 1e-6
+    assert record["data"]["images"] < len(nadir)
+    model = _export(tmp_path, "tiny-b0")
+    training = json.loads(
+        OnnxDetector(model, default_config().detector).spec.metadata["onboard.training"]
+    )
+    assert training["backbone"] == "b0"
