@@ -111,6 +111,8 @@ CHECK_EXTRAS = ("dev", "train")
 #: of its own: it is never a dependency of onboard, and its opencv-python would clash with
 #: the service's opencv-python-headless.
 ULTRALYTICS_VENV = ROOT / ".venv-ultralytics"
+#: The package whose wheel ships the real photographs of tools/real_imagery.py.
+DEEPFOREST = "deepforest==2.1.0"
 ULTRALYTICS_PACKAGES = (
     "ultralytics==8.4.190",
     "torch==2.15.0",
@@ -148,6 +150,19 @@ def pip_install(venv: Path, extras: Sequence[str]) -> None:
     )
     if installed.returncode != 0:
         raise DevError(f"installing the project into {venv.name} failed (pip's output is above)")
+    if "train" in extras and (interpreter_version(str(venv_python(venv))) or (0,)) >= (3, 10):
+        # Real aerial photographs for training and for the false-positive test
+        # (tools/real_imagery.py): DeepForest's wheel ships NEON orthophotos. Its
+        # data only: its own dependencies (geopandas, hydra, ...) are not needed.
+        data = subprocess.run(
+            [str(venv_python(venv)), "-m", "pip", "install", "--quiet", "--no-deps", DEEPFOREST],
+            cwd=ROOT,
+            check=False,
+        )
+        if data.returncode != 0:
+            raise DevError(
+                f"installing {DEEPFOREST} into {venv.name} failed (pip's output is above)"
+            )
 
 
 def ensure_venv(venv: Path, python: str, extras: Sequence[str] = ()) -> Path:

@@ -3,6 +3,7 @@
     python3 tools/dev.py tool make_dataset --out DIR --count N --seed S
         [--oblique-fraction 0.3] [--altitude-shift] [--frame 1280x720]
         [--splits 0.7,0.15,0.15] [--jpeg-quality 90]
+        [--real-fraction 0.4] [--negative-fraction 0.3]
 
 Frames are rendered by the synthetic camera (``onboard/sim``) at random poses
 over the simulated ground: altitudes between 5 and 120 m, most between 20 and
@@ -12,12 +13,22 @@ over the simulated ground: altitudes between 5 and 120 m, most between 20 and
 split high (40–120 m), as UAVDT's split is. The same seed gives the same
 dataset.
 
+``--real-fraction`` of the nadir frames are on **real ground** instead
+(:mod:`tools.composite`): a real orthophoto (:mod:`tools.real_imagery`,
+10 cm/px) at the frame's GSD, flown 28–120 m (GSD 3–13 cm/px, never more than
+3× finer than the photograph), with car parks, roads, vehicles, people and
+distractors laid on it; ``--negative-fraction`` of those are **hard
+negatives** with no object of any class (forest, grassland, roofs,
+containers). The training and validation splits take the training
+photographs, the test split the test photographs (never the same pixels).
+
 Written: ``DIR/images/<split>/<id>.jpg``, ``DIR/annotations.json`` (every
 image, with its ``split``) and ``DIR/<split>.json`` per split. Each image
 carries ``altitude_agl_m``, ``gimbal_pitch_deg``, ``off_nadir_deg``,
 ``gsd_m_per_px`` and ``camera`` (sensor, lens, size); each annotation the COCO
 ``bbox`` [x, y, w, h] in pixels, ``area``, ``category_id`` and the scene's
-``object_id``.
+``object_id``; images on real ground also carry ``ground: "real"``, the
+``background`` photograph and ``negative``.
 """
 
 from __future__ import annotations
@@ -35,10 +46,11 @@ import cv2
 
 from onboard.config import default_config
 from onboard.core.geometry import off_nadir_deg, quat_from_euler_deg, quat_multiply
-from onboard.core.gsd import ground_sample_distance
+from onboard.core.gsd import altitude_agl_m_for_gsd, ground_sample_distance
 from onboard.sim.camera import SyntheticCamera
 from onboard.sim.scene import CLASSES, Scene
 from onboard.sim.world import Flight
+from tools import composite, real_imagery
 
 SPLITS = ("train", "val", "test")
 #: The survey area poses are drawn over (north, east), inside the scene.
@@ -93,8 +105,15 @@ def make(
     splits: Tuple[float, float, float] = (0.7, 0.15, 0.15),
     jpeg_quality: int = 90,
     progress: bool = True,
+    real_fraction: float = 0.0,
+    negative_fraction: float = 0.3,
 ) -> Dict[str, Any]:
-    """Render and write the dataset; returns the whole COCO dictionary."""
+    """Render and write the dataset; returns the whole COCO dictionary.
+
+    ``real_fraction`` is 0 here (the synthetic world only, no package needed
+    beyond the service's) and 0.4 on the command line, the recipe of the
+    bundled experts.
+    """
     rng = random.Random(seed)
     camera_config = default_config().camera
     flight = Flight(seed)
@@ -110,6 +129,13 @@ def make(
     split_of = ["train"] * round(count * splits[0]) + ["val"] * round(count * splits[1])
     split_of += ["test"] * (count - len(split_of))
     rng.shuffle(split_of)
+    photos: Dict[str, List[Tuple[Any, float]]] = {"train": [], "test": []}
+    names: Dict[str, List[str]] = {"train": [], "test": []}
+    if real_fraction > 0:
+        for use in photos:
+            for source, photo in real_imagery.load_all(use):
+                photos[use].append((photo, source.gsd_m_per_px))
+                names[use].append(source.name)
     images: List[Dict[str, Any]] = []
     annotations: List[Dict[str, Any]] = []
     bar = Progress(count, "make_dataset") if progress else None
@@ -124,16 +150,34 @@ def make(
         yaw = rng.uniform(-180.0, 180.0)
         heading = quat_from_euler_deg(0.0, 0.0, yaw)
         attitude = quat_multiply(heading, quat_from_euler_deg(rng.gauss(0.0, 1.0), pitch, 0.0))
-        frame = camera.render(
-            (north, east, -(ground + altitude)),
-            attitude,
-            noise_sigma=rng.uniform(0.0, 4.0),
-            exposure=rng.uniform(0.85, 1.15),
-        )
+        real = not oblique and rng.random() < real_fraction
+        record: Dict[str, Any] = {}
+        if real:
+            # Real ground: the frame's GSD from its altitude, no finer than a
+            # third of the photographs' 10 cm/px (28 m with the default camera).
+            altitude = max(altitude, altitude_agl_m_for_gsd(camera_config, 0.03, (width, height)))
+            gsd = ground_sample_distance(camera_config, altitude, (width, height)).mean_m_per_px
+            negative = rng.random() < negative_fraction
+            use = "test" if split == "test" else "train"
+            image, placed = composite.compose(photos[use], (width, height), gsd, rng, negative)
+            boxes = [p.box_xyxy for p in placed]
+            categories = [p.label for p in placed]
+            object_ids = list(range(-1, -len(placed) - 1, -1))  # not objects of the scene
+            record = {"ground": "real", "background": use, "negative": negative}
+        else:
+            frame = camera.render(
+                (north, east, -(ground + altitude)),
+                attitude,
+                noise_sigma=rng.uniform(0.0, 4.0),
+                exposure=rng.uniform(0.85, 1.15),
+            )
+            image = frame.image
+            boxes = [(float(b[0]), float(b[1]), float(b[2]), float(b[3])) for b in frame.boxes_xyxy]
+            categories, object_ids = list(frame.categories), list(frame.object_ids)
         name = f"images/{split}/{image_id:06d}.jpg"
         path = out / name
         path.parent.mkdir(parents=True, exist_ok=True)
-        cv2.imwrite(str(path), frame.image, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
+        cv2.imwrite(str(path), image, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
         images.append(
             {
                 "id": image_id,
@@ -148,9 +192,10 @@ def make(
                     camera_config, altitude, (width, height)
                 ).mean_m_per_px,
                 "camera": camera_record,
+                **record,
             }
         )
-        for box, category, object_id in zip(frame.boxes_xyxy, frame.categories, frame.object_ids):
+        for box, category, object_id in zip(boxes, categories, object_ids):
             x0, y0, x1, y1 = (float(v) for v in box)
             annotations.append(
                 {
@@ -171,7 +216,10 @@ def make(
         "count": count,
         "oblique_fraction": oblique_fraction,
         "altitude_shift": altitude_shift,
-        "version": 1,
+        "real_fraction": real_fraction,
+        "negative_fraction": negative_fraction,
+        "real_photographs": names,
+        "version": 2,
     }
     dataset = {"info": info, "images": images, "annotations": annotations, "categories": CATEGORIES}
     out.mkdir(parents=True, exist_ok=True)
@@ -197,6 +245,15 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--frame", default=None, help="WIDTHxHEIGHT (default: the camera's)")
     parser.add_argument("--splits", default="0.7,0.15,0.15")
     parser.add_argument("--jpeg-quality", type=int, default=90)
+    parser.add_argument(
+        "--real-fraction", type=float, default=0.4, help="nadir frames on real ground (0: none)"
+    )
+    parser.add_argument(
+        "--negative-fraction",
+        type=float,
+        default=0.3,
+        help="frames on real ground with no object at all",
+    )
     args = parser.parse_args(argv)
     if args.count <= 0:
         raise SystemExit(f"make_dataset: --count must be > 0, got {args.count}")
@@ -204,6 +261,11 @@ def main(argv: Sequence[str]) -> int:
         raise SystemExit(
             f"make_dataset: --oblique-fraction must be within [0, 1], got {args.oblique_fraction:g}"
         )
+    for name in ("real_fraction", "negative_fraction"):
+        value = getattr(args, name)
+        if not 0.0 <= value <= 1.0:
+            flag = "--" + name.replace("_", "-")
+            raise SystemExit(f"make_dataset: {flag} must be within [0, 1], got {value:g}")
     frame_wh = None
     if args.frame:
         try:
@@ -213,16 +275,21 @@ def main(argv: Sequence[str]) -> int:
                 f"make_dataset: --frame must be WIDTHxHEIGHT, got {args.frame!r}"
             ) from None
         frame_wh = (w, h)
-    dataset = make(
-        args.out,
-        args.count,
-        args.seed,
-        args.oblique_fraction,
-        args.altitude_shift,
-        frame_wh,
-        parse_splits(args.splits),
-        args.jpeg_quality,
-    )
+    try:
+        dataset = make(
+            args.out,
+            args.count,
+            args.seed,
+            args.oblique_fraction,
+            args.altitude_shift,
+            frame_wh,
+            parse_splits(args.splits),
+            args.jpeg_quality,
+            real_fraction=args.real_fraction,
+            negative_fraction=args.negative_fraction,
+        )
+    except real_imagery.RealImageryError as error:
+        raise SystemExit(f"make_dataset: {error}") from None
     per_split = {s: sum(1 for i in dataset["images"] if i["split"] == s) for s in SPLITS}
     altitudes = sorted(i["altitude_agl_m"] for i in dataset["images"])
     low, high, median = altitudes[0], altitudes[-1], altitudes[len(altitudes) // 2]
