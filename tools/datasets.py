@@ -1,6 +1,6 @@
 """Readers for the datasets users have on disk, into one COCO-shaped form; filters and splits.
 
-    python3 tools/dev.py tool datasets convert --format visdrone|uavdt|coco --root DIR
+    python3 tools/dev.py tool datasets convert --format visdrone|uavdt|dota|coco --root DIR
         --out annotations.json [--bev-only] [--pseudo-altitude] [--height-split below25]
 
 The one internal form is COCO's dictionary: ``images`` (with optional
@@ -22,7 +22,17 @@ Where each format is specified:
   (1 car, 2 truck, 3 bus); ``<seq>_attr.txt`` holds one line of nine 0/1 flags:
   daylight, night, fog, low-alt, medium-alt, high-alt, front-view, side-view,
   bird-view.
+- **DOTA** (v1.0/1.5/2.0, the DOTA_devkit's readme and ``dota_utils.parse_dota_poly``):
+  ``images/<name>.png`` (or .jpg/.tif) with ``labelTxt/<name>.txt``: optional
+  header lines ``imagesource:<source>`` and ``gsd:<metres per pixel>`` (or
+  ``gsd:null``), then one object a line,
+  ``x1 y1 x2 y2 x3 y3 x4 y4 <category> <difficult>`` (an oriented
+  quadrilateral). The box is the quadrilateral's bounds; the GSD becomes the
+  image's ``gsd_m_per_px``, its scale (the BEV expert resizes by it).
 - **COCO** — cocodataset.org/#format-data; extra image keys pass through.
+
+:data:`TO_SERVICE` maps each format's category names to the service's
+classes (car, van, truck with buses, person), for evaluating our experts.
 
 A malformed line is an error naming the file, the line and what is wrong.
 """
@@ -55,6 +65,18 @@ VISDRONE_CATEGORIES = (
     "others",
 )
 UAVDT_CATEGORIES = ("", "car", "truck", "bus")
+#: Category names of any format above → the service's classes (others are not ours).
+TO_SERVICE = {
+    "car": "car",
+    "van": "van",
+    "truck": "truck",
+    "bus": "truck",
+    "pedestrian": "person",
+    "people": "person",
+    "person": "person",
+    "small-vehicle": "car",
+    "large-vehicle": "truck",
+}
 UAVDT_FLAGS = (
     "daylight",
     "night",
@@ -208,6 +230,121 @@ def read_uavdt(root: Path, gt_root: Optional[Path] = None) -> Dataset:
     }
 
 
+def read_dota(root: Path) -> Dataset:
+    """``root/images/*`` with ``root/labelTxt/*.txt`` (DOTA's oriented quadrilaterals)."""
+    images: List[Dict[str, Any]] = []
+    annotations: List[Dict[str, Any]] = []
+    names: List[str] = []
+    paths = sorted(
+        p for p in (root / "images").glob("*") if p.suffix.lower() in (".png", ".jpg", ".tif")
+    )
+    for image_path in paths:
+        label_path = root / "labelTxt" / f"{image_path.stem}.txt"
+        if not label_path.exists():
+            raise DatasetError(f"{label_path}: missing (every DOTA image has its labelTxt)")
+        width, height = _image_size(image_path)
+        image: Dict[str, Any] = {
+            "id": len(images) + 1,
+            "file_name": f"images/{image_path.name}",
+            "width": width,
+            "height": height,
+        }
+        for line_no, line in enumerate(label_path.read_text().splitlines(), 1):
+            text = line.strip()
+            if not text or text.startswith("imagesource:"):
+                continue
+            if text.startswith("gsd:"):
+                value = text[len("gsd:") :].strip()
+                if value.lower() not in ("", "null", "none"):
+                    try:
+                        gsd = float(value)
+                    except ValueError:
+                        raise DatasetError(
+                            f"{label_path}:{line_no}: gsd {value!r} is not a number"
+                        ) from None
+                    if not 0.0 < gsd < 100.0:
+                        raise DatasetError(
+                            f"{label_path}:{line_no}: gsd {gsd:g} m/px is not plausible"
+                        )
+                    image["gsd_m_per_px"] = gsd
+                continue
+            fields = text.split()
+            if len(fields) < 9:
+                raise DatasetError(
+                    f"{label_path}:{line_no}: expected 8 coordinates and a category, got {text!r}"
+                )
+            try:
+                xs = [float(v) for v in fields[0:8:2]]
+                ys = [float(v) for v in fields[1:8:2]]
+            except ValueError:
+                raise DatasetError(f"{label_path}:{line_no}: not a number in {text!r}") from None
+            category = fields[8]
+            if category not in names:
+                names.append(category)
+            left, top = max(0.0, min(xs)), max(0.0, min(ys))
+            right, bottom = min(float(width), max(xs)), min(float(height), max(ys))
+            if right <= left or bottom <= top:
+                continue  # outside the image
+            annotations.append(
+                _annotation(
+                    len(annotations) + 1,
+                    image["id"],
+                    names.index(category) + 1,
+                    left,
+                    top,
+                    right - left,
+                    bottom - top,
+                )
+            )
+        images.append(image)
+    if not images:
+        raise DatasetError(f"{root / 'images'}: no .png, .jpg or .tif images")
+    return {
+        "images": images,
+        "annotations": annotations,
+        "categories": [{"id": i + 1, "name": n} for i, n in enumerate(names)],
+    }
+
+
+def read_any(format_name: str, root: Path, gt_root: Optional[Path] = None) -> Dataset:
+    """One of the formats above, by name."""
+    if format_name == "visdrone":
+        return read_visdrone(root)
+    if format_name == "uavdt":
+        return read_uavdt(root, gt_root)
+    if format_name == "dota":
+        return read_dota(root)
+    if format_name == "coco":
+        return read_coco(root)
+    raise DatasetError(f"unknown format {format_name!r}; expected one of {FORMATS}")
+
+
+FORMATS = ("visdrone", "uavdt", "dota", "coco")
+
+
+def to_service_classes(dataset: Dataset, classes: Sequence[str]) -> Dataset:
+    """The dataset with its categories mapped to ``classes`` (ids 1..n in that order).
+
+    Boxes of a category that maps to none of them (a DOTA plane, a VisDrone
+    bicycle) are dropped: the experts were not asked to find them.
+    """
+    target = {name: i + 1 for i, name in enumerate(classes)}
+    mapping: Dict[int, int] = {}
+    for category in dataset["categories"]:
+        name = TO_SERVICE.get(str(category["name"]).lower(), str(category["name"]).lower())
+        if name in target:
+            mapping[int(category["id"])] = target[name]
+    annotations = []
+    for a in dataset["annotations"]:
+        if int(a["category_id"]) in mapping:
+            annotations.append(dict(a, category_id=mapping[int(a["category_id"])]))
+    return dict(
+        dataset,
+        annotations=annotations,
+        categories=[{"id": i, "name": n} for n, i in target.items()],
+    )
+
+
 def read_coco(path: Path) -> Dataset:
     try:
         data = json.loads(path.read_text())
@@ -269,7 +406,7 @@ def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="datasets", description=__doc__.split("\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
     convert = commands.add_parser("convert", help="read a dataset and write one COCO file")
-    convert.add_argument("--format", choices=["visdrone", "uavdt", "coco"], required=True)
+    convert.add_argument("--format", choices=FORMATS, required=True)
     convert.add_argument(
         "--root",
         type=Path,
@@ -288,12 +425,7 @@ def main(argv: Sequence[str]) -> int:
     convert.add_argument("--height-split", choices=sorted(HEIGHT_SPLITS))
     args = parser.parse_args(argv)
     try:
-        if args.format == "visdrone":
-            dataset = read_visdrone(args.root)
-        elif args.format == "uavdt":
-            dataset = read_uavdt(args.root, args.gt_root)
-        else:
-            dataset = read_coco(args.root)
+        dataset = read_any(args.format, args.root, args.gt_root)
         notes = [f"{len(dataset['images'])} images, {len(dataset['annotations'])} boxes"]
         if args.bev_only:
             dataset, unknown = bev_only(dataset)

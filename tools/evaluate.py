@@ -1,6 +1,18 @@
 """COCO-standard evaluation, overall and per altitude bin, with the paper's plots.
 
     python3 tools/dev.py tool evaluate --dataset annotations.json --predictions P.json [--out DIR]
+    python3 tools/dev.py tool evaluate --format visdrone|uavdt|dota|coco --root DIR
+        [--expert bev|baseline | --model F] [--config onboard.toml] [--out DIR]
+
+The second form judges a model on labelled imagery you have: it reads the
+dataset (:mod:`tools.datasets`), maps its categories to the service's
+classes (buses and DOTA's large vehicles are trucks, its small vehicles
+cars), runs every image through the service's own path
+(:func:`onboard.pipeline.detect_frame`) at the image's scale — its
+``altitude_agl_m``, else its GSD (a DOTA ``gsd:`` line: the altitude at which
+``[camera]`` sees that GSD), else a pseudo-altitude — and scores the boxes.
+Images without a scale cannot be resized for the BEV expert and are
+counted and left out (the baseline takes them all).
 
 AP50, AP70 and COCO mAP (AP at IoU 0.50:0.95) come from pycocotools' COCOeval,
 the reference implementation: nothing here computes an AP of its own; AP70
@@ -19,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import io
 import json
 import sys
@@ -27,7 +40,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from onboard.config import default_config
+from onboard.config import Config, default_config
+from onboard.core.gsd import altitude_agl_m_for_gsd
 from onboard.core.resize import plan_for_altitude
 from tools.dataset_splits import is_birds_eye
 
@@ -38,6 +52,10 @@ ALTITUDE_BINS_M: Tuple[Tuple[float, float], ...] = (
     (75.0, 100.0),
     (100.0, 125.0),
 )
+
+
+#: The score threshold of AP evaluations: low, so that the precision–recall curve is whole.
+AP_SCORE_THRESHOLD = 0.05
 
 
 class EvaluationError(Exception):
@@ -219,17 +237,116 @@ def plot(
     ]
 
 
+def image_altitude_m(image: Dict[str, Any], config: Config) -> Optional[float]:
+    """The altitude an image is resized for: its own, else from its GSD, else pseudo."""
+    if image.get("altitude_agl_m") is not None:
+        return float(image["altitude_agl_m"])
+    if image.get("gsd_m_per_px") is not None:
+        wh = (int(image["width"]), int(image["height"]))
+        return altitude_agl_m_for_gsd(config.camera, float(image["gsd_m_per_px"]), wh)
+    if image.get("pseudo_altitude_m") is not None:
+        return float(image["pseudo_altitude_m"])
+    return None
+
+
+def predict(
+    detector: Any, root: Path, images: Sequence[Dict[str, Any]], config: Config
+) -> Tuple[List[Dict[str, Any]], List[Dict[str, Any]], List[Any]]:
+    """The service's path over images: (COCO results, images run, their FrameDetections).
+
+    Category ids are the model's class index + 1 (its classes in order).
+    """
+    import cv2
+
+    from onboard.pipeline import detect_frame
+
+    results: List[Dict[str, Any]] = []
+    run: List[Dict[str, Any]] = []
+    frames: List[Any] = []
+    adaptive = detector.spec.fixed_input_wh is None
+    for image in images:
+        altitude = image_altitude_m(image, config)
+        if adaptive and altitude is None:
+            continue
+        frame = cv2.imread(str(root / image["file_name"]), cv2.IMREAD_COLOR)
+        if frame is None:
+            raise EvaluationError(f"{root / image['file_name']}: not a readable image")
+        found = detect_frame(detector, frame, altitude, config)
+        results += coco_results(image["id"], found.detections)
+        run.append(image)
+        frames.append(found)
+    return results, run, frames
+
+
+def evaluate_on(args: argparse.Namespace) -> int:
+    """The second form: a dataset on disk, a model, the scores."""
+    from onboard.config import load_config
+    from onboard.errors import OnboardError
+    from onboard.pipeline import open_expert
+    from tools.datasets import DatasetError, read_any, to_service_classes
+
+    try:
+        config = load_config(args.config) if args.config else default_config()
+        # AP needs the whole precision–recall curve: low-scoring boxes are kept.
+        config = dataclasses.replace(
+            config,
+            detector=dataclasses.replace(config.detector, score_threshold=AP_SCORE_THRESHOLD),
+        )
+        detector = open_expert(args.expert, config, args.model, None)
+        classes = [detector.mapped_name(i) for i in range(len(detector.spec.classes))]
+        dataset = to_service_classes(read_any(args.format, args.root), classes)
+        root = args.root.parent if args.format == "coco" else args.root
+        results, run, _ = predict(detector, root, dataset["images"], config)
+    except (DatasetError, EvaluationError, OnboardError) as error:
+        print(f"evaluate: {error}", file=sys.stderr)
+        return 2
+    skipped = len(dataset["images"]) - len(run)
+    ids = [i["id"] for i in run]
+    scores = coco_scores(dataset, results, ids)
+    print(
+        f"evaluate: {detector.spec.name} on {len(run)} images of {args.root} "
+        f"({len(dataset['annotations'])} boxes of {', '.join(classes)}"
+        + (
+            f"; {skipped} images without altitude, GSD or pseudo-altitude left out"
+            if skipped
+            else ""
+        )
+        + ")"
+    )
+    ap50, ap70, ap = (_format(scores[k]) for k in ("AP50", "AP70", "mAP"))
+    print(f"AP50 {ap50}  AP70 {ap70}  mAP {ap}")
+    for name, value in scores.get("AP50_by_class", {}).items():
+        print(f"  AP50 {name:<8} {_format(value)}")
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "results.json").write_text(
+            json.dumps({"overall": scores, "predictions": results})
+        )
+    return 0
+
+
 def _format(value: float) -> str:
     return "   —" if value != value else f"{100 * value:5.1f}"
 
 
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="evaluate", description=__doc__.split("\n")[0])
-    parser.add_argument("--dataset", type=Path, required=True, help="COCO ground truth")
-    parser.add_argument("--predictions", type=Path, required=True, help="COCO results")
+    parser.add_argument("--dataset", type=Path, help="COCO ground truth")
+    parser.add_argument("--predictions", type=Path, help="COCO results")
     parser.add_argument("--out", type=Path, help="folder for the plots and results.json")
     parser.add_argument("--times", type=Path, help="JSON {input side px: inference ms}")
+    parser.add_argument("--format", choices=("visdrone", "uavdt", "dota", "coco"))
+    parser.add_argument("--root", type=Path, help="the dataset (a COCO file for --format coco)")
+    parser.add_argument("--expert", choices=("bev", "baseline"), default="bev")
+    parser.add_argument("--model", help="an ONNX model of your own for the expert")
+    parser.add_argument("--config", help="a configuration ([camera], [detector] thresholds)")
     args = parser.parse_args(argv)
+    if args.format or args.root:
+        if not (args.format and args.root):
+            parser.error("--format and --root go together")
+        return evaluate_on(args)
+    if not (args.dataset and args.predictions):
+        parser.error("give --dataset and --predictions, or --format and --root")
     try:
         ground_truth = _load(args.dataset, "dataset")
         predictions = _load(args.predictions, "predictions")

@@ -211,3 +211,70 @@ def test_the_command_converts_and_reports(
         main(["convert", "--format", "visdrone", "--root", str(tmp_path), "--out", str(out)]) == 2
     )
     assert "a.txt:1: expected 8 comma-separated fields" in capsys.readouterr().err
+
+
+def _dota(root: Path, text: str) -> None:
+    write_image(root / "images" / "P0001.png", 200, 100)
+    (root / "labelTxt").mkdir(parents=True, exist_ok=True)
+    (root / "labelTxt" / "P0001.txt").write_text(text)
+
+
+def test_dota_quadrilaterals_become_boxes_and_the_gsd_the_scale(tmp_path: Path) -> None:
+    from tools.datasets import read_dota, to_service_classes
+
+    _dota(
+        tmp_path,
+        "imagesource:GoogleEarth\n"
+        "gsd:0.146343590398\n"
+        "10 20 30 18 32 28 12 30 small-vehicle 0\n"
+        "50 40 90 40 90 60 50 60 large-vehicle 1\n"
+        "150 50 250 50 250 90 150 90 plane 0\n",  # crosses the right edge: clipped
+    )
+    dataset = read_dota(tmp_path)
+    (image,) = dataset["images"]
+    assert image["gsd_m_per_px"] == pytest.approx(0.146343590398)
+    assert (image["width"], image["height"]) == (200, 100)
+    boxes = [a["bbox"] for a in dataset["annotations"]]
+    assert boxes == [[10.0, 18.0, 22.0, 12.0], [50.0, 40.0, 40.0, 20.0], [150.0, 50.0, 50.0, 40.0]]
+    mapped = to_service_classes(dataset, ["car", "van", "truck", "person"])
+    assert [(a["category_id"]) for a in mapped["annotations"]] == [1, 3]  # the plane is not ours
+    assert [c["name"] for c in mapped["categories"]] == ["car", "van", "truck", "person"]
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("gsd:abc\n", "P0001.txt:1: gsd 'abc' is not a number"),
+        ("gsd:-1\n", "P0001.txt:1: gsd -1 m/px is not plausible"),
+        ("1 2 3 4 car\n", "P0001.txt:1: expected 8 coordinates and a category"),
+        ("1 2 3 4 5 6 7 x car 0\n", "P0001.txt:1: not a number"),
+    ],
+)
+def test_a_broken_dota_file_is_one_line_naming_file_and_line(
+    tmp_path: Path, text: str, fragment: str
+) -> None:
+    from tools.datasets import read_dota
+
+    _dota(tmp_path, text)
+    with pytest.raises(DatasetError, match=fragment.replace("(", r"\(")):
+        read_dota(tmp_path)
+
+
+def test_gsd_null_leaves_the_image_without_a_scale(tmp_path: Path) -> None:
+    from tools.datasets import read_dota
+
+    _dota(tmp_path, "gsd:null\n10 20 30 18 32 28 12 30 small-vehicle 0\n")
+    assert "gsd_m_per_px" not in read_dota(tmp_path)["images"][0]
+
+
+def test_the_lowest_share_of_the_altitude_range() -> None:
+    from tools.dataset_splits import below_altitude_fraction
+
+    images = [{"id": i, "altitude_agl_m": a} for i, a in enumerate([5, 20, 33, 40, 62, 120])]
+    images.append({"id": 9})  # no altitude: cannot be placed
+    # 5–120 m: below 25 % is below 33.75 m, below 50 % below 62.5 m.
+    assert [i["id"] for i in below_altitude_fraction(images, 0.25)] == [0, 1, 2]
+    assert [i["id"] for i in below_altitude_fraction(images, 0.5)] == [0, 1, 2, 3, 4]
+    assert len(below_altitude_fraction(images, 1.0)) == 6
+    with pytest.raises(ValueError, match="within"):
+        below_altitude_fraction(images, 0.0)

@@ -140,3 +140,54 @@ def test_bad_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str
         == 2
     )
     assert "missing.json: no such dataset file" in capsys.readouterr().err
+
+
+def test_a_model_on_labelled_imagery_at_its_gsd(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`evaluate --format dota`: the GSD line is the scale; the same as the frame's altitude."""
+    from tools.make_dataset import make
+
+    made = make(
+        tmp_path / "synth",
+        4,
+        seed=6,
+        oblique_fraction=0.0,
+        splits=(0.0, 0.0, 1.0),
+        frame_wh=(640, 360),
+        progress=False,
+    )
+    dota = tmp_path / "dota"
+    (dota / "images").mkdir(parents=True)
+    (dota / "labelTxt").mkdir()
+    names = {1: "small-vehicle", 2: "van", 3: "large-vehicle", 4: "person"}
+    for image in made["images"]:
+        stem = f"P{image['id']:04d}"
+        cv2.imwrite(
+            str(dota / "images" / f"{stem}.png"),
+            cv2.imread(str(tmp_path / "synth" / image["file_name"])),
+        )
+        lines = [f"gsd:{image['gsd_m_per_px']}" if image["id"] != 4 else "gsd:null"]
+        for a in made["annotations"]:
+            if a["image_id"] == image["id"]:
+                x, y, w, h = a["bbox"]
+                corners = f"{x} {y} {x + w} {y} {x + w} {y + h} {x} {y + h}"
+                lines.append(f"{corners} {names[a['category_id']]} 0")
+        (dota / "labelTxt" / f"{stem}.txt").write_text("\n".join(lines) + "\n")
+    assert main(["--format", "dota", "--root", str(dota), "--out", str(tmp_path / "out")]) == 0
+    printed = capsys.readouterr().out
+    assert "on 3 images" in printed
+    assert "1 images without altitude, GSD or pseudo-altitude left out" in printed
+    by_gsd = json.loads((tmp_path / "out" / "results.json").read_text())["overall"]
+    # The same three frames as COCO with their altitudes: the same boxes, the same AP.
+    coco = dict(made, images=[i for i in made["images"] if i["id"] != 4])
+    for image in coco["images"]:
+        image["file_name"] = f"images/P{image['id']:04d}.png"
+    (dota / "coco.json").write_text(json.dumps(coco))
+    assert (
+        main(["--format", "coco", "--root", str(dota / "coco.json"), "--out", str(tmp_path / "o2")])
+        == 0
+    )
+    by_altitude = json.loads((tmp_path / "o2" / "results.json").read_text())["overall"]
+    assert by_gsd["AP50"] == pytest.approx(by_altitude["AP50"], abs=1e-9)
+    assert math.isfinite(by_gsd["AP50"])
