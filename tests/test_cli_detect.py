@@ -80,6 +80,8 @@ def test_text_output(model: Path, image: Path) -> None:
         (["--expert", "bev", "--model", "MODEL"], "resizes by altitude: give --altitude-m"),
         (["--altitude-m", "50", "--off-nadir-deg", "200"], "--off-nadir-deg must be within"),
         (["--altitude-m", "0", "--model", "MODEL"], "--altitude-m must be > 0"),
+        (["--gsd-m", "0", "--model", "MODEL"], "--gsd-m must be within (0, 100]"),
+        (["--gsd-m", "nan", "--model", "MODEL"], "--gsd-m must be within (0, 100]"),
         (["--altitude-m", "50", "--model", "nowhere.onnx"], "nowhere.onnx: no such model file"),
     ],
 )
@@ -114,3 +116,19 @@ def test_the_bundled_experts_by_choice(image: Path, args: List[str], expert: str
     assert isinstance(json.loads(done.stdout), list)
     text = run_onboard("detect", str(image), *args)
     assert f"detections by {expert} (" in text.stdout
+
+
+def test_a_known_gsd_stands_for_the_altitude_that_gives_it(image: Path) -> None:
+    """An orthophoto at G m/px is resized as a frame of [camera] at the altitude of that GSD."""
+    from onboard.core.gsd import altitude_agl_m_for_gsd
+
+    config = default_config()
+    altitude = altitude_agl_m_for_gsd(config.camera, 0.1, (1280, 720))
+    by_gsd = run_onboard("detect", str(image), "--gsd-m", "0.1")
+    by_altitude = run_onboard("detect", str(image), "--altitude-m", f"{altitude:.9f}")
+    assert by_gsd.returncode == 0, by_gsd.stderr
+    assert "detections by bev (off-nadir 0.0° ≤ 15°, GSD 0.1 m/px)" in by_gsd.stdout
+    plan = plan_for_altitude((1280, 720), altitude, config.camera, config.adaptive)
+    assert f"model input {plan.input_wh[0]} × {plan.input_wh[1]}" in by_gsd.stdout
+    # The same boxes either way (the timing part of the line aside).
+    assert by_gsd.stdout.splitlines()[1:] == by_altitude.stdout.splitlines()[1:]

@@ -24,11 +24,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "model), run the ONNX model, decode, NMS, and print boxes in native pixels."
     )
     parser.add_argument("images", nargs="+", metavar="IMAGE")
-    parser.add_argument(
+    scale = parser.add_mutually_exclusive_group()
+    scale.add_argument(
         "--altitude-m",
         type=float,
         metavar="A",
-        help="altitude above ground of the images (the BEV expert needs it)",
+        help="altitude above ground of the images, taken by [camera] (the BEV expert needs it "
+        "or --gsd-m)",
+    )
+    scale.add_argument(
+        "--gsd-m",
+        type=float,
+        metavar="G",
+        help="ground sample distance of the images in m/px, for imagery whose GSD is known "
+        "(orthophotos, satellite tiles) instead of an altitude",
     )
     parser.add_argument(
         "--expert",
@@ -62,19 +71,25 @@ def detect_expert(args: argparse.Namespace, config: Config) -> Tuple[str, str]:
 
     if args.expert != "auto":
         return args.expert, "--expert"
-    choice = choose_expert(args.off_nadir_deg, args.altitude_m is not None, None, config.experts)
+    known = args.altitude_m is not None or args.gsd_m is not None
+    choice = choose_expert(args.off_nadir_deg, known, None, config.experts)
     return choice.expert, choice.reason
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
     import cv2
 
+    from onboard.core.gsd import altitude_agl_m_for_gsd
     from onboard.pipeline import check_thresholds, detect_frame, detection_records, open_expert
 
     config, _ = load(args.config)
     if args.altitude_m is not None and not (math.isfinite(args.altitude_m) and args.altitude_m > 0):
         raise OnboardError(
             f"onboard detect: --altitude-m must be > 0 m above ground, got {args.altitude_m:g}"
+        )
+    if args.gsd_m is not None and not (math.isfinite(args.gsd_m) and 0 < args.gsd_m <= 100):
+        raise OnboardError(
+            f"onboard detect: --gsd-m must be within (0, 100] m per pixel, got {args.gsd_m:g}"
         )
     if not (math.isfinite(args.off_nadir_deg) and 0 <= args.off_nadir_deg <= 180):
         raise OnboardError(
@@ -85,9 +100,9 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     expert, reason = detect_expert(args, config)
     detector = open_expert(expert, config, args.model, args.layout)
     check_thresholds(config, [detector])
-    if detector.spec.fixed_input_wh is None and args.altitude_m is None:
+    if detector.spec.fixed_input_wh is None and args.altitude_m is None and args.gsd_m is None:
         raise OnboardError(
-            f"onboard detect: {detector.path} resizes by altitude: give --altitude-m "
+            f"onboard detect: {detector.path} resizes by altitude: give --altitude-m or --gsd-m "
             "(or --expert baseline)"
         )
     spec = detector.spec
@@ -107,7 +122,13 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         image = cv2.imread(name, cv2.IMREAD_COLOR)
         if image is None:
             raise OnboardError(f"{name}: not a readable image")
-        frame = detect_frame(detector, image, args.altitude_m, config, gsd_tiles=expert == "bev")
+        altitude_m = args.altitude_m
+        if args.gsd_m is not None:
+            # The altitude at which [camera] would see this image at its GSD: eq. (1)
+            # with the image's own width, so the plan resizes it to the target GSD.
+            wh_px = (image.shape[1], image.shape[0])
+            altitude_m = altitude_agl_m_for_gsd(config.camera, args.gsd_m, wh_px)
+        frame = detect_frame(detector, image, altitude_m, config, gsd_tiles=expert == "bev")
         records = [
             {"image": name, "expert": expert, **r, "input": model_input}
             for r in detection_records(detector, frame.detections)
@@ -130,7 +151,9 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
                 raise OnboardError(f"{args.draw}: cannot write the image")
         if not args.json:
             print(
-                f"{name}: {len(records)} detections by {expert} ({reason}): "
+                f"{name}: {len(records)} detections by {expert} ({reason}"
+                + (f", GSD {args.gsd_m:g} m/px" if args.gsd_m is not None else "")
+                + "): "
                 f"{detector.spec.name}, model input {wh(frame.plan.input_wh)}"
                 + (f" × {len(frame.plan.tiles)} GSD tiles" if frame.plan.tiles else "")
                 + ", "
