@@ -14,7 +14,9 @@ import pytest
 from tools import composite, real_imagery
 
 missing = real_imagery.available("train") or real_imagery.available("test")
-needs_photographs = pytest.mark.skipif(bool(missing), reason=str(missing))
+needs_photographs = pytest.mark.skipif(
+    bool(missing), reason=f"the photographs need deepforest, on Python >= 3.10: {missing}"
+)
 
 
 @needs_photographs
