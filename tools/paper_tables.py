@@ -1,24 +1,27 @@
-"""Reproduce the paper's Tables I, V and VI on the synthetic test sets, into docs/results.md.
+"""Reproduce the paper's tables at equal budgets, into docs/paper-tables.md: one command.
 
-    python3 tools/dev.py tool paper_tables --dataset DIR --shift-dataset DIR2
-        --runs DIR3 [--out docs/results.md] [--train-missing] [--limit N]
+    python3 tools/dev.py tool make_dataset --out data/synth --count 2400 --seed 1
+    python3 tools/dev.py tool paper_tables --dataset data/synth --runs runs/tables
+        --train-missing [--jobs 2] [--out docs/paper-tables.md] [--json F] [--limit N]
 
-Each table compares detectors trained by ``tools/train.py`` (the variants
-below, one folder each under ``--runs``, with ``checkpoint.pt``; the BEV and
-baseline experts may instead be the bundled models). Every model is
-exported to ONNX and evaluated through the service's own path
-(:func:`onboard.pipeline.detect_frame`: plan, resize, onnxruntime, decode,
-NMS) on the test split; AP from pycocotools, FPS from the timed stages.
+Each row is a detector trained by ``tools/train.py`` with one recipe of
+:data:`VARIANTS` and the **same budget** (:data:`BUDGET_ITERATIONS`
+iterations, :data:`BUDGET_MINUTES` minutes at most, one thread), one folder
+each under ``--runs``; ``--train-missing`` trains the rows without a
+checkpoint, ``--jobs`` at a time. Every model is exported to ONNX and
+evaluated through the service's own path (:func:`onboard.pipeline.detect_frame`:
+plan, resize, onnxruntime, decode, NMS) on the test split; AP from
+pycocotools, FPS from the timed stages.
 
-- Table I — nadir test frames: the baseline at two fixed input sizes
-  against the adaptive detector without FPN (AP50, AP70, FPS, speed-up).
+- Table I — nadir test frames: the baseline at two fixed input sizes against
+  the adaptive detector without FPN, with Lite0 (pretrained) and B0 (from
+  scratch) backbones, the two bundled experts with two seeds each.
+- Real ground — nadir frames on held-out real orthophotos; false vehicles
+  per megapixel on real vehicle-free photographs (:mod:`tools.false_positives`).
+- Oblique frames — the baseline's own domain.
 - Table V — adaptive resizing with and without the feature pyramid.
-- Table VI — height transfer: trained on the low half of the altitudes
-  (``make_dataset --altitude-shift``: training 5–60 m, test 40–120 m),
-  baseline against adaptive, next to the same nets trained on all altitudes.
-
-``--train-missing`` trains the variants without a checkpoint first (their
-recipes are in ``VARIANTS``; minutes each, see the model card).
+- Table VI — height transfer as the paper ran it: trained below 25 % and
+  below 50 % of the altitude range, tested on all altitudes, both nets.
 """
 
 from __future__ import annotations
@@ -26,136 +29,163 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import json
 import os
 import platform
+import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
-import cv2
 import numpy as np
 
 from onboard.adapters.detector import OnnxDetector
 from onboard.config import Config, default_config
 from onboard.models import model_path
-from onboard.pipeline import detect_frame
-from tools import recorded_command
+from tools import false_positives, real_imagery, recorded_command
 from tools.dataset_splits import is_birds_eye
 from tools.evaluate import (
     ALTITUDE_BINS_M,
-    coco_results,
+    AP_SCORE_THRESHOLD,
     coco_scores,
     input_sides,
     plot_ap_by_altitude,
     plot_input_sizes,
+    predict,
 )
+
+#: Every row of every table is trained with this budget: the same iterations,
+#: the same time cap, one thread, two rows at a time on a 2-core machine. The
+#: comparison is then the method's, not the budget's.
+BUDGET_ITERATIONS = 300
+BUDGET_MINUTES = 15.0
+BUDGET_THREADS = 1
+BEV_SAMPLES = ["--batch", "16", "--crop", "256"]
+FPN_SAMPLES = ["--batch", "8", "--crop", "320"]
 
 
 @dataclasses.dataclass(frozen=True)
 class Variant:
     label: str
-    dataset: str  # "main" or "shift"
     train_args: Sequence[str]
     #: The bundled expert that this variant is, when it has no checkpoint of its own.
     bundled: Optional[str] = None
 
 
+def _variant(label: str, *args: str, bundled: Optional[str] = None) -> Variant:
+    return Variant(label, list(args), bundled)
+
+
+#: The rows, in the order they are trained (the bundled experts first).
 VARIANTS: Dict[str, Variant] = {
-    "bev": Variant(
-        "adaptive, no FPN (BEV expert)",
-        "main",
-        ["--net", "bev", "--iterations", "500", "--batch", "16", "--crop", "256"],
+    "bev": _variant(
+        "adaptive, no FPN, Lite0 (BEV expert)", "--net", "bev", *BEV_SAMPLES, bundled="bev"
+    ),
+    "fpn": _variant(
+        "baseline 1280×736, FPN, Lite0 (baseline expert)",
+        "--net",
+        "fpn",
+        *FPN_SAMPLES,
+        bundled="baseline",
+    ),
+    "bev_b0": _variant(
+        "adaptive, no FPN, B0 from scratch", "--net", "bev", "--backbone", "b0", *BEV_SAMPLES
+    ),
+    "bev_low25": _variant(
+        "adaptive, no FPN, trained below 25 % of the altitudes",
+        "--net",
         "bev",
+        "--below-altitude-fraction",
+        "0.25",
+        *BEV_SAMPLES,
     ),
-    # The bundled baseline was trained in two runs (600, then 550 more with --init);
-    # one run of the same length stands in for them here.
-    "fpn": Variant(
-        "baseline 1280×736 (FPN)",
-        "main",
-        [
-            "--net",
-            "fpn",
-            "--iterations",
-            "1150",
-            "--max-minutes",
-            "45",
-            "--batch",
-            "8",
-            "--crop",
-            "320",
-        ],
-        "baseline",
+    "bev_seed2": _variant(
+        "adaptive, no FPN, Lite0, seed 2", "--net", "bev", "--seed", "2", *BEV_SAMPLES
     ),
-    "fpn640": Variant(
-        "baseline 640×384 (FPN)",
-        "main",
-        [
-            "--net",
-            "fpn",
-            "--input",
-            "640x384",
-            "--iterations",
-            "400",
-            "--max-minutes",
-            "10",
-            "--batch",
-            "8",
-            "--crop",
-            "320",
-        ],
+    "fpn_seed2": _variant(
+        "baseline 1280×736, FPN, Lite0, seed 2", "--net", "fpn", "--seed", "2", *FPN_SAMPLES
     ),
-    "fpn_adaptive": Variant(
-        "adaptive with FPN",
-        "main",
-        [
-            "--net",
-            "fpn",
-            "--resize",
-            "adaptive",
-            "--iterations",
-            "300",
-            "--max-minutes",
-            "10",
-            "--batch",
-            "16",
-            "--crop",
-            "256",
-        ],
+    "fpn_low25": _variant(
+        "baseline 1280×736, trained below 25 % of the altitudes",
+        "--net",
+        "fpn",
+        "--below-altitude-fraction",
+        "0.25",
+        *FPN_SAMPLES,
     ),
-    "shift_bev": Variant(
-        "adaptive, no FPN, trained 5–60 m",
-        "shift",
-        [
-            "--net",
-            "bev",
-            "--iterations",
-            "250",
-            "--max-minutes",
-            "8",
-            "--batch",
-            "16",
-            "--crop",
-            "256",
-        ],
+    "bev_low50": _variant(
+        "adaptive, no FPN, trained below 50 % of the altitudes",
+        "--net",
+        "bev",
+        "--below-altitude-fraction",
+        "0.5",
+        *BEV_SAMPLES,
     ),
-    "shift_fpn": Variant(
-        "baseline 1280×736, trained 5–60 m",
-        "shift",
-        [
-            "--net",
-            "fpn",
-            "--nadir-only",
-            "--iterations",
-            "300",
-            "--max-minutes",
-            "10",
-            "--batch",
-            "8",
-            "--crop",
-            "320",
-        ],
+    "fpn_low50": _variant(
+        "baseline 1280×736, trained below 50 % of the altitudes",
+        "--net",
+        "fpn",
+        "--below-altitude-fraction",
+        "0.5",
+        *FPN_SAMPLES,
+    ),
+    "fpn640": _variant(
+        "baseline 640×384, FPN, Lite0", "--net", "fpn", "--input", "640x384", *FPN_SAMPLES
+    ),
+    "fpn_adaptive": _variant(
+        "adaptive with FPN, Lite0", "--net", "fpn", "--resize", "adaptive", *BEV_SAMPLES
     ),
 }
+
+
+def budget_args() -> List[str]:
+    return [
+        "--iterations",
+        str(BUDGET_ITERATIONS),
+        "--max-minutes",
+        f"{BUDGET_MINUTES:g}",
+        "--threads",
+        str(BUDGET_THREADS),
+    ]
+
+
+def train_missing(dataset: Path, runs: Path, names: Sequence[str], jobs: int) -> None:
+    """Train the rows without a checkpoint, ``jobs`` at a time, each in its own process."""
+    queue = [n for n in names if not (runs / n / "checkpoint.pt").exists()]
+    running: List[Any] = []
+    while queue or running:
+        while queue and len(running) < jobs:
+            name = queue.pop(0)
+            (runs / name).mkdir(parents=True, exist_ok=True)
+            command = [
+                sys.executable,
+                "-m",
+                "tools.train",
+                "--dataset",
+                str(dataset),
+                "--out",
+                str(runs / name),
+                "--eval-split",
+                "",
+                *budget_args(),
+                *VARIANTS[name].train_args,
+            ]
+            print(f"paper_tables: training {name}: {' '.join(command[2:])}", flush=True)
+            log = (runs / name / "train.log").open("w")
+            running.append((name, subprocess.Popen(command, stdout=log, stderr=log), log))
+        for entry in list(running):
+            name, process, log = entry
+            if process.poll() is not None:
+                log.close()
+                running.remove(entry)
+                if process.returncode:
+                    raise SystemExit(
+                        f"paper_tables: training {name} failed (see {runs / name}/train.log)"
+                    )
+                print(f"paper_tables: trained {name}", flush=True)
+        if running:
+            time.sleep(2.0)
 
 
 def model_file(name: str, runs: Path) -> Path:
@@ -180,50 +210,40 @@ def evaluate_model(
 ) -> Dict[str, Any]:
     """The service path over the images: COCO scores overall and by altitude, and speed."""
     detector = OnnxDetector(model, config.detector)
-    results: List[Dict[str, Any]] = []
-    total_ms: List[float] = []
+    results, run, frames = predict(detector, root, images, config)
     by_side: Dict[int, List[float]] = {}
-    for image in images:
-        frame = cv2.imread(str(root / image["file_name"]), cv2.IMREAD_COLOR)
-        found = detect_frame(detector, frame, image.get("altitude_agl_m"), config)
-        total_ms.append(found.times.total_ns / 1e6)
+    for found in frames:
         by_side.setdefault(max(found.plan.input_wh), []).append(found.times.inference_ns / 1e6)
-        results += coco_results(image["id"], found.detections)
-    ids = [i["id"] for i in images]
     rows = []
     for low, high in ALTITUDE_BINS_M:
-        chosen = [i["id"] for i in images if low <= i["altitude_agl_m"] < high]
+        chosen = [i["id"] for i in run if low <= i["altitude_agl_m"] < high]
         rows.append({"bin_m": [low, high], **coco_scores(truth, results, chosen)})
-    metadata = detector.spec.metadata
+    training = _training(detector.spec.metadata)
     return {
-        **coco_scores(truth, results, ids),
+        **coco_scores(truth, results, [i["id"] for i in run]),
         "by_altitude": rows,
-        "fps": 1000.0 / float(np.mean(total_ms)),
+        "fps": 1000.0 / float(np.mean([f.times.total_ns / 1e6 for f in frames])),
         "ms_by_side": {side: float(np.mean(v)) for side, v in sorted(by_side.items())},
-        "parameters": _training(metadata).get("parameters"),
-        "training": _budget(_training(metadata)),
+        "parameters": training.get("parameters"),
+        "training": _budget(training),
         "model": str(model),
     }
 
 
 def _budget(training: Dict[str, Any]) -> str:
-    """'1150 it, 42 min' from a model's onboard.training (all its runs together)."""
+    """'300 it, 14 min' from a model's onboard.training (all its runs together)."""
     iterations = training.get("total_iterations", training.get("iterations"))
     seconds = training.get("total_seconds", training.get("seconds"))
     if iterations is None or seconds is None:
         return "—"
-    return f"{iterations} it, {float(seconds) / 60:.0f} min"
+    return f"{iterations} it, {float(seconds) / 60:.1f} min"
 
 
 def _training(metadata: Dict[str, str]) -> Dict[str, Any]:
-    import json
-
     return dict(json.loads(metadata.get("onboard.training", "{}")))
 
 
 def load_split(root: Path) -> Dict[str, Any]:
-    import json
-
     path = root / "test.json"
     if not path.exists():
         raise SystemExit(f"paper_tables: {path}: no test split (write it with make_dataset)")
@@ -234,36 +254,94 @@ def _pct(value: float) -> str:
     return "—" if value != value else f"{100 * value:.1f}"
 
 
-def render(results: Dict[str, Dict[str, Dict[str, Any]]], counts: Dict[str, int]) -> str:
-    nadir = results["main_nadir"]
-    shift = results["shift_nadir"]
+def _spread(a: float, b: float) -> str:
+    """Two seeds: their mean ± half their difference, in AP points."""
+    return f"{50 * (a + b):.1f} ± {50 * abs(a - b):.1f}"
+
+
+#: Which rows are measured on which test frames.
+SUBSETS: Dict[str, Sequence[str]] = {
+    "nadir": (
+        "fpn640",
+        "fpn",
+        "fpn_seed2",
+        "fpn_adaptive",
+        "bev_b0",
+        "bev",
+        "bev_seed2",
+        "bev_low25",
+        "bev_low50",
+        "fpn_low25",
+        "fpn_low50",
+    ),
+    "oblique": ("fpn640", "fpn", "fpn_seed2"),
+    "real": ("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2"),
+}
+#: The rows measured for false vehicles on real vehicle-free photographs.
+NEGATIVE_ROWS = ("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2")
+
+
+def subset_images(truth: Dict[str, Any], subset: str) -> List[Dict[str, Any]]:
+    """nadir: synthetic-world nadir frames; oblique: every oblique frame; real: nadir frames on
+    real ground (held-out photographs)."""
+    images = truth["images"]
+    if subset == "oblique":
+        return [i for i in images if is_birds_eye(i) is False]
+    real = subset == "real"
+    return [i for i in images if is_birds_eye(i) and (i.get("ground") == "real") == real]
+
+
+def render(
+    results: Dict[str, Dict[str, Dict[str, Any]]],
+    negatives: Dict[str, Dict[str, Any]],
+    counts: Dict[str, int],
+) -> str:
+    nadir, oblique, real = results["nadir"], results["oblique"], results["real"]
     base_fps = nadir["fpn"]["fps"]
+    label = {n: v.label for n, v in VARIANTS.items()}
     lines = [
-        "# Results: the paper's tables on the synthetic test sets",
+        "# Results: the paper's tables at equal budgets",
         "",
         f"Written by `python3 tools/dev.py tool paper_tables` on "
         f"{datetime.date.today().isoformat()} — {platform.machine()}, {os.cpu_count()} CPU "
         f"cores, onnxruntime CPU provider. Every figure comes from the service's own path "
-        "(`onboard.pipeline.detect_frame`) on ONNX exports; AP from pycocotools; FPS = 1 / mean "
-        "(resize + inference + decode) per frame. Training recipes and times: "
-        "`onboard/models/README.md`.",
+        "(`onboard.pipeline.detect_frame`) on ONNX exports; AP from pycocotools (score "
+        "threshold 0.05 for the precision–recall curve); FPS = 1 / mean (resize + inference + "
+        "decode) per frame, one frame at a time.",
         "",
-        f"Test frames: {counts['main_nadir']} nadir and {counts['main_oblique']} oblique "
-        f"(main set, altitudes 5–120 m); {counts['shift_nadir']} nadir of the height-transfer "
-        "set (test 40–120 m).",
+        f"**Budget: every row of every table was trained with the same budget** — "
+        f"{BUDGET_ITERATIONS} iterations, capped at {BUDGET_MINUTES:g} minutes, "
+        f"{BUDGET_THREADS} thread, two rows at a time on this machine; BEV rows take "
+        "16 crops of 256 px an iteration, baseline rows 8 crops of 320 px (about the same "
+        "pixels). The training column says what each row got. The bundled BEV expert is the "
+        "seed-1 row `bev` as it is; the bundled baseline is the seed-1 row `fpn` trained on "
+        "from its weights (its own budget: see the model card).",
+        "",
+        f"Test frames (the test split, never trained on): {counts['nadir']} nadir frames of "
+        f"the synthetic world, {counts['oblique']} oblique frames, {counts['real']} nadir "
+        "frames on real ground (held-out NEON orthophotos with vehicles laid on them); "
+        "altitudes 5–120 m.",
         "",
         "## Table I — baseline at two fixed sizes against adaptive resizing (nadir frames)",
         "",
         "| model | training | AP50 | AP70 | mAP | FPS | speed-up vs baseline 1280 |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for name in ("fpn640", "fpn", "bev"):
+    for name in ("fpn640", "fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2"):
         r = nadir[name]
         lines.append(
-            f"| {VARIANTS[name].label} | {r.get('training', '—')} | {_pct(r['AP50'])} | "
-            f"{_pct(r['AP70'])} | "
-            f"{_pct(r['mAP'])} | {r['fps']:.1f} | {r['fps'] / base_fps:.2f}× |"
+            f"| {label[name]} | {r.get('training', '—')} | {_pct(r['AP50'])} | "
+            f"{_pct(r['AP70'])} | {_pct(r['mAP'])} | {r['fps']:.1f} | "
+            f"{r['fps'] / base_fps:.2f}× |"
         )
+    lines += [
+        "",
+        "Two seeds (mean ± half the difference, AP50): "
+        f"BEV expert {_spread(nadir['bev']['AP50'], nadir['bev_seed2']['AP50'])}, "
+        f"baseline {_spread(nadir['fpn']['AP50'], nadir['fpn_seed2']['AP50'])}; "
+        f"pretrained Lite0 against B0 from scratch, same budget: "
+        f"{100 * (nadir['bev']['AP50'] - nadir['bev_b0']['AP50']):+.1f} AP50.",
+    ]
     classes = list(nadir["bev"].get("AP50_by_class", {}))
     lines += [
         "",
@@ -272,24 +350,52 @@ def render(results: Dict[str, Dict[str, Dict[str, Any]]], counts: Dict[str, int]
         "| model | " + " | ".join(classes) + " |",
         "|---|" + "---:|" * len(classes),
     ]
-    for name in ("fpn640", "fpn", "fpn_adaptive", "bev"):
+    for name in ("fpn640", "fpn", "fpn_adaptive", "bev_b0", "bev", "bev_seed2"):
         by_class = nadir[name].get("AP50_by_class", {})
         cells = " | ".join(_pct(by_class.get(c, float("nan"))) for c in classes)
-        lines.append(f"| {VARIANTS[name].label} | {cells} |")
-    oblique = results["main_oblique"]
+        lines.append(f"| {label[name]} | {cells} |")
     lines += [
         "",
-        "Oblique frames, the baseline expert's own domain (the adaptive expert never sees them "
-        "in the service):",
+        "## Real ground (nadir frames on held-out real orthophotos)",
+        "",
+        "| model | AP50 | AP70 | " + " | ".join(f"AP50 {c}" for c in classes) + " |",
+        "|---|---:|---:|" + "---:|" * len(classes),
+    ]
+    for name in SUBSETS["real"]:
+        r = real[name]
+        by_class = r.get("AP50_by_class", {})
+        cells = " | ".join(_pct(by_class.get(c, float("nan"))) for c in classes)
+        lines.append(f"| {label[name]} | {_pct(r['AP50'])} | {_pct(r['AP70'])} | {cells} |")
+    lines += [
+        "",
+        "## False vehicles on real vehicle-free imagery",
+        "",
+        "The held-out photographs of `tools/real_imagery.py` (forest, grassland with tree "
+        "clumps, an empty road; no vehicle in them), cut into camera frames at their true "
+        "GSD (10 cm/px), at the service's thresholds (`[detector]` defaults): every car, van "
+        "or truck reported is false (`python3 tools/dev.py tool false_positives`).",
+        "",
+        "| model | megapixels | false vehicles | per megapixel |",
+        "|---|---:|---:|---:|",
+    ]
+    for name in NEGATIVE_ROWS:
+        r = negatives[name]
+        lines.append(
+            f"| {label[name]} | {r['megapixels']:.2f} | {r['false_vehicles']} | "
+            f"{r['false_vehicles_per_mp']:.2f} |"
+        )
+    lines += [
+        "",
+        "## Oblique frames, the baseline expert's own domain",
+        "",
+        "(The adaptive expert never sees them in the service.)",
         "",
         "| model | AP50 | AP70 | FPS |",
         "|---|---:|---:|---:|",
     ]
-    for name in ("fpn640", "fpn"):
+    for name in SUBSETS["oblique"]:
         r = oblique[name]
-        lines.append(
-            f"| {VARIANTS[name].label} | {_pct(r['AP50'])} | {_pct(r['AP70'])} | {r['fps']:.1f} |"
-        )
+        lines.append(f"| {label[name]} | {_pct(r['AP50'])} | {_pct(r['AP70'])} | {r['fps']:.1f} |")
     lines += [
         "",
         "## Table V — adaptive resizing with and without the FPN (nadir frames)",
@@ -301,30 +407,32 @@ def render(results: Dict[str, Dict[str, Dict[str, Any]]], counts: Dict[str, int]
         r = nadir[name]
         params = f"{r['parameters']:,}" if r.get("parameters") else "—"
         lines.append(
-            f"| {VARIANTS[name].label} | {params} | {r.get('training', '—')} | {_pct(r['AP50'])} | "
+            f"| {label[name]} | {params} | {r.get('training', '—')} | {_pct(r['AP50'])} | "
             f"{_pct(r['AP70'])} | {r['fps']:.1f} |"
         )
     lines += [
         "",
-        "## Table VI — height transfer: trained at 5–60 m, tested at 40–120 m (nadir)",
+        "## Table VI — height transfer: trained on the low altitudes only, tested on all",
         "",
-        "| net | trained on all altitudes (main set) | trained 5–60 m | change |",
-        "|---|---:|---:|---:|",
+        "As the paper ran it: the same training split cut to the images below 25 % and below "
+        "50 % of its altitude range (5–120 m: below 33.5 m and below 62 m), tested on every "
+        "nadir test frame of the synthetic world.",
+        "",
+        "| net | all altitudes | below 50 % | change | below 25 % | change |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
-    for full, low in (("fpn", "shift_fpn"), ("bev", "shift_bev")):
-        a, b = shift[full], shift[low]
+    for full, half, quarter in (
+        ("fpn", "fpn_low50", "fpn_low25"),
+        ("bev", "bev_low50", "bev_low25"),
+    ):
+        a, b, c = nadir[full]["AP50"], nadir[half]["AP50"], nadir[quarter]["AP50"]
         lines.append(
-            f"| {VARIANTS[full].label} | {_pct(a['AP50'])} ({a.get('training', '—')}) | "
-            f"{_pct(b['AP50'])} ({b.get('training', '—')}) | "
-            f"{100 * (b['AP50'] - a['AP50']):+.1f} AP50 |"
+            f"| {label[full]} | {_pct(a)} | {_pct(b)} | {100 * (b - a):+.1f} | {_pct(c)} | "
+            f"{100 * (c - a):+.1f} |"
         )
     lines += [
         "",
-        "Both columns are measured on the same test frames of the height-transfer set; the "
-        "models of the first column were trained on the main set (all altitudes, another "
-        "scene), those of the second on the low half of the height-transfer set.",
-        "",
-        "## AP50 by altitude",
+        "## AP50 by altitude (nadir frames)",
         "",
         "![AP50 by altitude, nadir test frames](results/ap50_by_altitude.png)",
         "",
@@ -333,9 +441,9 @@ def render(results: Dict[str, Dict[str, Dict[str, Any]]], counts: Dict[str, int]
         "| model | " + " | ".join(f"{lo:g}–{hi:g} m" for lo, hi in ALTITUDE_BINS_M) + " |",
         "|---|" + "---:|" * len(ALTITUDE_BINS_M),
     ]
-    for name in ("fpn640", "fpn", "fpn_adaptive", "bev"):
+    for name in SUBSETS["nadir"]:
         cells = " | ".join(_pct(row["AP50"]) for row in nadir[name]["by_altitude"])
-        lines.append(f"| {VARIANTS[name].label} | {cells} |")
+        lines.append(f"| {label[name]} | {cells} |")
     lines += [
         "",
         "## Model input sizes of the adaptive expert (the paper's Fig. 4)",
@@ -359,72 +467,65 @@ def render(results: Dict[str, Dict[str, Dict[str, Any]]], counts: Dict[str, int]
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="paper_tables", description=__doc__.split("\n")[0])
     parser.add_argument("--dataset", type=Path, required=True)
-    parser.add_argument("--shift-dataset", type=Path, required=True)
     parser.add_argument("--runs", type=Path, required=True)
-    parser.add_argument("--out", type=Path, default=Path("docs/results.md"))
-    parser.add_argument("--limit", type=int, default=0, help="test images per set (0: all)")
+    parser.add_argument("--out", type=Path, default=Path("docs/paper-tables.md"))
+    parser.add_argument("--limit", type=int, default=0, help="test images per subset (0: all)")
     parser.add_argument("--train-missing", action="store_true")
+    parser.add_argument("--jobs", type=int, default=2, help="rows trained at once")
+    parser.add_argument("--json", type=Path, help="also write every figure to this file")
     args = parser.parse_args(argv)
-    datasets = {"main": args.dataset, "shift": args.shift_dataset}
     if args.train_missing:
-        from tools import train
-
-        for name, variant in VARIANTS.items():
-            if not (args.runs / name / "checkpoint.pt").exists():
-                train.main(
-                    [
-                        "--dataset",
-                        str(datasets[variant.dataset]),
-                        "--out",
-                        str(args.runs / name),
-                        "--eval-split",
-                        "",
-                        *variant.train_args,
-                    ]
-                )
+        train_missing(args.dataset, args.runs, list(VARIANTS), max(1, args.jobs))
     config = default_config()
     # AP needs the whole precision–recall curve: keep low-scoring boxes.
-    config = dataclasses.replace(
-        config, detector=dataclasses.replace(config.detector, score_threshold=0.05)
+    ap_config = dataclasses.replace(
+        config, detector=dataclasses.replace(config.detector, score_threshold=AP_SCORE_THRESHOLD)
     )
     models = {name: model_file(name, args.runs) for name in VARIANTS}
-    subsets = {
-        "main_nadir": ("main", True, ("fpn640", "fpn", "fpn_adaptive", "bev")),
-        "main_oblique": ("main", False, ("fpn640", "fpn")),
-        "shift_nadir": ("shift", True, ("fpn", "shift_fpn", "bev", "shift_bev")),
-    }
+    truth = load_split(args.dataset)
     results: Dict[str, Dict[str, Dict[str, Any]]] = {}
     counts: Dict[str, int] = {}
-    for subset, (which, nadir, names) in subsets.items():
-        truth = load_split(datasets[which])
-        images = [i for i in truth["images"] if bool(is_birds_eye(i)) == nadir]
+    for subset, names in SUBSETS.items():
+        images = subset_images(truth, subset)
         images = images[: args.limit] if args.limit else images
         counts[subset] = len(images)
         results[subset] = {}
         for name in names:
             print(f"paper_tables: {name} on {subset} ({len(images)} images)", flush=True)
             results[subset][name] = evaluate_model(
-                models[name], truth, datasets[which], images, config
+                models[name], truth, args.dataset, images, ap_config
             )
+    print("paper_tables: false vehicles on real vehicle-free imagery", flush=True)
+    negatives = {
+        name: false_positives.count(
+            OnnxDetector(models[name], config.detector), config, real_imagery.sources("test")
+        )
+        for name in NEGATIVE_ROWS
+    }
     plots = args.out.parent / "results"
     plots.mkdir(parents=True, exist_ok=True)
+    nadir = results["nadir"]
     plot_ap_by_altitude(
         plots / "ap50_by_altitude.png",
         {
-            VARIANTS[n].label: results["main_nadir"][n]["by_altitude"]
-            for n in subsets["main_nadir"][2]
+            VARIANTS[n].label: nadir[n]["by_altitude"]
+            for n in ("fpn640", "fpn", "fpn_adaptive", "bev_b0", "bev")
         },
     )
     plot_ap_by_altitude(
         plots / "ap50_by_altitude_transfer.png",
         {
-            VARIANTS[n].label: results["shift_nadir"][n]["by_altitude"]
-            for n in subsets["shift_nadir"][2]
+            VARIANTS[n].label: nadir[n]["by_altitude"]
+            for n in ("fpn", "fpn_low50", "fpn_low25", "bev", "bev_low50", "bev_low25")
         },
     )
-    sides = input_sides(load_split(args.dataset))  # nadir images only
-    plot_input_sizes(plots / "input_sizes.png", sides, results["main_nadir"]["bev"]["ms_by_side"])
-    args.out.write_text(render(results, counts))
+    sides = input_sides(truth)  # nadir images only
+    plot_input_sizes(plots / "input_sizes.png", sides, nadir["bev"]["ms_by_side"])
+    args.out.write_text(render(results, negatives, counts))
+    if args.json:
+        args.json.write_text(
+            json.dumps({"results": results, "negatives": negatives, "counts": counts}, indent=1)
+        )
     print(f"paper_tables: wrote {args.out} and {plots}/")
     return 0
 

@@ -20,7 +20,14 @@ def test_the_bundled_experts_stand_in_for_their_variants(tmp_path: Path) -> None
 
 
 def test_evaluation_and_the_tables(tmp_path: Path) -> None:
-    make(tmp_path, 6, seed=4, oblique_fraction=0.0, splits=(0.0, 0.0, 1.0), progress=False)
+    make(
+        tmp_path,
+        6,
+        seed=4,
+        oblique_fraction=0.0,
+        splits=(0.0, 0.0, 1.0),
+        progress=False,
+    )
     truth = paper_tables.load_split(tmp_path)
     config = default_config()
     result = paper_tables.evaluate_model(
@@ -31,12 +38,47 @@ def test_evaluation_and_the_tables(tmp_path: Path) -> None:
     assert len(result["by_altitude"]) == 5
     # Every table is filled from the results of its variants.
     results = {
-        "main_nadir": dict.fromkeys(("fpn640", "fpn", "fpn_adaptive", "bev"), result),
-        "main_oblique": dict.fromkeys(("fpn640", "fpn"), result),
-        "shift_nadir": dict.fromkeys(("fpn", "shift_fpn", "bev", "shift_bev"), result),
+        subset: dict.fromkeys(names, result) for subset, names in paper_tables.SUBSETS.items()
     }
-    counts = {"main_nadir": 2, "main_oblique": 0, "shift_nadir": 2}
-    text = paper_tables.render(results, counts)
-    for heading in ("## Table I", "## Table V", "## Table VI", "AP50 by altitude", "by class"):
+    negative = {"megapixels": 4.0, "false_vehicles": 2, "false_vehicles_per_mp": 0.5}
+    negatives = dict.fromkeys(paper_tables.NEGATIVE_ROWS, negative)
+    counts = {"nadir": 2, "oblique": 0, "real": 0}
+    text = paper_tables.render(results, negatives, counts)
+    for heading in (
+        "## Table I",
+        "## Table V",
+        "## Table VI",
+        "## Real ground",
+        "## False vehicles on real vehicle-free imagery",
+        "AP50 by altitude",
+        "by class",
+    ):
         assert heading in text
     assert "| 1.00× |" in text  # the baseline against itself
+    # The budget every row had is stated once, from the constants the rows are trained with.
+    assert f"{paper_tables.BUDGET_ITERATIONS} iterations" in text
+    assert "| 4.00 | 2 | 0.50 |" in text
+
+
+def test_every_row_has_the_same_budget() -> None:
+    budget = paper_tables.budget_args()
+    assert budget[budget.index("--iterations") + 1] == str(paper_tables.BUDGET_ITERATIONS)
+    for name, variant in paper_tables.VARIANTS.items():
+        # A recipe says what is trained, never how long: the budget is the table's.
+        assert not {"--iterations", "--max-minutes", "--threads"} & set(variant.train_args), name
+    rows = {n for names in paper_tables.SUBSETS.values() for n in names}
+    assert rows | set(paper_tables.NEGATIVE_ROWS) <= set(paper_tables.VARIANTS)
+
+
+def test_subsets_split_synthetic_nadir_real_ground_and_oblique() -> None:
+    truth = {
+        "images": [
+            {"id": 1, "off_nadir_deg": 1.0},
+            {"id": 2, "off_nadir_deg": 1.0, "ground": "real"},
+            {"id": 3, "off_nadir_deg": 40.0},
+        ]
+    }
+    picked = {
+        s: [i["id"] for i in paper_tables.subset_images(truth, s)] for s in paper_tables.SUBSETS
+    }
+    assert picked == {"nadir": [1], "real": [2], "oblique": [3]}
