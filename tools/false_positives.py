@@ -51,14 +51,17 @@ def frames_of(
     return cuts
 
 
-def count(
-    detector: OnnxDetector, config: Config, sources: Sequence[real_imagery.RealImage]
-) -> Dict[str, Any]:
-    """False vehicles (and people) per photograph and per megapixel for one model."""
+Photographs = Sequence[Tuple[real_imagery.RealImage, NDArray[np.uint8]]]
+
+
+def count(detector: OnnxDetector, config: Config, photos: Photographs) -> Dict[str, Any]:
+    """False vehicles (and people) per photograph and per megapixel for one model.
+
+    ``photos`` come loaded (:func:`tools.real_imagery.load_all`): read once for every model.
+    """
     frame_wh = (config.camera.image_width_px, config.camera.image_height_px)
     rows: List[Dict[str, Any]] = []
-    for source in sources:
-        photo = source.load()
+    for source, photo in photos:
         vehicles = people = 0
         altitude_m = altitude_agl_m_for_gsd(config.camera, source.gsd_m_per_px, frame_wh)
         for frame, (real_w, real_h) in frames_of(photo, frame_wh):
@@ -97,9 +100,9 @@ def count(
 
 def measure(models: Dict[str, str], config: Config) -> Dict[str, Dict[str, Any]]:
     """:func:`count` for each expert's model, on every test photograph."""
-    sources = real_imagery.sources("test")
+    photos = real_imagery.load_all("test")
     return {
-        expert: count(OnnxDetector(path, config.detector), config, sources)
+        expert: count(OnnxDetector(path, config.detector), config, photos)
         for expert, path in models.items()
     }
 

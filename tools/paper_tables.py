@@ -496,10 +496,9 @@ def main(argv: Sequence[str]) -> int:
                 models[name], truth, args.dataset, images, ap_config
             )
     print("paper_tables: false vehicles on real vehicle-free imagery", flush=True)
+    photos = real_imagery.load_all("test")
     negatives = {
-        name: false_positives.count(
-            OnnxDetector(models[name], config.detector), config, real_imagery.sources("test")
-        )
+        name: false_positives.count(OnnxDetector(models[name], config.detector), config, photos)
         for name in NEGATIVE_ROWS
     }
     plots = args.out.parent / "results"

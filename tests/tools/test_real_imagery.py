@@ -81,7 +81,7 @@ def test_false_vehicles_are_counted_per_megapixel_on_every_test_photograph() -> 
     config = default_config()
     sources = real_imagery.sources("test")
     result = false_positives.count(
-        OnnxDetector(model_path("bev"), config.detector), config, sources
+        OnnxDetector(model_path("bev"), config.detector), config, real_imagery.load_all("test")
     )
     assert [r["image"] for r in result["images"]] == [s.name for s in sources]
     megapixels = sum(r["megapixels"] for r in result["images"])
