@@ -31,7 +31,9 @@ def test_gcs_prints_a_live_view_and_exits_after_count() -> None:
     assert all(" found " in line for line in frames), out
     # Nadir at 85 s: frames go to the BEV expert once the altitude has arrived; on a busy
     # machine the first frame may be taken before it did, and goes to the baseline.
-    bev = [line for line in frames if " by bev at AGL " in line and "AGL —" not in line]
+    # (A BEV frame may still show "AGL —": its expert was chosen with the altitude, its
+    # state at exposure interpolated before the first altitude sample.)
+    bev = [line for line in frames if " by bev at AGL " in line]
     baseline = [line for line in frames if " by baseline at AGL " in line]
     assert bev, out
     assert len(bev) + len(baseline) == len(frames), out
