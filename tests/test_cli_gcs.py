@@ -43,7 +43,13 @@ def test_gcs_prints_a_live_view_and_exits_after_count() -> None:
 async def _run_until_gcs_done(run: object, endpoint: str) -> str:
     stop = asyncio.Event()
     flight = asyncio.ensure_future(fly(run, 60.0, stop))  # type: ignore[arg-type]
-    await asyncio.sleep(0.5)
+    # The ground station joins once the vehicle knows its altitude, as an operator
+    # would after take-off; on a busy machine the first samples may take seconds.
+    service = run.service  # type: ignore[attr-defined]
+    for _ in range(600):
+        await asyncio.sleep(0.05)
+        if service.telemetry.state_at(service.clock_ns()).altitude_agl is not None:
+            break
     gcs = await asyncio.create_subprocess_exec(
         sys.executable,
         "-m",
