@@ -2,7 +2,7 @@
 
     python3 tools/dev.py tool train --dataset DIR --net bev --out runs/train/bev
         [--resize adaptive|fixed] [--input 1280x736] [--iterations 1500]
-        [--max-minutes 45] [--batch 16] [--crop 256] [--reference-area-px2 450]
+        [--max-minutes 45] [--batch 16] [--crop 256] [--reference-area-px2 225]
         [--train-split train] [--eval-split test] [--threads 2] [--seed 0]
 
 ``--net bev`` (EfficientNet-B0 cut at stride 8, one head) trains by default
@@ -146,6 +146,19 @@ class Dataset:
         self.images = kept
         self.boxes = {i["id"]: self.boxes[i["id"]] for i in kept}
 
+    def keep_random_like_low(self, fraction: float, seed: int) -> None:
+        """Keep a random sample of every altitude, as many images as :meth:`keep_low` would.
+
+        The control of the height-transfer rows: it tells a loss from fewer
+        training images apart from a loss from the missing altitudes.
+        """
+        count = len(below_altitude_fraction(self.images, fraction))
+        if not count:
+            raise TrainError(f"no training image below {fraction:g} of the altitude range")
+        kept = random.Random(seed).sample(self.images, count)
+        self.images = kept
+        self.boxes = {i["id"]: self.boxes[i["id"]] for i in kept}
+
     def altitude_span_m(self) -> Optional[List[float]]:
         altitudes = [float(i["altitude_agl_m"]) for i in self.images if i.get("altitude_agl_m")]
         return [round(min(altitudes), 2), round(max(altitudes), 2)] if altitudes else None
@@ -212,9 +225,41 @@ def augment(
     return np.ascontiguousarray(window), boxes.reshape(-1, 4)
 
 
+def degrade(window: np.ndarray, rng: random.Random) -> np.ndarray:
+    """The window as another camera, altitude and day might have given it.
+
+    Half the windows lose resolution (shrunk by 1–3× and enlarged back): at
+    the top of the altitude range the Adaptive Resizer enlarges a frame whose
+    native GSD is coarser than the target's, while low frames are shrunk from
+    much finer detail and come out crisp; without this the net learns only
+    the crisp look and loses the high altitudes (the paper's Table VI). Then
+    every window gets a colour gain per channel (white balance), contrast
+    and brightness, and sensor noise. Boxes do not move.
+    """
+    _, height, width = window.shape
+    image = window.transpose(1, 2, 0)
+    if rng.random() < 0.5:
+        factor = rng.uniform(1.0, 3.0)
+        small = (max(1, round(width / factor)), max(1, round(height / factor)))
+        image = cv2.resize(image, small, interpolation=cv2.INTER_AREA)
+        image = cv2.resize(image, (width, height), interpolation=cv2.INTER_LINEAR)
+    gain = np.array([rng.uniform(0.9, 1.1) for _ in range(3)], dtype=np.float32)
+    contrast = rng.uniform(0.75, 1.25)
+    brightness = rng.uniform(-0.1, 0.1)
+    mean = float(image.mean())
+    image = (image * gain - mean) * contrast + mean + brightness
+    sigma = rng.uniform(0.0, 0.03)
+    if sigma > 0.005:
+        noise = np.random.default_rng(rng.getrandbits(32)).normal(0.0, sigma, image.shape)
+        image = image + noise.astype(np.float32)
+    out: np.ndarray = np.clip(image, 0.0, 1.0).transpose(2, 0, 1).astype(np.float32)
+    return np.ascontiguousarray(out)
+
+
 def batches(
-    dataset: Dataset, batch: int, crop: int, seed: int
+    dataset: Dataset, batch: int, crop: int, seed: int, degrade_fraction: float = 0.0
 ) -> Iterator[Tuple[torch.Tensor, List[torch.Tensor], List[torch.Tensor]]]:
+    """Endless batches of random crops; ``degrade_fraction`` of them through :func:`degrade`."""
     rng = random.Random(seed)
     while True:
         order = list(dataset.images)
@@ -225,6 +270,8 @@ def batches(
                 tensor, _, boxes, classes = dataset.load(image)
                 window, boxes, classes = random_crop(tensor, boxes, classes, crop, rng)
                 window, boxes = augment(window, boxes, bool(is_birds_eye(image)), rng)
+                if degrade_fraction > 0.0 and rng.random() < degrade_fraction:
+                    window = degrade(window, rng)
                 windows.append(window)
                 all_boxes.append(torch.as_tensor(boxes, dtype=torch.float32))
                 all_classes.append(torch.as_tensor(classes, dtype=torch.int64))
@@ -388,8 +435,12 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
         resize, reference_policy(args.reference_area_px2), parse_wh(args.input), nadir_only
     )
     data = Dataset(args.dataset, args.train_split, recipe)
+    if args.below_altitude_fraction < 1.0 and args.random_like_below is not None:
+        raise TrainError("--below-altitude-fraction and --random-like-below exclude each other")
     if args.below_altitude_fraction < 1.0:
         data.keep_low(args.below_altitude_fraction)
+    if args.random_like_below is not None:
+        data.keep_random_like_low(args.random_like_below, args.seed)
     pretrained = args.backbone == "lite0" and not args.scratch
     try:
         model = nets.build(args.net, len(data.classes), args.backbone, pretrained)
@@ -416,7 +467,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
     optimiser = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     started = time.monotonic()
     history: List[Dict[str, float]] = []
-    stream = batches(data, args.batch, args.crop, args.seed)
+    stream = batches(data, args.batch, args.crop, args.seed, args.degrade)
     iteration = 0
     for iteration in range(args.iterations):
         if time.monotonic() - started > args.max_minutes * 60:
@@ -494,6 +545,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             "images": len(data.images),
             "nadir_only": nadir_only,
             "below_altitude_fraction": args.below_altitude_fraction,
+            "random_like_below": args.random_like_below,
             "altitudes_m": data.altitude_span_m(),
             "dataset_info": data.coco.get("info", {}),
         },
@@ -503,6 +555,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             "threads": torch.get_num_threads(),
             "batch": args.batch,
             "crop": args.crop,
+            "degrade": args.degrade,
             "command": recorded_command("tools.train", sys.argv[1:]),
             "torch": torch.__version__,
             "previous": previous,
@@ -554,11 +607,29 @@ def build_parser() -> argparse.ArgumentParser:
         default=1.0,
         help="train on the images below this fraction of the altitude range (Table VI)",
     )
-    parser.add_argument("--reference-area-px2", type=float, default=450.0)
+    parser.add_argument(
+        "--random-like-below",
+        type=float,
+        metavar="FRACTION",
+        help="train on a random sample of every altitude, as many images as "
+        "--below-altitude-fraction FRACTION keeps (the control of Table VI)",
+    )
+    parser.add_argument(
+        "--reference-area-px2",
+        type=float,
+        default=225.0,
+        help="px² a car covers in the adaptive input (225: the bundled BEV expert's)",
+    )
     parser.add_argument("--iterations", type=int, default=1500)
     parser.add_argument("--max-minutes", type=float, default=45.0)
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--crop", type=int, default=256)
+    parser.add_argument(
+        "--degrade",
+        type=float,
+        default=0.0,
+        help="fraction of crops made blurred, recoloured and noisy (see degrade())",
+    )
     parser.add_argument("--lr", type=float, default=2e-3)
     parser.add_argument("--warmup", type=int, default=50)
     parser.add_argument("--ema", type=float, default=0.995)

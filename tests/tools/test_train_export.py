@@ -91,8 +91,8 @@ def test_bev_trains_exports_and_runs_in_the_service_path(dataset: Path, tmp_path
     assert (spec.layout, spec.strides, spec.fixed_input_wh) == ("onboard", (8,), None)
     assert spec.classes == ("car", "van", "truck", "person")
     assert spec.reference is not None
-    assert spec.reference["area_px2"] == 450.0
-    assert detector.policy(config.adaptive).reference_area_px2 == 450.0
+    assert spec.reference["area_px2"] == 225.0
+    assert detector.policy(config.adaptive).reference_area_px2 == 225.0
     for key in (
         "onboard.name",
         "onboard.version",
@@ -197,9 +197,19 @@ def test_a_checkpoint_that_is_not_the_expected_one_is_refused(
 
 def test_b0_from_scratch_and_the_low_altitudes_only(dataset: Path, tmp_path: Path) -> None:
     record = _train(
-        dataset, tmp_path, "--net", "bev", "--backbone", "b0", "--below-altitude-fraction", "0.5"
+        dataset,
+        tmp_path,
+        "--net",
+        "bev",
+        "--backbone",
+        "b0",
+        "--below-altitude-fraction",
+        "0.5",
+        "--degrade",
+        "1",
     )
     assert record["backbone"] == "b0"
+    assert record["training"]["degrade"] == 1.0
     assert record["pretrained"] is None
     _, high = record["data"]["altitudes_m"]
     everything = json.loads((dataset / "train.json").read_text())["images"]
@@ -211,3 +221,28 @@ def test_b0_from_scratch_and_the_low_altitudes_only(dataset: Path, tmp_path: Pat
         OnnxDetector(model, default_config().detector).spec.metadata["onboard.training"]
     )
     assert training["backbone"] == "b0"
+
+
+def test_degraded_windows_stay_images_and_some_lose_their_fine_detail() -> None:
+    import random
+
+    import numpy as np
+
+    # A checkerboard of 2-px squares: all of its energy is fine detail.
+    board = np.indices((64, 64)).sum(axis=0) // 2 % 2
+    window = np.repeat(board[None].astype(np.float32), 3, axis=0) * 0.8 + 0.1
+
+    def detail(image: Any) -> float:
+        return float(np.abs(np.diff(image, axis=2)).mean())
+
+    outputs = [train.degrade(window.copy(), random.Random(seed)) for seed in range(24)]
+    for out in outputs:
+        assert out.shape == window.shape
+        assert out.dtype == np.float32
+        assert float(out.min()) >= 0.0
+        assert float(out.max()) <= 1.0
+    # Half of them are shrunk and enlarged back: their fine detail goes.
+    blurred = [out for out in outputs if detail(out) < 0.5 * detail(window)]
+    assert 0 < len(blurred) < len(outputs)
+    # The same seed gives the same window: training stays reproducible.
+    assert np.array_equal(outputs[5], train.degrade(window.copy(), random.Random(5)))
