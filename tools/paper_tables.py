@@ -61,7 +61,11 @@ from tools.evaluate import (
 BUDGET_ITERATIONS = 300
 BUDGET_MINUTES = 15.0
 BUDGET_THREADS = 1
-BEV_SAMPLES = ["--batch", "16", "--crop", "256"]
+#: The adaptive rows' reference area: a car covers 225 px² (23.7 × 9.5 px, 19 cm/px).
+REFERENCE_AREA_PX2 = 225.0
+BEV_SAMPLES = ["--batch", "16", "--crop", "256", "--reference-area-px2", f"{REFERENCE_AREA_PX2:g}"]
+#: The rows of the previous bundled expert's reference area (2.0.0).
+BEV_SAMPLES_R450 = [*BEV_SAMPLES[:-1], "450"]
 FPN_SAMPLES = ["--batch", "8", "--crop", "320"]
 
 
@@ -114,6 +118,14 @@ VARIANTS: Dict[str, Variant] = {
         "0.25",
         *FPN_SAMPLES,
     ),
+    "bev_random25": _variant(
+        "adaptive, no FPN, a random sample of all altitudes as large as below 25 %",
+        "--net",
+        "bev",
+        "--random-like-below",
+        "0.25",
+        *BEV_SAMPLES,
+    ),
     "bev_low50": _variant(
         "adaptive, no FPN, trained below 50 % of the altitudes",
         "--net",
@@ -129,6 +141,15 @@ VARIANTS: Dict[str, Variant] = {
         "--below-altitude-fraction",
         "0.5",
         *FPN_SAMPLES,
+    ),
+    "bev_r450": _variant("adaptive, no FPN, Lite0, R = 450 px²", "--net", "bev", *BEV_SAMPLES_R450),
+    "bev_r450_seed2": _variant(
+        "adaptive, no FPN, Lite0, R = 450 px², seed 2",
+        "--net",
+        "bev",
+        "--seed",
+        "2",
+        *BEV_SAMPLES_R450,
     ),
     "fpn640": _variant(
         "baseline 640×384, FPN, Lite0", "--net", "fpn", "--input", "640x384", *FPN_SAMPLES
@@ -271,14 +292,17 @@ SUBSETS: Dict[str, Sequence[str]] = {
         "bev_seed2",
         "bev_low25",
         "bev_low50",
+        "bev_random25",
+        "bev_r450",
+        "bev_r450_seed2",
         "fpn_low25",
         "fpn_low50",
     ),
     "oblique": ("fpn640", "fpn", "fpn_seed2"),
-    "real": ("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2"),
+    "real": ("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2", "bev_r450", "bev_r450_seed2"),
 }
 #: The rows measured for false vehicles on real vehicle-free photographs.
-NEGATIVE_ROWS = ("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2")
+NEGATIVE_ROWS = ("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2", "bev_r450", "bev_r450_seed2")
 
 
 def subset_images(truth: Dict[str, Any], subset: str) -> List[Dict[str, Any]]:
@@ -313,9 +337,10 @@ def render(
         f"{BUDGET_ITERATIONS} iterations, capped at {BUDGET_MINUTES:g} minutes, "
         f"{BUDGET_THREADS} thread, two rows at a time on this machine; BEV rows take "
         "16 crops of 256 px an iteration, baseline rows 8 crops of 320 px (about the same "
-        "pixels). The training column says what each row got. The bundled BEV expert is the "
-        "seed-1 row `bev` as it is; the bundled baseline is the seed-1 row `fpn` trained on "
-        "from its weights (its own budget: see the model card).",
+        f"pixels). Adaptive rows resize every frame so that a car covers "
+        f"{REFERENCE_AREA_PX2:g} px². The training column says what each row got. The "
+        "bundled BEV expert is the row `bev` (seed 0) as it is; the bundled baseline is the "
+        "row `fpn` (seed 0) trained on from its weights (its own budget: see the model card).",
         "",
         f"Test frames (the test split, never trained on): {counts['nadir']} nadir frames of "
         f"the synthetic world, {counts['oblique']} oblique frames, {counts['real']} nadir "
@@ -412,6 +437,22 @@ def render(
         )
     lines += [
         "",
+        "## The reference area R, 450 against 225",
+        "",
+        "The bundled BEV expert resizes so that a car covers 225 px² (23.7 × 9.5 px, "
+        "19.0 cm/px); these rows are the same net and budget at 450 px² (33.5 × 13.4 px, "
+        "13.4 cm/px), the previous bundled expert's.",
+        "",
+        "| model | AP50 nadir | AP50 real ground | FPS | false vehicles per megapixel |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name in ("bev", "bev_seed2", "bev_r450", "bev_r450_seed2"):
+        lines.append(
+            f"| {label[name]} | {_pct(nadir[name]['AP50'])} | {_pct(real[name]['AP50'])} | "
+            f"{nadir[name]['fps']:.1f} | {negatives[name]['false_vehicles_per_mp']:.2f} |"
+        )
+    lines += [
+        "",
         "## Table VI — height transfer: trained on the low altitudes only, tested on all",
         "",
         "As the paper ran it: the same training split cut to the images below 25 % and below "
@@ -430,6 +471,14 @@ def render(
             f"| {label[full]} | {_pct(a)} | {_pct(b)} | {100 * (b - a):+.1f} | {_pct(c)} | "
             f"{100 * (c - a):+.1f} |"
         )
+    full, control = nadir["bev"]["AP50"], nadir["bev_random25"]["AP50"]
+    lines += [
+        "",
+        "The control: the adaptive net trained on a random sample of every altitude, as many "
+        f"images as below 25 %, gets {_pct(control)} AP50 ({100 * (control - full):+.1f}); what "
+        "the row below 25 % loses beyond that is the missing altitudes', the rest is fewer "
+        "images.",
+    ]
     lines += [
         "",
         "## AP50 by altitude (nadir frames)",
@@ -515,7 +564,15 @@ def main(argv: Sequence[str]) -> int:
         plots / "ap50_by_altitude_transfer.png",
         {
             VARIANTS[n].label: nadir[n]["by_altitude"]
-            for n in ("fpn", "fpn_low50", "fpn_low25", "bev", "bev_low50", "bev_low25")
+            for n in (
+                "fpn",
+                "fpn_low50",
+                "fpn_low25",
+                "bev",
+                "bev_low50",
+                "bev_low25",
+                "bev_random25",
+            )
         },
     )
     sides = input_sides(truth)  # nadir images only

@@ -48,6 +48,8 @@ def test_evaluation_and_the_tables(tmp_path: Path) -> None:
         "## Table I",
         "## Table V",
         "## Table VI",
+        "## The reference area R",
+        "The control: the adaptive net trained on a random sample",
         "## Real ground",
         "## False vehicles on real vehicle-free imagery",
         "AP50 by altitude",
