@@ -97,9 +97,10 @@ class AdaptiveConfig:
     reference_width_m: float = setting(
         1.8, "m", "Typical width of the reference object.", greater_than(0))
     reference_area_px2: float = setting(
-        450.0, "px²", "Area the reference object shall cover in the model input. A model "
-        "that carries its own reference (onboard.reference, as the bundled BEV expert does) "
-        "runs at that one instead; 450 is the bundled model's.", greater_than(0))
+        450.0, "px²", "Area the reference object shall cover in the model input (450: a car "
+        "33.5 px long, which detectors trained on COCO-like imagery find). A model that "
+        "carries its own reference (onboard.reference) runs at that one instead: the bundled "
+        "BEV expert at 225.", greater_than(0))
     stride_px: int = setting(
         8, "px", "Model stride: every input side is a multiple of it.", greater_than(0))
     min_input_side_px: int = setting(

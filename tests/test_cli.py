@@ -14,17 +14,20 @@ import pytest
 from onboard import __version__
 from onboard.config import default_config, load_config, render_example
 from onboard.core.resize import bucket_shapes, plan_for_altitude
+from onboard.pipeline import open_expert
 from tests.conftest import WriteToml
 from tests.helpers import EXAMPLE_CONFIG, ROOT, assert_one_line_error, run_onboard
 
 DEFAULTS = default_config()
+#: `onboard plan` plans for the bundled BEV expert, whose own reference wins over the config's.
+BEV_POLICY = open_expert("bev", DEFAULTS).policy(DEFAULTS.adaptive)
 
 
 def test_plan_json_is_the_core_plan() -> None:
     done = run_onboard("plan", "--altitude-m", "50", "--config", str(EXAMPLE_CONFIG), "--json")
     assert done.returncode == 0, done.stderr
     record = json.loads(done.stdout)
-    plan = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, DEFAULTS.adaptive)
+    plan = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, BEV_POLICY)
     assert record["altitude_agl_m"] == 50.0
     assert record["gsd_native_m_per_px"] == pytest.approx(plan.gsd_native_m_per_px)
     assert record["gsd_target_m_per_px"] == pytest.approx(plan.gsd_target_m_per_px)
@@ -34,7 +37,7 @@ def test_plan_json_is_the_core_plan() -> None:
     assert record["clamped"] is False
     assert record["clamp"] is None
     assert len(record["gsd_native_xy_m_per_px"]) == 2
-    policy = DEFAULTS.adaptive
+    policy = BEV_POLICY
     car_length_px = math.sqrt(
         policy.reference_area_px2 * policy.reference_length_m / policy.reference_width_m
     )
@@ -52,7 +55,7 @@ def test_plan_json_reports_a_clamp() -> None:
 def test_plan_text_names_the_figures_a_user_checks() -> None:
     done = run_onboard("plan", "--altitude-m", "50")
     assert done.returncode == 0, done.stderr
-    plan = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, DEFAULTS.adaptive)
+    plan = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, BEV_POLICY)
     for needle in (
         "native GSD",
         "target GSD",
@@ -67,7 +70,7 @@ def test_plan_for_another_frame_size() -> None:
     done = run_onboard("plan", "--altitude-m", "50", "--frame", "640x360", "--json")
     record = json.loads(done.stdout)
     assert record["native_wh"] == [640, 360]
-    full = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, DEFAULTS.adaptive)
+    full = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, BEV_POLICY)
     # Half the pixels over the same sensor: twice the GSD, twice the scale.
     assert record["scale"] == pytest.approx(2 * full.scale)
 
@@ -90,9 +93,7 @@ def test_sweep_json_has_one_record_per_altitude() -> None:
     records = json.loads(done.stdout)
     assert [r["altitude_agl_m"] for r in records] == [10.0, 12.5, 15.0, 17.5, 20.0]
     for record in records:
-        plan = plan_for_altitude(
-            (1280, 720), record["altitude_agl_m"], DEFAULTS.camera, DEFAULTS.adaptive
-        )
+        plan = plan_for_altitude((1280, 720), record["altitude_agl_m"], DEFAULTS.camera, BEV_POLICY)
         assert record["input_wh"] == list(plan.input_wh)
 
 

@@ -12,6 +12,7 @@ import pytest
 
 from onboard.config import default_config
 from onboard.core.resize import plan_for_altitude
+from onboard.pipeline import open_expert
 from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
 from tests.helpers import assert_one_line_error, run_onboard
 
@@ -128,7 +129,9 @@ def test_a_known_gsd_stands_for_the_altitude_that_gives_it(image: Path) -> None:
     by_altitude = run_onboard("detect", str(image), "--altitude-m", f"{altitude:.9f}")
     assert by_gsd.returncode == 0, by_gsd.stderr
     assert "detections by bev (off-nadir 0.0° ≤ 15°, GSD 0.1 m/px)" in by_gsd.stdout
-    plan = plan_for_altitude((1280, 720), altitude, config.camera, config.adaptive)
+    # The bundled BEV expert's own reference (225 px²) wins over the config's.
+    policy = open_expert("bev", config).policy(config.adaptive)
+    plan = plan_for_altitude((1280, 720), altitude, config.camera, policy)
     assert f"model input {plan.input_wh[0]} × {plan.input_wh[1]}" in by_gsd.stdout
     # The same boxes either way (the timing part of the line aside).
     assert by_gsd.stdout.splitlines()[1:] == by_altitude.stdout.splitlines()[1:]

@@ -44,8 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--model",
         metavar="F",
-        help="the plan of this ONNX model as the BEV expert (its "
-        "reference; GSD tiles for a fixed input, with the number of model runs)",
+        help="the plan of this ONNX model as the BEV expert (default: the configured or "
+        "bundled one; its reference; GSD tiles for a fixed input, with the number of "
+        "model runs)",
     )
     parser.add_argument("--layout", choices=list(LAYOUTS), help="its layout, if no metadata")
 
@@ -209,11 +210,12 @@ def print_sweep(
 def run(args: argparse.Namespace, out: IO[str]) -> int:
     config, source = load(args.config)
     frame_wh = parse_frame(args.frame, config)
-    detector = None
-    if args.model is not None:
-        detector = open_expert("bev", config, args.model, args.layout)
-        config = dataclasses.replace(config, adaptive=detector.policy(config.adaptive))
-        source = f"{source}; model {args.model}"
+    # The plan of the BEV expert the service would run: --model, else the configured
+    # or bundled one, whose own reference (the bundled expert's 225 px²) wins over
+    # [adaptive] reference_area_px2, as it does in flight.
+    detector = open_expert("bev", config, args.model, args.layout)
+    config = dataclasses.replace(config, adaptive=detector.policy(config.adaptive))
+    source = f"{source}; model {args.model or detector.spec.name}"
     if args.sweep is None:
         if not (math.isfinite(args.altitude_m) and args.altitude_m > 0):
             raise OnboardError(
