@@ -241,7 +241,18 @@ def test_a_log_damaged_in_the_middle_is_read_up_to_the_damage(tmp_path: Path) ->
 
     asyncio.run(main())
     data = bytearray(Path(recorder.files[0]).read_bytes())
-    middle = len(data) // 2
+    # Damage the middle chunk's record header: bytes damaged inside a message's payload
+    # are not damage a reader can see (MCAP checks no payload), so where arbitrary
+    # bytes land (chunking follows the machine's load) must not decide the test.
+    chunks, position = [], 8  # after the magic
+    while position + 9 <= len(data):
+        opcode = data[position]
+        length = int.from_bytes(data[position + 1 : position + 9], "little")
+        if opcode == 0x06:  # Chunk
+            chunks.append(position)
+        position += 9 + length
+    assert len(chunks) >= 3, "the recorder flushed fewer chunks than the test needs"
+    middle = chunks[len(chunks) // 2]
     data[middle : middle + 64] = b"\xff" * 64
     damaged = tmp_path / "damaged.mcap"
     damaged.write_bytes(bytes(data))
