@@ -299,8 +299,13 @@ SUBSETS: Dict[str, Sequence[str]] = {
         "fpn_low50",
     ),
     "oblique": ("fpn640", "fpn", "fpn_seed2"),
-    "real": ("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2", "bev_r450", "bev_r450_seed2"),
+    "real": (
+        *("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2", "bev_r450", "bev_r450_seed2"),
+        *("fpn_low50", "fpn_low25", "bev_low50", "bev_low25", "bev_random25"),
+    ),
 }
+#: The rows of the real-ground table (the height-transfer rows are in Table VI).
+REAL_ROWS = ("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2", "bev_r450", "bev_r450_seed2")
 #: The rows measured for false vehicles on real vehicle-free photographs.
 NEGATIVE_ROWS = ("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2", "bev_r450", "bev_r450_seed2")
 
@@ -386,7 +391,7 @@ def render(
         "| model | AP50 | AP70 | " + " | ".join(f"AP50 {c}" for c in classes) + " |",
         "|---|---:|---:|" + "---:|" * len(classes),
     ]
-    for name in SUBSETS["real"]:
+    for name in REAL_ROWS:
         r = real[name]
         by_class = r.get("AP50_by_class", {})
         cells = " | ".join(_pct(by_class.get(c, float("nan"))) for c in classes)
@@ -457,28 +462,37 @@ def render(
         "",
         "As the paper ran it: the same training split cut to the images below 25 % and below "
         "50 % of its altitude range (5–120 m: below 33.5 m and below 62 m), tested on every "
-        "nadir test frame of the synthetic world.",
+        "nadir test frame of the synthetic world, then of real ground.",
         "",
         "| net | all altitudes | below 50 % | change | below 25 % | change |",
         "|---|---:|---:|---:|---:|---:|",
     ]
-    for full, half, quarter in (
-        ("fpn", "fpn_low50", "fpn_low25"),
-        ("bev", "bev_low50", "bev_low25"),
-    ):
-        a, b, c = nadir[full]["AP50"], nadir[half]["AP50"], nadir[quarter]["AP50"]
-        lines.append(
-            f"| {label[full]} | {_pct(a)} | {_pct(b)} | {100 * (b - a):+.1f} | {_pct(c)} | "
-            f"{100 * (c - a):+.1f} |"
-        )
-    full, control = nadir["bev"]["AP50"], nadir["bev_random25"]["AP50"]
-    lines += [
-        "",
-        "The control: the adaptive net trained on a random sample of every altitude, as many "
-        f"images as below 25 %, gets {_pct(control)} AP50 ({100 * (control - full):+.1f}); what "
-        "the row below 25 % loses beyond that is the missing altitudes', the rest is fewer "
-        "images.",
-    ]
+    for subset, where in ((nadir, "synthetic world"), (real, "real ground")):
+        if subset is real:
+            lines += [
+                "",
+                "The same rows on the nadir frames on real ground (28–120 m):",
+                "",
+                "| net | all altitudes | below 50 % | change | below 25 % | change |",
+                "|---|---:|---:|---:|---:|---:|",
+            ]
+        for full, half, quarter in (
+            ("fpn", "fpn_low50", "fpn_low25"),
+            ("bev", "bev_low50", "bev_low25"),
+        ):
+            a, b, c = subset[full]["AP50"], subset[half]["AP50"], subset[quarter]["AP50"]
+            lines.append(
+                f"| {label[full]} | {_pct(a)} | {_pct(b)} | {100 * (b - a):+.1f} | {_pct(c)} | "
+                f"{100 * (c - a):+.1f} |"
+            )
+        full, control = subset["bev"]["AP50"], subset["bev_random25"]["AP50"]
+        lines += [
+            "",
+            f"The control ({where}): the adaptive net trained on a random sample of every "
+            f"altitude, as many images as below 25 %, gets {_pct(control)} AP50 "
+            f"({100 * (control - full):+.1f}); what the row below 25 % loses beyond that is the "
+            "missing altitudes', the rest is fewer images.",
+        ]
     lines += [
         "",
         "## AP50 by altitude (nadir frames)",
