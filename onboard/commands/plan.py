@@ -14,7 +14,7 @@ from onboard.config import Config
 from onboard.core.boxes import LAYOUTS
 from onboard.core.gsd import ground_sample_distance
 from onboard.core.messages import resize_plan_record
-from onboard.core.resize import bucket_shapes, plan_for_altitude, reference_length_px
+from onboard.core.resize import bucket_shapes, reference_length_px
 from onboard.errors import OnboardError
 from onboard.pipeline import frame_plan, open_expert
 from onboard.types import SizeWH
@@ -95,14 +95,11 @@ def parse_frame(text: Optional[str], config: Config) -> SizeWH:
 
 
 def plan_record(
-    config: Config, frame_wh: SizeWH, altitude_agl_m: float, detector: Optional[OnnxDetector] = None
+    config: Config, frame_wh: SizeWH, altitude_agl_m: float, detector: OnnxDetector
 ) -> Dict[str, Any]:
-    """The plan at one altitude as a record; with ``detector``, the plan the BEV expert would
-    use with that model (``config`` then carries the model's reference)."""
-    if detector is None:
-        plan = plan_for_altitude(frame_wh, altitude_agl_m, config.camera, config.adaptive)
-    else:
-        plan = frame_plan(detector, frame_wh, altitude_agl_m, config, gsd_tiles=True)
+    """The plan at one altitude as a record: the plan the BEV expert uses with ``detector``
+    (``config`` carries the model's reference)."""
+    plan = frame_plan(detector, frame_wh, altitude_agl_m, config, gsd_tiles=True)
     gsd = ground_sample_distance(config.camera, altitude_agl_m, frame_wh)
     record = {"altitude_agl_m": altitude_agl_m, **resize_plan_record(plan)}
     record["gsd_native_xy_m_per_px"] = [gsd.x_m_per_px, gsd.y_m_per_px]
