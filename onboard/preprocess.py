@@ -8,7 +8,8 @@ flight exactly what it saw when it learnt.
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+import math
+from typing import Optional, Sequence, Tuple
 
 import cv2
 import numpy as np
@@ -16,11 +17,50 @@ from numpy.typing import NDArray
 
 from onboard.types import ResizePlan
 
-_INTERPOLATION = {"area": cv2.INTER_AREA, "linear": cv2.INTER_LINEAR}
+_INTERPOLATION = {"area-exact": cv2.INTER_AREA, "linear": cv2.INTER_LINEAR}
+
+
+def shrink(image: NDArray[np.uint8], size_wh: Tuple[int, int]) -> NDArray[np.uint8]:
+    """``image`` shrunk to ``size_wh`` without aliasing, on the pixel grid of
+    ``cv2.resize`` (pixel centres map as ``(x + 0.5) · scale − 0.5``).
+
+    Box averages of 2 × 2 pixels (OpenCV's fast path) as often as the image stays at
+    least as large as ``size_wh``, then bilinear for the rest, a factor below 2 that
+    bilinear sampling does not alias. OpenCV's own INTER_AREA at a factor that is not a
+    whole number costs 5–13 ms on a 1280 × 720 frame on one core, a third to half of
+    the BEV expert's frame; this costs 1–3 ms, and differs from it by about 1–3 grey
+    levels on average (an image is padded by its edge pixels to a multiple of the
+    halvings' total factor first, so that each halving is exact).
+    """
+    height, width = image.shape[:2]
+    target_w, target_h = size_wh
+    halvings = max(0, math.floor(math.log2(min(width / target_w, height / target_h))))
+    factor = 1 << halvings
+    pad_bottom, pad_right = -height % factor, -width % factor
+    level = image
+    if pad_bottom or pad_right:
+        level = cv2.copyMakeBorder(image, 0, pad_bottom, 0, pad_right, cv2.BORDER_REPLICATE)
+    for _ in range(halvings):
+        level_h, level_w = level.shape[:2]
+        level = cv2.resize(level, (level_w // 2, level_h // 2), interpolation=cv2.INTER_AREA)
+    if not (pad_bottom or pad_right):
+        # The halvings covered the frame exactly: cv2.resize keeps the grid.
+        return np.asarray(cv2.resize(level, size_wh, interpolation=cv2.INTER_LINEAR))
+    # The padded level is larger than the frame: map the frame's extent, not the level's.
+    step_x, step_y = width / (target_w * factor), height / (target_h * factor)
+    to_level = np.array([[step_x, 0.0, 0.5 * step_x - 0.5], [0.0, step_y, 0.5 * step_y - 0.5]])
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    return np.asarray(
+        cv2.warpAffine(level, to_level, size_wh, flags=flags, borderMode=cv2.BORDER_REPLICATE)
+    )
 
 
 def resize_for_plan(image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.uint8]:
-    """The frame resized as the plan says (area for shrinking, linear for enlarging)."""
+    """The frame resized as the plan says: :func:`shrink` for "area", bilinear for
+    enlarging ("linear"), OpenCV's INTER_AREA for "area-exact" (the reference the
+    benchmark ``bench resize`` compares :func:`shrink` with)."""
+    if plan.interpolation == "area":
+        return shrink(image_bgr, plan.resized_wh)
     interpolation = _INTERPOLATION.get(plan.interpolation)
     if interpolation is None:
         return image_bgr

@@ -163,7 +163,9 @@ class ResizePlan:
     input_wh: SizeWH
     #: The size bucket of the input's longer side, or None without buckets.
     bucket_px: Optional[int]
-    #: "area" when shrinking, "linear" when enlarging, "none" when unchanged.
+    #: "area" when shrinking, "linear" when enlarging, "none" when unchanged (and
+    #: "area-exact", OpenCV's INTER_AREA, which no plan chooses: the reference that
+    #: ``bench resize`` compares the shrink with).
     interpolation: str
     #: GSD tiles (a fixed-input model): the top-left corner of each ``input_wh`` tile in
     #: resized pixels, row by row; () for one input holding the whole resized frame.

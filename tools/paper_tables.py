@@ -126,6 +126,16 @@ VARIANTS: Dict[str, Variant] = {
         "0.25",
         *BEV_SAMPLES,
     ),
+    "bev_objects25": _variant(
+        "adaptive, no FPN, a random sample of all altitudes with as many objects as below 25 %",
+        "--net",
+        "bev",
+        "--random-like-below",
+        "0.25",
+        "--random-match",
+        "objects",
+        *BEV_SAMPLES,
+    ),
     "bev_low50": _variant(
         "adaptive, no FPN, trained below 50 % of the altitudes",
         "--net",
@@ -293,6 +303,7 @@ SUBSETS: Dict[str, Sequence[str]] = {
         "bev_low25",
         "bev_low50",
         "bev_random25",
+        "bev_objects25",
         "bev_r450",
         "bev_r450_seed2",
         "fpn_low25",
@@ -301,7 +312,7 @@ SUBSETS: Dict[str, Sequence[str]] = {
     "oblique": ("fpn640", "fpn", "fpn_seed2"),
     "real": (
         *("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2", "bev_r450", "bev_r450_seed2"),
-        *("fpn_low50", "fpn_low25", "bev_low50", "bev_low25", "bev_random25"),
+        *("fpn_low50", "fpn_low25", "bev_low50", "bev_low25", "bev_random25", "bev_objects25"),
     ),
 }
 #: The rows of the real-ground table (the height-transfer rows are in Table VI).
@@ -486,12 +497,15 @@ def render(
                 f"{100 * (c - a):+.1f} |"
             )
         full, control = subset["bev"]["AP50"], subset["bev_random25"]["AP50"]
+        objects = subset["bev_objects25"]["AP50"]
         lines += [
             "",
-            f"The control ({where}): the adaptive net trained on a random sample of every "
+            f"The controls ({where}): the adaptive net trained on a random sample of every "
             f"altitude, as many images as below 25 %, gets {_pct(control)} AP50 "
-            f"({100 * (control - full):+.1f}); what the row below 25 % loses beyond that is the "
-            "missing altitudes', the rest is fewer images.",
+            f"({100 * (control - full):+.1f}); as many labelled objects as below 25 % (a low "
+            "frame covers little ground: as many images hold three times the objects), "
+            f"{_pct(objects)} ({100 * (objects - full):+.1f}). What the row below 25 % loses "
+            "beyond the second control is the missing altitudes', the rest is fewer objects.",
         ]
     lines += [
         "",
@@ -527,6 +541,31 @@ def render(
     return "\n".join(lines)
 
 
+def print_rows(args: argparse.Namespace, truth: Dict[str, Any], config: Config) -> int:
+    """``--rows``: each row's AP50 on the synthetic and real-ground nadir test frames, by
+    altitude, and its FPS, printed (and written to ``--json``)."""
+    figures: Dict[str, Dict[str, Any]] = {}
+    bins = " | ".join(f"{low:g}–{high:g} m" for low, high in ALTITUDE_BINS_M)
+    print(f"| row | subset | AP50 | AP70 | FPS | {bins} |")
+    print("|---|---|---:|---:|---:|" + "---:|" * len(ALTITUDE_BINS_M))
+    for name in args.rows:
+        model = model_file(name, args.runs)
+        for subset in ("nadir", "real"):
+            images = subset_images(truth, subset)
+            images = images[: args.limit] if args.limit else images
+            found = evaluate_model(model, truth, args.dataset, images, config)
+            figures.setdefault(name, {})[subset] = found
+            by_bin = " | ".join(_pct(b["AP50"]) for b in found["by_altitude"])
+            print(
+                f"| {name} ({found['training']}) | {subset} | {_pct(found['AP50'])} | "
+                f"{_pct(found['AP70'])} | {found['fps']:.1f} | {by_bin} |",
+                flush=True,
+            )
+    if args.json:
+        args.json.write_text(json.dumps(figures, indent=1))
+    return 0
+
+
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="paper_tables", description=__doc__.split("\n")[0])
     parser.add_argument("--dataset", type=Path, required=True)
@@ -536,6 +575,13 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--train-missing", action="store_true")
     parser.add_argument("--jobs", type=int, default=2, help="rows trained at once")
     parser.add_argument("--json", type=Path, help="also write every figure to this file")
+    parser.add_argument(
+        "--rows",
+        nargs="+",
+        choices=list(VARIANTS),
+        help="evaluate only these rows (their checkpoints under --runs) and print their "
+        "figures; the page is not written",
+    )
     args = parser.parse_args(argv)
     if args.train_missing:
         train_missing(args.dataset, args.runs, list(VARIANTS), max(1, args.jobs))
@@ -544,8 +590,10 @@ def main(argv: Sequence[str]) -> int:
     ap_config = dataclasses.replace(
         config, detector=dataclasses.replace(config.detector, score_threshold=AP_SCORE_THRESHOLD)
     )
-    models = {name: model_file(name, args.runs) for name in VARIANTS}
     truth = load_split(args.dataset)
+    if args.rows:
+        return print_rows(args, truth, ap_config)
+    models = {name: model_file(name, args.runs) for name in VARIANTS}
     results: Dict[str, Dict[str, Dict[str, Any]]] = {}
     counts: Dict[str, int] = {}
     for subset, names in SUBSETS.items():
@@ -586,6 +634,7 @@ def main(argv: Sequence[str]) -> int:
                 "bev_low50",
                 "bev_low25",
                 "bev_random25",
+                "bev_objects25",
             )
         },
     )

@@ -146,16 +146,30 @@ class Dataset:
         self.images = kept
         self.boxes = {i["id"]: self.boxes[i["id"]] for i in kept}
 
-    def keep_random_like_low(self, fraction: float, seed: int) -> None:
-        """Keep a random sample of every altitude, as many images as :meth:`keep_low` would.
+    def keep_random_like_low(self, fraction: float, seed: int, match: str = "images") -> None:
+        """Keep a random sample of every altitude, as many images as :meth:`keep_low` would
+        (``match="images"``), or as many objects (``match="objects"``: images drawn until
+        the sample holds at least as many labelled objects).
 
-        The control of the height-transfer rows: it tells a loss from fewer
-        training images apart from a loss from the missing altitudes.
+        The controls of the height-transfer rows: they tell a loss from fewer
+        training images, or fewer objects, apart from a loss from the missing
+        altitudes. Below 25 % of the altitudes the images are small (a low frame
+        covers little ground), so as many images hold three times the objects.
         """
-        count = len(below_altitude_fraction(self.images, fraction))
-        if not count:
+        low = below_altitude_fraction(self.images, fraction)
+        if not low:
             raise TrainError(f"no training image below {fraction:g} of the altitude range")
-        kept = random.Random(seed).sample(self.images, count)
+        rng = random.Random(seed)
+        if match == "images":
+            kept = rng.sample(self.images, len(low))
+        else:
+            wanted = sum(len(self.boxes[i["id"]]) for i in low)
+            kept, held = [], 0
+            for image in rng.sample(self.images, len(self.images)):
+                if held >= wanted:
+                    break
+                kept.append(image)
+                held += len(self.boxes[image["id"]])
         self.images = kept
         self.boxes = {i["id"]: self.boxes[i["id"]] for i in kept}
 
@@ -440,7 +454,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
     if args.below_altitude_fraction < 1.0:
         data.keep_low(args.below_altitude_fraction)
     if args.random_like_below is not None:
-        data.keep_random_like_low(args.random_like_below, args.seed)
+        data.keep_random_like_low(args.random_like_below, args.seed, args.random_match)
     pretrained = args.backbone == "lite0" and not args.scratch
     try:
         model = nets.build(args.net, len(data.classes), args.backbone, pretrained)
@@ -546,6 +560,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             "nadir_only": nadir_only,
             "below_altitude_fraction": args.below_altitude_fraction,
             "random_like_below": args.random_like_below,
+            "random_match": args.random_match,
             "altitudes_m": data.altitude_span_m(),
             "dataset_info": data.coco.get("info", {}),
         },
@@ -613,6 +628,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FRACTION",
         help="train on a random sample of every altitude, as many images as "
         "--below-altitude-fraction FRACTION keeps (the control of Table VI)",
+    )
+    parser.add_argument(
+        "--random-match",
+        choices=("images", "objects"),
+        default="images",
+        help="with --random-like-below: as many images (default) or as many labelled "
+        "objects as below the fraction",
     )
     parser.add_argument(
         "--reference-area-px2",

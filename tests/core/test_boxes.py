@@ -10,6 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from onboard.core import boxes as boxes_module
 from onboard.core.boxes import (
     LOG_SIZE_LIMIT,
     Detections,
@@ -50,6 +51,21 @@ def test_nms_keeps_no_overlapping_pair_and_suppresses_only_under_a_winner(
     for dropped in set(range(len(boxes))) - set(keep.tolist()):
         winners = keep[scores[keep] > scores[dropped]]
         assert (iou_matrix(boxes[dropped : dropped + 1], boxes[winners]) > threshold).any()
+
+
+@given(box_sets(), st.floats(0.1, 0.9))
+def test_nms_over_the_whole_matrix_keeps_what_row_by_row_keeps(
+    data: Tuple[np.ndarray, np.ndarray], threshold: float
+) -> None:
+    boxes, scores = data
+    whole = nms(boxes, scores, threshold)  # 40 boxes at most: the matrix
+    saved = boxes_module.NMS_MATRIX_MAX_BOXES
+    boxes_module.NMS_MATRIX_MAX_BOXES = 0  # every set is over the limit: a row a kept box
+    try:
+        by_rows = nms(boxes, scores, threshold)
+    finally:
+        boxes_module.NMS_MATRIX_MAX_BOXES = saved
+    assert whole.tolist() == by_rows.tolist()
 
 
 def test_nms_per_class() -> None:
