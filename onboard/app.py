@@ -110,7 +110,9 @@ def flight_metadata(config: Config, experts: Experts, describe: Dict[str, str]) 
             "providers": list(detector.providers),
         }
     as_dict = dataclasses.asdict(config)
+    # Secrets never reach a log: a flight log is shared far more widely than the vehicle.
     as_dict["zenoh"]["password"] = "***" if config.zenoh.password else ""
+    as_dict["telemetry"]["signing_key"] = "***" if config.telemetry.signing_key else ""
     return {
         "versions": json.dumps(software_versions()),
         "config": json.dumps(as_dict),

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
+import stat
 import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -88,6 +90,15 @@ def _zenoh_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
         return ("tls_private_key", "and tls_certificate must be given together")
     if bool(values["username"]) != bool(values["password"]):
         return ("password", "and username must be given together")
+    return None
+
+
+def _telemetry_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
+    if values["min_amsl_m"] >= values["max_amsl_m"]:
+        return (
+            "min_amsl_m",
+            f"must be below max_amsl_m ({values['max_amsl_m']:g}), got {values['min_amsl_m']:g}",
+        )
     return None
 
 
@@ -233,6 +244,7 @@ _CROSS_CHECKS: Dict[str, Tuple[CrossCheck, ...]] = {
     "adaptive": (_adaptive_cross_checks,),
     "zenoh": (_zenoh_cross_checks,),
     "capture": (_capture_cross_checks,),
+    "telemetry": (_telemetry_cross_checks,),
 }
 
 #: The sections in file order: the fields of Config.
@@ -391,7 +403,14 @@ def load_config(path: Union[str, Path]) -> Config:
     """Read, parse and validate one TOML file; every failure is a ConfigError."""
     source = str(path)
     try:
-        raw = Path(path).read_bytes()
+        mode = os.stat(path).st_mode
+        if stat.S_ISDIR(mode):
+            raise IsADirectoryError(source)
+        if not stat.S_ISREG(mode):
+            # /dev/zero, a FIFO, a terminal: reading it hangs or never ends.
+            raise ConfigError(f"{source}: not a regular file")
+        with open(path, "rb") as file:
+            raw = file.read(MAX_CONFIG_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(f"{source}: no such file") from None
     except IsADirectoryError:
@@ -400,6 +419,8 @@ def load_config(path: Union[str, Path]) -> Config:
         raise ConfigError(f"{source}: permission denied") from None
     except OSError as error:
         raise ConfigError(f"{source}: cannot read: {error.strerror or error}") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{source}: larger than {MAX_CONFIG_BYTES // 1024} KiB")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as error:
@@ -408,7 +429,32 @@ def load_config(path: Union[str, Path]) -> Config:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{source}: TOML syntax error: {error}") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: nested deeper than {MAX_CONFIG_NESTING} levels") from None
+    if _nesting(data) > MAX_CONFIG_NESTING:
+        raise ConfigError(f"{source}: nested deeper than {MAX_CONFIG_NESTING} levels")
     return config_from_mapping(data, source)
+
+
+#: A configuration is a few KiB; anything this large is not one.
+MAX_CONFIG_BYTES = 1024 * 1024
+#: Sections hold values and lists of lists at most (class_map): 3 levels. Deep nesting
+#: is an attack on the parser (5,000 levels: a RecursionError and 3,000 lines of trace).
+MAX_CONFIG_NESTING = 16
+
+
+def _nesting(data: Any) -> int:
+    """The deepest level of tables and arrays in ``data``, counted without recursion."""
+    deepest, pending = 0, [(data, 1)]
+    while pending:
+        value, depth = pending.pop()
+        deepest = max(deepest, depth)
+        if depth > MAX_CONFIG_NESTING:
+            break
+        children = value.values() if isinstance(value, dict) else value
+        if isinstance(value, (dict, list)):
+            pending.extend((child, depth + 1) for child in children)
+    return deepest
 
 
 # ---------------------------------------------------------------------------

@@ -143,8 +143,10 @@ class Experts:
         self.previous: Optional[str] = None
         check_thresholds(config, list(self.detectors.values()))
 
-    def choose(self, off_nadir_deg: Optional[float], altitude_fresh: bool) -> ExpertChoice:
-        choice = choose_expert(off_nadir_deg, altitude_fresh, self.previous, self.config.experts)
+    def choose(
+        self, off_nadir_deg: Optional[float], altitude_agl_m: Optional[float]
+    ) -> ExpertChoice:
+        choice = choose_expert(off_nadir_deg, altitude_agl_m, self.previous, self.config.experts)
         self.previous = choice.expert
         return choice
 
@@ -179,6 +181,9 @@ class Georeferencer:
             return None, "no position"
         if agl is None:
             return None, "no altitude above ground"
+        if not agl.value > 0.0:
+            # On the ground the camera sees the ground beside it: no point to place.
+            return None, f"on the ground (altitude above ground {agl.value:.2f} m)"
         boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
         centres = (boxes[:, :2] + boxes[:, 2:]) / 2.0
         georef = self.config.georef
@@ -212,7 +217,7 @@ def process(
     config = experts.config
     taken_ns = clock_ns()
     off_nadir_deg, altitude_agl_m = plan_inputs
-    choice = experts.choose(off_nadir_deg, altitude_agl_m is not None)
+    choice = experts.choose(off_nadir_deg, altitude_agl_m)
     detector = experts.detectors[choice.expert]
     bev = choice.expert == "bev"
     result = detect_frame(detector, frame.image, altitude_agl_m, config, clock_ns, gsd_tiles=bev)

@@ -331,7 +331,7 @@ async def replay(
     publish: bool = False,
     out_path: Optional[str] = None,
 ) -> ReplayReport:
-    """Every frame of ``log`` through the service at ``speed`` (1, 2, max); published on
+    """Every frame of ``log`` through the service at ``speed`` (0.25, 0.5, 1, 2, max); published on
     Zenoh when ``publish``, recorded to ``out_path`` when given."""
     player = LogPlayer(log, config, speed)
     keep = KeepDetections()

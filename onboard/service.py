@@ -275,14 +275,20 @@ class Service:
         each change of the link's state."""
         assert self._link is not None
         previous = None
+        events_seen = 0
         tick = 0
         while True:
             self._refresh_plan_inputs()
             if tick % 4 == 0:
-                state = self._link.health().state
-                if state != previous:
-                    self._event(f"autopilot link {state}")
-                    previous = state
+                health = self._link.health()
+                # Locks and re-locks since the last look (the history keeps the last 20).
+                unseen = min(health.event_count - events_seen, len(health.events))
+                for event in health.events[len(health.events) - unseen :]:
+                    self._event(event)
+                events_seen = health.event_count
+                if health.state != previous:
+                    self._event(f"autopilot link {health.state}")
+                    previous = health.state
             tick += 1
             await asyncio.sleep(0.05)
 
@@ -354,7 +360,9 @@ class Service:
                 "source": None if agl is None else agl.source,
                 "altitude_agl_m": None if agl is None else agl.value,
                 "age_ms": None if agl is None else agl.age_ns / 1e6,
+                "null_reason": state.altitude_null_reason,
             },
+            "telemetry": {"rejected": dict(self.telemetry.gates.rejected)},
             "link": link_health_record(health),
             "camera": {
                 "source": self.config.capture.source,

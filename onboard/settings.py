@@ -94,6 +94,26 @@ def not_empty(value: Any) -> Optional[str]:
     return None if value else "must not be empty"
 
 
+def hex_key(value: str) -> Optional[str]:
+    """Empty, or 32 bytes as 64 hexadecimal digits (a MAVLink 2 signing key)."""
+    if value == "":
+        return None
+    try:
+        if len(bytes.fromhex(value)) == 32:
+            return None
+    except ValueError:
+        pass
+    return "must be 64 hexadecimal digits (32 bytes), or empty"
+
+
+def stays_inside(value: str) -> Optional[str]:
+    """An absolute path, or a relative one that stays below the working directory: a
+    relative path with ``..`` in it ("../../etc") climbs out of where the unit runs."""
+    if not value.startswith("/") and ".." in value.replace("\\", "/").split("/"):
+        return "must be absolute or stay below the working directory (no '..')"
+    return None
+
+
 def strictly_increasing(values: Sequence[float]) -> Optional[str]:
     ok = all(a < b for a, b in zip(values, values[1:]))
     return None if ok else "must be strictly increasing"

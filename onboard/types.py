@@ -17,11 +17,13 @@ from onboard.settings import (
     each,
     each_value,
     greater_than,
+    hex_key,
     length_in,
     name_chunk,
     not_empty,
     one_of,
     setting,
+    stays_inside,
     strictly_increasing,
     unique_and_some,
     within,
@@ -256,8 +258,22 @@ class TelemetryConfig:
         "udpout:HOST:PORT, tcp:HOST:PORT, or a serial port with its baud rate such as "
         "/dev/ttyTHS0,921600.", not_empty)
     system_id: int = setting(
-        0, "", "Autopilot system id to lock onto; 0: the first autopilot heard.",
+        0, "", "Autopilot system id to lock onto; 0: the first autopilot whose heartbeat is "
+        "steady (2 in a row), re-locking when it falls silent and another is steady.",
         within(0, 255))
+    component_id: int = setting(
+        0, "", "Autopilot component id to lock onto; 0: the one whose heartbeat locks.",
+        within(0, 255))
+    state_components: Tuple[int, ...] = setting(
+        (154, 171, 172, 173, 174, 175), "", "Components of the locked system, besides the "
+        "autopilot's, whose messages may change the vehicle state: gimbals "
+        "(MAV_COMP_ID_GIMBAL 154, GIMBAL2-6 171-175). Any other component is refused and "
+        "counted.", each(within(1, 255)))
+    signing_key: str = setting(
+        "", "", "MAVLink 2 signing key, 64 hexadecimal digits (32 bytes), the key set on the "
+        "autopilot: unsigned and wrongly signed frames are then rejected and counted, and our "
+        "frames are signed. Empty: nothing is verified, and signed frames are counted as "
+        "signed by an unknown key.", hex_key)
     source_system: int = setting(
         1, "", "Our own system id (the vehicle's, usually 1).", within(1, 255))
     source_component: int = setting(
@@ -292,6 +308,24 @@ class TelemetryConfig:
         greater_than(0))
     history_s: float = setting(
         20.0, "s", "Telemetry kept for interpolation.", greater_than(0))
+    min_amsl_m: float = setting(
+        -500.0, "m", "Lowest plausible altitude above mean sea level (the Dead Sea shore is "
+        "at -430 m); a value below it is rejected and counted.")
+    max_amsl_m: float = setting(
+        10000.0, "m", "Highest plausible altitude above mean sea level; a value above it is "
+        "rejected and counted.")
+    max_agl_m: float = setting(
+        2000.0, "m", "Highest plausible height above the ground or home (a rangefinder "
+        "distance, a terrain clearance, a relative altitude); beyond it a value is rejected "
+        "and counted.", greater_than(0))
+    max_climb_rate_mps: float = setting(
+        50.0, "m/s", "Fastest plausible climb or descent: a height that changed faster since "
+        "the last value accepted is rejected (after 5 in a row the new one is taken), and no "
+        "height is extrapolated faster.", greater_than(0))
+    height_noise_m: float = setting(
+        15.0, "m", "Two sources of one height, or GPS noise, may differ by this much at the "
+        "same instant without either being wrong (the climb-rate gate's allowance).",
+        at_least(0))
 # fmt: on
 
 
@@ -333,6 +367,11 @@ class VehicleState:
     camera_to_ned: Optional[Quaternion]
     off_nadir_deg: Optional[float]
     stale: Tuple[str, ...]
+    #: Why ``altitude_agl`` is None: "none received" (no source has sent a value the
+    #: gates let through), "stale" (every source's newest value is too old, or out of its
+    #: sensor's range), "implausible" (the freshest is beyond [telemetry] max_agl_m);
+    #: None when there is one.
+    altitude_null_reason: Optional[str] = None
 
     @property
     def altitude_agl_m(self) -> Optional[float]:
@@ -419,6 +458,10 @@ class ExpertsConfig:
         3.0, "deg", "A frame leaves the BEV expert only beyond bev_max_off_nadir_deg plus "
         "this, so that a gimbal at the threshold does not flip experts every frame.",
         within(0, 30))
+    bev_min_agl_m: float = setting(
+        3.0, "m", "Below this height above the ground nadir frames go to the baseline expert "
+        "(a vehicle on the ground, taking off or landing: the ground in view is too small "
+        "for the BEV expert's resolution).", at_least(0))
 # fmt: on
 
 
@@ -529,7 +572,8 @@ class RecorderConfig:
 
     enabled: bool = setting(True, "", "Record onboard run and onboard sim.")
     directory: str = setting(
-        "runs", "", "Where the logs go (created if missing).", not_empty)
+        "runs", "", "Where the logs go (created if missing): an absolute path, or one below "
+        "the working directory.", not_empty, stays_inside)
     compression: str = setting(
         "zstd", "", "Chunk compression: zstd, lz4 or none.", one_of(RECORDER_COMPRESSIONS))
     flush_s: float = setting(

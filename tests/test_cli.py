@@ -112,9 +112,28 @@ def test_sweep_steps_do_not_drift() -> None:
         (["--sweep", "50:10:5"], "--sweep STOP must be >= START (50), got 10"),
         (["--sweep", "5:120:0"], "--sweep STEP must be > 0, got 0"),
         (["--sweep", "1:100000:0.001"], "more than 10000"),
-        (["--altitude-m", "0"], "--altitude-m must be > 0 m above ground, got 0"),
-        (["--altitude-m", "-3"], "--altitude-m must be > 0 m above ground, got -3"),
-        (["--altitude-m", "nan"], "--altitude-m must be > 0 m above ground, got nan"),
+        (
+            ["--altitude-m", "0"],
+            "--altitude-m must be within (0, 2000] m above ground ([telemetry] max_agl_m), got 0",
+        ),
+        (
+            ["--altitude-m", "-3"],
+            "--altitude-m must be within (0, 2000] m above ground ([telemetry] max_agl_m), got -3",
+        ),
+        (
+            ["--altitude-m", "nan"],
+            "--altitude-m must be within (0, 2000] m above ground ([telemetry] max_agl_m), got nan",
+        ),
+        (
+            ["--altitude-m", "1e300"],
+            "--altitude-m must be within (0, 2000] m above ground ([telemetry] max_agl_m), "
+            "got 1e+300",
+        ),
+        (
+            ["--sweep", "5:1e9:1e8"],
+            "--sweep STOP must be within (0, 2000] m above ground ([telemetry] max_agl_m), "
+            "got 9e+08",
+        ),
         (["--altitude-m", "50", "--frame", "1280"], "--frame must be WIDTHxHEIGHT"),
         (["--altitude-m", "50", "--frame", "0x720"], "--frame must be WIDTHxHEIGHT"),
     ],

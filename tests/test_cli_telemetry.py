@@ -109,6 +109,8 @@ def test_no_autopilot_is_one_line() -> None:
             "--mavlink 'nonsense:xyz' cannot be opened",
         ),
         (["telemetry", "--duration", "0"], "--duration must be > 0 s, got 0"),
+        (["telemetry", "--rate-hz", "0"], "--rate-hz must be within (0, 50] Hz, got 0"),
+        (["telemetry", "--rate-hz", "-1"], "--rate-hz must be within (0, 50] Hz, got -1"),
     ],
 )
 def test_bad_arguments_get_one_line(args: List[str], fragment: str) -> None:

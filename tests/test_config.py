@@ -199,6 +199,17 @@ BAD_FILES = [
         id="buckets-short-of-max",
     ),
     pytest.param(
+        '[recorder]\ndirectory = "../../etc"\n',
+        "onboard.toml: recorder.directory must be absolute or stay below the working "
+        "directory (no '..'), got \"../../etc\"",
+        id="recorder-climbs-out",
+    ),
+    pytest.param(
+        "[telemetry]\nmin_amsl_m = 20000\n",
+        "onboard.toml: telemetry.min_amsl_m must be below max_amsl_m (10000), got 20000",
+        id="amsl-envelope-upside-down",
+    ),
+    pytest.param(
         "[adaptive]\nmax_upscale = 0.5\n",
         "onboard.toml: adaptive.max_upscale must be >= 1, got 0.5",
         id="upscale-below-one",
@@ -243,6 +254,19 @@ def test_a_directory(tmp_path: Path) -> None:
 def test_binary_garbage(write_toml: WriteToml) -> None:
     with pytest.raises(ConfigError, match=r"not UTF-8 text \(byte 9\)"):
         load_config(write_toml(b"[camera]\n\xff\xfe"))
+
+
+def test_hostile_files_are_refused_before_they_are_parsed(write_toml: WriteToml) -> None:
+    # /dev/zero hung `config check` at 7.6 GB of RSS in 8 s; 5,000 nested arrays raised a
+    # RecursionError with 3,002 lines of traceback.
+    with pytest.raises(ConfigError, match="/dev/zero: not a regular file"):
+        load_config("/dev/zero")
+    with pytest.raises(ConfigError, match="larger than 1024 KiB"):
+        load_config(write_toml(b"# " + b"x" * (1024 * 1024) + b"\n"))
+    for depth in (20, 5000):
+        nested = b"[camera]\ndistortion = " + b"[" * depth + b"]" * depth + b"\n"
+        with pytest.raises(ConfigError, match="nested deeper than 16 levels"):
+            load_config(write_toml(nested))
 
 
 # The same failures through the command a user runs: one line, status 2, no traceback.

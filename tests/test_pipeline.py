@@ -2,14 +2,25 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
 
 from onboard.adapters.detector import OnnxDetector
 from onboard.config import default_config
+from onboard.core.geometry import quat_from_euler_deg
 from onboard.core.resize import bucket_shapes, plan_for_altitude
-from onboard.pipeline import Experts, detect_frame, detection_records, open_expert, warm_up
+from onboard.pipeline import (
+    Experts,
+    Georeferencer,
+    detect_frame,
+    detection_records,
+    open_expert,
+    process,
+    warm_up,
+)
+from onboard.types import Frame, Sourced, VehicleState
 from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
 
 CONFIG = default_config()
@@ -50,9 +61,9 @@ def test_both_bundled_experts_and_the_choice_between_them() -> None:
     assert experts.detectors["bev"].spec.fixed_input_wh is None
     assert experts.detectors["baseline"].spec.fixed_input_wh is not None
     # The choice keeps its state across frames: hysteresis at the 15° threshold.
-    chosen = [experts.choose(angle, True).expert for angle in (5.0, 17.0, 19.0, 16.0)]
+    chosen = [experts.choose(angle, 50.0).expert for angle in (5.0, 17.0, 19.0, 16.0)]
     assert chosen == ["bev", "bev", "baseline", "baseline"]
-    assert experts.choose(2.0, False).reason == "altitude unknown or stale"
+    assert experts.choose(2.0, None).reason == "altitude unknown or stale"
 
 
 def test_warm_up_covers_every_bucket_of_the_adaptive_expert() -> None:
@@ -60,3 +71,58 @@ def test_warm_up_covers_every_bucket_of_the_adaptive_expert() -> None:
     shapes = bucket_shapes((1280, 720), bev.policy(CONFIG.adaptive))
     assert warm_up(bev, CONFIG) == len(shapes)
     assert warm_up(open_expert("baseline", CONFIG), CONFIG) == 1
+
+
+def _state(altitude_agl_m: float) -> VehicleState:
+    nadir = quat_from_euler_deg(0.0, -90.0, 0.0)
+    return VehicleState(
+        t_local_ns=1,
+        t_boot_ns=1,
+        altitude_agl=Sourced(altitude_agl_m, "terrain", 0),
+        altitude_candidates=(Sourced(altitude_agl_m, "terrain", 0),),
+        altitude_relative_m=altitude_agl_m,
+        altitude_amsl_m=400.0,
+        altitude_gps_m=None,
+        lat_deg=48.52,
+        lon_deg=9.06,
+        attitude=(1.0, 0.0, 0.0, 0.0),
+        attitude_age_ns=0,
+        gimbal=nadir,
+        gimbal_frame="yaw_vehicle",
+        gimbal_age_ns=0,
+        camera_to_ned=nadir,
+        off_nadir_deg=0.0,
+        stale=(),
+    )
+
+
+def test_a_vehicle_on_the_ground_is_served_by_the_baseline_and_not_placed() -> None:
+    # Touchdown: the terrain clearance reads -0.03 m. The frame must not fail (it did:
+    # "altitude above ground must be > 0 m" from touchdown on): it goes to the baseline
+    # and its boxes get no latitude and longitude.
+    experts = Experts(CONFIG)
+    georeferencer = Georeferencer(CONFIG)
+    frame = Frame(index=0, t_local_ns=1, image=IMAGE, source="test", t_capture_ns=1)
+    for altitude_m in (-0.03, 0.0):
+        state = _state(altitude_m)
+        done = process(
+            frame, (0.0, altitude_m), functools.partial(_state, altitude_m), experts, georeferencer
+        )
+        assert done.choice.expert == "baseline"
+        assert "below the BEV expert's" in done.choice.reason
+        assert done.message["expert"]["name"] == "baseline"
+        assert (
+            done.message["georeference"]
+            == f"on the ground (altitude above ground {altitude_m:.2f} m)"
+        )
+        ground, _ = georeferencer.ground_of(
+            state, np.array([[600.0, 300.0, 680.0, 420.0]]), (1280, 720)
+        )
+        assert ground is None
+    # In the air the same box is placed.
+    ground, reason = georeferencer.ground_of(
+        _state(50.0), np.array([[600.0, 300.0, 680.0, 420.0]]), (1280, 720)
+    )
+    assert reason == "ok"
+    assert ground is not None
+    assert np.isfinite(ground.lat_deg).all()

@@ -120,6 +120,22 @@ def test_replays_are_deterministic_and_write_a_log_that_replays(
     assert "agreement" in done.stdout
 
 
+def test_a_replay_never_overwrites_a_log_and_says_where_it_cannot_write(
+    jpeg_flight: Path, tmp_path: Path
+) -> None:
+    before = jpeg_flight.read_bytes()
+    done = run_onboard("replay", str(jpeg_flight), "--out", str(jpeg_flight))
+    assert_one_line_error(done, f"--out {jpeg_flight} exists; give a new file")
+    assert jpeg_flight.read_bytes() == before  # the flight's own log, untouched
+    assert_one_line_error(
+        run_onboard("replay", str(jpeg_flight), "--out", "/proc/nope.mcap"), "cannot be created"
+    )
+    missing = tmp_path / "no" / "such" / "replay.mcap"
+    assert_one_line_error(
+        run_onboard("replay", str(jpeg_flight), "--out", str(missing)), "no folder"
+    )
+
+
 def test_a_truncated_log_replays_what_can_be_read(jpeg_flight: Path, tmp_path: Path) -> None:
     data = jpeg_flight.read_bytes()
     cut = tmp_path / "cut.mcap"
@@ -160,8 +176,11 @@ def test_a_replay_publishes_on_zenoh(jpeg_flight: Path, tmp_path: Path) -> None:
         "replay",
         str(jpeg_flight),
         "--publish",
+        # A quarter of real time: 8 s for the 8 frames, so that the ground station, whose
+        # session retries its connection with a back-off of up to 4 s, is there for the
+        # last 3 on a busy machine too (at real time it missed them once under load).
         "--speed",
-        "1",
+        "0.25",
         "--config",
         str(loopback_toml(tmp_path, config)),
     )

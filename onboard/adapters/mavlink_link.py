@@ -8,8 +8,16 @@ behaves as a companion computer does:
 
 - a HEARTBEAT every second as MAV_TYPE_ONBOARD_CONTROLLER with
   MAV_AUTOPILOT_INVALID, from component 191 unless configured otherwise;
-- it locks onto the first autopilot it hears (or the configured system id)
-  and counts, then ignores, every other system;
+- it locks onto the first autopilot whose heartbeat is steady (or the
+  configured system and component: :mod:`onboard.core.autopilot_lock`), takes
+  state only from that autopilot's component, its gimbals and the address its
+  heartbeats come from, and sends only there (a stray datagram from another
+  port no longer receives our packets); everything else is counted, by reason;
+- with ``signing_key`` it verifies MAVLink 2 signatures (unsigned and wrongly
+  signed frames are rejected and counted) and signs its own frames; without,
+  signed frames are counted as signed by an unknown key;
+- a ``udpin`` port that another process has bound already is a one-line error,
+  not a stream taken silently;
 - it asks for the streams it needs with MAV_CMD_SET_MESSAGE_INTERVAL once
   locked, and again after the autopilot reboots or the link comes back;
 - it runs TIMESYNC and answers the autopilot's own TIMESYNC requests.
@@ -21,9 +29,11 @@ systems, silence and reboots are counted in :meth:`MavlinkLink.health`.
 from __future__ import annotations
 
 import asyncio
+import errno
+import socket
 import threading
 import time
-from typing import Any, Callable, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Hashable, List, Optional, Sequence, Tuple, cast
 
 from onboard.adapters.link_base import (
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -31,8 +41,10 @@ from onboard.adapters.link_base import (
     route,
     undecodable,
 )
-from onboard.adapters.protocols import MavlinkConnection
+from onboard.adapters.protocols import MavlinkConnection, UdpServerConnection
 from onboard.adapters.pymavlink_import import mavutil
+from onboard.core.autopilot_lock import AutopilotLock
+from onboard.core.link_health import LinkHealth
 from onboard.core.mavlink_map import STREAMS_HZ
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
@@ -40,6 +52,8 @@ from onboard.ports import RawListener
 from onboard.types import TelemetryConfig
 
 QUEUE_LIMIT = 4096
+#: The largest datagram a UDP link reads (pymavlink's own limit).
+UDP_MAX_PACKET_LEN = 65535
 #: Autopilot types that are no autopilot: ground stations, companions, gimbals.
 NOT_AUTOPILOTS = {
     mavutil.mavlink.MAV_TYPE_GCS,
@@ -67,12 +81,20 @@ class MavlinkLink(TelemetryLinkBase):
         super().__init__(config, telemetry, now_ns)
         self._raw_listeners = list(raw_listeners)
         self._conn: Optional[MavlinkConnection] = None
-        self._queue: Optional[asyncio.Queue[Tuple[int, Any]]] = None
+        self._queue: Optional[asyncio.Queue[Tuple[int, Any, Optional[Hashable]]]] = None
         self._loop: Optional[asyncio.AbstractEventLoop] = None
         self._stop = threading.Event()
         self._reader: Optional[threading.Thread] = None
         self._target: Optional[Tuple[int, int]] = None
+        self.lock = AutopilotLock(
+            config.system_id,
+            config.component_id,
+            int(config.link_timeout_ms * 1e6),
+            config.state_components,
+        )
         self.streams_requested = 0
+        #: The last autopilot HEARTBEAT of each sender (its autopilot type, at the lock).
+        self._heartbeats: Dict[Tuple[int, int], Any] = {}
 
     @property
     def _connection(self) -> MavlinkConnection:
@@ -82,6 +104,7 @@ class MavlinkLink(TelemetryLinkBase):
     # -- lifecycle ---------------------------------------------------------------
 
     async def __aenter__(self) -> MavlinkLink:
+        _refuse_a_bound_port(self.config.connection)
         try:
             self._conn = mavutil.mavlink_connection(
                 self.config.connection,
@@ -95,6 +118,10 @@ class MavlinkLink(TelemetryLinkBase):
             raise MavlinkLinkError(
                 f"telemetry.connection {self.config.connection!r} cannot be opened: {error}"
             ) from None
+        if self.config.signing_key:
+            self._connection.setup_signing(
+                bytes.fromhex(self.config.signing_key), sign_outgoing=True
+            )
         self._loop = asyncio.get_running_loop()
         self._queue = asyncio.Queue(QUEUE_LIMIT)
         self._reader = threading.Thread(
@@ -116,13 +143,17 @@ class MavlinkLink(TelemetryLinkBase):
 
     def _read_forever(self) -> None:
         conn = self._connection
+        udp = isinstance(conn, mavutil.mavudp)
         while not self._stop.is_set():
             try:
-                msg = conn.recv_msg()
+                # Over UDP the datagram's address goes with its messages: who sent it is
+                # part of who the message is from.
+                arrived = self._read_udp(conn) if udp else [(conn.recv_msg(), None)]
             except Exception:
-                msg = None
+                arrived = []
                 self.stats.bad_frames += 1
-            if msg is None:
+            arrived = [(m, a) for m, a in arrived if m is not None]
+            if not arrived:
                 try:
                     conn.select(0.05)
                 except Exception:
@@ -131,14 +162,28 @@ class MavlinkLink(TelemetryLinkBase):
             arrival = self._now_ns()
             assert self._loop is not None
             try:
-                self._loop.call_soon_threadsafe(self._enqueue, arrival, msg)
+                for msg, address in arrived:
+                    self._loop.call_soon_threadsafe(self._enqueue, arrival, msg, address)
             except RuntimeError:
                 return  # the loop is closed: we are shutting down
 
-    def _enqueue(self, arrival_ns: int, msg: Any) -> None:
+    @staticmethod
+    def _read_udp(conn: Any) -> List[Tuple[Any, Optional[Hashable]]]:
+        try:
+            data, address = conn.port.recvfrom(UDP_MAX_PACKET_LEN)
+        except BlockingIOError:
+            return []
+        except OSError as error:
+            if error.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                return []
+            raise
+        messages = conn.mav.parse_buffer(data) or []
+        return [(m, address) for m in messages]
+
+    def _enqueue(self, arrival_ns: int, msg: Any, address: Optional[Hashable]) -> None:
         assert self._queue is not None
         try:
-            self._queue.put_nowait((arrival_ns, msg))
+            self._queue.put_nowait((arrival_ns, msg, address))
         except asyncio.QueueFull:
             self.stats.queue_drops += 1
 
@@ -147,28 +192,31 @@ class MavlinkLink(TelemetryLinkBase):
     async def _consume(self) -> None:
         assert self._queue is not None
         while True:
-            arrival_ns, msg = await self._queue.get()
+            arrival_ns, msg, address = await self._queue.get()
             try:
-                self._handle(arrival_ns, msg)
+                self._handle(arrival_ns, msg, address)
             except Exception:
                 self.stats.bad_frames += 1
 
-    def _handle(self, arrival_ns: int, msg: Any) -> None:
+    def _handle(self, arrival_ns: int, msg: Any, address: Optional[Hashable] = None) -> None:
         kind = msg.get_type()
+        if kind == "BAD_DATA" and "signature" in str(getattr(msg, "reason", "")).lower():
+            self.stats.refuse("unsigned or wrongly signed")
+            return
         if undecodable(kind, self.stats):
             return
         sender = (msg.get_srcSystem(), msg.get_srcComponent())
-        if self._target is None:
-            if kind != "HEARTBEAT" or not self._is_autopilot(msg):
-                return
-            wanted = self.config.system_id
-            if wanted and sender[0] != wanted:
-                self.stats.other_systems += 1
-                return
-            self._lock(sender, msg)
-        assert self._target is not None
-        if sender[0] != self._target[0]:
-            self.stats.other_systems += 1
+        if kind == "HEARTBEAT":
+            event = None
+            if self._is_autopilot(msg):
+                self._heard(address)
+                event = self.lock.heartbeat(sender, address, arrival_ns)
+                self._heartbeats[sender] = msg
+        else:
+            event = self.lock.message(sender, address, arrival_ns)
+        if event is not None:
+            self._lock(sender, self._heartbeats[sender], event)
+        if not self.lock.accepts(sender, address):
             return
         buf = msg.get_msgbuf()
         for listener in self._raw_listeners:
@@ -185,24 +233,54 @@ class MavlinkLink(TelemetryLinkBase):
             and msg.type not in NOT_AUTOPILOTS
         )
 
-    def _lock(self, sender: Tuple[int, int], heartbeat: Any) -> None:
+    def _heard(self, address: Optional[Hashable]) -> None:
+        """An autopilot's heartbeat from ``address``: before the lock our heartbeats go to
+        every address an autopilot beats from (a udpin link has no other way to reach one)."""
+        conn = self._connection
+        if self.lock.locked is None and address is not None and getattr(conn, "udp_server", False):
+            server = cast(UdpServerConnection, conn)
+            server.clients.add(address)
+            server.clients_last_alive[address] = time.time()
+
+    def _lock(self, sender: Tuple[int, int], heartbeat: Any, event: str) -> None:
+        relock = self._target is not None
         self._target = sender
         self.stats.system_id = sender[0]
+        self.stats.note_event(event)
         self.autopilot_type = heartbeat.autopilot
         self._connection.target_system, self._connection.target_component = sender
+        if relock:
+            self.stats.reset_sequences()
         assert self.locked is not None
         self.locked.set()
         self._request_streams()
 
     def _send(self, message: Any) -> None:
+        conn = self._connection
+        address = self.lock.address
+        if address is not None and getattr(conn, "udp_server", False):
+            # Replies go to the locked autopilot only, whoever else has written to us.
+            server = cast(UdpServerConnection, conn)
+            server.clients = {address}
+            server.clients_last_alive = {address: time.time()}
         try:
-            buf = message.pack(self._connection.mav)
-            self._connection.mav.seq = (self._connection.mav.seq + 1) % 256
-            self._connection.write(buf)
+            buf = message.pack(conn.mav)
+            conn.mav.seq = (conn.mav.seq + 1) % 256
+            conn.write(buf)
         except OSError:
             return  # nobody at the other end yet: the next beat tries again
         for listener in self._raw_listeners:
             listener(self._now_ns(), "out", bytes(buf))
+
+    def health(self) -> LinkHealth:
+        conn = self._conn
+        if conn is not None and not self.config.signing_key:
+            # Without a key nothing is verified: say how many frames carried a signature.
+            self.stats.signed_unverified = int(conn.mav.signing.sig_count)
+        for reason, count in self.lock.refused.items():
+            self.stats.refused[reason] = count
+        self.stats.other_systems = self.lock.refused.get("other system", 0)
+        return super().health()
 
     def _request_streams(self) -> None:
         if self._target is None or not self.config.request_streams:
@@ -243,3 +321,27 @@ class MavlinkLink(TelemetryLinkBase):
 
     def _send_timesync(self, ts1: int) -> None:
         self._send(self._connection.mav.timesync_encode(0, ts1))
+
+
+def _refuse_a_bound_port(connection: str) -> None:
+    """A one-line error when ``udpin:HOST:PORT`` is bound by another process already (its
+    socket would share the port and take the stream, silently)."""
+    if not connection.startswith("udpin:"):
+        return
+    host, _, port = connection[len("udpin:") :].rpartition(":")
+    try:
+        address = (host or "0.0.0.0", int(port))
+        family = socket.AF_INET6 if ":" in address[0] else socket.AF_INET
+        probe = socket.socket(family, socket.SOCK_DGRAM)
+    except (ValueError, OSError):
+        return  # pymavlink says what is wrong with the string itself
+    try:
+        probe.bind(address)  # without SO_REUSEADDR: fails when anyone holds the port
+    except OSError as error:
+        if error.errno == errno.EADDRINUSE:
+            raise MavlinkLinkError(
+                f"telemetry.connection {connection!r}: port {address[1]} is already bound by "
+                "another process (a second service, a GCS or a router on the same port)"
+            ) from None
+    finally:
+        probe.close()

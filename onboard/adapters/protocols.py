@@ -7,7 +7,7 @@ is checked strictly against them rather than against ``Any``.
 
 from __future__ import annotations
 
-from typing import Any, Dict, Protocol
+from typing import Any, Dict, Protocol, Set
 
 
 class McapWriter(Protocol):
@@ -52,6 +52,15 @@ class MavlinkConnection(Protocol):
     def write(self, buf: bytes) -> None: ...
 
     def close(self) -> None: ...
+
+    def setup_signing(self, secret_key: bytes, sign_outgoing: bool) -> None: ...
+
+
+class UdpServerConnection(Protocol):
+    """A ``udpin`` connection: pymavlink sends to every address in ``clients``."""
+
+    clients: Set[Any]
+    clients_last_alive: Dict[Any, float]
 
 
 class Undeclarable(Protocol):

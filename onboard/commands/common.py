@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+from pathlib import Path
 from typing import IO, Optional, Sequence, Tuple
 
 from onboard.config import Config, default_config, load_config
@@ -48,6 +50,37 @@ def positive(command: str, flag: str, value: Optional[float], unit: str = "s") -
     """A one-line error unless ``value`` is unset or a finite number > 0."""
     if value is not None and not (math.isfinite(value) and value > 0):
         raise OnboardError(f"onboard {command}: {flag} must be > 0 {unit}, got {value:g}")
+
+
+def above_zero_up_to(
+    command: str, flag: str, value: Optional[float], most: float, unit: str, why: str = ""
+) -> None:
+    """A one-line error unless ``value`` is unset or a finite number in (0, ``most``]
+    (``why`` names where the bound comes from)."""
+    if value is not None and not (math.isfinite(value) and 0 < value <= most):
+        bound = f" ({why})" if why else ""
+        raise OnboardError(
+            f"onboard {command}: {flag} must be within (0, {most:g}] {unit}{bound}, got {value:g}"
+        )
+
+
+def new_output_file(command: str, flag: str, path: str) -> None:
+    """A one-line error unless ``path`` can be created as a new file: never an existing
+    file (a log already written is never overwritten, the input of the command least of
+    all), and in a folder that exists and can be written."""
+    target = Path(path)
+    if target.exists() or target.is_symlink():
+        raise OnboardError(f"onboard {command}: {flag} {path} exists; give a new file")
+    folder = target.parent
+    if not folder.is_dir():
+        raise OnboardError(f"onboard {command}: {flag} {path}: no folder {folder}")
+    try:  # the only test of "can be created" that holds for /proc, read-only mounts, quotas
+        os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+        os.unlink(path)
+    except OSError as error:
+        raise OnboardError(
+            f"onboard {command}: {flag} {path} cannot be created: {error.strerror}"
+        ) from None
 
 
 def print_lines(lines: Sequence[str], out: IO[str]) -> None:

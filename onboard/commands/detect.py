@@ -7,7 +7,7 @@ import json
 import math
 from typing import IO, Tuple
 
-from onboard.commands.common import config_flag, json_flag, load, wh
+from onboard.commands.common import above_zero_up_to, config_flag, json_flag, load, wh
 from onboard.config import Config
 from onboard.core.boxes import LAYOUTS
 from onboard.core.experts import EXPERTS
@@ -68,11 +68,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def detect_expert(args: argparse.Namespace, config: Config) -> Tuple[str, str]:
     """The expert ``onboard detect`` uses, and why (auto: the service's own choice)."""
     from onboard.core.experts import choose_expert
+    from onboard.core.gsd import altitude_agl_m_for_gsd
 
     if args.expert != "auto":
         return args.expert, "--expert"
-    known = args.altitude_m is not None or args.gsd_m is not None
-    choice = choose_expert(args.off_nadir_deg, known, None, config.experts)
+    altitude_m = args.altitude_m
+    if args.gsd_m is not None:
+        # The altitude at which the configured camera has this GSD.
+        altitude_m = altitude_agl_m_for_gsd(config.camera, args.gsd_m, config.camera.image_wh)
+    choice = choose_expert(args.off_nadir_deg, altitude_m, None, config.experts)
     return choice.expert, choice.reason
 
 
@@ -83,10 +87,14 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.pipeline import check_thresholds, detect_frame, detection_records, open_expert
 
     config, _ = load(args.config)
-    if args.altitude_m is not None and not (math.isfinite(args.altitude_m) and args.altitude_m > 0):
-        raise OnboardError(
-            f"onboard detect: --altitude-m must be > 0 m above ground, got {args.altitude_m:g}"
-        )
+    above_zero_up_to(
+        "detect",
+        "--altitude-m",
+        args.altitude_m,
+        config.telemetry.max_agl_m,
+        "m above ground",
+        "[telemetry] max_agl_m",
+    )
     if args.gsd_m is not None and not (math.isfinite(args.gsd_m) and 0 < args.gsd_m <= 100):
         raise OnboardError(
             f"onboard detect: --gsd-m must be within (0, 100] m per pixel, got {args.gsd_m:g}"

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from typing import IO
 
-from onboard.commands.common import json_flag
+from onboard.commands.common import json_flag, new_output_file
 
 NAME = "log"
 HELP = "flight logs (MCAP): what they hold"
@@ -41,6 +41,7 @@ def info_of(args: argparse.Namespace, out: IO[str]) -> int:
 def recover_log(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.logs import read_summary, recover
 
+    new_output_file("log recover", "OUT", args.out)
     source, written = recover(args.file, args.out)
     state = f"cut short ({source.truncated})" if source.truncated else "whole already"
     print(f"{args.file}: {state}; wrote {written} messages to {args.out}", file=out)

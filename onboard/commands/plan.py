@@ -9,7 +9,14 @@ import math
 from typing import IO, Any, Dict, List, Optional
 
 from onboard.adapters.detector import OnnxDetector
-from onboard.commands.common import config_flag, json_flag, load, reference_line, wh
+from onboard.commands.common import (
+    above_zero_up_to,
+    config_flag,
+    json_flag,
+    load,
+    reference_line,
+    wh,
+)
 from onboard.config import Config
 from onboard.core.boxes import LAYOUTS
 from onboard.core.gsd import ground_sample_distance
@@ -214,17 +221,30 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     config = dataclasses.replace(config, adaptive=detector.policy(config.adaptive))
     source = f"{source}; model {args.model or detector.spec.name}"
     if args.sweep is None:
-        if not (math.isfinite(args.altitude_m) and args.altitude_m > 0):
-            raise OnboardError(
-                f"onboard plan: --altitude-m must be > 0 m above ground, got {args.altitude_m:g}"
-            )
+        above_zero_up_to(
+            "plan",
+            "--altitude-m",
+            args.altitude_m,
+            config.telemetry.max_agl_m,
+            "m above ground",
+            "[telemetry] max_agl_m",
+        )
         record = plan_record(config, frame_wh, args.altitude_m, detector)
         if args.json:
             print(json.dumps(record), file=out)
         else:
             print_one(record, config, source, out)
         return 0
-    records = [plan_record(config, frame_wh, a, detector) for a in parse_sweep(args.sweep)]
+    altitudes = parse_sweep(args.sweep)
+    above_zero_up_to(
+        "plan",
+        "--sweep STOP",
+        altitudes[-1],
+        config.telemetry.max_agl_m,
+        "m above ground",
+        "[telemetry] max_agl_m",
+    )
+    records = [plan_record(config, frame_wh, a, detector) for a in altitudes]
     if args.json:
         print(json.dumps(records), file=out)
     else:

@@ -8,7 +8,7 @@ import json
 import sys
 from typing import IO
 
-from onboard.commands.common import config_flag, json_flag, load
+from onboard.commands.common import config_flag, json_flag, load, new_output_file
 from onboard.errors import OnboardError
 
 NAME = "replay"
@@ -25,9 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", metavar="LOG.mcap")
     parser.add_argument(
         "--speed",
-        choices=["1", "2", "max"],
+        choices=["0.25", "0.5", "1", "2", "max"],
         default="max",
-        help="times real time, or as fast as it goes (default)",
+        help="times real time (0.25 and 0.5: slower, to watch a ground station), or as fast "
+        "as it goes (default)",
     )
     parser.add_argument("--out", metavar="NEW.mcap", help="write the replay as a new log")
     parser.add_argument("--publish", action="store_true", help="publish on Zenoh ([zenoh])")
@@ -43,6 +44,8 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.replay import compare, flight_messages, read_log, replay
 
     config, name = load(args.config)
+    if args.out is not None:
+        new_output_file("replay", "--out", args.out)
     log = read_log(args.log)
     other = read_log(args.compare) if args.compare else None
     if log.truncated:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import sys
+from pathlib import Path
 from typing import IO
 
 from onboard.commands.common import config_flag, duration_flag, load, positive, print_lines
@@ -43,6 +45,10 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
             "set a camera (an index, a device, a URL, a GStreamer pipeline or folder:DIR) "
             "for onboard run"
         )
+    if capture.source.startswith("folder:"):
+        folder = Path(capture.source[len("folder:") :])
+        if not folder.is_dir():
+            raise OnboardError(f"{name}: capture.source {capture.source!r}: no such folder")
     logging.basicConfig(level=logging.INFO, format="onboard: %(message)s")
     endpoints = [*zenoh.listen, *zenoh.connect]
     print(
@@ -63,4 +69,10 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     print("onboard run: running; SIGINT or SIGTERM stops", file=out, flush=True)
     report = asyncio.run(run_service(service, args.duration))
     print_lines(summary_lines(report), out)
+    camera = report.last_status.get("camera", {})
+    if camera.get("finished") and not camera.get("opens"):
+        # A source that ended without ever opening failed: exit non-zero, so that the
+        # unit's Restart=on-failure fires and the operator sees why.
+        print(f"onboard run: {camera.get('last_error') or capture.source}", file=sys.stderr)
+        return 1
     return 0

@@ -6,8 +6,11 @@ import argparse
 import math
 from typing import IO
 
-from onboard.commands.common import config_flag, duration_flag, json_flag, load
+from onboard.commands.common import above_zero_up_to, config_flag, duration_flag, json_flag, load
 from onboard.errors import OnboardError
+
+#: Faster than this the lines scroll by unread (and a typo like 1e9 is a busy loop).
+MAX_RATE_HZ = 50.0
 
 NAME = "telemetry"
 HELP = "live view of the vehicle state and the link"
@@ -24,7 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mavlink", metavar="URL", help="connection string (default: telemetry.connection)"
     )
     parser.add_argument("--backend", choices=["pymavlink", "mavsdk"])
-    parser.add_argument("--rate-hz", type=float, default=2.0)
+    parser.add_argument(
+        "--rate-hz", type=float, default=2.0, help=f"lines a second, at most {MAX_RATE_HZ:g}"
+    )
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
@@ -45,6 +50,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         )
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise OnboardError(f"onboard telemetry: --duration must be > 0 s, got {args.duration:g}")
+    above_zero_up_to("telemetry", "--rate-hz", args.rate_hz, MAX_RATE_HZ, "Hz")
     try:
         return asyncio.run(watch(config, args.duration, args.json, args.rate_hz, out))
     except KeyboardInterrupt:

@@ -15,8 +15,12 @@ offset_ns + drift · (local - reference)``.
   ``arrival - time_boot`` is the offset plus the one-way latency, never less;
   the lower envelope over the window is the estimate.
 - **Reboot**: the autopilot's time going back by more than
-  ``reboot_backstep_ns`` means it restarted; every sample is dropped, the
-  count of reboots goes up, and estimation starts again.
+  ``reboot_backstep_ns``, in ``REBOOT_CONFIRMATIONS`` messages in a row, means
+  it restarted; every sample is dropped, the count of reboots goes up, and
+  estimation starts again. A time that steps back alone (a replayed or forged
+  frame; genuine frames come between) is not used and is counted in
+  ``time_travel``: one forged frame no longer wipes the clock sync, and 41 in
+  a row make one reboot, not 41.
 
 Pure: every time is an argument, in integer nanoseconds.
 """
@@ -28,6 +32,8 @@ from dataclasses import dataclass
 from typing import Deque, List, Optional, Tuple
 
 SOURCES = ("timesync", "message_times", "none")
+#: Messages in a row whose time stepped back that make a reboot.
+REBOOT_CONFIRMATIONS = 3
 MAX_DRIFT = 200e-6
 ARRIVAL_REFIT_NS = 200_000_000
 
@@ -108,7 +114,10 @@ class ClockSync:
         self._timesync: Deque[_Sample] = deque(maxlen=max_samples)
         self._arrivals: Deque[_Sample] = deque(maxlen=max_samples)
         self._last_remote_ns: Optional[int] = None
+        self._backsteps_in_row = 0
         self.reboots = 0
+        #: Times that stepped back without making a reboot (not used).
+        self.time_travel = 0
         # Estimates are cached: every message carries a time, and refitting on
         # each would cost more than the rest of the telemetry together.
         self._timesync_estimate: Optional[ClockEstimate] = None
@@ -116,23 +125,29 @@ class ClockSync:
 
     # -- samples -----------------------------------------------------------
 
-    def _note_remote(self, remote_ns: int) -> None:
+    def _note_remote(self, remote_ns: int) -> bool:
+        """Take a remote time; False when it stepped back and is not (yet) a reboot."""
         last = self._last_remote_ns
         if last is not None and remote_ns < last - self._reboot_backstep_ns:
+            self._backsteps_in_row += 1
+            if self._backsteps_in_row < REBOOT_CONFIRMATIONS:
+                self.time_travel += 1
+                return False
             self.reboots += 1
             self._timesync.clear()
             self._arrivals.clear()
             self._timesync_estimate = self._arrival_estimate = None
             last = None
+        self._backsteps_in_row = 0
         # Jitter reorders messages by milliseconds: keep the newest time seen.
         self._last_remote_ns = remote_ns if last is None else max(last, remote_ns)
+        return True
 
     def add_timesync(self, sent_local_ns: int, remote_ns: int, received_local_ns: int) -> bool:
         """One TIMESYNC exchange; False (and ignored) when the times cannot be one."""
         rtt = received_local_ns - sent_local_ns
-        if rtt < 0 or remote_ns <= 0:
+        if rtt < 0 or remote_ns <= 0 or not self._note_remote(remote_ns):
             return False
-        self._note_remote(remote_ns)
         midpoint = sent_local_ns + rtt // 2
         self._timesync.append(_Sample(midpoint, midpoint - remote_ns, rtt))
         self._trim(self._timesync, midpoint)
@@ -141,9 +156,8 @@ class ClockSync:
 
     def add_message_time(self, remote_ns: int, arrival_local_ns: int) -> None:
         """A message's own time (``time_boot_ms`` · 1e6) and when it arrived."""
-        if remote_ns <= 0:
+        if remote_ns <= 0 or not self._note_remote(remote_ns):
             return
-        self._note_remote(remote_ns)
         sample = _Sample(arrival_local_ns, arrival_local_ns - remote_ns, 0)
         self._arrivals.append(sample)
         self._trim(self._arrivals, arrival_local_ns)

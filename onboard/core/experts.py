@@ -27,16 +27,23 @@ class ExpertChoice:
 
 def choose_expert(
     off_nadir_deg: Optional[float],
-    altitude_fresh: bool,
+    altitude_agl_m: Optional[float],
     previous: Optional[str],
     policy: ExpertsConfig,
 ) -> ExpertChoice:
     """BEV when the camera looks down (within the threshold, widened by the
-    hysteresis while the previous frame was BEV) and the altitude is fresh."""
+    hysteresis while the previous frame was BEV) and a fresh altitude above the
+    ground is known and at least ``bev_min_agl_m``: on the ground, taking off or
+    landing, a frame goes to the baseline, never to a plan it cannot have."""
     if off_nadir_deg is None:
         return ExpertChoice("baseline", "camera attitude unknown")
-    if not altitude_fresh:
+    if altitude_agl_m is None:
         return ExpertChoice("baseline", "altitude unknown or stale")
+    if not altitude_agl_m >= policy.bev_min_agl_m:  # NaN is below too
+        return ExpertChoice(
+            "baseline",
+            f"altitude {altitude_agl_m:.1f} m below the BEV expert's {policy.bev_min_agl_m:g} m",
+        )
     limit = policy.bev_max_off_nadir_deg
     if previous == "bev":
         limit += policy.hysteresis_deg

@@ -80,11 +80,16 @@ def georeference(
     sigma_altitude = altitude_sigma_m * tan_theta
     sigma_attitude = altitude_agl_m * math.radians(attitude_sigma_deg) * (1.0 + tan_theta**2)
     sigma = np.sqrt(sigma_altitude**2 + sigma_attitude**2 + position_sigma_m**2)
+    lat = lat_deg + north / per_deg_north
+    # Across the antimeridian longitude wraps; a latitude past a pole is no point on
+    # WGS-84 (a ray grazing the horizon): neither is ever published.
+    lon = np.mod(lon_deg + east / per_deg_east + 180.0, 360.0) - 180.0
+    hits = hits & (np.abs(lat) <= 90.0)
     return GroundPoints(
-        north_m=north,
-        east_m=east,
-        lat_deg=lat_deg + north / per_deg_north,
-        lon_deg=lon_deg + east / per_deg_east,
+        north_m=np.where(hits, north, np.nan),
+        east_m=np.where(hits, east, np.nan),
+        lat_deg=np.where(hits, lat, np.nan),
+        lon_deg=np.where(hits, lon, np.nan),
         sigma_m=np.where(hits, sigma, np.nan),
         hits=hits,
     )

@@ -32,6 +32,14 @@ class LinkHealth:
     link_losses: int
     last_message_age_ms: Optional[float]
     queue_drops: int
+    #: Frames refused, by reason: "before the lock", "other system", "other component",
+    #: "another address", "unsigned or wrongly signed".
+    refused: Tuple[Tuple[str, int], ...] = ()
+    #: Frames that carried a MAVLink 2 signature no key was configured to verify.
+    signed_unverified: int = 0
+    #: Locks and re-locks, newest last (the last 20), and how many there were in all.
+    events: Tuple[str, ...] = ()
+    event_count: int = 0
 
     @property
     def ok(self) -> bool:
@@ -52,12 +60,25 @@ class LinkStats:
         self.reboots = 0
         self.link_losses = 0
         self.queue_drops = 0
+        self.refused: Dict[str, int] = {}
+        self.signed_unverified = 0
+        self.events: List[str] = []
+        self.event_count = 0
         self._lost_before_reset = 0
         # Per sender: [first, newest] unwrapped sequence numbers, and frames received.
         self._sequences: Dict[Tuple[int, int], List[int]] = {}
         self._recent: Deque[Tuple[int, str]] = deque()
         self._last_ns: Optional[int] = None
         self._was_lost = False
+
+    def refuse(self, reason: str) -> None:
+        """Count one frame refused for ``reason``."""
+        self.refused[reason] = self.refused.get(reason, 0) + 1
+
+    def note_event(self, text: str) -> None:
+        """A lock or re-lock, kept with the last 20."""
+        self.events = [*self.events, text][-20:]
+        self.event_count += 1
 
     def note_message(
         self, t_ns: int, sender: Tuple[int, int], seq: Optional[int], msg_type: str
@@ -138,4 +159,8 @@ class LinkStats:
             link_losses=self.link_losses,
             last_message_age_ms=age,
             queue_drops=self.queue_drops,
+            refused=tuple(sorted(self.refused.items())),
+            signed_unverified=self.signed_unverified,
+            events=tuple(self.events),
+            event_count=self.event_count,
         )

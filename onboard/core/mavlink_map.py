@@ -57,6 +57,9 @@ class Observation:
     remote_ns: Optional[int] = None
     #: Gimbal observations: "yaw_vehicle" or "yaw_earth".
     frame: Optional[str] = None
+    #: Why the message's fields cannot be a value of this channel (then ``value`` is
+    #: empty): the plausibility gates count it as a rejection.
+    problem: Optional[str] = None
 
 
 Handler = Callable[[Any], List[Observation]]
@@ -71,19 +74,25 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+#: Euler angles beyond this (rad) are no attitude: MAVLink's range is ±π, and a
+#: quaternion made of 1e30 rad would be a unit one, any one.
+EULER_LIMIT_RAD = 2.0 * math.pi
+
+
 def _attitude(msg: Any) -> List[Observation]:
     roll, pitch, yaw = float(msg.roll), float(msg.pitch), float(msg.yaw)
     if not _finite(roll, pitch, yaw):
-        return []
+        return [Observation("attitude", (), _boot_ns(msg), problem="not finite")]
+    if max(abs(roll), abs(pitch), abs(yaw)) > EULER_LIMIT_RAD:
+        return [Observation("attitude", (), _boot_ns(msg), problem="angles beyond ±2π")]
     q = quat_from_euler_deg(math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
     return [Observation("attitude", q, _boot_ns(msg))]
 
 
 def _attitude_quaternion(msg: Any) -> List[Observation]:
+    # Unnormalised: the plausibility gate tells a unit quaternion from garbage.
     q = (float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4))
-    if not _finite(*q) or sum(c * c for c in q) < 0.5:
-        return []
-    return [Observation("attitude", quat_normalize(q), _boot_ns(msg))]
+    return [Observation("attitude", q, _boot_ns(msg))]
 
 
 def _global_position_int(msg: Any) -> List[Observation]:
@@ -128,9 +137,11 @@ def _terrain_report(msg: Any) -> List[Observation]:
     ground = float(msg.terrain_height)
     if int(msg.pending) or not _finite(height, ground):
         return []
-    # TERRAIN_REPORT has no time of its own; the ground's height changes slowly,
-    # so the telemetry prefers it against the timestamped AMSL altitude.
-    return [Observation("terrain", (height,)), Observation("ground_amsl", (ground,))]
+    # TERRAIN_REPORT has no time of its own; the ground's height changes slowly, so
+    # the telemetry composes it with the timestamped relative altitude. Where the
+    # report was taken goes with the ground's height (the ground at home).
+    where = (float(msg.lat) / 1e7, float(msg.lon) / 1e7)
+    return [Observation("terrain", (height,)), Observation("ground_amsl", (ground, *where))]
 
 
 def _altitude(msg: Any) -> List[Observation]:

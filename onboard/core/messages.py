@@ -95,6 +95,8 @@ def link_health_record(health: LinkHealth) -> Dict[str, Any]:
         "link_losses": health.link_losses,
         "last_message_age_ms": health.last_message_age_ms,
         "queue_drops": health.queue_drops,
+        "refused": dict(health.refused),
+        "signed_unverified": health.signed_unverified,
     }
 
 

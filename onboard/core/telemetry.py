@@ -26,10 +26,15 @@ from onboard.core.geometry import (
     quat_from_euler_deg,
     quat_to_euler,
 )
+from onboard.core.georef import meters_per_degree
 from onboard.core.isa import height_above_reference_m
 from onboard.core.mavlink_map import Observation, observations
+from onboard.core.plausibility import RATE_GATED, Envelope, Gates
 from onboard.core.timeline import QuaternionTimeline, Reading, VectorTimeline
 from onboard.types import Camera, Quaternion, Sourced, TelemetryConfig, VehicleState
+
+#: A TERRAIN_REPORT taken this close to home gives the ground's height at home.
+HOME_RADIUS_M = 10.0
 
 _SCALAR_CHANNELS = (
     "position",
@@ -54,8 +59,15 @@ class Telemetry:
         extrapolation_ns = int(config.max_extrapolation_ms * 1e6)
         self._extrapolation_ns = extrapolation_ns
         self._max_age_ns = int(config.max_age_ms * 1e6)
+        self.gates = Gates(Envelope.of(config))
+        # Heights are extrapolated no faster than the vehicle can climb.
         self._vectors: Dict[str, VectorTimeline] = {
-            name: VectorTimeline(history, extrapolation_ns) for name in _SCALAR_CHANNELS
+            name: VectorTimeline(
+                history,
+                extrapolation_ns,
+                config.max_climb_rate_mps if name in RATE_GATED else None,
+            )
+            for name in _SCALAR_CHANNELS
         }
         self._attitude = QuaternionTimeline(history, extrapolation_ns)
         self._gimbal = QuaternionTimeline(history, extrapolation_ns)
@@ -63,6 +75,9 @@ class Telemetry:
         self._ground_pressures: List[float] = []
         self.ground_pressure_hpa: Optional[float] = None
         self.home: Optional[Tuple[float, ...]] = None
+        #: The terrain's height at home (a TERRAIN_REPORT taken there), the datum that
+        #: turns the relative altitude into height above the terrain.
+        self.home_ground_amsl_m: Optional[float] = None
         self.counts: Dict[str, int] = {}
         self._fixed_mount: Optional[Quaternion] = (
             quat_from_euler_deg(camera.fixed_roll_deg, camera.fixed_pitch_deg, camera.fixed_yaw_deg)
@@ -100,6 +115,8 @@ class Telemetry:
 
     def _store(self, observation: Observation, t_local_ns: int) -> None:
         channel = observation.channel
+        if not self.gates.check(channel, observation.value, t_local_ns, observation.problem):
+            return
         if channel == "attitude":
             self._attitude.add(t_local_ns, _quaternion(observation.value))
         elif channel == "gimbal":
@@ -107,6 +124,10 @@ class Telemetry:
             self._gimbal_frame = observation.frame
         elif channel == "home":
             self.home = observation.value
+        elif channel == "ground_amsl" and self._at_home(observation.value[1:]):
+            # The terrain database's height at home: the datum of the relative altitude.
+            self.home_ground_amsl_m = observation.value[0]
+            self._vectors[channel].add(t_local_ns, observation.value)
         else:
             if channel == "pressure" and self.ground_pressure_hpa is None:
                 self._ground_pressures.append(observation.value[0])
@@ -114,6 +135,14 @@ class Telemetry:
                     count = len(self._ground_pressures)
                     self.ground_pressure_hpa = sum(self._ground_pressures) / count
             self._vectors[channel].add(t_local_ns, observation.value)
+
+    def _at_home(self, lat_lon: Tuple[float, ...]) -> bool:
+        if self.home is None or len(lat_lon) < 2:
+            return False
+        per_deg_north, per_deg_east = meters_per_degree(self.home[0])
+        north = (lat_lon[0] - self.home[0]) * per_deg_north
+        east = (lat_lon[1] - self.home[1]) * per_deg_east
+        return math.hypot(north, east) <= HOME_RADIUS_M
 
     def add_timesync(self, sent_local_ns: int, remote_ns: int, received_local_ns: int) -> bool:
         return self.clock.add_timesync(sent_local_ns, remote_ns, received_local_ns)
@@ -172,23 +201,32 @@ class Telemetry:
                 fresh = fresh and valid
             elif source == "terrain":
                 value = reading.value[0]
-                # Better than the report's own height, which has no timestamp:
-                # the timestamped AMSL altitude over the (slowly changing) ground.
+                # As the autopilot computes it, and timestamped (the report is not): the
+                # height above home less the rise of the ground since home. GPS AMSL
+                # less the ground carries the GPS's metres of error (6.4 m after
+                # landing, where the autopilot said 0).
                 ground, ground_fresh = self._lookup(self._vectors["ground_amsl"], t_ns)
-                amsl, amsl_fresh = self._lookup(self._vectors["altitude_amsl"], t_ns)
-                if ground is not None and amsl is not None and ground_fresh and amsl_fresh:
-                    composed = amsl.value[0] - ground.value[0]
-                    # Below the ground is a datum mismatch, not a height: keep the report's.
-                    if composed >= 0.0:
-                        value = composed
-                        reading = Reading(reading.value, max(ground.age_ns, amsl.age_ns), False)
+                relative, relative_fresh = self._lookup(self._vectors["altitude_relative"], t_ns)
+                home_ground = self.home_ground_amsl_m
+                if (
+                    home_ground is not None
+                    and ground is not None
+                    and relative is not None
+                    and ground_fresh
+                    and relative_fresh
+                ):
+                    value = relative.value[0] - (ground.value[0] - home_ground)
+                    reading = Reading(reading.value, max(ground.age_ns, relative.age_ns), False)
             elif source == "barometric":
                 if self.ground_pressure_hpa is None:
                     continue
                 value = height_above_reference_m(reading.value[0], self.ground_pressure_hpa)
             else:
                 value = reading.value[0]
-            found.append((Sourced(value, source, reading.age_ns), fresh))
+            # Composed or tilt-corrected heights are checked again: inputs within their
+            # own envelopes can still compose to a height no vehicle flies at.
+            plausible = abs(value) <= self.config.max_agl_m
+            found.append((Sourced(value, source, reading.age_ns), fresh and plausible))
         return found
 
     def state_at(self, t_local_ns: int) -> VehicleState:
@@ -205,8 +243,13 @@ class Telemetry:
 
         candidates = self._altitude_candidates(t_local_ns, attitude)
         chosen = next((c for c, ok in candidates if ok), None)
-        if chosen is None and candidates:
-            stale.append("altitude_agl")
+        null_reason: Optional[str] = None
+        if chosen is None:
+            null_reason = "none received"
+            if candidates:
+                stale.append("altitude_agl")
+                implausible = all(abs(c.value) > self.config.max_agl_m for c, _ in candidates)
+                null_reason = "implausible" if implausible else "stale"
 
         def scalar(channel: str) -> Optional[float]:
             read = self._read(channel, t_local_ns, stale)
@@ -254,6 +297,7 @@ class Telemetry:
             camera_to_ned=camera,
             off_nadir_deg=None if camera is None else off_nadir_deg(camera),
             stale=tuple(stale),
+            altitude_null_reason=null_reason,
         )
 
 

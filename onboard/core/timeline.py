@@ -4,8 +4,9 @@ A frame's exposure rarely coincides with a telemetry message, so every
 quantity is kept as a short history in local time and read by interpolation:
 linear for positions and altitudes, slerp for attitudes. Beyond the newest
 sample a value is extrapolated along its last step for at most
-``max_extrapolation_ns``, and never further: past that limit (or before the
-oldest sample) there is no value, rather than a guess.
+``max_extrapolation_ns`` (and, where a timeline has a ``max_rate_per_s``, no
+faster than that), and never further: past that limit (or before the oldest
+sample) there is no value, rather than a guess.
 
 Pure: samples and instants are arguments, integer nanoseconds.
 """
@@ -35,11 +36,19 @@ class Reading(Generic[V]):
 class _Timeline(Generic[V]):
     """Samples kept sorted by time; the oldest dropped beyond ``capacity``."""
 
-    def __init__(self, capacity: int = 1024, max_extrapolation_ns: int = 200_000_000) -> None:
+    def __init__(
+        self,
+        capacity: int = 1024,
+        max_extrapolation_ns: int = 200_000_000,
+        max_rate_per_s: Optional[float] = None,
+    ) -> None:
         if capacity < 2:
             raise ValueError("a timeline needs room for two samples")
         self._capacity = capacity
         self._max_extrapolation_ns = max_extrapolation_ns
+        #: Beyond the newest sample a value moves at most this much a second (None: along
+        #: its last step, however steep: two samples a millisecond apart make a steep one).
+        self._max_rate_per_s = max_rate_per_s
         self._times: List[int] = []
         self._values: List[V] = []
 
@@ -87,7 +96,10 @@ class _Timeline(Generic[V]):
                 return None
             t0, t1 = times[-2], times[-1]
             fraction = (t_ns - t0) / (t1 - t0)
-            return Reading(self._blend(self._values[-2], self._values[-1], fraction), age, True)
+            value = self._blend(self._values[-2], self._values[-1], fraction)
+            if self._max_rate_per_s is not None:
+                value = self._bound(self._values[-1], value, self._max_rate_per_s * age / 1e9)
+            return Reading(value, age, True)
         t0, t1 = times[index - 1], times[index]
         fraction = (t_ns - t0) / (t1 - t0)
         return Reading(
@@ -95,6 +107,10 @@ class _Timeline(Generic[V]):
         )
 
     def _blend(self, a: V, b: V, fraction: float) -> V:
+        raise NotImplementedError
+
+    def _bound(self, newest: V, value: V, limit: float) -> V:
+        """``value`` moved back to within ``limit`` of ``newest``."""
         raise NotImplementedError
 
 
@@ -106,6 +122,9 @@ class VectorTimeline(_Timeline[Vector]):
 
     def _blend(self, a: Vector, b: Vector, fraction: float) -> Vector:
         return tuple(p + fraction * (q - p) for p, q in zip(a, b))
+
+    def _bound(self, newest: Vector, value: Vector, limit: float) -> Vector:
+        return tuple(min(max(v, n - limit), n + limit) for n, v in zip(newest, value))
 
 
 class QuaternionTimeline(_Timeline[Quaternion]):

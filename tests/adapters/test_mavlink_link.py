@@ -127,7 +127,7 @@ def test_the_configured_system_id_is_the_one_locked() -> None:
     assert flown.health.system_id == 7
     flown = fly(2.0, system_id=7, telemetry_changes={"system_id": 3})
     assert flown.health.state == "waiting"
-    assert flown.health.other_systems > 0
+    assert dict(flown.health.refused)["before the lock"] > 0  # system 7's, never locked
 
 
 def test_a_reboot_is_detected_and_streams_are_asked_for_again() -> None:

@@ -128,13 +128,29 @@ def test_a_reboot_resets_the_estimate() -> None:
     for i in range(1, 20):
         clock.add_timesync(i * S, 500 * S + i * S, i * S + MS)
     assert clock.reboots == 0
-    # The autopilot restarts: its time starts again near zero.
-    clock.add_timesync(21 * S, 1 * S, 21 * S + MS)
+    # The autopilot restarts: its time starts again near zero, and the third message in a
+    # row with a time that stepped back confirms it.
+    for k in range(3):
+        clock.add_timesync((21 + k) * S, (1 + k) * S, (21 + k) * S + MS)
     assert clock.reboots == 1
+    assert clock.time_travel == 2  # the two before the confirmation, not used
     estimate = clock.estimate()
     assert estimate is not None
     assert estimate.samples == 1
-    assert estimate.offset_ns == 21 * S + MS // 2 - 1 * S
+    assert estimate.offset_ns == 23 * S + MS // 2 - 3 * S
+
+
+def test_a_forged_old_time_between_genuine_ones_is_no_reboot() -> None:
+    clock = ClockSync()
+    for i in range(1, 20):
+        clock.add_message_time(500 * S + i * S, i * S + MS)
+        if i % 3 == 0:  # a frame stamped an hour ago, between the genuine ones
+            clock.add_message_time(1 * S, i * S + 2 * MS)
+    assert clock.reboots == 0
+    assert clock.time_travel == 6
+    estimate = clock.estimate()
+    assert estimate is not None
+    assert estimate.samples == 19
 
 
 def test_jitter_reordering_is_no_reboot() -> None:

@@ -82,3 +82,24 @@ def test_uncertainty_grows_away_from_nadir_and_misses_are_nan() -> None:
     horizon = georeference(uv, camera_attitude(0.0), INTRINSICS, 0.0, 0.0, 50.0)
     assert not horizon.hits[1]
     assert math.isnan(horizon.lat_deg[1])
+
+
+def test_no_point_outside_wgs84_is_ever_given() -> None:
+    corners = np.array([[0.0, 0.0], [CAMERA.image_width_px, CAMERA.image_height_px]])
+    # East across the antimeridian: longitude wraps to the other side, within ±180°.
+    east = georeference(corners, camera_attitude(-60.0, 90.0), INTRINSICS, 10.0, 179.9999, 100.0)
+    assert east.hits.all()
+    assert ((east.lon_deg >= -180.0) & (east.lon_deg < 180.0)).all()
+    assert (east.lon_deg < 0).any()  # crossed
+    # North from a metre below the pole along a grazing ray: past the pole is no point.
+    grazing = georeference(
+        np.array([[INTRINSICS.cx_px, 0.0]]),
+        camera_attitude(-20.0),
+        INTRINSICS,
+        89.99999,
+        0.0,
+        100.0,
+    )
+    assert grazing.hits.tolist() == [False]
+    assert np.isnan(grazing.lat_deg).all()
+    assert np.isnan(grazing.lon_deg).all()

@@ -60,10 +60,12 @@ def attitude(
     )
 
 
-def terrain_report(ground_amsl_m: float, height_m: float) -> SimpleNamespace:
+def terrain_report(
+    ground_amsl_m: float, height_m: float, lat_deg: float = 0.0, lon_deg: float = 0.0
+) -> SimpleNamespace:
     return msg(
-        lat=0,
-        lon=0,
+        lat=int(lat_deg * 1e7),
+        lon=int(lon_deg * 1e7),
         spacing=100,
         terrain_height=ground_amsl_m,
         current_height=height_m,
@@ -170,16 +172,39 @@ def test_out_of_range_falls_back_to_terrain_then_relative() -> None:
     assert state.altitude_agl_m == 71.0
 
 
-def test_terrain_uses_the_timestamped_amsl_over_the_reported_ground() -> None:
+HOME = msg(latitude=485216000, longitude=90576000, altitude=400_000)
+
+
+def test_terrain_is_the_height_above_home_less_the_rise_of_the_ground() -> None:
     telemetry = flying()
-    # Climbing at 5 m/s over ground at 420 m AMSL; the report (no timestamp)
-    # arrives late and says 70 m, the position says 495.5 m at the instant.
-    for t, amsl in ((1000, 495.0), (1100, 495.5)):
-        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 90.0, amsl_m=amsl), t)
-    feed(telemetry, "TERRAIN_REPORT", terrain_report(420.0, 70.0), 1100)
+    feed(telemetry, "HOME_POSITION", HOME, 900)
+    # The terrain database says 398 m at home (GPS gave home 400 m AMSL at arming).
+    feed(telemetry, "TERRAIN_REPORT", terrain_report(398.0, 2.0, 48.5216, 9.0576), 950)
+    # Flying 90 m above home over ground at 420 m: 90 - (420 - 398) = 68 m above it,
+    # where GPS AMSL less the ground would say 75.5 and the late report 70.
+    for t, relative in ((1000, 89.5), (1100, 90.0)):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, relative, amsl_m=495.5), t)
+    feed(telemetry, "TERRAIN_REPORT", terrain_report(420.0, 70.0, 48.53, 9.06), 1100)
     state = telemetry.state_at(1100 * MS)
     assert state.altitude_source == "terrain"
-    assert state.altitude_agl_m == pytest.approx(75.5)
+    assert state.altitude_agl_m == pytest.approx(68.0)
+
+
+def test_after_landing_at_home_the_height_above_the_terrain_is_zero() -> None:
+    telemetry = flying()
+    feed(telemetry, "HOME_POSITION", HOME, 900)
+    feed(telemetry, "TERRAIN_REPORT", terrain_report(398.0, 6.4, 48.5216, 9.0576), 950)
+    for t in (1000, 1100):  # landed: 0 m above home, GPS AMSL 6.4 m off
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 0.0, amsl_m=404.4), t)
+    assert telemetry.state_at(1100 * MS).altitude_agl_m == pytest.approx(0.0)
+
+
+def test_without_the_ground_at_home_the_report_is_taken_as_it_is() -> None:
+    telemetry = flying()
+    for t in (1000, 1100):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 90.0, amsl_m=495.5), t)
+    feed(telemetry, "TERRAIN_REPORT", terrain_report(420.0, 70.0, 48.53, 9.06), 1100)
+    assert telemetry.state_at(1100 * MS).altitude_agl_m == pytest.approx(70.0)
 
 
 def test_configured_priority_is_obeyed() -> None:

@@ -1,0 +1,199 @@
+"""Who the autopilot is, over real MAVLink on loopback UDP: spoofers, strays, signatures."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import threading
+import time
+from dataclasses import replace
+from typing import Any, Callable, List, Optional
+
+import pytest
+
+from onboard.adapters.mavlink_link import MavlinkLink, MavlinkLinkError
+from onboard.adapters.pymavlink_import import mavutil
+from onboard.core.telemetry import Telemetry
+from tests.adapters.harness import DEFAULTS, free_udp_port
+
+KEY = bytes(range(32))
+WRONG_KEY = bytes(range(1, 33))
+MS = 1_000_000
+
+
+class Sender:
+    """A MAVLink sender of its own (its own UDP port), as a spoofer or an autopilot would be."""
+
+    def __init__(self, port: int, system: int, component: int, key: Optional[bytes] = None):
+        self.conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=system, source_component=component
+        )
+        if key is not None:
+            self.conn.setup_signing(key, sign_outgoing=True)
+        # Receive what the link sends back (its socket is ours: the same port).
+        self.conn.port.setblocking(False)
+
+    def heartbeat(self) -> None:
+        self.conn.mav.heartbeat_send(
+            mavutil.mavlink.MAV_TYPE_QUADROTOR, mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4
+        )
+
+    def position(self, relative_m: float, t_ms: int) -> None:
+        self.conn.mav.global_position_int_send(
+            t_ms,
+            485216000,
+            90576000,
+            int((400 + relative_m) * 1000),
+            int(relative_m * 1000),
+            0,
+            0,
+            0,
+            0,
+        )
+
+    def attitude(self, roll_rad: float, t_ms: int) -> None:
+        self.conn.mav.attitude_send(t_ms, roll_rad, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def received(self) -> int:
+        """Datagrams the link sent to this sender."""
+        count = 0
+        while True:
+            try:
+                self.conn.port.recvfrom(65535)
+            except BlockingIOError:
+                return count
+            count += 1
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def run_link(
+    seconds: float, scenario: Callable[[int, threading.Event], None], **changes: Any
+) -> MavlinkLink:
+    """A real link on udpin, the scenario's senders in a thread, for ``seconds``."""
+    port = free_udp_port()
+    config = replace(DEFAULTS.telemetry, connection=f"udpin:127.0.0.1:{port}", **changes)
+    telemetry = Telemetry(config, DEFAULTS.camera)
+    done = threading.Event()
+
+    async def main() -> MavlinkLink:
+        async with MavlinkLink(config, telemetry) as link:
+            thread = threading.Thread(target=scenario, args=(port, done), daemon=True)
+            thread.start()
+            await asyncio.sleep(seconds)
+            done.set()
+            thread.join(5)
+            return link
+
+    return asyncio.run(main())
+
+
+def autopilot_stream(sender: Sender, done: threading.Event, relative_m: float = 40.0) -> None:
+    """An autopilot: a heartbeat a second (here 5), position and attitude at 20 Hz."""
+    start = time.monotonic()
+    beat = 0.0
+    while not done.is_set():
+        now = time.monotonic() - start
+        t_ms = int(now * 1000) + 10_000
+        if now >= beat:
+            sender.heartbeat()
+            beat += 0.2
+        sender.position(relative_m, t_ms)
+        sender.attitude(0.0, t_ms)
+        time.sleep(0.05)
+
+
+def test_a_spoofer_neither_keeps_the_autopilot_out_nor_changes_the_state() -> None:
+    seen: List[int] = []
+
+    def scenario(port: int, done: threading.Event) -> None:
+        # A sender that speaks first: one HEARTBEAT as system 1, then silence.
+        first = Sender(port, 1, 1)
+        first.heartbeat()
+        time.sleep(0.3)
+        autopilot = Sender(port, 1, 1)
+        threading.Thread(target=autopilot_stream, args=(autopilot, done), daemon=True).start()
+        time.sleep(1.0)
+        # Component 99 of the autopilot's system, and the autopilot's own ids from another
+        # port: 777 m and a roll of 1 rad, 100 times each.
+        component_99 = Sender(port, 1, 99)
+        same_ids = Sender(port, 1, 1)
+        for i in range(100):
+            for spoofer in (component_99, same_ids):
+                spoofer.position(777.0, 20_000 + i)
+                spoofer.attitude(1.0, 20_000 + i)
+            time.sleep(0.005)
+        # A stray datagram from yet another port: the link must not start sending to it.
+        stray = Sender(port, 200, 1)
+        stray.heartbeat()
+        done.wait(10)
+        seen.append(stray.received() + first.received())
+        for sender in (first, component_99, same_ids, stray, autopilot):
+            sender.close()
+
+    link = run_link(3.0, scenario)
+    health = link.health()
+    assert health.system_id == 1
+    assert link.lock.address is not None
+    state = link.telemetry.state_at(time.monotonic_ns() - 100 * MS)
+    assert state.altitude_relative_m == pytest.approx(40.0, abs=0.5)
+    assert state.attitude == pytest.approx((1.0, 0.0, 0.0, 0.0), abs=1e-6)
+    refused = dict(health.refused)
+    assert refused["other component"] >= 200
+    assert refused["another address"] >= 200
+    assert refused["other system"] >= 1  # the stray's heartbeat
+    assert seen == [0]  # neither the first speaker nor the stray got a single packet
+    assert list(health.events) == ["locked onto autopilot 1/1"]
+
+
+def test_a_port_bound_by_another_process_is_one_line() -> None:
+    port = free_udp_port()
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as pymavlink binds
+    holder.bind(("127.0.0.1", port))
+    config = replace(DEFAULTS.telemetry, connection=f"udpin:127.0.0.1:{port}")
+
+    async def main() -> None:
+        async with MavlinkLink(config, Telemetry(config, DEFAULTS.camera)):
+            pass
+
+    try:
+        with pytest.raises(MavlinkLinkError, match=f"port {port} is already bound"):
+            asyncio.run(main())
+    finally:
+        holder.close()
+
+
+def test_with_a_key_only_frames_signed_with_it_are_believed() -> None:
+    def scenario(port: int, done: threading.Event) -> None:
+        signed = Sender(port, 1, 1, KEY)
+        unsigned = Sender(port, 2, 1)
+        wrong = Sender(port, 3, 1, WRONG_KEY)
+        threading.Thread(target=autopilot_stream, args=(signed, done), daemon=True).start()
+        for other in (unsigned, wrong):
+            threading.Thread(
+                target=autopilot_stream, args=(other, done, 777.0), daemon=True
+            ).start()
+        done.wait(10)
+        for sender in (signed, unsigned, wrong):
+            sender.close()
+
+    link = run_link(2.5, scenario, signing_key=KEY.hex())
+    health = link.health()
+    assert health.system_id == 1
+    state = link.telemetry.state_at(time.monotonic_ns() - 100 * MS)
+    assert state.altitude_relative_m == pytest.approx(40.0, abs=0.5)
+    assert dict(health.refused)["unsigned or wrongly signed"] > 50
+
+
+def test_without_a_key_signed_frames_are_counted_as_signed_by_an_unknown_key() -> None:
+    def scenario(port: int, done: threading.Event) -> None:
+        signed = Sender(port, 1, 1, KEY)
+        autopilot_stream(signed, done)
+        signed.close()
+
+    link = run_link(1.5, scenario)
+    health = link.health()
+    assert health.system_id == 1
+    assert health.signed_unverified > 20

@@ -1,0 +1,129 @@
+"""Plausibility gates: a value out of physics never reaches a timeline, and is counted."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import pytest
+
+from onboard.config import default_config
+from onboard.core.plausibility import REANCHOR_AFTER, Envelope, Gates, value_problem
+from onboard.core.telemetry import Telemetry
+from tests.core.test_telemetry import MS, attitude, feed, flying, msg, position
+
+ENVELOPE = Envelope.of(default_config().telemetry)
+
+
+@pytest.mark.parametrize(
+    ("channel", "value", "problem"),
+    [
+        ("altitude_amsl", (math.nan,), "not finite"),
+        ("altitude_amsl", (math.inf,), "not finite"),
+        ("altitude_amsl", (10_500.0,), "AMSL outside the envelope"),
+        ("altitude_amsl", (-600.0,), "AMSL outside the envelope"),
+        ("altitude_relative", (2_147_483.647,), "height outside the envelope"),  # INT32_MAX mm
+        ("terrain", (1e9,), "height outside the envelope"),
+        ("rangefinder", (-1.0, 0.2, 40.0), "distance outside the envelope"),
+        ("position", (91.0, 9.0), "outside WGS-84"),
+        ("position", (48.5, 181.0), "outside WGS-84"),
+        ("home", (48.5, 9.0, 20_000.0), "AMSL outside the envelope"),
+        ("pressure", (5_000.0,), "pressure outside the envelope"),
+        ("attitude", (2.0, 0.0, 0.0, 0.0), "not a unit quaternion"),
+        ("attitude", (0.0, 0.0, 0.0, 0.0), "not a unit quaternion"),
+    ],
+)
+def test_values_no_vehicle_can_have_are_named(channel: str, value: tuple, problem: str) -> None:
+    assert value_problem(channel, value, ENVELOPE) == problem
+
+
+@pytest.mark.parametrize(
+    ("channel", "value"),
+    [
+        ("altitude_amsl", (-430.0,)),  # the Dead Sea shore
+        ("altitude_relative", (-5.0,)),  # below home: a valley, not a fault
+        ("terrain", (-0.03,)),  # touchdown
+        ("position", (-90.0, 180.0)),
+        ("attitude", (0.0, 0.0, 0.0, 1.0)),
+        ("pressure", (1013.25,)),
+    ],
+)
+def test_values_a_vehicle_can_have_pass(channel: str, value: tuple) -> None:
+    assert value_problem(channel, value, ENVELOPE) is None
+
+
+def test_a_height_that_jumps_faster_than_the_climb_rate_is_rejected_then_re_anchored() -> None:
+    gates = Gates(ENVELOPE)
+    assert gates.check("altitude_relative", (50.0,), 0)
+    # 777 m a tenth of a second later: 50 m/s × 0.1 s + 15 m of noise allow 20 m.
+    assert not gates.check("altitude_relative", (777.0,), 100 * MS)
+    assert gates.check("altitude_relative", (51.0,), 200 * MS)
+    assert gates.rejected == {"altitude_relative: faster than the climb rate": 1}
+    # A new height that keeps coming: after REANCHOR_AFTER rejections it is the anchor.
+    t_ns = 300 * MS
+    verdicts = []
+    for _ in range(REANCHOR_AFTER):
+        verdicts.append(gates.check("altitude_relative", (400.0,), t_ns))
+        t_ns += 10 * MS
+    assert verdicts == [False] * (REANCHOR_AFTER - 1) + [True]
+    assert gates.rejected["altitude_relative: re-anchored after 5 rejections"] == 1
+    assert gates.check("altitude_relative", (400.5,), t_ns)
+
+
+def test_the_issues_absurd_values_never_reach_the_state() -> None:
+    telemetry = flying()
+    for t in range(1000, 2000, 100):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 42.0), t)
+        feed(telemetry, "ATTITUDE", attitude(t), t)
+    # ALTITUDE with a terrain clearance of 1e9 m, relative altitude INT32_MAX mm, roll 1e30.
+    absurd_altitude = msg(
+        time_usec=1_950_000,
+        altitude_monotonic=1.0,
+        altitude_amsl=400.5,
+        altitude_local=1.0,
+        altitude_relative=42.0,
+        altitude_terrain=math.nan,
+        bottom_clearance=1e9,
+    )
+    feed(telemetry, "ALTITUDE", absurd_altitude, 1950)
+    absurd_position = position(1951, 0.0)
+    absurd_position.relative_alt = 2**31 - 1
+    feed(telemetry, "GLOBAL_POSITION_INT", absurd_position, 1951)
+    feed(
+        telemetry,
+        "ATTITUDE",
+        SimpleNamespace(time_boot_ms=1952, roll=1e30, pitch=0.0, yaw=0.0),
+        1952,
+    )
+    state = telemetry.state_at(1960 * MS)
+    assert state.altitude_agl is not None
+    assert state.altitude_agl.source == "relative"
+    assert state.altitude_agl.value == pytest.approx(42.0, abs=1.0)
+    assert state.attitude == pytest.approx((1.0, 0.0, 0.0, 0.0))  # level, not 1e30 rad
+    assert telemetry.gates.rejected == {
+        "terrain: height outside the envelope": 1,
+        "altitude_relative: height outside the envelope": 1,
+        "attitude: angles beyond ±2π": 1,
+    }
+
+
+def test_extrapolation_never_climbs_faster_than_the_vehicle_can() -> None:
+    telemetry = flying()
+    feed(telemetry, "GLOBAL_POSITION_INT", position(1000, 40.0), 1000)
+    # 10 m in one millisecond passes the gate (two sources may differ by 15 m) but is a
+    # slope of 10 km/s: 300 ms along it would be 3,000 m.
+    feed(telemetry, "GLOBAL_POSITION_INT", position(1001, 50.0), 1001)
+    state = telemetry.state_at(1300 * MS)
+    assert state.altitude_agl is not None
+    # At most 50 m/s for the 299 ms past the newest sample.
+    assert state.altitude_agl.value <= 50.0 + 50.0 * 0.299 + 1e-6
+
+
+def test_the_state_says_why_the_altitude_is_null() -> None:
+    nothing = Telemetry(default_config().telemetry, default_config().camera)
+    assert nothing.state_at(5000 * MS).altitude_null_reason == "none received"
+    telemetry = flying({"altitude_priority": ("relative",)})
+    feed(telemetry, "GLOBAL_POSITION_INT", position(1000, 40.0), 1000)
+    assert telemetry.state_at(1000 * MS).altitude_null_reason is None
+    assert telemetry.state_at(1200 * MS).altitude_null_reason is None  # 200 ms: fresh
+    assert telemetry.state_at(1600 * MS).altitude_null_reason == "stale"
