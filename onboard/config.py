@@ -90,6 +90,12 @@ def _zenoh_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
         return ("tls_private_key", "and tls_certificate must be given together")
     if bool(values["username"]) != bool(values["password"]):
         return ("password", "and username must be given together")
+    for name in ("listen", "connect"):
+        secure = [e for e in values[name] if e.split("/", 1)[0] in ("tls", "quic")]
+        if secure and name == "listen" and not values["tls_certificate"]:
+            return ("listen", f"{secure[0]} needs tls_certificate and tls_private_key")
+        if secure and name == "connect" and not values["tls_root_ca"]:
+            return ("connect", f"{secure[0]} needs tls_root_ca (the CA that signed the peer)")
     return None
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Dict, List, Optional, Tuple
+from typing import IO, Any, Dict, Iterator, List, Optional, Tuple
 
 from onboard.adapters.protocols import McapWriter
 from onboard.errors import OnboardError
@@ -50,21 +50,80 @@ class LogSummary:
         return (max(lasts) - min(firsts)) / 1e9 if firsts else 0.0
 
 
+#: The largest record a log may hold on disk (a frame is ~0.3 MB, a chunk a few MB), and
+#: the most a chunk may declare, or inflate to, uncompressed: a 65 KB log whose zstd
+#: chunk inflates to 2 GiB took 4.2 GB of RSS to read.
+MAX_RECORD_BYTES = 256 * 1024 * 1024
+MAX_CHUNK_BYTES = 256 * 1024 * 1024
+
+
+def bounded_records(stream: IO[bytes]) -> Iterator[Any]:
+    """Every MCAP record of ``stream``, the records of each chunk in their place. A record
+    or a chunk larger than the limits ends the reading (raised as damage, so that what came
+    before it is kept): nothing is allocated past MAX_CHUNK_BYTES."""
+    import dataclasses
+
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    reader = StreamReader(stream, emit_chunks=True, record_size_limit=MAX_RECORD_BYTES)
+    for record in reader.records:
+        if not isinstance(record, Chunk):
+            yield record
+            continue
+        if record.uncompressed_size > MAX_CHUNK_BYTES:
+            raise ValueError(
+                f"a chunk declares {record.uncompressed_size:,} bytes uncompressed, more than "
+                f"{MAX_CHUNK_BYTES:,}: not inflated"
+            )
+        if record.compression == "lz4":
+            # lz4 would inflate to whatever the frame holds, whatever the chunk declares.
+            import lz4.frame
+
+            inflated = lz4.frame.LZ4FrameDecompressor().decompress(
+                record.data, max_length=record.uncompressed_size + 1
+            )
+            if len(inflated) != record.uncompressed_size:
+                raise ValueError(
+                    f"an lz4 chunk inflates past the {record.uncompressed_size:,} bytes it "
+                    "declares: not read"
+                )
+            record = dataclasses.replace(record, compression="", data=inflated)
+        # zstd inflates to at most the declared (now bounded) size.
+        yield from breakup_chunk(record)
+
+
+def bounded_messages(stream: IO[bytes]) -> Iterator[Tuple[Any, Any, Any]]:
+    """(schema or None, channel, message) of every message, as ``NonSeekingReader`` gives
+    them in file order, read through :func:`bounded_records`."""
+    from mcap.records import Channel, Message, Schema
+
+    schemas: Dict[int, Any] = {}
+    channels: Dict[int, Any] = {}
+    for record in bounded_records(stream):
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                raise ValueError(f"a message on channel {record.channel_id}, never declared")
+            yield schemas.get(channel.schema_id), channel, record
+
+
 def read_summary(path: str) -> LogSummary:
     """Every message's channel and time, counted; stops (and says why) at a damaged end."""
     from mcap.exceptions import InvalidMagic
-    from mcap.reader import NonSeekingReader
     from mcap.records import Metadata
-    from mcap.stream_reader import StreamReader
 
     file = Path(path)
     if not file.is_file():
         raise OnboardError(f"{path}: no such file")
     summary = LogSummary(str(file), file.stat().st_size)
     with open(file, "rb") as stream:
-        reader = NonSeekingReader(stream)
         try:
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
+            for schema, channel, message in bounded_messages(stream):
                 entry = summary.channels.get(channel.topic)
                 if entry is None:
                     name = schema.name if schema is not None else ""
@@ -90,7 +149,7 @@ def read_summary(path: str) -> LogSummary:
             summary.truncated = f"{type(error).__name__}: {error}"[:200]
     with open(file, "rb") as stream:
         try:
-            for record in StreamReader(stream).records:
+            for record in bounded_records(stream):
                 if isinstance(record, Metadata):
                     summary.metadata.append(record.name)
         except Exception:
@@ -150,9 +209,7 @@ def recover(path: str, out_path: str) -> Tuple[LogSummary, int]:
     up to the damage, its schemas, channels and metadata, then a summary and footer.
     Returns the source's summary and the messages written."""
     from mcap.exceptions import InvalidMagic
-    from mcap.reader import NonSeekingReader
     from mcap.records import Metadata
-    from mcap.stream_reader import StreamReader
     from mcap.writer import Writer
 
     source = read_summary(path)
@@ -163,7 +220,7 @@ def recover(path: str, out_path: str) -> Tuple[LogSummary, int]:
         writer: McapWriter = Writer(target)
         writer.start(profile="", library="onboard-detector (log recover)")
         try:
-            for record in StreamReader(stream).records:
+            for record in bounded_records(stream):
                 if isinstance(record, Metadata):
                     writer.add_metadata(record.name, dict(record.metadata))
         except Exception:
@@ -172,9 +229,7 @@ def recover(path: str, out_path: str) -> Tuple[LogSummary, int]:
         schemas: Dict[int, int] = {}
         channels: Dict[int, int] = {}
         try:
-            for schema, channel, message in NonSeekingReader(stream).iter_messages(
-                log_time_order=False
-            ):
+            for schema, channel, message in bounded_messages(stream):
                 if channel.id not in channels:
                     schema_id = 0
                     if schema is not None:

@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, AsyncIterator, Dict, List, Optional, Sequence, Tuple
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -43,6 +42,7 @@ from onboard.core.boxes import match_boxes
 from onboard.core.link_health import LinkHealth, LinkStats
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
+from onboard.images import ImageRefused, decode_image
 from onboard.ports import PlanInputs, RawListener, Sink, Sources
 from onboard.service import ServiceReport
 from onboard.types import Frame, VehicleState
@@ -65,7 +65,12 @@ class LoggedFrame:
     flight_message: Optional[Dict[str, Any]] = None
 
     def image(self) -> Optional[NDArray[np.uint8]]:
-        return cv2.imdecode(np.frombuffer(self.encoded, np.uint8), cv2.IMREAD_COLOR)
+        """The frame decoded; None when it cannot be, or declares more pixels than the
+        limit (never decoded then: a crafted log must not take gigabytes)."""
+        try:
+            return decode_image(self.encoded, f"frame {self.index}")
+        except ImageRefused:
+            return None
 
 
 @dataclass
@@ -81,7 +86,8 @@ def read_log(path: str) -> FlightLog:
     """The frames and raw MAVLink of a log, in time order; a truncated file up to its last
     whole chunk (``truncated`` says why it ended)."""
     from mcap.exceptions import InvalidMagic
-    from mcap.reader import NonSeekingReader
+
+    from onboard.logs import bounded_messages
 
     file = Path(path)
     if not file.is_file():
@@ -92,7 +98,7 @@ def read_log(path: str) -> FlightLog:
     seen_any = False
     with open(file, "rb") as stream:
         try:
-            for _, channel, message in NonSeekingReader(stream).iter_messages(log_time_order=False):
+            for _, channel, message in bounded_messages(stream):
                 seen_any = True
                 topic = channel.topic
                 if topic == "/mavlink/in":

@@ -11,6 +11,8 @@ read them from there. Standard library only: the value types use it.
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
+import re
 from typing import Any, Callable, Optional, Sequence, Tuple, TypeVar
 
 T = TypeVar("T")
@@ -92,6 +94,44 @@ def not_empty(value: Any) -> Optional[str]:
     if isinstance(value, str):
         return None if value.strip() else "must not be empty"
     return None if value else "must not be empty"
+
+
+#: Zenoh's link protocols whose address is HOST:PORT, and those whose address is a path.
+ZENOH_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+ZENOH_PATH_PROTOCOLS = ("unixsock-stream", "unixpipe", "serial")
+_HOSTNAME = re.compile(
+    r"^(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]{0,62})(\.[A-Za-z0-9]([A-Za-z0-9-]{0,62}))*\.?$"
+)
+
+
+def zenoh_endpoint(value: str) -> Optional[str]:
+    """``PROTOCOL/ADDRESS`` as Zenoh parses it: a known protocol, and for the IP ones a
+    host (an IPv4 or [IPv6] literal, or a name) and a port within 0–65535. Checked here,
+    not when ``run`` opens the session after warm-up (a traceback, then a restart loop)."""
+    protocol, slash, rest = value.partition("/")
+    address = rest.split("?", 1)[0].split("#", 1)[0]
+    if not slash or not address:
+        return "must be PROTOCOL/ADDRESS, such as tcp/127.0.0.1:7447"
+    if protocol in ZENOH_PATH_PROTOCOLS:
+        return None
+    if protocol not in ZENOH_IP_PROTOCOLS:
+        known = ", ".join((*ZENOH_IP_PROTOCOLS, *ZENOH_PATH_PROTOCOLS))
+        return f"must use a protocol Zenoh knows ({known}), not {protocol!r}"
+    host, colon, port = address.rpartition(":")
+    if not colon or not host or not port.isdigit() or int(port) > 65535:
+        return "must give HOST:PORT with a port within 0-65535"
+    try:
+        if host.startswith("["):
+            if not host.endswith("]"):
+                raise ValueError(host)
+            ipaddress.IPv6Address(host[1:-1])
+        elif host.replace(".", "").isdigit():
+            ipaddress.IPv4Address(host)
+        elif not _HOSTNAME.match(host):
+            raise ValueError(host)
+    except ValueError:
+        return f"must name an IP address or a host name, not {host!r}"
+    return None
 
 
 def hex_key(value: str) -> Optional[str]:

@@ -27,6 +27,7 @@ from onboard.settings import (
     strictly_increasing,
     unique_and_some,
     within,
+    zenoh_endpoint,
 )
 
 #: Image or input size as (width, height) in pixels.
@@ -482,9 +483,10 @@ class ZenohConfig:
         "peer", "", "Zenoh mode: peer, or client of a router.", one_of(ZENOH_MODES))
     listen: Tuple[str, ...] = setting(
         ("tcp/127.0.0.1:7447",), "", "Endpoints to listen on, such as tcp/0.0.0.0:7447 or "
-        "tls/...; empty: none.")
+        "tls/...; empty: none.", each(zenoh_endpoint))
     connect: Tuple[str, ...] = setting(
-        (), "", "Endpoints (routers or peers) to connect to, such as tcp/192.168.1.10:7447.")
+        (), "", "Endpoints (routers or peers) to connect to, such as tcp/192.168.1.10:7447.",
+        each(zenoh_endpoint))
     multicast_scouting: bool = setting(
         False, "", "Find peers by UDP multicast on the local network.")
     tls_root_ca: str = setting(
@@ -515,6 +517,9 @@ class CaptureConfig:
         greater_than(0))
     reopen_max_s: float = setting(
         8.0, "s", "Longest wait between reopening attempts.", greater_than(0))
+    may_appear_later: bool = setting(
+        False, "", "The camera device or file may appear after start (a USB camera that "
+        "enumerates late): config check does not require it, and run waits for it.")
 
 
 @dataclass(frozen=True)

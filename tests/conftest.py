@@ -9,6 +9,10 @@ from typing import Callable, Union
 import pytest
 from hypothesis import HealthCheck, settings
 
+# First, before any test module imports cv2: the package sets OpenCV's decoding limit,
+# which OpenCV reads once, when it loads (onboard/images.py).
+import onboard  # noqa: F401
+
 # CI runs a fixed, derandomised set of examples so that a red build can be
 # reproduced; locally Hypothesis explores anew each run.
 settings.register_profile(

@@ -15,6 +15,8 @@ from onboard import __version__
 from onboard.config import default_config, load_config, render_example
 from onboard.core.resize import bucket_shapes, plan_for_altitude
 from onboard.pipeline import open_expert
+from tests.adapters.harness import free_udp_port
+from tests.adapters.test_zenoh_bus import free_endpoint
 from tests.conftest import WriteToml
 from tests.helpers import EXAMPLE_CONFIG, ROOT, assert_one_line_error, run_onboard
 
@@ -149,14 +151,76 @@ def test_config_example_prints_the_documented_file() -> None:
     assert done.stdout == render_example() == EXAMPLE_CONFIG.read_text(encoding="utf-8")
 
 
+def _on_free_ports(text: str) -> str:
+    """``text`` with the default ports (7447, 14550) moved to free ones: `config check`
+    binds what the configuration listens on, and other programs here use the defaults."""
+    zenoh, mavlink = free_endpoint(), free_udp_port()
+    return text.replace("tcp/127.0.0.1:7447", zenoh).replace(
+        "udpin:127.0.0.1:14550", f"udpin:127.0.0.1:{mavlink}"
+    )
+
+
 def test_config_check_accepts_the_example(write_toml: WriteToml) -> None:
-    done = run_onboard("config", "check", str(EXAMPLE_CONFIG))
+    example = write_toml(_on_free_ports(EXAMPLE_CONFIG.read_text(encoding="utf-8")))
+    done = run_onboard("config", "check", str(example))
     assert done.returncode == 0, done.stderr
-    assert done.stdout.startswith(f"{EXAMPLE_CONFIG}: valid")
+    assert done.stdout.startswith(f"{example}: valid")
     # A file of the user's own, with a fixed camera, is summarised too.
-    path = write_toml('[camera]\nmount = "fixed"\n')
+    path = write_toml(_on_free_ports(f'{ports_toml()}[camera]\nmount = "fixed"\n'))
     done = run_onboard("config", "check", str(path))
-    assert "fixed mount" in done.stdout
+    assert "fixed mount" in done.stdout, done.stderr
+
+
+def ports_toml() -> str:
+    return (
+        '[telemetry]\nconnection = "udpin:127.0.0.1:14550"\n'
+        '[zenoh]\nlisten = ["tcp/127.0.0.1:7447"]\n'
+    )
+
+
+def test_config_check_checks_what_run_will_meet(write_toml: WriteToml, tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen()
+        held = holder.getsockname()[1]
+        text = (
+            f'[telemetry]\nconnection = "udpin:127.0.0.1:{free_udp_port()}"\n'
+            f'[zenoh]\nlisten = ["tcp/127.0.0.1:{held}"]\ntls_root_ca = "{tmp_path}/ca.pem"\n'
+            f'[experts]\nbev_model = "{EXAMPLE_CONFIG}"\n'
+            f'[capture]\nsource = "folder:{tmp_path}/frames"\n'
+        )
+        path = write_toml(text)
+        done = run_onboard("config", "check", str(path))
+    assert done.returncode == 2
+    assert done.stdout == ""
+    assert "Traceback" not in done.stderr
+    lines = done.stderr.splitlines()
+    assert lines == [
+        f"{path}: zenoh.tls_root_ca {tmp_path}/ca.pem: No such file or directory",
+        f"{path}: zenoh.listen tcp/127.0.0.1:{held}: port {held} is in use by another process",
+        f"{path}: capture.source folder:{tmp_path}/frames: no such folder",
+        lines[3],
+    ]
+    assert lines[3].startswith(f"{path}: {EXAMPLE_CONFIG}: onnxruntime cannot load it")
+
+
+@pytest.mark.parametrize(
+    ("endpoint", "fragment"),
+    [
+        ("garbage-endpoint", "must be PROTOCOL/ADDRESS"),
+        ("tcp/999.1.1.1:7447", "must name an IP address or a host name, not '999.1.1.1'"),
+        ("tcp/127.0.0.1:99999", "port within 0-65535"),
+        ("foo/127.0.0.1:1", "must use a protocol Zenoh knows"),
+        ("tls/127.0.0.1:7447", "needs tls_certificate and tls_private_key"),
+    ],
+)
+def test_zenoh_endpoints_are_checked_before_run_opens_them(
+    write_toml: WriteToml, endpoint: str, fragment: str
+) -> None:
+    path = write_toml(f'[zenoh]\nlisten = ["{endpoint}"]\n')
+    assert_one_line_error(run_onboard("config", "check", str(path)), str(path), fragment)
 
 
 def test_version() -> None:

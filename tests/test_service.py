@@ -272,7 +272,7 @@ def test_run_refuses_a_folder_that_is_not_there_in_one_line(tmp_path: Path) -> N
     # It exited 0 with no error line: a unit's Restart=on-failure never fired.
     toml = loopback_toml(tmp_path, loopback_config(), '[capture]\nsource = "folder:/no/such"\n')
     done = run_onboard("run", "--config", str(toml))
-    assert_one_line_error(done, str(toml), "capture.source 'folder:/no/such': no such folder")
+    assert_one_line_error(done, str(toml), "capture.source folder:/no/such: no such folder")
 
 
 def test_run_refuses_the_synthetic_camera_in_one_line(tmp_path: Path) -> None:

@@ -31,6 +31,7 @@ from typing import Any, Callable, Iterator, List, Optional, Tuple
 import cv2
 
 from onboard.adapters.frame_slot import LatestFrameSlot
+from onboard.images import ImageRefused, read_image
 from onboard.types import CaptureConfig, Frame
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
@@ -56,11 +57,15 @@ class CaptureStatus:
         self.history = [*self.history, event][-20:]
 
 
-def _folder_frames(folder: Path) -> Iterator[Any]:
+def _folder_frames(folder: Path) -> Iterator[Tuple[Path, Any]]:
+    """(path, image or the reason it is none) for each image file, in name order."""
     for path in sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES):
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if image is not None:
-            yield image
+        try:
+            image = read_image(str(path))
+        except ImageRefused as refused:
+            yield path, str(refused)
+            continue
+        yield path, image if image is not None else f"{path}: not a readable image"
 
 
 @dataclass(frozen=True)
@@ -151,9 +156,14 @@ class CameraCapture:
             return
         self.status.opens += 1
         self.status.connected = True
-        for image in _folder_frames(folder):
+        for _, image in _folder_frames(folder):
             if self._stop.is_set():
                 return
+            if isinstance(image, str):  # counted and said, never decoded
+                self.status.read_failures += 1
+                self.status.last_error = image
+                self.status.note(image)
+                continue
             self._emit(image)
 
     def _open(self) -> Optional[Any]:

@@ -17,6 +17,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 import zenoh
 
 from onboard.adapters.protocols import Closable, Undeclarable
+from onboard.errors import OnboardError
 from onboard.ports import Sink
 from onboard.types import ZenohConfig
 
@@ -47,6 +48,10 @@ def session_entries(config: ZenohConfig) -> List[Tuple[str, str]]:
     return entries
 
 
+class ZenohBusError(OnboardError):
+    """The session could not be opened; the message says why, in one line."""
+
+
 def key(vehicle_id: str, topic: str) -> str:
     return f"{KEY_PREFIX}/{vehicle_id}/{topic}"
 
@@ -67,9 +72,17 @@ class ZenohBus(Sink):
 
     async def __aenter__(self) -> ZenohBus:
         zconfig = zenoh.Config()
-        for name, value in session_entries(self.config):
-            zconfig.insert_json5(name, value)
-        session = self._session = zenoh.open(zconfig)
+        where = f"listen {list(self.config.listen)}, connect {list(self.config.connect)}"
+        try:
+            for name, value in session_entries(self.config):
+                zconfig.insert_json5(name, value)
+            session = self._session = zenoh.open(zconfig)
+        except Exception as error:  # zenoh.ZError: a port in use, a bad file, a bad value
+            # One line, not zenoh's traceback after the warm-up.
+            first = (
+                str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+            )
+            raise ZenohBusError(f"zenoh: cannot open the session ({where}): {first}") from None
         vehicle = self.config.vehicle_id
         self._declared.append(session.liveliness().declare_token(key(vehicle, "alive")))
         if self.info is not None:

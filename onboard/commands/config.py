@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import IO
 
 from onboard.commands.common import load, reference_line
@@ -16,7 +17,11 @@ PARENTS = ()
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     actions = parser.add_subparsers(dest="config_command", metavar="ACTION")
     actions.required = True
-    check = actions.add_parser("check", help="validate a configuration file")
+    check = actions.add_parser(
+        "check",
+        help="validate a configuration file and what onboard run will meet with it: TLS "
+        "files, ports, models, the camera source, the recorder's folder",
+    )
     check.add_argument("config", metavar="F", help="TOML configuration")
     check.set_defaults(handler=check_config)
     example = actions.add_parser(
@@ -30,7 +35,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_config(args: argparse.Namespace, out: IO[str]) -> int:
+    from onboard.preflight import problems
+
     config, source = load(args.config)
+    found = problems(config)
+    for problem in found:
+        print(f"{source}: {problem}", file=sys.stderr)
+    if found:
+        return 2
     camera = config.camera
     print(
         f"{source}: valid; camera {camera.image_width_px}×{camera.image_height_px} px, "

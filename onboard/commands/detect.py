@@ -84,6 +84,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     import cv2
 
     from onboard.core.gsd import altitude_agl_m_for_gsd
+    from onboard.images import read_image
     from onboard.pipeline import check_thresholds, detect_frame, detection_records, open_expert
 
     config, _ = load(args.config)
@@ -127,7 +128,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     }
     results = []
     for name in args.images:
-        image = cv2.imread(name, cv2.IMREAD_COLOR)
+        image = read_image(name)  # refused in one line when it declares too many pixels
         if image is None:
             raise OnboardError(f"{name}: not a readable image")
         altitude_m = args.altitude_m

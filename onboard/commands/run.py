@@ -6,7 +6,6 @@ import argparse
 import asyncio
 import logging
 import sys
-from pathlib import Path
 from typing import IO
 
 from onboard.commands.common import config_flag, duration_flag, load, positive, print_lines
@@ -34,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.app import build_service, live_sources, recording_of, run_service
+    from onboard.preflight import problems
     from onboard.service_view import LiveSummary, summary_lines
 
     config, name = load(args.config)
@@ -45,10 +45,14 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
             "set a camera (an index, a device, a URL, a GStreamer pipeline or folder:DIR) "
             "for onboard run"
         )
-    if capture.source.startswith("folder:"):
-        folder = Path(capture.source[len("folder:") :])
-        if not folder.is_dir():
-            raise OnboardError(f"{name}: capture.source {capture.source!r}: no such folder")
+    # What `config check` checks, but the models (loaded below anyway): one line each,
+    # before the warm-up, instead of a traceback after it.
+    found = problems(config, models=False)
+    if found:
+        raise OnboardError(
+            f"{name}: {found[0]}"
+            + (f" (and {len(found) - 1} more: onboard config check)" if len(found) > 1 else "")
+        )
     logging.basicConfig(level=logging.INFO, format="onboard: %(message)s")
     endpoints = [*zenoh.listen, *zenoh.connect]
     print(

@@ -1,0 +1,161 @@
+"""What ``onboard run`` will meet, checked before it starts (``onboard config check``).
+
+A configuration can be valid and still not run: a TLS file that is missing, a port
+another process holds, a model file that is no ONNX model, a camera folder that is not
+there. ``run`` met these after its warm-up, with a traceback, and systemd restarted it in
+a loop. Each check here opens what ``run`` would open — a file, a socket, a model — and
+closes it again, and says in one line what is wrong and under which key.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import socket
+from pathlib import Path
+from typing import List, Optional, Tuple
+
+from onboard.config import Config
+from onboard.errors import OnboardError
+from onboard.types import CaptureConfig, RecorderConfig, ZenohConfig
+
+
+def problems(config: Config, models: bool = True) -> List[str]:
+    """Every problem ``run`` would meet, one line each naming the key (empty: none).
+    ``models``: also load both experts (seconds; ``run`` loads them anyway)."""
+    found = [
+        *_tls_files(config.zenoh),
+        *_zenoh_ports(config.zenoh),
+        *_telemetry(config.telemetry.connection),
+        *_camera(config.capture),
+        *_recorder(config.recorder),
+    ]
+    if models:
+        found += _models(config)
+    return found
+
+
+def _tls_files(zenoh: ZenohConfig) -> List[str]:
+    found = []
+    for key in ("tls_root_ca", "tls_certificate", "tls_private_key"):
+        path = getattr(zenoh, key)
+        if not path:
+            continue
+        try:
+            with open(path, "rb") as file:
+                file.read(1)
+        except OSError as error:
+            found.append(f"zenoh.{key} {path}: {error.strerror}")
+    return found
+
+
+def _bind_problem(kind: int, host: str, port: int) -> Optional[str]:
+    """Why ``host:port`` cannot be bound (the port held, the address not ours), or None."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=kind)
+    except socket.gaierror as error:
+        return f"{host} does not resolve ({error.strerror})"
+    family, _, _, _, address = infos[0]
+    probe = socket.socket(family, kind)
+    try:
+        if kind == socket.SOCK_STREAM:
+            # A listener in TIME_WAIT is no obstacle; a live one is.
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        probe.bind(address)
+    except OSError as error:
+        if error.errno == errno.EADDRINUSE:
+            return f"port {port} is in use by another process"
+        return f"cannot be bound: {error.strerror}"
+    finally:
+        probe.close()
+    return None
+
+
+def _host_port(address: str) -> Tuple[str, int]:
+    host, _, port = address.split("?", 1)[0].split("#", 1)[0].rpartition(":")
+    return host.strip("[]"), int(port)
+
+
+def _zenoh_ports(zenoh: ZenohConfig) -> List[str]:
+    found = []
+    for endpoint in zenoh.listen:
+        protocol, _, address = endpoint.partition("/")
+        if protocol not in ("tcp", "tls", "ws", "udp", "quic"):
+            continue
+        host, port = _host_port(address)
+        if port == 0:
+            continue  # any free port
+        kind = socket.SOCK_DGRAM if protocol in ("udp", "quic") else socket.SOCK_STREAM
+        problem = _bind_problem(kind, host, port)
+        if problem:
+            found.append(f"zenoh.listen {endpoint}: {problem}")
+    return found
+
+
+def _telemetry(connection: str) -> List[str]:
+    if connection.startswith("udpin:"):
+        host, port = _host_port(connection[len("udpin:") :])
+        # Without SO_REUSEADDR: pymavlink binds with it, and would share the port silently.
+        try:
+            probe = socket.socket(
+                socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM
+            )
+        except OSError:
+            return []
+        try:
+            probe.bind((host or "0.0.0.0", port))
+        except OSError as error:
+            if error.errno == errno.EADDRINUSE:
+                return [
+                    f"telemetry.connection {connection}: port {port} is in use by another process"
+                ]
+            return [f"telemetry.connection {connection}: cannot be bound: {error.strerror}"]
+        finally:
+            probe.close()
+        return []
+    device = connection.split(",", 1)[0]
+    if device.startswith("/dev/") and not os.path.exists(device):
+        return [f"telemetry.connection {connection}: no device {device}"]
+    return []
+
+
+def _camera(capture: CaptureConfig) -> List[str]:
+    source = capture.source
+    if source.startswith("folder:"):
+        folder = source[len("folder:") :]
+        return [] if Path(folder).is_dir() else [f"capture.source {source}: no such folder"]
+    if "://" in source or "!" in source or source.isdigit() or source == "sim":
+        return []  # a stream, a GStreamer pipeline, a camera index: opened at run time
+    if capture.may_appear_later:
+        return []
+    if not os.path.exists(source):
+        what = "device" if source.startswith("/dev/") else "file"
+        return [
+            f"capture.source {source}: no such {what} (or set capture.may_appear_later = true "
+            "for a camera that enumerates after start)"
+        ]
+    return []
+
+
+def _recorder(recorder: RecorderConfig) -> List[str]:
+    if not recorder.enabled:
+        return []
+    folder = Path(recorder.directory)
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        return [f"recorder.directory {recorder.directory}: {existing} is not a folder"]
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return [f"recorder.directory {recorder.directory}: {existing} is not writable"]
+    return []
+
+
+def _models(config: Config) -> List[str]:
+    from onboard.pipeline import Experts
+
+    try:
+        Experts(config)
+    except OnboardError as error:
+        return [str(error)]
+    return []
