@@ -90,6 +90,14 @@ def _zenoh_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
         return ("tls_private_key", "and tls_certificate must be given together")
     if bool(values["username"]) != bool(values["password"]):
         return ("password", "and username must be given together")
+    if values["username"] and values["listen"] and not values["usrpwd_dictionary"]:
+        return (
+            "usrpwd_dictionary",
+            "is needed when the node listens with username and password: without the "
+            "user:password file every peer that connects is refused",
+        )
+    if values["tls_mutual"] and not values["tls_root_ca"]:
+        return ("tls_mutual", "needs tls_root_ca, the CA whose certificates are let in")
     for name in ("listen", "connect"):
         secure = [e for e in values[name] if e.split("/", 1)[0] in ("tls", "quic")]
         if secure and name == "listen" and not values["tls_certificate"]:

@@ -18,14 +18,15 @@ from typing import IO, Any, Dict, List, Optional, Sequence, Tuple
 
 from onboard.core.messages import SCHEMAS
 from onboard.errors import OnboardError
+from onboard.types import ZenohConfig
 
 PRESENCE_SCHEMA = "onboard.presence/1"
 
 
-def _session(connect: Sequence[str]) -> Any:
+def _session(connect: Sequence[str], zenoh_config: Optional[ZenohConfig] = None) -> Any:
     """A peer that listens nowhere, scouts nothing, and connects to ``connect``: the
-    vehicle's own ``[zenoh]`` mapping (``session_entries``), with the ground station's
-    endpoints."""
+    vehicle's own ``[zenoh]`` mapping (``session_entries``) — with ``zenoh_config``'s TLS
+    files and credentials when given — and the ground station's endpoints."""
     import dataclasses
 
     import zenoh
@@ -34,11 +35,12 @@ def _session(connect: Sequence[str]) -> Any:
     from onboard.config import default_config
 
     ours = dataclasses.replace(
-        default_config().zenoh,
+        zenoh_config or default_config().zenoh,
         mode="peer",
         listen=(),
         connect=tuple(connect),
         multicast_scouting=False,
+        usrpwd_dictionary="",  # it accepts no one: it listens nowhere
     )
     config = zenoh.Config()
     for endpoint in connect:
@@ -108,6 +110,7 @@ def watch(
     count: Optional[int],
     out: IO[str],
     duration_s: Optional[float] = None,
+    zenoh_config: Optional[ZenohConfig] = None,
 ) -> Tuple[int, Dict[str, int]]:
     """Print what arrives until ``count`` detections messages, the duration, or Ctrl-C.
 
@@ -115,7 +118,7 @@ def watch(
     """
     # (topic, key, payload) from Zenoh's threads; queue.Queue[...] is 3.9+ syntax.
     inbox: Any = queue.Queue()
-    session = _session(connect)
+    session = _session(connect, zenoh_config)
     declared: List[Any] = []
     seen: Dict[str, int] = {"detections": 0, "status": 0, "presence": 0, "bad": 0}
     try:

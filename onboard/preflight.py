@@ -37,7 +37,7 @@ def problems(config: Config, models: bool = True) -> List[str]:
 
 def _tls_files(zenoh: ZenohConfig) -> List[str]:
     found = []
-    for key in ("tls_root_ca", "tls_certificate", "tls_private_key"):
+    for key in ("tls_root_ca", "tls_certificate", "tls_private_key", "usrpwd_dictionary"):
         path = getattr(zenoh, key)
         if not path:
             continue

@@ -493,8 +493,15 @@ class ZenohConfig:
         "", "", "TLS: the CA certificate (PEM) that signs the peers; empty: no TLS files.")
     tls_certificate: str = setting("", "", "TLS: this node's certificate (PEM).")
     tls_private_key: str = setting("", "", "TLS: this node's private key (PEM).")
+    tls_mutual: bool = setting(
+        False, "", "TLS: require a certificate signed by tls_root_ca from every peer that "
+        "connects (mutual TLS); without, TLS encrypts but lets in a peer that has none.")
     username: str = setting("", "", "User/password authentication: the user.")
     password: str = setting("", "", "User/password authentication: the password.")
+    usrpwd_dictionary: str = setting(
+        "", "", "User/password authentication: the file of the peers allowed to connect, one "
+        "user:password a line (Zenoh's dictionary_file; a router needs the same). Needed when "
+        "the node listens: without it every peer is refused.")
 
 
 @dataclass(frozen=True)

@@ -40,11 +40,17 @@ def session_entries(config: ZenohConfig) -> List[Tuple[str, str]]:
         "connect_private_key": config.tls_private_key,
     }
     entries += [(f"transport/link/tls/{k}", json.dumps(v)) for k, v in tls.items() if v]
+    if config.tls_mutual:
+        entries.append(("transport/link/tls/enable_mtls", "true"))
     if config.username:
         entries += [
             ("transport/auth/usrpwd/user", json.dumps(config.username)),
             ("transport/auth/usrpwd/password", json.dumps(config.password)),
         ]
+    if config.usrpwd_dictionary:
+        entries.append(
+            ("transport/auth/usrpwd/dictionary_file", json.dumps(config.usrpwd_dictionary))
+        )
     return entries
 
 

@@ -5,18 +5,24 @@ from __future__ import annotations
 import argparse
 from typing import IO
 
-from onboard.commands.common import duration_flag, json_flag, positive
+from onboard.commands.common import config_flag, duration_flag, json_flag, load, positive
 from onboard.errors import OnboardError
 
 NAME = "gcs"
 HELP = "a ground station: every vehicle's detections and status, live"
-PARENTS = (duration_flag(help_text="exit after S seconds"), json_flag("one message per line"))
+PARENTS = (
+    config_flag(),
+    duration_flag(help_text="exit after S seconds"),
+    json_flag("one message per line"),
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Connect to vehicles over Zenoh and print their detections, status and "
-        "presence; --json prints each message as one line."
+        "presence; --json prints each message as one line. With --config, the file's "
+        "[zenoh] TLS files (tls_root_ca, tls_certificate, tls_private_key) and "
+        "username/password are the ground station's own (its listen is ignored)."
     )
     parser.add_argument(
         "--connect",
@@ -39,8 +45,15 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         raise OnboardError(
             f"onboard gcs: --vehicle must be * or letters, digits, '-' and '_', got {vehicle!r}"
         )
+    zenoh = load(args.config)[0].zenoh if args.config else None
     status, seen = watch(
-        args.connect or ["tcp/127.0.0.1:7447"], vehicle, args.json, args.count, out, args.duration
+        args.connect or ["tcp/127.0.0.1:7447"],
+        vehicle,
+        args.json,
+        args.count,
+        out,
+        args.duration,
+        zenoh,
     )
     if args.count is not None and args.duration is not None and seen["detections"] < args.count:
         raise OnboardError(
