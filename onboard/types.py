@@ -323,6 +323,10 @@ class TelemetryConfig:
         50.0, "m/s", "Fastest plausible climb or descent: a height that changed faster since "
         "the last value accepted is rejected (after 5 in a row the new one is taken), and no "
         "height is extrapolated faster.", greater_than(0))
+    max_ground_speed_mps: float = setting(
+        100.0, "m/s", "Fastest plausible ground speed: a position that moved faster since the "
+        "last one accepted (plus 50 m of GPS noise) is rejected (after 5 in a row the new one "
+        "is taken), and no position is extrapolated faster.", greater_than(0))
     height_noise_m: float = setting(
         15.0, "m", "Two sources of one height, or GPS noise, may differ by this much at the "
         "same instant without either being wrong (the climb-rate gate's allowance).",
@@ -370,8 +374,9 @@ class VehicleState:
     stale: Tuple[str, ...]
     #: Why ``altitude_agl`` is None: "none received" (no source has sent a value the
     #: gates let through), "stale" (every source's newest value is too old, or out of its
-    #: sensor's range), "implausible" (the freshest is beyond [telemetry] max_agl_m);
-    #: None when there is one.
+    #: sensor's range), "implausible" (the freshest is beyond [telemetry] max_agl_m),
+    #: "unsynchronised" (the clock's drift beyond ±500 ppm: nothing is known); None when
+    #: there is one.
     altitude_null_reason: Optional[str] = None
 
     @property

@@ -21,6 +21,10 @@ offset_ns + drift · (local - reference)``.
   frame; genuine frames come between) is not used and is counted in
   ``time_travel``: one forged frame no longer wipes the clock sync, and 41 in
   a row make one reboot, not 41.
+- **Unsynchronised**: a fitted drift beyond ``MAX_PLAUSIBLE_DRIFT`` (±500 ppm)
+  is no pair of crystals but a broken input (a log played faster than real
+  time); ``implausible_drift`` says so, and the telemetry then gives no value
+  at all rather than values stamped by a broken fit.
 
 Pure: every time is an argument, in integer nanoseconds.
 """
@@ -35,6 +39,9 @@ SOURCES = ("timesync", "message_times", "none")
 #: Messages in a row whose time stepped back that make a reboot.
 REBOOT_CONFIRMATIONS = 3
 MAX_DRIFT = 200e-6
+#: Beyond this the two clocks cannot both be crystals (a log sent faster than real time
+#: gives 10^6 ppm): the clock is unsynchronised and nothing is stamped by it.
+MAX_PLAUSIBLE_DRIFT = 500e-6
 ARRIVAL_REFIT_NS = 200_000_000
 
 
@@ -118,6 +125,8 @@ class ClockSync:
         self.reboots = 0
         #: Times that stepped back without making a reboot (not used).
         self.time_travel = 0
+        #: The drift of the last fit when it is beyond MAX_PLAUSIBLE_DRIFT, else None.
+        self.implausible_drift: Optional[float] = None
         # Estimates are cached: every message carries a time, and refitting on
         # each would cost more than the rest of the telemetry together.
         self._timesync_estimate: Optional[ClockEstimate] = None
@@ -137,6 +146,7 @@ class ClockSync:
             self._timesync.clear()
             self._arrivals.clear()
             self._timesync_estimate = self._arrival_estimate = None
+            self.implausible_drift = None
             last = None
         self._backsteps_in_row = 0
         # Jitter reorders messages by milliseconds: keep the newest time seen.
@@ -225,6 +235,7 @@ class ClockSync:
         if span < self._min_span_ns or len(chosen) < 3:
             return 0.0
         _, drift, _ = _fit(chosen)
+        self.implausible_drift = drift if abs(drift) > MAX_PLAUSIBLE_DRIFT else None
         # Crystals are good to tens of ppm; a steeper line is noise or a step.
         return max(-MAX_DRIFT, min(MAX_DRIFT, drift))
 

@@ -43,6 +43,7 @@ class Envelope:
     max_amsl_m: float
     max_agl_m: float
     max_climb_rate_mps: float
+    max_ground_speed_mps: float
     #: Two sources of one height (GLOBAL_POSITION_INT and ALTITUDE both give AMSL) and
     #: GPS noise differ by this much at the same instant without either being wrong.
     height_noise_m: float
@@ -54,6 +55,7 @@ class Envelope:
             max_amsl_m=config.max_amsl_m,
             max_agl_m=config.max_agl_m,
             max_climb_rate_mps=config.max_climb_rate_mps,
+            max_ground_speed_mps=config.max_ground_speed_mps,
             height_noise_m=config.height_noise_m,
         )
 
@@ -86,11 +88,18 @@ def value_problem(channel: str, value: Tuple[float, ...], envelope: Envelope) ->
     return None
 
 
+#: GPS noise a position may jump by at one instant without being wrong.
+POSITION_NOISE_M = 50.0
+#: Degrees of longitude a metre is at most, where a vehicle is likely (80° of latitude):
+#: a position is extrapolated no faster than the ground speed in these.
+METRES_PER_DEGREE_AT_80 = 19_400.0
+
+
 class _RateGate:
-    """The last accepted height of one channel, and the rejections since."""
+    """The last accepted value of one channel, and the rejections since."""
 
     def __init__(self) -> None:
-        self.anchor: Optional[Tuple[int, float]] = None
+        self.anchor: Optional[Tuple[int, Tuple[float, ...]]] = None
         self.in_row = 0
 
 
@@ -99,7 +108,9 @@ class Gates:
 
     def __init__(self, envelope: Envelope) -> None:
         self.envelope = envelope
-        self._rates: Dict[str, _RateGate] = {name: _RateGate() for name in RATE_GATED}
+        self._rates: Dict[str, _RateGate] = {
+            name: _RateGate() for name in (*RATE_GATED, "position")
+        }
         #: Rejections by "channel: reason", and re-anchored rate gates by channel.
         self.rejected: Dict[str, int] = {}
 
@@ -122,17 +133,30 @@ class Gates:
         gate = self._rates.get(channel)
         if gate is None:
             return True
-        height = value[0]
         if gate.anchor is not None:
             anchor_ns, anchor = gate.anchor
             seconds = abs(t_local_ns - anchor_ns) / 1e9
-            allowed = self.envelope.max_climb_rate_mps * seconds + self.envelope.height_noise_m
-            if abs(height - anchor) > allowed:
+            if channel == "position":
+                moved = _ground_distance_m(anchor, value)
+                allowed = self.envelope.max_ground_speed_mps * seconds + POSITION_NOISE_M
+                too_fast = "faster than the ground speed"
+            else:
+                moved = abs(value[0] - anchor[0])
+                allowed = self.envelope.max_climb_rate_mps * seconds + self.envelope.height_noise_m
+                too_fast = "faster than the climb rate"
+            if moved > allowed:
                 gate.in_row += 1
                 if gate.in_row < REANCHOR_AFTER:
-                    self._count(f"{channel}: faster than the climb rate")
+                    self._count(f"{channel}: {too_fast}")
                     return False
                 self._count(f"{channel}: re-anchored after {REANCHOR_AFTER} rejections")
-        gate.anchor = (t_local_ns, height)
+        gate.anchor = (t_local_ns, value)
         gate.in_row = 0
         return True
+
+
+def _ground_distance_m(a: Tuple[float, ...], b: Tuple[float, ...]) -> float:
+    """Metres between two (lat, lon) on the local tangent plane (ample for a gate)."""
+    north = (b[0] - a[0]) * 111_320.0
+    east = (b[1] - a[1]) * 111_320.0 * math.cos(math.radians((a[0] + b[0]) / 2.0))
+    return math.hypot(north, east)

@@ -29,7 +29,7 @@ from onboard.core.geometry import (
 from onboard.core.georef import meters_per_degree
 from onboard.core.isa import height_above_reference_m
 from onboard.core.mavlink_map import Observation, observations
-from onboard.core.plausibility import RATE_GATED, Envelope, Gates
+from onboard.core.plausibility import METRES_PER_DEGREE_AT_80, RATE_GATED, Envelope, Gates
 from onboard.core.timeline import QuaternionTimeline, Reading, VectorTimeline
 from onboard.types import Camera, Quaternion, Sourced, TelemetryConfig, VehicleState
 
@@ -61,12 +61,11 @@ class Telemetry:
         self._max_age_ns = int(config.max_age_ms * 1e6)
         self.gates = Gates(Envelope.of(config))
         # Heights are extrapolated no faster than the vehicle can climb.
+        rates = dict.fromkeys(RATE_GATED, config.max_climb_rate_mps)
+        # A position no faster than the ground speed, in degrees of the narrowest longitude.
+        rates["position"] = config.max_ground_speed_mps / METRES_PER_DEGREE_AT_80
         self._vectors: Dict[str, VectorTimeline] = {
-            name: VectorTimeline(
-                history,
-                extrapolation_ns,
-                config.max_climb_rate_mps if name in RATE_GATED else None,
-            )
+            name: VectorTimeline(history, extrapolation_ns, rates.get(name))
             for name in _SCALAR_CHANNELS
         }
         self._attitude = QuaternionTimeline(history, extrapolation_ns)
@@ -230,7 +229,12 @@ class Telemetry:
         return found
 
     def state_at(self, t_local_ns: int) -> VehicleState:
-        """The vehicle's state at a local instant, from the data that supports it."""
+        """The vehicle's state at a local instant, from the data that supports it; nothing
+        at all while the clock is unsynchronised (its drift beyond ±500 ppm): every value
+        was stamped by a broken fit."""
+        estimate = self.clock.estimate(t_local_ns)
+        if estimate is not None and self.clock.implausible_drift is not None:
+            return _unsynchronised(t_local_ns)
         stale: List[str] = []
         attitude_reading, attitude_fresh = self._lookup(self._attitude, t_local_ns)
         attitude: Optional[Quaternion] = None
@@ -278,7 +282,6 @@ class Telemetry:
             elif attitude is not None:
                 camera = camera_to_ned(attitude, gimbal, gimbal_frame)
 
-        estimate = self.clock.estimate(t_local_ns)
         return VehicleState(
             t_local_ns=t_local_ns,
             t_boot_ns=None if estimate is None else t_local_ns - estimate.offset_at(t_local_ns),
@@ -307,6 +310,29 @@ _SOURCE_CHANNEL = {
     "relative": "altitude_relative",
     "barometric": "pressure",
 }
+
+
+def _unsynchronised(t_local_ns: int) -> VehicleState:
+    return VehicleState(
+        t_local_ns=t_local_ns,
+        t_boot_ns=None,
+        altitude_agl=None,
+        altitude_candidates=(),
+        altitude_relative_m=None,
+        altitude_amsl_m=None,
+        altitude_gps_m=None,
+        lat_deg=None,
+        lon_deg=None,
+        attitude=None,
+        attitude_age_ns=None,
+        gimbal=None,
+        gimbal_frame=None,
+        gimbal_age_ns=None,
+        camera_to_ned=None,
+        off_nadir_deg=None,
+        stale=("clock",),
+        altitude_null_reason="unsynchronised",
+    )
 
 
 def _quaternion(value: Tuple[float, ...]) -> Quaternion:

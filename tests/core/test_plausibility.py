@@ -127,3 +127,39 @@ def test_the_state_says_why_the_altitude_is_null() -> None:
     assert telemetry.state_at(1000 * MS).altitude_null_reason is None
     assert telemetry.state_at(1200 * MS).altitude_null_reason is None  # 200 ms: fresh
     assert telemetry.state_at(1600 * MS).altitude_null_reason == "stale"
+
+
+def test_a_log_sent_faster_than_real_time_leaves_the_clock_unsynchronised() -> None:
+    # A flight played at twice its pace: the autopilot's clock runs at 2× ours (a drift of
+    # 10^6 ppm). It reported 162 m where the log never exceeds 66 m; now nothing.
+    telemetry = flying()
+    for step in range(0, 300):  # 30 s of our time, 60 s of the autopilot's
+        local_ms = 1000 + step * 100
+        feed(telemetry, "GLOBAL_POSITION_INT", position(2 * local_ms, 40.0 + step * 0.01), local_ms)
+    state = telemetry.state_at(30_900 * MS)
+    assert telemetry.clock.implausible_drift is not None
+    assert abs(telemetry.clock.implausible_drift) > 500e-6
+    assert state.altitude_agl is None
+    assert state.altitude_null_reason == "unsynchronised"
+    assert state.lat_deg is None
+    assert state.t_boot_ns is None
+
+
+def test_a_real_crystal_drift_keeps_the_clock() -> None:
+    telemetry = flying()
+    for step in range(0, 300):  # 40 ppm: a cheap crystal
+        local_ms = 1000 + step * 100
+        boot_ms = int(local_ms * (1 + 40e-6))
+        feed(telemetry, "GLOBAL_POSITION_INT", position(boot_ms, 40.0), local_ms)
+    state = telemetry.state_at(30_900 * MS)
+    assert telemetry.clock.implausible_drift is None
+    assert state.altitude_agl is not None
+
+
+def test_a_position_that_jumps_faster_than_the_ground_speed_is_rejected() -> None:
+    gates = Gates(ENVELOPE)
+    assert gates.check("position", (48.52, 9.06), 0)
+    # 100 m/s for 0.1 s plus 50 m of noise allow 60 m; 0.001° of latitude is 111 m.
+    assert not gates.check("position", (48.521, 9.06), 100 * MS)
+    assert gates.check("position", (48.5202, 9.06), 100 * MS)  # 22 m
+    assert gates.rejected == {"position: faster than the ground speed": 1}
