@@ -19,8 +19,10 @@ offset_ns + drift · (local - reference)``.
   it restarted; every sample is dropped, the count of reboots goes up, and
   estimation starts again. A time that steps back alone (a replayed or forged
   frame; genuine frames come between) is not used and is counted in
-  ``time_travel``: one forged frame no longer wipes the clock sync, and 41 in
-  a row make one reboot, not 41.
+  ``time_travel``: one forged frame no longer wipes the clock sync, 41 in a
+  row make one reboot, not 41, and a reboot within ``REBOOT_MIN_INTERVAL_NS``
+  of the last is none (bursts of three forged frames cannot wipe it again and
+  again).
 - **Unsynchronised**: a fitted drift beyond ``MAX_PLAUSIBLE_DRIFT`` (±500 ppm)
   is no pair of crystals but a broken input (a log played faster than real
   time); ``implausible_drift`` says so, and the telemetry then gives no value
@@ -38,6 +40,8 @@ from typing import Deque, List, Optional, Tuple
 SOURCES = ("timesync", "message_times", "none")
 #: Messages in a row whose time stepped back that make a reboot.
 REBOOT_CONFIRMATIONS = 3
+#: At most one reboot in this long (local time): an autopilot takes seconds to boot.
+REBOOT_MIN_INTERVAL_NS = 10_000_000_000
 MAX_DRIFT = 200e-6
 #: Beyond this the two clocks cannot both be crystals (a log sent faster than real time
 #: gives 10^6 ppm): the clock is unsynchronised and nothing is stamped by it.
@@ -122,6 +126,7 @@ class ClockSync:
         self._arrivals: Deque[_Sample] = deque(maxlen=max_samples)
         self._last_remote_ns: Optional[int] = None
         self._backsteps_in_row = 0
+        self._last_reboot_local_ns: Optional[int] = None
         self.reboots = 0
         #: Times that stepped back without making a reboot (not used).
         self.time_travel = 0
@@ -134,15 +139,22 @@ class ClockSync:
 
     # -- samples -----------------------------------------------------------
 
-    def _note_remote(self, remote_ns: int) -> bool:
+    def _note_remote(self, remote_ns: int, local_ns: int) -> bool:
         """Take a remote time; False when it stepped back and is not (yet) a reboot."""
         last = self._last_remote_ns
         if last is not None and remote_ns < last - self._reboot_backstep_ns:
             self._backsteps_in_row += 1
-            if self._backsteps_in_row < REBOOT_CONFIRMATIONS:
+            recent = (
+                self._last_reboot_local_ns is not None
+                and local_ns - self._last_reboot_local_ns < REBOOT_MIN_INTERVAL_NS
+            )
+            if self._backsteps_in_row < REBOOT_CONFIRMATIONS or recent:
+                # Not yet confirmed, or a reboot again within seconds of the last: no
+                # autopilot boots that fast; it is a replay or a forgery, not used.
                 self.time_travel += 1
                 return False
             self.reboots += 1
+            self._last_reboot_local_ns = local_ns
             self._timesync.clear()
             self._arrivals.clear()
             self._timesync_estimate = self._arrival_estimate = None
@@ -156,7 +168,7 @@ class ClockSync:
     def add_timesync(self, sent_local_ns: int, remote_ns: int, received_local_ns: int) -> bool:
         """One TIMESYNC exchange; False (and ignored) when the times cannot be one."""
         rtt = received_local_ns - sent_local_ns
-        if rtt < 0 or remote_ns <= 0 or not self._note_remote(remote_ns):
+        if rtt < 0 or remote_ns <= 0 or not self._note_remote(remote_ns, received_local_ns):
             return False
         midpoint = sent_local_ns + rtt // 2
         self._timesync.append(_Sample(midpoint, midpoint - remote_ns, rtt))
@@ -166,7 +178,7 @@ class ClockSync:
 
     def add_message_time(self, remote_ns: int, arrival_local_ns: int) -> None:
         """A message's own time (``time_boot_ms`` · 1e6) and when it arrived."""
-        if remote_ns <= 0 or not self._note_remote(remote_ns):
+        if remote_ns <= 0 or not self._note_remote(remote_ns, arrival_local_ns):
             return
         sample = _Sample(arrival_local_ns, arrival_local_ns - remote_ns, 0)
         self._arrivals.append(sample)

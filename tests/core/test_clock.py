@@ -165,3 +165,16 @@ def test_impossible_exchanges_are_ignored() -> None:
     assert not clock.add_timesync(10 * S, 5 * S, 9 * S)  # answered before asked
     assert not clock.add_timesync(10 * S, 0, 11 * S)
     assert clock.estimate() is None
+
+
+def test_bursts_of_forged_times_make_one_reboot_in_ten_seconds() -> None:
+    clock = ClockSync()
+    t = 1
+    for _burst in range(5):  # three old times each second, the genuine ones between
+        for _ in range(10):
+            clock.add_message_time(500 * S + t * 100 * MS, t * 100 * MS)
+            t += 1
+        for _ in range(3):
+            clock.add_message_time(1 * S, t * 100 * MS)
+    assert clock.reboots == 1
+    assert clock.time_travel == 5 * 3 - 1
