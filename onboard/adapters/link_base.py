@@ -144,6 +144,7 @@ class TelemetryLinkBase:
 
     def health(self) -> LinkHealth:
         self.stats.reboots = self.telemetry.clock.reboots
+        self.stats.time_travel = self.telemetry.clock.time_travel
         return self.stats.snapshot(self._now_ns())
 
     async def wait_locked(self, timeout_s: float) -> bool:

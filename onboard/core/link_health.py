@@ -37,6 +37,8 @@ class LinkHealth:
     refused: Tuple[Tuple[str, int], ...] = ()
     #: Frames that carried a MAVLink 2 signature no key was configured to verify.
     signed_unverified: int = 0
+    #: Autopilot times that stepped back without making a reboot (not used).
+    time_travel: int = 0
     #: Locks and re-locks, newest last (the last 20), and how many there were in all.
     events: Tuple[str, ...] = ()
     event_count: int = 0
@@ -62,6 +64,7 @@ class LinkStats:
         self.queue_drops = 0
         self.refused: Dict[str, int] = {}
         self.signed_unverified = 0
+        self.time_travel = 0
         self.events: List[str] = []
         self.event_count = 0
         self._lost_before_reset = 0
@@ -161,6 +164,7 @@ class LinkStats:
             queue_drops=self.queue_drops,
             refused=tuple(sorted(self.refused.items())),
             signed_unverified=self.signed_unverified,
+            time_travel=self.time_travel,
             events=tuple(self.events),
             event_count=self.event_count,
         )

@@ -97,6 +97,7 @@ def link_health_record(health: LinkHealth) -> Dict[str, Any]:
         "queue_drops": health.queue_drops,
         "refused": dict(health.refused),
         "signed_unverified": health.signed_unverified,
+        "time_travel": health.time_travel,
     }
 
 

@@ -134,6 +134,7 @@ def test_a_reboot_is_detected_and_streams_are_asked_for_again() -> None:
     flown = fly(6.0, reboot_at_s=2.0, start_at_s=0.0)
     assert flown.autopilot.reboots == 1
     assert flown.health.reboots == 1
+    assert flown.health.time_travel == 2  # the two times before the third confirmed it
     # Streams were requested at lock and again after the reboot.
     requests = [c for c in flown.autopilot.commands if int(c[1]) == 31]
     assert len(requests) >= 2
