@@ -53,23 +53,35 @@ def _chunks(data: bytes) -> List[Tuple[int, int]]:
     return found
 
 
-def _peak_rss_mb(*args: str) -> Tuple[str, float]:
-    """``onboard ARGS`` run to its end: its stderr, and its own peak RSS in MB (wait4's, of
-    this child alone: RUSAGE_CHILDREN would be the largest child the suite ever ran)."""
-    import os
-    import tempfile
+#: Runs ``onboard ARGS`` and, as it exits, prints the peak RSS of its own memory map
+#: (VmHWM). Not wait4's ru_maxrss: exec carries the parent's high-water mark into it, and
+#: the parent here is a test process of a gigabyte and more.
+_MEASURED = """
+import runpy, sys
+sys.argv = ["onboard", *sys.argv[1:]]
+try:
+    runpy.run_module("onboard", run_name="__main__")
+finally:
+    with open("/proc/self/status") as status:
+        kb = next(line.split()[1] for line in status if line.startswith("VmHWM:"))
+    print("VmHWM", kb, file=sys.stderr)
+"""
 
-    with tempfile.TemporaryFile() as err:
-        child = subprocess.Popen(
-            [sys.executable, "-m", "onboard", *args],
-            stdout=subprocess.DEVNULL,
-            stderr=err,
-            cwd=ROOT,
-        )
-        _, _, usage = os.wait4(child.pid, 0)
-        child.returncode = 0  # reaped here, not by Popen
-        err.seek(0)
-        return err.read().decode(errors="replace"), usage.ru_maxrss / 1024.0
+
+def _peak_rss_mb(*args: str) -> Tuple[str, float]:
+    """``onboard ARGS`` run to its end: its stderr, and its own peak RSS in MB."""
+    done = subprocess.run(
+        [sys.executable, "-c", _MEASURED, *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+        check=False,
+    )
+    lines = done.stderr.strip().splitlines()
+    assert lines, done
+    assert lines[-1].startswith("VmHWM "), done.stderr
+    return "\n".join(lines[:-1]), int(lines[-1].split()[1]) / 1024.0
 
 
 def test_a_chunk_that_declares_gigabytes_is_not_inflated(tmp_path: Path) -> None:
