@@ -9,14 +9,15 @@ closes it again, and says in one line what is wrong and under which key.
 
 from __future__ import annotations
 
-import errno
 import os
 import socket
 from pathlib import Path
-from typing import List, Optional, Tuple
+from typing import List
 
+from onboard.adapters.sockets import bind_problem
 from onboard.config import Config
 from onboard.errors import OnboardError
+from onboard.settings import host_port
 from onboard.types import CaptureConfig, RecorderConfig, ZenohConfig
 
 
@@ -49,44 +50,17 @@ def _tls_files(zenoh: ZenohConfig) -> List[str]:
     return found
 
 
-def _bind_problem(kind: int, host: str, port: int) -> Optional[str]:
-    """Why ``host:port`` cannot be bound (the port held, the address not ours), or None."""
-    try:
-        infos = socket.getaddrinfo(host, port, type=kind)
-    except socket.gaierror as error:
-        return f"{host} does not resolve ({error.strerror})"
-    family, _, _, _, address = infos[0]
-    probe = socket.socket(family, kind)
-    try:
-        if kind == socket.SOCK_STREAM:
-            # A listener in TIME_WAIT is no obstacle; a live one is.
-            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        probe.bind(address)
-    except OSError as error:
-        if error.errno == errno.EADDRINUSE:
-            return f"port {port} is in use by another process"
-        return f"cannot be bound: {error.strerror}"
-    finally:
-        probe.close()
-    return None
-
-
-def _host_port(address: str) -> Tuple[str, int]:
-    host, _, port = address.split("?", 1)[0].split("#", 1)[0].rpartition(":")
-    return host.strip("[]"), int(port)
-
-
 def _zenoh_ports(zenoh: ZenohConfig) -> List[str]:
     found = []
     for endpoint in zenoh.listen:
         protocol, _, address = endpoint.partition("/")
         if protocol not in ("tcp", "tls", "ws", "udp", "quic"):
             continue
-        host, port = _host_port(address)
+        host, port = host_port(address)
         if port == 0:
             continue  # any free port
         kind = socket.SOCK_DGRAM if protocol in ("udp", "quic") else socket.SOCK_STREAM
-        problem = _bind_problem(kind, host, port)
+        problem = bind_problem(kind, host, port)
         if problem:
             found.append(f"zenoh.listen {endpoint}: {problem}")
     return found
@@ -94,25 +68,12 @@ def _zenoh_ports(zenoh: ZenohConfig) -> List[str]:
 
 def _telemetry(connection: str) -> List[str]:
     if connection.startswith("udpin:"):
-        host, port = _host_port(connection[len("udpin:") :])
-        # Without SO_REUSEADDR: pymavlink binds with it, and would share the port silently.
         try:
-            probe = socket.socket(
-                socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM
-            )
-        except OSError:
-            return []
-        try:
-            probe.bind((host or "0.0.0.0", port))
-        except OSError as error:
-            if error.errno == errno.EADDRINUSE:
-                return [
-                    f"telemetry.connection {connection}: port {port} is in use by another process"
-                ]
-            return [f"telemetry.connection {connection}: cannot be bound: {error.strerror}"]
-        finally:
-            probe.close()
-        return []
+            host, port = host_port(connection[len("udpin:") :])
+        except ValueError:
+            return []  # the link says what is wrong with the string itself
+        problem = bind_problem(socket.SOCK_DGRAM, host, port)
+        return [f"telemetry.connection {connection}: {problem}"] if problem else []
     device = connection.split(",", 1)[0]
     if device.startswith("/dev/") and not os.path.exists(device):
         return [f"telemetry.connection {connection}: no device {device}"]

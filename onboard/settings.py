@@ -104,6 +104,16 @@ _HOSTNAME = re.compile(
 )
 
 
+def host_port(address: str) -> Tuple[str, int]:
+    """``HOST:PORT`` (with Zenoh's ``?options`` and ``#metadata`` dropped, an IPv6 host's
+    brackets taken off) as (host, port); ValueError when there is no port number within
+    0–65535. The one parser of a listen address, for the settings and for ``config check``."""
+    host, colon, port = address.split("?", 1)[0].split("#", 1)[0].rpartition(":")
+    if not colon or not port.isdigit() or int(port) > 65535:
+        raise ValueError(f"no port within 0-65535 in {address!r}")
+    return host.strip("[]"), int(port)
+
+
 def zenoh_endpoint(value: str) -> Optional[str]:
     """``PROTOCOL/ADDRESS`` as Zenoh parses it: a known protocol, and for the IP ones a
     host (an IPv4 or [IPv6] literal, or a name) and a port within 0–65535. Checked here,
@@ -117,8 +127,12 @@ def zenoh_endpoint(value: str) -> Optional[str]:
     if protocol not in ZENOH_IP_PROTOCOLS:
         known = ", ".join((*ZENOH_IP_PROTOCOLS, *ZENOH_PATH_PROTOCOLS))
         return f"must use a protocol Zenoh knows ({known}), not {protocol!r}"
-    host, colon, port = address.rpartition(":")
-    if not colon or not host or not port.isdigit() or int(port) > 65535:
+    try:
+        host_port(address)
+    except ValueError:
+        return "must give HOST:PORT with a port within 0-65535"
+    host = address.rpartition(":")[0]
+    if not host:
         return "must give HOST:PORT with a port within 0-65535"
     try:
         if host.startswith("["):

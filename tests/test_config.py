@@ -309,3 +309,14 @@ def test_the_manual_lists_every_key_as_declared() -> None:
         assert f"### `[{section.name}]`" in page
         for key in section.keys:
             assert f"| `{key.name}` |" in page
+
+
+def test_one_parser_reads_a_listen_address_for_the_settings_and_config_check() -> None:
+    from onboard.settings import host_port
+
+    assert host_port("127.0.0.1:7448") == ("127.0.0.1", 7448)
+    assert host_port("[::1]:7448?iface=lo#meta") == ("::1", 7448)
+    assert host_port(":14551") == ("", 14551)  # udpin:0.0.0.0 spelled short
+    for bad in ("127.0.0.1", "127.0.0.1:port", "127.0.0.1:70000", "[::1]"):
+        with pytest.raises(ValueError, match="no port"):
+            host_port(bad)

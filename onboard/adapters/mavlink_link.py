@@ -43,12 +43,14 @@ from onboard.adapters.link_base import (
 )
 from onboard.adapters.protocols import MavlinkConnection, UdpServerConnection
 from onboard.adapters.pymavlink_import import mavutil
+from onboard.adapters.sockets import bind_problem
 from onboard.core.autopilot_lock import AutopilotLock
 from onboard.core.link_health import LinkHealth
 from onboard.core.mavlink_map import STREAMS_HZ
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
 from onboard.ports import RawListener
+from onboard.settings import host_port
 from onboard.types import TelemetryConfig
 
 QUEUE_LIMIT = 4096
@@ -328,20 +330,13 @@ def _refuse_a_bound_port(connection: str) -> None:
     socket would share the port and take the stream, silently)."""
     if not connection.startswith("udpin:"):
         return
-    host, _, port = connection[len("udpin:") :].rpartition(":")
     try:
-        address = (host or "0.0.0.0", int(port))
-        family = socket.AF_INET6 if ":" in address[0] else socket.AF_INET
-        probe = socket.socket(family, socket.SOCK_DGRAM)
-    except (ValueError, OSError):
+        host, port = host_port(connection[len("udpin:") :])
+    except ValueError:
         return  # pymavlink says what is wrong with the string itself
-    try:
-        probe.bind(address)  # without SO_REUSEADDR: fails when anyone holds the port
-    except OSError as error:
-        if error.errno == errno.EADDRINUSE:
-            raise MavlinkLinkError(
-                f"telemetry.connection {connection!r}: port {address[1]} is already bound by "
-                "another process (a second service, a GCS or a router on the same port)"
-            ) from None
-    finally:
-        probe.close()
+    problem = bind_problem(socket.SOCK_DGRAM, host, port)
+    if problem and "in use" in problem:
+        raise MavlinkLinkError(
+            f"telemetry.connection {connection!r}: {problem} (a second service, a GCS or a "
+            "router on the same port)"
+        )

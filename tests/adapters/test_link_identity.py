@@ -159,7 +159,7 @@ def test_a_port_bound_by_another_process_is_one_line() -> None:
             pass
 
     try:
-        with pytest.raises(MavlinkLinkError, match=f"port {port} is already bound"):
+        with pytest.raises(MavlinkLinkError, match=f"port {port} is in use by another process"):
             asyncio.run(main())
     finally:
         holder.close()

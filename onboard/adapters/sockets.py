@@ -1,0 +1,41 @@
+"""Whether a local address can be bound, asked before a listener opens it.
+
+One probe for every listener: ``config check`` asks it of the Zenoh listen
+endpoints and the MAVLink ``udpin`` port, and the MAVLink link asks it again as
+it opens (pymavlink binds with ``SO_REUSEADDR`` and would share a held port
+silently, the other process taking the stream).
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+from typing import Optional
+
+
+def bind_problem(kind: int, host: str, port: int) -> Optional[str]:
+    """Why ``host:port`` cannot be bound for ``kind`` (``socket.SOCK_STREAM`` or
+    ``SOCK_DGRAM``) — the port held by another process, the address not ours, the name
+    unresolved — in words, or None when it can. An empty host is every address."""
+    try:
+        infos = socket.getaddrinfo(host or "0.0.0.0", port, type=kind)
+    except socket.gaierror as error:
+        return f"{host} does not resolve ({error.strerror})"
+    family, _, _, _, address = infos[0]
+    try:
+        probe = socket.socket(family, kind)
+    except OSError as error:
+        return f"cannot be bound: {error.strerror}"
+    try:
+        if kind == socket.SOCK_STREAM:
+            # A listener in TIME_WAIT is no obstacle; a live one is. (Never for UDP:
+            # with SO_REUSEADDR a datagram socket would share a port that is held.)
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        probe.bind(address)
+    except OSError as error:
+        if error.errno == errno.EADDRINUSE:
+            return f"port {port} is in use by another process"
+        return f"cannot be bound: {error.strerror}"
+    finally:
+        probe.close()
+    return None
