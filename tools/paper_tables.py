@@ -63,7 +63,11 @@ BUDGET_MINUTES = 15.0
 BUDGET_THREADS = 1
 #: The adaptive rows' reference area: a car covers 225 px² (23.7 × 9.5 px, 19 cm/px).
 REFERENCE_AREA_PX2 = 225.0
-BEV_SAMPLES = ["--batch", "16", "--crop", "256", "--reference-area-px2", f"{REFERENCE_AREA_PX2:g}"]
+#: Packed crops (``tools/train.py --pack``): low frames, shrunk below a crop, share it.
+BEV_SAMPLES = [
+    *("--batch", "16", "--crop", "256", "--pack"),
+    *("--reference-area-px2", f"{REFERENCE_AREA_PX2:g}"),
+]
 #: The rows of the previous bundled expert's reference area (2.0.0).
 BEV_SAMPLES_R450 = [*BEV_SAMPLES[:-1], "450"]
 FPN_SAMPLES = ["--batch", "8", "--crop", "320"]

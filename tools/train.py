@@ -3,7 +3,7 @@
     python3 tools/dev.py tool train --dataset DIR --net bev --out runs/train/bev
         [--resize adaptive|fixed] [--input 1280x736] [--iterations 1500]
         [--max-minutes 45] [--batch 16] [--crop 256] [--reference-area-px2 225]
-        [--train-split train] [--eval-split test] [--threads 2] [--seed 0]
+        [--train-split train] [--eval-split test] [--threads 2] [--seed 0] [--pack]
 
 ``--net bev`` (EfficientNet-B0 cut at stride 8, one head) trains by default
 on the nadir images only, each resized by the Adaptive Resizer core from its
@@ -14,7 +14,10 @@ pyramid) trains by default on every image letterboxed to the fixed
 the FPN net adaptively). Pre-processing is the runtime's own
 (:func:`onboard.preprocess.prepare_input`); training samples are
 random crops of it, flipped (and, for nadir images, rotated by quarter
-turns: the ground has no up).
+turns: the ground has no up). With ``--pack`` (the BEV recipe's) an input
+smaller than a crop shares it with the next ones, row by row: a frame flown
+low shrinks to a fraction of a crop, and alone it would be mostly black
+padding (:func:`packed_crop`).
 
 The loss is anchor-free: every object is assigned to the cells of its level
 (by its longer side: < 64 px stride 8, < 128 px stride 16, else stride 32)
@@ -200,26 +203,78 @@ class Dataset:
         return tensor, plan, boxes_native_to_input(boxes, plan), classes
 
 
-def random_crop(
-    tensor: np.ndarray, boxes: np.ndarray, classes: np.ndarray, crop: int, rng: random.Random
+def random_window(
+    tensor: np.ndarray,
+    boxes: np.ndarray,
+    classes: np.ndarray,
+    width: int,
+    height: int,
+    rng: random.Random,
 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A crop × crop window (padded where the input is smaller); boxes cut to it.
+    """A random window of at most ``width`` × ``height`` of the input (smaller where the
+    input is), and the boxes cut to it.
 
     An object keeps its box only when at least 40 % of it stays inside: a
     sliver of a car is not a car.
     """
-    _, height, width = tensor.shape
-    x0 = rng.randint(0, max(0, width - crop))
-    y0 = rng.randint(0, max(0, height - crop))
-    window = np.zeros((3, crop, crop), dtype=np.float32)
-    part = tensor[:, y0 : y0 + crop, x0 : x0 + crop]
-    window[:, : part.shape[1], : part.shape[2]] = part
+    _, in_height, in_width = tensor.shape
+    x0 = rng.randint(0, max(0, in_width - width))
+    y0 = rng.randint(0, max(0, in_height - height))
+    part = tensor[:, y0 : y0 + height, x0 : x0 + width]
+    limit = np.array([part.shape[2], part.shape[1]] * 2, dtype=np.float64)
     moved: np.ndarray = boxes - np.array([x0, y0, x0, y0], dtype=np.float64)
-    clipped: np.ndarray = np.clip(moved, 0, crop)
+    clipped: np.ndarray = np.clip(moved, 0, limit)
     area = np.prod(np.clip(moved[:, 2:] - moved[:, :2], 1e-9, None), axis=1)
     kept_area = np.prod(np.clip(clipped[:, 2:] - clipped[:, :2], 0, None), axis=1)
     keep = (kept_area >= 0.4 * area) & ((clipped[:, 2:] - clipped[:, :2]).min(axis=1) >= 1.0)
-    return window, clipped[keep], classes[keep]
+    return part, clipped[keep], classes[keep]
+
+
+def random_crop(
+    tensor: np.ndarray, boxes: np.ndarray, classes: np.ndarray, crop: int, rng: random.Random
+) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A crop × crop window (padded where the input is smaller); boxes cut to it."""
+    part, boxes, classes = random_window(tensor, boxes, classes, crop, crop, rng)
+    window = np.zeros((3, crop, crop), dtype=np.float32)
+    window[:, : part.shape[1], : part.shape[2]] = part
+    return window, boxes, classes
+
+
+#: A packed window leaves no strip narrower than this unfilled (input pixels).
+PACK_MIN_STRIP_PX = 32
+
+
+def packed_crop(
+    samples: Iterator[Tuple[np.ndarray, np.ndarray, np.ndarray]], crop: int, rng: random.Random
+) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A crop × crop window filled with as many inputs as it takes, row by row.
+
+    A low frame, shrunk to the target GSD, is smaller than a crop (at 30 m a
+    1280 × 720 frame becomes 220 × 124 px): padded alone, half the window is
+    black, every low frame is seen without neighbours, and the batch-norm
+    statistics learn the padding. Packed, the window holds ground only, as a
+    high frame's crop does. Each input placed is a random window of what is
+    left of the row (the whole input when it fits), and the boxes move with it.
+    """
+    window = np.zeros((3, crop, crop), dtype=np.float32)
+    boxes: List[np.ndarray] = []
+    classes: List[np.ndarray] = []
+    y = 0
+    while crop - y >= PACK_MIN_STRIP_PX:
+        x, row_height = 0, 0
+        while crop - x >= PACK_MIN_STRIP_PX:
+            tensor, its_boxes, its_classes = next(samples)
+            part, its_boxes, its_classes = random_window(
+                tensor, its_boxes, its_classes, crop - x, crop - y, rng
+            )
+            _, height, width = part.shape
+            window[:, y : y + height, x : x + width] = part
+            boxes.append(its_boxes + np.array([x, y, x, y], dtype=np.float64))
+            classes.append(its_classes)
+            x += width
+            row_height = max(row_height, height)
+        y += row_height
+    return window, np.concatenate(boxes).reshape(-1, 4), np.concatenate(classes)
 
 
 def augment(
@@ -271,25 +326,48 @@ def degrade(window: np.ndarray, rng: random.Random) -> np.ndarray:
 
 
 def batches(
-    dataset: Dataset, batch: int, crop: int, seed: int, degrade_fraction: float = 0.0
+    dataset: Dataset,
+    batch: int,
+    crop: int,
+    seed: int,
+    degrade_fraction: float = 0.0,
+    pack: bool = False,
 ) -> Iterator[Tuple[torch.Tensor, List[torch.Tensor], List[torch.Tensor]]]:
-    """Endless batches of random crops; ``degrade_fraction`` of them through :func:`degrade`."""
+    """Endless batches of random crops; ``degrade_fraction`` of them through :func:`degrade`;
+    with ``pack``, inputs smaller than a crop share it (:func:`packed_crop`)."""
     rng = random.Random(seed)
+
+    def images() -> Iterator[Dict[str, Any]]:
+        while True:
+            order = list(dataset.images)
+            rng.shuffle(order)
+            yield from order
+
+    stream = images()
+
+    def samples(nadir: List[bool]) -> Iterator[Tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        while True:
+            image = next(stream)
+            nadir.append(bool(is_birds_eye(image)))
+            tensor, _, boxes, classes = dataset.load(image)
+            yield tensor, boxes, classes
+
     while True:
-        order = list(dataset.images)
-        rng.shuffle(order)
-        for start in range(0, len(order) - batch + 1, batch):
-            windows, all_boxes, all_classes = [], [], []
-            for image in order[start : start + batch]:
-                tensor, _, boxes, classes = dataset.load(image)
-                window, boxes, classes = random_crop(tensor, boxes, classes, crop, rng)
-                window, boxes = augment(window, boxes, bool(is_birds_eye(image)), rng)
-                if degrade_fraction > 0.0 and rng.random() < degrade_fraction:
-                    window = degrade(window, rng)
-                windows.append(window)
-                all_boxes.append(torch.as_tensor(boxes, dtype=torch.float32))
-                all_classes.append(torch.as_tensor(classes, dtype=torch.int64))
-            yield torch.as_tensor(np.stack(windows)), all_boxes, all_classes
+        windows, all_boxes, all_classes = [], [], []
+        for _ in range(batch):
+            views: List[bool] = []
+            source = samples(views)
+            if pack:
+                window, boxes, classes = packed_crop(source, crop, rng)
+            else:
+                window, boxes, classes = random_crop(*next(source), crop, rng)
+            window, boxes = augment(window, boxes, all(views), rng)
+            if degrade_fraction > 0.0 and rng.random() < degrade_fraction:
+                window = degrade(window, rng)
+            windows.append(window)
+            all_boxes.append(torch.as_tensor(boxes, dtype=torch.float32))
+            all_classes.append(torch.as_tensor(classes, dtype=torch.int64))
+        yield torch.as_tensor(np.stack(windows)), all_boxes, all_classes
 
 
 # -- loss ------------------------------------------------------------------------------
@@ -481,7 +559,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
     optimiser = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     started = time.monotonic()
     history: List[Dict[str, float]] = []
-    stream = batches(data, args.batch, args.crop, args.seed, args.degrade)
+    stream = batches(data, args.batch, args.crop, args.seed, args.degrade, args.pack)
     iteration = 0
     for iteration in range(args.iterations):
         if time.monotonic() - started > args.max_minutes * 60:
@@ -571,6 +649,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             "batch": args.batch,
             "crop": args.crop,
             "degrade": args.degrade,
+            "pack": args.pack,
             "command": recorded_command("tools.train", sys.argv[1:]),
             "torch": torch.__version__,
             "previous": previous,
@@ -651,6 +730,11 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=0.0,
         help="fraction of crops made blurred, recoloured and noisy (see degrade())",
+    )
+    parser.add_argument(
+        "--pack",
+        action="store_true",
+        help="fill each crop with as many inputs as fit (low frames shrink below a crop)",
     )
     parser.add_argument("--lr", type=float, default=2e-3)
     parser.add_argument("--warmup", type=int, default=50)

@@ -246,3 +246,44 @@ def test_degraded_windows_stay_images_and_some_lose_their_fine_detail() -> None:
     assert 0 < len(blurred) < len(outputs)
     # The same seed gives the same window: training stays reproducible.
     assert np.array_equal(outputs[5], train.degrade(window.copy(), random.Random(5)))
+
+
+def test_a_packed_crop_holds_small_inputs_side_by_side_with_their_boxes() -> None:
+    import itertools
+    import random
+
+    import numpy as np
+
+    # Inputs of 40 × 30 px, each a flat grey of its own with one 10 × 6 box.
+    def small(index: int) -> Any:
+        tensor = np.full((3, 30, 40), 0.1 + 0.01 * index, dtype=np.float32)
+        boxes = np.array([[5.0, 5.0, 15.0, 11.0]])
+        return tensor, boxes, np.array([index % 4])
+
+    stream = (small(index) for index in itertools.count())
+    window, boxes, classes = train.packed_crop(stream, 96, random.Random(0))
+    assert window.shape == (3, 96, 96)
+    # Rows of whole inputs while they fit: nothing left black but strips
+    # narrower than PACK_MIN_STRIP_PX (here 96 = 2 × 40 + 16 wide, 3 × 30 + 6 high).
+    black = float((window == 0).all(axis=0).mean())
+    assert black <= 1.0 - (96 - train.PACK_MIN_STRIP_PX + 1) ** 2 / 96**2
+    assert black == pytest.approx(1.0 - (2 * 40) * (3 * 30) / 96**2)
+    assert len(boxes) == len(classes) == 6
+    for x0, y0, x1, y1 in boxes:
+        # Each box lands on its own input's grey, inside the window.
+        assert 0 <= x0 < x1 <= 96
+        assert 0 <= y0 < y1 <= 96
+        patch = window[0, int(y0) : int(y1), int(x0) : int(x1)]
+        assert float(patch.max() - patch.min()) < 1e-6
+    # An input larger than the crop fills it alone, as a random crop would.
+    big = iter([(np.ones((3, 200, 300), dtype=np.float32), np.zeros((0, 4)), np.zeros(0))])
+    window, boxes, _ = train.packed_crop(big, 96, random.Random(0))
+    assert window.shape == (3, 96, 96)
+    assert bool((window == 1).all())
+    assert len(boxes) == 0
+
+
+def test_packed_training_is_recorded(dataset: Path, tmp_path: Path) -> None:
+    record = _train(dataset, tmp_path, "--net", "bev", "--pack")
+    assert record["training"]["pack"] is True
+    assert record["training"]["iterations"] == 2
