@@ -3,12 +3,16 @@
     python3 tools/dev.py tool make_dataset --out data/synth --count 2400 --seed 1
     python3 tools/dev.py tool paper_tables --dataset data/synth --runs runs/tables
         --train-missing [--jobs 2] [--out docs/paper-tables.md] [--json F] [--limit N]
+    python3 tools/dev.py tool paper_tables --dataset data/synth --runs runs/pack
+        --rows bev bev_low25 [--train-missing]
 
 Each row is a detector trained by ``tools/train.py`` with one recipe of
 :data:`VARIANTS` and the **same budget** (:data:`BUDGET_ITERATIONS`
 iterations, :data:`BUDGET_MINUTES` minutes at most, one thread), one folder
 each under ``--runs``; ``--train-missing`` trains the rows without a
-checkpoint, ``--jobs`` at a time. Every model is exported to ONNX and
+checkpoint, ``--jobs`` at a time (the page's rows, or with ``--rows`` those rows,
+whose figures are printed — AP50 by altitude and class, false vehicles per
+megapixel — and the page not written). Every model is exported to ONNX and
 evaluated through the service's own path (:func:`onboard.pipeline.detect_frame`:
 plan, resize, onnxruntime, decode, NMS) on the test split; AP from
 pycocotools, FPS from the timed stages.
@@ -110,6 +114,16 @@ VARIANTS: Dict[str, Variant] = {
     ),
     "bev_seed2": _variant(
         "adaptive, no FPN, Lite0, seed 2", "--net", "bev", "--seed", "2", *BEV_SAMPLES
+    ),
+    "bev_low25_seed2": _variant(
+        "adaptive, no FPN, trained below 25 % of the altitudes, seed 2",
+        "--net",
+        "bev",
+        "--below-altitude-fraction",
+        "0.25",
+        "--seed",
+        "2",
+        *BEV_SAMPLES,
     ),
     "fpn_seed2": _variant(
         "baseline 1280×736, FPN, Lite0, seed 2", "--net", "fpn", "--seed", "2", *FPN_SAMPLES
@@ -545,26 +559,49 @@ def render(
     return "\n".join(lines)
 
 
-def print_rows(args: argparse.Namespace, truth: Dict[str, Any], config: Config) -> int:
+def page_rows() -> List[str]:
+    """The rows the page shows, in the order of :data:`VARIANTS` (a row only ``--rows``
+    evaluates, such as ``bev_low25_seed2``, is not trained for the page)."""
+    shown = {n for names in SUBSETS.values() for n in names} | set(NEGATIVE_ROWS)
+    return [n for n in VARIANTS if n in shown]
+
+
+def print_rows(
+    args: argparse.Namespace, truth: Dict[str, Any], ap_config: Config, config: Config
+) -> int:
     """``--rows``: each row's AP50 on the synthetic and real-ground nadir test frames, by
-    altitude, and its FPS, printed (and written to ``--json``)."""
+    altitude and by class, its FPS, and its false vehicles per megapixel on the real
+    vehicle-free photographs at the service's thresholds, printed (and written to
+    ``--json``)."""
     figures: Dict[str, Dict[str, Any]] = {}
     bins = " | ".join(f"{low:g}–{high:g} m" for low, high in ALTITUDE_BINS_M)
-    print(f"| row | subset | AP50 | AP70 | FPS | {bins} |")
-    print("|---|---|---:|---:|---:|" + "---:|" * len(ALTITUDE_BINS_M))
+    classes = " / ".join(c["name"] for c in sorted(truth["categories"], key=lambda c: c["id"]))
+    print(f"| row | subset | AP50 | AP70 | FPS | {bins} | AP50 {classes} |")
+    print("|---|---|---:|---:|---:|" + "---:|" * len(ALTITUDE_BINS_M) + "---|")
     for name in args.rows:
         model = model_file(name, args.runs)
         for subset in ("nadir", "real"):
             images = subset_images(truth, subset)
             images = images[: args.limit] if args.limit else images
-            found = evaluate_model(model, truth, args.dataset, images, config)
+            found = evaluate_model(model, truth, args.dataset, images, ap_config)
             figures.setdefault(name, {})[subset] = found
             by_bin = " | ".join(_pct(b["AP50"]) for b in found["by_altitude"])
+            by_class = " / ".join(_pct(v) for v in found.get("AP50_by_class", {}).values())
             print(
                 f"| {name} ({found['training']}) | {subset} | {_pct(found['AP50'])} | "
-                f"{_pct(found['AP70'])} | {found['fps']:.1f} | {by_bin} |",
+                f"{_pct(found['AP70'])} | {found['fps']:.1f} | {by_bin} | {by_class} |",
                 flush=True,
             )
+    photos = real_imagery.load_all("test")
+    for name in args.rows:
+        detector = OnnxDetector(model_file(name, args.runs), config.detector)
+        negatives = false_positives.count(detector, config, photos)
+        figures[name]["negatives"] = negatives
+        print(
+            f"{name}: {negatives['false_vehicles_per_mp']:.2f} false vehicles per megapixel "
+            f"({negatives['false_vehicles']} on {negatives['megapixels']:.2f} MP of real "
+            "vehicle-free photographs)"
+        )
     if args.json:
         args.json.write_text(json.dumps(figures, indent=1))
     return 0
@@ -588,7 +625,7 @@ def main(argv: Sequence[str]) -> int:
     )
     args = parser.parse_args(argv)
     if args.train_missing:
-        train_missing(args.dataset, args.runs, list(VARIANTS), max(1, args.jobs))
+        train_missing(args.dataset, args.runs, args.rows or page_rows(), max(1, args.jobs))
     config = default_config()
     # AP needs the whole precision–recall curve: keep low-scoring boxes.
     ap_config = dataclasses.replace(
@@ -596,8 +633,8 @@ def main(argv: Sequence[str]) -> int:
     )
     truth = load_split(args.dataset)
     if args.rows:
-        return print_rows(args, truth, ap_config)
-    models = {name: model_file(name, args.runs) for name in VARIANTS}
+        return print_rows(args, truth, ap_config, config)
+    models = {name: model_file(name, args.runs) for name in page_rows()}
     results: Dict[str, Dict[str, Dict[str, Any]]] = {}
     counts: Dict[str, int] = {}
     for subset, names in SUBSETS.items():

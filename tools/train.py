@@ -176,6 +176,19 @@ class Dataset:
         self.images = kept
         self.boxes = {i["id"]: self.boxes[i["id"]] for i in kept}
 
+    def objects_by_class(self) -> Dict[str, Dict[str, int]]:
+        """The selected images' labelled objects per class: ``whole`` ones, and ``cut`` ones
+        whose box touches the frame's edge (a 16-m semitrailer never fits whole in a frame
+        flown at 10 m, which covers 14 × 8 m: a low training set holds trucks only cut)."""
+        sizes = {i["id"]: (float(i["width"]), float(i["height"])) for i in self.images}
+        counts = {name: {"whole": 0, "cut": 0} for name in self.classes}
+        for image_id, pairs in self.boxes.items():
+            width, height = sizes[image_id]
+            for (x0, y0, x1, y1), category in pairs:
+                cut = x0 <= 0.5 or y0 <= 0.5 or x1 >= width - 0.5 or y1 >= height - 0.5
+                counts[self.classes[category]]["cut" if cut else "whole"] += 1
+        return counts
+
     def altitude_span_m(self) -> Optional[List[float]]:
         altitudes = [float(i["altitude_agl_m"]) for i in self.images if i.get("altitude_agl_m")]
         return [round(min(altitudes), 2), round(max(altitudes), 2)] if altitudes else None
@@ -640,6 +653,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             "random_like_below": args.random_like_below,
             "random_match": args.random_match,
             "altitudes_m": data.altitude_span_m(),
+            "objects": data.objects_by_class(),
             "dataset_info": data.coco.get("info", {}),
         },
         "training": {

@@ -85,3 +85,32 @@ def test_subsets_split_synthetic_nadir_real_ground_and_oblique() -> None:
         s: [i["id"] for i in paper_tables.subset_images(truth, s)] for s in paper_tables.SUBSETS
     }
     assert picked == {"nadir": [1], "real": [2], "oblique": [3]}
+
+
+def test_the_page_trains_only_its_own_rows() -> None:
+    page = paper_tables.page_rows()
+    shown = {n for names in paper_tables.SUBSETS.values() for n in names}
+    assert set(page) == shown | set(paper_tables.NEGATIVE_ROWS)
+    assert "bev_low25_seed2" in paper_tables.VARIANTS
+    assert "bev_low25_seed2" not in page
+    assert list(page) == [n for n in paper_tables.VARIANTS if n in page]
+
+
+def test_rows_print_ap_by_altitude_and_class_and_false_vehicles(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    make(tmp_path, 4, seed=5, oblique_fraction=0.0, splits=(0.0, 0.0, 1.0), progress=False)
+    out = tmp_path / "rows.json"
+    runs = tmp_path / "runs"
+    args = ["--dataset", str(tmp_path), "--runs", str(runs), "--rows", "bev", "--json", str(out)]
+    assert paper_tables.main(args) == 0
+    printed = capsys.readouterr().out
+    assert "| AP50 car / van / truck / person |" in printed
+    assert "| bev (" in printed
+    figures = json.loads(out.read_text())
+    negatives = figures["bev"]["negatives"]
+    assert negatives["megapixels"] > 1.0
+    assert f"bev: {negatives['false_vehicles_per_mp']:.2f} false vehicles per megapixel" in printed
+    assert set(figures["bev"]) == {"nadir", "real", "negatives"}
