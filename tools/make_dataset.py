@@ -3,15 +3,16 @@
     python3 tools/dev.py tool make_dataset --out DIR --count N --seed S
         [--oblique-fraction 0.3] [--altitude-shift] [--frame 1280x720]
         [--splits 0.7,0.15,0.15] [--jpeg-quality 90]
-        [--real-fraction 0.4] [--negative-fraction 0.3]
+        [--real-fraction 0.4] [--negative-fraction 0.3] [--optics-blur-px 0]
 
 Frames are rendered by the synthetic camera (``onboard/sim``) at random poses
 over the simulated ground: altitudes between 5 and 120 m, most between 20 and
 80 m (a Beta distribution, as survey flights are flown); nadir frames and, for
 ``--oblique-fraction`` of them, a gimbal pitched 30–70° off nadir. With
 ``--altitude-shift`` the training split is flown low (5–60 m) and the test
-split high (40–120 m), as UAVDT's split is. The same seed gives the same
-dataset.
+split high (40–120 m), as UAVDT's split is. ``--optics-blur-px`` blurs each
+rendered frame as a lens would (a Gaussian, before the sensor noise and the
+JPEG); 0 leaves it out. The same seed gives the same dataset.
 
 ``--real-fraction`` of the nadir frames are on **real ground** instead
 (:mod:`tools.composite`): a real orthophoto (:mod:`tools.real_imagery`,
@@ -107,6 +108,7 @@ def make(
     progress: bool = True,
     real_fraction: float = 0.0,
     negative_fraction: float = 0.3,
+    optics_blur_px: float = 0.0,
 ) -> Dict[str, Any]:
     """Render and write the dataset; returns the whole COCO dictionary.
 
@@ -170,6 +172,7 @@ def make(
                 attitude,
                 noise_sigma=rng.uniform(0.0, 4.0),
                 exposure=rng.uniform(0.85, 1.15),
+                optics_sigma_px=optics_blur_px,
             )
             image = frame.image
             boxes = [(float(b[0]), float(b[1]), float(b[2]), float(b[3])) for b in frame.boxes_xyxy]
@@ -221,6 +224,8 @@ def make(
         "real_photographs": names,
         "version": 2,
     }
+    if optics_blur_px > 0:  # absent when 0: the datasets made before it keep their hash
+        info["optics_blur_px"] = optics_blur_px
     dataset = {"info": info, "images": images, "annotations": annotations, "categories": CATEGORIES}
     out.mkdir(parents=True, exist_ok=True)
     (out / "annotations.json").write_text(json.dumps(dataset))
@@ -254,7 +259,17 @@ def main(argv: Sequence[str]) -> int:
         default=0.3,
         help="frames on real ground with no object at all",
     )
+    parser.add_argument(
+        "--optics-blur-px",
+        type=float,
+        default=0.0,
+        help="the lens's blur on the rendered world, a Gaussian sigma in pixels (0: none)",
+    )
     args = parser.parse_args(argv)
+    if not 0.0 <= args.optics_blur_px <= 5.0:
+        raise SystemExit(
+            f"make_dataset: --optics-blur-px must be within [0, 5], got {args.optics_blur_px:g}"
+        )
     if args.count <= 0:
         raise SystemExit(f"make_dataset: --count must be > 0, got {args.count}")
     if not 0.0 <= args.oblique_fraction <= 1.0:
@@ -287,6 +302,7 @@ def main(argv: Sequence[str]) -> int:
             args.jpeg_quality,
             real_fraction=args.real_fraction,
             negative_fraction=args.negative_fraction,
+            optics_blur_px=args.optics_blur_px,
         )
     except real_imagery.RealImageryError as error:
         raise SystemExit(f"make_dataset: {error}") from None

@@ -275,8 +275,13 @@ class SyntheticCamera:
         motion_blur_px: int = 0,
         exposure: float = 1.0,
         jpeg_quality: Optional[int] = None,
+        optics_sigma_px: float = 0.0,
     ) -> RenderedFrame:
-        """The frame a camera at ``position_ned`` with attitude ``camera_to_ned`` takes."""
+        """The frame a camera at ``position_ned`` with attitude ``camera_to_ned`` takes.
+
+        ``optics_sigma_px`` is the lens's blur, a Gaussian of that many pixels, before the
+        sensor's ``noise_sigma`` and the encoder's ``jpeg_quality``: without it edges are
+        as sharp as the polygons' antialiasing makes them."""
         position = np.asarray(position_ned, dtype=np.float64)
         agl = -position[2] - float(self._heights(position[:1], position[1:2])[0])
         gsd = (
@@ -348,6 +353,8 @@ class SyntheticCamera:
         for colour, polygons in crowns.items():
             self._fill(image, polygons, _bgr(colour))
 
+        if optics_sigma_px > 0:
+            image = np.asarray(cv2.GaussianBlur(image, (0, 0), optics_sigma_px), np.float32)
         if exposure != 1.0:
             image *= np.float32(exposure)
         if motion_blur_px > 1:

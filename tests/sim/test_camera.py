@@ -111,3 +111,20 @@ def test_a_downscaled_camera_gives_scaled_boxes() -> None:
     np.testing.assert_allclose(half.boxes_xyxy[j], full.boxes_xyxy[i] / 2, atol=0.5)
     assert half.image.shape == (360, 640, 3)
     assert replace(CAMERA).image_wh == (1280, 720)
+
+
+def test_the_lens_blur_softens_edges_and_keeps_the_truth() -> None:
+    import cv2
+
+    state = FLIGHT.state(60.0)
+    sharp = RENDERER.render_state(state)
+    soft = RENDERER.render_state(state, optics_sigma_px=1.0)
+
+    def edges(image: np.ndarray) -> float:
+        grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        return float(np.abs(cv2.Laplacian(grey, cv2.CV_32F)).mean())
+
+    assert edges(soft.image) < 0.7 * edges(sharp.image)
+    # The blur moves no light: the frame's brightness stays, and so do the boxes.
+    assert abs(float(soft.image.mean()) - float(sharp.image.mean())) < 1.0
+    np.testing.assert_array_equal(sharp.boxes_xyxy, soft.boxes_xyxy)

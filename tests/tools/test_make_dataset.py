@@ -82,3 +82,28 @@ def test_a_nadir_boxes_size_follows_the_gsd(tmp_path: Path) -> None:
             # (The exact check, per axis, is tests/sim/test_camera.py.)
             diagonal_m = (car["bbox"][2] ** 2 + car["bbox"][3] ** 2) ** 0.5 * image["gsd_m_per_px"]
             assert 4.0 < diagonal_m < 7.1
+
+
+def test_a_lens_blur_changes_the_pixels_and_nothing_else(tmp_path: Path) -> None:
+    import numpy as np
+
+    sharp = make(tmp_path / "a", 4, seed=9, frame_wh=(320, 180), progress=False)
+    soft = make(tmp_path / "b", 4, seed=9, frame_wh=(320, 180), progress=False, optics_blur_px=1.0)
+    assert soft["images"] == sharp["images"]
+    assert soft["annotations"] == sharp["annotations"]
+    assert soft["info"]["optics_blur_px"] == 1.0
+    assert "optics_blur_px" not in sharp["info"]  # the datasets made before it keep their hash
+    for image in sharp["images"]:
+        a = cv2.imread(str(tmp_path / "a" / image["file_name"])).astype(np.float32)
+        b = cv2.imread(str(tmp_path / "b" / image["file_name"])).astype(np.float32)
+        assert (
+            np.abs(cv2.Laplacian(b, cv2.CV_32F)).mean()
+            < np.abs(cv2.Laplacian(a, cv2.CV_32F)).mean()
+        )
+
+
+def test_a_lens_blur_out_of_range_is_one_line() -> None:
+    from tools.make_dataset import main
+
+    with pytest.raises(SystemExit, match=r"--optics-blur-px must be within \[0, 5\], got -1"):
+        main(["--out", "unused", "--count", "1", "--optics-blur-px", "-1"])

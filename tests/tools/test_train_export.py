@@ -283,7 +283,48 @@ def test_a_packed_crop_holds_small_inputs_side_by_side_with_their_boxes() -> Non
     assert len(boxes) == 0
 
 
-def test_packed_training_is_recorded(dataset: Path, tmp_path: Path) -> None:
+def test_packed_training_is_recorded_with_the_objects_it_saw(dataset: Path, tmp_path: Path) -> None:
     record = _train(dataset, tmp_path, "--net", "bev", "--pack")
     assert record["training"]["pack"] is True
     assert record["training"]["iterations"] == 2
+    # Every labelled object of the nadir training images, counted whole or cut by the edge.
+    coco = json.loads((dataset / "train.json").read_text())
+    nadir = {i["id"]: i for i in coco["images"] if i["off_nadir_deg"] <= 15}
+    names = {c["id"]: c["name"] for c in coco["categories"]}
+    objects = record["data"]["objects"]
+    assert set(objects) == set(names.values())
+    for category, name in names.items():
+        mine = [
+            a
+            for a in coco["annotations"]
+            if a["image_id"] in nadir and a["category_id"] == category
+        ]
+        assert objects[name]["whole"] + objects[name]["cut"] == len(mine)
+        cut = [
+            a
+            for a in mine
+            if a["bbox"][0] <= 0.5
+            or a["bbox"][1] <= 0.5
+            or a["bbox"][0] + a["bbox"][2] >= nadir[a["image_id"]]["width"] - 0.5
+            or a["bbox"][1] + a["bbox"][3] >= nadir[a["image_id"]]["height"] - 0.5
+        ]
+        assert objects[name]["cut"] == len(cut)
+
+
+def test_look_measures_edges_inside_boxes_by_altitude(
+    dataset: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from tools import look
+
+    recipe = train.Recipe("adaptive", train.reference_policy(225.0), (1280, 736), True)
+    data = train.Dataset(dataset, "train", recipe)
+    found = look.edge_energy(data, "car")
+    values = [v for vs in found.values() for v in vs]
+    assert values, "the tiny dataset has cars of at least 6 × 6 input pixels"
+    assert all(v >= 0.0 for v in values)
+    assert look.main(["--dataset", str(dataset), "--every", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "edge energy of car" in printed
+    assert f"{len(found[next(iter(found))])}" in printed
+    with pytest.raises(SystemExit, match="--class must be one of car, van, truck, person"):
+        look.main(["--dataset", str(dataset), "--class", "boat"])
