@@ -45,6 +45,8 @@ def test_metadata_says_what_the_runtime_needs(expert: str) -> None:
     # Trained on real ground too: the dataset's recipe is in the model.
     assert data["dataset_info"]["real_fraction"] > 0
     if expert == "bev":
+        # Packed crops: low frames, shrunk below a crop, shared it in training (2.2.0).
+        assert training["pack"] is True
         assert spec.fixed_input_wh is None
         assert spec.strides == (8,)
         assert spec.reference is not None

@@ -340,20 +340,25 @@ def test_a_vanishing_camera_and_a_rebooting_autopilot_are_survived_and_reported(
         opener=lambda reader: FlakyCamera(reader, frames_before_loss=4),
     )
     run.service.warm_up()
-    report = asyncio.run(fly(run, 9.0))
+    # 11 s: the reboot at 3 s, 2 s down, then two heartbeats to lock again and the clock to
+    # synchronise — with room for a busy machine (9 s failed once beside a CI run).
+    report = asyncio.run(fly(run, 11.0))
     statuses = keep.messages["status"]
     indices = [m["frame"]["index"] for m in keep.messages["detections"]]
     camera = statuses[-1]["camera"]
-    assert camera["reopens"] >= 1
-    assert camera["open_failures"] == 2
-    assert camera["connected"]
-    assert any(s["health"] == "down" and "camera not delivering" in s["problems"] for s in statuses)
+    assert camera["reopens"] >= 1, camera
+    assert camera["open_failures"] == 2, camera
+    assert camera["connected"], camera
+    assert any(
+        s["health"] == "down" and "camera not delivering" in s["problems"] for s in statuses
+    ), [(s["health"], s["problems"]) for s in statuses]
     # Frames after the camera came back, numbered on from before it left.
-    assert max(indices) > 4
+    assert max(indices) > 4, indices
     assert indices == sorted(indices)
     # The autopilot rebooted (2 s down, clock from zero): counted, and the link came back.
-    assert statuses[-1]["link"]["reboots"] == 1
-    assert statuses[-1]["link"]["state"] == "ok"
+    link = statuses[-1]["link"]
+    assert link["reboots"] == 1, link
+    assert link["state"] == "ok", link
     assert report.frame_errors == 0
 
 
