@@ -592,8 +592,12 @@ def print_rows(
                 f"{_pct(found['AP70'])} | {found['fps']:.1f} | {by_bin} | {by_class} |",
                 flush=True,
             )
-    photos = real_imagery.load_all("test")
-    for name in args.rows:
+    try:
+        photos = real_imagery.load_all("test")
+    except real_imagery.RealImageryError as error:
+        print(f"paper_tables: no false vehicles measured: {error}")
+        photos = []
+    for name in args.rows if photos else ():
         detector = OnnxDetector(model_file(name, args.runs), config.detector)
         negatives = false_positives.count(detector, config, photos)
         figures[name]["negatives"] = negatives

@@ -8,7 +8,7 @@ import pytest
 
 from onboard.config import default_config
 from onboard.models import model_path
-from tools import paper_tables
+from tools import paper_tables, real_imagery
 from tools.make_dataset import make
 
 
@@ -110,6 +110,11 @@ def test_rows_print_ap_by_altitude_and_class_and_false_vehicles(
     assert "| AP50 car / van / truck / person |" in printed
     assert "| bev (" in printed
     figures = json.loads(out.read_text())
+    if real_imagery.available("test"):
+        # No photographs (deepforest is installed for Python >= 3.10 only): said, not a crash.
+        assert "paper_tables: no false vehicles measured: deepforest is not installed" in printed
+        assert set(figures["bev"]) == {"nadir", "real"}
+        return
     negatives = figures["bev"]["negatives"]
     assert negatives["megapixels"] > 1.0
     assert f"bev: {negatives['false_vehicles_per_mp']:.2f} false vehicles per megapixel" in printed
