@@ -61,8 +61,8 @@ def _zenoh_ports(zenoh: ZenohConfig) -> List[str]:
             continue  # any free port
         kind = socket.SOCK_DGRAM if protocol in ("udp", "quic") else socket.SOCK_STREAM
         problem = bind_problem(kind, host, port)
-        if problem:
-            found.append(f"zenoh.listen {endpoint}: {problem}")
+        if problem is not None:
+            found.append(f"zenoh.listen {endpoint}: {problem.text}")
     return found
 
 
@@ -73,7 +73,7 @@ def _telemetry(connection: str) -> List[str]:
         except ValueError:
             return []  # the link says what is wrong with the string itself
         problem = bind_problem(socket.SOCK_DGRAM, host, port)
-        return [f"telemetry.connection {connection}: {problem}"] if problem else []
+        return [] if problem is None else [f"telemetry.connection {connection}: {problem.text}"]
     device = connection.split(",", 1)[0]
     if device.startswith("/dev/") and not os.path.exists(device):
         return [f"telemetry.connection {connection}: no device {device}"]

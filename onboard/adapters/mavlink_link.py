@@ -335,8 +335,9 @@ def _refuse_a_bound_port(connection: str) -> None:
     except ValueError:
         return  # pymavlink says what is wrong with the string itself
     problem = bind_problem(socket.SOCK_DGRAM, host, port)
-    if problem and "in use" in problem:
+    # Only a held port: any other problem, pymavlink's own error names better.
+    if problem is not None and problem.in_use:
         raise MavlinkLinkError(
-            f"telemetry.connection {connection!r}: {problem} (a second service, a GCS or a "
-            "router on the same port)"
+            f"telemetry.connection {connection!r}: {problem.text} (a second service, a GCS or "
+            "a router on the same port)"
         )

@@ -10,22 +10,31 @@ from __future__ import annotations
 
 import errno
 import socket
+from dataclasses import dataclass
 from typing import Optional
 
 
-def bind_problem(kind: int, host: str, port: int) -> Optional[str]:
+@dataclass(frozen=True)
+class BindProblem:
+    """Why an address cannot be bound: in words, and whether another process holds it."""
+
+    text: str
+    in_use: bool = False
+
+
+def bind_problem(kind: int, host: str, port: int) -> Optional[BindProblem]:
     """Why ``host:port`` cannot be bound for ``kind`` (``socket.SOCK_STREAM`` or
     ``SOCK_DGRAM``) — the port held by another process, the address not ours, the name
-    unresolved — in words, or None when it can. An empty host is every address."""
+    unresolved — or None when it can. An empty host is every address."""
     try:
         infos = socket.getaddrinfo(host or "0.0.0.0", port, type=kind)
     except socket.gaierror as error:
-        return f"{host} does not resolve ({error.strerror})"
+        return BindProblem(f"{host} does not resolve ({error.strerror})")
     family, _, _, _, address = infos[0]
     try:
         probe = socket.socket(family, kind)
     except OSError as error:
-        return f"cannot be bound: {error.strerror}"
+        return BindProblem(f"cannot be bound: {error.strerror}")
     try:
         if kind == socket.SOCK_STREAM:
             # A listener in TIME_WAIT is no obstacle; a live one is. (Never for UDP:
@@ -34,8 +43,8 @@ def bind_problem(kind: int, host: str, port: int) -> Optional[str]:
         probe.bind(address)
     except OSError as error:
         if error.errno == errno.EADDRINUSE:
-            return f"port {port} is in use by another process"
-        return f"cannot be bound: {error.strerror}"
+            return BindProblem(f"port {port} is in use by another process", in_use=True)
+        return BindProblem(f"cannot be bound: {error.strerror}")
     finally:
         probe.close()
     return None
