@@ -45,8 +45,11 @@ def test_metadata_says_what_the_runtime_needs(expert: str) -> None:
     # Trained on real ground too: the dataset's recipe is in the model.
     assert data["dataset_info"]["real_fraction"] > 0
     if expert == "bev":
-        # Packed crops: low frames, shrunk below a crop, shared it in training (2.2.0).
+        # Packed crops: low frames, shrunk below a crop, shared it in training (2.2.0);
+        # rare classes repeated by their share of the training images (2.3.0).
         assert training["pack"] is True
+        assert training["repeat_threshold"] == 0.5
+        assert training["repeat_factors"]["truck"] > 1.0
         assert spec.fixed_input_wh is None
         assert spec.strides == (8,)
         assert spec.reference is not None

@@ -61,20 +61,28 @@ from tools.evaluate import (
 
 #: Every row of every table is trained with this budget: the same iterations,
 #: the same time cap, one thread, two rows at a time on a 2-core machine. The
-#: comparison is then the method's, not the budget's.
-BUDGET_ITERATIONS = 300
-BUDGET_MINUTES = 15.0
+#: comparison is then the method's, not the budget's. The cap is a guard that a
+#: row on this machine does not reach (a BEV row takes 12 minutes, a baseline row
+#: 8): every row gets the same iterations.
+BUDGET_ITERATIONS = 200
+BUDGET_MINUTES = 35.0
 BUDGET_THREADS = 1
 #: The adaptive rows' reference area: a car covers 225 px² (23.7 × 9.5 px, 19 cm/px).
 REFERENCE_AREA_PX2 = 225.0
+#: Repeat-factor sampling (``tools/train.py --repeat-threshold``) in every row: a
+#: class in fewer than half the training images is seen more often. Below 25 % of
+#: the altitudes trucks are in 9 % of the frames (a low frame is too small for
+#: most of them), over every altitude in 27 %.
+REPEAT_THRESHOLD = 0.5
+REPEAT = ["--repeat-threshold", f"{REPEAT_THRESHOLD:g}"]
 #: Packed crops (``tools/train.py --pack``): low frames, shrunk below a crop, share it.
 BEV_SAMPLES = [
-    *("--batch", "16", "--crop", "256", "--pack"),
+    *("--batch", "16", "--crop", "256", "--pack", *REPEAT),
     *("--reference-area-px2", f"{REFERENCE_AREA_PX2:g}"),
 ]
 #: The rows of the previous bundled expert's reference area (2.0.0).
 BEV_SAMPLES_R450 = [*BEV_SAMPLES[:-1], "450"]
-FPN_SAMPLES = ["--batch", "8", "--crop", "320"]
+FPN_SAMPLES = ["--batch", "8", "--crop", "320", *REPEAT]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -373,8 +381,11 @@ def render(
         "16 crops of 256 px an iteration, baseline rows 8 crops of 320 px (about the same "
         f"pixels). Adaptive rows resize every frame so that a car covers "
         f"{REFERENCE_AREA_PX2:g} px². The training column says what each row got. The "
-        "bundled BEV expert is the row `bev` (seed 0) as it is; the bundled baseline is the "
-        "row `fpn` (seed 0) trained on from its weights (its own budget: see the model card).",
+        "bundled BEV expert is the recipe of the row `bev` (seed 0) trained three times as "
+        "long; the bundled baseline is the row `fpn` (seed 0) of an earlier recipe trained on "
+        "from its weights (their budgets: see the model card). Every row samples its images "
+        f"with repeat factors (`--repeat-threshold {REPEAT_THRESHOLD:g}`): a class in fewer "
+        "than half the training images is seen more often.",
         "",
         f"Test frames (the test split, never trained on): {counts['nadir']} nadir frames of "
         f"the synthetic world, {counts['oblique']} oblique frames, {counts['real']} nadir "

@@ -189,6 +189,32 @@ class Dataset:
                 counts[self.classes[category]]["cut" if cut else "whole"] += 1
         return counts
 
+    def class_repeat_factors(self, threshold: float) -> Dict[str, float]:
+        """Each class's repeat factor (LVIS's repeat-factor sampling, Gupta et al. 2019):
+        a class in a fraction ``f`` of the selected images gets
+        ``max(1, sqrt(threshold / f))``. A class rarer than ``threshold`` is seen more
+        often, a common one as before: below 25 % of the altitudes trucks are in 9 %
+        of the frames (27 % over all altitudes), because a low frame's footprint is
+        too small for most of them."""
+        present = [{c for _, c in self.boxes[i["id"]]} for i in self.images]
+        factors: Dict[str, float] = {}
+        for c, name in enumerate(self.classes):
+            holding = sum(1 for classes in present if c in classes)
+            ratio = threshold * len(self.images) / holding if holding else 1.0
+            factors[name] = max(1.0, math.sqrt(ratio))
+        return factors
+
+    def repeat_factors(self, threshold: float) -> Dict[int, float]:
+        """Each selected image's repeat factor per epoch: the largest of its classes'
+        (:meth:`class_repeat_factors`), 1 for an image without objects."""
+        per_class = self.class_repeat_factors(threshold)
+        return {
+            image["id"]: max(
+                [per_class[self.classes[c]] for _, c in self.boxes[image["id"]]], default=1.0
+            )
+            for image in self.images
+        }
+
     def altitude_span_m(self) -> Optional[List[float]]:
         altitudes = [float(i["altitude_agl_m"]) for i in self.images if i.get("altitude_agl_m")]
         return [round(min(altitudes), 2), round(max(altitudes), 2)] if altitudes else None
@@ -338,6 +364,20 @@ def degrade(window: np.ndarray, rng: random.Random) -> np.ndarray:
     return np.ascontiguousarray(out)
 
 
+def epoch_order(
+    images: Sequence[Dict[str, Any]], factors: Dict[int, float], rng: random.Random
+) -> List[Dict[str, Any]]:
+    """One epoch's images, shuffled: each ``int(factor)`` times, once more with the
+    probability of the factor's fraction (an image without a factor once)."""
+    order: List[Dict[str, Any]] = []
+    for image in images:
+        factor = factors.get(image["id"], 1.0)
+        whole = int(factor)
+        order.extend([image] * (whole + (rng.random() < factor - whole)))
+    rng.shuffle(order)
+    return order
+
+
 def batches(
     dataset: Dataset,
     batch: int,
@@ -345,16 +385,18 @@ def batches(
     seed: int,
     degrade_fraction: float = 0.0,
     pack: bool = False,
+    repeat_threshold: float = 0.0,
 ) -> Iterator[Tuple[torch.Tensor, List[torch.Tensor], List[torch.Tensor]]]:
     """Endless batches of random crops; ``degrade_fraction`` of them through :func:`degrade`;
-    with ``pack``, inputs smaller than a crop share it (:func:`packed_crop`)."""
+    with ``pack``, inputs smaller than a crop share it (:func:`packed_crop`); with
+    ``repeat_threshold`` > 0, each epoch holds every image as often as
+    :meth:`Dataset.repeat_factors` says (the fraction by chance)."""
     rng = random.Random(seed)
+    factors = dataset.repeat_factors(repeat_threshold) if repeat_threshold > 0.0 else {}
 
     def images() -> Iterator[Dict[str, Any]]:
         while True:
-            order = list(dataset.images)
-            rng.shuffle(order)
-            yield from order
+            yield from epoch_order(dataset.images, factors, rng)
 
     stream = images()
 
@@ -531,6 +573,8 @@ def learning_rate(iteration: int, total: int, peak: float, warmup: int) -> float
 
 
 def train(args: argparse.Namespace) -> Dict[str, Any]:
+    if not 0.0 <= args.repeat_threshold <= 1.0:
+        raise TrainError(f"--repeat-threshold {args.repeat_threshold:g}: not between 0 and 1")
     torch.manual_seed(args.seed)
     random.seed(args.seed)
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
@@ -572,7 +616,9 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
     optimiser = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     started = time.monotonic()
     history: List[Dict[str, float]] = []
-    stream = batches(data, args.batch, args.crop, args.seed, args.degrade, args.pack)
+    stream = batches(
+        data, args.batch, args.crop, args.seed, args.degrade, args.pack, args.repeat_threshold
+    )
     iteration = 0
     for iteration in range(args.iterations):
         if time.monotonic() - started > args.max_minutes * 60:
@@ -664,6 +710,13 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             "crop": args.crop,
             "degrade": args.degrade,
             "pack": args.pack,
+            "repeat_threshold": args.repeat_threshold,
+            "repeat_factors": {
+                name: round(factor, 3)
+                for name, factor in data.class_repeat_factors(args.repeat_threshold).items()
+            }
+            if args.repeat_threshold > 0.0
+            else {},
             "command": recorded_command("tools.train", sys.argv[1:]),
             "torch": torch.__version__,
             "previous": previous,
@@ -749,6 +802,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--pack",
         action="store_true",
         help="fill each crop with as many inputs as fit (low frames shrink below a crop)",
+    )
+    parser.add_argument(
+        "--repeat-threshold",
+        type=float,
+        default=0.0,
+        metavar="T",
+        help="repeat-factor sampling: images of a class in fewer than this fraction of "
+        "the images are seen more often (0: off)",
     )
     parser.add_argument("--lr", type=float, default=2e-3)
     parser.add_argument("--warmup", type=int, default=50)

@@ -69,6 +69,9 @@ def test_every_row_has_the_same_budget() -> None:
     for name, variant in paper_tables.VARIANTS.items():
         # A recipe says what is trained, never how long: the budget is the table's.
         assert not {"--iterations", "--max-minutes", "--threads"} & set(variant.train_args), name
+        # Every row samples its images the same way: rare classes repeated (Table VI's trucks).
+        args = list(variant.train_args)
+        assert args[args.index("--repeat-threshold") + 1] == "0.5", name
     rows = {n for names in paper_tables.SUBSETS.values() for n in names}
     assert rows | set(paper_tables.NEGATIVE_ROWS) <= set(paper_tables.VARIANTS)
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import random
 from pathlib import Path
 from typing import Any, Dict, List
 
@@ -328,3 +329,56 @@ def test_look_measures_edges_inside_boxes_by_altitude(
     assert f"{len(found[next(iter(found))])}" in printed
     with pytest.raises(SystemExit, match="--class must be one of car, van, truck, person"):
         look.main(["--dataset", str(dataset), "--class", "boat"])
+
+
+def test_rare_classes_are_repeated_by_their_share_of_the_images(
+    dataset: Path, tmp_path: Path
+) -> None:
+    record = _train(dataset, tmp_path, "--net", "bev", "--pack", "--repeat-threshold", "0.9")
+    assert record["training"]["repeat_threshold"] == 0.9
+    # Each class's share of the nadir training images, counted from the COCO file itself.
+    coco = json.loads((dataset / "train.json").read_text())
+    nadir = {i["id"] for i in coco["images"] if i["off_nadir_deg"] <= 15}
+    names = {c["id"]: c["name"] for c in coco["categories"]}
+    factors = record["training"]["repeat_factors"]
+    assert set(factors) == set(names.values())
+    for category, name in names.items():
+        holding = {
+            a["image_id"]
+            for a in coco["annotations"]
+            if a["image_id"] in nadir and a["category_id"] == category
+        }
+        share = len(holding) / len(nadir)
+        expected = max(1.0, (0.9 / share) ** 0.5) if holding else 1.0
+        assert factors[name] == pytest.approx(expected, abs=1e-3), name
+    assert _train(dataset, tmp_path / "off", "--net", "bev")["training"]["repeat_factors"] == {}
+
+
+def test_an_epoch_holds_each_image_as_often_as_its_repeat_factor() -> None:
+    images = [{"id": 1}, {"id": 2}, {"id": 3}]
+    rng = random.Random(0)
+    epochs = [train.epoch_order(images, {1: 2.25, 2: 1.0}, rng) for _ in range(4000)]
+    counts = {i: [sum(1 for x in e if x["id"] == i) for e in epochs] for i in (1, 2, 3)}
+    assert set(counts[1]) == {2, 3}  # never fewer than the whole part, never more than one extra
+    assert sum(counts[1]) / len(epochs) == pytest.approx(2.25, abs=0.03)
+    assert set(counts[2]) == {1}
+    assert set(counts[3]) == {1}
+
+
+def test_a_repeat_threshold_outside_0_to_1_is_one_line(
+    dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = train.main(
+        [
+            "--dataset",
+            str(dataset),
+            "--net",
+            "bev",
+            "--out",
+            str(tmp_path),
+            "--repeat-threshold",
+            "3",
+        ]
+    )
+    assert code == 2
+    assert capsys.readouterr().err.strip() == "train: --repeat-threshold 3: not between 0 and 1"
