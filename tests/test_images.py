@@ -54,7 +54,11 @@ def test_a_folder_source_skips_it_and_says_so(tmp_path: Path) -> None:
     (tmp_path / "b.png").write_bytes(huge_png())
     cv2.imwrite(str(tmp_path / "c.png"), np.zeros((20, 30, 3), np.uint8))
     frames, camera = _capture(f"folder:{tmp_path}")
-    assert [f.size_wh for f in frames] == [(30, 20), (30, 20)]
+    # Both good images were read; the slot keeps only the latest frame, so a consumer
+    # slowed by a busy machine may be handed one of them, never the refused one.
+    assert camera.status.frames == 2
+    assert frames
+    assert {f.size_wh for f in frames} == {(30, 20)}
     assert camera.status.read_failures == 1
     bomb = tmp_path / "b.png"
     said = "declares more than 100,000,000 pixels (OPENCV_IO_MAX_IMAGE_PIXELS); not decoded"
