@@ -68,10 +68,16 @@ class Sender:
         self.conn.close()
 
 
+STOPPED_NS = [0]
+
+
 def run_link(
     seconds: float, scenario: Callable[[int, threading.Event], None], **changes: Any
 ) -> MavlinkLink:
-    """A real link on udpin, the scenario's senders in a thread, for ``seconds``."""
+    """A real link on udpin, the scenario's senders in a thread, for ``seconds``.
+
+    ``STOPPED_NS[0]`` is when the senders were told to stop: the state is asked for
+    before it (on a busy machine the link closes long after the last sample)."""
     port = free_udp_port()
     config = replace(DEFAULTS.telemetry, connection=f"udpin:127.0.0.1:{port}", **changes)
     telemetry = Telemetry(config, DEFAULTS.camera)
@@ -82,6 +88,7 @@ def run_link(
             thread = threading.Thread(target=scenario, args=(port, done), daemon=True)
             thread.start()
             await asyncio.sleep(seconds)
+            STOPPED_NS[:] = [time.monotonic_ns()]
             done.set()
             thread.join(5)
             return link
@@ -136,7 +143,7 @@ def test_a_spoofer_neither_keeps_the_autopilot_out_nor_changes_the_state() -> No
     health = link.health()
     assert health.system_id == 1
     assert link.lock.address is not None
-    state = link.telemetry.state_at(time.monotonic_ns() - 100 * MS)
+    state = link.telemetry.state_at(STOPPED_NS[0] - 100 * MS)
     assert state.altitude_relative_m == pytest.approx(40.0, abs=0.5)
     assert state.attitude == pytest.approx((1.0, 0.0, 0.0, 0.0), abs=1e-6)
     refused = dict(health.refused)
@@ -182,7 +189,7 @@ def test_with_a_key_only_frames_signed_with_it_are_believed() -> None:
     link = run_link(2.5, scenario, signing_key=KEY.hex())
     health = link.health()
     assert health.system_id == 1
-    state = link.telemetry.state_at(time.monotonic_ns() - 100 * MS)
+    state = link.telemetry.state_at(STOPPED_NS[0] - 100 * MS)
     assert state.altitude_relative_m == pytest.approx(40.0, abs=0.5)
     assert dict(health.refused)["unsigned or wrongly signed"] > 50
 
