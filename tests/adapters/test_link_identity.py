@@ -7,7 +7,7 @@ import socket
 import threading
 import time
 from dataclasses import replace
-from typing import Any, Callable, List, Optional
+from typing import Any, Callable, List, Optional, Tuple
 
 import pytest
 
@@ -68,30 +68,26 @@ class Sender:
         self.conn.close()
 
 
-STOPPED_NS = [0]
-
-
 def run_link(
     seconds: float, scenario: Callable[[int, threading.Event], None], **changes: Any
-) -> MavlinkLink:
-    """A real link on udpin, the scenario's senders in a thread, for ``seconds``.
-
-    ``STOPPED_NS[0]`` is when the senders were told to stop: the state is asked for
-    before it (on a busy machine the link closes long after the last sample)."""
+) -> Tuple[MavlinkLink, int]:
+    """A real link on udpin, the scenario's senders in a thread, for ``seconds``; and
+    when the senders were told to stop (monotonic ns): ask for the state before it, as
+    on a busy machine the link closes long after the last sample."""
     port = free_udp_port()
     config = replace(DEFAULTS.telemetry, connection=f"udpin:127.0.0.1:{port}", **changes)
     telemetry = Telemetry(config, DEFAULTS.camera)
     done = threading.Event()
 
-    async def main() -> MavlinkLink:
+    async def main() -> Tuple[MavlinkLink, int]:
         async with MavlinkLink(config, telemetry) as link:
             thread = threading.Thread(target=scenario, args=(port, done), daemon=True)
             thread.start()
             await asyncio.sleep(seconds)
-            STOPPED_NS[:] = [time.monotonic_ns()]
+            stopped_ns = time.monotonic_ns()
             done.set()
             thread.join(5)
-            return link
+            return link, stopped_ns
 
     return asyncio.run(main())
 
@@ -139,11 +135,11 @@ def test_a_spoofer_neither_keeps_the_autopilot_out_nor_changes_the_state() -> No
         for sender in (first, component_99, same_ids, stray, autopilot):
             sender.close()
 
-    link = run_link(3.0, scenario)
+    link, stopped_ns = run_link(3.0, scenario)
     health = link.health()
     assert health.system_id == 1
     assert link.lock.address is not None
-    state = link.telemetry.state_at(STOPPED_NS[0] - 100 * MS)
+    state = link.telemetry.state_at(stopped_ns - 100 * MS)
     assert state.altitude_relative_m == pytest.approx(40.0, abs=0.5)
     assert state.attitude == pytest.approx((1.0, 0.0, 0.0, 0.0), abs=1e-6)
     refused = dict(health.refused)
@@ -186,10 +182,10 @@ def test_with_a_key_only_frames_signed_with_it_are_believed() -> None:
         for sender in (signed, unsigned, wrong):
             sender.close()
 
-    link = run_link(2.5, scenario, signing_key=KEY.hex())
+    link, stopped_ns = run_link(2.5, scenario, signing_key=KEY.hex())
     health = link.health()
     assert health.system_id == 1
-    state = link.telemetry.state_at(STOPPED_NS[0] - 100 * MS)
+    state = link.telemetry.state_at(stopped_ns - 100 * MS)
     assert state.altitude_relative_m == pytest.approx(40.0, abs=0.5)
     assert dict(health.refused)["unsigned or wrongly signed"] > 50
 
@@ -200,7 +196,7 @@ def test_without_a_key_signed_frames_are_counted_as_signed_by_an_unknown_key() -
         autopilot_stream(signed, done)
         signed.close()
 
-    link = run_link(1.5, scenario)
+    link, _ = run_link(1.5, scenario)
     health = link.health()
     assert health.system_id == 1
     assert health.signed_unverified > 20
