@@ -138,6 +138,84 @@ def coco_scores(
     }
 
 
+#: The classes that :func:`vehicle_scores` merges into one.
+VEHICLE_CLASSES = ("car", "van", "truck")
+#: Its size bins: the square root of the box area in pixels (COCO's area ranges).
+SIZE_BINS_PX: Tuple[Tuple[float, float], ...] = (
+    (0.0, 16.0),
+    (16.0, 32.0),
+    (32.0, 96.0),
+    (96.0, float("inf")),
+)
+SIZE_LABELS = tuple(
+    f"{low:g}–{high:g} px" if high < float("inf") else f"≥ {low:g} px" for low, high in SIZE_BINS_PX
+)
+
+
+def vehicle_scores(
+    ground_truth: Dict[str, Any],
+    predictions: List[Dict[str, Any]],
+    image_ids: Optional[Sequence[int]] = None,
+) -> Dict[str, Any]:
+    """AP50 of "a vehicle", whatever its class, overall and by size.
+
+    Car, van and truck are merged into one category in the truth and the
+    predictions, and COCOeval scores that category; by size, COCOeval's own
+    area ranges do the binning (truth outside a bin is ignored there, as in
+    COCO's small/medium/large). A fixed-size detector cannot tell a van from
+    a car that is nearer (they differ by size only): this score says whether
+    it finds the vehicles, the per-class AP whether it names them.
+    """
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    names = {c["id"]: c["name"] for c in ground_truth.get("categories", [])}
+    merged = [i for i, n in names.items() if n in VEHICLE_CLASSES]
+    labels = SIZE_LABELS
+    empty = {"AP50": float("nan"), "AP50_by_size": {label: float("nan") for label in labels}}
+    if not merged:
+        return empty
+    one = min(merged)
+    truth = dict(
+        ground_truth,
+        categories=[{"id": one, "name": "vehicle"}],
+        annotations=[
+            dict(a, category_id=one)
+            for a in ground_truth["annotations"]
+            if a["category_id"] in merged
+        ],
+    )
+    ids = set(image_ids) if image_ids is not None else {i["id"] for i in ground_truth["images"]}
+    chosen = [
+        dict(p, category_id=one)
+        for p in predictions
+        if p["category_id"] in merged and p["image_id"] in ids
+    ]
+    if not chosen or not ids:
+        return empty
+    with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints progress
+        coco = COCO()
+        coco.dataset = truth
+        coco.createIndex()
+        evaluation = COCOeval(coco, coco.loadRes(chosen), "bbox")
+        evaluation.params.imgIds = sorted(ids)
+        evaluation.params.catIds = [one]
+        evaluation.params.areaRng = [[0.0, 1e10]] + [
+            [low**2, min(high**2, 1e10)] for low, high in SIZE_BINS_PX
+        ]
+        evaluation.params.areaRngLbl = ["all", *labels]
+        evaluation.evaluate()
+        evaluation.accumulate()
+    at50 = int(np.argmin(np.abs(evaluation.params.iouThrs - 0.5)))
+
+    def ap(area: int) -> float:
+        cell = evaluation.eval["precision"][at50, :, 0, area, -1]
+        valid = cell[cell > -1]
+        return float(valid.mean()) if valid.size else float("nan")
+
+    return {"AP50": ap(0), "AP50_by_size": {label: ap(k + 1) for k, label in enumerate(labels)}}
+
+
 def by_altitude(
     ground_truth: Dict[str, Any], predictions: List[Dict[str, Any]]
 ) -> List[Dict[str, Any]]:
@@ -317,10 +395,13 @@ def evaluate_on(args: argparse.Namespace) -> int:
     print(f"AP50 {ap50}  AP70 {ap70}  mAP {ap}")
     for name, value in scores.get("AP50_by_class", {}).items():
         print(f"  AP50 {name:<8} {_format(value)}")
+    vehicles = vehicle_scores(dataset, results, ids)
+    sizes = "  ".join(f"{k} {_format(v).strip()}" for k, v in vehicles["AP50_by_size"].items())
+    print(f"  AP50 any vehicle {_format(vehicles['AP50'])}  by size: {sizes}")
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "results.json").write_text(
-            json.dumps({"overall": scores, "predictions": results})
+            json.dumps({"overall": scores, "vehicles": vehicles, "predictions": results})
         )
     return 0
 

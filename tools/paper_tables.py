@@ -52,11 +52,13 @@ from tools.dataset_splits import is_birds_eye
 from tools.evaluate import (
     ALTITUDE_BINS_M,
     AP_SCORE_THRESHOLD,
+    SIZE_LABELS,
     coco_scores,
     input_sides,
     plot_ap_by_altitude,
     plot_input_sizes,
     predict,
+    vehicle_scores,
 )
 
 #: Every row of every table is trained with this budget: the same iterations,
@@ -142,6 +144,16 @@ VARIANTS: Dict[str, Variant] = {
         "fpn",
         "--below-altitude-fraction",
         "0.25",
+        *FPN_SAMPLES,
+    ),
+    "fpn_low25_seed2": _variant(
+        "baseline 1280×736, trained below 25 % of the altitudes, seed 2",
+        "--net",
+        "fpn",
+        "--below-altitude-fraction",
+        "0.25",
+        "--seed",
+        "2",
         *FPN_SAMPLES,
     ),
     "bev_random25": _variant(
@@ -278,6 +290,7 @@ def evaluate_model(
     training = _training(detector.spec.metadata)
     return {
         **coco_scores(truth, results, [i["id"] for i in run]),
+        "vehicles": vehicle_scores(truth, results, [i["id"] for i in run]),
         "by_altitude": rows,
         "fps": 1000.0 / float(np.mean([f.times.total_ns / 1e6 for f in frames])),
         "ms_by_side": {side: float(np.mean(v)) for side, v in sorted(by_side.items())},
@@ -311,6 +324,15 @@ def _pct(value: float) -> str:
     return "—" if value != value else f"{100 * value:.1f}"
 
 
+def _vehicles(row: Dict[str, Any]) -> str:
+    """'AP50 any vehicle | by size…' cells of a row."""
+    vehicles = row.get("vehicles", {})
+    by_size = vehicles.get("AP50_by_size", {})
+    cells = [_pct(vehicles.get("AP50", float("nan")))]
+    cells += [_pct(by_size.get(label, float("nan"))) for label in SIZE_LABELS]
+    return " | ".join(cells)
+
+
 def _spread(a: float, b: float) -> str:
     """Two seeds: their mean ± half their difference, in AP points."""
     return f"{50 * (a + b):.1f} ± {50 * abs(a - b):.1f}"
@@ -334,11 +356,14 @@ SUBSETS: Dict[str, Sequence[str]] = {
         "bev_r450_seed2",
         "fpn_low25",
         "fpn_low50",
+        "bev_low25_seed2",
+        "fpn_low25_seed2",
     ),
     "oblique": ("fpn640", "fpn", "fpn_seed2"),
     "real": (
         *("fpn", "fpn_seed2", "bev_b0", "bev", "bev_seed2", "bev_r450", "bev_r450_seed2"),
         *("fpn_low50", "fpn_low25", "bev_low50", "bev_low25", "bev_random25", "bev_objects25"),
+        *("bev_low25_seed2", "fpn_low25_seed2"),
     ),
 }
 #: The rows of the real-ground table (the height-transfer rows are in Table VI).
@@ -460,12 +485,20 @@ def render(
         "",
         "(The adaptive expert never sees them in the service.)",
         "",
-        "| model | AP50 | AP70 | FPS |",
-        "|---|---:|---:|---:|",
+        "AP50 over the four classes, and of a vehicle whatever its class (car, van and "
+        "truck as one; `tools/evaluate.vehicle_scores`), overall and by the size of its box "
+        "(√area in native pixels). A fixed-size detector cannot tell a van from a nearer "
+        "car: the vehicle columns say whether it finds them.",
+        "",
+        f"| model | AP50 | AP70 | AP50 any vehicle | {' | '.join(SIZE_LABELS)} | FPS |",
+        "|---|---:|---:|---:|" + "---:|" * len(SIZE_LABELS) + "---:|",
     ]
     for name in SUBSETS["oblique"]:
         r = oblique[name]
-        lines.append(f"| {label[name]} | {_pct(r['AP50'])} | {_pct(r['AP70'])} | {r['fps']:.1f} |")
+        lines.append(
+            f"| {label[name]} | {_pct(r['AP50'])} | {_pct(r['AP70'])} | {_vehicles(r)} | "
+            f"{r['fps']:.1f} |"
+        )
     lines += [
         "",
         "## Table V — adaptive resizing with and without the FPN (nadir frames)",
@@ -525,6 +558,16 @@ def render(
                 f"| {label[full]} | {_pct(a)} | {_pct(b)} | {100 * (b - a):+.1f} | {_pct(c)} | "
                 f"{100 * (c - a):+.1f} |"
             )
+        seeds = []
+        for net, full, quarter in (("baseline", "fpn", "fpn_low25"), ("BEV", "bev", "bev_low25")):
+            first = subset[quarter]["AP50"] - subset[full]["AP50"]
+            second = subset[f"{quarter}_seed2"]["AP50"] - subset[f"{full}_seed2"]["AP50"]
+            seeds.append(
+                f"{net} {_pct(subset[f'{full}_seed2']['AP50'])} → "
+                f"{_pct(subset[f'{quarter}_seed2']['AP50'])} ({100 * second:+.1f}; over the two "
+                f"seeds {50 * (first + second):+.1f} ± {50 * abs(first - second):.1f})"
+            )
+        lines += ["", f"Seed 2 of both rows below 25 % ({where}): " + "; ".join(seeds) + "."]
         full, control = subset["bev"]["AP50"], subset["bev_random25"]["AP50"]
         objects = subset["bev_objects25"]["AP50"]
         lines += [
@@ -571,8 +614,8 @@ def render(
 
 
 def page_rows() -> List[str]:
-    """The rows the page shows, in the order of :data:`VARIANTS` (a row only ``--rows``
-    evaluates, such as ``bev_low25_seed2``, is not trained for the page)."""
+    """The rows the page shows, in the order of :data:`VARIANTS` (a variant that no table
+    shows would be one only ``--rows`` evaluates, and is not trained for the page)."""
     shown = {n for names in SUBSETS.values() for n in names} | set(NEGATIVE_ROWS)
     return [n for n in VARIANTS if n in shown]
 
@@ -591,7 +634,8 @@ def print_rows(
     print("|---|---|---:|---:|---:|" + "---:|" * len(ALTITUDE_BINS_M) + "---|")
     for name in args.rows:
         model = model_file(name, args.runs)
-        for subset in ("nadir", "real"):
+        subsets = ("nadir", "real", "oblique") if name in SUBSETS["oblique"] else ("nadir", "real")
+        for subset in subsets:
             images = subset_images(truth, subset)
             images = images[: args.limit] if args.limit else images
             found = evaluate_model(model, truth, args.dataset, images, ap_config)
@@ -603,6 +647,9 @@ def print_rows(
                 f"{_pct(found['AP70'])} | {found['fps']:.1f} | {by_bin} | {by_class} |",
                 flush=True,
             )
+            if subset == "oblique":
+                sizes = " / ".join(SIZE_LABELS)
+                print(f"{name} on oblique frames, AP50 any vehicle | {sizes}: {_vehicles(found)}")
     try:
         photos = real_imagery.load_all("test")
     except real_imagery.RealImageryError as error:

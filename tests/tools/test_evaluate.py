@@ -11,7 +11,7 @@ from typing import Any, Dict, List
 import cv2
 import pytest
 
-from tools.evaluate import by_altitude, coco_scores, input_sides, main
+from tools.evaluate import SIZE_LABELS, by_altitude, coco_scores, input_sides, main, vehicle_scores
 
 
 def ground_truth() -> Dict[str, Any]:
@@ -191,3 +191,42 @@ def test_a_model_on_labelled_imagery_at_its_gsd(
     by_altitude = json.loads((tmp_path / "o2" / "results.json").read_text())["overall"]
     assert by_gsd["AP50"] == pytest.approx(by_altitude["AP50"], abs=1e-9)
     assert math.isfinite(by_gsd["AP50"])
+
+
+def test_a_vehicle_named_wrongly_is_found_as_a_vehicle_and_scored_by_its_size() -> None:
+    """Car, van and truck merge into one class; the size bins are COCO's area ranges."""
+    categories = [{"id": k, "name": n} for k, n in enumerate(("car", "van", "truck", "person"), 1)]
+    boxes = {  # (category, box): a van of 40 × 20 px, a truck of 120 × 30, a car of 10 × 6
+        1: (2, [100.0, 100.0, 40.0, 20.0]),
+        2: (3, [300.0, 100.0, 120.0, 30.0]),
+        3: (1, [600.0, 100.0, 10.0, 6.0]),
+        4: (4, [700.0, 100.0, 4.0, 8.0]),
+    }
+    annotations = [
+        {"id": k, "image_id": 1, "category_id": c, "bbox": b, "area": b[2] * b[3], "iscrowd": 0}
+        for k, (c, b) in boxes.items()
+    ]
+    truth = {
+        "images": [{"id": 1, "width": 1280, "height": 720, "file_name": "1.jpg"}],
+        "annotations": annotations,
+        "categories": categories,
+    }
+    # The van and the truck are found but called cars; the small car is missed; the person found.
+    predictions = [
+        {"image_id": 1, "category_id": 1, "bbox": boxes[1][1], "score": 0.9},
+        {"image_id": 1, "category_id": 1, "bbox": boxes[2][1], "score": 0.8},
+        {"image_id": 1, "category_id": 4, "bbox": boxes[4][1], "score": 0.7},
+    ]
+    per_class = coco_scores(truth, predictions)["AP50_by_class"]
+    assert per_class == {"car": 0.0, "van": 0.0, "truck": 0.0, "person": pytest.approx(1.0)}
+    vehicles = vehicle_scores(truth, predictions)
+    # Two of the three vehicles, found with the highest scores: AP50 of COCO's 101-point curve.
+    assert 0.6 < vehicles["AP50"] < 0.7
+    by_size = vehicles["AP50_by_size"]
+    assert list(by_size) == list(SIZE_LABELS)
+    assert by_size["0–16 px"] == 0.0  # the 10 × 6 car (√60 px), missed
+    assert by_size["16–32 px"] == pytest.approx(1.0)  # the van, √800 px
+    assert by_size["32–96 px"] == pytest.approx(1.0)  # the truck, √3600 px
+    assert math.isnan(by_size["≥ 96 px"])  # none that large
+    nothing = vehicle_scores(truth, [predictions[2]])  # only the person: no vehicle predicted
+    assert math.isnan(nothing["AP50"])

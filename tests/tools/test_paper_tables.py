@@ -34,7 +34,10 @@ def test_evaluation_and_the_tables(tmp_path: Path) -> None:
         model_path("bev"), truth, tmp_path, truth["images"][:2], config
     )
     assert result["fps"] > 0
-    assert set(result) >= {"AP50", "AP70", "mAP", "by_altitude", "ms_by_side", "parameters"}
+    assert set(result) >= {
+        *("AP50", "AP70", "mAP", "by_altitude", "ms_by_side", "parameters", "vehicles")
+    }
+    assert set(result["vehicles"]["AP50_by_size"]) == set(paper_tables.SIZE_LABELS)
     assert len(result["by_altitude"]) == 5
     # Every table is filled from the results of its variants.
     results = {
@@ -55,6 +58,8 @@ def test_evaluation_and_the_tables(tmp_path: Path) -> None:
         "## False vehicles on real vehicle-free imagery",
         "AP50 by altitude",
         "by class",
+        "| AP50 any vehicle | 0–16 px | 16–32 px | 32–96 px | ≥ 96 px |",
+        "Seed 2 of both rows below 25 % (synthetic world): baseline",
     ):
         assert heading in text
     assert "| 1.00× |" in text  # the baseline against itself
@@ -94,8 +99,8 @@ def test_the_page_trains_only_its_own_rows() -> None:
     page = paper_tables.page_rows()
     shown = {n for names in paper_tables.SUBSETS.values() for n in names}
     assert set(page) == shown | set(paper_tables.NEGATIVE_ROWS)
-    assert "bev_low25_seed2" in paper_tables.VARIANTS
-    assert "bev_low25_seed2" not in page
+    # Both nets' second seed below 25 % of the altitudes (Table VI's spread) are on it.
+    assert {"bev_low25_seed2", "fpn_low25_seed2"} <= set(page)
     assert list(page) == [n for n in paper_tables.VARIANTS if n in page]
 
 
