@@ -4,6 +4,7 @@
         [--resize adaptive|fixed] [--input 1280x736] [--iterations 1500]
         [--max-minutes 45] [--batch 16] [--crop 256] [--reference-area-px2 225]
         [--train-split train] [--eval-split test] [--threads 2] [--seed 0] [--pack]
+        [--repeat-threshold T] [--oblique-repeat F]
 
 ``--net bev`` (EfficientNet-B0 cut at stride 8, one head) trains by default
 on the nadir images only, each resized by the Adaptive Resizer core from its
@@ -378,6 +379,24 @@ def epoch_order(
     return order
 
 
+def sampling_factors(
+    dataset: Dataset, repeat_threshold: float, oblique_repeat: float
+) -> Dict[int, float]:
+    """Each image's repeat factor per epoch: its classes' (:meth:`Dataset.repeat_factors`,
+    1 without a threshold), times ``oblique_repeat`` for an oblique image.
+
+    The baseline expert sees every oblique frame in flight and nadir frames
+    only while the altitude is unknown; oblique frames are 30 % of the
+    training images and hold most of its hardest objects (more than half of
+    their cars under 16 px, √area), so its own recipe shows them more often."""
+    factors = dataset.repeat_factors(repeat_threshold) if repeat_threshold > 0.0 else {}
+    if oblique_repeat != 1.0:
+        for image in dataset.images:
+            if is_birds_eye(image) is False:
+                factors[image["id"]] = factors.get(image["id"], 1.0) * oblique_repeat
+    return factors
+
+
 def batches(
     dataset: Dataset,
     batch: int,
@@ -386,13 +405,15 @@ def batches(
     degrade_fraction: float = 0.0,
     pack: bool = False,
     repeat_threshold: float = 0.0,
+    oblique_repeat: float = 1.0,
 ) -> Iterator[Tuple[torch.Tensor, List[torch.Tensor], List[torch.Tensor]]]:
     """Endless batches of random crops; ``degrade_fraction`` of them through :func:`degrade`;
     with ``pack``, inputs smaller than a crop share it (:func:`packed_crop`); with
     ``repeat_threshold`` > 0, each epoch holds every image as often as
-    :meth:`Dataset.repeat_factors` says (the fraction by chance)."""
+    :meth:`Dataset.repeat_factors` says (the fraction by chance), and an oblique
+    image ``oblique_repeat`` times that (:func:`sampling_factors`)."""
     rng = random.Random(seed)
-    factors = dataset.repeat_factors(repeat_threshold) if repeat_threshold > 0.0 else {}
+    factors = sampling_factors(dataset, repeat_threshold, oblique_repeat)
 
     def images() -> Iterator[Dict[str, Any]]:
         while True:
@@ -575,6 +596,8 @@ def learning_rate(iteration: int, total: int, peak: float, warmup: int) -> float
 def train(args: argparse.Namespace) -> Dict[str, Any]:
     if not 0.0 <= args.repeat_threshold <= 1.0:
         raise TrainError(f"--repeat-threshold {args.repeat_threshold:g}: not between 0 and 1")
+    if not 1.0 <= args.oblique_repeat <= 10.0:
+        raise TrainError(f"--oblique-repeat {args.oblique_repeat:g}: not between 1 and 10")
     torch.manual_seed(args.seed)
     random.seed(args.seed)
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
@@ -617,7 +640,14 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
     started = time.monotonic()
     history: List[Dict[str, float]] = []
     stream = batches(
-        data, args.batch, args.crop, args.seed, args.degrade, args.pack, args.repeat_threshold
+        data,
+        args.batch,
+        args.crop,
+        args.seed,
+        args.degrade,
+        args.pack,
+        args.repeat_threshold,
+        args.oblique_repeat,
     )
     iteration = 0
     for iteration in range(args.iterations):
@@ -717,6 +747,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             }
             if args.repeat_threshold > 0.0
             else {},
+            "oblique_repeat": args.oblique_repeat,
             "command": recorded_command("tools.train", sys.argv[1:]),
             "torch": torch.__version__,
             "previous": previous,
@@ -810,6 +841,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="T",
         help="repeat-factor sampling: images of a class in fewer than this fraction of "
         "the images are seen more often (0: off)",
+    )
+    parser.add_argument(
+        "--oblique-repeat",
+        type=float,
+        default=1.0,
+        metavar="F",
+        help="show each oblique image F times as often (the baseline's domain; 1: as the others)",
     )
     parser.add_argument("--lr", type=float, default=2e-3)
     parser.add_argument("--warmup", type=int, default=50)

@@ -382,3 +382,32 @@ def test_a_repeat_threshold_outside_0_to_1_is_one_line(
     )
     assert code == 2
     assert capsys.readouterr().err.strip() == "train: --repeat-threshold 3: not between 0 and 1"
+
+
+def test_oblique_images_are_shown_as_often_as_asked_on_top_of_their_classes(
+    dataset: Path, tmp_path: Path
+) -> None:
+    recipe = train.Recipe("fixed", train.reference_policy(225.0), (1280, 736), False)
+    data = train.Dataset(dataset, "train", recipe)
+    oblique = {i["id"] for i in data.images if i["off_nadir_deg"] > 15}
+    assert 0 < len(oblique) < len(data.images)
+    by_class = data.repeat_factors(0.9)
+    factors = train.sampling_factors(data, 0.9, 2.5)
+    for image in data.images:
+        expected = by_class[image["id"]] * (2.5 if image["id"] in oblique else 1.0)
+        assert factors[image["id"]] == pytest.approx(expected), image["file_name"]
+    alone = train.sampling_factors(data, 0.0, 2.0)  # without class factors
+    assert alone == dict.fromkeys(oblique, 2.0)
+    assert train.sampling_factors(data, 0.0, 1.0) == {}
+    record = _train(dataset, tmp_path, "--net", "fpn", "--oblique-repeat", "2")
+    assert record["training"]["oblique_repeat"] == 2.0
+
+
+def test_an_oblique_repeat_below_1_is_one_line(
+    dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = train.main(
+        ["--dataset", str(dataset), "--net", "fpn", "--out", str(tmp_path), "--oblique-repeat", "0"]
+    )
+    assert code == 2
+    assert capsys.readouterr().err.strip() == "train: --oblique-repeat 0: not between 1 and 10"
