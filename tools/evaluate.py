@@ -161,8 +161,8 @@ def vehicle_scores(
 
     Car, van and truck are merged into one category in the truth and the
     predictions, and COCOeval scores that category; by size, COCOeval's own
-    area ranges do the binning (truth outside a bin is ignored there, as in
-    COCO's small/medium/large). A fixed-size detector cannot tell a van from
+    area ranges do the binning on each box's area (truth outside a bin is
+    ignored there, as in COCO's small/medium/large). A fixed-size detector cannot tell a van from
     a car that is nearer (they differ by size only): this score says whether
     it finds the vehicles, the per-class AP whether it names them.
     """
@@ -179,8 +179,10 @@ def vehicle_scores(
     truth = dict(
         ground_truth,
         categories=[{"id": one, "name": "vehicle"}],
+        # The box's own area: a file's "area" may be a mask's, or wrong (sahi's
+        # terrain2_coco.json gives every car the whole image's).
         annotations=[
-            dict(a, category_id=one)
+            dict(a, category_id=one, area=float(a["bbox"][2]) * float(a["bbox"][3]))
             for a in ground_truth["annotations"]
             if a["category_id"] in merged
         ],

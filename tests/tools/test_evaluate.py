@@ -203,7 +203,8 @@ def test_a_vehicle_named_wrongly_is_found_as_a_vehicle_and_scored_by_its_size() 
         4: (4, [700.0, 100.0, 4.0, 8.0]),
     }
     annotations = [
-        {"id": k, "image_id": 1, "category_id": c, "bbox": b, "area": b[2] * b[3], "iscrowd": 0}
+        # A file's "area" is not trusted for the size: the box's is used.
+        {"id": k, "image_id": 1, "category_id": c, "bbox": b, "area": 921600.0, "iscrowd": 0}
         for k, (c, b) in boxes.items()
     ]
     truth = {
