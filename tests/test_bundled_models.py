@@ -10,13 +10,17 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from onboard.commands.bench import survey_frames
 from onboard.config import default_config
+from onboard.core.boxes import match_boxes
 from onboard.models import BUNDLED, MODELS_DIR
 from onboard.pipeline import detect_frame, open_expert
-from onboard.sim.camera import match_counts
+from onboard.sim.camera import MATCH_IOU, match_counts
+
+VEHICLES = ("car", "van", "truck")
 
 CONFIG = default_config()
 
@@ -56,6 +60,9 @@ def test_metadata_says_what_the_runtime_needs(expert: str) -> None:
     else:
         assert spec.fixed_input_wh is not None
         assert spec.strides == (8, 16, 32)
+        # Its own domain shown twice as often, on top of the classes' repeat factors (2.2.0).
+        assert training["oblique_repeat"] == 2.0
+        assert training["repeat_threshold"] == 0.5
 
 
 @pytest.mark.parametrize("expert", sorted(BUNDLED))
@@ -66,5 +73,37 @@ def test_each_expert_finds_most_vehicles_at_every_altitude(expert: str, frames: 
         found = detect_frame(detector, frame.rendered.image, frame.altitude_agl_m, CONFIG)
         tp, _, true = match_counts(found, frame.rendered, detector.spec.classes)
         hits, truths = hits + tp, truths + true
+    assert truths > 20
+    assert hits / truths >= 0.3
+
+
+def test_the_baseline_finds_vehicles_in_oblique_frames_with_a_horizon() -> None:
+    """Its own domain: the camera 20° below the horizon at 10–120 m (the sky in view).
+
+    Counted whatever their class (a fixed-size view cannot tell a van from a
+    nearer car) and only where a vehicle is at least 16 px (√area): farther
+    ones shrink to a few pixels towards the horizon.
+    """
+    detector = open_expert("baseline", CONFIG)
+    hits = truths = 0
+    for frame in survey_frames(CONFIG, 3, pitch_deg=-20.0):
+        found = detect_frame(detector, frame.rendered.image, frame.altitude_agl_m, CONFIG)
+        boxes = np.asarray(frame.rendered.boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+        sizes = np.sqrt(np.prod(boxes[:, 2:] - boxes[:, :2], axis=1))
+        vehicle = np.array([c in VEHICLES for c in frame.rendered.categories], dtype=bool)
+        chosen = (sizes >= 16.0) & vehicle
+        names = [
+            "vehicle" if detector.spec.classes[int(c)] in VEHICLES else "other"
+            for c in found.detections.classes
+        ]
+        pairs = match_boxes(
+            found.detections.boxes_xyxy,
+            found.detections.scores,
+            names,
+            boxes[chosen],
+            ["vehicle"] * int(chosen.sum()),
+            MATCH_IOU,
+        )
+        hits, truths = hits + len(pairs), truths + int(chosen.sum())
     assert truths > 20
     assert hits / truths >= 0.3

@@ -398,7 +398,9 @@ def render(
         f"cores, onnxruntime CPU provider. Every figure comes from the service's own path "
         "(`onboard.pipeline.detect_frame`) on ONNX exports; AP from pycocotools (score "
         "threshold 0.05 for the precision–recall curve); FPS = 1 / mean (resize + inference + "
-        "decode) per frame, one frame at a time.",
+        "decode) per frame, one frame at a time. FPS on this shared machine drift between "
+        "runs, and between rows of one network (the two seeds of a row): the speed ratio of "
+        "the experts is `onboard bench`'s, two experts over the same frames in one run.",
         "",
         f"**Budget: every row of every table was trained with the same budget** — "
         f"{BUDGET_ITERATIONS} iterations, capped at {BUDGET_MINUTES:g} minutes, "
@@ -407,8 +409,9 @@ def render(
         f"pixels). Adaptive rows resize every frame so that a car covers "
         f"{REFERENCE_AREA_PX2:g} px². The training column says what each row got. The "
         "bundled BEV expert is the recipe of the row `bev` (seed 0) trained three times as "
-        "long; the bundled baseline is the row `fpn` (seed 0) of an earlier recipe trained on "
-        "from its weights (their budgets: see the model card). Every row samples its images "
+        "long; the bundled baseline is the row `fpn` (seed 0) trained on from its weights "
+        "with the oblique frames twice as often (their budgets: see the model card). Every "
+        "row samples its images "
         f"with repeat factors (`--repeat-threshold {REPEAT_THRESHOLD:g}`): a class in fewer "
         "than half the training images is seen more often.",
         "",

@@ -65,8 +65,11 @@ class SurveyFrame:
     rendered: RenderedFrame
 
 
-def survey_frames(config: Config, count: int, seed: int = BENCH_SEED) -> List[SurveyFrame]:
-    """``count`` nadir frames, altitudes evenly over 10–120 m, positions and headings drawn."""
+def survey_frames(
+    config: Config, count: int, seed: int = BENCH_SEED, pitch_deg: float = -90.0
+) -> List[SurveyFrame]:
+    """``count`` frames, altitudes evenly over 10–120 m, positions and headings drawn; the
+    camera looks ``pitch_deg`` below the horizon (−90: nadir, the survey's)."""
     rng = random.Random(seed)
     flight = Flight(seed)
     scene = Scene(flight.terrain, seed)
@@ -78,7 +81,7 @@ def survey_frames(config: Config, count: int, seed: int = BENCH_SEED) -> List[Su
         north, east = rng.uniform(0.0, 300.0), rng.uniform(0.0, 250.0)
         ground = flight.terrain.height_m(north, east)
         heading = quat_from_euler_deg(0.0, 0.0, rng.uniform(-180.0, 180.0))
-        attitude = quat_multiply(heading, quat_from_euler_deg(0.0, -90.0, 0.0))
+        attitude = quat_multiply(heading, quat_from_euler_deg(0.0, pitch_deg, 0.0))
         rendered = camera.render((north, east, -(ground + altitude)), attitude, noise_sigma=2.0)
         frames.append(SurveyFrame(altitude, rendered))
     return frames
