@@ -1,0 +1,166 @@
+"""onboard.core.tracker: identities on the ground plane, with SciPy's optimal assignment."""
+
+from __future__ import annotations
+
+import math
+import random
+from typing import List, Sequence, Tuple
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from onboard.core.georef import meters_per_degree
+from onboard.core.tracker import (
+    GroundMeasurement,
+    TrackerConfig,
+    TrackerState,
+    step,
+)
+
+LAT0, LON0 = 48.5, 9.05
+PER_NORTH, PER_EAST = meters_per_degree(LAT0)
+CONFIG = TrackerConfig()
+FRAME_NS = 100_000_000  # 10 Hz
+
+
+def at(north_m: float, east_m: float, name: str = "car", sigma_m: float = 0.5) -> GroundMeasurement:
+    return GroundMeasurement(
+        LAT0 + north_m / PER_NORTH, LON0 + east_m / PER_EAST, sigma_m, name, 0.8
+    )
+
+
+def run(
+    frames: Sequence[Sequence[GroundMeasurement]], config: TrackerConfig = CONFIG
+) -> List[TrackerState]:
+    state, states = TrackerState(), []
+    for k, measurements in enumerate(frames):
+        state = step(state, k * FRAME_NS, measurements, config, linear_sum_assignment)
+        states.append(state)
+    return states
+
+
+def plane(state: TrackerState, track_index: int) -> Tuple[float, float]:
+    lat, lon = state.position_deg(state.tracks[track_index])
+    return (lat - LAT0) * PER_NORTH, (lon - LON0) * PER_EAST
+
+
+def test_a_car_driving_north_is_one_track_confirmed_on_its_third_frame() -> None:
+    rng = random.Random(1)
+    frames = [[at(1.0 * k + rng.gauss(0, 0.5), 20.0 + rng.gauss(0, 0.5))] for k in range(50)]
+    states = run(frames)  # 10 m/s: 1 m a frame
+    assert [s.confirmed() != () for s in states[:3]] == [False, False, True]
+    last = states[-1]
+    assert len(last.tracks) == 1
+    track = last.tracks[0]
+    assert track.track_id == 1
+    assert track.frames_seen == 50
+    assert track.speed_mps == pytest.approx(10.0, abs=1.0)
+    north, east = plane(last, 0)
+    assert north == pytest.approx(49.0, abs=1.0)
+    assert east == pytest.approx(20.0, abs=1.0)
+    assert track.first_seen_ns == 0
+    assert track.last_seen_ns == 49 * FRAME_NS
+
+
+def test_two_cars_passing_in_opposite_lanes_keep_their_identities() -> None:
+    rng = random.Random(2)
+    frames = []
+    for k in range(60):  # 15 m/s each way, lanes 3.5 m apart, they pass at frame 30
+        a = at(-45.0 + 1.5 * k + rng.gauss(0, 0.4), 0.0 + rng.gauss(0, 0.4))
+        b = at(45.0 - 1.5 * k + rng.gauss(0, 0.4), 3.5 + rng.gauss(0, 0.4))
+        frames.append([a, b] if k % 2 else [b, a])  # the detector's order means nothing
+    last = run(frames)[-1]
+    assert sorted(t.track_id for t in last.tracks) == [1, 2]
+    for index, track in enumerate(last.tracks):
+        _, east = plane(last, index)
+        lane = 0.0 if track.state[2] > 0 else 3.5
+        assert east == pytest.approx(lane, abs=1.0), track.track_id
+    first = {t.track_id: t.state[2] > 0 for t in run(frames[:5])[-1].tracks}
+    assert {t.track_id: t.state[2] > 0 for t in last.tracks} == first
+
+
+def test_a_box_that_flickers_for_one_frame_never_becomes_a_track() -> None:
+    frames: List[List[GroundMeasurement]] = [[at(0.0, 0.0)] for _ in range(10)]
+    frames[3] = [at(0.0, 0.0), at(40.0, 40.0)]  # one false box, far from the car
+    states = run(frames)
+    assert states[3].next_id == 3  # it was a tentative track …
+    assert all(t.track_id != 2 for s in states for t in s.confirmed())
+    assert [t.track_id for t in states[-1].tracks] == [1]  # … ended when its window failed
+    assert states[-1].ended == 1
+
+
+def test_an_unseen_track_coasts_then_ends_after_its_time() -> None:
+    config = TrackerConfig(end_after_ns=1_000_000_000)
+    seen = [[at(2.0 * k, 0.0)] for k in range(10)]  # 20 m/s north for a second
+    states = run(seen + [[] for _ in range(15)], config)
+    coasting = states[14]  # half a second unseen: still there, carried forward
+    assert len(coasting.tracks) == 1
+    north, _ = plane(coasting, 0)
+    assert north == pytest.approx(28.0, abs=2.0)
+    assert coasting.tracks[0].last_seen_ns == 9 * FRAME_NS
+    assert len(states[19].tracks) == 1  # a second unseen exactly: not yet more
+    assert states[20].tracks == ()  # more than a second unseen
+    assert states[20].ended == 1
+
+
+def test_vehicles_vote_on_their_class_and_people_are_never_vehicles() -> None:
+    names = ["car", "van", "car", "car", "van", "car"]
+    frames = [[at(0.0, 0.0, name), at(0.3, 0.3, "person")] for name in names]
+    last = run(frames)[-1]
+    by_class = sorted((t.class_name, t.frames_seen) for t in last.tracks)
+    assert by_class == [("car", 6), ("person", 6)]
+    car = next(t for t in last.tracks if t.class_name == "car")
+    assert dict(car.votes) == pytest.approx({"car": 0.8 * 4, "van": 0.8 * 2})
+
+
+def test_far_measurements_are_gated_out_and_start_their_own_track() -> None:
+    frames = [[at(0.0, 0.0)], [at(0.0, 0.0)], [at(30.0, 0.0)]]
+    last = run(frames)[-1]
+    assert len(last.tracks) == 2
+    assert sorted(t.frames_seen for t in last.tracks) == [1, 2]
+
+
+def test_the_same_frames_give_the_same_tracks() -> None:
+    rng = random.Random(3)
+    frames = [
+        [
+            at(rng.uniform(0, 50), rng.uniform(0, 50), rng.choice(["car", "person"]))
+            for _ in range(8)
+        ]
+        for _ in range(20)
+    ]
+    one, two = run(frames)[-1], run(frames)[-1]
+    assert [t.track_id for t in one.tracks] == [t.track_id for t in two.tracks]
+    for a, b in zip(one.tracks, two.tracks):
+        assert np.array_equal(a.state, b.state)
+        assert np.array_equal(a.covariance, b.covariance)
+
+
+def test_a_frame_older_than_the_last_is_refused_and_nan_is_no_measurement() -> None:
+    state = step(TrackerState(), 5 * FRAME_NS, [at(0.0, 0.0)], CONFIG, linear_sum_assignment)
+    with pytest.raises(ValueError, match="older than the tracker's last"):
+        step(state, 4 * FRAME_NS, [at(0.0, 0.0)], CONFIG, linear_sum_assignment)
+    nan = GroundMeasurement(math.nan, LON0, 0.5, "car", 0.9)
+    infinite = GroundMeasurement(LAT0, LON0, math.inf, "car", 0.9)
+    after = step(state, 6 * FRAME_NS, [nan, infinite], CONFIG, linear_sum_assignment)
+    assert len(after.tracks) == 1
+    assert after.tracks[0].frames_seen == 1
+
+
+def test_the_plane_is_continuous_across_the_antimeridian() -> None:
+    east = GroundMeasurement(10.0, 179.99999, 0.5, "car", 0.9)
+    west = GroundMeasurement(10.0, -179.99999, 0.5, "car", 0.9)  # 2.2 m further east
+    state = step(TrackerState(), 0, [east], CONFIG, linear_sum_assignment)
+    state = step(state, FRAME_NS, [west], CONFIG, linear_sum_assignment)
+    assert len(state.tracks) == 1
+    lat, lon = state.position_deg(state.tracks[0])
+    assert lat == pytest.approx(10.0, abs=1e-6)
+    assert abs(lon) == pytest.approx(180.0, abs=2e-5)
+
+
+def test_a_configuration_that_cannot_confirm_is_refused() -> None:
+    with pytest.raises(ValueError, match="confirm_hits 6 must be between 1 and confirm_window 5"):
+        TrackerConfig(confirm_hits=6)
+    with pytest.raises(ValueError, match="gate_chi2 must be positive"):
+        TrackerConfig(gate_chi2=0.0)
