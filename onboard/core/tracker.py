@@ -11,6 +11,15 @@ assignment. The solver is an argument (the service passes SciPy's
 ``linear_sum_assignment``): a well-kept implementation, not one of ours, and
 this module stays numpy only.
 
+Where georeferencing is withheld (an oblique frame without a trustworthy
+altitude, an unsynchronised clock) a detection is a box only: after the
+ground association, the boxes left over are associated with the tracks
+left over by the overlap (IoU) of each with the track's last box — at 10 Hz
+an object moves a fraction of its size between frames — and those tracks
+continue in image space, marked so (``space == "image"``) while their ground
+state coasts. A track born of a box gets its ground state from the first
+georeferenced detection that continues it.
+
 A new track is tentative; it is confirmed once it was seen in ``N`` of its
 last ``M`` frames (and stays confirmed), coasts on its prediction while
 unseen, and ends once unseen for longer than ``end_after_ns``; a tentative
@@ -34,6 +43,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from numpy.typing import NDArray
 
+from onboard.core.boxes import iou_matrix
 from onboard.core.georef import meters_per_degree
 
 FloatArray = NDArray[np.float64]
@@ -57,6 +67,7 @@ class TrackerConfig:
     acceleration_sigma_mps2: float = 2.0  # the white-noise acceleration of the model
     min_sigma_m: float = 0.5  # floor of a measurement's 1-σ
     initial_speed_sigma_mps: float = 8.0  # a new track's speed, unknown: 1-σ per axis
+    min_iou: float = 0.3  # image-space association: the least overlap with a track's last box
 
     def __post_init__(self) -> None:
         if not 1 <= self.confirm_hits <= self.confirm_window:
@@ -67,23 +78,33 @@ class TrackerConfig:
         for name in ("end_after_ns", "gate_chi2", "acceleration_sigma_mps2", "min_sigma_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0.0 < self.min_iou <= 1.0:
+            raise ValueError(f"min_iou must be in (0, 1], got {self.min_iou}")
 
 
 @dataclass(frozen=True)
 class GroundMeasurement:
-    """One detection on the ground: where, how sure, what."""
+    """One detection: where on the ground and how sure (NaN where georeferencing was
+    withheld), what, and its box in the image (native pixels, x1 y1 x2 y2)."""
 
     lat_deg: float
     lon_deg: float
     sigma_m: float  # 1-σ horizontal, from georeferencing
     class_name: str
     score: float
+    box_xyxy: Optional[Tuple[float, float, float, float]] = None
+
+    @property
+    def on_ground(self) -> bool:
+        return all(math.isfinite(v) for v in (self.lat_deg, self.lon_deg, self.sigma_m))
 
 
 @dataclass(frozen=True)
 class Track:
     """One object's identity and its filter: ``state`` is north, east (m, in the
-    tracker's plane) and their rates (m/s) at ``t_ns``; ``covariance`` 4 × 4."""
+    tracker's plane) and their rates (m/s) at ``t_ns`` (NaN for a track only ever
+    seen as a box); ``covariance`` 4 × 4; ``space`` says how it was last seen,
+    "ground" or "image"."""
 
     track_id: int
     state: FloatArray
@@ -96,6 +117,13 @@ class Track:
     confirmed: bool
     votes: Tuple[Tuple[str, float], ...]  # class → sum of its detections' scores
     best_score: float
+    space: str = "ground"
+    box_xyxy: Optional[Tuple[float, float, float, float]] = None
+
+    @property
+    def on_ground(self) -> bool:
+        """Whether the track has a ground state (it had one georeferenced detection)."""
+        return bool(np.isfinite(self.state).all())
 
     @property
     def class_name(self) -> str:
@@ -118,8 +146,10 @@ class TrackerState:
     ended: int = field(default=0)  # tracks ended so far
 
     def position_deg(self, track: Track) -> Tuple[float, float]:
-        """A track's latitude and longitude (from the plane's origin)."""
-        assert self.origin_deg is not None  # a track exists only once an origin does
+        """A track's latitude and longitude (from the plane's origin); NaN for a track
+        without a ground state (seen as a box only)."""
+        if self.origin_deg is None or not track.on_ground:
+            return math.nan, math.nan
         lat0, lon0 = self.origin_deg
         per_north, per_east = meters_per_degree(lat0)
         lon = lon0 + float(track.state[1]) / per_east
@@ -196,53 +226,86 @@ def step(
 
     Frames come in exposure order: a frame older than the last one is refused
     (``ValueError``; the caller counts it) rather than rewinding every filter.
-    Measurements with a non-finite position or sigma are not measurements
-    and are left out.
+    A measurement without a finite ground position and sigma is its box only
+    (associated in image space); without a box either, it is left out.
     """
     if state.t_ns is not None and t_ns < state.t_ns:
         raise ValueError(f"frame at {t_ns} ns is older than the tracker's last, {state.t_ns} ns")
-    usable = [
-        m
-        for m in measurements
-        if math.isfinite(m.lat_deg) and math.isfinite(m.lon_deg) and math.isfinite(m.sigma_m)
-    ]
+    ground = [m for m in measurements if m.on_ground]
+    boxes_only = [m for m in measurements if not m.on_ground and m.box_xyxy is not None]
     origin = state.origin_deg
-    if origin is None and usable:
-        origin = (usable[0].lat_deg, usable[0].lon_deg)
-    points = [np.array(_to_plane(origin, m.lat_deg, m.lon_deg)) for m in usable] if origin else []
-    sigmas = [max(m.sigma_m, config.min_sigma_m) for m in usable]
+    if origin is None and ground:
+        origin = (ground[0].lat_deg, ground[0].lon_deg)
+    points = [np.array(_to_plane(origin, m.lat_deg, m.lon_deg)) for m in ground] if origin else []
+    sigmas = [max(m.sigma_m, config.min_sigma_m) for m in ground]
     tracks = [predict(t, t_ns, config) for t in state.tracks]
 
-    matched: Dict[int, int] = {}  # track index → measurement index
-    if tracks and usable:
-        cost = np.full((len(tracks), len(usable)), _FORBIDDEN)
-        for i, track in enumerate(tracks):
-            group = _group(track.class_name)
-            for j, m in enumerate(usable):
+    # 1. On the ground: the Mahalanobis gate, one optimal assignment.
+    on_ground: Dict[int, int] = {}  # track index → index in ground
+    grounded = [i for i, t in enumerate(tracks) if t.on_ground]
+    if grounded and ground:
+        cost = np.full((len(grounded), len(ground)), _FORBIDDEN)
+        for row, i in enumerate(grounded):
+            group = _group(tracks[i].class_name)
+            for j, m in enumerate(ground):
                 if _group(m.class_name) == group:
-                    d2 = mahalanobis2(track, points[j], sigmas[j])
+                    d2 = mahalanobis2(tracks[i], points[j], sigmas[j])
                     if d2 <= config.gate_chi2:
-                        cost[i, j] = d2
+                        cost[row, j] = d2
         rows, cols = assign(cost)
-        matched = {int(i): int(j) for i, j in zip(rows, cols) if cost[i, j] <= config.gate_chi2}
+        on_ground = {
+            grounded[int(r)]: int(c) for r, c in zip(rows, cols) if cost[r, c] <= config.gate_chi2
+        }
+
+    # 2. In the image: what is left of both, by the overlap with each track's last box.
+    every = [*ground, *boxes_only]  # ground ones first: their indices are shared
+    taken = set(on_ground.values())
+    candidates = [k for k, m in enumerate(every) if k not in taken and m.box_xyxy is not None]
+    in_image: Dict[int, int] = {}  # track index → index in every
+    boxed = [i for i, t in enumerate(tracks) if i not in on_ground and t.box_xyxy is not None]
+    if boxed and candidates:
+        overlap = iou_matrix(
+            np.array([tracks[i].box_xyxy for i in boxed], dtype=np.float64),
+            np.array([every[k].box_xyxy for k in candidates], dtype=np.float64),
+        )
+        cost = np.full(overlap.shape, _FORBIDDEN)
+        for row, i in enumerate(boxed):
+            group = _group(tracks[i].class_name)
+            for j, k in enumerate(candidates):
+                if _group(every[k].class_name) == group and overlap[row, j] >= config.min_iou:
+                    cost[row, j] = 1.0 - overlap[row, j]
+        rows, cols = assign(cost)
+        in_image = {
+            boxed[int(r)]: candidates[int(c)] for r, c in zip(rows, cols) if cost[r, c] < 1.0
+        }
+    used = taken | set(in_image.values())
 
     window = config.confirm_window
     kept: List[Track] = []
     ended = state.ended
     for i, track in enumerate(tracks):
-        if i in matched:
-            j = matched[i]
-            m = usable[j]
+        seen: Optional[GroundMeasurement] = None
+        if i in on_ground:
+            j = on_ground[i]
+            seen = ground[j]
             x, p = _update(track, points[j], sigmas[j])
+            track = replace(track, state=x, covariance=p, space="ground")
+        elif i in in_image:
+            seen = every[in_image[i]]
+            if seen.on_ground and origin is not None:  # a box-born track meets the ground
+                x, p = _ground_start(seen, origin, config)
+                track = replace(track, state=x, covariance=p, space="ground")
+            else:
+                track = replace(track, space="image")
+        if seen is not None:
             track = replace(
                 track,
-                state=x,
-                covariance=p,
                 last_seen_ns=t_ns,
                 frames_seen=track.frames_seen + 1,
                 hits=(*track.hits, True)[-window:],
-                votes=_vote(track.votes, m.class_name, m.score),
-                best_score=max(track.best_score, m.score),
+                votes=_vote(track.votes, seen.class_name, seen.score),
+                best_score=max(track.best_score, seen.score),
+                box_xyxy=seen.box_xyxy if seen.box_xyxy is not None else track.box_xyxy,
             )
         else:
             track = replace(track, hits=(*track.hits, False)[-window:])
@@ -254,16 +317,17 @@ def step(
         kept.append(replace(track, confirmed=confirmed))
 
     next_id = state.next_id
-    speed_var = config.initial_speed_sigma_mps**2
-    taken = set(matched.values())
-    for j, m in enumerate(usable):
-        if j in taken:
+    for k, m in enumerate(every):
+        if k in used:
             continue
+        x, p = (
+            _ground_start(m, origin, config)
+            if m.on_ground and origin is not None
+            else (np.full(4, np.nan), np.full((4, 4), np.nan))
+        )
         kept.append(
             Track(
                 track_id=next_id,
-                state=np.array([points[j][0], points[j][1], 0.0, 0.0]),
-                covariance=np.diag([sigmas[j] ** 2, sigmas[j] ** 2, speed_var, speed_var]),
                 t_ns=t_ns,
                 first_seen_ns=t_ns,
                 last_seen_ns=t_ns,
@@ -272,7 +336,24 @@ def step(
                 confirmed=config.confirm_hits == 1,
                 votes=((m.class_name, m.score),),
                 best_score=m.score,
+                space="ground" if m.on_ground else "image",
+                box_xyxy=m.box_xyxy,
+                state=x,
+                covariance=p,
             )
         )
         next_id += 1
     return TrackerState(origin, tuple(kept), next_id, t_ns, ended)
+
+
+def _ground_start(
+    m: GroundMeasurement, origin: Tuple[float, float], config: TrackerConfig
+) -> Tuple[FloatArray, FloatArray]:
+    """(state, covariance) at a measurement's ground position, its speed unknown."""
+    north, east = _to_plane(origin, m.lat_deg, m.lon_deg)
+    sigma = max(m.sigma_m, config.min_sigma_m)
+    speed_var = config.initial_speed_sigma_mps**2
+    return (
+        np.array([north, east, 0.0, 0.0]),
+        np.diag([sigma**2, sigma**2, speed_var, speed_var]),
+    )

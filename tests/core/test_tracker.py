@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import random
-from typing import List, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 import pytest
@@ -24,10 +24,21 @@ CONFIG = TrackerConfig()
 FRAME_NS = 100_000_000  # 10 Hz
 
 
-def at(north_m: float, east_m: float, name: str = "car", sigma_m: float = 0.5) -> GroundMeasurement:
+def at(
+    north_m: float,
+    east_m: float,
+    name: str = "car",
+    sigma_m: float = 0.5,
+    box: Optional[Tuple[float, float, float, float]] = None,
+) -> GroundMeasurement:
     return GroundMeasurement(
-        LAT0 + north_m / PER_NORTH, LON0 + east_m / PER_EAST, sigma_m, name, 0.8
+        LAT0 + north_m / PER_NORTH, LON0 + east_m / PER_EAST, sigma_m, name, 0.8, box
     )
+
+
+def box_only(x: float, name: str = "car") -> GroundMeasurement:
+    """A detection whose georeferencing was withheld: a 40 × 20 px box at column x."""
+    return GroundMeasurement(math.nan, math.nan, math.nan, name, 0.8, (x, 300.0, x + 40.0, 320.0))
 
 
 def run(
@@ -164,3 +175,48 @@ def test_a_configuration_that_cannot_confirm_is_refused() -> None:
         TrackerConfig(confirm_hits=6)
     with pytest.raises(ValueError, match="gate_chi2 must be positive"):
         TrackerConfig(gate_chi2=0.0)
+
+
+def test_a_track_continues_in_the_image_while_georeferencing_is_withheld() -> None:
+    """Ground, then boxes only (an unsynchronised clock, say), then ground again: one identity."""
+    frames: List[List[GroundMeasurement]] = []
+    for k in range(30):  # 5 m/s north; the box drifts 4 px a frame
+        box = (100.0 + 4 * k, 300.0, 140.0 + 4 * k, 320.0)
+        if 10 <= k < 20:
+            frames.append([GroundMeasurement(math.nan, math.nan, math.nan, "car", 0.8, box)])
+        else:
+            frames.append([at(0.5 * k, 0.0, box=box)])
+    states = run(frames)
+    assert {t.track_id for s in states for t in s.tracks} == {1}
+    assert states[15].tracks[0].space == "image"
+    assert states[15].tracks[0].confirmed
+    assert states[15].tracks[0].on_ground  # its ground state coasts meanwhile
+    last = states[-1].tracks[0]
+    assert last.space == "ground"
+    assert last.frames_seen == 30
+    north, _ = plane(states[-1], 0)
+    assert north == pytest.approx(14.5, abs=1.0)
+
+
+def test_an_oblique_object_is_tracked_by_its_box_and_grounded_when_it_can_be() -> None:
+    frames = [[box_only(200.0 + 3 * k)] for k in range(8)] + [
+        [at(0.0, 0.0, box=(224.0, 300.0, 264.0, 320.0))]
+    ]
+    states = run(frames)
+    early = states[5].tracks[0]
+    assert early.confirmed
+    assert early.space == "image"
+    assert not early.on_ground
+    assert all(math.isnan(v) for v in states[5].position_deg(early))
+    assert states[5].origin_deg is None  # nothing georeferenced yet
+    last = states[-1].tracks[0]
+    assert last.track_id == early.track_id
+    assert last.on_ground
+    assert last.space == "ground"
+    assert states[-1].position_deg(last) == pytest.approx((LAT0, LON0))
+
+
+def test_a_person_box_never_continues_a_vehicle_in_the_image() -> None:
+    frames = [[box_only(200.0)], [box_only(200.0)], [box_only(201.0, "person")]]
+    last = run(frames)[-1]
+    assert sorted((t.class_name, t.frames_seen) for t in last.tracks) == [("car", 2), ("person", 1)]
