@@ -33,6 +33,7 @@ from onboard.types import (
     RecorderConfig,
     ServiceConfig,
     TelemetryConfig,
+    TrackerConfig,
     ZenohConfig,
 )
 
@@ -63,6 +64,7 @@ class Config:
     georef: GeorefConfig
     service: ServiceConfig
     recorder: RecorderConfig
+    tracker: TrackerConfig
 
 
 #: Each section's dataclass, by the Config field that holds it.
@@ -77,6 +79,7 @@ _SECTION_TYPES: Dict[str, Type[Any]] = {
     "georef": GeorefConfig,
     "service": ServiceConfig,
     "recorder": RecorderConfig,
+    "tracker": TrackerConfig,
 }
 
 
@@ -228,6 +231,16 @@ def _camera_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]
     return None
 
 
+def _tracker_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
+    if values["confirm_hits"] > values["confirm_window"]:
+        return (
+            "confirm_hits",
+            f"must be at most confirm_window ({values['confirm_window']}), "
+            f"got {values['confirm_hits']}",
+        )
+    return None
+
+
 def _adaptive_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
     stride = values["stride_px"]
     low, high = values["min_input_side_px"], values["max_input_side_px"]
@@ -259,6 +272,7 @@ _CROSS_CHECKS: Dict[str, Tuple[CrossCheck, ...]] = {
     "zenoh": (_zenoh_cross_checks,),
     "capture": (_capture_cross_checks,),
     "telemetry": (_telemetry_cross_checks,),
+    "tracker": (_tracker_cross_checks,),
 }
 
 #: The sections in file order: the fields of Config.

@@ -562,6 +562,39 @@ class GeorefConfig:
 
 
 @dataclass(frozen=True)
+class TrackerConfig:
+    """How tracks are made from the detections, kept and ended (onboard/core/tracker.py)."""
+
+    confirm_hits: int = setting(
+        3, "", "A track is confirmed once seen in this many of its last confirm_window "
+        "frames (and stays confirmed).", within(1, 100))
+    confirm_window: int = setting(
+        5, "frames", "The frames confirm_hits counts in; a tentative track whose window "
+        "holds fewer hits ends.", within(1, 100))
+    end_after_s: float = setting(
+        3.0, "s", "A track unseen for longer than this ends.", within(0.05, 3600))
+    gate_chi2: float = setting(
+        13.8, "", "The association gate: the squared Mahalanobis distance of a detection "
+        "to a track's predicted ground position (13.8: chi-square, 2 degrees of freedom, "
+        "99.9 %).", within(1, 100))
+    acceleration_sigma_mps2: float = setting(
+        2.0, "m/s²", "The white-noise acceleration of the constant-velocity model.",
+        within(0.01, 50))
+    min_sigma_m: float = setting(
+        0.5, "m", "Floor of a detection's ground 1-sigma: a box's centre is not the "
+        "object's.", within(0.01, 100))
+    initial_speed_sigma_mps: float = setting(
+        8.0, "m/s", "A new track's speed is unknown: its 1-sigma per axis.", within(0.1, 100))
+    min_iou: float = setting(
+        0.3, "", "Where georeferencing is withheld, a box continues a track when it "
+        "overlaps the track's last box at least this much.", within(0.01, 1))
+
+    @property
+    def end_after_ns(self) -> int:
+        return round(self.end_after_s * 1e9)
+
+
+@dataclass(frozen=True)
 class ServiceConfig:
     """The service's rhythm and its queues."""
 

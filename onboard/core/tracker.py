@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 
 from onboard.core.boxes import iou_matrix
 from onboard.core.georef import meters_per_degree
+from onboard.types import TrackerConfig
 
 FloatArray = NDArray[np.float64]
 #: An optimal linear assignment: cost matrix (rows × columns) → (rows, columns) chosen.
@@ -54,32 +55,6 @@ Assign = Callable[[FloatArray], Tuple[Sequence[int], Sequence[int]]]
 VEHICLE_CLASSES = ("car", "van", "truck")
 #: The cost of a pair the gate rules out: above every gated cost, finite for the solver.
 _FORBIDDEN = 1e9
-
-
-@dataclass(frozen=True)
-class TrackerConfig:
-    """How tracks are made, kept and ended."""
-
-    confirm_hits: int = 3  # N: seen in N …
-    confirm_window: int = 5  # … of the last M frames
-    end_after_ns: int = 3_000_000_000
-    gate_chi2: float = 13.8  # χ² with 2 degrees of freedom, 99.9 %
-    acceleration_sigma_mps2: float = 2.0  # the white-noise acceleration of the model
-    min_sigma_m: float = 0.5  # floor of a measurement's 1-σ
-    initial_speed_sigma_mps: float = 8.0  # a new track's speed, unknown: 1-σ per axis
-    min_iou: float = 0.3  # image-space association: the least overlap with a track's last box
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.confirm_hits <= self.confirm_window:
-            raise ValueError(
-                f"confirm_hits {self.confirm_hits} must be between 1 and confirm_window "
-                f"{self.confirm_window}"
-            )
-        for name in ("end_after_ns", "gate_chi2", "acceleration_sigma_mps2", "min_sigma_m"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        if not 0.0 < self.min_iou <= 1.0:
-            raise ValueError(f"min_iou must be in (0, 1], got {self.min_iou}")
 
 
 @dataclass(frozen=True)

@@ -4,19 +4,17 @@ from __future__ import annotations
 
 import math
 import random
+from pathlib import Path
 from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
+from onboard.config import ConfigError, default_config, load_config
 from onboard.core.georef import meters_per_degree
-from onboard.core.tracker import (
-    GroundMeasurement,
-    TrackerConfig,
-    TrackerState,
-    step,
-)
+from onboard.core.tracker import GroundMeasurement, TrackerState, step
+from onboard.types import TrackerConfig
 
 LAT0, LON0 = 48.5, 9.05
 PER_NORTH, PER_EAST = meters_per_degree(LAT0)
@@ -102,7 +100,7 @@ def test_a_box_that_flickers_for_one_frame_never_becomes_a_track() -> None:
 
 
 def test_an_unseen_track_coasts_then_ends_after_its_time() -> None:
-    config = TrackerConfig(end_after_ns=1_000_000_000)
+    config = TrackerConfig(end_after_s=1.0)
     seen = [[at(2.0 * k, 0.0)] for k in range(10)]  # 20 m/s north for a second
     states = run(seen + [[] for _ in range(15)], config)
     coasting = states[14]  # half a second unseen: still there, carried forward
@@ -170,11 +168,15 @@ def test_the_plane_is_continuous_across_the_antimeridian() -> None:
     assert abs(lon) == pytest.approx(180.0, abs=2e-5)
 
 
-def test_a_configuration_that_cannot_confirm_is_refused() -> None:
-    with pytest.raises(ValueError, match="confirm_hits 6 must be between 1 and confirm_window 5"):
-        TrackerConfig(confirm_hits=6)
-    with pytest.raises(ValueError, match="gate_chi2 must be positive"):
-        TrackerConfig(gate_chi2=0.0)
+def test_a_configuration_that_cannot_confirm_is_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "onboard.toml"
+    path.write_text("[tracker]\nconfirm_hits = 6\n")
+    with pytest.raises(ConfigError) as refused:
+        load_config(path)
+    message = str(refused.value)
+    assert message == f"{path}: tracker.confirm_hits must be at most confirm_window (5), got 6"
+    assert "\n" not in message
+    assert default_config().tracker == CONFIG
 
 
 def test_a_track_continues_in_the_image_while_georeferencing_is_withheld() -> None:
