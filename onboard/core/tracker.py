@@ -267,7 +267,11 @@ def step(
             track = replace(track, state=x, covariance=p, space="ground")
         elif i in in_image:
             seen = every[in_image[i]]
-            if seen.on_ground and origin is not None:  # a box-born track meets the ground
+            # A georeferenced detection continuing a track by its box: the track was
+            # born of a box, or its ground estimate and the detection disagree past
+            # the gate while the boxes overlap; the overlap is the stronger evidence
+            # of identity, and the ground state starts again at the detection.
+            if seen.on_ground and origin is not None:
                 x, p = _ground_start(seen, origin, config)
                 track = replace(track, state=x, covariance=p, space="ground")
             else:
