@@ -16,11 +16,10 @@ import pytest
 from onboard.commands.bench import survey_frames
 from onboard.config import default_config
 from onboard.core.boxes import match_boxes
+from onboard.core.classes import VEHICLE_CLASSES
 from onboard.models import BUNDLED, MODELS_DIR
 from onboard.pipeline import detect_frame, open_expert
 from onboard.sim.camera import MATCH_IOU, match_counts
-
-VEHICLES = ("car", "van", "truck")
 
 CONFIG = default_config()
 
@@ -90,10 +89,10 @@ def test_the_baseline_finds_vehicles_in_oblique_frames_with_a_horizon() -> None:
         found = detect_frame(detector, frame.rendered.image, frame.altitude_agl_m, CONFIG)
         boxes = np.asarray(frame.rendered.boxes_xyxy, dtype=np.float64).reshape(-1, 4)
         sizes = np.sqrt(np.prod(boxes[:, 2:] - boxes[:, :2], axis=1))
-        vehicle = np.array([c in VEHICLES for c in frame.rendered.categories], dtype=bool)
+        vehicle = np.array([c in VEHICLE_CLASSES for c in frame.rendered.categories], dtype=bool)
         chosen = (sizes >= 16.0) & vehicle
         names = [
-            "vehicle" if detector.spec.classes[int(c)] in VEHICLES else "other"
+            "vehicle" if detector.spec.classes[int(c)] in VEHICLE_CLASSES else "other"
             for c in found.detections.classes
         ]
         pairs = match_boxes(

@@ -41,6 +41,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from onboard.config import Config, default_config
+from onboard.core.classes import VEHICLE_CLASSES
 from onboard.core.gsd import altitude_agl_m_for_gsd
 from onboard.core.resize import plan_for_altitude
 from tools.dataset_splits import is_birds_eye
@@ -85,61 +86,76 @@ def coco_results(image_id: int, detections: Any, limit: int = 100) -> List[Dict[
     ]
 
 
+def _cocoeval(
+    truth: Dict[str, Any],
+    chosen: List[Dict[str, Any]],
+    ids: Sequence[int],
+    area_ranges: Optional[Sequence[Tuple[str, float, float]]] = None,
+) -> Any:
+    """COCOeval of the boxes ``chosen`` on the images ``ids``, evaluated, accumulated and
+    summarised (quietly); ``area_ranges`` (label, low, high in px²) after COCO's "all"."""
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints progress
+        coco = COCO()
+        coco.dataset = truth
+        coco.createIndex()
+        evaluation = COCOeval(coco, coco.loadRes(chosen), "bbox")
+        evaluation.params.imgIds = list(ids)
+        if area_ranges:
+            evaluation.params.areaRng = [[0.0, 1e10], *([lo, hi] for _, lo, hi in area_ranges)]
+            evaluation.params.areaRngLbl = ["all", *(label for label, _, _ in area_ranges)]
+        evaluation.evaluate()
+        evaluation.accumulate()
+        evaluation.summarize()
+    return evaluation
+
+
+def _precision(evaluation: Any, iou: float, klass: Optional[int] = None, area: int = 0) -> float:
+    """AP at one IoU threshold from COCOeval's precision table, as its own summary reads
+    it: precision[T, R, K, A, M] (threshold, recall, class, area range, maxDets 100),
+    its mean over the cells that hold a value; NaN where none does."""
+    thresholds = evaluation.params.iouThrs
+    cell = evaluation.eval["precision"][int(np.argmin(np.abs(thresholds - iou))), :, :, area, -1]
+    if klass is not None:
+        cell = cell[:, klass]
+    valid = cell[cell > -1]
+    return float(valid.mean()) if valid.size else float("nan")
+
+
 def coco_scores(
     ground_truth: Dict[str, Any],
     predictions: List[Dict[str, Any]],
     image_ids: Optional[Sequence[int]] = None,
 ) -> Dict[str, Any]:
     """AP50, AP70 and mAP from COCOeval over the given images (all by default)."""
-    from pycocotools.coco import COCO
-    from pycocotools.cocoeval import COCOeval
-
-    with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints progress
-        coco = COCO()
-        coco.dataset = ground_truth
-        coco.createIndex()
-        ids = list(image_ids) if image_ids is not None else coco.getImgIds()
-        chosen = [p for p in predictions if p["image_id"] in set(ids)]
-        if not chosen or not ids:
-            return {
-                "AP50": float("nan"),
-                "AP70": float("nan"),
-                "mAP": float("nan"),
-                "images": float(len(ids)),
-                "AP50_by_class": {},
-            }
-        detections = coco.loadRes(chosen)
-        evaluation = COCOeval(coco, detections, "bbox")
-        evaluation.params.imgIds = ids
-        evaluation.evaluate()
-        evaluation.accumulate()
-        evaluation.summarize()
-    # precision[T, R, K, A, M]: IoU threshold, recall, class, area "all", maxDets 100.
-    precision = evaluation.eval["precision"]
-    thresholds = evaluation.params.iouThrs
-
-    def at(iou: float, klass: Optional[int] = None) -> float:
-        cell = precision[int(np.argmin(np.abs(thresholds - iou))), :, :, 0, -1]
-        if klass is not None:
-            cell = cell[:, klass]
-        valid = cell[cell > -1]
-        return float(valid.mean()) if valid.size else float("nan")
-
+    ids = list(image_ids) if image_ids is not None else [i["id"] for i in ground_truth["images"]]
+    wanted = set(ids)
+    chosen = [p for p in predictions if p["image_id"] in wanted]
+    if not chosen or not ids:
+        return {
+            "AP50": float("nan"),
+            "AP70": float("nan"),
+            "mAP": float("nan"),
+            "images": float(len(ids)),
+            "AP50_by_class": {},
+        }
+    evaluation = _cocoeval(ground_truth, chosen, ids)
     names = {c["id"]: c["name"] for c in ground_truth.get("categories", [])}
     by_class = {
-        names.get(cat, str(cat)): at(0.50, k) for k, cat in enumerate(evaluation.params.catIds)
+        names.get(cat, str(cat)): _precision(evaluation, 0.50, k)
+        for k, cat in enumerate(evaluation.params.catIds)
     }
     return {
-        "AP50": at(0.50),
-        "AP70": at(0.70),
+        "AP50": _precision(evaluation, 0.50),
+        "AP70": _precision(evaluation, 0.70),
         "mAP": float(evaluation.stats[0]),
         "images": float(len(ids)),
         "AP50_by_class": by_class,
     }
 
 
-#: The classes that :func:`vehicle_scores` merges into one.
-VEHICLE_CLASSES = ("car", "van", "truck")
 #: Its size bins: the square root of the box area in pixels (COCO's area ranges).
 SIZE_BINS_PX: Tuple[Tuple[float, float], ...] = (
     (0.0, 16.0),
@@ -162,20 +178,24 @@ def vehicle_scores(
     Car, van and truck are merged into one category in the truth and the
     predictions, and COCOeval scores that category; by size, COCOeval's own
     area ranges do the binning on each box's area (truth outside a bin is
-    ignored there, as in COCO's small/medium/large). A fixed-size detector cannot tell a van from
-    a car that is nearer (they differ by size only): this score says whether
-    it finds the vehicles, the per-class AP whether it names them.
+    ignored there, as in COCO's small/medium/large). A fixed-size detector
+    cannot tell a van from a car that is nearer (they differ by size only):
+    this score says whether it finds the vehicles, the per-class AP whether
+    it names them.
     """
-    from pycocotools.coco import COCO
-    from pycocotools.cocoeval import COCOeval
-
     names = {c["id"]: c["name"] for c in ground_truth.get("categories", [])}
     merged = [i for i, n in names.items() if n in VEHICLE_CLASSES]
-    labels = SIZE_LABELS
-    empty = {"AP50": float("nan"), "AP50_by_size": {label: float("nan") for label in labels}}
-    if not merged:
+    empty = {"AP50": float("nan"), "AP50_by_size": dict.fromkeys(SIZE_LABELS, float("nan"))}
+    ids = list(image_ids) if image_ids is not None else [i["id"] for i in ground_truth["images"]]
+    wanted = set(ids)
+    one = min(merged, default=0)
+    chosen = [
+        dict(p, category_id=one)
+        for p in predictions
+        if p["category_id"] in merged and p["image_id"] in wanted
+    ]
+    if not chosen or not ids:
         return empty
-    one = min(merged)
     truth = dict(
         ground_truth,
         categories=[{"id": one, "name": "vehicle"}],
@@ -187,35 +207,16 @@ def vehicle_scores(
             if a["category_id"] in merged
         ],
     )
-    ids = set(image_ids) if image_ids is not None else {i["id"] for i in ground_truth["images"]}
-    chosen = [
-        dict(p, category_id=one)
-        for p in predictions
-        if p["category_id"] in merged and p["image_id"] in ids
+    ranges = [
+        (label, low**2, min(high**2, 1e10)) for label, (low, high) in zip(SIZE_LABELS, SIZE_BINS_PX)
     ]
-    if not chosen or not ids:
-        return empty
-    with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints progress
-        coco = COCO()
-        coco.dataset = truth
-        coco.createIndex()
-        evaluation = COCOeval(coco, coco.loadRes(chosen), "bbox")
-        evaluation.params.imgIds = sorted(ids)
-        evaluation.params.catIds = [one]
-        evaluation.params.areaRng = [[0.0, 1e10]] + [
-            [low**2, min(high**2, 1e10)] for low, high in SIZE_BINS_PX
-        ]
-        evaluation.params.areaRngLbl = ["all", *labels]
-        evaluation.evaluate()
-        evaluation.accumulate()
-    at50 = int(np.argmin(np.abs(evaluation.params.iouThrs - 0.5)))
-
-    def ap(area: int) -> float:
-        cell = evaluation.eval["precision"][at50, :, 0, area, -1]
-        valid = cell[cell > -1]
-        return float(valid.mean()) if valid.size else float("nan")
-
-    return {"AP50": ap(0), "AP50_by_size": {label: ap(k + 1) for k, label in enumerate(labels)}}
+    evaluation = _cocoeval(truth, chosen, ids, ranges)
+    return {
+        "AP50": _precision(evaluation, 0.50),
+        "AP50_by_size": {
+            label: _precision(evaluation, 0.50, area=k + 1) for k, label in enumerate(SIZE_LABELS)
+        },
+    }
 
 
 def by_altitude(

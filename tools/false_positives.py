@@ -27,13 +27,12 @@ from numpy.typing import NDArray
 
 from onboard.adapters.detector import OnnxDetector
 from onboard.config import Config, default_config, load_config
+from onboard.core.classes import VEHICLE_CLASSES
 from onboard.core.gsd import altitude_agl_m_for_gsd
 from onboard.errors import OnboardError
 from onboard.models import model_path
 from onboard.pipeline import detect_frame
 from tools import real_imagery
-
-VEHICLES = ("car", "van", "truck")
 
 
 def frames_of(
@@ -71,7 +70,7 @@ def count(detector: OnnxDetector, config: Config, photos: Photographs) -> Dict[s
                 if (x0 + x1) / 2 >= real_w or (y0 + y1) / 2 >= real_h:
                     continue  # in the padding, not on the photograph
                 name = detector.mapped_name(int(index))
-                vehicles += name in VEHICLES
+                vehicles += name in VEHICLE_CLASSES
                 people += name == "person"
         megapixels = photo.shape[0] * photo.shape[1] / 1e6
         rows.append(

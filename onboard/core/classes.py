@@ -33,6 +33,10 @@ COCO_CLASSES: Tuple[str, ...] = (
 )
 # fmt: on
 
+#: The service's vehicle classes: one object may be called any of them from frame to frame
+#: (a van is a larger car), and what a false vehicle on vehicle-free ground is counted as.
+VEHICLE_CLASSES: Tuple[str, ...] = ("car", "van", "truck")
+
 #: COCO's road users in the service's taxonomy (car, van, truck, person).
 COCO_MAP: Dict[str, str] = {
     "car": "car",

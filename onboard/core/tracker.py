@@ -37,13 +37,14 @@ argument (integer nanoseconds of the frames' exposure).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from onboard.core.boxes import iou_matrix
+from onboard.core.classes import VEHICLE_CLASSES
 from onboard.core.georef import meters_per_degree
 from onboard.types import TrackerConfig
 
@@ -51,8 +52,6 @@ FloatArray = NDArray[np.float64]
 #: An optimal linear assignment: cost matrix (rows × columns) → (rows, columns) chosen.
 Assign = Callable[[FloatArray], Tuple[Sequence[int], Sequence[int]]]
 
-#: Classes that may be one object seen differently from frame to frame.
-VEHICLE_CLASSES = ("car", "van", "truck")
 #: The cost of a pair the gate rules out: above every gated cost, finite for the solver.
 _FORBIDDEN = 1e9
 
@@ -118,7 +117,7 @@ class TrackerState:
     tracks: Tuple[Track, ...] = ()
     next_id: int = 1
     t_ns: Optional[int] = None
-    ended: int = field(default=0)  # tracks ended so far
+    ended: int = 0  # tracks ended so far
 
     def position_deg(self, track: Track) -> Tuple[float, float]:
         """A track's latitude and longitude (from the plane's origin); NaN for a track
@@ -169,10 +168,26 @@ def _innovation(track: Track, z: FloatArray, sigma_m: float) -> Tuple[FloatArray
     return z - track.state[:2], track.covariance[:2, :2] + np.eye(2) * sigma_m**2
 
 
-def mahalanobis2(track: Track, z: FloatArray, sigma_m: float) -> float:
-    """The squared Mahalanobis distance of a measurement to the track's position."""
-    y, s = _innovation(track, z, sigma_m)
-    return float(y @ np.linalg.solve(s, y))
+def mahalanobis2(tracks: Sequence[Track], points: FloatArray, sigmas: FloatArray) -> FloatArray:
+    """Squared Mahalanobis distances (tracks × measurements) of measured positions
+    (K × 2, their 1-σ K) to the tracks' positions: S = P + σ²I per pair, its 2 × 2
+    inverse in closed form, all pairs at once (a hundred objects make ten
+    thousand pairs a frame)."""
+    x = np.array([t.state[:2] for t in tracks]).reshape(-1, 2)
+    p = np.array([t.covariance[:2, :2] for t in tracks]).reshape(-1, 2, 2)
+    r = (np.asarray(sigmas, dtype=np.float64) ** 2)[None, :]
+    a, b, d = p[:, 0, 0][:, None] + r, p[:, 0, 1][:, None], p[:, 1, 1][:, None] + r
+    y0 = points[None, :, 0] - x[:, None, 0]
+    y1 = points[None, :, 1] - x[:, None, 1]
+    distances: FloatArray = (d * y0**2 - 2.0 * b * y0 * y1 + a * y1**2) / (a * d - b**2)
+    return distances
+
+
+def _same_group(track_classes: Sequence[str], classes: Sequence[str]) -> NDArray[np.bool_]:
+    """Which (track, measurement) pairs may be one object (tracks × measurements)."""
+    rows = np.array([_group(c) for c in track_classes])[:, None]
+    same: NDArray[np.bool_] = rows == np.array([_group(c) for c in classes])[None, :]
+    return same
 
 
 def _update(track: Track, z: FloatArray, sigma_m: float) -> Tuple[FloatArray, FloatArray]:
@@ -219,14 +234,11 @@ def step(
     on_ground: Dict[int, int] = {}  # track index → index in ground
     grounded = [i for i, t in enumerate(tracks) if t.on_ground]
     if grounded and ground:
-        cost = np.full((len(grounded), len(ground)), _FORBIDDEN)
-        for row, i in enumerate(grounded):
-            group = _group(tracks[i].class_name)
-            for j, m in enumerate(ground):
-                if _group(m.class_name) == group:
-                    d2 = mahalanobis2(tracks[i], points[j], sigmas[j])
-                    if d2 <= config.gate_chi2:
-                        cost[row, j] = d2
+        d2 = mahalanobis2([tracks[i] for i in grounded], np.array(points), np.array(sigmas))
+        allowed = _same_group(
+            [tracks[i].class_name for i in grounded], [m.class_name for m in ground]
+        )
+        cost = np.where(allowed & (d2 <= config.gate_chi2), d2, _FORBIDDEN)
         rows, cols = assign(cost)
         on_ground = {
             grounded[int(r)]: int(c) for r, c in zip(rows, cols) if cost[r, c] <= config.gate_chi2
@@ -243,12 +255,10 @@ def step(
             np.array([tracks[i].box_xyxy for i in boxed], dtype=np.float64),
             np.array([every[k].box_xyxy for k in candidates], dtype=np.float64),
         )
-        cost = np.full(overlap.shape, _FORBIDDEN)
-        for row, i in enumerate(boxed):
-            group = _group(tracks[i].class_name)
-            for j, k in enumerate(candidates):
-                if _group(every[k].class_name) == group and overlap[row, j] >= config.min_iou:
-                    cost[row, j] = 1.0 - overlap[row, j]
+        allowed = _same_group(
+            [tracks[i].class_name for i in boxed], [every[k].class_name for k in candidates]
+        )
+        cost = np.where(allowed & (overlap >= config.min_iou), 1.0 - overlap, _FORBIDDEN)
         rows, cols = assign(cost)
         in_image = {
             boxed[int(r)]: candidates[int(c)] for r, c in zip(rows, cols) if cost[r, c] < 1.0

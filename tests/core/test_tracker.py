@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+from dataclasses import replace
 from pathlib import Path
 from typing import List, Optional, Sequence, Tuple
 
@@ -13,7 +14,7 @@ from scipy.optimize import linear_sum_assignment
 
 from onboard.config import ConfigError, default_config, load_config
 from onboard.core.georef import meters_per_degree
-from onboard.core.tracker import GroundMeasurement, TrackerState, step
+from onboard.core.tracker import GroundMeasurement, TrackerState, mahalanobis2, step
 from onboard.types import TrackerConfig
 
 LAT0, LON0 = 48.5, 9.05
@@ -222,3 +223,22 @@ def test_a_person_box_never_continues_a_vehicle_in_the_image() -> None:
     frames = [[box_only(200.0)], [box_only(200.0)], [box_only(201.0, "person")]]
     last = run(frames)[-1]
     assert sorted((t.class_name, t.frames_seen) for t in last.tracks) == [("car", 2), ("person", 1)]
+
+
+def test_the_distances_of_all_pairs_at_once_are_each_pairs_own() -> None:
+    """The closed-form 2 × 2 inverse against numpy's solver, pair by pair."""
+    rng = np.random.default_rng(4)
+    tracks = []
+    for k in range(5):
+        half = rng.normal(size=(4, 4))
+        state = step(TrackerState(), 0, [at(float(k), 0.0)], CONFIG, linear_sum_assignment)
+        tracks.append(replace(state.tracks[0], covariance=half @ half.T + np.eye(4)))
+    points = rng.normal(scale=5.0, size=(7, 2))
+    sigmas = rng.uniform(0.2, 3.0, size=7)
+    together = mahalanobis2(tracks, points, sigmas)
+    assert together.shape == (5, 7)
+    for i, track in enumerate(tracks):
+        for j in range(7):
+            y = points[j] - track.state[:2]
+            s = track.covariance[:2, :2] + np.eye(2) * sigmas[j] ** 2
+            assert together[i, j] == pytest.approx(float(y @ np.linalg.solve(s, y)), rel=1e-9)
