@@ -145,19 +145,22 @@ def cxcywh_to_xyxy(boxes: FloatArray) -> FloatArray:
 def iou_matrix(a: FloatArray, b: FloatArray, of_smaller: bool = False) -> FloatArray:
     """Intersection over union of every box of ``a`` with every box of ``b``; with
     ``of_smaller``, over the smaller box's area instead (1 for a box inside another)."""
+    return iou_pairs(a[:, None, :], b[None, :, :], of_smaller)
+
+
+def iou_pairs(a: FloatArray, b: FloatArray, of_smaller: bool = False) -> FloatArray:
+    """:func:`iou_matrix` of boxes taken in pairs (``a`` and ``b``: boxes on the last
+    axis, the others broadcast against each other)."""
     # np.maximum(x, 0), not np.clip: the same values at a tenth of the call's cost
     # (NMS calls this once a kept box on large inputs).
-    area_a = np.maximum(a[:, 2] - a[:, 0], 0.0) * np.maximum(a[:, 3] - a[:, 1], 0.0)
-    area_b = np.maximum(b[:, 2] - b[:, 0], 0.0) * np.maximum(b[:, 3] - b[:, 1], 0.0)
-    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
-    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
-    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
-    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
+    area_a = np.maximum(a[..., 2] - a[..., 0], 0.0) * np.maximum(a[..., 3] - a[..., 1], 0.0)
+    area_b = np.maximum(b[..., 2] - b[..., 0], 0.0) * np.maximum(b[..., 3] - b[..., 1], 0.0)
+    x1 = np.maximum(a[..., 0], b[..., 0])
+    y1 = np.maximum(a[..., 1], b[..., 1])
+    x2 = np.minimum(a[..., 2], b[..., 2])
+    y2 = np.minimum(a[..., 3], b[..., 3])
     inter = np.maximum(x2 - x1, 0.0) * np.maximum(y2 - y1, 0.0)
-    if of_smaller:
-        union = np.minimum(area_a[:, None], area_b[None, :])
-    else:
-        union = area_a[:, None] + area_b[None, :] - inter
+    union = np.minimum(area_a, area_b) if of_smaller else area_a + area_b - inter
     result: FloatArray = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
     return result
 

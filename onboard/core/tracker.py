@@ -42,20 +42,23 @@ the BEV and the baseline expert.
 Pure: the state is a value, :func:`step` returns the next one; time is an
 argument (integer nanoseconds of the frames' exposure). The state holds every
 track's filter and history as arrays, one row a track, and :func:`step` works
-on all rows at once (a hundred objects: under a millisecond on this project's
-2-core VM). :class:`Track` is the record of one row, made when asked for.
+on all rows at once; the pairs it weighs (a track and a detection, two boxes,
+two tracks) are the candidates a sorted search finds (:func:`near_pairs`), not
+all n × m of them (a hundred objects: half a millisecond on this project's
+2-core VM; four hundred: three times that, not sixteen). :class:`Track` is the
+record of one row, made when asked for.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Dict, Optional, Sequence, Tuple, Union
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.core.boxes import iou_matrix
+from onboard.core.boxes import iou_matrix, iou_pairs
 from onboard.core.classes import VEHICLE_CLASSES
 from onboard.core.georef import meters_per_degree
 from onboard.types import TrackerConfig
@@ -334,8 +337,7 @@ def _predict(
     q_pos, q_cross, q_vel = dt_s**4 / 4.0, dt_s**3 / 2.0, dt_s**2
     block = np.array([[q_pos, q_cross], [q_cross, q_vel]]) * config.acceleration_sigma_mps2**2
     q = np.zeros((4, 4))
-    q[np.ix_([0, 2], [0, 2])] = block
-    q[np.ix_([1, 3], [1, 3])] = block
+    q[0::2, 0::2] = q[1::2, 1::2] = block
     moved: FloatArray = x @ f.T
     spread: FloatArray = f @ p @ f.T + q
     return moved, spread
@@ -345,16 +347,40 @@ def mahalanobis2(
     positions: FloatArray, covariances: FloatArray, points: FloatArray, sigmas: FloatArray
 ) -> FloatArray:
     """Squared Mahalanobis distances (tracks × measurements) of measured positions
-    (K × 2, their 1-σ K) to the tracks' positions (N × 2, covariances N × 2 × 2):
-    S = P + σ²I per pair, its 2 × 2 inverse in closed form, all pairs at once."""
+    (K × 2, their 1-σ K) to the tracks' positions (N × 2, covariances N × 2 × 2)."""
     x = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     p = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
-    r = (np.asarray(sigmas, dtype=np.float64) ** 2)[None, :]
-    a, b, d = p[:, 0, 0][:, None] + r, p[:, 0, 1][:, None], p[:, 1, 1][:, None] + r
-    y0 = points[None, :, 0] - x[:, None, 0]
-    y1 = points[None, :, 1] - x[:, None, 1]
+    z = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    return mahalanobis2_pairs(x[:, None], p[:, None], z[None], np.asarray(sigmas)[None])
+
+
+def mahalanobis2_pairs(
+    positions: FloatArray, covariances: FloatArray, points: FloatArray, sigmas: FloatArray
+) -> FloatArray:
+    """:func:`mahalanobis2` of tracks and measurements taken in pairs (positions and
+    points ``(..., 2)``, covariances ``(..., 2, 2)``, sigmas ``(...)``, broadcast against
+    each other): S = P + σ²I per pair, its 2 × 2 inverse in closed form."""
+    r = np.asarray(sigmas, dtype=np.float64) ** 2
+    a, b, d = covariances[..., 0, 0] + r, covariances[..., 0, 1], covariances[..., 1, 1] + r
+    y0 = points[..., 0] - positions[..., 0]
+    y1 = points[..., 1] - positions[..., 1]
     distances: FloatArray = (d * y0**2 - 2.0 * b * y0 * y1 + a * y1**2) / (a * d - b**2)
     return distances
+
+
+def near_pairs(a: FloatArray, b: FloatArray, reach: float) -> Tuple[IntArray, IntArray]:
+    """Every pair (i, j) with ``|a[i] - b[j]| <= reach`` (finite values), ``i``
+    ascending: the candidates of a gate, along one axis. Found by sorting ``b`` and
+    searching it — O((n + pairs) log n) — where comparing all n × m pairs costs a
+    hundred objects ten times as much, every frame."""
+    order = np.argsort(b, kind="stable")
+    ordered = b[order]
+    low = np.searchsorted(ordered, a - reach, side="left")
+    counts = np.searchsorted(ordered, a + reach, side="right") - low
+    rows = np.repeat(np.arange(a.size, dtype=np.int64), counts)
+    starts = np.cumsum(counts) - counts
+    at = np.arange(rows.size, dtype=np.int64) + np.repeat(low - starts, counts)
+    return rows, order[at].astype(np.int64)
 
 
 def _update(
@@ -380,13 +406,16 @@ def _group_codes(names: Sequence[str]) -> IntArray:
 
 
 def same_object(
-    measurements: Union[Measurements, Sequence[GroundMeasurement]], iou: float
+    measurements: Union[Measurements, Sequence[GroundMeasurement]],
+    iou: float,
+    groups: Optional[IntArray] = None,
 ) -> Dict[int, int]:
     """Detections that are another's object (index → the one that stands for it): boxes
-    of one group (vehicles, or one class) that overlap a better-scored one by more than
-    ``iou`` of the smaller box. A detector's per-class suppression leaves a car box and
-    a van box on one vehicle, or a box on half a truck inside the truck's; the tracker
-    must see one measurement, or it makes two tracks of it."""
+    of one group (vehicles, or one class; ``groups``: each detection's as a number, from
+    the class names where None) that overlap a better-scored one by more than ``iou`` of
+    the smaller box. A detector's per-class suppression leaves a car box and a van box
+    on one vehicle, or a box on half a truck inside the truck's; the tracker must see
+    one measurement, or it makes two tracks of it."""
     found = (
         measurements if isinstance(measurements, Measurements) else Measurements.of(measurements)
     )
@@ -394,24 +423,39 @@ def same_object(
     if boxed.size < 2:
         return {}
     boxes = found.boxes_xyxy[boxed]
-    groups = _group_codes([found.class_names[k] for k in boxed])
-    overlap = iou_matrix(boxes, boxes, of_smaller=True)
-    overlap[groups[:, None] != groups[None, :]] = 0.0
-    np.fill_diagonal(overlap, 0.0)
-    close = overlap > iou
-    if not close.any():
+    codes = _group_codes(found.class_names) if groups is None else np.asarray(groups)
+    codes = codes[boxed]
+    # Boxes that overlap are closer in x (centre to centre) than the widest is wide.
+    widths = np.maximum(boxes[:, 2] - boxes[:, 0], 0.0)
+    i, j = near_pairs(
+        (boxes[:, 0] + boxes[:, 2]) / 2.0, (boxes[:, 0] + boxes[:, 2]) / 2.0, float(widths.max())
+    )
+    candidate = (i != j) & (codes[i] == codes[j])
+    i, j = i[candidate], j[candidate]
+    close = iou_pairs(boxes[i], boxes[j], of_smaller=True) > iou
+    i, j = i[close], j[close]
+    if not i.size:
         return {}
+    neighbours: Dict[int, List[int]] = {}
+    for a, b in zip(*(v.tolist() for v in _lexsorted(i, j))):
+        neighbours.setdefault(a, []).append(b)
     scores = found.scores[boxed]
-    order = sorted(np.flatnonzero(close.any(axis=1)).tolist(), key=lambda i: (-scores[i], i))
+    order = sorted(neighbours, key=lambda a: (-scores[a], a))
     stands_for: Dict[int, int] = {}
-    for i in order:
-        if int(boxed[i]) in stands_for:
+    for a in order:
+        if int(boxed[a]) in stands_for:
             continue
-        for j in np.flatnonzero(close[i]).tolist():
-            better = (scores[i], -i) > (scores[j], -j)
-            if better and int(boxed[j]) not in stands_for:
-                stands_for[int(boxed[j])] = int(boxed[i])
+        for b in neighbours[a]:
+            better = (scores[a], -a) > (scores[b], -b)
+            if better and int(boxed[b]) not in stands_for:
+                stands_for[int(boxed[b])] = int(boxed[a])
     return stands_for
+
+
+def _lexsorted(first: IntArray, then: IntArray) -> Tuple[IntArray, IntArray]:
+    """Pairs sorted by their first index, then their second."""
+    order = np.lexsort((then, first))
+    return first[order], then[order]
 
 
 def gated_assignment(cost: FloatArray, gate: float, assign: Assign) -> Tuple[IntArray, IntArray]:
@@ -420,30 +464,43 @@ def gated_assignment(cost: FloatArray, gate: float, assign: Assign) -> Tuple[Int
     cheaper than no pair, and never to match more pairs at the price of breaking good
     ones. (Solving ``cost`` itself would make min(rows, columns) pairs: a track whose
     object went unseen would take its neighbour's detection, and that neighbour's track
-    the next one's.) A row and a column that are each other's only candidates are a
-    pair at once; the rest is solved as the usual augmentation: ``cost`` beside a
-    diagonal of the price of a lone row, above that of a lone column, and zeros."""
-    allowed = cost <= gate
-    per_row, per_col = allowed.sum(axis=1), allowed.sum(axis=0)
-    lone = allowed & (per_row[:, None] == 1) & (per_col[None, :] == 1)
-    pair_rows, pair_cols = np.nonzero(lone)
-    rest_rows = np.flatnonzero((per_row > 0) & ~lone.any(axis=1))
-    rest_cols = np.flatnonzero((per_col > 0) & ~lone.any(axis=0))
-    if rest_rows.size and rest_cols.size:
-        sub = cost[np.ix_(rest_rows, rest_cols)]
-        rows, cols = sub.shape
-        augmented = np.full((rows + cols, cols + rows), _FORBIDDEN)
-        augmented[:rows, :cols] = np.where(sub <= gate, sub, _FORBIDDEN)
-        augmented[:rows, cols:][np.diag_indices(rows)] = gate / 2.0
-        augmented[rows:, :cols][np.diag_indices(cols)] = gate / 2.0
-        augmented[rows:, cols:] = 0.0
+    the next one's.)"""
+    rows, cols = np.nonzero(np.asarray(cost) <= gate)
+    return gated_pairs(rows, cols, cost[rows, cols], gate, assign)
+
+
+def gated_pairs(
+    rows: IntArray, cols: IntArray, cost: FloatArray, gate: float, assign: Assign
+) -> Tuple[IntArray, IntArray]:
+    """:func:`gated_assignment` of a sparse cost: the candidate pairs ``(rows[k],
+    cols[k])``, each once, at ``cost[k]``; a pair not listed is ruled out. A row and a
+    column that are each other's only candidates are a pair at once; the rest is solved
+    as the usual augmentation: their costs beside a diagonal of the price of a lone row,
+    above that of a lone column, and zeros."""
+    good = cost <= gate
+    rows, cols, cost = rows[good].astype(np.int64), cols[good].astype(np.int64), cost[good]
+    if not rows.size:
+        return rows, cols
+    per_row, per_col = np.bincount(rows)[rows], np.bincount(cols)[cols]
+    lone = (per_row == 1) & (per_col == 1)
+    pair_rows, pair_cols = rows[lone], cols[lone]
+    rest = ~lone
+    if rest.any():
+        rest_rows, at_row = np.unique(rows[rest], return_inverse=True)
+        rest_cols, at_col = np.unique(cols[rest], return_inverse=True)
+        n_rows, n_cols = rest_rows.size, rest_cols.size
+        augmented = np.full((n_rows + n_cols, n_cols + n_rows), _FORBIDDEN)
+        augmented[at_row, at_col] = cost[rest]
+        augmented[:n_rows, n_cols:][np.diag_indices(n_rows)] = gate / 2.0
+        augmented[n_rows:, :n_cols][np.diag_indices(n_cols)] = gate / 2.0
+        augmented[n_rows:, n_cols:] = 0.0
         chosen_rows, chosen_cols = (np.asarray(v, dtype=np.int64) for v in assign(augmented))
-        real = (chosen_rows < rows) & (chosen_cols < cols)
+        real = (chosen_rows < n_rows) & (chosen_cols < n_cols)
         chosen_rows, chosen_cols = chosen_rows[real], chosen_cols[real]
         good = augmented[chosen_rows, chosen_cols] <= gate
         pair_rows = np.concatenate([pair_rows, rest_rows[chosen_rows[good]]])
         pair_cols = np.concatenate([pair_cols, rest_cols[chosen_cols[good]]])
-    return pair_rows.astype(np.int64), pair_cols.astype(np.int64)
+    return pair_rows, pair_cols
 
 
 def step(
@@ -466,7 +523,16 @@ def step(
         measurements if isinstance(measurements, Measurements) else Measurements.of(measurements)
     )
     count = len(found)
-    duplicates = same_object(found, config.duplicate_iou)
+    vocabulary = list(state.vocabulary)
+    slots = {name: k for k, name in enumerate(vocabulary)}
+    for name in found.class_names:
+        if name not in slots:
+            slots[name] = len(vocabulary)
+            vocabulary.append(name)
+    measured_class = np.array([slots[c] for c in found.class_names], dtype=np.int64)
+    vocabulary_groups = _group_codes(vocabulary)
+    groups = vocabulary_groups[measured_class]
+    duplicates = same_object(found, config.duplicate_iou, groups)
     usable = np.ones(count, dtype=bool)
     usable[list(duplicates)] = False
     on_ground = found.on_ground & usable
@@ -486,30 +552,22 @@ def step(
     dt_s = 0.0 if state.t_ns is None else (t_ns - state.t_ns) / 1e9
     x, p = _predict(state.x, state.p, dt_s, config)
     n = len(state)
-    vocabulary = list(state.vocabulary)
-    slots = {name: k for k, name in enumerate(vocabulary)}
-    for name in found.class_names:
-        if name not in slots:
-            slots[name] = len(vocabulary)
-            vocabulary.append(name)
-    measured_class = np.array([slots[c] for c in found.class_names], dtype=np.int64)
-    vocabulary_groups = _group_codes(vocabulary)
     track_groups = vocabulary_groups[state.class_index()]
-    groups = vocabulary_groups[measured_class]
     matched = np.full(n, -1, dtype=np.int64)  # track row → measurement index
 
     # 1. On the ground: the Mahalanobis gate, one optimal assignment.
     rows = np.flatnonzero(np.isfinite(x).all(axis=1)) if n else np.zeros(0, np.int64)
     cols = np.flatnonzero(on_ground)
     if rows.size and cols.size:
-        d2 = mahalanobis2(x[rows, :2], p[rows, :2, :2], points[cols], sigmas[cols])
-        north = x[rows, None, 0] - points[None, cols, 0]
-        east = x[rows, None, 1] - points[None, cols, 1]
-        allowed = (track_groups[rows][:, None] == groups[cols][None, :]) & (
-            north**2 + east**2 <= config.max_distance_m**2
-        )
-        r, c = gated_assignment(np.where(allowed, d2, _FORBIDDEN), config.gate_chi2, assign)
-        matched[rows[r]] = cols[c]
+        # The candidates: of one group, within max_distance_m (found along north first).
+        i, j = near_pairs(x[rows, 0], points[cols, 0], config.max_distance_m)
+        tr, mc = rows[i], cols[j]
+        north, east = x[tr, 0] - points[mc, 0], x[tr, 1] - points[mc, 1]
+        near = (north**2 + east**2 <= config.max_distance_m**2) & (track_groups[tr] == groups[mc])
+        tr, mc = tr[near], mc[near]
+        d2 = mahalanobis2_pairs(x[tr, :2], p[tr, :2, :2], points[mc], sigmas[mc])
+        r, c = gated_pairs(tr, mc, d2, config.gate_chi2, assign)
+        matched[r] = c
     by_ground = matched >= 0
 
     # 2. In the image: what is left of both, by the overlap of each box with the box of a
@@ -652,12 +710,15 @@ def _merged(x: FloatArray, groups: IntArray, gone: BoolArray, distance_m: float)
     rows = np.flatnonzero(~gone & np.isfinite(x).all(axis=1))
     if rows.size < 2:
         return {}
-    north = x[rows, None, 0] - x[None, rows, 0]
-    east = x[rows, None, 1] - x[None, rows, 1]
-    close = (north**2 + east**2 < distance_m**2) & (groups[rows][:, None] == groups[rows][None, :])
-    close &= np.triu(np.ones_like(close), k=1)  # an older row (lower: born first) first
-    younger = np.flatnonzero(close.any(axis=0))
-    return {int(rows[j]): int(rows[np.flatnonzero(close[:, j])[0]]) for j in younger}
+    i, j = near_pairs(x[rows, 0], x[rows, 0], distance_m)
+    older = i < j  # a lower row was born first
+    i, j = rows[i[older]], rows[j[older]]
+    north, east = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+    close = (north**2 + east**2 < distance_m**2) & (groups[i] == groups[j])
+    younger, into = _lexsorted(j[close], i[close])
+    first = np.ones(younger.size, dtype=bool)
+    first[1:] = younger[1:] != younger[:-1]  # the oldest track it is close to
+    return dict(zip(younger[first].tolist(), into[first].tolist()))
 
 
 def _window(hits: BoolArray, window: int, rows: int) -> BoolArray:

@@ -337,3 +337,38 @@ def test_two_tracks_on_one_object_become_the_older_one() -> None:
     first = states[0].tracks[0].track_id
     assert {t.track_id for t in states[-1].tracks} == {first}
     assert all(s.assigned[0] == first for s in states)
+
+
+def test_near_pairs_are_every_pair_within_reach() -> None:
+    """The sorted search finds what comparing all pairs finds (ties, repeats, none)."""
+    from onboard.core.tracker import near_pairs
+
+    rng = np.random.default_rng(3)
+    for a, b, reach in [
+        (rng.uniform(0, 50, 40), rng.uniform(0, 50, 30), 2.0),
+        (np.round(rng.uniform(0, 5, 20)), np.round(rng.uniform(0, 5, 25)), 1.0),
+        (np.zeros(3), np.full(4, 10.0), 1.0),
+        (np.zeros(0), np.ones(2), 1.0),
+    ]:
+        rows, cols = near_pairs(a, b, reach)
+        expected = set(zip(*(v.tolist() for v in np.nonzero(np.abs(a[:, None] - b) <= reach))))
+        assert set(zip(rows.tolist(), cols.tolist())) == expected
+        assert len(rows) == len(expected)
+        assert (np.diff(rows) >= 0).all()
+
+
+def test_the_sparse_gated_assignment_is_the_dense_one() -> None:
+    """Candidate pairs alone, the pairs not listed ruled out, give the dense cost's
+    assignment."""
+    from onboard.core.tracker import gated_assignment, gated_pairs
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        cost = rng.uniform(0.0, 30.0, (rng.integers(1, 9), rng.integers(1, 9)))
+        rows, cols = np.nonzero(cost < 25.0)  # some pairs never candidates
+        dense = np.where(cost < 25.0, cost, 1e9)
+        expected = gated_assignment(dense, 13.8, linear_sum_assignment)
+        found = gated_pairs(rows, cols, cost[rows, cols], 13.8, linear_sum_assignment)
+        assert sorted(zip(*(v.tolist() for v in found))) == sorted(
+            zip(*(v.tolist() for v in expected))
+        )
