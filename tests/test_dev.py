@@ -53,6 +53,17 @@ def test_a_missing_python38_is_named(monkeypatch: pytest.MonkeyPatch) -> None:
     assert "\n" not in message
 
 
+def test_environments_are_made_with_the_interpreter_below_a_venv() -> None:
+    """Run from .venv's own interpreter (as the tests are), dev.py builds environments
+    with the interpreter .venv was made from: refreshing .venv with its own would
+    delete it first."""
+    python = dev.base_python()
+    assert Path(python).exists()
+    if sys.prefix != sys.base_prefix:
+        assert Path(sys.prefix) not in Path(python).parents
+    assert dev.interpreter_version(python)[:2] == sys.version_info[:2]
+
+
 def test_an_interpreter_that_does_not_run_has_no_version() -> None:
     assert dev.interpreter_version("/nonexistent/python") is None
 

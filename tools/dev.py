@@ -56,6 +56,19 @@ class DevError(Exception):
     """A problem with the set-up itself; printed as one line, exit status 2."""
 
 
+def base_python() -> str:
+    """The interpreter to build environments with: this one, or where this one is an
+    environment's (``.venv/bin/python tools/dev.py ...``) the interpreter it was made
+    from — refreshing .venv with its own interpreter would delete it first."""
+    if sys.prefix == sys.base_prefix:
+        return sys.executable
+    for name in (f"python{sys.version_info[0]}.{sys.version_info[1]}", "python3"):
+        candidate = Path(sys.base_prefix) / "bin" / name
+        if candidate.exists():
+            return str(candidate)
+    raise DevError(f"run this with the interpreter {Path(sys.prefix).name} was made from")
+
+
 def interpreter_version(python: str) -> Optional[Tuple[int, int, int]]:
     """The interpreter's version, or None when it does not run (a pyenv shim may refuse)."""
     try:
@@ -212,7 +225,7 @@ def ensure_venv(venv: Path, python: str, extras: Sequence[str] = ()) -> Path:
 def ensure_exports() -> Path:
     """The ultralytics exports of the tests, made once per set of pinned packages in their
     own environment (Python 3.10 or newer: the default python3)."""
-    wanted = f"{wanted_stamp(sys.executable)}packages {' '.join(ULTRALYTICS_PACKAGES)}\n"
+    wanted = f"{wanted_stamp(base_python())}packages {' '.join(ULTRALYTICS_PACKAGES)}\n"
     stamp = EXPORTS_DIR / STAMP_NAME
     if stamp.exists() and stamp.read_text() == wanted and (EXPORTS_DIR / "exports.json").exists():
         return EXPORTS_DIR
@@ -221,8 +234,8 @@ def ensure_exports() -> Path:
         if ULTRALYTICS_VENV.exists():
             shutil.rmtree(ULTRALYTICS_VENV)
         say(f"creating {ULTRALYTICS_VENV.name} for the tests' ultralytics exports")
-        if subprocess.run([sys.executable, "-m", "venv", str(ULTRALYTICS_VENV)]).returncode:
-            raise DevError(f"`{sys.executable} -m venv {ULTRALYTICS_VENV}` failed")
+        if subprocess.run([base_python(), "-m", "venv", str(ULTRALYTICS_VENV)]).returncode:
+            raise DevError(f"`{base_python()} -m venv {ULTRALYTICS_VENV}` failed")
         installed = subprocess.run(
             [
                 str(venv_python(ULTRALYTICS_VENV)),
@@ -259,14 +272,14 @@ def default_is_38() -> bool:
 
 
 def cmd_venv() -> int:
-    ensure_venv(DEFAULT_VENV, sys.executable, CHECK_EXTRAS)
+    ensure_venv(DEFAULT_VENV, base_python(), CHECK_EXTRAS)
     if not default_is_38():
         ensure_venv(PY38_VENV, find_python38(), CHECK_EXTRAS)
     return 0
 
 
 def cmd_onboard(args: Sequence[str]) -> int:
-    python = ensure_venv(DEFAULT_VENV, sys.executable)
+    python = ensure_venv(DEFAULT_VENV, base_python())
     # `python -m onboard` rather than the entry-point script: it survives a
     # moved checkout, whose scripts' shebangs would point at the old place.
     os.execv(str(python), [str(python), "-m", "onboard", *args])
@@ -285,7 +298,7 @@ def cmd_script(prefix: str, args: Sequence[str]) -> int:
     script = ROOT / "tools" / f"{prefix}{args[0]}.py"
     if not script.exists() or args[0] not in candidates:
         raise DevError(f"no {what} {args[0]!r}; there are: {', '.join(candidates)}")
-    python = ensure_venv(DEFAULT_VENV, sys.executable, CHECK_EXTRAS)
+    python = ensure_venv(DEFAULT_VENV, base_python(), CHECK_EXTRAS)
     os.chdir(ROOT)
     os.execv(str(python), [str(python), "-m", f"tools.{script.stem}", *args[1:]])
     return 0  # not reached
@@ -299,7 +312,7 @@ def run_step(name: str, argv: Sequence[str]) -> Tuple[str, bool, float]:
 
 
 def cmd_check() -> int:
-    default_python = str(ensure_venv(DEFAULT_VENV, sys.executable, CHECK_EXTRAS))
+    default_python = str(ensure_venv(DEFAULT_VENV, base_python(), CHECK_EXTRAS))
     default_version = ".".join(str(v) for v in sys.version_info[:3])
     python38_problem: Optional[str] = None
     if default_is_38():
