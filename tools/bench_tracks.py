@@ -39,7 +39,7 @@ from onboard.config import default_config
 from onboard.core.classes import VEHICLE_CLASSES
 from onboard.core.georef import meters_per_degree
 from onboard.core.messages import tracks_message
-from onboard.core.tracker import Measurements, TrackerState, step
+from onboard.core.tracker import Measurements, Track, TrackerState, step
 from onboard.pipeline import detect_frame
 from onboard.ports import ProcessedFrame, Sink
 from onboard.sim.flight import NADIR_DEG, SimCameraReader, build_sim, fly
@@ -93,20 +93,45 @@ class TrackScore(Sink):
                 for object_id, category in zip(rendered.object_ids, rendered.categories)
                 if group_of(category) == group
             ]
+            partial = [
+                centres[object_id]
+                for object_id in rendered.partial_ids
+                if group_of(self.scene.objects[object_id].category) == group
+            ]
             mine = [t for t in seen if group_of(t.class_name) == group]
+            # A track on an object the frame shows less than half of (the truth's rule)
+            # is neither right nor wrong: left out, as MOT benchmarks leave out what
+            # their truth marks ambiguous.
+            mine = [
+                t
+                for t in mine
+                if min(self._distances_m(tracks, t, partial), default=math.inf)
+                >= min(
+                    min(self._distances_m(tracks, t, [c for _, c in truth]), default=math.inf),
+                    self.max_distance_m,
+                )
+            ]
             distances = np.full((len(truth), len(mine)), np.nan)
             for j, track in enumerate(mine):
-                lat, lon = tracks.position_deg(track)
-                for i, (_, (north, east)) in enumerate(truth):
-                    true_lat, true_lon = lat_lon_of(float(north), float(east))
-                    per_north, per_east = meters_per_degree(true_lat)
-                    d = math.hypot((lat - true_lat) * per_north, (lon - true_lon) * per_east)
+                for i, d in enumerate(self._distances_m(tracks, track, [c for _, c in truth])):
                     if d <= self.max_distance_m:
                         distances[i, j] = d
             self.accumulators[group].update(
                 [object_id for object_id, _ in truth], [t.track_id for t in mine], distances
             )
             self.hypotheses[group].update(t.track_id for t in mine)
+
+    @staticmethod
+    def _distances_m(tracks: TrackerState, track: Track, centres: Sequence[Any]) -> List[float]:
+        """The track's distance on the ground to each of these true centres (north,
+        east of the world's origin)."""
+        lat, lon = tracks.position_deg(track)
+        out = []
+        for north, east in centres:
+            true_lat, true_lon = lat_lon_of(float(north), float(east))
+            per_north, per_east = meters_per_degree(true_lat)
+            out.append(math.hypot((lat - true_lat) * per_north, (lon - true_lon) * per_east))
+        return out
 
     def summary(self) -> Dict[str, Dict[str, Any]]:
         import motmetrics

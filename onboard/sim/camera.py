@@ -48,6 +48,9 @@ class RenderedFrame:
     boxes_xyxy: NDArray[np.float64]  # N × 4 in native pixels, clipped to the frame
     categories: Tuple[str, ...]
     object_ids: Tuple[int, ...]
+    #: Objects of the classes the frame shows less than MIN_VISIBLE_FRACTION of: not in
+    #: the truth's boxes, and no error to detect (a scorer leaves them out either way).
+    partial_ids: Tuple[int, ...] = ()
 
 
 def _bgr(colour: Tuple[int, int, int]) -> Tuple[float, float, float]:
@@ -322,6 +325,7 @@ class SyntheticCamera:
         boxes: List[Tuple[float, float, float, float]] = []
         categories: List[str] = []
         ids: List[int] = []
+        partial: List[int] = []
         width, height = self.frame_wh
         # One fillPoly per colour: an oblique frame shows hundreds of objects.
         by_colour: Dict[Tuple[int, int, int], List[NDArray[np.float64]]] = {}
@@ -342,6 +346,8 @@ class SyntheticCamera:
                     boxes.append((cx0, cy0, cx1, cy1))
                     categories.append(thing.category)
                     ids.append(thing.object_id)
+                elif clipped > 0:
+                    partial.append(thing.object_id)
         for colour, polygons in by_colour.items():
             self._fill(image, polygons, _bgr(colour))
         self._fill(image, glass, (45.0, 40.0, 35.0))
@@ -388,6 +394,7 @@ class SyntheticCamera:
             boxes_xyxy=np.array(boxes, dtype=np.float64).reshape(-1, 4),
             categories=tuple(categories),
             object_ids=tuple(ids),
+            partial_ids=tuple(partial),
         )
 
     def render_state(
