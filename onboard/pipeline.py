@@ -22,7 +22,7 @@ from onboard.core.boxes import Detections
 from onboard.core.camera_model import Intrinsics
 from onboard.core.classes import unknown_threshold_class
 from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
-from onboard.core.georef import GroundPoints, georeference
+from onboard.core.georef import GroundPoints, box_pixels, georeference, of_boxes
 from onboard.core.messages import box_records, detection_message, tracks_message
 from onboard.core.resize import (
     bucket_shapes,
@@ -175,7 +175,8 @@ class Georeferencer:
     def ground_of(
         self, state: VehicleState, boxes_xyxy: Any, size_wh: SizeWH
     ) -> Tuple[Optional[GroundPoints], str]:
-        """The ground under each box centre, or why there is none."""
+        """The ground under each box centre (and each box's size there), or why there is
+        none."""
         agl = state.altitude_agl
         if state.camera_to_ned is None:
             return None, "no camera attitude"
@@ -186,11 +187,9 @@ class Georeferencer:
         if not agl.value > 0.0:
             # On the ground the camera sees the ground beside it: no point to place.
             return None, f"on the ground (altitude above ground {agl.value:.2f} m)"
-        boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
-        centres = (boxes[:, :2] + boxes[:, 2:]) / 2.0
         georef = self.config.georef
         ground = georeference(
-            centres,
+            box_pixels(boxes_xyxy),
             state.camera_to_ned,
             self.intrinsics(size_wh),
             state.lat_deg,
@@ -200,7 +199,7 @@ class Georeferencer:
             georef.attitude_sigma_deg,
             georef.position_sigma_m,
         )
-        return ground, "ok"
+        return of_boxes(ground), "ok"
 
 
 class Tracking:
@@ -233,6 +232,7 @@ class Tracking:
             np.asarray(found.scores, dtype=np.float64),
             boxes,
             cut_by_edge(boxes, size_wh),
+            None if ground is None else ground.extent_m,
         )
         self.state = step(self.state, t_ns, measurements, self.config, self.assign)
         return self.state

@@ -577,7 +577,22 @@ class TrackerConfig:
         5, "frames", "The frames confirm_hits counts in; a tentative track whose window "
         "holds fewer hits ends.", within(1, 100))
     end_after_s: float = setting(
-        3.0, "s", "A track unseen for longer than this ends.", within(0.05, 3600))
+        3.0, "s", "A track unseen for longer than this ends (or, standing still, is "
+        "remembered: remember_s).", within(0.05, 3600))
+    remember_s: float = setting(
+        120.0, "s", "A confirmed track standing still (still_speed_mps) that ends unseen is "
+        "remembered where it stood, out of the published tracks, until this long after it "
+        "was last seen: a detection within reid_distance_m of it gives it back its "
+        "identity (a survey's next lane sees the parked cars of the last one again; 0: "
+        "nothing is remembered).",
+        within(0, 3600))
+    still_speed_mps: float = setting(
+        1.0, "m/s", "A track slower than this when it ends is standing still, and is "
+        "remembered.", within(0, 100))
+    reid_distance_m: float = setting(
+        1.5, "m", "A detection this close to a remembered track, and to no live track "
+        "of its group, is that track's object again (cars side by side in a parking lot "
+        "stand 2.5 m apart).", within(0.01, 100))
     gate_chi2: float = setting(
         13.8, "", "The association gate: the squared Mahalanobis distance of a detection "
         "to a track's predicted ground position (13.8: chi-square, 2 degrees of freedom, "
@@ -599,8 +614,21 @@ class TrackerConfig:
         "the same object, and ends (two tracks on one object take its detection in turn; "
         "two cars are never this close).", within(0, 100))
     min_sigma_m: float = setting(
-        0.5, "m", "Floor of a detection's ground 1-sigma: a box's centre is not the "
+        0.5, "m", "A detection's own ground 1-sigma, at least: a box's centre is not the "
         "object's.", within(0.01, 100))
+    box_sigma_share: float = setting(
+        0.1, "", "A detection's own ground 1-sigma is at least this share of its box's size "
+        "on the ground (corner to corner): a box's centre wanders with its size (a truck's "
+        "box that holds half of it in one frame, two cars of a queue in one box).",
+        within(0, 1))
+    georef_sigma_share: float = setting(
+        0.0, "", "How much of a detection's georeferencing 1-sigma the filter takes as the "
+        "detection's own noise. Georeferencing's errors (the vehicle's position, attitude "
+        "and altitude) are common to a frame's detections and change slowly: they move "
+        "every track together and leave the tracks' motion alone; taken as each "
+        "detection's own noise, they make the filter smooth over seconds and lag every "
+        "car that brakes. The published 1-sigma of a track adds them back.",
+        within(0, 1))
     edge_sigma_m: float = setting(
         2.5, "m", "Floor of the ground 1-sigma of a box the frame's edge cuts: its centre "
         "is off the object's by up to half its length (2.5: half a car's).", within(0, 100))

@@ -7,8 +7,8 @@ person: the service says what it saw, not whose it is), ``time``/``start``
 the frame's time in UTC and ``stale`` ``stale_s`` later (a TAK client greys
 out, then drops, a track that stops coming), ``how="m-p"`` (machine,
 predicted). The point's ``ce`` is the 90 % circular error in metres, from the
-track's 1-σ (the larger semi-axis of its covariance: 2.146 σ holds 90 % of a
-circular Gaussian); the height above the ellipsoid is unknown, so ``hae`` and
+track's 1-σ (the tracks message's ``sigma_m``: 2.146 σ holds 90 % of a circular
+Gaussian); the height above the ellipsoid is unknown, so ``hae`` and
 ``le`` are CoT's 9999999.0. ``<track>`` gives course and speed,
 ``<contact callsign>`` the label a map shows, ``<remarks>`` the rest.
 

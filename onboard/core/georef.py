@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,6 +43,9 @@ class GroundPoints:
     lon_deg: FloatArray
     sigma_m: FloatArray  # 1-σ horizontal uncertainty
     hits: NDArray[np.bool_]
+    #: For boxes (:func:`of_boxes`): the ground distance between each box's
+    #: opposite corners (NaN where one misses the ground); None for points.
+    extent_m: Optional[FloatArray] = None
 
 
 def meters_per_degree(lat_deg: float) -> Tuple[float, float]:
@@ -92,4 +95,35 @@ def georeference(
         lon_deg=np.where(hits, lon, np.nan),
         sigma_m=np.where(hits, sigma, np.nan),
         hits=hits,
+    )
+
+
+def box_pixels(boxes_xyxy: FloatArray) -> FloatArray:
+    """The pixels to georeference for boxes (N × 4, native x1 y1 x2 y2), in one call:
+    their centres, then their first corners, then their opposite ones (3N × 2)."""
+    boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+    pixels: FloatArray = np.concatenate(
+        [(boxes[:, :2] + boxes[:, 2:]) / 2.0, boxes[:, :2], boxes[:, 2:]]
+    )
+    return pixels
+
+
+def of_boxes(points: GroundPoints) -> GroundPoints:
+    """The boxes' ground points from the georeference of their :func:`box_pixels`: the
+    centres', with each box's size on the ground (``extent_m``: corner to corner; NaN
+    where a corner misses the ground)."""
+    count = len(points.hits) // 3
+    centre, first, second = (slice(k * count, (k + 1) * count) for k in range(3))
+    extent: FloatArray = np.hypot(
+        points.north_m[second] - points.north_m[first],
+        points.east_m[second] - points.east_m[first],
+    )
+    return GroundPoints(
+        north_m=points.north_m[centre],
+        east_m=points.east_m[centre],
+        lat_deg=points.lat_deg[centre],
+        lon_deg=points.lon_deg[centre],
+        sigma_m=points.sigma_m[centre],
+        hits=points.hits[centre],
+        extent_m=extent,
     )

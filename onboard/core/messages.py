@@ -153,10 +153,11 @@ def box_records(
 
 def track_records(tracks: TrackerState, t_ns: int) -> List[Dict[str, Any]]:
     """The confirmed tracks at ``t_ns`` (the frame's exposure), oldest first: identity,
-    class, where and how sure (1-σ: the larger semi-axis of the position covariance),
+    class, where and how sure (1-σ: the larger semi-axis of the filter's position
+    covariance, with georeferencing's error common to the last frame that saw it added),
     the velocity, and when and how often each was seen. Worked out for all tracks at
     once from the state's arrays (a hundred tracks a frame at 10 Hz)."""
-    rows = np.flatnonzero(tracks.is_confirmed)
+    rows = np.flatnonzero(tracks.published)
     if not rows.size:
         return []
     x, p = tracks.x[rows], tracks.p[rows]
@@ -164,7 +165,9 @@ def track_records(tracks: TrackerState, t_ns: int) -> List[Dict[str, Any]]:
     lat, lon = tracks.positions_deg(rows)
     a, b, d = p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]
     largest = (a + d) / 2.0 + np.sqrt(((a - d) / 2.0) ** 2 + b**2)
-    sigma = np.sqrt(np.maximum(largest, 0.0))
+    # The filter's, and georeferencing's error common to the frame (which it leaves out).
+    common = np.nan_to_num(tracks.georef_sigma_m[rows], nan=0.0)
+    sigma = np.sqrt(np.maximum(largest, 0.0) + common**2)
     speed = np.hypot(x[:, 2], x[:, 3])
     course = np.degrees(np.arctan2(x[:, 3], x[:, 2])) % 360.0
     classes = tracks.class_index()[rows]
@@ -244,7 +247,7 @@ def tracks_message(
         "frame_index": frame_index,
         "t_exposure_local_ns": t_ns,
         "expert": expert,
-        "tentative": len(tracks) - len(records),
+        "tentative": int((~tracks.is_confirmed).sum()),
         "ended": tracks.ended,
         "tracks": records,
     }

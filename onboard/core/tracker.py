@@ -79,14 +79,26 @@ EDGE_MARGIN_PX = 2.0
 
 
 def measurement_sigmas_m(
-    sigmas_m: FloatArray, cut: Optional[BoolArray], config: TrackerConfig
+    sigmas_m: FloatArray,
+    cut: Optional[BoolArray],
+    config: TrackerConfig,
+    extent_m: Optional[FloatArray] = None,
 ) -> FloatArray:
-    """The detections' ground 1-σ for the tracker: georeferencing's, at least
-    ``min_sigma_m`` (a box's centre is not the object's), and at least ``edge_sigma_m``
-    for a box the frame's edge cuts (``cut``: its centre is then off the object's by up
-    to half the object's length, the same way frame after frame — a bias the filter must
-    not trust as it trusts a whole box)."""
-    floored = np.maximum(np.asarray(sigmas_m, dtype=np.float64), config.min_sigma_m)
+    """Each detection's own ground 1-σ, the filter's measurement noise: the
+    ``georef_sigma_share`` of georeferencing's (the rest is common to the frame's
+    detections, and slow: see :class:`~onboard.types.TrackerConfig`), at least
+    ``min_sigma_m`` (a box's centre is not the object's), at least ``box_sigma_share``
+    of the box's size on the ground (``extent_m``), and at least ``edge_sigma_m`` for a
+    box the frame's edge cuts (``cut``: its centre is then off the object's by up to
+    half the object's length, the same way frame after frame — a bias the filter must
+    not trust as it trusts a whole box). NaN stays NaN: no ground position."""
+    given = np.asarray(sigmas_m, dtype=np.float64)
+    # NaN and ∞ stay as they are (no ground position): ∞ × 0 would be NaN with a warning.
+    own = np.multiply(given, config.georef_sigma_share, out=given.copy(), where=np.isfinite(given))
+    floored = np.maximum(own, config.min_sigma_m)
+    if extent_m is not None:  # a box's centre wanders with its size (NaN: size unknown)
+        wander = np.nan_to_num(np.asarray(extent_m, dtype=np.float64) * config.box_sigma_share)
+        floored = np.maximum(floored, wander)
     if cut is None:
         return floored
     edged: FloatArray = np.where(cut, np.maximum(floored, config.edge_sigma_m), floored)
@@ -136,6 +148,8 @@ class Measurements:
     scores: FloatArray
     boxes_xyxy: FloatArray
     cut: Optional[BoolArray] = None
+    #: Each box's size on the ground (its diagonal, m; NaN: unknown); None: none known.
+    extent_m: Optional[FloatArray] = None
 
     @classmethod
     def of(cls, measurements: Sequence[GroundMeasurement]) -> Measurements:
@@ -187,6 +201,11 @@ class Track:
     best_score: float
     space: str = "ground"
     box_xyxy: Optional[Box] = None
+    #: Georeferencing's 1-σ of its last detection on the ground (NaN: none): the error
+    #: common to that frame's detections, which the filter leaves out.
+    georef_sigma_m: float = math.nan
+    #: Ended unseen while standing still, and remembered where it stood (not published).
+    remembered: bool = False
 
     @property
     def on_ground(self) -> bool:
@@ -238,6 +257,8 @@ class TrackerState:
     vocabulary: Tuple[str, ...] = ()
     votes: FloatArray = field(default_factory=lambda: _empty((0, 0)))
     met_rank: IntArray = field(default_factory=lambda: _empty((0, 0), np.int64))
+    georef_sigma_m: FloatArray = field(default_factory=lambda: _empty((0,)))
+    remembered: BoolArray = field(default_factory=lambda: _empty((0,), np.bool_))
 
     def __len__(self) -> int:
         return int(self.ids.size)
@@ -275,6 +296,8 @@ class TrackerState:
             box_xyxy=None
             if not np.isfinite(box).all()
             else (float(box[0]), float(box[1]), float(box[2]), float(box[3])),
+            georef_sigma_m=float(self.georef_sigma_m[row]),
+            remembered=bool(self.remembered[row]),
         )
 
     @property
@@ -298,8 +321,15 @@ class TrackerState:
             return nan, nan.copy()
         return _to_degrees(self.origin_deg, self.x[rows, 0], self.x[rows, 1])
 
+    @property
+    def published(self) -> BoolArray:
+        """The rows the outputs show: confirmed, and not only remembered."""
+        shown: BoolArray = self.is_confirmed & ~self.remembered
+        return shown
+
     def confirmed(self) -> Tuple[Track, ...]:
-        return tuple(self.track(row) for row in np.flatnonzero(self.is_confirmed))
+        """The records of the published rows."""
+        return tuple(self.track(row) for row in np.flatnonzero(self.published))
 
 
 def _group(class_name: str) -> str:
@@ -546,28 +576,47 @@ def step(
         if origin is not None
         else np.full((count, 2), np.nan)
     )
-    sigmas = measurement_sigmas_m(found.sigma_m, found.cut, config)
+    sigmas = measurement_sigmas_m(found.sigma_m, found.cut, config, found.extent_m)
 
     # Every track carried to this frame.
     dt_s = 0.0 if state.t_ns is None else (t_ns - state.t_ns) / 1e9
     x, p = _predict(state.x, state.p, dt_s, config)
     n = len(state)
+    remembered = state.remembered
+    if remembered.any():  # where they stood, as sure as when they were last seen
+        x, p = x.copy(), p.copy()
+        x[remembered], p[remembered] = state.x[remembered], state.p[remembered]
     track_groups = vocabulary_groups[state.class_index()]
     matched = np.full(n, -1, dtype=np.int64)  # track row → measurement index
 
-    # 1. On the ground: the Mahalanobis gate, one optimal assignment.
-    rows = np.flatnonzero(np.isfinite(x).all(axis=1)) if n else np.zeros(0, np.int64)
-    cols = np.flatnonzero(on_ground)
-    if rows.size and cols.size:
-        # The candidates: of one group, within max_distance_m (found along north first).
-        i, j = near_pairs(x[rows, 0], points[cols, 0], config.max_distance_m)
+    # 1. On the ground: the Mahalanobis gate, one optimal assignment for the tracks seen
+    # in the last frame, then one for the others with what is left (a matching cascade of
+    # two levels, as DeepSORT's): a track that coasted for seconds has a wide covariance,
+    # so a small Mahalanobis distance to anything near, and would take the detection of
+    # an object from the track that followed it a frame ago. Last, the remembered tracks
+    # take what is left within reid_distance_m of where they stood.
+    fresh = (state.last_seen_ns == state.t_ns) if n else np.zeros(0, bool)
+    grounded = np.isfinite(x).all(axis=1) if n else np.zeros(0, bool)
+    free = on_ground.copy()
+    levels = (grounded & fresh, grounded & ~fresh & ~remembered, grounded & remembered)
+    for level, rows in enumerate(levels):
+        rows, cols = np.flatnonzero(rows), np.flatnonzero(free)
+        if not (rows.size and cols.size):
+            continue
+        # The candidates: of one group, within reach (found along north first).
+        reach = config.reid_distance_m if level == 2 else config.max_distance_m
+        i, j = near_pairs(x[rows, 0], points[cols, 0], reach)
         tr, mc = rows[i], cols[j]
         north, east = x[tr, 0] - points[mc, 0], x[tr, 1] - points[mc, 1]
-        near = (north**2 + east**2 <= config.max_distance_m**2) & (track_groups[tr] == groups[mc])
+        near = (north**2 + east**2 <= reach**2) & (track_groups[tr] == groups[mc])
         tr, mc = tr[near], mc[near]
-        d2 = mahalanobis2_pairs(x[tr, :2], p[tr, :2, :2], points[mc], sigmas[mc])
+        if level == 2:  # by the distance: the gate is reid_distance_m
+            d2 = (north[near] ** 2 + east[near] ** 2) / reach**2 * config.gate_chi2
+        else:
+            d2 = mahalanobis2_pairs(x[tr, :2], p[tr, :2, :2], points[mc], sigmas[mc])
         r, c = gated_pairs(tr, mc, d2, config.gate_chi2, assign)
         matched[r] = c
+        free[c] = False
     by_ground = matched >= 0
 
     # 2. In the image: what is left of both, by the overlap of each box with the box of a
@@ -576,7 +625,6 @@ def step(
     taken = np.zeros(count, dtype=bool)
     taken[matched[by_ground]] = True
     cols = np.flatnonzero(usable & boxed & ~taken)
-    fresh = (state.last_seen_ns == state.t_ns) if n else np.zeros(0, bool)
     rows = (
         np.flatnonzero(~by_ground & np.isfinite(state.boxes).all(axis=1) & fresh)
         if n
@@ -596,16 +644,22 @@ def step(
     # Filters: ground updates at once; a georeferenced detection continuing a track by its
     # box (the track was born of a box, or its ground estimate and the detection disagree
     # past the gate while the boxes overlap: the overlap is the stronger evidence of
-    # identity) starts the ground state again at the detection.
+    # identity) starts the ground state again at the detection, as does a remembered
+    # track's object seen again (its motion since is unknown).
     x, p = x.copy(), p.copy()
     in_image = state.in_image.copy()
-    if by_ground.any():
-        rows = np.flatnonzero(by_ground)
+    revived = by_ground & remembered
+    if (by_ground & ~revived).any():
+        rows = np.flatnonzero(by_ground & ~revived)
         z = points[matched[rows]]
         x[rows], p[rows] = _update(x[rows], p[rows], z, sigmas[matched[rows]])
         in_image[rows] = False
     restart = by_image.copy()
     restart[by_image] = on_ground[matched[by_image]]
+    restart |= revived
+    georef_sigma = state.georef_sigma_m.copy()
+    grounded_now = by_ground | restart
+    georef_sigma[grounded_now] = found.sigma_m[matched[grounded_now]]
     if restart.any():
         rows = np.flatnonzero(restart)
         x[rows], p[rows] = _ground_start(points[matched[rows]], sigmas[matched[rows]], config)
@@ -636,8 +690,16 @@ def step(
         (hits.sum(axis=1) >= config.confirm_hits) & (best >= config.confirm_min_score)
     )
     failed = ~confirmed & (age >= window)
-    gone = failed | (t_ns - last_seen > config.end_after_ns)
-    merged_into = _merged(x, track_groups, gone, config.merge_distance_m)
+    # A confirmed track that ends unseen while it stood still is remembered where it stood.
+    unseen_ns = t_ns - last_seen
+    ends = unseen_ns > config.end_after_ns
+    still = np.hypot(x[:, 2], x[:, 3]) <= config.still_speed_mps
+    remember = ((remembered & ~seen) | (ends & confirmed & still & np.isfinite(x).all(axis=1))) & (
+        unseen_ns <= config.remember_s * 1e9
+    )
+    x[remember & ~remembered, 2:] = 0.0
+    gone = failed | (ends & ~remember)
+    merged_into = _merged(x, track_groups, gone | remember, config.merge_distance_m)
     gone[list(merged_into)] = True
     for row, into in merged_into.items():
         if seen[row] and not seen[into]:
@@ -699,6 +761,8 @@ def step(
         vocabulary=tuple(vocabulary),
         votes=joined(votes, born_votes),
         met_rank=joined(met_rank, born_rank),
+        georef_sigma_m=joined(georef_sigma, found.sigma_m[born]),
+        remembered=joined(remember, np.zeros(b, dtype=bool)),
     )
 
 

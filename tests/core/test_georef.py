@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from onboard.config import default_config
 from onboard.core.camera_model import Intrinsics, project
 from onboard.core.geometry import quat_from_euler_deg, quat_multiply
-from onboard.core.georef import georeference, meters_per_degree
+from onboard.core.georef import box_pixels, georeference, meters_per_degree, of_boxes
 from onboard.core.gsd import ground_sample_distance
 
 CAMERA = default_config().camera
@@ -51,6 +51,29 @@ def test_a_nadir_pixel_step_is_one_gsd() -> None:
     ground = georeference(uv, camera_attitude(-90.0), INTRINSICS, 0.0, 0.0, 40.0)
     step = math.hypot(ground.north_m[1] - ground.north_m[0], ground.east_m[1] - ground.east_m[0])
     assert step == pytest.approx(100 * gsd, rel=1e-6)
+
+
+def test_a_boxs_ground_size_is_its_diagonal_in_gsds_at_nadir() -> None:
+    """of_boxes: the centres as georeference places them, and each box's corner-to-corner
+    distance on the ground (NaN where a corner misses it), from one call."""
+    gsd = ground_sample_distance(CAMERA, 40.0).x_m_per_px
+    cx, cy = INTRINSICS.cx_px, INTRINSICS.cy_px
+    boxes = np.array([[cx - 30, cy - 40, cx + 30, cy + 40], [100.0, 200.0, 140.0, 220.0]])
+    ground = of_boxes(
+        georeference(box_pixels(boxes), camera_attitude(-90.0), INTRINSICS, 48.5, 9.05, 40.0)
+    )
+    centres = georeference(
+        (boxes[:, :2] + boxes[:, 2:]) / 2.0, camera_attitude(-90.0), INTRINSICS, 48.5, 9.05, 40.0
+    )
+    assert ground.lat_deg.tolist() == centres.lat_deg.tolist()
+    assert ground.extent_m is not None
+    assert ground.extent_m[0] == pytest.approx(100 * gsd, rel=1e-3)  # 60 × 80 px
+    assert ground.extent_m[1] > 0.0
+    # Oblique: a box reaching above the horizon has no size on the ground.
+    tall = np.array([[cx - 10, 0.0, cx + 10, cy + 20]])
+    sky = of_boxes(georeference(box_pixels(tall), camera_attitude(-5.0), INTRINSICS, 0, 0, 40))
+    assert sky.extent_m is not None
+    assert math.isnan(sky.extent_m[0])
 
 
 @given(

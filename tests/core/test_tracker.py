@@ -320,9 +320,17 @@ def test_a_box_cut_by_the_frames_edge_is_trusted_less() -> None:
     boxes = np.array([(100.0, 100.0, 140.0, 120.0), (1250.0, 100.0, 1280.0, 120.0)])
     edge = cut_by_edge(boxes, (1280, 720))
     inside, cut = measurement_sigmas_m(np.array([0.8, 0.8]), edge, CONFIG)
-    assert inside == 0.8
+    assert inside == CONFIG.min_sigma_m  # georeferencing's error is the frame's, not its own
     assert cut == CONFIG.edge_sigma_m
-    assert measurement_sigmas_m(np.array([0.1]), None, CONFIG)[0] == CONFIG.min_sigma_m
+    shared = replace(CONFIG, georef_sigma_share=1.0)
+    assert measurement_sigmas_m(np.array([0.8]), None, shared)[0] == 0.8
+    assert measurement_sigmas_m(np.array([0.1]), None, shared)[0] == CONFIG.min_sigma_m
+    # A box 20 m corner to corner (two cars of a queue in one box): its centre wanders.
+    big, small, unknown = measurement_sigmas_m(
+        np.full(3, 0.8), None, CONFIG, np.array([20.0, 2.0, np.nan])
+    )
+    assert big == pytest.approx(20.0 * CONFIG.box_sigma_share)
+    assert small == unknown == CONFIG.min_sigma_m
 
 
 def test_two_tracks_on_one_object_become_the_older_one() -> None:
@@ -372,3 +380,59 @@ def test_the_sparse_gated_assignment_is_the_dense_one() -> None:
         assert sorted(zip(*(v.tolist() for v in found))) == sorted(
             zip(*(v.tolist() for v in expected))
         )
+
+
+def test_a_coasting_track_does_not_take_the_detection_of_a_track_seen_a_frame_ago() -> None:
+    """Car A, followed frame by frame, brakes at 4 m/s² (its filter's prediction runs
+    ahead of it); track B, beside it, lost its car and coasts past with a covariance
+    that makes anything near close in Mahalanobis terms. A's detections stay A's (in one
+    assignment of all tracks, B took them from the braking frames on)."""
+
+    def braking_north_m(k: int) -> float:  # 10 m/s, braking from the 10th frame
+        t_s = k * 0.1
+        braking_s = min(max(t_s - 1.0, 0.0), 2.5)
+        return 10.0 * min(t_s, 1.0) + 10.0 * braking_s - 2.0 * braking_s**2
+
+    frames = [
+        [at(braking_north_m(k), 0.0)] + ([at(-6.0 + 1.0 * k, 2.0)] if k < 8 else [])
+        for k in range(40)
+    ]
+    states = run(frames)
+    first = states[8].assigned[0]
+    assert all(state.assigned == (first,) for state in states[8:])
+
+
+def test_a_tracks_published_sigma_holds_the_frames_georeferencing_error() -> None:
+    """The filter leaves georeferencing's common error out (the track follows the
+    detections); the published 1-σ adds it back."""
+    from onboard.core.messages import track_records
+
+    states = run([[at(0.0, 0.0, sigma_m=4.0)] for _ in range(10)])
+    record = track_records(states[-1], 9 * FRAME_NS)[0]
+    track = states[-1].tracks[0]
+    filter_sigma = math.sqrt(np.linalg.eigvalsh(track.covariance[:2, :2]).max())
+    assert filter_sigma < 1.0
+    assert track.georef_sigma_m == 4.0
+    assert record["sigma_m"] == pytest.approx(math.hypot(filter_sigma, 4.0))
+
+
+def test_a_parked_car_seen_again_after_a_minute_is_its_old_track() -> None:
+    """A survey's next lane: the car unseen for 60 s (far past end_after_s) is remembered
+    where it stood, out of the published tracks, and its detection gets its identity
+    back; a driving car is not remembered, and memory ends after remember_s."""
+    parked = [[at(0.0, 0.0), at(40.0 + 1.0 * k, 10.0)] for k in range(10)]
+    gone: List[List[GroundMeasurement]] = [[] for _ in range(600)]
+    states = run([*parked, *gone, [at(0.4, -0.3)], [at(0.4, -0.3)]])
+    car, driving = states[9].tracks[0].track_id, states[9].tracks[1].track_id
+    away = states[9 + 100]
+    assert [t.track_id for t in away.tracks] == [car]
+    assert away.tracks[0].remembered
+    assert away.confirmed() == ()
+    assert states[-1].assigned == (car,)
+    assert [t.track_id for t in states[-1].confirmed()] == [car]
+    assert states[-1].tracks[0].frames_seen == 12
+    assert driving not in [t.track_id for t in states[-1].tracks]
+
+    forgetful = replace(CONFIG, remember_s=30.0)
+    states = run([*parked, *gone, [at(0.4, -0.3)]], forgetful)
+    assert states[-1].assigned != (car,)
