@@ -107,4 +107,4 @@ def test_dev_onboard_asks_for_the_service_dependencies_only(
     monkeypatch.setattr(dev, "ensure_venv", ensure_venv)
     monkeypatch.setattr(dev.os, "execv", lambda *args: None)
     dev.cmd_onboard(["sim"])
-    assert asked == [(dev.DEFAULT_VENV, sys.executable)]
+    assert asked == [(dev.DEFAULT_VENV, dev.base_python())]
