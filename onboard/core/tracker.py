@@ -735,10 +735,12 @@ def step(
     assigned_ids[born] = new_ids
     for k, keeper in duplicates.items():
         assigned_ids[k] = assigned_ids[keeper]
-    assigned = tuple(None if i < 0 else int(i) for i in assigned_ids.tolist())
+    assigned = tuple(i if i >= 0 else None for i in assigned_ids.tolist())
+
+    steady = b == 0 and bool(keep.all())  # most frames: no track ends, none is born
 
     def joined(kept: NDArray, new: NDArray) -> NDArray:  # type: ignore[type-arg]
-        return np.concatenate([kept[keep], new])
+        return kept if steady else np.concatenate([kept[keep], new])
 
     return TrackerState(
         origin_deg=origin,
