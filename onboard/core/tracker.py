@@ -455,17 +455,19 @@ def same_object(
     boxes = found.boxes_xyxy[boxed]
     codes = _group_codes(found.class_names) if groups is None else np.asarray(groups)
     codes = codes[boxed]
-    # Boxes that overlap are closer in x (centre to centre) than the widest is wide.
-    widths = np.maximum(boxes[:, 2] - boxes[:, 0], 0.0)
-    i, j = near_pairs(
-        (boxes[:, 0] + boxes[:, 2]) / 2.0, (boxes[:, 0] + boxes[:, 2]) / 2.0, float(widths.max())
-    )
-    candidate = (i != j) & (codes[i] == codes[j])
+    # Boxes that overlap are closer in x (centre to centre) than the widest is wide, and
+    # overlap in y; each pair once (i < j), both ways once found close.
+    x1, y1, x2, y2 = boxes.T
+    centre_x = (x1 + x2) / 2.0
+    i, j = near_pairs(centre_x, centre_x, float(np.maximum(x2 - x1, 0.0).max()))
+    candidate = i < j
+    i, j = i[candidate], j[candidate]
+    candidate = (codes[i] == codes[j]) & (np.minimum(y2[i], y2[j]) > np.maximum(y1[i], y1[j]))
     i, j = i[candidate], j[candidate]
     close = iou_pairs(boxes[i], boxes[j], of_smaller=True) > iou
-    i, j = i[close], j[close]
-    if not i.size:
+    if not close.any():
         return {}
+    i, j = np.concatenate([i[close], j[close]]), np.concatenate([j[close], i[close]])
     neighbours: Dict[int, List[int]] = {}
     for a, b in zip(*(v.tolist() for v in _lexsorted(i, j))):
         neighbours.setdefault(a, []).append(b)
