@@ -716,7 +716,13 @@ def step(
     # A box the frame's edge cuts starts no track: an object coming into view is born
     # whole a few frames later, not at a centre that moves as the edge uncovers it.
     whole = ~found.cut if found.cut is not None else np.ones(count, dtype=bool)
-    born = np.flatnonzero(usable & ~used & (on_ground | boxed) & whole)
+    starts = usable & ~used & (on_ground | boxed) & whole
+    # Nor does one closer than merge_distance_m to a track of its group seen in this
+    # frame: it is a second box on that track's object (which the rule above would end
+    # a frame later — or not, once the two drifted apart).
+    second = _second_boxes(points, groups, starts & on_ground, x, track_groups, seen & keep, config)
+    starts[list(second)] = False
+    born = np.flatnonzero(starts)
     b = born.size
     start_x, start_p = _ground_start(points[born], sigmas[born], config)
     grounded = on_ground[born]
@@ -735,6 +741,8 @@ def step(
     for row, into in merged_into.items():
         assigned_ids[assigned_ids == state.ids[row]] = state.ids[into]
     assigned_ids[born] = new_ids
+    for k, row in second.items():
+        assigned_ids[k] = state.ids[row]
     for k, keeper in duplicates.items():
         assigned_ids[k] = assigned_ids[keeper]
     assigned = tuple(i if i >= 0 else None for i in assigned_ids.tolist())
@@ -787,6 +795,31 @@ def _merged(x: FloatArray, groups: IntArray, gone: BoolArray, distance_m: float)
     first = np.ones(younger.size, dtype=bool)
     first[1:] = younger[1:] != younger[:-1]  # the oldest track it is close to
     return dict(zip(younger[first].tolist(), into[first].tolist()))
+
+
+def _second_boxes(
+    points: FloatArray,
+    groups: IntArray,
+    candidates: BoolArray,
+    x: FloatArray,
+    track_groups: IntArray,
+    rows: BoolArray,
+    config: TrackerConfig,
+) -> Dict[int, int]:
+    """Candidate detections (measurement → track row) closer than ``merge_distance_m``
+    on the ground to one of these track rows of their group (the oldest, where several
+    are)."""
+    cols, rows_at = np.flatnonzero(candidates), np.flatnonzero(rows)
+    if not (cols.size and rows_at.size and config.merge_distance_m > 0):
+        return {}
+    i, j = near_pairs(points[cols, 0], x[rows_at, 0], config.merge_distance_m)
+    k, row = cols[i], rows_at[j]
+    north, east = points[k, 0] - x[row, 0], points[k, 1] - x[row, 1]
+    close = (north**2 + east**2 < config.merge_distance_m**2) & (groups[k] == track_groups[row])
+    k, row = _lexsorted(k[close], row[close])
+    first = np.ones(k.size, dtype=bool)
+    first[1:] = k[1:] != k[:-1]
+    return dict(zip(k[first].tolist(), row[first].tolist()))
 
 
 def _window(hits: BoolArray, window: int, rows: int) -> BoolArray:

@@ -436,3 +436,18 @@ def test_a_parked_car_seen_again_after_a_minute_is_its_old_track() -> None:
     forgetful = replace(CONFIG, remember_s=30.0)
     states = run([*parked, *gone, [at(0.4, -0.3)]], forgetful)
     assert states[-1].assigned != (car,)
+
+
+def test_a_second_box_beside_a_seen_track_starts_none() -> None:
+    """A person entering the frame: a second box on them, 0.8 m from their track's
+    filtered position and too little over the first to be its duplicate, is that
+    track's object (its id), not a new track that drifts apart and takes the person's
+    detection in turn."""
+    person = (100.0, 100.0, 120.0, 118.0)
+    second = (112.0, 99.0, 133.0, 119.0)  # 40 % of the smaller box: not a duplicate
+    frames = [[at(0.0, 0.0, "person", box=person)] for _ in range(4)]
+    frames += [[at(0.0, 0.0, "person", box=person), at(0.0, 0.8, "person", box=second)]] * 3
+    states = run(frames)
+    first = states[0].tracks[0].track_id
+    assert all(len(s.tracks) == 1 for s in states)
+    assert all(set(s.assigned) == {first} for s in states)
