@@ -249,6 +249,7 @@ def tracks_message(
         "expert": expert,
         "tentative": int((~tracks.is_confirmed).sum()),
         "ended": tracks.ended,
+        "remembered": int(tracks.remembered.sum()),
         "tracks": records,
     }
 

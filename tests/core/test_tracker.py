@@ -14,6 +14,7 @@ from scipy.optimize import linear_sum_assignment
 
 from onboard.config import ConfigError, default_config, load_config
 from onboard.core.georef import meters_per_degree
+from onboard.core.messages import tracks_message
 from onboard.core.tracker import GroundMeasurement, TrackerState, mahalanobis2, step
 from onboard.types import TrackerConfig
 
@@ -428,6 +429,8 @@ def test_a_parked_car_seen_again_after_a_minute_is_its_old_track() -> None:
     assert [t.track_id for t in away.tracks] == [car]
     assert away.tracks[0].remembered
     assert away.confirmed() == ()
+    message = tracks_message("uav", 109, 109 * FRAME_NS, "bev", away)
+    assert (message["tracks"], message["tentative"], message["remembered"]) == ([], 0, 1)
     assert states[-1].assigned == (car,)
     assert [t.track_id for t in states[-1].confirmed()] == [car]
     assert states[-1].tracks[0].frames_seen == 12
