@@ -166,15 +166,16 @@ def test_config_check_accepts_the_example(write_toml: WriteToml) -> None:
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith(f"{example}: valid")
     # A file of the user's own, with a fixed camera, is summarised too.
-    path = write_toml(_on_free_ports(f'{ports_toml()}[camera]\nmount = "fixed"\n'))
+    path = write_toml(f'{ports_toml()}[camera]\nmount = "fixed"\n')
     done = run_onboard("config", "check", str(path))
     assert "fixed mount" in done.stdout, done.stderr
 
 
 def ports_toml() -> str:
+    """A [telemetry] and [zenoh] section on free ports of this machine."""
     return (
-        '[telemetry]\nconnection = "udpin:127.0.0.1:14550"\n'
-        '[zenoh]\nlisten = ["tcp/127.0.0.1:7447"]\n'
+        f'[telemetry]\nconnection = "udpin:127.0.0.1:{free_udp_port()}"\n'
+        f'[zenoh]\nlisten = ["{free_endpoint()}"]\n'
     )
 
 

@@ -98,22 +98,22 @@ class TrackScore(Sink):
                 for object_id in rendered.partial_ids
                 if group_of(self.scene.objects[object_id].category) == group
             ]
-            mine = [t for t in seen if group_of(t.class_name) == group]
-            # A track on an object the frame shows less than half of (the truth's rule)
-            # is neither right nor wrong: left out, as MOT benchmarks leave out what
-            # their truth marks ambiguous.
-            mine = [
-                t
-                for t in mine
-                if min(self._distances_m(tracks, t, partial), default=math.inf)
-                >= min(
-                    min(self._distances_m(tracks, t, [c for _, c in truth]), default=math.inf),
-                    self.max_distance_m,
-                )
-            ]
+            true_centres = [c for _, c in truth]
+            kept: List[Track] = []
+            columns: List[List[float]] = []
+            for track in (t for t in seen if group_of(t.class_name) == group):
+                to_truth = self._distances_m(tracks, track, true_centres)
+                # A track on an object the frame shows less than half of (the truth's
+                # rule) is neither right nor wrong: left out, as MOT benchmarks leave
+                # out what their truth marks ambiguous.
+                nearest = min(min(to_truth, default=math.inf), self.max_distance_m)
+                if min(self._distances_m(tracks, track, partial), default=math.inf) >= nearest:
+                    kept.append(track)
+                    columns.append(to_truth)
+            mine = kept
             distances = np.full((len(truth), len(mine)), np.nan)
-            for j, track in enumerate(mine):
-                for i, d in enumerate(self._distances_m(tracks, track, [c for _, c in truth])):
+            for j, to_truth in enumerate(columns):
+                for i, d in enumerate(to_truth):
                     if d <= self.max_distance_m:
                         distances[i, j] = d
             self.accumulators[group].update(

@@ -784,17 +784,9 @@ def _merged(x: FloatArray, groups: IntArray, gone: BoolArray, distance_m: float)
     detection in turn, frame by frame (a person and the shadow the detector also saw),
     and each turn is an identity switch; the older one stands."""
     rows = np.flatnonzero(~gone & np.isfinite(x).all(axis=1))
-    if rows.size < 2:
-        return {}
-    i, j = near_pairs(x[rows, 0], x[rows, 0], distance_m)
-    older = i < j  # a lower row was born first
-    i, j = rows[i[older]], rows[j[older]]
-    north, east = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
-    close = (north**2 + east**2 < distance_m**2) & (groups[i] == groups[j])
-    younger, into = _lexsorted(j[close], i[close])
-    first = np.ones(younger.size, dtype=bool)
-    first[1:] = younger[1:] != younger[:-1]  # the oldest track it is close to
-    return dict(zip(younger[first].tolist(), into[first].tolist()))
+    older, younger = _close(x[rows, :2], groups[rows], x[rows, :2], groups[rows], distance_m)
+    born_first = older < younger  # a lower row was born first
+    return _lowest_per_key(rows[younger[born_first]], rows[older[born_first]])
 
 
 def _second_boxes(
@@ -810,16 +802,31 @@ def _second_boxes(
     on the ground to one of these track rows of their group (the oldest, where several
     are)."""
     cols, rows_at = np.flatnonzero(candidates), np.flatnonzero(rows)
-    if not (cols.size and rows_at.size and config.merge_distance_m > 0):
-        return {}
-    i, j = near_pairs(points[cols, 0], x[rows_at, 0], config.merge_distance_m)
-    k, row = cols[i], rows_at[j]
-    north, east = points[k, 0] - x[row, 0], points[k, 1] - x[row, 1]
-    close = (north**2 + east**2 < config.merge_distance_m**2) & (groups[k] == track_groups[row])
-    k, row = _lexsorted(k[close], row[close])
-    first = np.ones(k.size, dtype=bool)
-    first[1:] = k[1:] != k[:-1]
-    return dict(zip(k[first].tolist(), row[first].tolist()))
+    k, row = _close(
+        points[cols], groups[cols], x[rows_at, :2], track_groups[rows_at], config.merge_distance_m
+    )
+    return _lowest_per_key(cols[k], rows_at[row])
+
+
+def _close(
+    a: FloatArray, a_groups: IntArray, b: FloatArray, b_groups: IntArray, distance_m: float
+) -> Tuple[IntArray, IntArray]:
+    """The pairs (i, j) of plane points ``a[i]`` and ``b[j]`` (north, east) of one group
+    closer than ``distance_m``."""
+    if not (len(a) and len(b) and distance_m > 0):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    i, j = near_pairs(a[:, 0], b[:, 0], distance_m)
+    north, east = a[i, 0] - b[j, 0], a[i, 1] - b[j, 1]
+    close = (north**2 + east**2 < distance_m**2) & (a_groups[i] == b_groups[j])
+    return i[close], j[close]
+
+
+def _lowest_per_key(keys: IntArray, values: IntArray) -> Dict[int, int]:
+    """Each key's lowest value (the oldest track row), in the keys' order."""
+    keys, values = _lexsorted(keys, values)
+    first = np.ones(keys.size, dtype=bool)
+    first[1:] = keys[1:] != keys[:-1]
+    return dict(zip(keys[first].tolist(), values[first].tolist()))
 
 
 def _window(hits: BoolArray, window: int, rows: int) -> BoolArray:
