@@ -44,9 +44,15 @@ def software_versions() -> Dict[str, str]:
         "onnxruntime": onnxruntime.__version__,
         "opencv": cv2.__version__,
     }
-    # The zenoh module has no __version__: its distribution's metadata has.
-    with contextlib.suppress(importlib_metadata.PackageNotFoundError):
-        versions["zenoh"] = importlib_metadata.version("eclipse-zenoh")
+    # Modules without a __version__ (zenoh): their distributions' metadata has one.
+    for name, distribution in (
+        ("zenoh", "eclipse-zenoh"),
+        ("pymavlink", "pymavlink"),
+        ("mavsdk", "mavsdk"),
+        ("mcap", "mcap"),
+    ):
+        with contextlib.suppress(importlib_metadata.PackageNotFoundError):
+            versions[name] = importlib_metadata.version(distribution)
     return versions
 
 

@@ -112,6 +112,18 @@ def bounded_messages(stream: IO[bytes]) -> Iterator[Tuple[Any, Any, Any]]:
             yield schemas.get(channel.schema_id), channel, record
 
 
+def why_it_ends(error: Exception) -> str:
+    """What cut a log's reading short, in words (mcap's EndOfFile says nothing)."""
+    from mcap.exceptions import EndOfFile
+
+    if isinstance(error, EndOfFile):
+        return (
+            "no summary and no footer after its last whole record, as a killed process leaves "
+            "a log; `onboard log recover` rewrites it whole"
+        )
+    return (f"{type(error).__name__}: {error}" if str(error) else type(error).__name__)[:200]
+
+
 def read_summary(path: str) -> LogSummary:
     """Every message's channel and time, counted; stops (and says why) at a damaged end."""
     from mcap.exceptions import InvalidMagic
@@ -146,7 +158,7 @@ def read_summary(path: str) -> LogSummary:
         except Exception as error:
             if summary.messages == 0 and file.stat().st_size < 16:
                 raise OnboardError(f"{path}: not an MCAP file (too short)") from None
-            summary.truncated = f"{type(error).__name__}: {error}"[:200]
+            summary.truncated = why_it_ends(error)
     with open(file, "rb") as stream:
         try:
             for record in bounded_records(stream):

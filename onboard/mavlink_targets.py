@@ -53,7 +53,7 @@ class MavlinkTargets(Sink):
     def attach_link(self, link: Link) -> None:
         self.link = link
 
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
+    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
         if topic == "detections":
             self.context = FrameContext.of(message)
             return

@@ -100,8 +100,9 @@ class Sink:
     async def __aexit__(self, *exc: object) -> None:
         return None
 
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
-        """One message: ``detections``, ``tracks`` or ``status``."""
+    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+        """One message: ``detections``, ``tracks``, ``telemetry`` or ``status``; ``data`` is
+        its JSON (:func:`onboard.core.messages.encoded`), made once for every sink."""
 
     def frame(self, processed: ProcessedFrame) -> None:
         """The frame behind the last ``detections`` message, with its image and arrays."""

@@ -88,7 +88,7 @@ def read_log(path: str) -> FlightLog:
     whole chunk (``truncated`` says why it ended)."""
     from mcap.exceptions import InvalidMagic
 
-    from onboard.logs import bounded_messages
+    from onboard.logs import bounded_messages, why_it_ends
 
     file = Path(path)
     if not file.is_file():
@@ -117,7 +117,7 @@ def read_log(path: str) -> FlightLog:
         except Exception as error:
             if not seen_any and file.stat().st_size < 16:
                 raise OnboardError(f"{path}: not an MCAP file (too short)") from None
-            log.truncated = f"{type(error).__name__}: {error}"[:200]
+            log.truncated = why_it_ends(error)
     if not frames and not log.mavlink:
         raise OnboardError(f"{path}: no onboard flight in it (no /camera/image, no /mavlink/in)")
     for exposure_ns, frame in frames.items():
@@ -319,7 +319,7 @@ class KeepDetections(Sink):
     def __init__(self) -> None:
         self.messages: List[Dict[str, Any]] = []
 
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
+    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
         if topic == "detections":
             self.messages.append(message)
 

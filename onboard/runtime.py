@@ -15,6 +15,7 @@ import time
 from collections import deque
 from typing import Any, Awaitable, Callable, Deque, Dict, Generic, List, Optional, TypeVar
 
+from onboard.core.clock import ClockEstimate
 from onboard.core.telemetry import Telemetry
 from onboard.types import Camera, TelemetryConfig, VehicleState
 
@@ -165,3 +166,7 @@ class SharedTelemetry(Telemetry):
     def state_at(self, t_local_ns: int) -> VehicleState:
         with self._lock:
             return super().state_at(t_local_ns)
+
+    def clock_estimate(self, now_ns: Optional[int] = None) -> Optional[ClockEstimate]:
+        with self._lock:
+            return super().clock_estimate(now_ns)

@@ -41,7 +41,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 from onboard.adapters.frame_slot import LatestFrameSlot
 from onboard.config import Config
-from onboard.core.messages import SCHEMAS, link_health_record
+from onboard.core.messages import SCHEMAS, encoded, link_health_record, telemetry_message
 from onboard.core.service_stats import FrameStat, StatsWindow, service_health
 from onboard.core.tracker import Assign
 from onboard.pipeline import Experts, Georeferencer, Tracking, process
@@ -253,9 +253,10 @@ class Service:
             if not topic:
                 return
             started = time.thread_time_ns()
+            data = encoded(message)
             for sink in self.sinks:
                 try:
-                    sink.put(topic, message)
+                    sink.put(topic, message, data)
                     if processed is not None:
                         sink.frame(processed)
                 except Exception as error:  # one sink failing must not silence the others
@@ -302,6 +303,22 @@ class Service:
                     previous = health.state
             tick += 1
             await asyncio.sleep(0.05)
+
+    async def _vehicle_task(self) -> None:
+        """The ``telemetry`` message at ``[service] telemetry_hz``."""
+        assert self._link is not None
+        period = 1.0 / self.config.service.telemetry_hz
+        while True:
+            now = self.clock_ns()
+            message = telemetry_message(
+                self.config.zenoh.vehicle_id,
+                now,
+                self.telemetry.state_at(now),
+                self.telemetry.clock_estimate(now),
+                self._link.health(),
+            )
+            self._queue.put(("telemetry", message, None))
+            await asyncio.sleep(period)
 
     async def _capture_task(self) -> None:
         assert self._camera is not None
@@ -424,6 +441,8 @@ class Service:
                         group.create_task(self._telemetry_task(), "telemetry"),
                         group.create_task(self._capture_task(), "capture"),
                     ]
+                    if self.config.service.telemetry_hz > 0:
+                        watchers.append(group.create_task(self._vehicle_task(), "vehicle"))
                     detection = group.create_task(self._detection_task(), "detection")
                     group.create_task(self._publishing_task(), "publishing")
                     group.create_task(self._status_task(), "status")

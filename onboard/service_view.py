@@ -38,7 +38,7 @@ class LiveSummary(Sink):
         self.out, self.every_s = out, every_s
         self._next_s = 0.0
 
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
+    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
         if topic != "status":
             return
         if message["uptime_s"] >= self._next_s or message["state"] == "stopping":

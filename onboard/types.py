@@ -692,6 +692,10 @@ class ServiceConfig:
     """The service's rhythm and its queues."""
 
     status_hz: float = setting(1.0, "Hz", "Rate of the status message.", greater_than(0))
+    telemetry_hz: float = setting(
+        10.0, "Hz", "Rate of the telemetry message (the vehicle state the service holds, "
+        "its clock sync and the link's health) on Zenoh and in the flight log, where "
+        "Foxglove plots it; 0: none.", within(0, 100))
     publish_queue: int = setting(
         64, "", "Messages waiting for the publishers (Zenoh, the recorder); when full the "
         "oldest is dropped, counted in status.", within(1, 100_000))

@@ -139,9 +139,9 @@ def test_a_fixed_input_bev_expert_flies_and_replays_through_the_service(
     )
 
     class StopAfterBev(StopAfter):
-        def put(self, topic: str, message: Dict[str, Any]) -> None:
+        def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
             if topic == "detections" and message["expert"]["name"] == "bev":
-                super().put(topic, message)
+                super().put(topic, message, data)
 
     async def flight() -> None:
         stopper = StopAfterBev(4)

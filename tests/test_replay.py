@@ -33,7 +33,7 @@ class StopAfter(Sink):
         self.seen = 0
         self.stop = asyncio.Event()
 
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
+    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
         self.seen += topic == "detections"
         if self.seen >= self.frames:
             self.stop.set()

@@ -16,7 +16,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Tuple
 
 import cv2
 import jsonschema
@@ -108,7 +108,7 @@ class KeepSink(Sink):
             "status": [],
         }
 
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
+    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
         self.messages[topic].append(message)
 
 
@@ -133,6 +133,8 @@ def test_simulated_flight_reaches_a_ground_station_with_valid_messages() -> None
     run.service.warm_up()
     station = GroundStation(endpoint, count=10_000)
     info_replies: List[Any] = []
+    # (key, encoding, payload) of everything the vehicle puts, as a generic Zenoh tool sees it.
+    samples: List[Tuple[str, str, bytes]] = []
 
     async def flight() -> Any:
         stop = asyncio.Event()
@@ -142,7 +144,12 @@ def test_simulated_flight_reaches_a_ground_station_with_valid_messages() -> None
         await asyncio.sleep(1.0)
         station.thread.start()
         gcs = await loop.run_in_executor(None, ground_station, endpoint)
+        tap = gcs.declare_subscriber(
+            "onboard/uav-3/*",
+            lambda s: samples.append((str(s.key_expr), str(s.encoding), s.payload.to_bytes())),
+        )
         await asyncio.sleep(2.0)
+        tap.undeclare()
         info_replies.extend(
             json.loads(r.ok.payload.to_bytes()) for r in gcs.get("onboard/uav-3/info")
         )
@@ -161,6 +168,15 @@ def test_simulated_flight_reaches_a_ground_station_with_valid_messages() -> None
             check.validate(message)
     validator("info").validate(info_replies[0])
     assert info_replies[0]["models"]["bev"]["name"] == "bev-adaptive"
+    # Every payload is declared JSON; the telemetry message comes at its rate, valid.
+    assert {key.rsplit("/", 1)[1] for key, _, _ in samples} >= {"detections", "telemetry"}
+    assert {encoding for _, encoding, _ in samples} == {"application/json"}
+    telemetry = [json.loads(p) for key, _, p in samples if key.endswith("/telemetry")]
+    assert len(telemetry) >= 10  # 10 Hz for about 2 s
+    for message in telemetry:
+        validator("telemetry").validate(message)
+    assert telemetry[-1]["vehicle"]["altitude_agl_m"] is not None
+    assert telemetry[-1]["clock"]["source"] == "timesync"
 
     assert [p["alive"] for p in presence] == [True, False]
     assert detections, "no detections message arrived"

@@ -19,8 +19,10 @@ Two environments, both an editable install of this checkout:
 new .venv; `check`, `bench` and `tool` add the `dev` and `train` extras
 (linters, test tools, torch) to it. `check` also keeps .venv-ultralytics, where
 the ultralytics package (a test tool, AGPL-3.0, never a dependency) builds the
-real exports the tests read from .cache/ultralytics-exports. An environment is rebuilt when its
-interpreter, pyproject.toml or the checkout's location changes; otherwise it
+real exports the tests read from .cache/ultralytics-exports, and installs
+tools/mcap_check's npm packages (Foxglove's @mcap/core and @foxglove/schemas:
+the tests' second MCAP reader, run with Node.js). An environment is rebuilt when
+its interpreter, pyproject.toml or the checkout's location changes; otherwise it
 is reused, and only extras it lacks are added.
 
 Python 3.8 is looked for as $ONBOARD_PYTHON38, a working `python3.8` on PATH,
@@ -267,6 +269,34 @@ def ensure_exports() -> Path:
     return EXPORTS_DIR
 
 
+MCAP_CHECK_DIR = ROOT / "tools" / "mcap_check"
+MCAP_CHECK_VARIABLE = "ONBOARD_MCAP_CHECK"
+
+
+def ensure_mcap_check() -> Path:
+    """The tests' second MCAP reader (Foxglove's @mcap/core and @foxglove/schemas, Node.js):
+    its npm packages installed as package-lock.json pins them, again only when the lock
+    file changes. Returns the script the tests run."""
+    lock = MCAP_CHECK_DIR / "package-lock.json"
+    wanted = hashlib.sha256(lock.read_bytes()).hexdigest() + "\n"
+    stamp = MCAP_CHECK_DIR / "node_modules" / STAMP_NAME
+    if stamp.exists() and stamp.read_text() == wanted:
+        return MCAP_CHECK_DIR / "check.mjs"
+    npm = shutil.which("npm")
+    if npm is None or shutil.which("node") is None:
+        raise DevError("the tests' second MCAP reader needs Node.js and npm (node, npm on PATH)")
+    say("installing the tests' second MCAP reader (@mcap/core, @foxglove/schemas) with npm")
+    installed = subprocess.run(
+        [npm, "ci", "--ignore-scripts", "--no-audit", "--no-fund", "--loglevel=error"],
+        cwd=MCAP_CHECK_DIR,
+        check=False,
+    )
+    if installed.returncode != 0:
+        raise DevError("`npm ci` in tools/mcap_check failed (npm's output is above)")
+    stamp.write_text(wanted)
+    return MCAP_CHECK_DIR / "check.mjs"
+
+
 def default_is_38() -> bool:
     return sys.version_info[:2] == (3, 8)
 
@@ -331,6 +361,11 @@ def cmd_check() -> int:
             exports_problem = str(error)
     else:  # torch and ultralytics want 3.10: the tests of their exports are skipped, and say so
         say("the ultralytics exports need a default python3 of 3.10 or newer: their tests skip")
+    mcap_check_problem: Optional[str] = None
+    try:
+        os.environ[MCAP_CHECK_VARIABLE] = str(ensure_mcap_check())
+    except DevError as error:
+        mcap_check_problem = str(error)
     lint_targets = ["onboard", "tools", "tests"]
     steps: List[Tuple[str, List[str]]] = [
         ("ruff check (py38 rules)", [default_python, "-m", "ruff", "check", "."]),
@@ -367,13 +402,19 @@ def cmd_check() -> int:
         print(f"  FAILED Python 3.8 checks: {python38_problem}")
     if exports_problem:
         print(f"  FAILED ultralytics exports: {exports_problem}")
+    if mcap_check_problem:
+        print(f"  FAILED second MCAP reader: {mcap_check_problem}")
     failed = [name for name, ok, _ in results if not ok]
     if python38_problem:
         failed.append("Python 3.8")
     if exports_problem:
         failed.append("ultralytics exports")
+    if mcap_check_problem:
+        failed.append("second MCAP reader")
     if failed:
-        total = len(results) + bool(python38_problem) + bool(exports_problem)
+        total = (
+            len(results) + bool(python38_problem) + bool(exports_problem) + bool(mcap_check_problem)
+        )
         print(f"check: {len(failed)} of {total} steps failed")
         return 1
     print(f"check: every step succeeded ({len(results)} steps)")

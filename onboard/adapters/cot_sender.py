@@ -55,7 +55,7 @@ class CotSender(Sink):
             self._socket.close()
             self._socket = None
 
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
+    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
         if topic != "tracks" or self._socket is None:
             return
         due, self._last_sent = cot.due(

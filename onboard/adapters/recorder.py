@@ -6,29 +6,37 @@ queue to one writer thread; when the queue is full a new record is dropped
 and counted by kind — logging never slows detection, and never drops
 silently. Channels:
 
-=========================  ===========================  =====================
-topic                      schema                       what
-=========================  ===========================  =====================
+=========================  ============================  =====================
+topic                      schema                        what
+=========================  ============================  =====================
 ``/mavlink/in``, ``/out``  (none; encoding ``mavlink``)  raw frames as they crossed the link
 ``/onboard/detections``    ``onboard.detections/1``      the Zenoh message of every frame
+``/onboard/tracks``        ``onboard.tracks/1``          the confirmed tracks after every frame
+``/onboard/telemetry``     ``onboard.telemetry/1``       the vehicle state at a fixed rate
 ``/onboard/status``        ``onboard.status/1``          the status messages
 ``/onboard/frame_state``   ``onboard.frame_state/1``     the vehicle state each frame used
 ``/camera/image``          ``foxglove.CompressedImage``  frames as JPEG (every ``frame_every``-th)
 ``/camera/annotations``    ``foxglove.ImageAnnotations``  the boxes, on the image's timestamp
 ``/vehicle/fix``           ``foxglove.LocationFix``      the vehicle at each frame
-``/detections/fix``        ``foxglove.LocationFix``      each georeferenced detection
-``/onboard/tracks``        ``onboard.tracks/1``          the confirmed tracks after every frame
-``/tracks/geojson``        ``foxglove.GeoJSON``          the same, as labelled points on the map
-=========================  ===========================  =====================
+``/detections/fixes``      ``foxglove.LocationFixes``    each frame's georeferenced detections
+``/tracks/geojson``        ``foxglove.GeoJSON``          the confirmed tracks, labelled, on the map
+=========================  ============================  =====================
 
-``log_time`` is the wall clock (for Foxglove's timeline), ``publish_time``
-CLOCK_MONOTONIC — the clock every time inside the messages uses, and the one
-replay orders by. A metadata record ``onboard`` holds versions, the
-configuration, model fingerprints and the camera. Crash safety: the chunk in
-progress is written and flushed every ``flush_s``, so a killed process loses
-at most that much and the file reads up to its last whole chunk. Rotation by
-size and duration. A full disk (ENOSPC) stops frame images first; the rest
-goes on while it can, and the status says so.
+``publish_time`` is the CLOCK_MONOTONIC time a message is about — a frame's
+exposure, a MAVLink frame's arrival, a message's making — the clock of every
+time inside the messages and the one replay orders by. ``log_time`` is the wall
+time the record reached the recorder, never earlier than the one before it:
+the file is in log-time order (strict readers and Foxglove's timeline want
+that), and a frame's records, written when the frame is finished, come after
+the MAVLink that arrived while it was processed. Each message is encoded once
+by the service (the Zenoh bus sends the same bytes); each schema is one record;
+``sequence`` counts each channel's messages from 1. A metadata record
+``onboard`` holds versions, the configuration, model fingerprints and the
+camera. Crash safety: the chunk in progress is written and flushed every
+``flush_s``, so a killed process loses at most that much and the file reads up
+to its last whole chunk. Rotation by size and duration. A full disk (ENOSPC)
+stops frame images first; the rest goes on while it fits, and the status says
+so.
 """
 
 from __future__ import annotations
@@ -45,7 +53,7 @@ import cv2
 
 from onboard.adapters.protocols import McapWriter
 from onboard.core import foxglove
-from onboard.core.messages import SCHEMAS, vehicle_state_record
+from onboard.core.messages import SCHEMAS, encoded, vehicle_state_record
 from onboard.ports import ProcessedFrame, Sink
 from onboard.types import RecorderConfig
 
@@ -56,6 +64,17 @@ FRAME_STATE_SCHEMA = {
     "description": "The vehicle state a frame used: interpolated at its exposure.",
     "type": "object",
     "properties": {"frame_index": {"type": "integer"}, "vehicle": {"type": "object"}},
+}
+FRAME_STATE = "onboard.frame_state/1"
+#: The raw MAVLink channels' message encoding (no MCAP reader decodes it: the decoded
+#: vehicle state is on ``/onboard/telemetry`` and ``/onboard/frame_state``), and what
+#: their channel records say of it.
+MAVLINK_ENCODING = "mavlink"
+MAVLINK_CHANNEL = {
+    "format": "one MAVLink v1 (0xFE) or v2 (0xFD) frame per message, as it crossed the link",
+    "dialect": "ardupilotmega (common.xml and ArduPilot's extensions)",
+    "publish_time": "arrival (in) or sending (out), CLOCK_MONOTONIC ns",
+    "decoded_on": "/onboard/telemetry, /onboard/frame_state",
 }
 _END = ("end",)
 
@@ -108,6 +127,10 @@ class FlightRecorder(Sink):
         self._writer: Optional[McapWriter] = None
         self._stream: Optional[BinaryIO] = None
         self._channels: Dict[str, int] = {}
+        self._schemas: Dict[str, int] = {}
+        #: Per channel, the last message's sequence number (1, 2, ... in each file).
+        self._sequences: Dict[int, int] = {}
+        self._last_log_ns = 0
         self._file_started_ns = 0
         self._sequence = 0
 
@@ -119,21 +142,23 @@ class FlightRecorder(Sink):
         except queue.Full:
             self.dropped[kind] = self.dropped.get(kind, 0) + 1
 
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
-        # A frame's message is logged at its exposure, beside its image; the rest when sent.
-        t_ns = (
+    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+        # The time a message is about: a frame's exposure, else when it was made.
+        about_ns = (
             message.get("frame", {}).get("t_exposure_local_ns")
             or message.get("t_exposure_local_ns")
             or message.get("t_local_ns")
         )
-        self._enqueue(topic, ("json", f"/onboard/{topic}", t_ns or self.clock_ns(), message))
+        now = self.clock_ns()
+        self._enqueue(topic, ("json", f"/onboard/{topic}", about_ns or now, data, now))
 
     def frame(self, processed: ProcessedFrame) -> None:
-        self._enqueue("frames", ("frame", processed))
+        self._enqueue("frames", ("frame", processed, self.clock_ns()))
 
     def raw_mavlink(self, arrival_ns: int, direction: str, data: bytes) -> None:
         """The pymavlink link's raw listener: one frame as it crossed the link."""
-        self._enqueue("mavlink", ("raw", f"/mavlink/{direction}", arrival_ns, bytes(data)))
+        topic = f"/mavlink/{direction}"
+        self._enqueue("mavlink", ("raw", topic, arrival_ns, bytes(data), arrival_ns))
 
     def status(self) -> Dict[str, Any]:
         return {
@@ -184,7 +209,7 @@ class FlightRecorder(Sink):
             compression=_compression(self.config.compression),
         )
         self._writer.start(profile="", library="onboard-detector")
-        self._channels = {}
+        self._channels, self._schemas, self._sequences = {}, {}, {}
         self._writer.add_metadata("onboard", self.metadata)
         self._file_started_ns = self.clock_ns()
         self.files.append(str(path))
@@ -200,77 +225,78 @@ class FlightRecorder(Sink):
                     self._stream.close()
                 self._writer = None
 
-    def _channel(
-        self, topic: str, schema_name: str, schema: Optional[Dict[str, Any]], encoding: str = "json"
-    ) -> int:
+    def _channel(self, topic: str, schema_name: str, encoding: str = "json") -> int:
         channel = self._channels.get(topic)
         assert self._writer is not None  # the writer thread writes only into an open file
         if channel is None:
-            schema_id = 0
-            if schema is not None:
+            # One schema record per schema, whichever channels share it.
+            schema_id = self._schemas.get(schema_name, 0)
+            if schema_name and not schema_id:
                 schema_id = self._writer.register_schema(
-                    schema_name, "jsonschema", json.dumps(schema).encode()
+                    schema_name, "jsonschema", _schema_bytes(schema_name)
                 )
-            channel = self._writer.register_channel(topic, encoding, schema_id)
+                self._schemas[schema_name] = schema_id
+            metadata = MAVLINK_CHANNEL if encoding == MAVLINK_ENCODING else {}
+            channel = self._writer.register_channel(topic, encoding, schema_id, metadata)
             self._channels[topic] = channel
         return int(channel)
 
     def _write(
         self,
         topic: str,
-        t_ns: int,
+        about_ns: int,
+        handed_ns: int,
         data: bytes,
         schema_name: str = "",
-        schema: Optional[Dict[str, Any]] = None,
         encoding: str = "json",
     ) -> None:
-        channel = self._channel(topic, schema_name, schema, encoding)
+        """One message: ``publish_time`` the monotonic time it is about (a frame's exposure,
+        a MAVLink frame's arrival), ``log_time`` the wall time it reached the recorder —
+        never earlier than the file's last, so that the file is in log-time order."""
+        channel = self._channel(topic, schema_name, encoding)
         assert self._writer is not None
+        log_ns = self._last_log_ns = max(self._last_log_ns, handed_ns + self._wall_offset_ns)
+        sequence = self._sequences[channel] = self._sequences.get(channel, 0) + 1
         self._writer.add_message(
-            channel, log_time=t_ns + self._wall_offset_ns, data=data, publish_time=t_ns
+            channel, log_time=log_ns, data=data, publish_time=about_ns, sequence=sequence
         )
         self.records += 1
         self.bytes_written += len(data)
 
     def _json(
-        self,
-        topic: str,
-        t_ns: int,
-        record: Dict[str, Any],
-        schema_name: str,
-        schema: Dict[str, Any],
+        self, topic: str, about_ns: int, handed_ns: int, record: Dict[str, Any], schema: str
     ) -> None:
-        data = json.dumps(record, separators=(",", ":")).encode()
-        self._write(topic, t_ns, data, schema_name, schema)
+        self._write(topic, about_ns, handed_ns, encoded(record), schema)
 
-    def _frame(self, processed: ProcessedFrame) -> None:
+    def _frame(self, processed: ProcessedFrame, handed_ns: int) -> None:
         frame, state, result = processed.frame, processed.state, processed.result
         t_ns = frame.t_local_ns
         wall_ns = t_ns + self._wall_offset_ns
+
+        def write(topic: str, record: Dict[str, Any], schema: str) -> None:
+            self._json(topic, t_ns, handed_ns, record, schema)
+
         state_record = {"frame_index": frame.index, "vehicle": vehicle_state_record(state)}
-        self._json(
-            "/onboard/frame_state", t_ns, state_record, "onboard.frame_state/1", FRAME_STATE_SCHEMA
-        )
+        write("/onboard/frame_state", state_record, FRAME_STATE)
         if state.lat_deg is not None and state.lon_deg is not None:
             fix = foxglove.location_fix(
                 wall_ns, "vehicle", state.lat_deg, state.lon_deg, state.altitude_amsl_m, None
             )
-            self._json("/vehicle/fix", t_ns, fix, "foxglove.LocationFix", _foxglove("LocationFix"))
+            write("/vehicle/fix", fix, "foxglove.LocationFix")
         ground = processed.ground
         if ground is not None:
-            for lat, lon, sigma in zip(ground.lat_deg, ground.lon_deg, ground.sigma_m):
-                if lat == lat:  # not NaN
-                    fix = foxglove.location_fix(wall_ns, "detection", lat, lon, None, sigma)
-                    self._json(
-                        "/detections/fix",
-                        t_ns,
-                        fix,
-                        "foxglove.LocationFix",
-                        _foxglove("LocationFix"),
-                    )
+            # One message a frame, every georeferenced detection in it (none: the map clears).
+            fixes = foxglove.location_fixes(
+                wall_ns,
+                "detection",
+                ground.lat_deg.tolist(),
+                ground.lon_deg.tolist(),
+                ground.sigma_m.tolist(),
+            )
+            write("/detections/fixes", fixes, "foxglove.LocationFixes")
         if processed.tracks_message is not None:
             layer = foxglove.tracks_geojson(processed.tracks_message["tracks"])
-            self._json("/tracks/geojson", t_ns, layer, "foxglove.GeoJSON", _foxglove("GeoJSON"))
+            write("/tracks/geojson", layer, "foxglove.GeoJSON")
         if self.disk_full or frame.index % self.config.frame_every:
             return
         image = frame.image
@@ -281,18 +307,16 @@ class FlightRecorder(Sink):
             size = (round(image.shape[1] * scale), round(image.shape[0] * scale))
             image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
         if self.config.image_format == "png":
-            ok, encoded = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+            ok, image_bytes = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
         else:
             quality = [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality]
-            ok, encoded = cv2.imencode(".jpg", image, quality)
+            ok, image_bytes = cv2.imencode(".jpg", image, quality)
         if not ok:
             return
         picture = foxglove.compressed_image(
-            wall_ns, "camera", encoded.tobytes(), self.config.image_format
+            wall_ns, "camera", image_bytes.tobytes(), self.config.image_format
         )
-        self._json(
-            "/camera/image", t_ns, picture, "foxglove.CompressedImage", _foxglove("CompressedImage")
-        )
+        write("/camera/image", picture, "foxglove.CompressedImage")
         found = result.detections if result is not None else None
         if found is not None:
             annotations = foxglove.image_annotations(
@@ -302,26 +326,20 @@ class FlightRecorder(Sink):
                 found.classes.tolist(),
                 scale,
             )
-            self._json(
-                "/camera/annotations",
-                t_ns,
-                annotations,
-                "foxglove.ImageAnnotations",
-                _foxglove("ImageAnnotations"),
-            )
+            write("/camera/annotations", annotations, "foxglove.ImageAnnotations")
         self.frames_logged += 1
 
     def _handle(self, item: Tuple[Any, ...]) -> None:
         kind = item[0]
         if kind == "raw":
-            _, topic, t_ns, data = item
-            self._write(topic, t_ns, data, encoding="mavlink")
+            _, topic, about_ns, data, handed_ns = item
+            self._write(topic, about_ns, handed_ns, data, encoding=MAVLINK_ENCODING)
         elif kind == "json":
-            _, topic, t_ns, message = item
+            _, topic, about_ns, data, handed_ns = item
             name = topic.rsplit("/", 1)[1]
-            self._json(topic, t_ns, message, SCHEMAS.get(name, name), _schema(name))
+            self._write(topic, about_ns, handed_ns, data, SCHEMAS.get(name, name))
         elif kind == "frame":
-            self._frame(item[1])
+            self._frame(item[1], item[2])
 
     def _run(self) -> None:
         flush_ns = int(self.config.flush_s * 1e9)
@@ -372,19 +390,22 @@ class FlightRecorder(Sink):
         self.dropped["write errors"] = self.dropped.get("write errors", 0) + 1
 
 
-_SCHEMA_CACHE: Dict[str, Dict[str, Any]] = {}
+_SCHEMA_CACHE: Dict[str, bytes] = {}
 
 
-def _schema(topic: str) -> Dict[str, Any]:
-    """The JSON Schema of one of the service's messages (``onboard/schemas``)."""
-    if topic not in _SCHEMA_CACHE:
-        path = SCHEMA_DIR / f"{topic}.schema.json"
-        _SCHEMA_CACHE[topic] = json.loads(path.read_text()) if path.exists() else {}
-    return _SCHEMA_CACHE[topic]
-
-
-def _foxglove(name: str) -> Dict[str, Any]:
-    key = f"foxglove/{name}"
-    if key not in _SCHEMA_CACHE:
-        _SCHEMA_CACHE[key] = json.loads((SCHEMA_DIR / "foxglove" / f"{name}.json").read_text())
-    return _SCHEMA_CACHE[key]
+def _schema_bytes(name: str) -> bytes:
+    """The JSON Schema a schema name stands for: Foxglove's own (``foxglove.X``:
+    ``onboard/schemas/foxglove/X.json``, as Foxglove publishes it), the frame state's, or
+    one of the service's messages (``onboard.<topic>/N``:
+    ``onboard/schemas/<topic>.schema.json``)."""
+    if name not in _SCHEMA_CACHE:
+        if name == FRAME_STATE:
+            schema: Any = FRAME_STATE_SCHEMA
+        elif name.startswith("foxglove."):
+            schema = json.loads((SCHEMA_DIR / "foxglove" / f"{name[9:]}.json").read_text())
+        else:
+            topic = name.split(".", 1)[-1].split("/", 1)[0]
+            path = SCHEMA_DIR / f"{topic}.schema.json"
+            schema = json.loads(path.read_text()) if path.exists() else {}
+        _SCHEMA_CACHE[name] = json.dumps(schema).encode()
+    return _SCHEMA_CACHE[name]

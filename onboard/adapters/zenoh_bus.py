@@ -19,6 +19,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 import zenoh
 
 from onboard.adapters.protocols import Closable, Undeclarable
+from onboard.core.messages import encoded
 from onboard.errors import OnboardError
 from onboard.ports import Sink
 from onboard.types import ZenohConfig
@@ -113,20 +114,27 @@ class ZenohBus(Sink):
 
     def _answer_info(self, query: Any) -> None:
         assert self.info is not None
-        query.reply(key(self.config.vehicle_id, "info"), json.dumps(self.info()))
+        query.reply(
+            key(self.config.vehicle_id, "info"),
+            encoded(self.info()),
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+        )
 
     def publish(self, topic: str, record: Dict[str, Any]) -> None:
         """Put one JSON message on ``onboard/<id>/<topic>``."""
+        self.put(topic, record, encoded(record))
+
+    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
         publisher = self._publishers.get(topic)
         if publisher is None:
             assert self._session is not None, "publish inside `async with`"
-            publisher = self._session.declare_publisher(key(self.config.vehicle_id, topic))
+            # Declared as JSON: generic Zenoh tools (zenoh-bridge, z_sub) show it as text.
+            publisher = self._session.declare_publisher(
+                key(self.config.vehicle_id, topic), encoding=zenoh.Encoding.APPLICATION_JSON
+            )
             self._publishers[topic] = publisher
-        publisher.put(json.dumps(record, separators=(",", ":")))
+        publisher.put(data)
         self.published[topic] = self.published.get(topic, 0) + 1
-
-    def put(self, topic: str, message: Dict[str, Any]) -> None:
-        self.publish(topic, message)
 
     async def __aexit__(self, *exc: object) -> None:
         # The token goes first: ground stations see the vehicle leave before its data stops.

@@ -2,11 +2,11 @@
 
 A flight log opened in Foxglove shows the video (``foxglove.CompressedImage``)
 with its boxes (``foxglove.ImageAnnotations`` on the image's timestamp and
-frame id) and the vehicle and each detection on the map
-(``foxglove.LocationFix``), and the confirmed tracks as labelled points on
+frame id), the vehicle on the map (``foxglove.LocationFix``) with each frame's
+detections (``foxglove.LocationFixes``), and the confirmed tracks as labelled points on
 the map (``foxglove.GeoJSON``). These are the JSON forms; their schemas are
-``onboard/schemas/foxglove/*.json``. Times are integer nanoseconds in, Foxglove's
-``{sec, nsec}`` out. Pure: the JPEG bytes are passed in.
+``onboard/schemas/foxglove/*.json``, Foxglove's published ones. Times are integer
+nanoseconds in, Foxglove's ``{sec, nsec}`` out. Pure: the JPEG bytes are passed in.
 """
 
 from __future__ import annotations
@@ -110,6 +110,24 @@ def location_fix(
         "altitude": 0.0 if altitude_m is None else float(altitude_m),
         "position_covariance": [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 0.0],
         "position_covariance_type": COVARIANCE_DIAGONAL_KNOWN if sigma_m is not None else 0,
+    }
+
+
+def location_fixes(
+    t_ns: int,
+    frame_id: str,
+    lat_deg: Sequence[float],
+    lon_deg: Sequence[float],
+    sigma_m: Sequence[float],
+) -> Dict[str, Any]:
+    """A frame's georeferenced points as one ``foxglove.LocationFixes`` (NaN positions, the
+    detections georeferencing withheld, are left out)."""
+    return {
+        "fixes": [
+            location_fix(t_ns, frame_id, lat, lon, None, sigma)
+            for lat, lon, sigma in zip(lat_deg, lon_deg, sigma_m)
+            if lat == lat and lon == lon  # not NaN
+        ]
     }
 
 

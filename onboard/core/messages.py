@@ -7,10 +7,13 @@ name and one unit everywhere.
 
 from __future__ import annotations
 
+import json
+import math
 from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from onboard.core.clock import ClockEstimate
 from onboard.core.geometry import quat_to_euler_deg
 from onboard.core.link_health import LinkHealth
 from onboard.core.tracker import TrackerState
@@ -21,10 +24,11 @@ def resize_plan_record(plan: ResizePlan) -> Dict[str, Any]:
     """A resize plan as a JSON-ready dict; sizes are ``[width, height]`` in pixels."""
     return {
         "native_wh": list(plan.native_wh),
-        "gsd_native_m_per_px": plan.gsd_native_m_per_px,
-        "gsd_target_m_per_px": plan.gsd_target_m_per_px,
-        "gsd_model_m_per_px": plan.gsd_model_m_per_px,
-        "ideal_scale": plan.ideal_scale,
+        # NaN where the plan has no altitude (the baseline expert): null, as JSON has no NaN.
+        "gsd_native_m_per_px": _finite_or_none(plan.gsd_native_m_per_px),
+        "gsd_target_m_per_px": _finite_or_none(plan.gsd_target_m_per_px),
+        "gsd_model_m_per_px": _finite_or_none(plan.gsd_model_m_per_px),
+        "ideal_scale": _finite_or_none(plan.ideal_scale),
         "scale": plan.scale,
         "clamped": plan.clamped,
         "clamp": plan.clamp,
@@ -104,7 +108,44 @@ def link_health_record(health: LinkHealth) -> Dict[str, Any]:
     }
 
 
+def clock_record(estimate: Optional[ClockEstimate]) -> Optional[Dict[str, Any]]:
+    """The autopilot clock's sync as a JSON-ready dict (None: not synchronised yet)."""
+    if estimate is None:
+        return None
+    return {
+        "source": estimate.source,
+        "offset_ns": estimate.offset_ns,
+        "drift_ppm": estimate.drift * 1e6,
+        "best_rtt_ms": estimate.best_rtt_ns / 1e6,
+        "samples": estimate.samples,
+        "reboots": estimate.reboots,
+    }
+
+
 # -- the service's messages ---------------------------------------------------------
+
+
+def encoded(message: Dict[str, Any]) -> bytes:
+    """A message's bytes on the wire and in the log: compact JSON, UTF-8, always valid
+    JSON — a NaN or an infinity the records let through is written as null (Python's
+    ``NaN`` is no JSON: a ground station in another language cannot read it). The service
+    encodes each message once and hands the same bytes to every sink."""
+    try:
+        return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+    except ValueError:
+        return json.dumps(_finite(message), separators=(",", ":"), allow_nan=False).encode()
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float in it replaced by None."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
 
 #: Schema names and versions of the messages on Zenoh (and in the flight log);
 #: their JSON Schema files are ``onboard/schemas/<topic>.schema.json``.
@@ -113,6 +154,7 @@ SCHEMAS = {
     "status": "onboard.status/1",
     "info": "onboard.info/1",
     "tracks": "onboard.tracks/1",
+    "telemetry": "onboard.telemetry/1",
 }
 
 
@@ -278,4 +320,25 @@ def detection_message(
         "latency_ms": latency_ms,
         "georeference": georeference,
         "detections": boxes,
+    }
+
+
+def telemetry_message(
+    vehicle_id: str,
+    t_local_ns: int,
+    state: VehicleState,
+    clock: Optional[ClockEstimate],
+    health: LinkHealth,
+) -> Dict[str, Any]:
+    """The ``telemetry`` message: the vehicle state the service holds at ``t_local_ns``
+    (altitude above ground with its source, relative and AMSL altitude, attitude, gimbal,
+    position), the autopilot clock's sync and the link's health — decoded, for plots and
+    ground stations, beside the raw MAVLink in the log."""
+    return {
+        "schema": SCHEMAS["telemetry"],
+        "vehicle_id": vehicle_id,
+        "t_local_ns": t_local_ns,
+        "vehicle": vehicle_state_record(state),
+        "clock": clock_record(clock),
+        "link": link_health_record(health),
     }

@@ -22,18 +22,19 @@ from onboard.adapters.recorder import FlightRecorder
 from onboard.config import default_config
 from onboard.logs import read_summary
 from onboard.sim.flight import build_sim, fly
-from tests.helpers import assert_one_line_error, run_onboard
+from tests.helpers import assert_one_line_error, assert_second_reader_passes, run_onboard
 from tests.test_service import KeepSink, loopback_config, loopback_toml, start_sim
 
 FOXGLOVE = {
     "/camera/image": "foxglove.CompressedImage",
     "/camera/annotations": "foxglove.ImageAnnotations",
     "/vehicle/fix": "foxglove.LocationFix",
-    "/detections/fix": "foxglove.LocationFix",
+    "/detections/fixes": "foxglove.LocationFixes",
     "/onboard/detections": "onboard.detections/1",
     "/onboard/status": "onboard.status/1",
     "/onboard/frame_state": "onboard.frame_state/1",
     "/onboard/tracks": "onboard.tracks/1",
+    "/onboard/telemetry": "onboard.telemetry/1",
     "/tracks/geojson": "foxglove.GeoJSON",
 }
 
@@ -65,6 +66,15 @@ def test_a_flight_is_recorded_whole_and_reads_back(tmp_path: Path) -> None:
         for schema, channel, message in reader.iter_messages():
             by_topic.setdefault(channel.topic, []).append((schema, message))
     assert set(FOXGLOVE) | {"/mavlink/in", "/mavlink/out"} == set(by_topic)
+    # In log-time order; one schema record per schema; each channel's sequence counting.
+    assert_second_reader_passes(files[0])
+    assert len({s.name for s in summary.schemas.values()}) == len(summary.schemas)
+    for topic, records in by_topic.items():
+        assert [m.sequence for _, m in records] == list(range(1, len(records) + 1)), topic
+    mavlink = summary.channels[
+        next(i for i, c in summary.channels.items() if c.topic == "/mavlink/in")
+    ]
+    assert "format" in mavlink.metadata
     # Every JSON message is valid against the schema its channel names.
     for topic, name in FOXGLOVE.items():
         schema = by_topic[topic][0][0]
@@ -160,6 +170,9 @@ def test_after_sigkill_the_log_reads_up_to_its_last_chunk(tmp_path: Path) -> Non
     assert len(files) == 1
     summary = read_summary(str(files[0]))
     assert summary.truncated is not None  # no footer: it was killed
+    assert "no footer" in summary.truncated
+    assert "onboard log recover" in summary.truncated
+    assert_second_reader_passes(files[0], allow_truncated=True)
     assert summary.channels["/onboard/detections"].messages > 5
     last_ns = max(c.last_ns for c in summary.channels.values())
     lost_s = (killed_ns - last_ns) / 1e9
@@ -239,6 +252,7 @@ def test_recover_makes_a_cut_log_whole(tmp_path: Path) -> None:
         recovered = summary.statistics.message_count
         assert [m.name for m in reader.iter_metadata()] == ["onboard"]
     assert 0 < recovered == read_summary(str(cut)).messages < 300
+    assert_second_reader_passes(tmp_path / "whole.mcap")
     assert_one_line_error(run_onboard("log", "recover", str(cut), str(cut)), "new file")
 
 
