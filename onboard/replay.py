@@ -23,12 +23,14 @@ from __future__ import annotations
 import asyncio
 import base64
 import contextlib
+import dataclasses
 import json
+import queue
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, AsyncIterator, Dict, List, Optional, Sequence, Tuple
+from typing import IO, Any, AsyncIterator, Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,6 +46,7 @@ from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
 from onboard.images import ImageRefused, decode_image
+from onboard.logs import bounded_messages
 from onboard.ports import PlanInputs, RawListener, Sink, Sources
 from onboard.service import ServiceReport
 from onboard.types import Frame, VehicleState
@@ -51,19 +54,23 @@ from onboard.types import Frame, VehicleState
 SPEEDS = ("1", "2", "max")
 
 
+#: Frames read and decoded ahead of the detector in a replay (the bounded queue between
+#: the log's reader thread and the camera's).
+FRAMES_AHEAD = 4
+
+
 @dataclass
 class LoggedFrame:
-    """One frame of a log: its image (JPEG or PNG bytes), times, and what the flight made
-    of it."""
+    """One frame of a log: its times, what the flight made of it, and — only while it is
+    on its way through a replay — its image (JPEG or PNG bytes)."""
 
     exposure_ns: int
-    encoded: bytes
+    encoded: bytes = b""
     index: int = -1
     capture_ns: int = 0
     #: When the flight had finished the frame (capture + its total latency).
     done_ns: int = 0
     plan_inputs: Optional[Tuple[Optional[float], Optional[float]]] = None
-    flight_message: Optional[Dict[str, Any]] = None
 
     def image(self) -> Optional[NDArray[np.uint8]]:
         """The frame decoded; None when it cannot be, or declares more pixels than the
@@ -76,19 +83,41 @@ class LoggedFrame:
 
 @dataclass
 class FlightLog:
+    """A log's index: its raw MAVLink (``/mavlink/in``, arrival order) and, per frame, its
+    times and plan inputs — no image. :meth:`images` streams the frames from the file."""
+
     path: str
     mavlink: List[Tuple[int, bytes]] = field(default_factory=list)
     frames: List[LoggedFrame] = field(default_factory=list)
     metadata: Dict[str, Dict[str, str]] = field(default_factory=dict)
     truncated: Optional[str] = None
 
+    def images(self) -> Iterator[LoggedFrame]:
+        """The frames of :attr:`frames` with their image bytes, in exposure order, read
+        from the file as they come (chunk by chunk: memory for one chunk and one frame,
+        whatever the log's length); a frame out of order, or one the index lacks, is left
+        out. Ends quietly where the file is damaged (the index says so)."""
+        by_exposure = {f.exposure_ns: f for f in self.frames}
+        last = None
+        with contextlib.suppress(Exception), open(self.path, "rb") as stream:
+            for _, channel, message in bounded_messages(stream):
+                if channel.topic != "/camera/image":
+                    continue
+                indexed = by_exposure.get(message.publish_time)
+                if indexed is None or (last is not None and message.publish_time <= last):
+                    continue
+                last = message.publish_time
+                image = json.loads(message.data)
+                yield dataclasses.replace(indexed, encoded=base64.b64decode(image["data"]))
+
 
 def read_log(path: str) -> FlightLog:
-    """The frames and raw MAVLink of a log, in time order; a truncated file up to its last
-    whole chunk (``truncated`` says why it ended)."""
+    """The index of a log (:class:`FlightLog`): its raw MAVLink in time order and its frames'
+    times, without their images; a truncated file up to its last whole chunk
+    (``truncated`` says why it ended)."""
     from mcap.exceptions import InvalidMagic
 
-    from onboard.logs import bounded_messages, why_it_ends
+    from onboard.logs import why_it_ends
 
     file = Path(path)
     if not file.is_file():
@@ -105,13 +134,18 @@ def read_log(path: str) -> FlightLog:
                 if topic == "/mavlink/in":
                     log.mavlink.append((message.publish_time, bytes(message.data)))
                 elif topic == "/camera/image":
-                    image = json.loads(message.data)
-                    frames[message.publish_time] = LoggedFrame(
-                        message.publish_time, base64.b64decode(image["data"])
-                    )
+                    # The image itself is read again when the frame is replayed.
+                    frames[message.publish_time] = LoggedFrame(message.publish_time)
                 elif topic == "/onboard/detections":
                     record = json.loads(message.data)
-                    messages[record["frame"]["t_exposure_local_ns"]] = record
+                    # What the replay needs of it, not the whole message (a long log's
+                    # messages would take more memory than its frames).
+                    messages[record["frame"]["t_exposure_local_ns"]] = {
+                        "index": record["frame"]["index"],
+                        "capture_ns": record["frame"]["t_capture_local_ns"],
+                        "total_ms": record["latency_ms"]["total"],
+                        "expert": record.get("expert", {}),
+                    }
         except InvalidMagic:
             raise OnboardError(f"{path}: not an MCAP file (no MCAP magic bytes)") from None
         except Exception as error:
@@ -123,13 +157,12 @@ def read_log(path: str) -> FlightLog:
     for exposure_ns, frame in frames.items():
         record = messages.get(exposure_ns)
         if record is not None:
-            frame.index = record["frame"]["index"]
-            frame.capture_ns = record["frame"]["t_capture_local_ns"]
-            frame.done_ns = frame.capture_ns + int(record["latency_ms"]["total"] * 1e6)
-            expert = record.get("expert", {})
+            frame.index = record["index"]
+            frame.capture_ns = record["capture_ns"]
+            frame.done_ns = frame.capture_ns + int(record["total_ms"] * 1e6)
+            expert = record["expert"]
             if "altitude_agl_m" in expert:
                 frame.plan_inputs = (expert.get("off_nadir_deg"), expert.get("altitude_agl_m"))
-            frame.flight_message = record
         else:
             frame.capture_ns = frame.done_ns = exposure_ns
     log.frames = sorted(frames.values(), key=lambda f: f.exposure_ns)
@@ -259,56 +292,96 @@ class LogPlayer:
 
 
 class LogCamera:
-    """The log's frames into the (lossless) slot, decoded on a thread of their own, at the
-    flight's pace times ``speed`` or as fast as the detector takes them."""
+    """The log's frames into the (lossless) slot at the flight's pace times ``speed``, or
+    as fast as the detector takes them.
+
+    Two threads: a reader streams the frames from the file and decodes them, at most
+    :data:`FRAMES_AHEAD` ahead (a bounded queue: the reader waits when it is full — in a
+    replay none may be dropped); the camera thread offers them to the slot. Memory stays
+    that of a chunk of the file and a few frames, whatever the log's length."""
 
     def __init__(self, player: LogPlayer, slot: LatestFrameSlot) -> None:
         self.player = player
         self.slot = slot
         self.status = CaptureStatus()
         self._stop = threading.Event()
+        # (frame, decoded image or None), then None at the end; queue.Queue[...] is 3.9+.
+        self._ahead: Any = queue.Queue(FRAMES_AHEAD)
+        self._reader = threading.Thread(target=self._read, name="replay-reader", daemon=True)
         self._thread = threading.Thread(target=self._run, name="replay-camera", daemon=True)
+        self._reader_cpu_ns = 0
 
     async def __aenter__(self) -> LogCamera:
         self.status.opens = 1
         self.status.connected = True
+        self._reader.start()
         self._thread.start()
         return self
 
     async def __aexit__(self, *exc: object) -> None:
         self._stop.set()
         self.slot.close()
-        await asyncio.get_event_loop().run_in_executor(None, self._thread.join, 5.0)
+        loop = asyncio.get_event_loop()
+        await loop.run_in_executor(None, self._thread.join, 5.0)
+        await loop.run_in_executor(None, self._reader.join, 5.0)
         if self.player.feed is not None and self.status.finished:
             self.player.feed.until(2**63 - 1)  # what came after the last frame, for a new log
 
+    def _offer(self, item: Optional[Tuple[LoggedFrame, Optional[NDArray[np.uint8]]]]) -> bool:
+        """Into the queue, waiting while it is full; False once stopping."""
+        while not self._stop.is_set():
+            try:
+                self._ahead.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _read(self) -> None:
+        started = time.thread_time_ns()
+        try:
+            for logged in self.player.log.images():
+                # Decoded here (OpenCV lets go of the GIL), beside the detector's inference.
+                if not self._offer((logged, logged.image())):
+                    return
+        finally:
+            self._reader_cpu_ns = time.thread_time_ns() - started
+            self._offer(None)
+
     def _run(self) -> None:
         started = time.thread_time_ns()
-        frames = self.player.log.frames
         factor = self.player.factor
-        first = frames[0].capture_ns if frames else 0
+        first: Optional[int] = None
         wall_started = time.monotonic_ns()
+        position = 0
         try:
-            for position, logged in enumerate(frames):
+            while not self._stop.is_set():
+                try:
+                    item = self._ahead.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                if item is None:
+                    self.status.finished = True
+                    return
+                logged, image = item
+                first = logged.capture_ns if first is None else first
                 if factor is not None:
                     due = wall_started + int((logged.capture_ns - first) / factor)
                     if self._stop.wait(max(0, due - time.monotonic_ns()) / 1e9):
                         return
-                if self._stop.is_set():
-                    return
-                image = logged.image()
                 if image is None:
                     self.status.read_failures += 1
                     self.status.last_error = f"frame {logged.index}: not a decodable image"
+                    position += 1
                     continue
                 index = logged.index if logged.index >= 0 else position
                 self.slot.publish(
                     Frame(index, logged.exposure_ns, image, "replay", logged.capture_ns)
                 )
                 self.status.frames += 1
-            self.status.finished = True
+                position += 1
         finally:
-            self.status.cpu_ns = time.thread_time_ns() - started
+            self.status.cpu_ns = time.thread_time_ns() - started + self._reader_cpu_ns
             self.status.connected = False
             self.slot.close()
 
@@ -340,18 +413,22 @@ async def replay(
     speed: str,
     publish: bool = False,
     out_path: Optional[str] = None,
+    keep: bool = True,
 ) -> ReplayReport:
     """Every frame of ``log`` through the service at ``speed`` (0.25, 0.5, 1, 2, max); published on
-    Zenoh when ``publish``, recorded to ``out_path`` when given."""
+    Zenoh when ``publish``, recorded to ``out_path`` when given; every detections message
+    kept in the report when ``keep`` (memory in proportion to the log: the command line
+    keeps them only for ``--json`` and ``--compare``)."""
     player = LogPlayer(log, config, speed)
-    keep = KeepDetections()
+    kept = KeepDetections()
     recording = None if out_path is None else Recording(out_path, {"replay_of": log.path})
-    service = build_service(config, player.sources(), [keep], zenoh=publish, recording=recording)
+    sinks: List[Sink] = [kept] if keep else []
+    service = build_service(config, player.sources(), sinks, zenoh=publish, recording=recording)
     report = await run_service(service)
     health = player.feed.health() if player.feed is not None else None
     return ReplayReport(
         report,
-        keep.messages,
+        kept.messages,
         health.messages if health is not None else 0,
         (health.bad_frames + health.unknown_ids) if health is not None else 0,
     )
@@ -408,4 +485,15 @@ def compare(new: Sequence[Dict[str, Any]], old: Sequence[Dict[str, Any]], out: I
 
 
 def flight_messages(log: FlightLog) -> List[Dict[str, Any]]:
-    return [f.flight_message for f in log.frames if f.flight_message is not None]
+    """The detections messages the flight published for the frames of ``log`` (read from
+    the file again: the index keeps none), in frame order."""
+    wanted = {f.exposure_ns for f in log.frames}
+    found: Dict[int, Dict[str, Any]] = {}
+    with contextlib.suppress(Exception), open(log.path, "rb") as stream:
+        for _, channel, message in bounded_messages(stream):
+            if channel.topic == "/onboard/detections":
+                record = json.loads(message.data)
+                exposure = record["frame"]["t_exposure_local_ns"]
+                if exposure in wanted:
+                    found[exposure] = record
+    return [found[f.exposure_ns] for f in log.frames if f.exposure_ns in found]

@@ -136,6 +136,19 @@ def test_a_replay_never_overwrites_a_log_and_says_where_it_cannot_write(
     )
 
 
+def test_the_index_holds_no_image_and_the_frames_stream_from_the_file(jpeg_flight: Path) -> None:
+    log = read_log(str(jpeg_flight))
+    # The index: times and plan inputs only (a long flight's images stay on disk).
+    assert log.frames
+    assert all(f.encoded == b"" for f in log.frames)
+    streamed = list(log.images())
+    assert [f.exposure_ns for f in streamed] == [f.exposure_ns for f in log.frames]
+    assert [f.index for f in streamed] == [f.index for f in log.frames]
+    assert all(f.image() is not None for f in streamed)
+    # The flight's messages are read again from the file, one per frame.
+    assert [m["frame"]["index"] for m in flight_messages(log)] == [f.index for f in log.frames]
+
+
 def test_a_truncated_log_replays_what_can_be_read(jpeg_flight: Path, tmp_path: Path) -> None:
     data = jpeg_flight.read_bytes()
     cut = tmp_path / "cut.mcap"

@@ -8,7 +8,8 @@ speed against bare inference on the same frames, and what a SIGKILL loses.
    trials interleaved; the cost is 1 - FPS(on) / FPS(off), and the writer thread's CPU.
 2. The last recorded log replayed at ``--speed max`` (decoding its JPEG frames, feeding
    its MAVLink, georeferencing, messages), against ``detect_frame`` alone on the same
-   decoded frames with the same experts and altitudes.
+   decoded frames with the same experts and altitudes; then ``onboard replay``'s peak
+   resident memory on that log stretched to 1 and to 10 minutes (a frame a second).
 3. ``onboard sim`` recording, killed with SIGKILL after 5 s: the seconds between the
    kill and the log's last readable message.
 
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import dataclasses
 import json
 import os
@@ -49,7 +51,7 @@ def replay_figures(path: str, config: Any) -> Dict[str, Any]:
     done = asyncio.run(replay(log, config, "max"))
     replay_fps = done.service.frames_processed / done.service.wall_s
     bare_ms: List[float] = []
-    for logged, message in zip(log.frames, done.messages):
+    for logged, message in zip(log.images(), done.messages):
         image = logged.image()
         assert image is not None
         expert = message["expert"]
@@ -74,11 +76,12 @@ def median_replay(path: str, config: Any, runs: int = 3) -> Dict[str, Any]:
     return figures[len(figures) // 2]
 
 
-def replay_in_a_fresh_process(path: str) -> Dict[str, Any]:
-    """:func:`median_replay` in a process of its own, as a user runs a replay: the trials'
-    sessions, threads and memory are not there to disturb it."""
+def in_a_fresh_process(flag: str, path: str) -> Dict[str, Any]:
+    """This benchmark's ``flag PATH`` (``--replay-only``: :func:`median_replay`,
+    ``--replay-rss``: :func:`replay_rss`) in a process of its own, as a user runs a replay:
+    the trials' sessions, threads and memory are not there to disturb it."""
     done = subprocess.run(
-        [sys.executable, "-m", "tools.bench_recorder", "--replay-only", path],
+        [sys.executable, "-m", "tools.bench_recorder", flag, path],
         capture_output=True,
         text=True,
         check=True,
@@ -86,6 +89,98 @@ def replay_in_a_fresh_process(path: str) -> Dict[str, Any]:
     )
     figures: Dict[str, Any] = json.loads(done.stdout.splitlines()[-1])
     return figures
+
+
+def stretched_log(source: str, out: Path, seconds: float, frame_period_s: float) -> Path:
+    """A log of ``seconds`` made of ``source`` played again and again, its times (the
+    records' and the frames' inside the messages) shifted on by the source's span each
+    time, one frame kept per ``frame_period_s`` (all its MAVLink kept): a long flight for
+    measuring memory, without flying it in real time. Its MAVLink repeats (the autopilot's
+    times go back each round: the telemetry sees reboots), which changes nothing of what
+    memory a replay takes."""
+    from mcap.writer import Writer
+
+    from onboard.logs import bounded_messages
+
+    with open(source, "rb") as stream:
+        records = list(bounded_messages(stream))
+    first = min(m.publish_time for _, _, m in records)
+    span = max(m.publish_time for _, _, m in records) - first + 1
+    period_ns = int(frame_period_s * 1e9)
+    with open(out, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="", library="onboard-detector (bench recorder)")
+        schemas: Dict[int, int] = {}
+        channels: Dict[int, int] = {}
+        last_frame = -(2**62)
+        round_ = 0
+        while round_ * span < seconds * 1e9:
+            shift = round_ * span
+            for schema, channel, message in records:
+                if schema is not None and schema.id not in schemas:
+                    schemas[schema.id] = writer.register_schema(
+                        schema.name, schema.encoding, schema.data
+                    )
+                if channel.id not in channels:
+                    channels[channel.id] = writer.register_channel(
+                        channel.topic,
+                        channel.message_encoding,
+                        schemas.get(channel.schema_id, 0),
+                        dict(channel.metadata),
+                    )
+                t_ns = message.publish_time + shift
+                if t_ns - first >= seconds * 1e9:
+                    continue
+                data = message.data
+                if channel.topic == "/camera/image":
+                    if t_ns - last_frame < period_ns:
+                        continue
+                    last_frame = t_ns
+
+                elif channel.topic == "/onboard/detections":
+                    record = json.loads(data)
+                    record["frame"]["t_exposure_local_ns"] += shift
+                    record["frame"]["t_capture_local_ns"] += shift
+                    data = json.dumps(record).encode()
+                writer.add_message(
+                    channels[channel.id],
+                    log_time=message.log_time + shift,
+                    data=data,
+                    publish_time=t_ns,
+                )
+            round_ += 1
+        writer.finish()
+    return out
+
+
+def replay_rss(path: str) -> Dict[str, Any]:
+    """``onboard replay PATH --speed max`` in this process: its frames and the process's
+    peak resident memory (ru_maxrss)."""
+    import io
+    import resource
+
+    from onboard.cli import main as onboard_main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        status = onboard_main(["replay", path, "--speed", "max"])
+    replayed = next(line for line in out.getvalue().splitlines() if line.startswith("replayed"))
+    return {
+        "status": status,
+        "frames": int(replayed.split()[1]),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "log_mb": Path(path).stat().st_size / 1e6,
+    }
+
+
+def memory_figures(source: str, folder: Path) -> Dict[str, Any]:
+    """Replay's peak RSS on a 1-minute and a 10-minute log (a frame a second)."""
+    out: Dict[str, Any] = {}
+    for minutes in (1, 10):
+        log = stretched_log(source, folder / f"long-{minutes}min.mcap", 60.0 * minutes, 1.0)
+        out[f"{minutes}min"] = in_a_fresh_process("--replay-rss", str(log))
+    out["ratio"] = out["10min"]["peak_rss_mb"] / out["1min"]["peak_rss_mb"]
+    return out
 
 
 def free_port(kind: int) -> int:
@@ -145,9 +240,13 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--trials", type=int, default=2)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--replay-only", metavar="LOG", help=argparse.SUPPRESS)
+    parser.add_argument("--replay-rss", metavar="LOG", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.replay_only:
         print(json.dumps(median_replay(args.replay_only, default_config())))
+        return 0
+    if args.replay_rss:
+        print(json.dumps(replay_rss(args.replay_rss)))
         return 0
     folder = Path(tempfile.mkdtemp(prefix="bench-recorder-"))
     base = default_config()
@@ -181,7 +280,8 @@ def main(argv: Sequence[str]) -> int:
         "recorded_mb": last["bytes"] / 1e6,
         "recorded_images": last["frames_logged"],
         "recorder_dropped": last["dropped"],
-        **{f"replay_{k}": v for k, v in replay_in_a_fresh_process(last["file"]).items()},
+        **{f"replay_{k}": v for k, v in in_a_fresh_process("--replay-only", last["file"]).items()},
+        "replay_memory": memory_figures(last["file"], folder),
         **{f"sigkill_{k}": v for k, v in sigkill_loss(folder).items()},
     }
     if args.json:
@@ -210,6 +310,14 @@ def main(argv: Sequence[str]) -> int:
         f"{result['replay_bare_fps']:.2f} fps; "
         f"ratio {100 * result['replay_replay_over_bare']:.1f} %"
         "   goal >= 95 %"
+    )
+    memory = result["replay_memory"]
+    print(
+        f"  replay's peak RSS: {memory['1min']['peak_rss_mb']:.0f} MB on a 1-minute log "
+        f"({memory['1min']['frames']} frames, {memory['1min']['log_mb']:.1f} MB), "
+        f"{memory['10min']['peak_rss_mb']:.0f} MB on a 10-minute log "
+        f"({memory['10min']['frames']} frames, {memory['10min']['log_mb']:.1f} MB): "
+        f"ratio {memory['ratio']:.3f}   goal <= 1.10"
     )
     print(
         f"  SIGKILL after 5 s of onboard sim: {result['sigkill_lost_s']:.2f} s lost "

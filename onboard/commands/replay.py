@@ -64,7 +64,8 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         file=out,
         flush=True,
     )
-    done = asyncio.run(replay(log, config, args.speed, args.publish, args.out))
+    keep = bool(args.json or args.compare)
+    done = asyncio.run(replay(log, config, args.speed, args.publish, args.out, keep))
     report = done.service
     fps = report.frames_processed / report.wall_s if report.wall_s else 0.0
     experts = ", ".join(f"{k} {v}" for k, v in sorted(report.by_expert.items()))
