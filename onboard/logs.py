@@ -112,6 +112,14 @@ def bounded_messages(stream: IO[bytes]) -> Iterator[Tuple[Any, Any, Any]]:
             yield schemas.get(channel.schema_id), channel, record
 
 
+def not_mcap(path: str) -> str:
+    """The one-line error for a file that is no MCAP: what to run instead where it is a
+    flight log of another kind (tlog, DataFlash, ULog)."""
+    from onboard.importer import foreign_log_hint
+
+    return foreign_log_hint(path) or f"{path}: not an MCAP file (no MCAP magic bytes)"
+
+
 def why_it_ends(error: Exception) -> str:
     """What cut a log's reading short, in words (mcap's EndOfFile says nothing)."""
     from mcap.exceptions import EndOfFile
@@ -154,7 +162,7 @@ def read_summary(path: str) -> LogSummary:
                 entry.messages += 1
                 summary.messages += 1
         except InvalidMagic:
-            raise OnboardError(f"{path}: not an MCAP file (no MCAP magic bytes)") from None
+            raise OnboardError(not_mcap(path)) from None
         except Exception as error:
             if summary.messages == 0 and file.stat().st_size < 16:
                 raise OnboardError(f"{path}: not an MCAP file (too short)") from None
@@ -262,7 +270,7 @@ def recover(path: str, out_path: str) -> Tuple[LogSummary, int]:
                 )
                 written += 1
         except InvalidMagic:
-            raise OnboardError(f"{path}: not an MCAP file (no MCAP magic bytes)") from None
+            raise OnboardError(not_mcap(path)) from None
         except Exception:
             pass
         writer.finish()

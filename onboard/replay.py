@@ -117,7 +117,7 @@ def read_log(path: str) -> FlightLog:
     (``truncated`` says why it ended)."""
     from mcap.exceptions import InvalidMagic
 
-    from onboard.logs import why_it_ends
+    from onboard.logs import not_mcap, why_it_ends
 
     file = Path(path)
     if not file.is_file():
@@ -147,7 +147,7 @@ def read_log(path: str) -> FlightLog:
                         "expert": record.get("expert", {}),
                     }
         except InvalidMagic:
-            raise OnboardError(f"{path}: not an MCAP file (no MCAP magic bytes)") from None
+            raise OnboardError(not_mcap(path)) from None
         except Exception as error:
             if not seen_any and file.stat().st_size < 16:
                 raise OnboardError(f"{path}: not an MCAP file (too short)") from None

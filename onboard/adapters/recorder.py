@@ -126,10 +126,7 @@ class FlightRecorder(Sink):
         self.last_error = ""
         self._writer: Optional[McapWriter] = None
         self._stream: Optional[BinaryIO] = None
-        self._channels: Dict[str, int] = {}
-        self._schemas: Dict[str, int] = {}
-        #: Per channel, the last message's sequence number (1, 2, ... in each file).
-        self._sequences: Dict[int, int] = {}
+        self._book: Optional[ChannelBook] = None
         self._last_log_ns = 0
         self._file_started_ns = 0
         self._sequence = 0
@@ -209,7 +206,7 @@ class FlightRecorder(Sink):
             compression=_compression(self.config.compression),
         )
         self._writer.start(profile="", library="onboard-detector")
-        self._channels, self._schemas, self._sequences = {}, {}, {}
+        self._book = ChannelBook(self._writer)
         self._writer.add_metadata("onboard", self.metadata)
         self._file_started_ns = self.clock_ns()
         self.files.append(str(path))
@@ -225,22 +222,6 @@ class FlightRecorder(Sink):
                     self._stream.close()
                 self._writer = None
 
-    def _channel(self, topic: str, schema_name: str, encoding: str = "json") -> int:
-        channel = self._channels.get(topic)
-        assert self._writer is not None  # the writer thread writes only into an open file
-        if channel is None:
-            # One schema record per schema, whichever channels share it.
-            schema_id = self._schemas.get(schema_name, 0)
-            if schema_name and not schema_id:
-                schema_id = self._writer.register_schema(
-                    schema_name, "jsonschema", _schema_bytes(schema_name)
-                )
-                self._schemas[schema_name] = schema_id
-            metadata = MAVLINK_CHANNEL if encoding == MAVLINK_ENCODING else {}
-            channel = self._writer.register_channel(topic, encoding, schema_id, metadata)
-            self._channels[topic] = channel
-        return int(channel)
-
     def _write(
         self,
         topic: str,
@@ -253,13 +234,9 @@ class FlightRecorder(Sink):
         """One message: ``publish_time`` the monotonic time it is about (a frame's exposure,
         a MAVLink frame's arrival), ``log_time`` the wall time it reached the recorder —
         never earlier than the file's last, so that the file is in log-time order."""
-        channel = self._channel(topic, schema_name, encoding)
-        assert self._writer is not None
+        assert self._book is not None  # the writer thread writes only into an open file
         log_ns = self._last_log_ns = max(self._last_log_ns, handed_ns + self._wall_offset_ns)
-        sequence = self._sequences[channel] = self._sequences.get(channel, 0) + 1
-        self._writer.add_message(
-            channel, log_time=log_ns, data=data, publish_time=about_ns, sequence=sequence
-        )
+        self._book.write(topic, about_ns, log_ns, data, schema_name, encoding)
         self.records += 1
         self.bytes_written += len(data)
 
@@ -388,6 +365,47 @@ class FlightRecorder(Sink):
             # Images are most of the bytes: they go first; the rest goes on while it fits.
             self.disk_full = True
         self.dropped["write errors"] = self.dropped.get("write errors", 0) + 1
+
+
+class ChannelBook:
+    """The channels and schemas of one MCAP file as the service's logs hold them: each
+    schema recorded once, whichever channels share it (by name: Foxglove's, the frame
+    state's, the service's messages'), each channel's ``sequence`` counting from 1, the
+    raw MAVLink channels naming their format. The flight recorder and ``onboard log
+    import`` write through it."""
+
+    def __init__(self, writer: McapWriter) -> None:
+        self.writer = writer
+        self._channels: Dict[str, int] = {}
+        self._schemas: Dict[str, int] = {}
+        self._sequences: Dict[int, int] = {}
+
+    def write(
+        self,
+        topic: str,
+        publish_ns: int,
+        log_ns: int,
+        data: bytes,
+        schema_name: str = "",
+        encoding: str = "json",
+    ) -> None:
+        """One message on ``topic`` (its channel registered at its first message)."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            schema_id = self._schemas.get(schema_name, 0)
+            if schema_name and not schema_id:
+                schema_id = self.writer.register_schema(
+                    schema_name, "jsonschema", _schema_bytes(schema_name)
+                )
+                self._schemas[schema_name] = schema_id
+            metadata = MAVLINK_CHANNEL if encoding == MAVLINK_ENCODING else {}
+            channel = self._channels[topic] = int(
+                self.writer.register_channel(topic, encoding, schema_id, metadata)
+            )
+        sequence = self._sequences[channel] = self._sequences.get(channel, 0) + 1
+        self.writer.add_message(
+            channel, log_time=log_ns, data=data, publish_time=publish_ns, sequence=sequence
+        )
 
 
 _SCHEMA_CACHE: Dict[str, bytes] = {}

@@ -1,5 +1,6 @@
-"""``onboard log info`` and ``onboard log recover``: what a flight log holds; a log cut
-short made whole."""
+"""``onboard log info``, ``onboard log recover`` and ``onboard log import``: what a flight
+log holds; a log cut short made whole; a flight recorded the usual way (tlog, DataFlash,
+ULog, and a video) brought in for replay."""
 
 from __future__ import annotations
 
@@ -29,6 +30,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     recover.add_argument("file", metavar="FILE")
     recover.add_argument("out", metavar="OUT")
     recover.set_defaults(handler=recover_log)
+    bring = actions.add_parser(
+        "import",
+        parents=[json_flag()],
+        help="a MAVLink .tlog, an ArduPilot DataFlash .bin or a PX4 .ulg (and a video of the "
+        "flight) as an MCAP log that onboard replay takes",
+    )
+    bring.add_argument("file", metavar="FLIGHT", help=".tlog, .bin or .ulg (told by content)")
+    bring.add_argument("out", metavar="OUT", help="the new MCAP log (never overwritten)")
+    bring.add_argument("--video", metavar="FILE", help="a video of the flight (what OpenCV opens)")
+    bring.add_argument(
+        "--video-start",
+        metavar="WHEN",
+        default="auto",
+        help="the video's first frame: auto (the log's first camera record, else the video's "
+        "creation time), a UTC time (2026-12-20T10:15:00Z) or +SECONDS after the log's start",
+    )
+    bring.add_argument(
+        "--frame-rate-hz",
+        type=float,
+        default=10.0,
+        metavar="HZ",
+        help="at most this many of the video's frames a second (default 10)",
+    )
+    bring.set_defaults(handler=import_flight)
 
 
 def info_of(args: argparse.Namespace, out: IO[str]) -> int:
@@ -51,4 +76,30 @@ def recover_log(args: argparse.Namespace, out: IO[str]) -> int:
         f"readable to the end",
         file=out,
     )
+    return 0
+
+
+def import_flight(args: argparse.Namespace, out: IO[str]) -> int:
+    import json
+    import math
+
+    from onboard.errors import OnboardError
+    from onboard.importer import import_log
+
+    rate = args.frame_rate_hz
+    if not (math.isfinite(rate) and 0 < rate <= 1000):
+        raise OnboardError(f"onboard log import: --frame-rate-hz must be in (0, 1000], got {rate}")
+    new_output_file("log import", "OUT", args.out)
+    written = import_log(args.file, args.out, args.video, args.video_start, rate)
+    if args.json:
+        print(json.dumps(written), file=out)
+    else:
+        print(
+            f"{args.file}: {written['kind']}, {written['records']} records; wrote {args.out}: "
+            f"{written['mavlink']} MAVLink packets, {written['telemetry']} telemetry messages, "
+            f"{written['frames']} frames"
+            + (f" (video start: {written['video_start']})" if written["video_start"] else ""),
+            file=out,
+        )
+        print(f"replay it: onboard replay {args.out}", file=out)
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 from typing import IO
 
 from onboard.commands.common import above_zero_up_to, config_flag, duration_flag, json_flag, load
@@ -41,6 +42,12 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     config, _ = load(args.config)
     overrides = {}
     if args.mavlink is not None:
+        from onboard.importer import foreign_log_hint
+
+        # A flight log is no link: say how to bring it in rather than hear no autopilot.
+        hint = foreign_log_hint(args.mavlink) if Path(args.mavlink).is_file() else None
+        if hint is not None:
+            raise OnboardError(f"onboard telemetry --mavlink {hint}")
         overrides["connection"] = args.mavlink
     if args.backend is not None:
         overrides["backend"] = args.backend

@@ -1,0 +1,646 @@
+"""``onboard log import``: a flight recorded the usual way, as a log ``onboard replay`` takes.
+
+Sources, told apart by their first bytes (not their names):
+
+- a MAVLink telemetry log (``.tlog``: each packet after the 8-byte time it was received,
+  as MAVProxy, QGroundControl and Mission Planner write them), read by pymavlink;
+- an ArduPilot DataFlash log (``.bin``), read by pymavlink's DFReader;
+- a PX4 ULog (``.ulg``), read by pyulog (the ``ulog`` extra);
+
+and, optionally, a video of the flight (any file OpenCV opens) with its start on the
+log's timeline: ``auto`` (the first camera record — CAMERA_FEEDBACK or
+CAMERA_IMAGE_CAPTURED in a tlog, CAM or TRIG in DataFlash, camera_capture or
+camera_trigger in a ULog — else the video's own creation time, on the log's UTC), a
+UTC time (ISO 8601), or ``+SECONDS`` after the log's first record.
+
+What it writes, in the layout of the service's own logs (:mod:`onboard.adapters.recorder`):
+
+- ``/mavlink/in``: the autopilot's MAVLink. From a tlog its own packets (the autopilot's
+  system only: a ground station's packets and the TIMESYNC exchange, whose times are the
+  ground station's, are left out); from DataFlash and ULog, MAVLink 2 packets made from
+  the log's records (ATT → ATTITUDE, POS → GLOBAL_POSITION_INT, RFND → DISTANCE_SENSOR,
+  vehicle_attitude → ATTITUDE_QUATERNION, ...), so that replay's one MAVLink route reads
+  every source alike;
+- ``/onboard/telemetry``: the vehicle state the service's telemetry makes of it, at 10 Hz
+  (Foxglove plots it);
+- ``/camera/image``: the video's frames as JPEG at their exposures, at most
+  ``frame_rate_hz`` a second.
+
+The timeline (``publish_time``) is the log's own clock: a tlog's receive times (UTC); a
+DataFlash or ULog log's time since boot. ``log_time`` is UTC where the log tells it
+(GPS), else the same.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import struct
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, Callable, Dict, Iterator, List, Optional, Tuple
+
+from onboard.errors import OnboardError
+
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+DATAFLASH_HEAD = b"\xa3\x95"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+TELEMETRY_HZ = 10.0
+#: MAV_SENSOR_ROTATION_PITCH_270: a rangefinder looking down.
+DOWN = 25
+
+
+@dataclass
+class Imported:
+    """What was read: the autopilot's packets on the log's timeline, the camera records'
+    times, and the offset from that timeline to UTC (None: the log does not tell)."""
+
+    kind: str
+    packets: List[Tuple[int, bytes]] = field(default_factory=list)
+    camera_ns: List[int] = field(default_factory=list)
+    utc_offset_ns: Optional[int] = None
+    system_id: Optional[int] = None
+    records: int = 0
+
+
+def kind_of(path: str) -> Optional[str]:
+    """ "mcap", "ulog", "dataflash", "tlog" or None, from the file's first bytes."""
+    try:
+        with open(path, "rb") as stream:
+            head = stream.read(64)
+    except OSError:
+        return None
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    if head.startswith(ULOG_MAGIC):
+        return "ulog"
+    if head.startswith(DATAFLASH_HEAD) and len(head) > 2 and head[2] == 0x80:
+        return "dataflash"  # the first record is a FMT (type 128)
+    if len(head) >= 10 and head[8] in (0xFE, 0xFD):
+        (t_us,) = struct.unpack(">Q", head[:8])
+        if 946_684_800_000_000 < t_us < 4_102_444_800_000_000:  # 2000–2100
+            return "tlog"
+    return None
+
+
+def foreign_log_hint(path: str) -> Optional[str]:
+    """For a flight log that is not MCAP, what to run instead (None: not one of those)."""
+    kind = kind_of(path)
+    names = {"tlog": "a MAVLink telemetry log", "dataflash": "an ArduPilot DataFlash log"}
+    names["ulog"] = "a PX4 ULog"
+    if kind not in names:
+        return None
+    return (
+        f"{path}: {names[kind]}, not an onboard MCAP log; bring it in with "
+        f"`onboard log import {path} OUT.mcap [--video FILE]`, then use OUT.mcap"
+    )
+
+
+# -- MAVLink 2 packets made from records -------------------------------------------------
+
+
+class Packer:
+    """MAVLink 2 packets as an autopilot (system 1, component 1) would send them."""
+
+    def __init__(self) -> None:
+        from onboard.adapters.pymavlink_import import mavutil
+
+        self.mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.packets: List[Tuple[int, bytes]] = []
+        self._heartbeat_ns: Optional[int] = None
+
+    def add(self, t_ns: int, name: str, *fields: Any) -> None:
+        if self._heartbeat_ns is None or t_ns - self._heartbeat_ns >= 1_000_000_000:
+            self._heartbeat_ns = t_ns
+            # MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_GENERIC: the replay's link sees an autopilot.
+            self._pack(t_ns, "heartbeat", 2, 0, 0, 0, 4)
+        self._pack(t_ns, name, *fields)
+
+    def _pack(self, t_ns: int, name: str, *fields: Any) -> None:
+        message = getattr(self.mav, f"{name}_encode")(*fields)
+        self.packets.append((t_ns, message.pack(self.mav)))
+
+
+def _int(value: float, scale: float = 1.0) -> int:
+    return round(value * scale) if math.isfinite(value) else 0
+
+
+def _position(
+    packer: Packer, t_ns: int, lat_deg: float, lon_deg: float, amsl_m: float, relative_m: float
+) -> None:
+    """GLOBAL_POSITION_INT (degrees × 1e7, millimetres; no velocity, no heading)."""
+    lat, lon = _int(lat_deg, 1e7), _int(lon_deg, 1e7)
+    packer.add(
+        t_ns, "global_position_int", t_ns // 1_000_000, lat, lon,
+        _int(amsl_m, 1e3), _int(relative_m, 1e3), 0, 0, 0, 65535,
+    )  # fmt: skip
+
+
+def _rangefinder(packer: Packer, t_ns: int, min_m: float, max_m: float, distance_m: float) -> None:
+    """DISTANCE_SENSOR looking down (centimetres)."""
+    packer.add(
+        t_ns, "distance_sensor", t_ns // 1_000_000, _int(min_m, 100), _int(max_m, 100),
+        _int(distance_m, 100), 0, 0, DOWN, 0,
+    )  # fmt: skip
+
+
+# -- the sources ---------------------------------------------------------------------------
+
+
+def read_tlog(path: str) -> Imported:
+    from onboard.adapters.pymavlink_import import mavutil
+
+    out = Imported("tlog")
+    connection = mavutil.mavlink_connection(path, robust_parsing=True)
+    try:
+        while True:
+            msg = connection.recv_msg()
+            if msg is None:
+                break
+            out.records += 1
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                continue
+            t_ns = int(msg._timestamp * 1e9)
+            source = msg.get_srcSystem()
+            if out.system_id is None:
+                # The autopilot: the first HEARTBEAT of a vehicle (not MAV_TYPE_GCS, 6).
+                if kind == "HEARTBEAT" and msg.type != 6 and msg.autopilot != 8:
+                    out.system_id = source
+                else:
+                    continue
+            if source != out.system_id or kind == "TIMESYNC":
+                continue
+            if kind in ("CAMERA_FEEDBACK", "CAMERA_IMAGE_CAPTURED"):
+                out.camera_ns.append(t_ns)
+            out.packets.append((t_ns, bytes(msg.get_msgbuf())))
+    finally:
+        connection.close()
+    out.utc_offset_ns = 0  # a tlog's times are UTC already
+    if not out.packets:
+        raise OnboardError(f"{path}: no autopilot's MAVLink in it (no vehicle HEARTBEAT)")
+    return out
+
+
+def read_dataflash(path: str) -> Imported:
+    from pymavlink import DFReader
+
+    out = Imported("dataflash")
+    packer = Packer()
+    log = DFReader.DFReader_binary(path, zero_time_base=False)
+    offsets: List[float] = []
+    while True:
+        msg = log.recv_msg()
+        if msg is None:
+            break
+        out.records += 1
+        kind = msg.get_type()
+        time_us = getattr(msg, "TimeUS", None)
+        if time_us is None:
+            continue
+        t_ns = int(time_us) * 1000
+        boot_ms = int(time_us) // 1000
+        if kind == "GPS" and getattr(msg, "Status", 0) >= 3 and getattr(msg, "GWk", 0):
+            # GPS week and milliseconds: UTC (leap seconds of today: 18).
+            utc_s = 315_964_800 + msg.GWk * 604_800 + msg.GMS / 1000.0 - 18
+            offsets.append(utc_s - time_us / 1e6)
+            packer.add(
+                t_ns,
+                "gps_raw_int",
+                int(time_us),
+                3,
+                _int(msg.Lat, 1e7),
+                _int(msg.Lng, 1e7),
+                _int(msg.Alt, 1e3),
+                65535,
+                65535,
+                65535,
+                65535,
+                getattr(msg, "NSats", 255),
+            )
+        elif kind == "ATT":
+            packer.add(
+                t_ns,
+                "attitude",
+                boot_ms,
+                math.radians(msg.Roll),
+                math.radians(msg.Pitch),
+                math.radians(msg.Yaw),
+                0.0,
+                0.0,
+                0.0,
+            )
+        elif kind == "POS":
+            relative = getattr(msg, "RelHomeAlt", float("nan"))
+            _position(packer, t_ns, msg.Lat, msg.Lng, msg.Alt, relative)
+        elif kind == "RFND" and getattr(msg, "Orient", DOWN) == DOWN:
+            distance_m = float(getattr(msg, "Dist", float("nan")))
+            if math.isfinite(distance_m) and getattr(msg, "Stat", 4) == 4:  # 4: good
+                # DataFlash keeps no range: the sensor's widest (the telemetry has its own).
+                _rangefinder(packer, t_ns, 0.1, 655.0, distance_m)
+        elif kind == "TERR" and math.isfinite(getattr(msg, "CHeight", float("nan"))):
+            packer.add(
+                t_ns,
+                "terrain_report",
+                _int(getattr(msg, "Lat", 0.0), 1e7),
+                _int(getattr(msg, "Lng", 0.0), 1e7),
+                0,
+                float(getattr(msg, "TerrH", 0.0)),
+                float(msg.CHeight),
+                0,
+                0,
+            )
+        elif kind == "BARO" and getattr(msg, "I", 0) == 0:
+            packer.add(t_ns, "scaled_pressure", boot_ms, msg.Press / 100.0, 0.0, 0)
+        elif kind == "MNT" and hasattr(msg, "Pitch"):
+            packer.add(
+                t_ns,
+                "mount_orientation",
+                boot_ms,
+                float(msg.Roll),
+                float(msg.Pitch),
+                float(msg.Yaw),
+                float("nan"),
+            )
+        elif kind in ("CAM", "TRIG"):
+            out.camera_ns.append(t_ns)
+    if not packer.packets:
+        raise OnboardError(
+            f"{path}: no records the service uses in it (ATT, POS, GPS, RFND, TERR, BARO, MNT)"
+        )
+    out.packets = packer.packets
+    if offsets:
+        out.utc_offset_ns = int(sorted(offsets)[len(offsets) // 2] * 1e9)
+    return out
+
+
+def read_ulog(path: str) -> Imported:
+    try:
+        from pyulog import ULog
+    except ImportError:
+        raise OnboardError(
+            "reading a ULog needs pyulog: pip install 'onboard-detector[ulog]'"
+        ) from None
+    out = Imported("ulog")
+    try:
+        log = ULog(path)
+    except Exception as error:
+        raise OnboardError(f"{path}: not a readable ULog ({type(error).__name__})") from None
+    packer = Packer()
+    topics: Dict[str, Any] = {}
+    for dataset in log.data_list:
+        topics.setdefault(dataset.name, dataset.data)
+        out.records += len(dataset.data.get("timestamp", ()))
+
+    def rows(name: str) -> Iterator[Dict[str, float]]:
+        data = topics.get(name)
+        if data is None:
+            return
+        keys = list(data)
+        for k in range(len(data["timestamp"])):
+            yield {key: data[key][k] for key in keys}
+
+    for row in rows("vehicle_attitude"):
+        t_us = int(row["timestamp"])
+        q = (row["q[0]"], row["q[1]"], row["q[2]"], row["q[3]"])
+        packer.add(t_us * 1000, "attitude_quaternion", t_us // 1000, *q, 0.0, 0.0, 0.0)
+    local = {int(r["timestamp"]): r for r in rows("vehicle_local_position")}
+    for row in rows("vehicle_global_position"):
+        t_us = int(row["timestamp"])
+        nearest = local.get(t_us)
+        relative = -float(nearest["z"]) if nearest is not None else float("nan")
+        _position(packer, t_us * 1000, row["lat"], row["lon"], row["alt"], relative)
+    for t_us, row in local.items():
+        valid = bool(row.get("dist_bottom_valid", 0))
+        nan = float("nan")
+        packer.add(
+            t_us * 1000,
+            "altitude",
+            t_us,
+            nan,
+            nan,
+            -float(row["z"]),
+            -float(row["z"]),
+            nan,
+            float(row["dist_bottom"]) if valid else nan,
+        )
+    for row in rows("distance_sensor"):
+        if int(row.get("orientation", DOWN)) != DOWN:
+            continue
+        t_ns = int(row["timestamp"]) * 1000
+        _rangefinder(
+            packer, t_ns, row["min_distance"], row["max_distance"], row["current_distance"]
+        )
+    for row in rows("gimbal_device_attitude_status"):
+        t_us = int(row["timestamp"])
+        attitude = [row[f"q[{i}]"] for i in range(4)]
+        flags = int(row.get("device_flags", 0))
+        nan = float("nan")
+        packer.add(
+            t_us * 1000,
+            "gimbal_device_attitude_status",
+            0,
+            0,
+            t_us // 1000,
+            flags,
+            attitude,
+            nan,
+            nan,
+            nan,
+            0,
+        )
+    for row in rows("vehicle_air_data"):
+        t_us = int(row["timestamp"])
+        packer.add(
+            t_us * 1000, "scaled_pressure", t_us // 1000, row["baro_pressure_pa"] / 100.0, 0.0, 0
+        )
+    for name in ("camera_capture", "camera_trigger"):
+        out.camera_ns += [int(r["timestamp"]) * 1000 for r in rows(name)]
+    offsets = [
+        r["time_utc_usec"] / 1e6 - r["timestamp"] / 1e6
+        for r in rows("vehicle_gps_position")
+        if r.get("time_utc_usec", 0) > 0
+    ]
+    if offsets:
+        out.utc_offset_ns = int(sorted(offsets)[len(offsets) // 2] * 1e9)
+    if not packer.packets:
+        raise OnboardError(
+            f"{path}: no topics the service uses in it (vehicle_attitude, "
+            "vehicle_global_position, vehicle_local_position, distance_sensor)"
+        )
+    packer.packets.sort(key=lambda p: p[0])
+    out.packets = packer.packets
+    out.camera_ns.sort()
+    return out
+
+
+READERS: Dict[str, Callable[[str], Imported]] = {
+    "tlog": read_tlog,
+    "dataflash": read_dataflash,
+    "ulog": read_ulog,
+}
+
+
+# -- the video -------------------------------------------------------------------------------
+
+
+def mp4_creation_utc_s(path: str) -> Optional[float]:
+    """The creation time an MP4/MOV file's movie header (``mvhd``) states, as UNIX
+    seconds; None when there is none (or it says 0, as many cameras write)."""
+    try:
+        with open(path, "rb") as stream:
+            head = stream.read(8 * 1024 * 1024)
+    except OSError:
+        return None
+    at = head.find(b"mvhd")
+    if at < 0 or len(head) < at + 16:
+        return None
+    version = head[at + 4]
+    if version == 1:
+        (created,) = struct.unpack(">Q", head[at + 8 : at + 16])
+    else:
+        (created,) = struct.unpack(">I", head[at + 8 : at + 12])
+    if created == 0:
+        return None
+    return float(created) - 2_082_844_800  # seconds from 1904 to 1970
+
+
+def parse_video_start(spec: str) -> Tuple[str, float]:
+    """``("auto", 0)``, ``("offset", seconds)`` or ``("utc", UNIX seconds)`` of a
+    ``--video-start``; a one-line error for anything else."""
+    wrong = f"--video-start {spec!r}: +SECONDS, a UTC time (2026-12-20T10:15:00Z) or auto"
+    if spec == "auto":
+        return "auto", 0.0
+    if spec.startswith("+"):
+        try:
+            seconds = float(spec[1:])
+        except ValueError:
+            raise OnboardError(wrong) from None
+        if not math.isfinite(seconds):
+            raise OnboardError(wrong)
+        return "offset", seconds
+    try:
+        moment = datetime.datetime.fromisoformat(spec.replace("Z", "+00:00"))
+    except ValueError:
+        raise OnboardError(wrong) from None
+    if moment.tzinfo is None:
+        moment = moment.replace(tzinfo=datetime.timezone.utc)
+    return "utc", moment.timestamp()
+
+
+def video_start_ns(spec: str, imported: Imported, video: str) -> Tuple[int, str]:
+    """The video's first frame on the log's timeline, and how it was found."""
+    how, value = parse_video_start(spec)
+    if how == "offset":
+        return imported.packets[0][0] + int(value * 1e9), f"{value:g} s after the log's start"
+    if how == "utc":
+        return _from_utc(value, imported, "--video-start"), "given"
+    if imported.camera_ns:
+        return imported.camera_ns[0], "the first camera record"
+    created = mp4_creation_utc_s(video)
+    if created is not None:
+        return _from_utc(created, imported, "the video's creation time"), "its creation time"
+    raise OnboardError(
+        f"{video}: no camera record in the log and no creation time in the video; give "
+        "--video-start (+SECONDS after the log's start, or a UTC time)"
+    )
+
+
+def _from_utc(utc_s: float, imported: Imported, what: str) -> int:
+    if imported.utc_offset_ns is None:
+        raise OnboardError(
+            f"{what} is a UTC time, and this {imported.kind} log has no GPS time to place it; "
+            "give --video-start +SECONDS after the log's start"
+        )
+    return int(utc_s * 1e9) - imported.utc_offset_ns
+
+
+def video_frames(
+    path: str, start_ns: int, frame_rate_hz: float
+) -> Iterator[Tuple[int, bytes, int, int]]:
+    """(exposure on the log's timeline, JPEG bytes, frame number, frames in the file) of
+    the video, at most ``frame_rate_hz`` a second."""
+    import cv2
+
+    capture = cv2.VideoCapture(path)
+    if not capture.isOpened():
+        raise OnboardError(f"{path}: not a video OpenCV can open")
+    total = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+    fps = capture.get(cv2.CAP_PROP_FPS) or 0.0
+    period_ns = int(1e9 / frame_rate_hz)
+    last: Optional[int] = None
+    number = 0
+    try:
+        while True:
+            ok, image = capture.read()
+            if not ok:
+                break
+            position_ms = capture.get(cv2.CAP_PROP_POS_MSEC)
+            offset_ns = (
+                int(position_ms * 1e6) if position_ms > 0 or not fps else int(number / fps * 1e9)
+            )
+            t_ns = start_ns + offset_ns
+            number += 1
+            if last is not None and t_ns - last < period_ns:
+                continue
+            last = t_ns
+            encoded_ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+            if encoded_ok:
+                yield t_ns, jpeg.tobytes(), number, total
+    finally:
+        capture.release()
+
+
+# -- the whole import ----------------------------------------------------------------------
+
+
+class Progress:
+    """A progress bar on stderr when it is a terminal, redrawn at most twice a second."""
+
+    def __init__(self, out: IO[str]) -> None:
+        self.out = out
+        self.tty = out.isatty()
+        self._last = 0.0
+
+    def show(self, text: str, fraction: Optional[float] = None, final: bool = False) -> None:
+        if not self.tty:
+            return  # a pipe or a log gets the summary, not a bar
+        now = time.monotonic()
+        if not final and now - self._last < 0.5:
+            return
+        self._last = now
+        bar = ""
+        if fraction is not None:
+            filled = int(30 * min(max(fraction, 0.0), 1.0))
+            bar = f"[{'#' * filled}{'.' * (30 - filled)}] {100 * fraction:3.0f} % "
+        print(f"\r{bar}{text}\033[K", end="\n" if final else "", file=self.out, flush=True)
+
+
+def import_log(
+    source: str,
+    out_path: str,
+    video: Optional[str] = None,
+    video_start: str = "auto",
+    frame_rate_hz: float = 10.0,
+    progress: Optional[IO[str]] = None,
+) -> Dict[str, Any]:
+    """``source`` (+ ``video``) as an MCAP log at ``out_path``; returns what was written."""
+    from mcap.writer import CompressionType, Writer
+
+    from onboard.adapters.protocols import McapWriter
+    from onboard.adapters.recorder import MAVLINK_ENCODING, ChannelBook
+    from onboard.config import default_config
+    from onboard.core.foxglove import compressed_image
+    from onboard.core.messages import encoded, telemetry_message
+    from onboard.core.telemetry import Telemetry
+    from onboard.replay import LogFeed
+
+    if not Path(source).is_file():
+        raise OnboardError(f"{source}: no such file")
+    kind = kind_of(source)
+    if kind == "mcap":
+        raise OnboardError(f"{source}: an MCAP log already; replay it as it is")
+    if kind is None:
+        raise OnboardError(
+            f"{source}: not a flight log this reads (a MAVLink .tlog, an ArduPilot DataFlash "
+            ".bin or a PX4 .ulg, told by their first bytes)"
+        )
+    if video is not None and not Path(video).is_file():
+        raise OnboardError(f"{video}: no such file")
+    parse_video_start(video_start)
+    shown = Progress(progress or sys.stderr)
+    shown.show(f"reading {source} ({kind})")
+    try:
+        imported = READERS[kind](source)
+    except OnboardError:
+        raise
+    except Exception as error:  # a damaged file: the readers' own errors, in one line
+        raise OnboardError(
+            f"{source}: damaged {kind} log ({type(error).__name__}: {error})"[:300]
+        ) from None
+    imported.packets.sort(key=lambda p: p[0])
+    start = video_start_ns(video_start, imported, video) if video is not None else None
+    config = default_config()
+    utc = imported.utc_offset_ns or 0
+    written: Dict[str, Any] = {
+        "kind": kind,
+        "records": imported.records,
+        "mavlink": 0,
+        "telemetry": 0,
+        "frames": 0,
+    }
+    with open(out_path, "wb") as stream:
+        writer: McapWriter = Writer(stream, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="onboard-detector (log import)")
+        writer.add_metadata(
+            "onboard",
+            {
+                "imported_from": str(source),
+                "format": kind,
+                "video": str(video or ""),
+                "video_start": "" if start is None else f"{start[0]} ({start[1]})",
+                "config": json.dumps({"camera": {}}),
+            },
+        )
+        book = ChannelBook(writer)
+        telemetry = Telemetry(config.telemetry, config.camera)
+        feed = LogFeed(imported.packets, telemetry, [], config.telemetry.link_timeout_ms)
+        frames = (
+            video_frames(video, start[0], frame_rate_hz) if video is not None and start else None
+        )
+        pending = next(frames, None) if frames is not None else None
+        first, last = imported.packets[0][0], imported.packets[-1][0]
+        step_ns = int(1e9 / TELEMETRY_HZ)
+        t_ns = first
+        at = 0
+        # Time order: the MAVLink, the telemetry at its rate, the frames at their exposures.
+        while t_ns <= last or pending is not None:
+            while at < len(imported.packets) and imported.packets[at][0] <= t_ns:
+                arrival, data = imported.packets[at]
+                book.write("/mavlink/in", arrival, arrival + utc, data, encoding=MAVLINK_ENCODING)
+                at += 1
+                written["mavlink"] += 1
+            feed.until(t_ns)
+            if t_ns <= last:
+                message = telemetry_message(
+                    "imported",
+                    t_ns,
+                    telemetry.state_at(t_ns),
+                    telemetry.clock_estimate(t_ns),
+                    feed.health(),
+                )
+                book.write(
+                    "/onboard/telemetry", t_ns, t_ns + utc, encoded(message), "onboard.telemetry/1"
+                )
+                written["telemetry"] += 1
+            while pending is not None and pending[0] <= t_ns:
+                exposure, jpeg, number, total = pending
+                picture = compressed_image(exposure + utc, "camera", jpeg, "jpeg")
+                book.write(
+                    "/camera/image",
+                    exposure,
+                    max(exposure, t_ns) + utc,
+                    encoded(picture),
+                    "foxglove.CompressedImage",
+                )
+                written["frames"] += 1
+                if total:
+                    shown.show(f"frame {number} of {total}", number / total)
+                pending = next(frames, None) if frames is not None else None
+            if frames is None:
+                shown.show(
+                    f"telemetry {(t_ns - first) / 1e9:.0f} s", (t_ns - first) / max(1, last - first)
+                )
+            t_ns += step_ns
+        writer.finish()
+    shown.show(
+        f"wrote {out_path}: {written['mavlink']} MAVLink packets, {written['telemetry']} "
+        f"telemetry messages, {written['frames']} frames",
+        1.0,
+        final=True,
+    )
+    written["video_start"] = None if start is None else start[1]
+    return written

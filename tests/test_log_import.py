@@ -1,0 +1,334 @@
+"""`onboard log import`: flights recorded the usual way, brought in and replayed.
+
+The logs are made here from the simulated flight: a tlog of the simulated autopilot's
+real MAVLink packets as they arrived over loopback UDP (the format MAVProxy and the ground
+stations write: each packet after its 8-byte receive time), a DataFlash log and a ULog of
+its states in those formats' own records, and an MP4 of the frames its camera rendered.
+The readers are the real ones (pymavlink's, DFReader, pyulog).
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import socket
+import struct
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Tuple
+
+import cv2
+import numpy as np
+import pytest
+
+from onboard.config import default_config
+from onboard.importer import kind_of
+from onboard.logs import read_summary
+from onboard.sim.autopilot import SimOptions, run_in_thread
+from onboard.sim.camera import SyntheticCamera
+from onboard.sim.scene import Scene
+from tests.adapters.harness import free_udp_port
+from tests.helpers import assert_one_line_error, assert_second_reader_passes, run_onboard
+
+START_AT_S = 85.0  # the end of the survey leg: nadir, cars below
+
+
+class Flight:
+    """A few seconds of the simulated flight: its autopilot's packets (UNIX receive time,
+    bytes) and, per camera frame, (UNIX exposure time, true state, image)."""
+
+    def __init__(self, seconds: float = 4.0, frame_hz: float = 4.0) -> None:
+        port = free_udp_port()
+        receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        receiver.bind(("127.0.0.1", port))
+        receiver.settimeout(0.05)
+        autopilot, thread = run_in_thread(
+            SimOptions(connection=f"udpout:127.0.0.1:{port}", start_at_s=START_AT_S)
+        )
+        config = default_config()
+        camera = SyntheticCamera(config.camera, Scene(autopilot.flight.terrain, 0), seed=0)
+        self.packets: List[Tuple[float, bytes]] = []
+        self.frames: List[Tuple[float, Any, np.ndarray]] = []
+        started = time.time()
+        next_frame = started + 0.5
+        try:
+            while time.time() - started < seconds:
+                try:
+                    data = receiver.recv(65536)
+                    self.packets.append((time.time(), data))
+                except socket.timeout:
+                    pass
+                if time.time() >= next_frame:
+                    now = time.time()
+                    state = autopilot.truth(time.monotonic_ns())
+                    self.frames.append((now, state, camera.render_state(state).image))
+                    next_frame += 1.0 / frame_hz
+        finally:
+            autopilot.stop()
+            thread.join(5.0)
+            receiver.close()
+        self.frame_hz = frame_hz
+
+    def write_tlog(self, path: Path) -> Path:
+        with open(path, "wb") as stream:
+            for t_s, data in self.packets:
+                stream.write(struct.pack(">Q", int(t_s * 1e6)) + data)
+        return path
+
+    def write_video(self, path: Path) -> Path:
+        height, width = self.frames[0][2].shape[:2]
+        writer = cv2.VideoWriter(
+            str(path), cv2.VideoWriter.fourcc(*"mp4v"), self.frame_hz, (width, height)
+        )
+        assert writer.isOpened()
+        for _, _, image in self.frames:
+            writer.write(image)
+        writer.release()
+        return path
+
+    @property
+    def video_start_utc(self) -> str:
+        moment = datetime.datetime.fromtimestamp(self.frames[0][0], datetime.timezone.utc)
+        return moment.isoformat().replace("+00:00", "Z")
+
+
+@pytest.fixture(scope="module")
+def flight() -> Flight:
+    return Flight()
+
+
+def _replayed(log: Path) -> List[Dict[str, Any]]:
+    done = run_onboard("replay", str(log), "--json", "--speed", "max")
+    assert done.returncode == 0, done.stderr
+    return [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+
+
+def test_a_tlog_and_its_video_import_and_replay(flight: Flight, tmp_path: Path) -> None:
+    tlog = flight.write_tlog(tmp_path / "flight.tlog")
+    video = flight.write_video(tmp_path / "flight.mp4")
+    assert kind_of(str(tlog)) == "tlog"
+    out = tmp_path / "flight.mcap"
+    done = run_onboard(
+        "log", "import", str(tlog), str(out), "--video", str(video),
+        "--video-start", flight.video_start_utc, "--json",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    written = json.loads(done.stdout)
+    assert written["kind"] == "tlog"
+    assert written["frames"] == len(flight.frames)
+    assert written["mavlink"] > 100
+    # The autopilot's packets, as they came (the ground station's, none here).
+    summary = read_summary(str(out))
+    assert summary.channels["/mavlink/in"].messages == written["mavlink"]
+    assert summary.channels["/camera/image"].messages == len(flight.frames)
+    assert summary.channels["/onboard/telemetry"].messages >= 30  # 10 Hz over ~4 s
+    assert_second_reader_passes(out)
+    # Replayed like a log of ours: every frame, at nadir through the BEV expert, with the
+    # altitude the autopilot reported at its exposure (above the ground, or only above
+    # home where the log holds no terrain or rangefinder: nobody asked for their streams).
+    messages = _replayed(out)
+    assert len(messages) == len(flight.frames)
+    truths = [state for _, state, _ in flight.frames]
+    for message, truth in zip(messages, truths):
+        assert message["expert"]["name"] == "bev", message["expert"]
+        vehicle = message["vehicle"]
+        expected = (
+            truth.altitude_rel_m
+            if vehicle["altitude_source"] == "relative"
+            else truth.altitude_agl_m
+        )
+        assert vehicle["altitude_agl_m"] == pytest.approx(expected, abs=2.0), vehicle
+    assert sum(len(m["detections"]) for m in messages) > 0
+
+
+def test_the_video_start_from_an_offset_and_bad_starts_are_one_line(
+    flight: Flight, tmp_path: Path
+) -> None:
+    tlog = flight.write_tlog(tmp_path / "flight.tlog")
+    video = flight.write_video(tmp_path / "flight.mp4")
+    out = tmp_path / "a.mcap"
+    first_s = flight.packets[0][0]
+    offset = flight.frames[0][0] - first_s
+    done = run_onboard(
+        "log", "import", str(tlog), str(out), "--video", str(video),
+        "--video-start", f"+{offset:.3f}",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "frames" in done.stdout
+    assert "onboard replay" in done.stdout
+    assert_one_line_error(
+        run_onboard("log", "import", str(tlog), str(tmp_path / "b.mcap"), "--video", str(video),
+                    "--video-start", "yesterday"),
+        "--video-start", "yesterday",
+    )  # fmt: skip
+    # No camera record in this tlog, and OpenCV's MP4 states no creation time.
+    assert_one_line_error(
+        run_onboard("log", "import", str(tlog), str(tmp_path / "c.mcap"), "--video", str(video)),
+        "--video-start",
+    )
+    assert_one_line_error(run_onboard("log", "import", str(tlog), str(out)), "new file")
+
+
+def test_foreign_and_damaged_flight_logs_are_one_line(flight: Flight, tmp_path: Path) -> None:
+    tlog = flight.write_tlog(tmp_path / "flight.tlog")
+    notes = tmp_path / "notes.ulg"
+    notes.write_text("not a log\n" * 100)
+    assert_one_line_error(
+        run_onboard("log", "import", str(notes), str(tmp_path / "x.mcap")), "not a flight log"
+    )
+    damaged = tmp_path / "damaged.ulg"
+    damaged.write_bytes(b"ULog\x01\x12\x35\x01" + bytes(8) + b"\xff" * 500)
+    assert_one_line_error(
+        run_onboard("log", "import", str(damaged), str(tmp_path / "y.mcap")), str(damaged)
+    )
+    # Where an MCAP log is wanted, a flight log of another kind says what to run.
+    for command in (["log", "info", str(tlog)], ["replay", str(tlog)]):
+        line = assert_one_line_error(run_onboard(*command), "MAVLink telemetry log")
+        assert "onboard log import" in line
+    line = assert_one_line_error(run_onboard("telemetry", "--mavlink", str(tlog)), "log import")
+    assert "MAVLink telemetry log" in line
+
+
+# -- DataFlash and ULog, written in their own formats from the flight's states -----------
+
+
+def _dataflash_record(kind: int, fmt: str, values: Tuple[Any, ...]) -> bytes:
+    codes = {"Q": "Q", "f": "f", "L": "i", "e": "i", "B": "B", "H": "H", "I": "I", "h": "h"}
+    scaled = []
+    for code, value in zip(fmt, values):
+        if code == "L":
+            value = round(value * 1e7)  # degrees × 1e7
+        elif code == "e":
+            value = round(value * 100)  # centi-units
+        scaled.append(value)
+    body = struct.pack("<" + "".join(codes[c] for c in fmt), *scaled)
+    return bytes([0xA3, 0x95, kind]) + body
+
+
+def _dataflash_format(kind: int, name: str, fmt: str, labels: str) -> bytes:
+    length = 3 + struct.calcsize("<" + "".join({"L": "i", "e": "i"}.get(c, c) for c in fmt))
+    return bytes([0xA3, 0x95, 0x80]) + struct.pack(
+        "<BB4s16s64s", kind, length, name.encode(), fmt.encode(), labels.encode()
+    )
+
+
+def write_dataflash(path: Path, flight: Flight) -> None:
+    formats = {
+        "ATT": (129, "Qfff", "TimeUS,Roll,Pitch,Yaw"),
+        "POS": (130, "QLLff", "TimeUS,Lat,Lng,Alt,RelHomeAlt"),
+        "RFND": (131, "QBfBB", "TimeUS,Instance,Dist,Stat,Orient"),
+    }
+    with open(path, "wb") as stream:
+        # FMT describes itself first: n, N, Z are DataFlash's char[4], char[16], char[64].
+        stream.write(bytes([0xA3, 0x95, 0x80]) + struct.pack(
+            "<BB4s16s64s", 128, 89, b"FMT", b"BBnNZ", b"Type,Length,Name,Format,Columns"
+        ))  # fmt: skip
+        for name, (kind, fmt, labels) in formats.items():
+            stream.write(_dataflash_format(kind, name, fmt, labels))
+        for t_s, state, _ in flight.frames:
+            time_us = int((t_s - flight.frames[0][0] + 100.0) * 1e6)
+            attitude = (time_us, state.roll_deg, state.pitch_deg, state.yaw_deg)
+            stream.write(_dataflash_record(129, "Qfff", attitude))
+            stream.write(
+                _dataflash_record(
+                    130,
+                    "QLLff",
+                    (time_us, state.lat_deg, state.lon_deg, state.altitude_amsl_m,
+                     state.altitude_rel_m),
+                )
+            )  # fmt: skip
+            # What a rangefinder fixed to the tilted body reads: the slant range.
+            tilt = math.cos(math.radians(state.roll_deg)) * math.cos(math.radians(state.pitch_deg))
+            slant = state.altitude_agl_m / tilt
+            stream.write(_dataflash_record(131, "QBfBB", (time_us, 0, slant, 4, 25)))
+
+
+def test_a_dataflash_log_imports_with_its_states(flight: Flight, tmp_path: Path) -> None:
+    log = tmp_path / "00000042.BIN"
+    write_dataflash(log, flight)
+    out, written = _imported(log, "dataflash")
+    assert written["mavlink"] >= 3 * len(flight.frames)
+    last = _channel(out, "/onboard/telemetry")[-1]["vehicle"]
+    truth = _truth_at(flight, last)
+    # RFND and POS as the telemetry's rangefinder and home-relative altitude (the
+    # rangefinder's reading is there; above rangefinder_max_m it is not the one chosen).
+    candidates = {c["source"]: c["altitude_m"] for c in last["altitude_candidates"]}
+    assert candidates["rangefinder"] == pytest.approx(truth.altitude_agl_m, abs=0.5)
+    assert candidates["relative"] == pytest.approx(truth.altitude_rel_m, abs=0.5)
+    assert last["lat_deg"] == pytest.approx(truth.lat_deg, abs=5e-5)  # carried to its time
+    assert last["roll_deg"] == pytest.approx(truth.roll_deg, abs=1.0)
+
+
+def _imported(log: Path, kind: str) -> Tuple[Path, Dict[str, Any]]:
+    """``onboard log import LOG`` (told as ``kind`` by its bytes) beside it; the new log
+    passes the second reader."""
+    assert kind_of(str(log)) == kind
+    out = log.with_suffix(".mcap")
+    done = run_onboard("log", "import", str(log), str(out), "--json")
+    assert done.returncode == 0, done.stderr
+    written: Dict[str, Any] = json.loads(done.stdout)
+    assert written["kind"] == kind
+    assert_second_reader_passes(out)
+    return out, written
+
+
+def _truth_at(flight: Flight, vehicle: Dict[str, Any]) -> Any:
+    """The true state of the frame whose records a telemetry message's state holds (the
+    logs below put frame k's records at 100 s + its time after the first frame)."""
+    record_s = (vehicle["t_local_ns"] - vehicle["attitude_age_ms"] * 1e6) / 1e9
+    first = flight.frames[0][0]
+    return min(flight.frames, key=lambda f: abs(f[0] - first + 100.0 - record_s))[1]
+
+
+def _channel(path: Path, topic: str) -> List[Dict[str, Any]]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as stream:
+        return [json.loads(m.data) for _, _, m in make_reader(stream).iter_messages(topics=[topic])]
+
+
+def write_ulog(path: Path, flight: Flight) -> None:
+    """A ULog (PX4's format, as its logger writes it): header, flag bits, formats,
+    subscriptions and data."""
+
+    def message(kind: bytes, body: bytes) -> bytes:
+        return struct.pack("<HB", len(body), kind[0]) + body
+
+    topics = {
+        "vehicle_attitude": ("uint64_t timestamp;float[4] q;", 1),
+        "vehicle_global_position": ("uint64_t timestamp;double lat;double lon;float alt;", 2),
+        "vehicle_local_position": (
+            "uint64_t timestamp;float z;float dist_bottom;bool dist_bottom_valid;",
+            3,
+        ),
+    }
+    with open(path, "wb") as stream:
+        stream.write(b"ULog\x01\x12\x35" + bytes([1]) + struct.pack("<Q", 0))
+        stream.write(message(b"B", bytes(40)))  # flag bits: no incompatible flags
+        for name, (fields, _) in topics.items():
+            stream.write(message(b"F", f"{name}:{fields}".encode()))
+        for name, (_, msg_id) in topics.items():
+            stream.write(message(b"A", struct.pack("<BH", 0, msg_id) + name.encode()))
+        for t_s, state, _ in flight.frames:
+            t_us = int((t_s - flight.frames[0][0] + 100.0) * 1e6)
+            rows = {
+                1: struct.pack("<Q4f", t_us, *state.attitude),
+                2: struct.pack("<Qddf", t_us, state.lat_deg, state.lon_deg, state.altitude_amsl_m),
+                3: struct.pack("<Qff?", t_us, -state.altitude_rel_m, state.altitude_agl_m, True),
+            }
+            for msg_id, row in rows.items():
+                stream.write(message(b"D", struct.pack("<H", msg_id) + row))
+
+
+def test_a_ulog_imports_with_its_states(flight: Flight, tmp_path: Path) -> None:
+    pytest.importorskip("pyulog")
+    log = tmp_path / "log_7_2026-12-20.ulg"
+    write_ulog(log, flight)
+    out, _ = _imported(log, "ulog")
+    last = _channel(out, "/onboard/telemetry")[-1]["vehicle"]
+    truth = _truth_at(flight, last)
+    assert last["altitude_agl_m"] == pytest.approx(truth.altitude_agl_m, abs=0.5)
+    assert last["lat_deg"] == pytest.approx(truth.lat_deg, abs=5e-5)  # carried to its time
+    for command in (["log", "info", str(log)], ["replay", str(log)]):
+        assert "onboard log import" in assert_one_line_error(run_onboard(*command), "PX4 ULog")
