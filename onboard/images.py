@@ -49,6 +49,15 @@ def read_image(path: str) -> Optional[NDArray[np.uint8]]:
     return None if image is None else np.asarray(image, dtype=np.uint8)
 
 
+def compressed_format(data: bytes) -> Optional[str]:
+    """ "jpeg" or "png" for the bytes of such a file (by their signature), else None."""
+    if data[:3] == b"\xff\xd8\xff":
+        return "jpeg"
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        return "png"
+    return None
+
+
 def decode_image(data: bytes, name: str) -> Optional[NDArray[np.uint8]]:
     """``data`` decoded (BGR uint8), as :func:`read_image`."""
     import cv2

@@ -375,9 +375,11 @@ class LogCamera:
                     position += 1
                     continue
                 index = logged.index if logged.index >= 0 else position
-                self.slot.publish(
-                    Frame(index, logged.exposure_ns, image, "replay", logged.capture_ns)
+                # The logged bytes go on with the frame: a new log takes them as they are.
+                frame = Frame(
+                    index, logged.exposure_ns, image, "replay", logged.capture_ns, logged.encoded
                 )
+                self.slot.publish(frame)
                 self.status.frames += 1
                 position += 1
         finally:

@@ -763,6 +763,10 @@ class Frame:
     source: str
     #: CLOCK_MONOTONIC when the frame was read (``t_local_ns`` + the exposure latency).
     t_capture_ns: int = 0
+    #: The image as the source delivered it, JPEG or PNG (a folder of stills, a replayed
+    #: log), else None: the flight recorder logs these bytes as they came, with no
+    #: encoding of its own.
+    encoded: Optional[bytes] = None
 
     @property
     def size_wh(self) -> SizeWH:

@@ -115,6 +115,9 @@ def test_replays_are_deterministic_and_write_a_log_that_replays(
     assert summary.truncated is None
     assert summary.channels["/onboard/detections"].messages == len(first)
     assert summary.channels["/mavlink/in"].messages == len(read_log(str(jpeg_flight)).mavlink)
+    # The new log's frames are the flight's own JPEG bytes, not encoded again.
+    again = [f.encoded for f in read_log(str(tmp_path / "replay.mcap")).images()]
+    assert again == [f.encoded for f in read_log(str(jpeg_flight)).images()]
     done = run_onboard("replay", str(tmp_path / "replay.mcap"), "--compare", str(jpeg_flight))
     assert done.returncode == 0, done.stderr
     assert "agreement" in done.stdout

@@ -259,7 +259,8 @@ def test_run_on_an_image_folder_ends_with_the_folder(tmp_path: Path) -> None:
     for index in range(4):
         rendered = camera.render_state(flight.state(40.0 + index))
         cv2.imwrite(str(frames / f"{index:03d}.jpg"), rendered.image)
-    toml = loopback_toml(tmp_path, config, f'[capture]\nsource = "folder:{frames}"\n')
+    recorder = f'[recorder]\ndirectory = "{tmp_path / "runs"}"\n'
+    toml = loopback_toml(tmp_path, config, f'[capture]\nsource = "folder:{frames}"\n{recorder}')
     port = config.telemetry.connection.rsplit(":", 1)[1]
     autopilot, thread = run_in_thread(
         SimOptions(connection=f"udpout:127.0.0.1:{port}", start_at_s=40.0)
@@ -284,6 +285,14 @@ def test_run_on_an_image_folder_ends_with_the_folder(tmp_path: Path) -> None:
     dropped = int(line.split(", ")[2].split()[0])
     assert processed >= 1
     assert processed + dropped == 4
+    # The log holds the stills as they were: the files' own JPEG bytes, not encoded again.
+    from onboard.replay import read_log
+
+    (log,) = (tmp_path / "runs").glob("*.mcap")
+    stills = {(frames / f"{i:03d}.jpg").read_bytes() for i in range(4)}
+    logged = [f.encoded for f in read_log(str(log)).images()]
+    assert len(logged) == processed
+    assert set(logged) <= stills
 
 
 def test_run_refuses_a_folder_that_is_not_there_in_one_line(tmp_path: Path) -> None:

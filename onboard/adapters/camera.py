@@ -31,7 +31,7 @@ from typing import Any, Callable, Iterator, List, Optional, Tuple
 import cv2
 
 from onboard.adapters.frame_slot import LatestFrameSlot
-from onboard.images import ImageRefused, read_image
+from onboard.images import ImageRefused, compressed_format, decode_image
 from onboard.types import CaptureConfig, Frame
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
@@ -57,15 +57,23 @@ class CaptureStatus:
         self.history = [*self.history, event][-20:]
 
 
-def _folder_frames(folder: Path) -> Iterator[Tuple[Path, Any]]:
-    """(path, image or the reason it is none) for each image file, in name order."""
+def _folder_frames(folder: Path) -> Iterator[Tuple[Path, Any, Optional[bytes]]]:
+    """(path, image or the reason it is none, the file's bytes where they are JPEG or PNG)
+    for each image file, in name order."""
     for path in sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES):
         try:
-            image = read_image(str(path))
+            data = path.read_bytes()
+            image = decode_image(data, str(path))
         except ImageRefused as refused:
-            yield path, str(refused)
+            yield path, str(refused), None
             continue
-        yield path, image if image is not None else f"{path}: not a readable image"
+        except OSError as error:
+            yield path, f"{path}: {error.strerror or error}", None
+            continue
+        if image is None:
+            yield path, f"{path}: not a readable image", None
+            continue
+        yield path, image, data if compressed_format(data) is not None else None
 
 
 @dataclass(frozen=True)
@@ -130,10 +138,12 @@ class CameraCapture:
             self._thread.join(timeout=2.0)
         self.slot.close()
 
-    def _emit(self, image: Any, exposure_ns: Optional[int] = None) -> None:
+    def _emit(
+        self, image: Any, exposure_ns: Optional[int] = None, encoded: Optional[bytes] = None
+    ) -> None:
         read_ns = self.clock_ns()
         stamp = read_ns - self.options.exposure_latency_ns if exposure_ns is None else exposure_ns
-        self.slot.publish(Frame(self.status.frames, stamp, image, self.source, read_ns))
+        self.slot.publish(Frame(self.status.frames, stamp, image, self.source, read_ns, encoded))
         self.status.frames += 1
 
     def _run(self) -> None:
@@ -156,7 +166,7 @@ class CameraCapture:
             return
         self.status.opens += 1
         self.status.connected = True
-        for _, image in _folder_frames(folder):
+        for _, image, encoded in _folder_frames(folder):
             if self._stop.is_set():
                 return
             if isinstance(image, str):  # counted and said, never decoded
@@ -164,7 +174,7 @@ class CameraCapture:
                 self.status.last_error = image
                 self.status.note(image)
                 continue
-            self._emit(image)
+            self._emit(image, encoded=encoded)
 
     def _open(self) -> Optional[Any]:
         if self._opener is not None:

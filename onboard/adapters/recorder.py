@@ -54,8 +54,9 @@ import cv2
 from onboard.adapters.protocols import McapWriter
 from onboard.core import foxglove
 from onboard.core.messages import SCHEMAS, encoded, vehicle_state_record
+from onboard.images import compressed_format
 from onboard.ports import ProcessedFrame, Sink
-from onboard.types import RecorderConfig
+from onboard.types import Frame, RecorderConfig
 
 SCHEMA_DIR = Path(__file__).resolve().parent.parent / "schemas"
 FRAME_STATE_SCHEMA = {
@@ -120,6 +121,8 @@ class FlightRecorder(Sink):
         self.bytes_written = 0
         self.dropped: Dict[str, int] = {}
         self.frames_logged = 0
+        #: Of those, the images logged as the source delivered them (no encoding here).
+        self.images_as_delivered = 0
         #: CPU time of the writer thread (encoding, compressing, writing), updated as it goes.
         self.cpu_ns = 0
         self.disk_full = False
@@ -164,6 +167,7 @@ class FlightRecorder(Sink):
             "records": self.records,
             "bytes": self.bytes_written,
             "frames_logged": self.frames_logged,
+            "images_as_delivered": self.images_as_delivered,
             "cpu_s": self.cpu_ns / 1e9,
             "queued": self._queue.qsize(),
             "dropped": dict(self.dropped),
@@ -276,23 +280,11 @@ class FlightRecorder(Sink):
             write("/tracks/geojson", layer, "foxglove.GeoJSON")
         if self.disk_full or frame.index % self.config.frame_every:
             return
-        image = frame.image
-        scale = 1.0
-        longest = max(image.shape[0], image.shape[1])
-        if self.config.image_max_side_px and longest > self.config.image_max_side_px:
-            scale = self.config.image_max_side_px / longest
-            size = (round(image.shape[1] * scale), round(image.shape[0] * scale))
-            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-        if self.config.image_format == "png":
-            ok, image_bytes = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        else:
-            quality = [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality]
-            ok, image_bytes = cv2.imencode(".jpg", image, quality)
-        if not ok:
+        encoded = self._image_bytes(frame)
+        if encoded is None:
             return
-        picture = foxglove.compressed_image(
-            wall_ns, "camera", image_bytes.tobytes(), self.config.image_format
-        )
+        data, image_format, scale = encoded
+        picture = foxglove.compressed_image(wall_ns, "camera", data, image_format)
         write("/camera/image", picture, "foxglove.CompressedImage")
         found = result.detections if result is not None else None
         if found is not None:
@@ -305,6 +297,32 @@ class FlightRecorder(Sink):
             )
             write("/camera/annotations", annotations, "foxglove.ImageAnnotations")
         self.frames_logged += 1
+
+    def _image_bytes(self, frame: Frame) -> Optional[Tuple[bytes, str, float]]:
+        """(bytes, "jpeg" or "png", scale to the logged image) of a frame: the source's own
+        compressed bytes where it delivered them and they need no shrinking (a folder of
+        stills, a replayed log: no decoding, no encoding, nothing lost again), else the
+        frame encoded here at ``image_format``; None where the encoder fails."""
+        image = frame.image
+        longest = max(image.shape[0], image.shape[1])
+        limit = self.config.image_max_side_px
+        if frame.encoded is not None and not (limit and longest > limit):
+            delivered = compressed_format(frame.encoded)
+            if delivered is not None:
+                self.images_as_delivered += 1
+                return frame.encoded, delivered, 1.0
+        scale = 1.0
+        if limit and longest > limit:
+            scale = limit / longest
+            size = (round(image.shape[1] * scale), round(image.shape[0] * scale))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        if self.config.image_format == "png":
+            ok, data = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        else:
+            ok, data = cv2.imencode(
+                ".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality]
+            )
+        return (data.tobytes(), self.config.image_format, scale) if ok else None
 
     def _handle(self, item: Tuple[Any, ...]) -> None:
         kind = item[0]
