@@ -168,6 +168,7 @@ def replay_rss(path: str) -> Dict[str, Any]:
     return {
         "status": status,
         "frames": int(replayed.split()[1]),
+        "fps": float(replayed.split("(", 1)[1].split()[0]),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "log_mb": Path(path).stat().st_size / 1e6,
     }
@@ -181,6 +182,87 @@ def memory_figures(source: str, folder: Path) -> Dict[str, Any]:
         out[f"{minutes}min"] = in_a_fresh_process("--replay-rss", str(log))
     out["ratio"] = out["10min"]["peak_rss_mb"] / out["1min"]["peak_rss_mb"]
     return out
+
+
+def second_reader(path: str) -> Dict[str, Any]:
+    """tools/mcap_check (Foxglove's @mcap/core and @foxglove/schemas) on one log: what
+    `mcap doctor --strict-message-order` would say, and more (None: Node.js or the npm
+    packages are not there)."""
+    script = ROOT / "tools" / "mcap_check" / "check.mjs"
+    if not (script.parent / "node_modules").is_dir():
+        return {"errors": None, "warnings": None}
+    done = subprocess.run(
+        ["node", str(script), path], capture_output=True, text=True, check=False, timeout=600
+    )
+    report = json.loads(done.stdout.splitlines()[-1])
+    return {
+        "messages": report["messages"],
+        "errors": len(report["errors"]),
+        "warnings": len(report["warnings"]),
+        "first": (report["errors"] + report["warnings"])[:1],
+    }
+
+
+def import_figures(source: str, folder: Path, seconds: float = 200.0) -> Dict[str, Any]:
+    """A ``seconds`` tlog and its video, made of ``source``'s MAVLink and frames played
+    again and again (times shifted on each round, as :func:`stretched_log`), imported with
+    ``onboard log import`` and replayed at ``--speed max``."""
+    import cv2
+
+    from onboard.logs import bounded_messages
+    from onboard.replay import read_log
+
+    packets: List[Any] = []
+    with open(source, "rb") as stream:
+        for _, channel, message in bounded_messages(stream):
+            if channel.topic == "/mavlink/in":
+                packets.append((message.publish_time, bytes(message.data)))
+    frames = list(read_log(source).images())
+    first = min(packets[0][0], frames[0].exposure_ns)
+    span = max(packets[-1][0], frames[-1].exposure_ns) - first + 1
+    to_unix = time.time_ns() - first
+    tlog = folder / "long.tlog"
+    rounds = int(seconds * 1e9 // span) + 1
+    with open(tlog, "wb") as out:
+        for r in range(rounds):
+            for t_ns, data in packets:
+                at = t_ns + r * span
+                if at - first < seconds * 1e9:
+                    out.write(int((at + to_unix) // 1000).to_bytes(8, "big") + data)
+    period_s = (frames[-1].exposure_ns - frames[0].exposure_ns) / 1e9 / max(1, len(frames) - 1)
+    fps = 1.0 / period_s if period_s > 0 else 10.0
+    video = folder / "long.mp4"
+    first_image = frames[0].image()
+    assert first_image is not None
+    height, width = first_image.shape[:2]
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"mp4v"), fps, (width, height))
+    count = int(seconds * fps)
+    images = [f.image() for f in frames]
+    for k in range(count):
+        image = images[k % len(images)]
+        if image is not None:
+            writer.write(image)
+    writer.release()
+    offset_s = (frames[0].exposure_ns - first) / 1e9
+    imported = folder / "long-imported.mcap"
+    began = time.monotonic()
+    done = subprocess.run(
+        [sys.executable, "-m", "onboard", "log", "import", str(tlog), str(imported),
+         "--video", str(video), "--video-start", f"+{offset_s:.3f}", "--json"],
+        capture_output=True, text=True, check=True, cwd=str(ROOT),
+    )  # fmt: skip
+    import_s = time.monotonic() - began
+    written = json.loads(done.stdout)
+    replayed = in_a_fresh_process("--replay-rss", str(imported))
+    return {
+        "seconds": seconds,
+        "tlog_mb": tlog.stat().st_size / 1e6,
+        "video_mb": video.stat().st_size / 1e6,
+        "import_s": import_s,
+        "written": written,
+        "replay": replayed,
+        "doctor": second_reader(str(imported)),
+    }
 
 
 def free_port(kind: int) -> int:
@@ -282,6 +364,8 @@ def main(argv: Sequence[str]) -> int:
         "recorder_dropped": last["dropped"],
         **{f"replay_{k}": v for k, v in in_a_fresh_process("--replay-only", last["file"]).items()},
         "replay_memory": memory_figures(last["file"], folder),
+        "doctor": second_reader(last["file"]),
+        "import": import_figures(last["file"], folder),
         **{f"sigkill_{k}": v for k, v in sigkill_loss(folder).items()},
     }
     if args.json:
@@ -311,6 +395,12 @@ def main(argv: Sequence[str]) -> int:
         f"ratio {100 * result['replay_replay_over_bare']:.1f} %"
         "   goal >= 95 %"
     )
+    doctor = result["doctor"]
+    print(
+        f"  the recorded log in the second reader (Foxglove's @mcap/core, strict order, "
+        f"@foxglove/schemas): {doctor['errors']} errors, {doctor['warnings']} warnings "
+        f"{doctor.get('first') or ''}  goal 0 and 0"
+    )
     memory = result["replay_memory"]
     print(
         f"  replay's peak RSS: {memory['1min']['peak_rss_mb']:.0f} MB on a 1-minute log "
@@ -318,6 +408,15 @@ def main(argv: Sequence[str]) -> int:
         f"{memory['10min']['peak_rss_mb']:.0f} MB on a 10-minute log "
         f"({memory['10min']['frames']} frames, {memory['10min']['log_mb']:.1f} MB): "
         f"ratio {memory['ratio']:.3f}   goal <= 1.10"
+    )
+    done = result["import"]
+    print(
+        f"  log import: a {done['seconds']:g} s tlog ({done['tlog_mb']:.1f} MB) and its video "
+        f"({done['video_mb']:.1f} MB) in {done['import_s']:.1f} s: "
+        f"{done['written']['mavlink']} MAVLink packets, {done['written']['frames']} frames; "
+        f"replayed: {done['replay']['frames']} frames at {done['replay']['fps']:.1f} fps, peak RSS "
+        f"{done['replay']['peak_rss_mb']:.0f} MB; second reader "
+        f"{done['doctor']['errors']} errors, {done['doctor']['warnings']} warnings"
     )
     print(
         f"  SIGKILL after 5 s of onboard sim: {result['sigkill_lost_s']:.2f} s lost "
