@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import dataclasses
 import json
 import os
@@ -77,9 +76,9 @@ def median_replay(path: str, config: Any, runs: int = 3) -> Dict[str, Any]:
 
 
 def in_a_fresh_process(flag: str, path: str) -> Dict[str, Any]:
-    """This benchmark's ``flag PATH`` (``--replay-only``: :func:`median_replay`,
-    ``--replay-rss``: :func:`replay_rss`) in a process of its own, as a user runs a replay:
-    the trials' sessions, threads and memory are not there to disturb it."""
+    """This benchmark's ``flag PATH`` (``--replay-only``: :func:`median_replay`) in a
+    process of its own, as a user runs a replay: the trials' sessions, threads and memory
+    are not there to disturb it."""
     done = subprocess.run(
         [sys.executable, "-m", "tools.bench_recorder", flag, path],
         capture_output=True,
@@ -154,22 +153,26 @@ def stretched_log(source: str, out: Path, seconds: float, frame_period_s: float)
 
 
 def replay_rss(path: str) -> Dict[str, Any]:
-    """``onboard replay PATH --speed max`` in this process: its frames and the process's
-    peak resident memory (ru_maxrss)."""
-    import io
-    import resource
-
-    from onboard.cli import main as onboard_main
-
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        status = onboard_main(["replay", path, "--speed", "max"])
-    replayed = next(line for line in out.getvalue().splitlines() if line.startswith("replayed"))
+    """``onboard replay PATH --speed max`` as a user runs it, in a process of its own: its
+    frames, frame rate and peak resident memory (that process's own ru_maxrss, from
+    wait4: nothing of this benchmark's is in it)."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "onboard", "replay", path, "--speed", "max"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        cwd=str(ROOT),
+    )
+    assert process.stdout is not None
+    out = process.stdout.read()
+    _, status, usage = os.wait4(process.pid, 0)
+    process.returncode = os.WEXITSTATUS(status) if os.WIFEXITED(status) else -1
+    replayed = next(line for line in out.splitlines() if line.startswith("replayed"))
     return {
-        "status": status,
+        "status": process.returncode,
         "frames": int(replayed.split()[1]),
         "fps": float(replayed.split("(", 1)[1].split()[0]),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "peak_rss_mb": usage.ru_maxrss / 1024,
         "log_mb": Path(path).stat().st_size / 1e6,
     }
 
@@ -179,7 +182,7 @@ def memory_figures(source: str, folder: Path) -> Dict[str, Any]:
     out: Dict[str, Any] = {}
     for minutes in (1, 10):
         log = stretched_log(source, folder / f"long-{minutes}min.mcap", 60.0 * minutes, 1.0)
-        out[f"{minutes}min"] = in_a_fresh_process("--replay-rss", str(log))
+        out[f"{minutes}min"] = replay_rss(str(log))
     out["ratio"] = out["10min"]["peak_rss_mb"] / out["1min"]["peak_rss_mb"]
     return out
 
@@ -191,8 +194,13 @@ def second_reader(path: str) -> Dict[str, Any]:
     script = ROOT / "tools" / "mcap_check" / "check.mjs"
     if not (script.parent / "node_modules").is_dir():
         return {"errors": None, "warnings": None}
+    beside = Path(sys.executable).parent / "node"
     done = subprocess.run(
-        ["node", str(script), path], capture_output=True, text=True, check=False, timeout=600
+        [str(beside) if beside.exists() else "node", str(script), path],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=600,
     )
     report = json.loads(done.stdout.splitlines()[-1])
     return {
@@ -253,7 +261,7 @@ def import_figures(source: str, folder: Path, seconds: float = 200.0) -> Dict[st
     )  # fmt: skip
     import_s = time.monotonic() - began
     written = json.loads(done.stdout)
-    replayed = in_a_fresh_process("--replay-rss", str(imported))
+    replayed = replay_rss(str(imported))
     return {
         "seconds": seconds,
         "tlog_mb": tlog.stat().st_size / 1e6,
@@ -322,13 +330,9 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--trials", type=int, default=2)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--replay-only", metavar="LOG", help=argparse.SUPPRESS)
-    parser.add_argument("--replay-rss", metavar="LOG", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.replay_only:
         print(json.dumps(median_replay(args.replay_only, default_config())))
-        return 0
-    if args.replay_rss:
-        print(json.dumps(replay_rss(args.replay_rss)))
         return 0
     folder = Path(tempfile.mkdtemp(prefix="bench-recorder-"))
     base = default_config()
