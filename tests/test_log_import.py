@@ -247,8 +247,12 @@ def write_dataflash(path: Path, flight: Flight) -> None:
 def test_a_dataflash_log_imports_with_its_states(flight: Flight, tmp_path: Path) -> None:
     log = tmp_path / "00000042.BIN"
     write_dataflash(log, flight)
-    out, written = _imported(log, "dataflash")
+    # The log's records start with the first frame: the video starts with the log.
+    video = flight.write_video(tmp_path / "flight.mp4")
+    out, written = _imported(log, "dataflash", "--video", str(video), "--video-start", "+0")
     assert written["mavlink"] >= 3 * len(flight.frames)
+    assert written["frames"] == len(flight.frames)
+    _assert_replays(out, flight)
     last = _channel(out, "/onboard/telemetry")[-1]["vehicle"]
     truth = _truth_at(flight, last)
     # RFND and POS as the telemetry's rangefinder and home-relative altitude (the
@@ -260,17 +264,26 @@ def test_a_dataflash_log_imports_with_its_states(flight: Flight, tmp_path: Path)
     assert last["roll_deg"] == pytest.approx(truth.roll_deg, abs=1.0)
 
 
-def _imported(log: Path, kind: str) -> Tuple[Path, Dict[str, Any]]:
-    """``onboard log import LOG`` (told as ``kind`` by its bytes) beside it; the new log
-    passes the second reader."""
+def _imported(log: Path, kind: str, *video: str) -> Tuple[Path, Dict[str, Any]]:
+    """``onboard log import LOG [VIDEO ARGS]`` (told as ``kind`` by its bytes) beside it;
+    the new log passes the second reader."""
     assert kind_of(str(log)) == kind
     out = log.with_suffix(".mcap")
-    done = run_onboard("log", "import", str(log), str(out), "--json")
+    done = run_onboard("log", "import", str(log), str(out), "--json", *video)
     assert done.returncode == 0, done.stderr
     written: Dict[str, Any] = json.loads(done.stdout)
     assert written["kind"] == kind
     assert_second_reader_passes(out)
     return out, written
+
+
+def _assert_replays(out: Path, flight: Flight) -> None:
+    """Every frame replays, each with the altitude the log gave the telemetry (these logs
+    hold no gimbal: the camera's attitude unknown, the baseline expert takes them)."""
+    messages = _replayed(out)
+    assert len(messages) == len(flight.frames)
+    assert all(m["vehicle"]["altitude_agl_m"] is not None for m in messages)
+    assert all(m["vehicle"]["lat_deg"] is not None for m in messages)
 
 
 def _truth_at(flight: Flight, vehicle: Dict[str, Any]) -> Any:
@@ -325,7 +338,10 @@ def test_a_ulog_imports_with_its_states(flight: Flight, tmp_path: Path) -> None:
     pytest.importorskip("pyulog")
     log = tmp_path / "log_7_2026-12-20.ulg"
     write_ulog(log, flight)
-    out, _ = _imported(log, "ulog")
+    video = flight.write_video(tmp_path / "flight.mp4")
+    out, written = _imported(log, "ulog", "--video", str(video), "--video-start", "+0")
+    assert written["frames"] == len(flight.frames)
+    _assert_replays(out, flight)
     last = _channel(out, "/onboard/telemetry")[-1]["vehicle"]
     truth = _truth_at(flight, last)
     assert last["altitude_agl_m"] == pytest.approx(truth.altitude_agl_m, abs=0.5)
