@@ -152,27 +152,51 @@ def stretched_log(source: str, out: Path, seconds: float, frame_period_s: float)
     return out
 
 
+# Runs a command and prints its peak RSS (kB) as the last line. A child's ru_maxrss
+# includes the high-water mark of the memory it was forked from (Linux records the old
+# address space's at exec): measured straight from this benchmark, which holds gigabytes
+# by then, every replay would read as this process's size. From this small process, the
+# figure is the replay's own.
+_PEAK_RSS_WRAPPER = (
+    "import os, subprocess, sys\n"
+    "child = subprocess.Popen(sys.argv[1:])\n"
+    "_, status, usage = os.wait4(child.pid, 0)\n"
+    "code = os.WEXITSTATUS(status) if os.WIFEXITED(status) else -1\n"
+    "print(f'peak_rss_kb {usage.ru_maxrss} status {code}')\n"
+)
+
+
 def replay_rss(path: str) -> Dict[str, Any]:
     """``onboard replay PATH --speed max`` as a user runs it, in a process of its own: its
-    frames, frame rate and peak resident memory (that process's own ru_maxrss, from
-    wait4: nothing of this benchmark's is in it)."""
-    process = subprocess.Popen(
-        [sys.executable, "-m", "onboard", "replay", path, "--speed", "max"],
+    frames, frame rate and peak resident memory (its own ru_maxrss, from wait4 in a small
+    wrapper process: nothing of this benchmark's is in it)."""
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            _PEAK_RSS_WRAPPER,
+            sys.executable,
+            "-m",
+            "onboard",
+            "replay",
+            path,
+            "--speed",
+            "max",
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
         cwd=str(ROOT),
+        check=False,
     )
-    assert process.stdout is not None
-    out = process.stdout.read()
-    _, status, usage = os.wait4(process.pid, 0)
-    process.returncode = os.WEXITSTATUS(status) if os.WIFEXITED(status) else -1
-    replayed = next(line for line in out.splitlines() if line.startswith("replayed"))
+    lines = done.stdout.splitlines()
+    _, peak_kb, _, status = lines[-1].split()
+    replayed = next(line for line in lines if line.startswith("replayed"))
     return {
-        "status": process.returncode,
+        "status": int(status),
         "frames": int(replayed.split()[1]),
         "fps": float(replayed.split("(", 1)[1].split()[0]),
-        "peak_rss_mb": usage.ru_maxrss / 1024,
+        "peak_rss_mb": int(peak_kb) / 1024,
         "log_mb": Path(path).stat().st_size / 1e6,
     }
 
