@@ -235,6 +235,13 @@ def second_reader(path: str) -> Dict[str, Any]:
     }
 
 
+def reader_text(report: Dict[str, Any]) -> str:
+    """What :func:`second_reader` found, in words."""
+    if report["errors"] is None:
+        return "not run (tools/mcap_check has no node_modules: python3 tools/dev.py venv)"
+    return f"{report['errors']} errors, {report['warnings']} warnings"
+
+
 def import_figures(source: str, folder: Path, seconds: float = 200.0) -> Dict[str, Any]:
     """A ``seconds`` tlog and its video, made of ``source``'s MAVLink and frames played
     again and again (times shifted on each round, as :func:`stretched_log`), imported with
@@ -426,8 +433,7 @@ def main(argv: Sequence[str]) -> int:
     doctor = result["doctor"]
     print(
         f"  the recorded log in the second reader (Foxglove's @mcap/core, strict order, "
-        f"@foxglove/schemas): {doctor['errors']} errors, {doctor['warnings']} warnings "
-        f"{doctor.get('first') or ''}  goal 0 and 0"
+        f"@foxglove/schemas): {reader_text(doctor)} {doctor.get('first') or ''}  goal 0 and 0"
     )
     memory = result["replay_memory"]
     print(
@@ -443,8 +449,7 @@ def main(argv: Sequence[str]) -> int:
         f"({done['video_mb']:.1f} MB) in {done['import_s']:.1f} s: "
         f"{done['written']['mavlink']} MAVLink packets, {done['written']['frames']} frames; "
         f"replayed: {done['replay']['frames']} frames at {done['replay']['fps']:.1f} fps, peak RSS "
-        f"{done['replay']['peak_rss_mb']:.0f} MB; second reader "
-        f"{done['doctor']['errors']} errors, {done['doctor']['warnings']} warnings"
+        f"{done['replay']['peak_rss_mb']:.0f} MB; second reader {reader_text(done['doctor'])}"
     )
     print(
         f"  SIGKILL after 5 s of onboard sim: {result['sigkill_lost_s']:.2f} s lost "
