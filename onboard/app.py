@@ -148,11 +148,12 @@ def build_service(
 ) -> Service:
     """A ready service over ``sources``: the experts opened, the Zenoh bus (``zenoh``) and
     the flight recorder (``recording``) first among its sinks, the tracks to MAVLink
-    (always: a replay's link sends nothing) and to Cursor-on-Target (``[cot] enabled``),
-    then ``sinks``. The path of
+    (always: a replay's link sends nothing), systemd's notify protocol (where
+    ``$NOTIFY_SOCKET`` is set) and Cursor-on-Target (``[cot] enabled``), then ``sinks``. The path of
     each log file the recorder starts is printed to ``out``."""
     from onboard.adapters.cot_sender import CotSender
     from onboard.adapters.recorder import FlightRecorder
+    from onboard.adapters.systemd_notify import SystemdNotify
     from onboard.adapters.zenoh_bus import ZenohBus
     from onboard.mavlink_targets import MavlinkTargets
 
@@ -175,6 +176,8 @@ def build_service(
     from scipy.optimize import linear_sum_assignment
 
     wired.append(targets)
+    # Under systemd (Type=notify) only: elsewhere $NOTIFY_SOCKET is unset and it says nothing.
+    wired.append(SystemdNotify(config.service))
     if config.cot.enabled:
         wired.append(CotSender(config.cot, config.zenoh.vehicle_id))
     return Service(config, sources, [*wired, *sinks], experts, info, linear_sum_assignment)

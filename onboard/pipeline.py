@@ -128,12 +128,20 @@ def check_thresholds(config: Config, detectors: Sequence[OnnxDetector]) -> None:
         raise OnboardError(f"[detector] {problem}")
 
 
-def warm_up(detector: OnnxDetector, config: Config) -> int:
-    """Run every input shape the detector can meet, so none is first seen in flight."""
+def _warm_up_shapes(detector: OnnxDetector, config: Config) -> Tuple[List[SizeWH], int]:
+    """The input shapes the detector can meet (the plan's buckets), and the GSD tiles' batch."""
     native_wh = (config.camera.image_width_px, config.camera.image_height_px)
     shapes = bucket_shapes(native_wh, detector.policy(config.adaptive))
     tiles = config.detector.max_tiles if config.detector.fixed_input == "tiles" else 1
-    return len(detector.warm_up(shapes, tiles))
+    return list(shapes), tiles
+
+
+def warm_up(
+    detector: OnnxDetector, config: Config, on_input: Optional[Callable[[], None]] = None
+) -> int:
+    """Run every input shape the detector can meet, so none is first seen in flight."""
+    shapes, tiles = _warm_up_shapes(detector, config)
+    return len(detector.warm_up(shapes, tiles, on_input))
 
 
 class Experts:
@@ -152,9 +160,20 @@ class Experts:
         self.previous = choice.expert
         return choice
 
-    def warm_up(self) -> Dict[str, int]:
-        """Every input shape of both experts, before the first frame."""
-        return {name: warm_up(d, self.config) for name, d in self.detectors.items()}
+    def warm_up(self, progress: Optional[Callable[[int, int], None]] = None) -> Dict[str, int]:
+        """Every input shape of both experts, before the first frame; ``progress(done,
+        total)`` after each input run."""
+        total = sum(
+            len(d.warm_up_inputs(*_warm_up_shapes(d, self.config))) for d in self.detectors.values()
+        )
+        done = [0]
+
+        def one_more() -> None:
+            done[0] += 1
+            if progress is not None:
+                progress(done[0], total)
+
+        return {name: warm_up(d, self.config, one_more) for name, d in self.detectors.items()}
 
 
 class Georeferencer:

@@ -87,6 +87,8 @@ class ServiceReport:
     tracks_started: int = 0
     tracks_ended: int = 0
     tracks_confirmed: int = 0
+    #: The detector was still on a frame ``detector_stall_s`` after the stop (abandoned).
+    detector_hung: bool = False
 
 
 class Service:
@@ -130,6 +132,9 @@ class Service:
         # are made, and the service is built before asyncio.run starts its loop.
         self._queues: Optional[Tuple[DropOldestQueue[Outgoing], DropOldestQueue[Detected]]] = None
         self._detection_done: Optional[asyncio.Event] = None
+        #: When the detector thread took the frame it is on (None between frames): a
+        #: frame held too long is a hung detector (the status's ``detector``).
+        self._busy_since_ns: Optional[int] = None
 
     @property
     def _queue(self) -> DropOldestQueue[Outgoing]:
@@ -144,8 +149,14 @@ class Service:
         return self._queues[1]
 
     def warm_up(self) -> Dict[str, int]:
-        """Every input shape of both experts, before the first frame."""
-        return self.experts.warm_up()
+        """Every input shape of both experts, before the first frame; each sink hears the
+        progress (systemd's STATUS=)."""
+
+        def progress(done: int, total: int) -> None:
+            for sink in self.sinks:
+                sink.warm_up_progress(done, total)
+
+        return self.experts.warm_up(progress)
 
     # -- the detector thread ---------------------------------------------------------------
 
@@ -192,10 +203,13 @@ class Service:
                 if frame is None:
                     return
                 done: Detected
+                self._busy_since_ns = self.clock_ns()
                 try:
                     done = self._process(frame)
                 except Exception as error:  # a bad frame must not end the flight
                     done = (frame, error)
+                finally:
+                    self._busy_since_ns = None
                 loop.call_soon_threadsafe(self._detected.put, done)
         finally:
             self.cpu.add("detection", time.thread_time_ns() - started)
@@ -243,7 +257,8 @@ class Service:
         finally:
             if self._slot is not None:
                 self._slot.close(discard=True)
-            await loop.run_in_executor(None, worker.join, 5.0)
+            # A hung detector's thread is left to the process's exit (a daemon).
+            await loop.run_in_executor(None, worker.join, 0 if self.report.detector_hung else 5.0)
             assert self._detection_done is not None
             self._detection_done.set()
 
@@ -363,6 +378,7 @@ class Service:
         )
         summary = self.stats.summary(now, self.started_ns)
         agl = state.altitude_agl
+        busy_since = self._busy_since_ns
         return {
             "schema": SCHEMAS["status"],
             "vehicle_id": self.config.zenoh.vehicle_id,
@@ -403,6 +419,7 @@ class Service:
                 "last_error": camera.last_error,
             },
             "publish": {"queued": len(self._queue), "dropped": self._queue.dropped},
+            "detector": {"busy_s": None if busy_since is None else (now - busy_since) / 1e9},
             "last_error": self.last_error,
             "events": list(self.events),
             **self._sink_status(),
@@ -453,7 +470,18 @@ class Service:
                     stopper.cancel()
                     # The frame in hand is finished; the one waiting is dropped, none is taken.
                     self._slot.close(discard=True)
-                    await asyncio.wait([detection])
+                    # A hung detector would hold the stop for ever: it is given up on after
+                    # detector_stall_s (its thread is a daemon), and the run says so.
+                    await asyncio.wait([detection], timeout=self.config.service.detector_stall_s)
+                    if not detection.done():
+                        self.report.detector_hung = True
+                        self.last_error = (
+                            "the detector hung: its frame was abandoned after "
+                            f"{self.config.service.detector_stall_s:g} s"
+                        )
+                        log.error("%s", self.last_error)
+                        detection.cancel()
+                        await asyncio.wait([detection])
                     for watcher in watchers:
                         watcher.cancel()
         finally:

@@ -6,7 +6,9 @@ What ``onboard run`` prints to the journal and ``onboard sim`` to its terminal;
 
 from __future__ import annotations
 
-from typing import IO, Any, Dict, List, Sequence
+import os
+import sys
+from typing import IO, Any, Dict, List, Optional, Sequence
 
 from onboard.ports import Sink
 from onboard.service import ServiceReport
@@ -87,3 +89,29 @@ def summary_lines(report: ServiceReport, more: Sequence[str] = ()) -> List[str]:
     lines.extend(more)
     lines.append(f"stopped in {report.stop_s:.2f} s")
     return lines
+
+
+def run_failure(report: ServiceReport, source: str) -> Optional[str]:
+    """Why a finished run failed, in one line, or None."""
+    if report.detector_hung:
+        return str(report.last_status.get("last_error") or "the detector hung")
+    camera = report.last_status.get("camera", {})
+    if camera.get("finished") and not camera.get("opens"):
+        # A source that ended without ever opening failed.
+        return str(camera.get("last_error") or source)
+    return None
+
+
+def exit_status(report: ServiceReport, command: str, source: str) -> int:
+    """0, or 1 with the run's failure on stderr: a unit's ``Restart=on-failure`` then fires
+    and the operator sees why. After a hung detector the process ends here, at once: the
+    interpreter's normal exit would tear down the inference session under the hung
+    thread (onnxruntime then aborts the process); every sink has closed by now."""
+    failure = run_failure(report, source)
+    if failure is None:
+        return 0
+    print(f"onboard {command}: {failure}", file=sys.stderr, flush=True)
+    if report.detector_hung:
+        sys.stdout.flush()
+        os._exit(1)
+    return 1

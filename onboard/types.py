@@ -703,6 +703,15 @@ class ServiceConfig:
         30.0, "ms", "After inference, the georeferencing waits at most this long for "
         "telemetry newer than the frame's exposure, so that the attitude is interpolated "
         "rather than extrapolated.", within(0, 1000))
+    ready_link_wait_s: float = setting(
+        60.0, "s", "Under systemd (Type=notify): READY=1 once the models are warm and the "
+        "autopilot link has locked, or this long after the start without a link (the "
+        "status then says so; every frame goes to the baseline expert).", within(0, 3600))
+    detector_stall_s: float = setting(
+        10.0, "s", "A frame in the detector longer than this is a hung detector: the "
+        "watchdog (WatchdogSec) is no longer fed, and systemd restarts the service. Well "
+        "above the slowest inference (the warm-up, before READY=1, builds every TensorRT "
+        "engine: none is built in flight).", within(0.1, 3600))
 # fmt: on
 
 

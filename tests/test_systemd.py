@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from onboard.cli import build_parser
+from onboard.types import ServiceConfig
 from tests.helpers import ROOT
 
 UNIT = ROOT / "systemd" / "onboard.service"
@@ -45,3 +46,33 @@ def test_the_unit_runs_commands_the_cli_has() -> None:
     for line in lines:
         args = parser.parse_args(shlex.split(line)[1:])
         assert args.config == "/etc/onboard/onboard.toml"
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
+def test_the_unit_is_hardened_to_at_most_3_0(tmp_path: Path) -> None:
+    unit = tmp_path / "onboard.service"
+    unit.write_text(UNIT.read_text())
+    # --threshold: the exit status fails above an exposure of 3.0 (30 in tenths).
+    done = subprocess.run(
+        ["systemd-analyze", "security", "--offline=yes", "--threshold=30", str(unit)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    overall = [line for line in done.stdout.splitlines() if "Overall exposure" in line]
+    assert done.returncode == 0, overall or done.stderr
+    assert float(overall[0].split(":")[1].split()[0]) <= 3.0
+    assert done.stderr == ""
+
+
+def test_the_unit_is_type_notify_with_a_watchdog() -> None:
+    keys = dict(
+        line.split("=", 1)
+        for line in UNIT.read_text().splitlines()
+        if "=" in line and line[0].isupper()
+    )
+    assert keys["Type"] == "notify"
+    assert keys["NotifyAccess"] == "main"
+    # Fed once a status message: WatchdogSec must span two of them at the default rate.
+    assert int(keys["WatchdogSec"]) >= 2 / ServiceConfig().status_hz
+    assert keys["Restart"] == "on-failure"

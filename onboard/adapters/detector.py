@@ -31,7 +31,7 @@ import json
 import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
@@ -504,19 +504,36 @@ class OnnxDetector:
     def detect(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> Detections:
         return self.decode(self.infer(self.prepare(image_bgr, plan)), plan)
 
-    def warm_up(self, shapes: Sequence[SizeWH], max_batch: int = 1) -> List[SizeWH]:
-        """Run every input shape once, so that no engine is built in flight.
+    def warm_up_inputs(
+        self, shapes: Sequence[SizeWH], max_batch: int = 1
+    ) -> List[Tuple[int, int, int]]:
+        """(batch, width, height) of every input :meth:`warm_up` runs. A fixed-size model
+        has one shape, its own (and, for GSD tiles in one batch, its largest batch)."""
+        fixed = self.spec.fixed_input_wh
+        wanted = [fixed] if fixed else list(shapes)
+        inputs = [(1, w, h) for w, h in (s for s in wanted if s is not None)]
+        if fixed and self.spec.dynamic_batch and max_batch > 1:
+            # GSD tiles go as one batch: its largest size too (the engine's profile range).
+            inputs.append((max_batch, fixed[0], fixed[1]))
+        return inputs
+
+    def warm_up(
+        self,
+        shapes: Sequence[SizeWH],
+        max_batch: int = 1,
+        on_input: Optional[Callable[[], None]] = None,
+    ) -> List[SizeWH]:
+        """Run every input shape once, so that no engine is built in flight; ``on_input``
+        after each.
 
         Returns the shapes run. A fixed-size model has one shape, its own.
         """
-        wanted = [self.spec.fixed_input_wh] if self.spec.fixed_input_wh else list(shapes)
-        for width, height in wanted:
-            self.infer(np.zeros((1, 3, height, width), dtype=np.float32))
-        if self.spec.fixed_input_wh and self.spec.dynamic_batch and max_batch > 1:
-            # GSD tiles go as one batch: its largest size too (the engine's profile range).
-            width, height = self.spec.fixed_input_wh
-            self.infer(np.zeros((max_batch, 3, height, width), dtype=np.float32))
-        return [s for s in wanted if s is not None]
+        inputs = self.warm_up_inputs(shapes, max_batch)
+        for batch, width, height in inputs:
+            self.infer(np.zeros((batch, 3, height, width), dtype=np.float32))
+            if on_input is not None:
+                on_input()
+        return [(w, h) for b, w, h in inputs if b == 1]
 
     def class_thresholds(self) -> List[float]:
         """Each class's score threshold: the configured one of its name, else of its mapped

@@ -42,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.replay import compare, flight_messages, read_log, replay
+    from onboard.service_view import exit_status
 
     config, name = load(args.config)
     if args.out is not None:
@@ -82,4 +83,4 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         old = flight_messages(other)
         print(f"against {args.compare} ({len(old)} frames):", file=out)
         compare(done.messages, old, out)
-    return 0
+    return exit_status(report, "replay", args.log)

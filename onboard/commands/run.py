@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-import sys
 from typing import IO
 
 from onboard.commands.common import config_flag, duration_flag, load, positive, print_lines
@@ -34,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.app import build_service, live_sources, recording_of, run_service
     from onboard.preflight import problems
-    from onboard.service_view import LiveSummary, summary_lines
+    from onboard.service_view import LiveSummary, exit_status, summary_lines
 
     config, name = load(args.config)
     positive("run", "--duration", args.duration)
@@ -73,10 +72,4 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     print("onboard run: running; SIGINT or SIGTERM stops", file=out, flush=True)
     report = asyncio.run(run_service(service, args.duration))
     print_lines(summary_lines(report), out)
-    camera = report.last_status.get("camera", {})
-    if camera.get("finished") and not camera.get("opens"):
-        # A source that ended without ever opening failed: exit non-zero, so that the
-        # unit's Restart=on-failure fires and the operator sees why.
-        print(f"onboard run: {camera.get('last_error') or capture.source}", file=sys.stderr)
-        return 1
-    return 0
+    return exit_status(report, "run", capture.source)

@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
-    from onboard.service_view import LiveSummary, summary_lines
+    from onboard.service_view import LiveSummary, exit_status, summary_lines
     from onboard.sim.flight import build_sim, fly, score_lines
 
     config, name = load(args.config)
@@ -92,4 +92,4 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
             "stop_s": report.stop_s,
         }
         print(json.dumps(summary), file=out, flush=True)
-    return 0
+    return exit_status(report, "sim", "sim")

@@ -37,6 +37,11 @@ def constant_detector(
         constants.append(numpy_helper.from_array(array.astype(np.float32), name=f"{name}_value"))
         nodes.append(helper.make_node("Add", [f"{name}_value", "nothing"], [name]))
     graph = helper.make_graph(nodes, "constant_detector", [images], outputs, constants)
+    return saved(graph, path, metadata)
+
+
+def saved(graph: onnx.GraphProto, path: Path, metadata: Optional[Dict[str, str]]) -> Path:
+    """``graph`` as a checked opset-13 model at ``path``, with ``metadata``."""
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
     model.ir_version = 8  # readable by onnxruntime 1.19 (the Jetson's) and newer
     for key, value in (metadata or {}).items():
@@ -60,3 +65,50 @@ def onboard_metadata(layout: str, classes: Sequence[str]) -> Dict[str, str]:
         "onboard.classes": json.dumps(list(classes)),
         "onboard.name": "test-model",
     }
+
+
+def hanging_detector(
+    path: Path, candidates: np.ndarray, metadata: Optional[Dict[str, str]] = None
+) -> Path:
+    """A model that outputs ``candidates`` at once for a flat image (the warm-up's zeros)
+    and never, in practice, for a real one: an ONNX Loop of 10¹² × the image's spread
+    (max − min) iterations, run by onnxruntime's own loop. A detector that hangs for real.
+    """
+    images = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, "h", "w"])
+    body = helper.make_graph(
+        [
+            helper.make_node("Identity", ["cond_in"], ["cond_out"]),
+            helper.make_node("Add", ["count_in", "one"], ["count_out"]),
+        ],
+        "spin",
+        [
+            helper.make_tensor_value_info("i", TensorProto.INT64, []),
+            helper.make_tensor_value_info("cond_in", TensorProto.BOOL, []),
+            helper.make_tensor_value_info("count_in", TensorProto.FLOAT, [1]),
+        ],
+        [
+            helper.make_tensor_value_info("cond_out", TensorProto.BOOL, []),
+            helper.make_tensor_value_info("count_out", TensorProto.FLOAT, [1]),
+        ],
+        [numpy_helper.from_array(np.ones(1, np.float32), name="one")],
+    )
+    nodes = [
+        helper.make_node("ReduceMax", ["images"], ["high"], keepdims=0),
+        helper.make_node("ReduceMin", ["images"], ["low"], keepdims=0),
+        helper.make_node("Sub", ["high", "low"], ["spread"]),
+        helper.make_node("Mul", ["spread", "many"], ["trips_f"]),
+        helper.make_node("Cast", ["trips_f"], ["trips"], to=TensorProto.INT64),
+        helper.make_node("Loop", ["trips", "true", "start"], ["count"], body=body),
+        helper.make_node("Mul", ["count", "zero"], ["nothing"]),
+        helper.make_node("Add", ["output_value", "nothing"], ["output"]),
+    ]
+    constants = [
+        numpy_helper.from_array(np.array(1e12, np.float32), name="many"),
+        numpy_helper.from_array(np.array(True), name="true"),
+        numpy_helper.from_array(np.zeros(1, np.float32), name="start"),
+        numpy_helper.from_array(np.zeros(1, np.float32), name="zero"),
+        numpy_helper.from_array(candidates.astype(np.float32), name="output_value"),
+    ]
+    output = helper.make_tensor_value_info("output", TensorProto.FLOAT, list(candidates.shape))
+    graph = helper.make_graph(nodes, "hanging_detector", [images], [output], constants)
+    return saved(graph, path, metadata)
