@@ -392,6 +392,10 @@ def cmd_check() -> int:
                 *lint_targets,
             ],
         ),
+        (
+            "Jetson wheels (cp38, aarch64, glibc 2.31)",
+            [default_python, "-m", "tools.jetson_wheels"],
+        ),
     ]
     if python38:
         steps += [
