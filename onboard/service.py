@@ -57,6 +57,8 @@ SWITCH_INTERVAL_S = 0.001
 STATUS_WINDOW_NS = 5_000_000_000
 #: How often the detector thread looks again while telemetry lags the exposure.
 TELEMETRY_POLL_S = 0.002
+#: Detector results on their way to the event loop, at most (then the detector waits).
+HANDOFFS_PENDING = 8
 
 #: (topic, message, the processed frame behind a detections message); "" topic ends.
 Outgoing = Tuple[str, Dict[str, Any], Optional[ProcessedFrame]]
@@ -135,6 +137,9 @@ class Service:
         #: When the detector thread took the frame it is on (None between frames): a
         #: frame held too long is a hung detector (the status's ``detector``).
         self._busy_since_ns: Optional[int] = None
+        #: Results handed to the event loop and not yet taken: a stalled loop must not
+        #: pile up frames (each holds its image) without bound; the detector waits.
+        self._handoffs = threading.BoundedSemaphore(HANDOFFS_PENDING)
 
     @property
     def _queue(self) -> DropOldestQueue[Outgoing]:
@@ -210,10 +215,16 @@ class Service:
                     done = (frame, error)
                 finally:
                     self._busy_since_ns = None
-                loop.call_soon_threadsafe(self._detected.put, done)
+                self._handoffs.acquire()
+                loop.call_soon_threadsafe(self._taken, done)
         finally:
             self.cpu.add("detection", time.thread_time_ns() - started)
             loop.call_soon_threadsafe(self._detected.put, None)
+
+    def _taken(self, done: Detected) -> None:
+        """On the event loop: a detector result arrives (and frees its hand-off)."""
+        self._handoffs.release()
+        self._detected.put(done)
 
     # -- tasks ------------------------------------------------------------------------------
 

@@ -407,6 +407,12 @@ class DetectorConfig:
         0, "", "Threads within an operator; 0: onnxruntime's default.", at_least(0))
     inter_op_threads: int = setting(
         0, "", "Threads across operators; 0: onnxruntime's default.", at_least(0))
+    memory_pattern: bool = setting(
+        False, "", "onnxruntime's memory pattern (enable_mem_pattern): one block planned "
+        "per input shape from its second run on. With the adaptive model's many shapes "
+        "it holds a block for each and grows the memory after the warm-up (+500 MB on "
+        "the bundled experts, no faster: bench arena); off, the memory is flat once "
+        "every shape has run.")
     score_threshold: float = setting(
         0.3, "", "Detections scoring below this are dropped.", within(0, 1))
     class_score_thresholds: Tuple[Tuple[str, float], ...] = setting(

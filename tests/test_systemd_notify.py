@@ -296,3 +296,17 @@ def test_a_hung_detector_stops_the_pings_and_systemd_restarts_it(tmp_path: Path)
     withheld = [f for f in manager.of_start(1) if "stalled" in f.get("STATUS", "")]
     assert withheld
     assert all("WATCHDOG" not in f for f in withheld)
+
+
+def test_a_manager_that_stops_reading_never_blocks_the_service() -> None:
+    # Found by bench soak: a blocking send to a full socket stalled the event loop, and
+    # the frames piled up behind it (14 MB/s).
+    name = f"@onboard-test-{uuid.uuid4().hex}"
+    listener = bound(name)  # bound, never read
+    notify = SystemdNotify(ServiceConfig(), {"NOTIFY_SOCKET": name})
+    for _ in range(5000):
+        notify.put("status", status(), b"")
+    listener.close()
+    assert notify.failed > 0
+    assert notify.sent + notify.failed == 5000
+    assert "Resource temporarily unavailable" in notify.last_error

@@ -244,6 +244,7 @@ class OnnxDetector:
         options = ort.SessionOptions()
         options.intra_op_num_threads = config.intra_op_threads
         options.inter_op_num_threads = config.inter_op_threads
+        options.enable_mem_pattern = config.memory_pattern
         try:
             self.session = ort.InferenceSession(self.path, options, providers=providers)
         except Exception as error:  # onnxruntime raises its own exception types

@@ -79,6 +79,9 @@ class SystemdNotify(Sink):
         try:
             if self._socket is None:
                 self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+                # A manager that stops reading must not stop the service: a full
+                # socket fails the send (counted) instead of blocking the event loop.
+                self._socket.setblocking(False)
             self._socket.sendto(payload.encode(), socket_address(self.address))
         except OSError as error:
             self.failed += 1
