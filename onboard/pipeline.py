@@ -128,7 +128,7 @@ def check_thresholds(config: Config, detectors: Sequence[OnnxDetector]) -> None:
         raise OnboardError(f"[detector] {problem}")
 
 
-def _warm_up_shapes(detector: OnnxDetector, config: Config) -> Tuple[List[SizeWH], int]:
+def warm_up_shapes(detector: OnnxDetector, config: Config) -> Tuple[List[SizeWH], int]:
     """The input shapes the detector can meet (the plan's buckets), and the GSD tiles' batch."""
     native_wh = (config.camera.image_width_px, config.camera.image_height_px)
     shapes = bucket_shapes(native_wh, detector.policy(config.adaptive))
@@ -136,12 +136,9 @@ def _warm_up_shapes(detector: OnnxDetector, config: Config) -> Tuple[List[SizeWH
     return list(shapes), tiles
 
 
-def warm_up(
-    detector: OnnxDetector, config: Config, on_input: Optional[Callable[[], None]] = None
-) -> int:
+def warm_up(detector: OnnxDetector, config: Config) -> int:
     """Run every input shape the detector can meet, so none is first seen in flight."""
-    shapes, tiles = _warm_up_shapes(detector, config)
-    return len(detector.warm_up(shapes, tiles, on_input))
+    return len(detector.warm_up(*warm_up_shapes(detector, config)))
 
 
 class Experts:
@@ -163,9 +160,8 @@ class Experts:
     def warm_up(self, progress: Optional[Callable[[int, int], None]] = None) -> Dict[str, int]:
         """Every input shape of both experts, before the first frame; ``progress(done,
         total)`` after each input run."""
-        total = sum(
-            len(d.warm_up_inputs(*_warm_up_shapes(d, self.config))) for d in self.detectors.values()
-        )
+        planned = {name: (d, *warm_up_shapes(d, self.config)) for name, d in self.detectors.items()}
+        total = sum(len(d.warm_up_inputs(shapes, tiles)) for d, shapes, tiles in planned.values())
         done = [0]
 
         def one_more() -> None:
@@ -173,7 +169,10 @@ class Experts:
             if progress is not None:
                 progress(done[0], total)
 
-        return {name: warm_up(d, self.config, one_more) for name, d in self.detectors.items()}
+        return {
+            name: len(d.warm_up(shapes, tiles, one_more))
+            for name, (d, shapes, tiles) in planned.items()
+        }
 
 
 class Georeferencer:

@@ -16,11 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
+
+from tools.bench_soak import memory_mb
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -34,10 +37,7 @@ SETTINGS = (
 
 
 def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) * 1024 / 1e6
-    raise RuntimeError("no VmRSS in /proc/self/status")
+    return memory_mb(os.getpid())["VmRSS"]
 
 
 def measure(pattern: bool, arena: bool, passes: int) -> Dict[str, Any]:
@@ -48,7 +48,7 @@ def measure(pattern: bool, arena: bool, passes: int) -> Dict[str, Any]:
     import onnxruntime as ort
 
     from onboard.config import default_config
-    from onboard.pipeline import Experts
+    from onboard.pipeline import Experts, warm_up_shapes
 
     plain = ort.SessionOptions
 
@@ -73,7 +73,7 @@ def measure(pattern: bool, arena: bool, passes: int) -> Dict[str, Any]:
     experts.warm_up()
     after_second = rss_mb()
     rng = np.random.default_rng(0)
-    inputs = [(d, d.warm_up_inputs(*_shapes(d, config))) for d in experts.detectors.values()]
+    inputs = [(d, d.warm_up_inputs(*warm_up_shapes(d, config))) for d in experts.detectors.values()]
     per_pass: List[float] = []
     for _ in range(passes):
         spent = 0.0
@@ -95,12 +95,6 @@ def measure(pattern: bool, arena: bool, passes: int) -> Dict[str, Any]:
         "growth_after_warm_up": (end - after_warm_up) / after_warm_up,
         "pass_ms": 1000 * sorted(per_pass)[len(per_pass) // 2],
     }
-
-
-def _shapes(detector: Any, config: Any) -> Any:
-    from onboard.pipeline import _warm_up_shapes
-
-    return _warm_up_shapes(detector, config)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
