@@ -32,6 +32,7 @@ from onboard.types import (
     ExpertsConfig,
     GeorefConfig,
     RecorderConfig,
+    RouterConfig,
     ServiceConfig,
     TargetsConfig,
     TelemetryConfig,
@@ -69,6 +70,7 @@ class Config:
     tracker: TrackerConfig
     targets: TargetsConfig
     cot: CotConfig
+    router: RouterConfig
 
 
 #: Each section's dataclass, by the Config field that holds it.
@@ -86,6 +88,7 @@ _SECTION_TYPES: Dict[str, Type[Any]] = {
     "tracker": TrackerConfig,
     "targets": TargetsConfig,
     "cot": CotConfig,
+    "router": RouterConfig,
 }
 
 
@@ -99,7 +102,8 @@ def _zenoh_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
         return ("tls_private_key", "and tls_certificate must be given together")
     if bool(values["username"]) != bool(values["password"]):
         return ("password", "and username must be given together")
-    if values["username"] and values["listen"] and not values["usrpwd_dictionary"]:
+    listens = values["mode"] == "peer" and values["listen"]  # a client listens nowhere
+    if values["username"] and listens and not values["usrpwd_dictionary"]:
         return (
             "usrpwd_dictionary",
             "is needed when the node listens with username and password: without the "
@@ -113,6 +117,22 @@ def _zenoh_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
             return ("listen", f"{secure[0]} needs tls_certificate and tls_private_key")
         if secure and name == "connect" and not values["tls_root_ca"]:
             return ("connect", f"{secure[0]} needs tls_root_ca (the CA that signed the peer)")
+    return None
+
+
+def _router_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
+    # Whether the roles name anyone is the router's check (onboard router): a vehicle's
+    # file need not configure one.
+    both = sorted(set(values["vehicles"]) & set(values["ground_stations"]))
+    if both:
+        return ("ground_stations", f"and vehicles both name {both[0]!r}: one role a user")
+    if bool(values["tls_certificate"]) != bool(values["tls_private_key"]):
+        return ("tls_private_key", "and tls_certificate must be given together")
+    if values["tls_mutual"] and not values["tls_root_ca"]:
+        return ("tls_mutual", "needs tls_root_ca, the CA whose certificates are let in")
+    secure = [e for e in values["listen"] if e.split("/", 1)[0] in ("tls", "quic")]
+    if secure and not values["tls_certificate"]:
+        return ("listen", f"{secure[0]} needs tls_certificate and tls_private_key")
     return None
 
 
@@ -276,6 +296,7 @@ _CROSS_CHECKS: Dict[str, Tuple[CrossCheck, ...]] = {
     "camera": (_camera_cross_checks,),
     "adaptive": (_adaptive_cross_checks,),
     "zenoh": (_zenoh_cross_checks,),
+    "router": (_router_cross_checks,),
     "capture": (_capture_cross_checks,),
     "telemetry": (_telemetry_cross_checks,),
     "tracker": (_tracker_cross_checks,),

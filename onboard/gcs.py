@@ -26,40 +26,40 @@ PRESENCE_SCHEMA = "onboard.presence/1"
 
 
 def _session(connect: Sequence[str], zenoh_config: Optional[ZenohConfig] = None) -> Any:
-    """A peer that listens nowhere, scouts nothing, and connects to ``connect``: the
-    vehicle's own ``[zenoh]`` mapping (``session_entries``) — with ``zenoh_config``'s TLS
-    files and credentials when given — and the ground station's endpoints."""
+    """A node that listens nowhere, scouts nothing, and connects to ``connect``: the
+    vehicle's own ``[zenoh]`` mapping (``session_entries``) — with ``zenoh_config``'s mode
+    (a client of a fleet's router), TLS files and credentials when given — and the ground
+    station's endpoints."""
     import dataclasses
 
     import zenoh
 
-    from onboard.adapters.zenoh_bus import session_entries
+    from onboard.adapters.zenoh_bus import ZenohBusError, first_line, session_entries
+    from onboard.adapters.zenoh_bus import zenoh_config as config_of
     from onboard.config import default_config
+    from onboard.settings import zenoh_endpoint
 
+    for endpoint in connect:
+        if zenoh_endpoint(endpoint) is not None:
+            raise OnboardError(
+                f"onboard gcs: --connect {endpoint!r} is not a Zenoh endpoint "
+                "(PROTOCOL/ADDRESS:PORT, such as tcp/127.0.0.1:7447)"
+            )
     ours = dataclasses.replace(
         zenoh_config or default_config().zenoh,
-        mode="peer",
         listen=(),
         connect=tuple(connect),
         multicast_scouting=False,
         usrpwd_dictionary="",  # it accepts no one: it listens nowhere
     )
-    config = zenoh.Config()
-    for endpoint in connect:
-        try:
-            config.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        except Exception:  # zenoh.ZError: the endpoint's form
-            raise OnboardError(
-                f"onboard gcs: --connect {endpoint!r} is not a Zenoh endpoint "
-                "(PROTOCOL/ADDRESS:PORT, such as tcp/127.0.0.1:7447)"
-            ) from None
-    for name, value in session_entries(ours):
-        config.insert_json5(name, value)
     try:
+        config = config_of(session_entries(ours))
         return zenoh.open(config)
+    except ZenohBusError as error:
+        raise OnboardError(f"onboard gcs: {error}") from None
     except Exception as error:  # zenoh's errors carry the endpoint's problem
         raise OnboardError(
-            f"onboard gcs: cannot open a Zenoh session to {list(connect)}: {error}"
+            f"onboard gcs: cannot open a Zenoh session to {list(connect)}: {first_line(error)}"
         ) from None
 
 

@@ -495,7 +495,7 @@ class ZenohConfig:
         "peer", "", "Zenoh mode: peer, or client of a router.", one_of(ZENOH_MODES))
     listen: Tuple[str, ...] = setting(
         ("tcp/127.0.0.1:7447",), "", "Endpoints to listen on, such as tcp/0.0.0.0:7447 or "
-        "tls/...; empty: none.", each(zenoh_endpoint))
+        "tls/...; empty: none. A client listens nowhere.", each(zenoh_endpoint))
     connect: Tuple[str, ...] = setting(
         (), "", "Endpoints (routers or peers) to connect to, such as tcp/192.168.1.10:7447.",
         each(zenoh_endpoint))
@@ -514,6 +514,42 @@ class ZenohConfig:
         "", "", "User/password authentication: the file of the peers allowed to connect, one "
         "user:password a line (Zenoh's dictionary_file; a router needs the same). Needed when "
         "the node listens: without it every peer is refused.")
+    reconnect_max_s: float = setting(
+        1.0, "s", "Longest wait between attempts to reach a lost router or peer (the first "
+        "is after 0.1 s, then doubled): a client is back within about this long of its "
+        "router's return. A client whose router is not up at start opens anyway and "
+        "keeps trying; messages until then are counted as dropped.", within(0.1, 60))
+
+
+# fmt: off
+@dataclass(frozen=True)
+class RouterConfig:
+    """``onboard router``: a Zenoh router for a fleet (on a ground station or a relay).
+    Vehicles and ground stations connect to it as clients; with access control on, each
+    vehicle (its username is its vehicle_id) may publish only under
+    ``onboard/<vehicle_id>/`` and ground stations may only subscribe, query and select
+    a vehicle's target."""
+
+    listen: Tuple[str, ...] = setting(
+        ("tcp/127.0.0.1:7447",), "", "Endpoints the router listens on, such as "
+        "tcp/0.0.0.0:7447 or tls/0.0.0.0:7447.", each(zenoh_endpoint), not_empty)
+    access_control: bool = setting(
+        True, "", "Refuse what the fleet's roles do not allow (below); off: every "
+        "authenticated node may publish and subscribe anything.")
+    vehicles: Tuple[str, ...] = setting(
+        (), "", "The vehicles' usernames, each equal to that vehicle's [zenoh] vehicle_id.",
+        each(name_chunk))
+    ground_stations: Tuple[str, ...] = setting(
+        (), "", "The ground stations' usernames.", each(name_chunk))
+    usrpwd_dictionary: str = setting(
+        "", "", "The user:password file (one a line) of every vehicle and ground station; "
+        "a node without a line in it is refused.")
+    tls_root_ca: str = setting(
+        "", "", "TLS: the CA certificate (PEM) that signs the nodes; empty: no TLS files.")
+    tls_certificate: str = setting("", "", "TLS: the router's certificate (PEM).")
+    tls_private_key: str = setting("", "", "TLS: the router's private key (PEM).")
+    tls_mutual: bool = setting(
+        False, "", "TLS: require a certificate signed by tls_root_ca from every node.")
 
 
 @dataclass(frozen=True)

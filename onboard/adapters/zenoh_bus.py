@@ -14,7 +14,8 @@ scouting off.
 from __future__ import annotations
 
 import json
-from typing import Any, Callable, Dict, List, Optional, Tuple, Union
+import threading
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import zenoh
 
@@ -27,34 +28,69 @@ from onboard.types import ZenohConfig
 KEY_PREFIX = "onboard"
 
 
+def security_entries(
+    tls: Tuple[str, str, str, bool], user: Tuple[str, str], dictionary: str
+) -> List[Tuple[str, str]]:
+    """(key, JSON5 value) pairs for TLS (root CA, certificate, private key, mutual) and
+    user/password authentication (this node's user and password; the file of those
+    it lets in)."""
+    root_ca, certificate, private_key, mutual = tls
+    files = {
+        "root_ca_certificate": root_ca,
+        "listen_certificate": certificate,
+        "listen_private_key": private_key,
+        "connect_certificate": certificate,
+        "connect_private_key": private_key,
+    }
+    entries = [(f"transport/link/tls/{k}", json.dumps(v)) for k, v in files.items() if v]
+    if mutual:
+        entries.append(("transport/link/tls/enable_mtls", "true"))
+    if user[0]:
+        entries += [
+            ("transport/auth/usrpwd/user", json.dumps(user[0])),
+            ("transport/auth/usrpwd/password", json.dumps(user[1])),
+        ]
+    if dictionary:
+        entries.append(("transport/auth/usrpwd/dictionary_file", json.dumps(dictionary)))
+    return entries
+
+
 def session_entries(config: ZenohConfig) -> List[Tuple[str, str]]:
     """(key, JSON5 value) pairs for ``zenoh.Config.insert_json5``, from ``[zenoh]``."""
+    retry = {
+        "period_init_ms": min(100, int(config.reconnect_max_s * 1000)),
+        "period_max_ms": int(config.reconnect_max_s * 1000),
+        "period_increase_factor": 2,
+    }
     entries = [
         ("mode", json.dumps(config.mode)),
         ("scouting/multicast/enabled", json.dumps(config.multicast_scouting)),
-        ("listen/endpoints", json.dumps(list(config.listen))),
+        # A client reaches its router and accepts no one: it listens nowhere.
+        ("listen/endpoints", json.dumps(list(config.listen) if config.mode == "peer" else [])),
         ("connect/endpoints", json.dumps(list(config.connect))),
+        ("connect/retry", json.dumps(retry)),
     ]
-    tls = {
-        "root_ca_certificate": config.tls_root_ca,
-        "listen_certificate": config.tls_certificate,
-        "listen_private_key": config.tls_private_key,
-        "connect_certificate": config.tls_certificate,
-        "connect_private_key": config.tls_private_key,
-    }
-    entries += [(f"transport/link/tls/{k}", json.dumps(v)) for k, v in tls.items() if v]
-    if config.tls_mutual:
-        entries.append(("transport/link/tls/enable_mtls", "true"))
-    if config.username:
-        entries += [
-            ("transport/auth/usrpwd/user", json.dumps(config.username)),
-            ("transport/auth/usrpwd/password", json.dumps(config.password)),
-        ]
-    if config.usrpwd_dictionary:
-        entries.append(
-            ("transport/auth/usrpwd/dictionary_file", json.dumps(config.usrpwd_dictionary))
-        )
-    return entries
+    tls = (config.tls_root_ca, config.tls_certificate, config.tls_private_key, config.tls_mutual)
+    return entries + security_entries(
+        tls, (config.username, config.password), config.usrpwd_dictionary
+    )
+
+
+def zenoh_config(entries: Sequence[Tuple[str, str]]) -> zenoh.Config:
+    """A ``zenoh.Config`` of these entries; ZenohBusError names the one it refused."""
+    config = zenoh.Config()
+    for name, value in entries:
+        try:
+            config.insert_json5(name, value)
+        except Exception as error:  # zenoh.ZError: an unknown key or a value of a wrong form
+            raise ZenohBusError(f"zenoh: {name} = {value} refused: {first_line(error)}") from None
+    return config
+
+
+def first_line(error: BaseException) -> str:
+    """The first line of zenoh's message (its errors carry a Rust source location)."""
+    text = str(error).strip()
+    return text.splitlines()[0].split(" at /")[0].strip() if text else type(error).__name__
 
 
 class ZenohBusError(OnboardError):
@@ -67,7 +103,12 @@ def key(vehicle_id: str, topic: str) -> str:
 
 class ZenohBus(Sink):
     """One Zenoh session for one vehicle, as a sink of the service: ``async with`` opens
-    and closes it in order; every message it is given is published."""
+    and closes it in order; every message it is given is published. A client whose
+    router cannot be reached at start opens anyway: a thread tries again (0.1 s, then
+    doubled up to ``reconnect_max_s``) and messages until the session opens are counted
+    in ``dropped`` (the status's ``zenoh``)."""
+
+    status_name = "zenoh"
 
     def __init__(
         self,
@@ -79,34 +120,75 @@ class ZenohBus(Sink):
         self.info = info
         self.on_target = on_target
         self.published: Dict[str, int] = {}
+        self.dropped = 0
+        self.last_error = ""
         self._session: Optional[zenoh.Session] = None
         self._publishers: Dict[str, zenoh.Publisher] = {}
         self._declared: List[
             Union[zenoh.LivelinessToken, zenoh.Queryable[None], zenoh.Subscriber[None]]
         ] = []
+        self._lock = threading.Lock()
+        self._closing = threading.Event()
+        self._opener: Optional[threading.Thread] = None
 
     async def __aenter__(self) -> ZenohBus:
-        zconfig = zenoh.Config()
-        where = f"listen {list(self.config.listen)}, connect {list(self.config.connect)}"
+        zconfig = zenoh_config(session_entries(self.config))
         try:
-            for name, value in session_entries(self.config):
-                zconfig.insert_json5(name, value)
-            session = self._session = zenoh.open(zconfig)
-        except Exception as error:  # zenoh.ZError: a port in use, a bad file, a bad value
-            # One line, not zenoh's traceback after the warm-up.
-            first = (
-                str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-            )
-            raise ZenohBusError(f"zenoh: cannot open the session ({where}): {first}") from None
-        vehicle = self.config.vehicle_id
-        self._declared.append(session.liveliness().declare_token(key(vehicle, "alive")))
-        if self.info is not None:
-            self._declared.append(
-                session.declare_queryable(key(vehicle, "info"), self._answer_info)
-            )
-        if self.on_target is not None:
-            self._declared.append(session.declare_subscriber(key(vehicle, "target"), self._target))
+            session = zenoh.open(zconfig)
+        except Exception as error:  # zenoh.ZError: a port in use, a bad file, no router
+            if self.config.mode == "client" and "Unable to connect" in str(error):
+                # A vehicle that boots before its router (or out of its radio's range)
+                # flies on: the session opens when the router answers.
+                self.last_error = first_line(error)
+                self._opener = threading.Thread(
+                    target=self._keep_opening, name="zenoh-open", daemon=True
+                )
+                self._opener.start()
+                return self
+            where = f"listen {list(self.config.listen)}, connect {list(self.config.connect)}"
+            raise ZenohBusError(
+                f"zenoh: cannot open the session ({where}): {first_line(error)}"
+            ) from None
+        self._opened(session)
         return self
+
+    def _keep_opening(self) -> None:
+        wait_s = 0.1
+        while not self._closing.wait(wait_s):
+            try:
+                session = zenoh.open(zenoh_config(session_entries(self.config)))
+            except Exception as error:  # still no router: the next try, later
+                self.last_error = first_line(error)
+                wait_s = min(wait_s * 2, self.config.reconnect_max_s)
+                continue
+            with self._lock:
+                if self._closing.is_set():
+                    late: Closable = session
+                    late.close()
+                else:
+                    self._opened(session)
+            return
+
+    def _opened(self, session: zenoh.Session) -> None:
+        vehicle = self.config.vehicle_id
+        declared: List[Any] = [session.liveliness().declare_token(key(vehicle, "alive"))]
+        if self.info is not None:
+            declared.append(session.declare_queryable(key(vehicle, "info"), self._answer_info))
+        if self.on_target is not None:
+            declared.append(session.declare_subscriber(key(vehicle, "target"), self._target))
+        self._declared = declared
+        self._session = session
+
+    def status(self) -> Dict[str, Any]:
+        session = self._session
+        return {
+            "mode": self.config.mode,
+            "open": session is not None,
+            "routers": len(list(session.info.routers_zid())) if session is not None else 0,
+            "peers": len(list(session.info.peers_zid())) if session is not None else 0,
+            "dropped": self.dropped,
+            "last_error": self.last_error,
+        }
 
     def _target(self, sample: Any) -> None:
         assert self.on_target is not None
@@ -125,11 +207,14 @@ class ZenohBus(Sink):
         self.put(topic, record, encoded(record))
 
     def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+        session = self._session
+        if session is None:  # a client still waiting for its router
+            self.dropped += 1
+            return
         publisher = self._publishers.get(topic)
         if publisher is None:
-            assert self._session is not None, "publish inside `async with`"
             # Declared as JSON: generic Zenoh tools (zenoh-bridge, z_sub) show it as text.
-            publisher = self._session.declare_publisher(
+            publisher = session.declare_publisher(
                 key(self.config.vehicle_id, topic), encoding=zenoh.Encoding.APPLICATION_JSON
             )
             self._publishers[topic] = publisher
@@ -137,6 +222,8 @@ class ZenohBus(Sink):
         self.published[topic] = self.published.get(topic, 0) + 1
 
     async def __aexit__(self, *exc: object) -> None:
+        with self._lock:
+            self._closing.set()
         # The token goes first: ground stations see the vehicle leave before its data stops.
         declared: List[Undeclarable] = [*self._declared, *self._publishers.values()]
         for each in declared:
