@@ -8,6 +8,7 @@ import dataclasses
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -232,4 +233,36 @@ def test_a_router_on_a_port_in_use_says_so(tmp_path: Path) -> None:
     finally:
         router.send_signal(signal.SIGTERM)
         router.communicate(timeout=30)
-    assert os.path.exists(tmp_path / "users.txt")
+    assert router.returncode == 0
+
+
+def test_the_same_router_for_zenohd_is_a_configuration_zenoh_reads(tmp_path: Path) -> None:
+    endpoint = free_endpoint()
+    done = run_onboard(
+        "router", "--config", str(router_toml(tmp_path, endpoint)), "--zenohd-config"
+    )
+    assert done.returncode == 0, done.stderr
+    tree = json.loads(done.stdout)
+    assert tree["mode"] == "router"
+    assert tree["listen"]["endpoints"] == [endpoint]
+    assert tree["access_control"]["default_permission"] == "deny"
+    assert tree["transport"]["auth"]["usrpwd"]["dictionary_file"].endswith("users.txt")
+    zenoh.Config.from_json5(done.stdout)  # raises on a key or value zenoh does not take
+
+
+def test_the_router_tells_systemd_it_is_ready_once_it_listens(tmp_path: Path) -> None:
+    endpoint = free_endpoint()
+    path = tmp_path / "notify"
+    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as manager:
+        manager.bind(str(path))
+        manager.settimeout(30)
+        done = subprocess.run(
+            [sys.executable, "-m", "onboard", "router", "--config",
+             str(router_toml(tmp_path, endpoint)), "--duration", "0.5"],
+            cwd=str(ROOT), env={**os.environ, "NOTIFY_SOCKET": str(path)},
+            capture_output=True, text=True, timeout=60, check=False,
+        )  # fmt: skip
+        said = [manager.recv(4096).decode(), manager.recv(4096).decode()]
+    assert done.returncode == 0, done.stderr
+    assert said[0] == f"READY=1\nSTATUS=listening on {endpoint}\n"
+    assert said[1] == "STOPPING=1\n"

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import zenoh
 
@@ -49,6 +49,19 @@ def router_entries(config: RouterConfig) -> List[Tuple[str, str]]:
         acl = access_control(config.vehicles, config.ground_stations)
         entries.append(("access_control", json.dumps(acl)))
     return entries
+
+
+def zenohd_config(config: RouterConfig) -> str:
+    """The router's configuration as one JSON document for ``zenohd -c FILE`` (JSON is
+    JSON5): the same keys ``onboard router`` inserts, nested by their paths."""
+    tree: Dict[str, Any] = {}
+    for path, value in router_entries(config):
+        *parents, leaf = path.split("/")
+        node = tree
+        for name in parents:
+            node = node.setdefault(name, {})
+        node[leaf] = json.loads(value)
+    return json.dumps(tree, indent=2)
 
 
 class ZenohRouter:

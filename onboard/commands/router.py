@@ -29,15 +29,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         help="listen here instead of [router] listen, repeatable",
     )
+    parser.add_argument(
+        "--zenohd-config",
+        action="store_true",
+        help="print the same router as a configuration file for zenohd (zenohd -c FILE) and exit",
+    )
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
     import dataclasses
 
+    from onboard.adapters.systemd_notify import SystemdNotify
     from onboard.adapters.zenoh_router import ZenohRouter
     from onboard.core.fleet import access_control, summary
     from onboard.errors import OnboardError
     from onboard.settings import zenoh_endpoint
+    from onboard.types import ServiceConfig
 
     positive("router", "--duration", args.duration)
     router = load(args.config)[0].router
@@ -47,6 +54,11 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
             if problem is not None:
                 raise OnboardError(f"onboard router: --listen {endpoint!r} {problem}")
         router = dataclasses.replace(router, listen=tuple(args.listen))
+    if args.zenohd_config:
+        from onboard.adapters.zenoh_router import zenohd_config
+
+        print(zenohd_config(router), file=out)
+        return 0
     stop = threading.Event()
 
     def stopping(signum: int, frame: Any) -> None:
@@ -58,7 +70,11 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         rules = summary(acl if router.access_control else {"enabled": False})
         print(f"onboard router: listening on {', '.join(router.listen)}; {rules}", file=out)
         out.flush()
+        # Under a Type=notify unit: ready once it listens.
+        systemd = SystemdNotify(ServiceConfig())
+        systemd.send(READY="1", STATUS=f"listening on {', '.join(router.listen)}")
         with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: the same clean stop
             stop.wait(args.duration)
+        systemd.send(STOPPING="1")
     print("onboard router: stopped", file=out)
     return 0
