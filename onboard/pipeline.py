@@ -21,6 +21,7 @@ from onboard.config import Config
 from onboard.core.boxes import Detections
 from onboard.core.camera_model import Intrinsics
 from onboard.core.classes import unknown_threshold_class
+from onboard.core.engines import profile_for
 from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
 from onboard.core.georef import GroundPoints, box_pixels, georeference, of_boxes
 from onboard.core.messages import box_records, detection_message, tracks_message
@@ -141,6 +142,11 @@ def warm_up(detector: OnnxDetector, config: Config) -> int:
     return len(detector.warm_up(*warm_up_shapes(detector, config)))
 
 
+#: Each expert's detector, the (batch, width, height) of every input it can meet, the
+#: GSD tiles' batch.
+Planned = Dict[str, Tuple[OnnxDetector, List[Tuple[int, int, int]], int]]
+
+
 class Experts:
     """Both experts, and the choice between them frame by frame (with its hysteresis)."""
 
@@ -157,22 +163,60 @@ class Experts:
         self.previous = choice.expert
         return choice
 
-    def warm_up(self, progress: Optional[Callable[[int, int], None]] = None) -> Dict[str, int]:
+    def planned_inputs(self) -> Planned:
+        """Each expert's detector, the (batch, width, height) of every input it can meet,
+        and the GSD tiles' batch."""
+        planned = {}
+        for name, detector in self.detectors.items():
+            shapes, tiles = warm_up_shapes(detector, self.config)
+            planned[name] = (detector, detector.warm_up_inputs(shapes, tiles), tiles)
+        return planned
+
+    def profiles(self, planned: Optional[Planned] = None) -> Dict[str, Dict[str, str]]:
+        """Each expert's TensorRT profile over its inputs (``planned``, or planned now;
+        empty for a model whose input has no dynamic dimension)."""
+        out = {}
+        for name, (detector, inputs, _) in (planned or self.planned_inputs()).items():
+            spec = detector.spec
+            dynamic = spec.fixed_input_wh is None or spec.dynamic_batch
+            out[name] = profile_for(spec.input_name, inputs).provider_options() if dynamic else {}
+        return out
+
+    def warm_up(
+        self,
+        progress: Optional[Callable[[int, int], None]] = None,
+        timed: Optional[Callable[[str, Tuple[int, int, int], float], None]] = None,
+    ) -> Dict[str, int]:
         """Every input shape of both experts, before the first frame; ``progress(done,
-        total)`` after each input run."""
-        planned = {name: (d, *warm_up_shapes(d, self.config)) for name, d in self.detectors.items()}
-        total = sum(len(d.warm_up_inputs(shapes, tiles)) for d, shapes, tiles in planned.values())
+        total)`` after each input run, ``timed(expert, input, seconds)`` with its time
+        (with TensorRT, an expert's first input includes its session's reopening with the
+        expert's profile and the engine's build)."""
+        planned = self.planned_inputs()
+        profiles = self.profiles(planned)
+        total = sum(len(inputs) for _, inputs, _ in planned.values())
         done = [0]
+        runs = {}
+        for name, (detector, inputs, tiles) in planned.items():
+            started = [time.monotonic()]
+            detector.use_profile(profiles[name])
+            queue = list(inputs)
 
-        def one_more() -> None:
-            done[0] += 1
-            if progress is not None:
-                progress(done[0], total)
+            def one_more(
+                name: str = name,
+                started: List[float] = started,
+                queue: List[Tuple[int, int, int]] = queue,
+            ) -> None:
+                now = time.monotonic()
+                done[0] += 1
+                if timed is not None:
+                    timed(name, queue.pop(0), now - started[0])
+                started[0] = now
+                if progress is not None:
+                    progress(done[0], total)
 
-        return {
-            name: len(d.warm_up(shapes, tiles, one_more))
-            for name, (d, shapes, tiles) in planned.items()
-        }
+            shapes = [(w, h) for b, w, h in inputs if b == 1]
+            runs[name] = len(detector.warm_up(shapes, tiles, one_more))
+        return runs
 
 
 class Georeferencer:

@@ -110,8 +110,9 @@ class Sink:
     def raw_mavlink(self, arrival_ns: int, direction: str, data: bytes) -> None:
         """One MAVLink frame as it crossed the link (only when ``wants_raw_mavlink``)."""
 
-    def warm_up_progress(self, done: int, total: int) -> None:
-        """``done`` of the experts' ``total`` input shapes have run (before the run starts)."""
+    def warm_up_progress(self, done: int, total: int, building: str = "") -> None:
+        """``done`` of the experts' ``total`` input shapes have run (before the run starts);
+        ``building``: the TensorRT engines being built on the way, and why (empty: none)."""
 
     def attach_link(self, link: Link) -> None:
         """The open telemetry link, before the first message (a sink that sends MAVLink

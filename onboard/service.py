@@ -157,11 +157,22 @@ class Service:
         """Every input shape of both experts, before the first frame; each sink hears the
         progress (systemd's STATUS=)."""
 
+        from onboard.engines import missing_engines, warm_up_and_record
+
+        # With TensorRT, an engine not cached as the flight needs it is built here, before
+        # READY=1, and the STATUS= line says so (onboard engines build does it on the
+        # ground instead).
+        on_tensorrt = any(d.tensorrt_active for d in self.experts.detectors.values())
+        gaps = missing_engines(self.experts, self.config) if on_tensorrt else {}
+        building = "; ".join(f"{expert}: {why}" for expert, why in gaps.items())
+        if building:
+            log.warning("building TensorRT engines before ready (%s)", building)
+
         def progress(done: int, total: int) -> None:
             for sink in self.sinks:
-                sink.warm_up_progress(done, total)
+                sink.warm_up_progress(done, total, building)
 
-        return self.experts.warm_up(progress)
+        return warm_up_and_record(self.experts, self.config, progress)[0]
 
     # -- the detector thread ---------------------------------------------------------------
 

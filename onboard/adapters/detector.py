@@ -203,6 +203,24 @@ def _triple(value: Any, name: str, path: str) -> Optional[Tuple[float, float, fl
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
+def tensorrt_version() -> str:
+    """The TensorRT this machine has (its Python package, as JetPack installs it), or
+    "unknown"."""
+    try:
+        import tensorrt  # type: ignore[import-not-found]  # JetPack's, not a dependency
+    except ImportError:
+        return "unknown"
+    return str(getattr(tensorrt, "__version__", "unknown"))
+
+
+def device_name() -> str:
+    """The machine the engines are for: a Jetson's device-tree model, or "unknown"."""
+    try:
+        return Path("/proc/device-tree/model").read_text(errors="replace").strip("\0 \n")
+    except OSError:
+        return "unknown"
+
+
 def _provider_options(name: str, config: DetectorConfig) -> Dict[str, Any]:
     if name == "TensorrtExecutionProvider":
         return {
@@ -225,30 +243,13 @@ class OnnxDetector:
     ) -> None:
         """``layout`` and ``labels_file`` (empty: ``[detector] labels_file``) override what
         the model's metadata says."""
-        import onnxruntime as ort
-
         self.config = config
         self.path = str(path)
         if not Path(path).is_file():
             raise DetectorError(f"{path}: no such model file")
-        available = set(ort.get_available_providers())
-        providers: List[Any] = []
         self.provider_notes: List[str] = []
-        for name in config.providers:
-            if name in available:
-                providers.append((name, _provider_options(name, config)))
-            else:
-                self.provider_notes.append(f"{name} is not in this onnxruntime build")
-        if not any(p[0] == "CPUExecutionProvider" for p in providers):
-            providers.append(("CPUExecutionProvider", {}))
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = config.intra_op_threads
-        options.inter_op_num_threads = config.inter_op_threads
-        options.enable_mem_pattern = config.memory_pattern
-        try:
-            self.session = ort.InferenceSession(self.path, options, providers=providers)
-        except Exception as error:  # onnxruntime raises its own exception types
-            raise DetectorError(f"{path}: onnxruntime cannot load it: {error}") from None
+        self.profile: Dict[str, str] = {}
+        self.session = self._open_session()
         for note in self.provider_notes:
             LOG.info("%s: %s", self.path, note)
         self.providers = tuple(self.session.get_providers())
@@ -264,6 +265,60 @@ class OnnxDetector:
         # Fixed for the session's life: worked out once, not per frame.
         self.thresholds = self.class_thresholds()
         self._output_names = [o.name.lower() for o in self.session.get_outputs()]
+
+    def _open_session(self) -> Any:
+        """An onnxruntime session of the configured providers (those this build has), with
+        TensorRT's explicit profile once :meth:`use_profile` has set one."""
+        import onnxruntime as ort
+
+        config = self.config
+        available = set(ort.get_available_providers())
+        providers: List[Any] = []
+        notes = []
+        for name in config.providers:
+            if name in available:
+                chosen = _provider_options(name, config)
+                if name == "TensorrtExecutionProvider":
+                    chosen.update(self.profile)
+                providers.append((name, chosen))
+            else:
+                notes.append(f"{name} is not in this onnxruntime build")
+        self.provider_notes = notes
+        if not any(p[0] == "CPUExecutionProvider" for p in providers):
+            providers.append(("CPUExecutionProvider", {}))
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = config.intra_op_threads
+        options.inter_op_num_threads = config.inter_op_threads
+        options.enable_mem_pattern = config.memory_pattern
+        try:
+            return ort.InferenceSession(self.path, options, providers=providers)
+        except Exception as error:  # onnxruntime raises its own exception types
+            raise DetectorError(f"{self.path}: onnxruntime cannot load it: {error}") from None
+
+    @property
+    def tensorrt_active(self) -> bool:
+        """Whether TensorRT runs this model (onnxruntime-gpu with its TensorRT provider)."""
+        return "TensorrtExecutionProvider" in self.providers
+
+    def use_profile(self, profile: Dict[str, str]) -> None:
+        """With TensorRT: reopen the session with this explicit optimisation profile
+        (:class:`onboard.core.engines.Profile`), so that no input of the flight leaves it
+        and no engine is rebuilt in flight. Without TensorRT: nothing to do."""
+        if not self.tensorrt_active or profile == self.profile:
+            return
+        self.profile = dict(profile)
+        self.session = self._open_session()
+        self.providers = tuple(self.session.get_providers())
+
+    def model_sha256(self) -> str:
+        """The SHA-256 of the model file (what a cached engine was built from)."""
+        import hashlib
+
+        digest = hashlib.sha256()
+        with open(self.path, "rb") as model:
+            for block in iter(lambda: model.read(1 << 20), b""):
+                digest.update(block)
+        return digest.hexdigest()
 
     def _spec(self, layout: Optional[str], labels_file: str) -> ModelSpec:
         metadata = dict(self.session.get_modelmeta().custom_metadata_map)

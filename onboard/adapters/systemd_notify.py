@@ -92,8 +92,8 @@ class SystemdNotify(Sink):
         self.sent += 1
         return True
 
-    def warm_up_progress(self, done: int, total: int) -> None:
-        fields = {"STATUS": warm_up_text(done, total)}
+    def warm_up_progress(self, done: int, total: int, building: str = "") -> None:
+        fields = {"STATUS": warm_up_text(done, total, building)}
         if self.watchdog_s is not None:
             # Warming up is progress: each shape that finishes keeps the watchdog fed.
             fields["WATCHDOG"] = "1"

@@ -25,8 +25,11 @@ class Liveness:
     ready_without_link: str = ""
 
 
-def warm_up_text(done: int, total: int) -> str:
-    """The STATUS= line while the models warm up."""
+def warm_up_text(done: int, total: int, building: str = "") -> str:
+    """The STATUS= line while the models warm up (``building``: the TensorRT engines
+    built on the way, and why)."""
+    if building:
+        return f"building TensorRT engines ({building}): {done}/{total} input shapes"
     return f"warming up the models: {done}/{total} input shapes"
 
 
