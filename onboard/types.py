@@ -413,6 +413,10 @@ class DetectorConfig:
         "it holds a block for each and grows the memory after the warm-up (+500 MB on "
         "the bundled experts, no faster: bench arena); off, the memory is flat once "
         "every shape has run.")
+    shared_arena: bool = setting(
+        True, "", "One CPU memory arena for both experts (onnxruntime's environment "
+        "allocator) instead of one each: 190 MB less on the bundled experts, flat after "
+        "the warm-up, no slower (bench arena).")
     score_threshold: float = setting(
         0.3, "", "Detections scoring below this are dropped.", within(0, 1))
     class_score_thresholds: Tuple[Tuple[str, float], ...] = setting(

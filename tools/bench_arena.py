@@ -4,7 +4,7 @@ shape: the memory pattern (``[detector] memory_pattern``) and the CPU arena.
     python3 tools/dev.py bench arena [--passes 3] [--json]
 
 Each setting runs in a fresh process (memory is the process's): both experts
-loaded, the warm-up (every input shape once, zeros, as the service does
+loaded, the warm-up (every input shape once, on noise, as the service does
 before READY=1), a second warm-up, then ``--passes`` passes over every shape
 with random images, timed. Prints the RSS after each step, the growth from
 the first warm-up to the end (what a flight would add after READY=1), the
@@ -27,12 +27,16 @@ from tools.bench_soak import memory_mb
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: (name, memory pattern, CPU arena)
+#: (name, memory pattern, CPU arena: "on" each session's own, "off", or one arena of the
+#: environment shared by both sessions, extended by doubling ("shared") or by what is
+#: asked ("shared-same", kSameAsRequested))
 SETTINGS = (
-    ("onnxruntime's defaults (pattern on, arena on)", True, True),
-    ("pattern off, arena on (the service's default)", False, True),
-    ("pattern on, arena off", True, False),
-    ("pattern off, arena off", False, False),
+    ("onnxruntime's defaults (pattern on, arena on)", True, "on"),
+    ("pattern off, arena on", False, "on"),
+    ("pattern on, arena off", True, "off"),
+    ("pattern off, arena off", False, "off"),
+    ("pattern off, one shared arena (kNextPowerOfTwo; the service's default)", False, "shared"),
+    ("pattern off, one shared arena (kSameAsRequested)", False, "shared-same"),
 )
 
 
@@ -40,7 +44,7 @@ def rss_mb() -> float:
     return memory_mb(os.getpid())["VmRSS"]
 
 
-def measure(pattern: bool, arena: bool, passes: int) -> Dict[str, Any]:
+def measure(pattern: bool, arena: str, passes: int) -> Dict[str, Any]:
     """In this process: the experts with these settings, warmed up and run."""
     import dataclasses
 
@@ -52,16 +56,30 @@ def measure(pattern: bool, arena: bool, passes: int) -> Dict[str, Any]:
 
     plain = ort.SessionOptions
 
+    if arena == "shared-same":
+        # The service's shared arena ([detector] shared_arena) with the other strategy:
+        # OrtArenaCfg(max_mem, arena_extend_strategy 1 kSameAsRequested, -1 -1 defaults),
+        # registered here in its place.
+        from onboard.adapters import detector as detector_module
+
+        info = ort.OrtMemoryInfo(
+            "Cpu", ort.OrtAllocatorType.ORT_ARENA_ALLOCATOR, 0, ort.OrtMemType.DEFAULT
+        )
+        ort.create_and_register_allocator(info, ort.OrtArenaCfg(0, 1, -1, -1))
+        detector_module._SHARED_ARENA.append(True)
+
     def options() -> Any:
         made = plain()
-        made.enable_cpu_mem_arena = arena
+        made.enable_cpu_mem_arena = arena != "off"
         return made
 
     # The arena is not a setting of ours (off, inference is far slower): set here only.
     ort.SessionOptions = options
     config = default_config()
+    shared = arena.startswith("shared")
     config = dataclasses.replace(
-        config, detector=dataclasses.replace(config.detector, memory_pattern=pattern)
+        config,
+        detector=dataclasses.replace(config.detector, memory_pattern=pattern, shared_arena=shared),
     )
     loaded_at = rss_mb()
     experts = Experts(config)
@@ -106,13 +124,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.passes < 1:
         parser.exit(2, "bench arena: --passes must be at least 1\n")
     if args.one:  # the child process of one setting
-        pattern, arena = (value == "1" for value in args.one)
-        print(json.dumps(measure(pattern, arena, args.passes)))
+        print(json.dumps(measure(args.one[0] == "1", args.one[1], args.passes)))
         return 0
     print(f"bench arena: both bundled experts, every input shape; {args.passes} passes each")
     results = []
     for name, pattern, arena in SETTINGS:
-        flags = ["1" if pattern else "0", "1" if arena else "0"]
+        flags = ["1" if pattern else "0", arena]
         done = subprocess.run(
             [
                 sys.executable,

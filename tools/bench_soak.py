@@ -1,7 +1,8 @@
 """Memory over a long simulated flight: the RSS of `onboard sim`, sampled from the moment it
 tells systemd it is ready, and its growth.
 
-    python3 tools/dev.py bench soak [--minutes 10] [--every-s 10] [--start-at-s 0] [--json]
+    python3 tools/dev.py bench soak [--command sim|run] [--minutes 10] [--every-s 10]
+                                    [--start-at-s 0] [--json]
 
 `onboard sim` runs as systemd would run the service: a child process with
 ``$NOTIFY_SOCKET`` on an AF_UNIX socket this benchmark binds, so that "ready" is
@@ -11,6 +12,14 @@ autopilot's lock), not a guess. From then on its RSS (``/proc/PID/status``
 from ``--start-at-s 0`` covers the whole scripted survey (climb, 40 m leg,
 70 m leg, the oblique sweep, 120 m, 12 m; 301 s) and then hovers at its end.
 The process holds the simulated autopilot and the renderer too, as `onboard sim` does.
+
+``--command run`` soaks `onboard run` instead, the vehicle's command, with what it
+meets on a vehicle: `onboard sim-autopilot` in a process of its own over real
+MAVLink, and an IP camera — an MJPEG-over-HTTP stream on loopback, served by this
+benchmark at 10 frames a second (the survey's frames rendered once, one per second
+of flight, looped; OpenCV reads it as it reads a camera's stream). The frames do
+not follow the telemetry's flight second by second; the memory does not depend on
+it.
 Prints the RSS at start, at READY=1, each sample, the peak (``VmHWM``), and
 the growth after ready: (last − at ready) / at ready, and (max − at ready) /
 at ready. Goal: within 2 % over 10 minutes. Asserts nothing.
@@ -26,6 +35,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -46,20 +56,91 @@ def memory_mb(pid: int) -> Dict[str, float]:
     return fields
 
 
-def soak(minutes: float, every_s: float, start_at_s: float) -> Dict[str, Any]:
+class MjpegCamera:
+    """JPEG frames, looped, as an MJPEG-over-HTTP stream at ``rate_hz`` on loopback."""
+
+    def __init__(self, frames: Sequence[bytes], rate_hz: float) -> None:
+        from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+        class Stream(BaseHTTPRequestHandler):
+            def do_GET(self) -> None:
+                self.send_response(200)
+                self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
+                self.end_headers()
+                index, begun = 0, time.monotonic()
+                try:
+                    while True:
+                        data = frames[index % len(frames)]
+                        head = b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: %d\r\n\r\n"
+                        self.wfile.write(head % len(data) + data + b"\r\n")
+                        index += 1
+                        time.sleep(max(0.0, begun + index / rate_hz - time.monotonic()))
+                except OSError:  # the service closed the stream
+                    return
+
+            def log_message(self, *args: Any) -> None:
+                return
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Stream)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/stream.mjpg"
+        threading.Thread(target=self.server.serve_forever, name="mjpeg", daemon=True).start()
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+def survey_jpegs(start_at_s: float, seconds: int = 300) -> List[bytes]:
+    """The simulated survey's frames, one per second of flight from ``start_at_s``."""
+    import cv2
+
+    from onboard.config import default_config
+    from onboard.sim.camera import SyntheticCamera
+    from onboard.sim.scene import Scene
+    from onboard.sim.world import Flight
+
+    config = default_config()
+    flight = Flight(0)
+    camera = SyntheticCamera(config.camera, Scene(flight.terrain, 0), seed=0)
+    frames = []
+    for second in range(seconds):
+        image = camera.render_state(flight.state(start_at_s + second)).image
+        _, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        frames.append(data.tobytes())
+    return frames
+
+
+def soak(minutes: float, every_s: float, start_at_s: float, command: str = "sim") -> Dict[str, Any]:
     name = f"@onboard-soak-{uuid.uuid4().hex}"
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     listener.bind("\0" + name[1:])
     listener.settimeout(0.5)
+    helpers: List[Any] = []
     with tempfile.TemporaryDirectory(prefix="onboard-soak-") as folder:
         toml = Path(folder) / "onboard.toml"
-        toml.write_text(
-            f'[telemetry]\nconnection = "udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}"\n'
+        mavlink = free_port(socket.SOCK_DGRAM)
+        text = (
+            f'[telemetry]\nconnection = "udpin:127.0.0.1:{mavlink}"\n'
             f'[zenoh]\nlisten = ["tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"]\n'
             "[recorder]\nenabled = false\n"
         )
-        argv = [sys.executable, "-m", "onboard", "sim", "--config", str(toml)]
-        argv += ["--duration", f"{minutes * 60 + 120:g}", "--start-at-s", f"{start_at_s:g}"]
+        duration = f"{minutes * 60 + 120:g}"
+        if command == "run":
+            camera = MjpegCamera(survey_jpegs(start_at_s), 10.0)
+            helpers.append(camera)
+            text += f'[capture]\nsource = "{camera.url}"\n'
+            autopilot = subprocess.Popen(
+                [sys.executable, "-m", "onboard", "sim-autopilot", "--mavlink",
+                 f"udpout:127.0.0.1:{mavlink}", "--duration", duration,
+                 "--start-at-s", f"{start_at_s:g}"],
+                cwd=str(ROOT), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+            helpers.append(autopilot)
+        toml.write_text(text)
+        argv = [sys.executable, "-m", "onboard", command, "--config", str(toml)]
+        argv += ["--duration", duration]
+        if command == "sim":
+            argv += ["--start-at-s", f"{start_at_s:g}"]
         env = {**os.environ, "NOTIFY_SOCKET": name, "PYTHONUNBUFFERED": "1"}
         started = time.monotonic()
         process = subprocess.Popen(
@@ -71,7 +152,7 @@ def soak(minutes: float, every_s: float, start_at_s: float) -> Dict[str, Any]:
             ready_s: Optional[float] = None
             while ready_s is None:
                 if process.poll() is not None or time.monotonic() - started > 300:
-                    raise SystemExit("bench soak: onboard sim did not say READY=1 in 300 s")
+                    raise SystemExit(f"bench soak: onboard {command} did not say READY=1 in 300 s")
                 try:
                     if b"READY=1" in listener.recv(65536):
                         ready_s = time.monotonic() - started
@@ -95,9 +176,16 @@ def soak(minutes: float, every_s: float, start_at_s: float) -> Dict[str, Any]:
                 process.kill()
                 process.wait()
             listener.close()
+            for helper in helpers:
+                if isinstance(helper, MjpegCamera):
+                    helper.close()
+                else:
+                    helper.terminate()
+                    helper.wait(30)
     first, last = samples[0]["VmRSS"], samples[-1]["VmRSS"]
     highest = max(s["VmRSS"] for s in samples)
     return {
+        "command": command,
         "minutes": minutes,
         "start_at_s": start_at_s,
         "rss_at_start_mb": at_start,
@@ -113,8 +201,15 @@ def soak(minutes: float, every_s: float, start_at_s: float) -> Dict[str, Any]:
     }
 
 
+CAMERAS = {
+    "sim": "",
+    "run": "; onboard sim-autopilot, a 10 fps MJPEG camera over HTTP on loopback",
+}
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="bench soak", description=__doc__.split("\n")[0])
+    parser.add_argument("--command", choices=["sim", "run"], default="sim")
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--every-s", type=float, default=10.0)
     parser.add_argument("--start-at-s", type=float, default=0.0)
@@ -123,11 +218,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if not (args.minutes > 0 and args.every_s > 0 and args.start_at_s >= 0):
         parser.exit(2, "bench soak: --minutes and --every-s must be > 0, --start-at-s >= 0\n")
     print(
-        f"bench soak: onboard sim for {args.minutes:g} min after READY=1 (flight from "
-        f"{args.start_at_s:g} s), RSS every {args.every_s:g} s",
+        f"bench soak: onboard {args.command} for {args.minutes:g} min after READY=1 (flight "
+        f"from {args.start_at_s:g} s{CAMERAS[args.command]}), RSS every {args.every_s:g} s",
         flush=True,
     )
-    result = soak(args.minutes, args.every_s, args.start_at_s)
+    result = soak(args.minutes, args.every_s, args.start_at_s, args.command)
     print(
         f"  RSS at start {result['rss_at_start_mb']:.0f} MB; READY=1 after "
         f"{result['ready_after_s']:.1f} s at {result['rss_at_ready_mb']:.0f} MB; "

@@ -203,6 +203,25 @@ def _triple(value: Any, name: str, path: str) -> Optional[Tuple[float, float, fl
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
+_SHARED_ARENA: List[bool] = []
+
+
+def _register_shared_arena() -> None:
+    """Once a process: one CPU arena in onnxruntime's environment, which every session
+    with ``session.use_env_allocators`` uses (extended by doubling, onnxruntime's
+    default strategy; kSameAsRequested held 1.8 GB after the warm-up: bench arena)."""
+    import onnxruntime as ort
+
+    if _SHARED_ARENA:
+        return
+    info = ort.OrtMemoryInfo(
+        "Cpu", ort.OrtAllocatorType.ORT_ARENA_ALLOCATOR, 0, ort.OrtMemType.DEFAULT
+    )
+    # OrtArenaCfg(max_mem 0: no limit, strategy 0: kNextPowerOfTwo, -1 -1: defaults).
+    ort.create_and_register_allocator(info, ort.OrtArenaCfg(0, 0, -1, -1))
+    _SHARED_ARENA.append(True)
+
+
 def tensorrt_version() -> str:
     """The TensorRT this machine has (its Python package, as JetPack installs it), or
     "unknown"."""
@@ -290,6 +309,9 @@ class OnnxDetector:
         options.intra_op_num_threads = config.intra_op_threads
         options.inter_op_num_threads = config.inter_op_threads
         options.enable_mem_pattern = config.memory_pattern
+        if config.shared_arena:
+            _register_shared_arena()
+            options.add_session_config_entry("session.use_env_allocators", "1")
         try:
             return ort.InferenceSession(self.path, options, providers=providers)
         except Exception as error:  # onnxruntime raises its own exception types
@@ -585,8 +607,13 @@ class OnnxDetector:
         Returns the shapes run. A fixed-size model has one shape, its own.
         """
         inputs = self.warm_up_inputs(shapes, max_batch)
+        # Noise in the model's input range, not zeros: a blank input gives the decoder no
+        # candidates, so the first real frames grew the memory by what decoding them
+        # needs (+40 MB after READY=1 with zeros, bench arena); noise reaches it here.
+        noise = np.random.default_rng(0)
+        top = 255.0 * self.spec.input_scale
         for batch, width, height in inputs:
-            self.infer(np.zeros((batch, 3, height, width), dtype=np.float32))
+            self.infer(noise.random((batch, 3, height, width), dtype=np.float32) * top)
             if on_input is not None:
                 on_input()
         return [(w, h) for b, w, h in inputs if b == 1]

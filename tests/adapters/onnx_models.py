@@ -70,9 +70,11 @@ def onboard_metadata(layout: str, classes: Sequence[str]) -> Dict[str, str]:
 def hanging_detector(
     path: Path, candidates: np.ndarray, metadata: Optional[Dict[str, str]] = None
 ) -> Path:
-    """A model that outputs ``candidates`` at once for a flat image (the warm-up's zeros)
-    and never, in practice, for a real one: an ONNX Loop of 10¹² × the image's spread
-    (max − min) iterations, run by onnxruntime's own loop. A detector that hangs for real.
+    """A model that outputs ``candidates`` at once for noise (the warm-up's) or a flat
+    image, and never, in practice, for a natural one: an ONNX Loop of 10¹² × max(0,
+    spread − 6 × mean |horizontal neighbour difference|) iterations, run by onnxruntime's
+    own loop. Uniform noise has neighbours a third of its spread apart (no iterations); a
+    photograph's are close (hours). A detector that hangs for real.
     """
     images = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, "h", "w"])
     body = helper.make_graph(
@@ -96,7 +98,15 @@ def hanging_detector(
         helper.make_node("ReduceMax", ["images"], ["high"], keepdims=0),
         helper.make_node("ReduceMin", ["images"], ["low"], keepdims=0),
         helper.make_node("Sub", ["high", "low"], ["spread"]),
-        helper.make_node("Mul", ["spread", "many"], ["trips_f"]),
+        helper.make_node("Slice", ["images", "from_1", "to_end", "axis_w"], ["right"]),
+        helper.make_node("Slice", ["images", "from_0", "to_last", "axis_w"], ["left"]),
+        helper.make_node("Sub", ["right", "left"], ["dx"]),
+        helper.make_node("Abs", ["dx"], ["adx"]),
+        helper.make_node("ReduceMean", ["adx"], ["roughness"], keepdims=0),
+        helper.make_node("Mul", ["roughness", "six"], ["noise_floor"]),
+        helper.make_node("Sub", ["spread", "noise_floor"], ["smooth"]),
+        helper.make_node("Relu", ["smooth"], ["structure"]),
+        helper.make_node("Mul", ["structure", "many"], ["trips_f"]),
         helper.make_node("Cast", ["trips_f"], ["trips"], to=TensorProto.INT64),
         helper.make_node("Loop", ["trips", "true", "start"], ["count"], body=body),
         helper.make_node("Mul", ["count", "zero"], ["nothing"]),
@@ -104,6 +114,12 @@ def hanging_detector(
     ]
     constants = [
         numpy_helper.from_array(np.array(1e12, np.float32), name="many"),
+        numpy_helper.from_array(np.array(6.0, np.float32), name="six"),
+        numpy_helper.from_array(np.array([1], np.int64), name="from_1"),
+        numpy_helper.from_array(np.array([0], np.int64), name="from_0"),
+        numpy_helper.from_array(np.array([2**62], np.int64), name="to_end"),
+        numpy_helper.from_array(np.array([-1], np.int64), name="to_last"),
+        numpy_helper.from_array(np.array([3], np.int64), name="axis_w"),
         numpy_helper.from_array(np.array(True), name="true"),
         numpy_helper.from_array(np.zeros(1, np.float32), name="start"),
         numpy_helper.from_array(np.zeros(1, np.float32), name="zero"),
