@@ -18,7 +18,7 @@ from onboard.adapters.sockets import bind_problem
 from onboard.config import Config
 from onboard.errors import OnboardError
 from onboard.settings import host_port
-from onboard.types import CaptureConfig, RecorderConfig, ZenohConfig
+from onboard.types import CaptureConfig, RecorderConfig, RouterConfig, ZenohConfig
 
 
 def problems(config: Config, models: bool = True) -> List[str]:
@@ -30,6 +30,7 @@ def problems(config: Config, models: bool = True) -> List[str]:
         *_telemetry(config.telemetry.connection),
         *_camera(config.capture),
         *_recorder(config.recorder),
+        *_router(config.router),
     ]
     if models:
         found += _models(config)
@@ -50,8 +51,25 @@ def _tls_files(zenoh: ZenohConfig) -> List[str]:
     return found
 
 
+def _router(router: RouterConfig) -> List[str]:
+    """The roles of a file that configures ``onboard router`` (its unit's ExecStartPre):
+    a user:password file that is missing, or lacks a role's user."""
+    if not (router.vehicles or router.ground_stations or router.usrpwd_dictionary):
+        return []  # a vehicle's file: no router's roles in it
+    from onboard.adapters.zenoh_bus import ZenohBusError
+    from onboard.adapters.zenoh_router import router_entries
+
+    try:
+        router_entries(router)
+    except ZenohBusError as error:
+        return [str(error)]
+    return []
+
+
 def _zenoh_ports(zenoh: ZenohConfig) -> List[str]:
-    found = []
+    found: List[str] = []
+    if zenoh.mode == "client":
+        return found  # a client listens nowhere
     for endpoint in zenoh.listen:
         protocol, _, address = endpoint.partition("/")
         if protocol not in ("tcp", "tls", "ws", "udp", "quic"):

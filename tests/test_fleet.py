@@ -266,3 +266,13 @@ def test_the_router_tells_systemd_it_is_ready_once_it_listens(tmp_path: Path) ->
     assert done.returncode == 0, done.stderr
     assert said[0] == f"READY=1\nSTATUS=listening on {endpoint}\n"
     assert said[1] == "STOPPING=1\n"
+
+
+def test_config_check_finds_what_the_router_would_refuse(tmp_path: Path) -> None:
+    # The router unit's ExecStartPre: a role's user without a line fails before the start.
+    toml = router_toml(tmp_path, free_endpoint())
+    toml.write_text(toml.read_text().replace('"gcs-b"]', '"gcs-b", "gcs-c"]'))
+    done = run_onboard("config", "check", str(toml))
+    assert_one_line_error(done, f"{toml}: router: 'gcs-c' has no user:password line")
+    ok = run_onboard("config", "check", str(router_toml(tmp_path, free_endpoint())))
+    assert ok.returncode == 0, ok.stderr
