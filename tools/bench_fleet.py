@@ -156,7 +156,7 @@ class Station:
     def __init__(self, session: Any) -> None:
         self.session = session
         self.lock = threading.Lock()
-        self.got: List[Tuple[str, int, int, int, bytes]] = []
+        self.got: List[Tuple[str, int, bytes]] = []  # (key, received ns, payload)
         self.subscriber = session.declare_subscriber("onboard/**", self._sample)
 
     def _sample(self, sample: Any) -> None:
@@ -164,7 +164,7 @@ class Station:
         key = str(sample.key_expr)
         data = sample.payload.to_bytes()
         with self.lock:
-            self.got.append((key, now, 0, 0, data))
+            self.got.append((key, now, data))
 
     def close(self) -> None:
         self.subscriber.undeclare()
@@ -175,7 +175,7 @@ class Station:
         with self.lock:
             got = [g for g in self.got if g[1] >= since_ns]
         out = []
-        for key, received, _, _, data in got:
+        for key, received, data in got:
             if not key.endswith("/detections"):
                 continue
             message = json.loads(data)
@@ -185,7 +185,7 @@ class Station:
 
     def keys_with(self, needle: bytes) -> int:
         with self.lock:
-            return sum(1 for g in self.got if needle in g[4])
+            return sum(1 for g in self.got if needle in g[2])
 
 
 def start_vehicle(
