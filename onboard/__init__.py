@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from onboard.images import limit_pixels
+from onboard.adapters import allocator
+
+# Before any thread starts (numpy's, when onboard.images imports it): glibc's malloc set
+# for a long flight (its arena limit holds only for threads not yet started).
+allocator.tune()
+
+from onboard.images import limit_pixels  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -75,27 +75,54 @@ def prepare_input(
     pad_value: float,
     mean: Optional[Sequence[float]] = None,
     std: Optional[Sequence[float]] = None,
+    out: Optional[NDArray[np.float32]] = None,
 ) -> NDArray[np.float32]:
     """A frame as the model input ``[N, 3, H, W]``: resized, placed at the plan's offset
     in the padding (the top-left corner, or the middle), scaled
     (then, for models that want it, less ``mean`` and over ``std`` per channel, in the
     model's channel order). N is 1, or the plan's number of GSD tiles — each the window of
-    the resized frame at its origin, padded where it passes the frame's edge."""
+    the resized frame at its origin, padded where it passes the frame's edge.
+
+    ``out``: a flat float32 buffer to write into when it is large enough (the result is
+    a view of its start, valid until the buffer is written again); else a new array.
+    Each channel is written straight into its plane of the batch: no frame-sized float
+    image in between (a 1280 × 736 input is 11 MB of float32 a copy, and a detector
+    that made two a frame kept the allocator's heap growing in flight).
+    """
     resized = resize_for_plan(image_bgr, plan)
     origins = plan.tiles or ((0, 0),)
     width, height = plan.input_wh
     left, top = plan.offset_xy
-    batch = np.empty((len(origins), 3, height, width), dtype=np.float32)
+    shape = (len(origins), 3, height, width)
+    size = len(origins) * 3 * height * width
+    if out is not None and out.dtype == np.float32 and out.ndim == 1 and len(out) >= size:
+        batch = out[:size].reshape(shape)
+    else:
+        batch = np.empty(shape, dtype=np.float32)
+    # Model channel c takes the frame's channel sources[c] (BGR frames).
+    sources = (2, 1, 0) if channels == "rgb" else (0, 1, 2)
+    scale32 = np.float32(scale)
+    means = None if mean is None else np.asarray(mean, dtype=np.float32)
+    stds = None if std is None else np.asarray(std, dtype=np.float32)
+    pads = np.full(3, np.float32(pad_value) * scale32, dtype=np.float32)
+    if means is not None:
+        pads -= means
+    if stds is not None:
+        pads /= stds
     for index, (x, y) in enumerate(origins):
         window = resized[y : y + height, x : x + width]
-        canvas = np.full((height, width, 3), pad_value, dtype=np.float32)
-        canvas[top : top + window.shape[0], left : left + window.shape[1]] = window
-        if channels == "rgb":
-            canvas = canvas[:, :, ::-1]
-        canvas *= np.float32(scale)
-        if mean is not None:
-            canvas -= np.asarray(mean, dtype=np.float32)
-        if std is not None:
-            canvas /= np.asarray(std, dtype=np.float32)
-        batch[index] = canvas.transpose(2, 0, 1)
+        rows, cols = window.shape[:2]
+        for channel, source in enumerate(sources):
+            plane = batch[index, channel]
+            pad = pads[channel]
+            plane[:top] = pad
+            plane[top + rows :] = pad
+            plane[top : top + rows, :left] = pad
+            plane[top : top + rows, left + cols :] = pad
+            region = plane[top : top + rows, left : left + cols]
+            np.multiply(window[:, :, source], scale32, out=region)
+            if means is not None:
+                region -= means[channel]
+            if stds is not None:
+                region /= stds[channel]
     return batch

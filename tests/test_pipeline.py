@@ -16,10 +16,12 @@ from onboard.pipeline import (
     Georeferencer,
     detect_frame,
     detection_records,
+    frame_plan,
     open_expert,
     process,
     warm_up,
 )
+from onboard.preprocess import prepare_input
 from onboard.types import Frame, Sourced, VehicleState
 from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
 
@@ -71,6 +73,30 @@ def test_warm_up_covers_every_bucket_of_the_adaptive_expert() -> None:
     shapes = bucket_shapes((1280, 720), bev.policy(CONFIG.adaptive))
     assert warm_up(bev, CONFIG) == len(shapes)
     assert warm_up(open_expert("baseline", CONFIG), CONFIG) == 1
+
+
+def test_after_the_warm_up_every_frame_reuses_the_detectors_input_memory() -> None:
+    # An input tensor a frame (11 MB of float32 for the baseline's 1280 x 736) kept the
+    # allocator's heap growing after READY=1; the warm-up grows one buffer to the
+    # largest input instead, and each frame's tensor is written into it.
+    image = np.random.default_rng(3).integers(0, 256, (720, 1280, 3), dtype=np.uint8)
+    for expert in ("bev", "baseline"):
+        detector = open_expert(expert, CONFIG)
+        warm_up(detector, CONFIG)
+        tensors = [
+            detector.prepare(image, frame_plan(detector, (1280, 720), altitude_m, CONFIG))
+            for altitude_m in (3.0, 12.0, 40.0, 100.0, 120.0)
+        ]
+        assert (len({t.shape for t in tensors}) > 1) == (expert == "bev")  # its buckets
+        first = tensors[0]
+        assert all(np.shares_memory(t, first) for t in tensors)
+        # The last frame's input is what the model gets: the buffer holds it, unchanged.
+        spec = detector.spec
+        plan = frame_plan(detector, (1280, 720), 120.0, CONFIG)
+        expected = prepare_input(
+            image, plan, spec.channels, spec.input_scale, spec.pad_value, spec.mean, spec.std
+        )
+        np.testing.assert_array_equal(tensors[-1], expected)
 
 
 def _state(altitude_agl_m: float) -> VehicleState:

@@ -2,7 +2,7 @@
 tells systemd it is ready, and its growth.
 
     python3 tools/dev.py bench soak [--command sim|run] [--minutes 10] [--every-s 10]
-                                    [--start-at-s 0] [--json]
+                                    [--start-at-s 0] [--malloc onboard|glibc] [--json]
 
 `onboard sim` runs as systemd would run the service: a child process with
 ``$NOTIFY_SOCKET`` on an AF_UNIX socket this benchmark binds, so that "ready" is
@@ -20,6 +20,10 @@ benchmark at 10 frames a second (the survey's frames rendered once, one per seco
 of flight, looped; OpenCV reads it as it reads a camera's stream). The frames do
 not follow the telemetry's flight second by second; the memory does not depend on
 it.
+
+``--malloc glibc`` runs the service with glibc's malloc as it comes
+(``ONBOARD_MALLOC=glibc``) instead of as :mod:`onboard.adapters.allocator` sets it
+(a fixed mmap threshold, two arenas): what the setting changes.
 Prints the RSS at start, at READY=1, each sample, the peak (``VmHWM``), and
 the growth after ready: (last − at ready) / at ready, and (max − at ready) /
 at ready. Goal: within 2 % over 10 minutes. Asserts nothing.
@@ -110,7 +114,9 @@ def survey_jpegs(start_at_s: float, seconds: int = 300) -> List[bytes]:
     return frames
 
 
-def soak(minutes: float, every_s: float, start_at_s: float, command: str = "sim") -> Dict[str, Any]:
+def soak(
+    minutes: float, every_s: float, start_at_s: float, command: str = "sim", malloc: str = "onboard"
+) -> Dict[str, Any]:
     name = f"@onboard-soak-{uuid.uuid4().hex}"
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     listener.bind("\0" + name[1:])
@@ -142,6 +148,9 @@ def soak(minutes: float, every_s: float, start_at_s: float, command: str = "sim"
         if command == "sim":
             argv += ["--start-at-s", f"{start_at_s:g}"]
         env = {**os.environ, "NOTIFY_SOCKET": name, "PYTHONUNBUFFERED": "1"}
+        env.pop("ONBOARD_MALLOC", None)
+        if malloc == "glibc":
+            env["ONBOARD_MALLOC"] = "glibc"
         started = time.monotonic()
         process = subprocess.Popen(
             argv, env=env, cwd=str(ROOT), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
@@ -186,6 +195,7 @@ def soak(minutes: float, every_s: float, start_at_s: float, command: str = "sim"
     highest = max(s["VmRSS"] for s in samples)
     return {
         "command": command,
+        "malloc": malloc,
         "minutes": minutes,
         "start_at_s": start_at_s,
         "rss_at_start_mb": at_start,
@@ -207,22 +217,30 @@ CAMERAS = {
 }
 
 
+MALLOC = {
+    "onboard": "fixed mmap threshold 256 KiB, 2 arenas",
+    "glibc": "glibc's defaults",
+}
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="bench soak", description=__doc__.split("\n")[0])
     parser.add_argument("--command", choices=["sim", "run"], default="sim")
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--every-s", type=float, default=10.0)
     parser.add_argument("--start-at-s", type=float, default=0.0)
+    parser.add_argument("--malloc", choices=["onboard", "glibc"], default="onboard")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if not (args.minutes > 0 and args.every_s > 0 and args.start_at_s >= 0):
         parser.exit(2, "bench soak: --minutes and --every-s must be > 0, --start-at-s >= 0\n")
     print(
         f"bench soak: onboard {args.command} for {args.minutes:g} min after READY=1 (flight "
-        f"from {args.start_at_s:g} s{CAMERAS[args.command]}), RSS every {args.every_s:g} s",
+        f"from {args.start_at_s:g} s{CAMERAS[args.command]}; malloc: {MALLOC[args.malloc]}), "
+        f"RSS every {args.every_s:g} s",
         flush=True,
     )
-    result = soak(args.minutes, args.every_s, args.start_at_s, args.command)
+    result = soak(args.minutes, args.every_s, args.start_at_s, args.command, args.malloc)
     print(
         f"  RSS at start {result['rss_at_start_mb']:.0f} MB; READY=1 after "
         f"{result['ready_after_s']:.1f} s at {result['rss_at_ready_mb']:.0f} MB; "

@@ -284,6 +284,9 @@ class OnnxDetector:
         # Fixed for the session's life: worked out once, not per frame.
         self.thresholds = self.class_thresholds()
         self._output_names = [o.name.lower() for o in self.session.get_outputs()]
+        #: The input tensors' memory, reused frame after frame (grown to the largest
+        #: input, which the warm-up reaches before the flight): a frame allocates none.
+        self._input_buffer = np.empty(0, dtype=np.float32)
 
     def _open_session(self) -> Any:
         """An onnxruntime session of the configured providers (those this build has), with
@@ -442,10 +445,25 @@ class OnnxDetector:
     # -- one frame ---------------------------------------------------------------------
 
     def prepare(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.float32]:
-        """Resize, pad and normalise a frame into the model's NCHW float input."""
+        """Resize, pad and normalise a frame into the model's NCHW float input.
+
+        The tensor is this detector's input buffer, valid until the next ``prepare``: one
+        thread runs a detector's frames (the service's detector thread), one at a time.
+        """
         spec = self.spec
+        width, height = plan.input_wh
+        size = max(1, len(plan.tiles)) * 3 * width * height
+        if len(self._input_buffer) < size:
+            self._input_buffer = np.empty(size, dtype=np.float32)
         return prepare_input(
-            image_bgr, plan, spec.channels, spec.input_scale, spec.pad_value, spec.mean, spec.std
+            image_bgr,
+            plan,
+            spec.channels,
+            spec.input_scale,
+            spec.pad_value,
+            spec.mean,
+            spec.std,
+            self._input_buffer,
         )
 
     def infer(self, tensor: NDArray[np.float32]) -> List[NDArray[np.float32]]:
@@ -611,9 +629,18 @@ class OnnxDetector:
         # candidates, so the first real frames grew the memory by what decoding them
         # needs (+40 MB after READY=1 with zeros, bench arena); noise reaches it here.
         noise = np.random.default_rng(0)
-        top = 255.0 * self.spec.input_scale
+        top = np.float32(255.0 * self.spec.input_scale)
+        # In the input buffer that the frames reuse, grown here to the largest input.
+        largest = max((b * 3 * w * h for b, w, h in inputs), default=0)
+        if len(self._input_buffer) < largest:
+            self._input_buffer = np.empty(largest, dtype=np.float32)
         for batch, width, height in inputs:
-            self.infer(noise.random((batch, 3, height, width), dtype=np.float32) * top)
+            tensor = self._input_buffer[: batch * 3 * height * width].reshape(
+                batch, 3, height, width
+            )
+            noise.random(dtype=np.float32, out=tensor)
+            tensor *= top
+            self.infer(tensor)
             if on_input is not None:
                 on_input()
         return [(w, h) for b, w, h in inputs if b == 1]
