@@ -211,7 +211,10 @@ def track_records(tracks: TrackerState, t_ns: int) -> List[Dict[str, Any]]:
     common = np.nan_to_num(tracks.georef_sigma_m[rows], nan=0.0)
     sigma = np.sqrt(np.maximum(largest, 0.0) + common**2)
     speed = np.hypot(x[:, 2], x[:, 3])
-    course = np.degrees(np.arctan2(x[:, 3], x[:, 2])) % 360.0
+    # One at a time with the C library's atan2, a pure function of its inputs: numpy's
+    # vectorised arctan2 gave courses that differed in the last bit between two replays
+    # of one log, from velocities that were the same to the bit.
+    course = [math.degrees(math.atan2(e, n)) % 360.0 for n, e in x[:, 2:4].tolist()]
     classes = tracks.class_index()[rows]
     names = [tracks.vocabulary[c] for c in classes.tolist()]
     boxes = tracks.boxes[rows]
@@ -229,7 +232,7 @@ def track_records(tracks: TrackerState, t_ns: int) -> List[Dict[str, Any]]:
         x[:, 2].tolist(),
         x[:, 3].tolist(),
         speed.tolist(),
-        course.tolist(),
+        course,
         first,
         last,
         tracks.frames_seen[rows].tolist(),
