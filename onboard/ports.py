@@ -177,7 +177,8 @@ class Sources:
 
     ``open_link(telemetry, raw_listeners)`` and ``open_camera(slot)`` return async context
     managers (entered by the service, in order). ``timing`` None: live — the plan inputs
-    the event loop last published, the state once telemetry has reached the exposure.
+    at the exposure as known when the frame is taken, the state once telemetry has
+    reached the exposure.
     ``lossless``: the camera waits for the detector instead of replacing frames (a log).
     """
 

@@ -1,19 +1,19 @@
 """The onboard service: frames in, detections out — one task group, one way through.
 
     camera ─▶ latest-frame slot ─▶ detector thread: pipeline.process ─▶ publish queue ─▶ sinks
-    MAVLink link ─▶ Telemetry ─▶ (plan inputs; state at exposure)           ▲ status
+    MAVLink link ─▶ Telemetry ─▶ (plan inputs at exposure; state at exposure) ▲ status
 
 Built by :func:`onboard.app.build_service` (the one place that wires it), never
 by hand. The detector thread takes the newest frame and runs
 :func:`onboard.pipeline.process` on it — the one path a frame takes — with the
-plan inputs the event loop last published and, after inference, the state
-interpolated at the exposure (waiting, while attitude streams but is behind,
-at most ``telemetry_wait_ms``); a source that times its own frames (a log)
-says where both come from instead. Tasks (named, in one
-:class:`~onboard.runtime.TaskGroup`):
+plan inputs at the exposure as telemetry knows it when the frame is taken and,
+after inference, the state interpolated at the exposure (waiting, while
+attitude streams but is behind, at most ``telemetry_wait_ms``); a source that
+times its own frames (a log) says where both come from instead. Tasks (named,
+in one :class:`~onboard.runtime.TaskGroup`):
 
-- ``telemetry`` — publishes the plan inputs every 50 ms and notes changes of
-  the link's state (its reader thread and TIMESYNC tasks belong to the link);
+- ``telemetry`` — notes changes of the link's state (its reader thread and
+  TIMESYNC tasks belong to the link);
 - ``capture`` — notes the camera's events (it reopens a lost source itself);
 - ``detection`` — takes each processed frame of the detector thread, counts
   it and queues its ``detections`` and ``tracks`` messages;
@@ -124,8 +124,6 @@ class Service:
         self.started_ns = 0
         self.stopping = False
         self.events: List[str] = []
-        #: (off-nadir deg, altitude above ground m) for the detector thread's expert and plan.
-        self._plan_inputs: PlanInputs = (None, None)
         self._wait_ns = int(config.service.telemetry_wait_ms * 1e6)
         self._link: Optional[Link] = None
         self._camera: Optional[Camera] = None
@@ -176,6 +174,13 @@ class Service:
 
     # -- the detector thread ---------------------------------------------------------------
 
+    def _plan_inputs(self, frame: Frame) -> PlanInputs:
+        """The off-nadir angle and altitude at the exposure, as known when the detector takes
+        the frame (interpolated, or extrapolated a little where telemetry has not yet reached
+        the exposure): what the frame's expert and plan come from."""
+        state = self.telemetry.state_at(frame.t_local_ns)
+        return (state.off_nadir_deg, state.altitude_agl_m)
+
     def _live_state(self, frame: Frame) -> VehicleState:
         """The state at the exposure once telemetry has reached it (bounded wait)."""
         deadline_ns = self.clock_ns() + self._wait_ns
@@ -187,11 +192,9 @@ class Service:
         timing = self.sources.timing
         telemetry = self.telemetry
         if timing is None:
-            # One tuple, swapped whole by the loop: read without a lock.
-            plan_inputs = self._plan_inputs
             return process(
                 frame,
-                plan_inputs,
+                self._plan_inputs(frame),
                 lambda: self._live_state(frame),
                 self.experts,
                 self.georeferencer,
@@ -239,17 +242,12 @@ class Service:
 
     # -- tasks ------------------------------------------------------------------------------
 
-    def _refresh_plan_inputs(self) -> None:
-        state = self.telemetry.state_at(self.clock_ns())
-        self._plan_inputs = (state.off_nadir_deg, state.altitude_agl_m)
-
     async def _detection_task(self) -> None:
         """Processed frames of the detector thread, in order: counted, their message queued."""
         loop = asyncio.get_event_loop()
         worker = threading.Thread(
             target=self._detector_thread, args=(loop,), name="detector", daemon=True
         )
-        self._refresh_plan_inputs()
         worker.start()
         try:
             while True:
@@ -262,7 +260,6 @@ class Service:
                     self.last_error = f"frame {frame.index}: {type(error).__name__}: {error}"
                     log.warning("%s", self.last_error)
                     continue
-                self._refresh_plan_inputs()
                 result = done.result
                 self.stats.add(
                     FrameStat(
@@ -320,26 +317,21 @@ class Service:
                 return
 
     async def _telemetry_task(self) -> None:
-        """Keeps the detector thread's plan inputs fresh (also when no frame comes), and notes
-        each change of the link's state."""
+        """Notes each change of the link's state."""
         assert self._link is not None
         previous = None
         events_seen = 0
-        tick = 0
         while True:
-            self._refresh_plan_inputs()
-            if tick % 4 == 0:
-                health = self._link.health()
-                # Locks and re-locks since the last look (the history keeps the last 20).
-                unseen = min(health.event_count - events_seen, len(health.events))
-                for event in health.events[len(health.events) - unseen :]:
-                    self._event(event)
-                events_seen = health.event_count
-                if health.state != previous:
-                    self._event(f"autopilot link {health.state}")
-                    previous = health.state
-            tick += 1
-            await asyncio.sleep(0.05)
+            health = self._link.health()
+            # Locks and re-locks since the last look (the history keeps the last 20).
+            unseen = min(health.event_count - events_seen, len(health.events))
+            for event in health.events[len(health.events) - unseen :]:
+                self._event(event)
+            events_seen = health.event_count
+            if health.state != previous:
+                self._event(f"autopilot link {health.state}")
+                previous = health.state
+            await asyncio.sleep(0.2)
 
     async def _vehicle_task(self) -> None:
         """The ``telemetry`` message at ``[service] telemetry_hz``."""

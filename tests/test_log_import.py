@@ -32,13 +32,22 @@ from tests.adapters.harness import free_udp_port
 from tests.helpers import assert_one_line_error, assert_second_reader_passes, run_onboard
 
 START_AT_S = 85.0  # the end of the survey leg: nadir, cars below
+ATTITUDE_ID = 30
+GIMBAL_STATUS_ID = 285  # GIMBAL_DEVICE_ATTITUDE_STATUS
+
+
+def message_id(packet: bytes) -> int:
+    """A MAVLink packet's message id (v2: 24 bits after its header, v1: one byte)."""
+    if packet[:1] == b"\xfd" and len(packet) >= 10:
+        return int.from_bytes(packet[7:10], "little")
+    return packet[5] if packet[:1] == b"\xfe" and len(packet) >= 6 else -1
 
 
 class Flight:
     """A few seconds of the simulated flight: its autopilot's packets (UNIX receive time,
     bytes) and, per camera frame, (UNIX exposure time, true state, image)."""
 
-    def __init__(self, seconds: float = 4.0, frame_hz: float = 4.0) -> None:
+    def __init__(self, frame_count: int = 14, frame_hz: float = 4.0) -> None:
         port = free_udp_port()
         receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         receiver.bind(("127.0.0.1", port))
@@ -50,24 +59,40 @@ class Flight:
         camera = SyntheticCamera(config.camera, Scene(autopilot.flight.terrain, 0), seed=0)
         self.packets: List[Tuple[float, bytes]] = []
         self.frames: List[Tuple[float, Any, np.ndarray]] = []
-        started = time.time()
-        next_frame = started + 0.5
+        exposures: List[Tuple[float, Any]] = []
+        # The camera starts half a second after the autopilot's attitude and gimbal first
+        # came (however long a busy machine takes to start its thread), as on a vehicle
+        # whose camera is switched on in flight.
+        waiting = {ATTITUDE_ID, GIMBAL_STATUS_ID}
+        next_frame = float("inf")
+        deadline = time.time() + 30.0
         try:
-            while time.time() - started < seconds:
+            # And the packets of half a second more after the last frame.
+            end = float("inf")
+            while time.time() < min(end, deadline):
                 try:
                     data = receiver.recv(65536)
                     self.packets.append((time.time(), data))
+                    if waiting:
+                        waiting.discard(message_id(data))
+                        if not waiting:
+                            next_frame = time.time() + 0.5
                 except socket.timeout:
                     pass
                 if time.time() >= next_frame:
-                    now = time.time()
-                    state = autopilot.truth(time.monotonic_ns())
-                    self.frames.append((now, state, camera.render_state(state).image))
+                    exposures.append((time.time(), autopilot.truth(time.monotonic_ns())))
                     next_frame += 1.0 / frame_hz
+                    if len(exposures) == frame_count:
+                        next_frame, end = float("inf"), time.time() + 0.5
         finally:
             autopilot.stop()
             thread.join(5.0)
             receiver.close()
+        # Rendered afterwards: a render takes a good part of a second on a slow machine, and
+        # packets waiting in the socket meanwhile would be stamped late (a tlog unlike any
+        # ground station's, its gimbal messages older than the frame after them).
+        assert len(exposures) == frame_count, f"the autopilot's state is incomplete: {waiting}"
+        self.frames = [(t_s, state, camera.render_state(state).image) for t_s, state in exposures]
         self.frame_hz = frame_hz
 
     def write_tlog(self, path: Path) -> Path:

@@ -10,6 +10,7 @@ import io
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -66,9 +67,9 @@ def loopback_toml(folder: Path, config: Config, extra: str = "") -> Path:
     return toml
 
 
-def start_sim(toml: Path, until_s: float) -> Any:
+def start_sim(toml: Path, until_s: float, frames: int = 1) -> Any:
     """`onboard sim` as a user starts it, returned once its status says ``until_s`` flown
-    with frames processed."""
+    and at least ``frames`` processed (however slowly a busy machine gets there)."""
     process = subprocess.Popen(
         [
             sys.executable,
@@ -93,7 +94,13 @@ def start_sim(toml: Path, until_s: float) -> Any:
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline:
         line = process.stdout.readline()
-        if line.startswith("t+") and float(line[2:7]) >= until_s and "frames 0 " not in line:
+        processed = re.search(r" frames (\d+) ", line)
+        if (
+            line.startswith("t+")
+            and float(line[2:7]) >= until_s
+            and processed
+            and int(processed.group(1)) >= frames
+        ):
             break
     return process
 
@@ -221,8 +228,10 @@ def test_experts_follow_the_gimbal_with_reasons() -> None:
     assert experts == {"bev", "baseline"}
     limit = config.experts.bev_max_off_nadir_deg + config.experts.hysteresis_deg
     for message in seen:
-        # The expert was chosen from the state known when the frame was taken; the message
-        # carries the state interpolated at the exposure, a fraction of a second earlier.
+        # The expert was chosen from the state at the exposure as known when the frame was
+        # taken (extrapolated at most max_extrapolation_ms, 300 ms: the sweep's 3.8°/s at
+        # most moves the gimbal 1.1° in that time); the message carries the state
+        # interpolated there after inference.
         off_nadir = message["vehicle"]["off_nadir_deg"]
         reason = message["expert"]["reason"]
         if reason.startswith("off-nadir "):

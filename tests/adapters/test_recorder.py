@@ -162,7 +162,8 @@ def test_files_rotate_by_duration_or_size_and_each_reads_whole(
 def test_after_sigkill_the_log_reads_up_to_its_last_chunk(tmp_path: Path) -> None:
     recorder = f'[recorder]\ndirectory = "{tmp_path / "runs"}"\nflush_s = 0.5\n'
     toml = loopback_toml(tmp_path, loopback_config(), recorder)
-    process = start_sim(toml, until_s=4.0)
+    # A dozen frames done: a second at most is lost (flush_s 0.5), the rest is in the log.
+    process = start_sim(toml, until_s=4.0, frames=12)
     killed_ns = time.monotonic_ns()
     process.send_signal(signal.SIGKILL)
     process.wait(timeout=30)
