@@ -108,3 +108,62 @@ def test_dev_onboard_asks_for_the_service_dependencies_only(
     monkeypatch.setattr(dev.os, "execv", lambda *args: None)
     dev.cmd_onboard(["sim"])
     assert asked == [(dev.DEFAULT_VENV, dev.base_python())]
+
+
+def test_the_long_steps_run_side_by_side_each_output_whole_and_in_order(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """Real processes, two at once: the first waits for a file the second writes (one by
+    one it would give up); its lines come together, after the second's, which ended first;
+    results in the steps' order, a failure reported as such."""
+    flag = tmp_path / "flag"
+    first = (
+        "import pathlib, sys, time\n"
+        f"flag = pathlib.Path({str(flag)!r})\n"
+        "print('first 0', flush=True)\n"
+        "deadline = time.monotonic() + 60\n"
+        "while not flag.exists() and time.monotonic() < deadline:\n"
+        "    time.sleep(0.05)\n"
+        "time.sleep(1.5)\n"
+        "print('first 1', flush=True)\n"
+        "sys.exit(0 if flag.exists() else 1)\n"
+    )
+    second = f"import pathlib; pathlib.Path({str(flag)!r}).touch(); print('second'); exit(3)"
+    steps = [
+        ("first", [sys.executable, "-c", first]),
+        ("second", [sys.executable, "-c", second]),
+        ("third", [sys.executable, "-c", "print('third')"]),
+    ]
+    results = dev.run_steps_at_once(steps, 2)
+    assert [(name, ok) for name, ok, _ in results] == [
+        ("first", True),
+        ("second", False),
+        ("third", True),
+    ]
+    out = capfd.readouterr().out
+    blocks = {block.split(":", 1)[0]: block for block in out.split("\n=== ")[1:]}
+    assert set(blocks) == {"first", "second", "third"}
+    assert "first 0\nfirst 1\n" in blocks["first"]
+    assert "second" in blocks["second"].split("\n", 1)[1]
+    assert "first" not in blocks["second"].split("\n", 1)[1]
+    assert out.index("=== second") < out.index("=== first")
+
+
+@pytest.mark.parametrize("text", ["0", "two", "-1"])
+def test_a_bad_number_of_check_jobs_is_one_line(text: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("ONBOARD_CHECK_JOBS", text)
+    with pytest.raises(dev.DevError) as caught:
+        dev.check_jobs()
+    assert "ONBOARD_CHECK_JOBS" in str(caught.value)
+    assert "\n" not in str(caught.value)
+
+
+def test_check_jobs_default_to_two_on_two_cores(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("ONBOARD_CHECK_JOBS", raising=False)
+    monkeypatch.setattr(dev.os, "cpu_count", lambda: 2)
+    assert dev.check_jobs() == 2
+    monkeypatch.setattr(dev.os, "cpu_count", lambda: 1)
+    assert dev.check_jobs() == 1
+    monkeypatch.setenv("ONBOARD_CHECK_JOBS", "1")
+    monkeypatch.setattr(dev.os, "cpu_count", lambda: 2)
+    assert dev.check_jobs() == 1

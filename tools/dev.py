@@ -41,6 +41,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import List, Optional, Sequence, Tuple
@@ -345,14 +346,72 @@ def cmd_script(prefix: str, args: Sequence[str]) -> int:
     return 0  # not reached
 
 
+#: How many of the check's long steps run at once (``ONBOARD_CHECK_JOBS``): the two test
+#: suites and mypy on two cores, one by one on one.
+CHECK_JOBS_VARIABLE = "ONBOARD_CHECK_JOBS"
+
+
+def check_jobs() -> int:
+    """``$ONBOARD_CHECK_JOBS``, else 2 where there are two cores or more, else 1."""
+    text = os.environ.get(CHECK_JOBS_VARIABLE, "")
+    if text:
+        try:
+            jobs = int(text)
+        except ValueError:
+            jobs = 0
+        if jobs < 1:
+            raise DevError(f"${CHECK_JOBS_VARIABLE} is {text!r}: a whole number, 1 or more")
+        return jobs
+    return 2 if (os.cpu_count() or 1) >= 2 else 1
+
+
 def run_step(name: str, argv: Sequence[str]) -> Tuple[str, bool, float]:
+    """One step, its output as it comes."""
     print(f"\n=== {name}: {' '.join(argv)}", flush=True)
     started = time.monotonic()
     ok = subprocess.run(list(argv), cwd=ROOT, check=False).returncode == 0
     return name, ok, time.monotonic() - started
 
 
+def run_steps_at_once(
+    steps: Sequence[Tuple[str, List[str]]], jobs: int
+) -> List[Tuple[str, bool, float]]:
+    """Up to ``jobs`` steps at a time, each one's output kept in a file and printed whole
+    when it ends (so that two suites' lines never interleave); results in ``steps``'
+    order."""
+    if jobs <= 1:
+        return [run_step(name, argv) for name, argv in steps]
+    results: List[Optional[Tuple[str, bool, float]]] = [None] * len(steps)
+    waiting = list(enumerate(steps))
+    running: List[Tuple[int, subprocess.Popen[bytes], Path, float]] = []
+    with tempfile.TemporaryDirectory(prefix="onboard-check-") as folder:
+        while waiting or running:
+            while waiting and len(running) < jobs:
+                index, (name, argv) = waiting.pop(0)
+                say(f"started: {name}")
+                log = Path(folder) / f"{index}.log"
+                with open(log, "wb") as output:  # the child keeps its own descriptor
+                    process = subprocess.Popen(
+                        list(argv), cwd=ROOT, stdout=output, stderr=subprocess.STDOUT
+                    )
+                running.append((index, process, log, time.monotonic()))
+            time.sleep(0.5)
+            for entry in list(running):
+                index, process, log, started = entry
+                if process.poll() is None:
+                    continue
+                running.remove(entry)
+                name, argv = steps[index]
+                print(f"\n=== {name}: {' '.join(argv)}", flush=True)
+                with open(log, "rb") as output:
+                    shutil.copyfileobj(output, sys.stdout.buffer)
+                sys.stdout.flush()
+                results[index] = (name, process.returncode == 0, time.monotonic() - started)
+    return [result for result in results if result is not None]
+
+
 def cmd_check() -> int:
+    jobs = check_jobs()
     default_python = str(ensure_venv(DEFAULT_VENV, base_python(), CHECK_EXTRAS))
     default_version = ".".join(str(v) for v in sys.version_info[:3])
     python38_problem: Optional[str] = None
@@ -378,7 +437,7 @@ def cmd_check() -> int:
     except DevError as error:
         mcap_check_problem = str(error)
     lint_targets = ["onboard", "tools", "tests"]
-    steps: List[Tuple[str, List[str]]] = [
+    quick: List[Tuple[str, List[str]]] = [
         ("ruff check (py38 rules)", [default_python, "-m", "ruff", "check", "."]),
         ("ruff format", [default_python, "-m", "ruff", "format", "--check", "."]),
         (
@@ -397,19 +456,24 @@ def cmd_check() -> int:
             [default_python, "-m", "tools.jetson_wheels"],
         ),
     ]
+    # mypy first: beside the 3.8 suite, and the default suite starts when it ends.
+    long: List[Tuple[str, List[str]]] = []
     if python38:
-        steps += [
+        long += [
             ("mypy (python_version 3.8)", [python38, "-m", "mypy"]),
             ("pytest on Python 3.8", [python38, "-m", "pytest", "-p", "no:cacheprovider"]),
         ]
     if not default_is_38():
-        steps.append(
+        long.append(
             (
                 f"pytest on Python {default_version}",
                 [default_python, "-m", "pytest", "-p", "no:cacheprovider"],
             )
         )
-    results = [run_step(name, argv) for name, argv in steps]
+    results = [run_step(name, argv) for name, argv in quick]
+    if jobs > 1:
+        say(f"the {len(long)} long steps, {jobs} at a time (${CHECK_JOBS_VARIABLE}=1: one by one)")
+    results += run_steps_at_once(long, jobs)
     print("\n=== summary", flush=True)
     for name, ok, seconds in results:
         print(f"  {'ok    ' if ok else 'FAILED'} {name} ({seconds:.1f} s)")
