@@ -160,13 +160,19 @@ def installed_extras(stamp_text: str) -> Tuple[str, ...]:
     return ()
 
 
+#: pip's install, quiet and without compiling every module it unpacks (torch's alone is
+#: thousands, half of its install time): a module is compiled when first imported.
+PIP_INSTALL = ("pip", "install", "--quiet", "--no-compile")
+
+
 def pip_install(venv: Path, extras: Sequence[str]) -> None:
     target = f"{ROOT}[{','.join(extras)}]" if extras else str(ROOT)
     what = f"onboard-detector[{','.join(extras)}]" if extras else "onboard-detector"
     note = " (a few minutes on a fresh machine: torch is large)" if "train" in extras else ""
     say(f"installing {what} into {venv.name}{note}")
+    started = time.monotonic()
     installed = subprocess.run(
-        [str(venv_python(venv)), "-m", "pip", "install", "--quiet", "-e", target],
+        [str(venv_python(venv)), "-m", *PIP_INSTALL, "-e", target],
         cwd=ROOT,
         check=False,
     )
@@ -180,9 +186,7 @@ def pip_install(venv: Path, extras: Sequence[str]) -> None:
             [
                 str(venv_python(venv)),
                 "-m",
-                "pip",
-                "install",
-                "--quiet",
+                *PIP_INSTALL,
                 "--no-deps",
                 DEEPFOREST,
                 MAVPROXY,
@@ -195,6 +199,7 @@ def pip_install(venv: Path, extras: Sequence[str]) -> None:
                 f"installing {DEEPFOREST} and {MAVPROXY} into {venv.name} failed (pip's "
                 "output is above)"
             )
+    say(f"{venv.name}: installed in {time.monotonic() - started:.0f} s")
 
 
 def ensure_venv(venv: Path, python: str, extras: Sequence[str] = ()) -> Path:
@@ -234,6 +239,7 @@ def ensure_exports() -> Path:
     stamp = EXPORTS_DIR / STAMP_NAME
     if stamp.exists() and stamp.read_text() == wanted and (EXPORTS_DIR / "exports.json").exists():
         return EXPORTS_DIR
+    started = time.monotonic()
     venv_stamp = ULTRALYTICS_VENV / STAMP_NAME
     if not (venv_stamp.exists() and venv_stamp.read_text() == wanted):
         if ULTRALYTICS_VENV.exists():
@@ -245,9 +251,7 @@ def ensure_exports() -> Path:
             [
                 str(venv_python(ULTRALYTICS_VENV)),
                 "-m",
-                "pip",
-                "install",
-                "--quiet",
+                *PIP_INSTALL,
                 *ULTRALYTICS_PACKAGES,
             ],
             check=False,
@@ -269,6 +273,7 @@ def ensure_exports() -> Path:
     if made.returncode != 0:
         raise DevError(f"the ultralytics exports failed: {made.stderr.strip()[-400:]}")
     stamp.write_text(wanted)
+    say(f"the ultralytics exports: made in {time.monotonic() - started:.0f} s")
     return EXPORTS_DIR
 
 
@@ -365,6 +370,12 @@ def check_jobs() -> int:
     return 2 if (os.cpu_count() or 1) >= 2 else 1
 
 
+def elapsed(started: float) -> str:
+    """Minutes and seconds since ``started`` (time.monotonic())."""
+    minutes, seconds = divmod(int(time.monotonic() - started), 60)
+    return f"{minutes} min {seconds:02d} s in all"
+
+
 def run_step(name: str, argv: Sequence[str]) -> Tuple[str, bool, float]:
     """One step, its output as it comes."""
     print(f"\n=== {name}: {' '.join(argv)}", flush=True)
@@ -412,6 +423,7 @@ def run_steps_at_once(
 
 def cmd_check() -> int:
     jobs = check_jobs()
+    started = time.monotonic()
     default_python = str(ensure_venv(DEFAULT_VENV, base_python(), CHECK_EXTRAS))
     default_version = ".".join(str(v) for v in sys.version_info[:3])
     python38_problem: Optional[str] = None
@@ -436,6 +448,7 @@ def cmd_check() -> int:
         os.environ[MCAP_CHECK_VARIABLE] = str(ensure_mcap_check(DEFAULT_VENV))
     except DevError as error:
         mcap_check_problem = str(error)
+    setup_s = time.monotonic() - started
     lint_targets = ["onboard", "tools", "tests"]
     quick: List[Tuple[str, List[str]]] = [
         ("ruff check (py38 rules)", [default_python, "-m", "ruff", "check", "."]),
@@ -475,6 +488,7 @@ def cmd_check() -> int:
         say(f"the {len(long)} long steps, {jobs} at a time (${CHECK_JOBS_VARIABLE}=1: one by one)")
     results += run_steps_at_once(long, jobs)
     print("\n=== summary", flush=True)
+    print(f"  (the environments, the exports and the second MCAP reader: {setup_s:.1f} s)")
     for name, ok, seconds in results:
         print(f"  {'ok    ' if ok else 'FAILED'} {name} ({seconds:.1f} s)")
     if python38_problem:
@@ -494,9 +508,9 @@ def cmd_check() -> int:
         total = (
             len(results) + bool(python38_problem) + bool(exports_problem) + bool(mcap_check_problem)
         )
-        print(f"check: {len(failed)} of {total} steps failed")
+        print(f"check: {len(failed)} of {total} steps failed ({elapsed(started)})")
         return 1
-    print(f"check: every step succeeded ({len(results)} steps)")
+    print(f"check: every step succeeded ({len(results)} steps, {elapsed(started)})")
     return 0
 
 
