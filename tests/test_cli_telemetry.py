@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from typing import List
+from typing import List, Tuple
 
 import pytest
 
@@ -13,8 +13,11 @@ from tests.adapters.harness import free_udp_port
 from tests.helpers import ROOT, assert_one_line_error, run_onboard
 
 
-def start_sim(port: int, *args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
+def start_sim(port: int, *args: str) -> Tuple[subprocess.Popen[str], str]:
+    """`onboard sim-autopilot` flying until stopped (SIGTERM, the tests' `stop`), and its
+    first line, returned once it says it is sending: on a busy machine its start alone can
+    take seconds, more than a short `onboard telemetry` waits."""
+    sim = subprocess.Popen(
         [
             sys.executable,
             "-m",
@@ -22,6 +25,8 @@ def start_sim(port: int, *args: str) -> subprocess.Popen[str]:
             "sim-autopilot",
             "--mavlink",
             f"udpout:127.0.0.1:{port}",
+            "--duration",
+            "120",
             *args,
         ],
         cwd=ROOT,
@@ -29,12 +34,23 @@ def start_sim(port: int, *args: str) -> subprocess.Popen[str]:
         stderr=subprocess.PIPE,
         text=True,
     )
+    assert sim.stdout is not None
+    first = sim.stdout.readline()
+    assert first.startswith("sim-autopilot: "), (first, sim.stderr.read() if sim.stderr else "")
+    return sim, first
+
+
+def stop(sim: subprocess.Popen[str]) -> str:
+    """Ends the simulated flight as systemd would; its whole output after the first line."""
+    sim.terminate()
+    out, _ = sim.communicate(timeout=30)
+    return out
 
 
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
 def test_telemetry_json_lines_from_a_simulated_autopilot(backend: str) -> None:
     port = free_udp_port()
-    sim = start_sim(port, "--duration", "8", "--start-at-s", "20", "--profile", "px4")
+    sim, first = start_sim(port, "--start-at-s", "20", "--profile", "px4")
     try:
         done = run_onboard(
             "telemetry",
@@ -43,13 +59,13 @@ def test_telemetry_json_lines_from_a_simulated_autopilot(backend: str) -> None:
             "--backend",
             backend,
             "--duration",
-            "4",
+            "5",
             "--json",
             "--rate-hz",
             "4",
         )
     finally:
-        sim.wait(20)
+        summary = stop(sim)
     assert done.returncode == 0, done.stderr
     records = [json.loads(line) for line in done.stdout.splitlines()]
     assert len(records) >= 10
@@ -72,16 +88,17 @@ def test_telemetry_json_lines_from_a_simulated_autopilot(backend: str) -> None:
     assert last["off_nadir_deg"] == pytest.approx(0.0, abs=0.5)
     assert last["clock_offset_ns"] is not None
     assert sim.returncode == 0
-    assert "sim-autopilot: px4 profile" in (sim.stdout.read() if sim.stdout else "")
+    assert "px4 profile" in first
+    assert "sim-autopilot: sent " in summary
 
 
 def test_telemetry_text_view() -> None:
     port = free_udp_port()
-    sim = start_sim(port, "--duration", "5", "--gimbal", "legacy")
+    sim, _ = start_sim(port, "--gimbal", "legacy")
     try:
         done = run_onboard("telemetry", "--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "3")
     finally:
-        sim.wait(20)
+        stop(sim)
     assert done.returncode == 0, done.stderr
     last = done.stdout.splitlines()[-1]
     assert "AGL" in last
