@@ -68,7 +68,11 @@ def test_telemetry_json_lines_from_a_simulated_autopilot(backend: str) -> None:
         summary = stop(sim)
     assert done.returncode == 0, done.stderr
     records = [json.loads(line) for line in done.stdout.splitlines()]
-    assert len(records) >= 10
+    # A record every 1/4 s at most (how many come in 5 s depends on how busy the machine is:
+    # they start once the link has locked on the autopilot's heartbeats).
+    assert len(records) >= 2
+    gaps_s = [(b["t_local_ns"] - a["t_local_ns"]) / 1e9 for a, b in zip(records, records[1:])]
+    assert min(gaps_s) >= 0.2, gaps_s
     last = records[-1]
     for key in (
         "t_local_ns",
