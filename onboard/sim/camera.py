@@ -15,8 +15,9 @@ Deterministic: the same scene, pose and seed give the same image.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import cv2
 import numpy as np
@@ -112,6 +113,22 @@ class SyntheticCamera:
         self._noise: Optional[NDArray[np.float32]] = None
         self._markings = scene.markings()
         self._marking_points = np.concatenate(self._markings)
+        # Every frame-sized array of a render, made once and written into: a render
+        # needs about 70 MB of them at 1280 × 720, which, made anew per frame, the C
+        # library mapped and unmapped each time (the process's memory swinging by that
+        # much with every frame, and page faults on every render). One render at a time
+        # per camera (a lock): they are the camera's.
+        self._buffers: Dict[str, NDArray[Any]] = {}
+        self._render_lock = threading.Lock()
+
+    def _buffer(self, name: str, channels: int = 1, dtype: type = np.float32) -> NDArray[Any]:
+        """The frame-sized array ``name`` (``channels`` planes), made at its first use."""
+        buffer = self._buffers.get(name)
+        if buffer is None:
+            width, height = self.frame_wh
+            shape = (height, width) if channels == 1 else (height, width, channels)
+            buffer = self._buffers[name] = np.empty(shape, dtype=dtype)
+        return buffer
 
     def _noise_field(self) -> NDArray[np.float32]:
         if self._noise is None:
@@ -145,29 +162,29 @@ class SyntheticCamera:
         north = points[:, 0].reshape(rows, cols).astype(np.float32)
         east = points[:, 1].reshape(rows, cols).astype(np.float32)
         hit = hits.reshape(rows, cols).astype(np.float32)
-        north_px, east_px, hit_px = (
-            np.asarray(
-                cv2.remap(
-                    a,
-                    self._grid_map_x,
-                    self._grid_map_y,
-                    cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE,
-                ),
-                dtype=np.float32,
+        # Each cv2 call writes into the buffer it is given (dst= of the right size and type).
+        north_px, east_px, hit_px = (self._buffer(name) for name in ("north", "east", "hit"))
+        for coarse, fine in ((north, north_px), (east, east_px), (hit, hit_px)):
+            cv2.remap(
+                coarse,
+                self._grid_map_x,
+                self._grid_map_y,
+                cv2.INTER_LINEAR,
+                dst=fine,
+                borderMode=cv2.BORDER_REPLICATE,
             )
-            for a in (north, east, hit)
-        )
         # In place: at 1280 × 720 each temporary array costs a millisecond.
-        map_x = east_px - np.float32(AREA_MIN[1])
+        map_x = np.subtract(east_px, np.float32(AREA_MIN[1]), out=self._buffer("map_x"))
         map_x *= np.float32(1.0 / LANDUSE_M_PER_PX)
-        map_y = north_px - np.float32(AREA_MIN[0])
+        map_y = np.subtract(north_px, np.float32(AREA_MIN[0]), out=self._buffer("map_y"))
         map_y *= np.float32(1.0 / LANDUSE_M_PER_PX)
-        base = cv2.remap(
+        base = self._buffer("base", 3, np.uint8)
+        cv2.remap(
             self.scene.landuse,
             map_x,
             map_y,
             cv2.INTER_LINEAR,
+            dst=base,
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=GRASS,
         )
@@ -184,14 +201,17 @@ class SyntheticCamera:
         east_px *= inverse_scale
         north_px *= inverse_scale
         # BORDER_WRAP tiles the texture: no modulo needed.
-        detail_px = cv2.remap(
-            detail, east_px, north_px, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+        detail_px = self._buffer("detail")
+        cv2.remap(
+            detail, east_px, north_px, cv2.INTER_LINEAR, dst=detail_px, borderMode=cv2.BORDER_WRAP
         )
-        image: NDArray[np.float32] = np.asarray(
-            cv2.multiply(base.astype(np.float32), cv2.merge((detail_px, detail_px, detail_px))),
-            dtype=np.float32,
-        )
-        sky = hit_px < 0.5
+        base_f = self._buffer("base_f", 3)
+        np.copyto(base_f, base)
+        merged = self._buffer("merged", 3)
+        cv2.merge((detail_px, detail_px, detail_px), dst=merged)
+        image: NDArray[np.float32] = self._buffer("image", 3)
+        cv2.multiply(base_f, merged, dst=image)
+        sky = np.less(hit_px, np.float32(0.5), out=self._buffer("sky", 1, np.bool_))
         if np.any(sky):
             image[sky] = SKY
         return image
@@ -288,6 +308,29 @@ class SyntheticCamera:
         ``optics_sigma_px`` is the lens's blur, a Gaussian of that many pixels, before the
         sensor's ``noise_sigma`` and the encoder's ``jpeg_quality``: without it edges are
         as sharp as the polygons' antialiasing makes them."""
+        with self._render_lock:
+            return self._render(
+                position_ned,
+                camera_to_ned,
+                noise_sigma,
+                motion_blur_px,
+                exposure,
+                jpeg_quality,
+                optics_sigma_px,
+                t_s,
+            )
+
+    def _render(
+        self,
+        position_ned: Tuple[float, float, float],
+        camera_to_ned: Quaternion,
+        noise_sigma: float,
+        motion_blur_px: int,
+        exposure: float,
+        jpeg_quality: Optional[int],
+        optics_sigma_px: float,
+        t_s: Optional[float],
+    ) -> RenderedFrame:
         position = np.asarray(position_ned, dtype=np.float64)
         agl = -position[2] - float(self._heights(position[:1], position[1:2])[0])
         gsd = (
@@ -365,13 +408,17 @@ class SyntheticCamera:
         for colour, polygons in crowns.items():
             self._fill(image, polygons, _bgr(colour))
 
+        # The filters write into the one of two buffers the image is not in.
+        spare = self._buffer("spare", 3)
         if optics_sigma_px > 0:
-            image = np.asarray(cv2.GaussianBlur(image, (0, 0), optics_sigma_px), np.float32)
+            cv2.GaussianBlur(image, (0, 0), optics_sigma_px, dst=spare)
+            image, spare = spare, image
         if exposure != 1.0:
             image *= np.float32(exposure)
         if motion_blur_px > 1:
             # Along the image rows: a box filter is the blur of a straight pan.
-            image = cv2.blur(image, (int(motion_blur_px), 1))
+            cv2.blur(image, (int(motion_blur_px), 1), dst=spare)
+            image, spare = spare, image
         if noise_sigma > 0:
             # A window of a unit-noise field made once, at an offset drawn from
             # the pose: fresh noise each frame, deterministic, and a tenth of
@@ -382,7 +429,9 @@ class SyntheticCamera:
             )
             dy = int(pick.integers(0, field.shape[0] - height + 1))
             dx = int(pick.integers(0, field.shape[1] - width + 1))
-            image += np.float32(noise_sigma) * field[dy : dy + height, dx : dx + width]
+            image += np.multiply(
+                np.float32(noise_sigma), field[dy : dy + height, dx : dx + width], out=spare
+            )
         np.clip(image, 0, 255, out=image)
         out = image.astype(np.uint8)
         if jpeg_quality is not None:

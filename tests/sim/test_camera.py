@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 from onboard.config import default_config
 from onboard.core.geometry import quat_from_euler_deg
 from onboard.core.gsd import ground_sample_distance
 from onboard.sim.camera import SyntheticCamera
 from onboard.sim.scene import GroundObject, Scene
-from onboard.sim.world import Flight
+from onboard.sim.world import Flight, TrueState
 
 CAMERA = default_config().camera
 FLIGHT = Flight(0)
@@ -65,6 +67,32 @@ def test_rendering_is_deterministic() -> None:
     np.testing.assert_array_equal(a.boxes_xyxy, b.boxes_xyxy)
     other = SyntheticCamera(CAMERA, Scene(FLIGHT.terrain, 1)).render_state(state)
     assert not np.array_equal(a.image, other.image)
+
+
+def test_a_camera_reusing_its_buffers_renders_what_a_fresh_one_does() -> None:
+    """The frame-sized arrays are the camera's and written into every render: a render
+    after others (nadir, oblique with sky, every effect) is the fresh camera's to the bit,
+    also when threads share the camera, and the frame handed out is never one of them."""
+
+    def effects(camera: SyntheticCamera, state: TrueState) -> NDArray[np.uint8]:
+        rendered = camera.render_state(
+            state, noise_sigma=2.0, optics_sigma_px=0.8, exposure=0.9, motion_blur_px=3
+        )
+        assert not any(np.shares_memory(rendered.image, b) for b in camera._buffers.values())
+        return rendered.image
+
+    states = [FLIGHT.state(t) for t in (40.0, 125.0, 260.0)]
+    used = SyntheticCamera(CAMERA, SCENE)
+    for state in states:
+        used.render_state(state)
+        effects(used, state)
+    for state in reversed(states):
+        assert np.array_equal(effects(SyntheticCamera(CAMERA, SCENE), state), effects(used, state))
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        shared = list(pool.map(lambda state: effects(used, state), states * 2))
+    alone = [effects(SyntheticCamera(CAMERA, SCENE), state) for state in states]
+    for index, image in enumerate(shared):
+        assert np.array_equal(image, alone[index % len(states)])
 
 
 def test_boxes_are_clipped_and_half_hidden_objects_dropped() -> None:
