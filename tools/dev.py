@@ -376,9 +376,13 @@ def elapsed(started: float) -> str:
     return f"{minutes} min {seconds:02d} s in all"
 
 
+def step_header(name: str, argv: Sequence[str]) -> None:
+    print(f"\n=== {name}: {' '.join(argv)}", flush=True)
+
+
 def run_step(name: str, argv: Sequence[str]) -> Tuple[str, bool, float]:
     """One step, its output as it comes."""
-    print(f"\n=== {name}: {' '.join(argv)}", flush=True)
+    step_header(name, argv)
     started = time.monotonic()
     ok = subprocess.run(list(argv), cwd=ROOT, check=False).returncode == 0
     return name, ok, time.monotonic() - started
@@ -413,7 +417,7 @@ def run_steps_at_once(
                     continue
                 running.remove(entry)
                 name, argv = steps[index]
-                print(f"\n=== {name}: {' '.join(argv)}", flush=True)
+                step_header(name, argv)
                 with open(log, "rb") as output:
                     shutil.copyfileobj(output, sys.stdout.buffer)
                 sys.stdout.flush()

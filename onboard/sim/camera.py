@@ -309,142 +309,125 @@ class SyntheticCamera:
         sensor's ``noise_sigma`` and the encoder's ``jpeg_quality``: without it edges are
         as sharp as the polygons' antialiasing makes them."""
         with self._render_lock:
-            return self._render(
-                position_ned,
-                camera_to_ned,
-                noise_sigma,
-                motion_blur_px,
-                exposure,
-                jpeg_quality,
-                optics_sigma_px,
-                t_s,
+            position = np.asarray(position_ned, dtype=np.float64)
+            agl = -position[2] - float(self._heights(position[:1], position[1:2])[0])
+            gsd = (
+                self.camera.sensor_width_mm
+                / self.camera.focal_length_mm
+                * max(agl, 0.1)
+                / self.frame_wh[0]
             )
+            image = self._ground(position, camera_to_ned, gsd)
+            scene = self.scene
 
-    def _render(
-        self,
-        position_ned: Tuple[float, float, float],
-        camera_to_ned: Quaternion,
-        noise_sigma: float,
-        motion_blur_px: int,
-        exposure: float,
-        jpeg_quality: Optional[int],
-        optics_sigma_px: float,
-        t_s: Optional[float],
-    ) -> RenderedFrame:
-        position = np.asarray(position_ned, dtype=np.float64)
-        agl = -position[2] - float(self._heights(position[:1], position[1:2])[0])
-        gsd = (
-            self.camera.sensor_width_mm
-            / self.camera.focal_length_mm
-            * max(agl, 0.1)
-            / self.frame_wh[0]
-        )
-        image = self._ground(position, camera_to_ned, gsd)
-        scene = self.scene
+            # Painted lines.
+            count = len(self._markings)
+            uv, front = self._project_ne(self._marking_points, position, camera_to_ned)
+            uv, front = uv.reshape(count, 4, 2), front.reshape(count, 4)
+            visible = self._visible(uv, front)
+            self._fill(image, [uv[i] for i in np.flatnonzero(visible)], (215.0, 215.0, 215.0))
 
-        # Painted lines.
-        count = len(self._markings)
-        uv, front = self._project_ne(self._marking_points, position, camera_to_ned)
-        uv, front = uv.reshape(count, 4, 2), front.reshape(count, 4)
-        visible = self._visible(uv, front)
-        self._fill(image, [uv[i] for i in np.flatnonzero(visible)], (215.0, 215.0, 215.0))
-
-        # Objects: shadow, body, glass; all projected at once.
-        count = len(scene.objects)
-        moved = scene.displacement_ne(t_s)[:, None, :]
-        stacked = np.concatenate(
-            [scene.corners + moved, self._shadows + moved, self._glass + moved]
-        )
-        uv_all, front_all = self._project_ne(stacked, position, camera_to_ned)
-        uv_all, front_all = uv_all.reshape(3 * count, 4, 2), front_all.reshape(3 * count, 4)
-        uv, shadow_uv, glass_uv = uv_all[:count], uv_all[count : 2 * count], uv_all[2 * count :]
-        visible = self._visible(uv, front_all[:count])
-        visible_ids = np.flatnonzero(visible)
-        self._fill(
-            image,
-            [shadow_uv[i] for i in visible_ids if HEIGHTS_M[scene.objects[i].category] > 0],
-            (25.0, 30.0, 30.0),
-        )
-        boxes: List[Tuple[float, float, float, float]] = []
-        categories: List[str] = []
-        ids: List[int] = []
-        partial: List[int] = []
-        width, height = self.frame_wh
-        # One fillPoly per colour: an oblique frame shows hundreds of objects.
-        by_colour: Dict[Tuple[int, int, int], List[NDArray[np.float64]]] = {}
-        glass: List[NDArray[np.float64]] = []
-        for index in visible_ids:
-            thing = scene.objects[index]
-            by_colour.setdefault(thing.colour, []).append(uv[index])
-            if thing.category in ("car", "van", "truck"):
-                glass.append(glass_uv[index])
-            if thing.category in CLASSES:
-                x0, y0 = uv[index].min(axis=0)
-                x1, y1 = uv[index].max(axis=0)
-                full = (x1 - x0) * (y1 - y0)
-                cx0, cy0 = max(0.0, x0), max(0.0, y0)
-                cx1, cy1 = min(float(width), x1), min(float(height), y1)
-                clipped = max(0.0, cx1 - cx0) * max(0.0, cy1 - cy0)
-                if full > 0 and clipped >= MIN_VISIBLE_FRACTION * full:
-                    boxes.append((cx0, cy0, cx1, cy1))
-                    categories.append(thing.category)
-                    ids.append(thing.object_id)
-                elif clipped > 0:
-                    partial.append(thing.object_id)
-        for colour, polygons in by_colour.items():
-            self._fill(image, polygons, _bgr(colour))
-        self._fill(image, glass, (45.0, 40.0, 35.0))
-
-        # Trees last: they stand above the ground (and may hide a little of a car).
-        trees = len(scene.trees)
-        rings = np.concatenate([self._tree_rings, self._tree_shadows])
-        ring_uv, ring_front = self._project_ne(rings, position, camera_to_ned)
-        ring_uv, ring_front = ring_uv.reshape(2 * trees, 12, 2), ring_front.reshape(2 * trees, 12)
-        shown = np.flatnonzero(self._visible(ring_uv[:trees], ring_front[:trees]))
-        self._fill(image, [ring_uv[trees + i] for i in shown], (20.0, 40.0, 25.0))
-        crowns: Dict[Tuple[int, int, int], List[NDArray[np.float64]]] = {}
-        for i in shown:
-            crowns.setdefault(scene.trees[i].colour, []).append(ring_uv[i])
-        for colour, polygons in crowns.items():
-            self._fill(image, polygons, _bgr(colour))
-
-        # The filters write into the one of two buffers the image is not in.
-        spare = self._buffer("spare", 3)
-        if optics_sigma_px > 0:
-            cv2.GaussianBlur(image, (0, 0), optics_sigma_px, dst=spare)
-            image, spare = spare, image
-        if exposure != 1.0:
-            image *= np.float32(exposure)
-        if motion_blur_px > 1:
-            # Along the image rows: a box filter is the blur of a straight pan.
-            cv2.blur(image, (int(motion_blur_px), 1), dst=spare)
-            image, spare = spare, image
-        if noise_sigma > 0:
-            # A window of a unit-noise field made once, at an offset drawn from
-            # the pose: fresh noise each frame, deterministic, and a tenth of
-            # the cost of drawing 2.8 million normals per frame.
-            field = self._noise_field()
-            pick = np.random.default_rng(
-                (self.seed * 1_000_003 + hash(tuple(np.round(position, 3)))) % 2**32
+            # Objects: shadow, body, glass; all projected at once.
+            count = len(scene.objects)
+            moved = scene.displacement_ne(t_s)[:, None, :]
+            stacked = np.concatenate(
+                [scene.corners + moved, self._shadows + moved, self._glass + moved]
             )
-            dy = int(pick.integers(0, field.shape[0] - height + 1))
-            dx = int(pick.integers(0, field.shape[1] - width + 1))
-            image += np.multiply(
-                np.float32(noise_sigma), field[dy : dy + height, dx : dx + width], out=spare
+            uv_all, front_all = self._project_ne(stacked, position, camera_to_ned)
+            uv_all, front_all = uv_all.reshape(3 * count, 4, 2), front_all.reshape(3 * count, 4)
+            uv, shadow_uv, glass_uv = uv_all[:count], uv_all[count : 2 * count], uv_all[2 * count :]
+            visible = self._visible(uv, front_all[:count])
+            visible_ids = np.flatnonzero(visible)
+            self._fill(
+                image,
+                [shadow_uv[i] for i in visible_ids if HEIGHTS_M[scene.objects[i].category] > 0],
+                (25.0, 30.0, 30.0),
             )
-        np.clip(image, 0, 255, out=image)
-        out = image.astype(np.uint8)
-        if jpeg_quality is not None:
-            ok, encoded = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
-            if ok:
-                out = cv2.imdecode(encoded, cv2.IMREAD_COLOR)
-        return RenderedFrame(
-            image=out,
-            boxes_xyxy=np.array(boxes, dtype=np.float64).reshape(-1, 4),
-            categories=tuple(categories),
-            object_ids=tuple(ids),
-            partial_ids=tuple(partial),
-        )
+            boxes: List[Tuple[float, float, float, float]] = []
+            categories: List[str] = []
+            ids: List[int] = []
+            partial: List[int] = []
+            width, height = self.frame_wh
+            # One fillPoly per colour: an oblique frame shows hundreds of objects.
+            by_colour: Dict[Tuple[int, int, int], List[NDArray[np.float64]]] = {}
+            glass: List[NDArray[np.float64]] = []
+            for index in visible_ids:
+                thing = scene.objects[index]
+                by_colour.setdefault(thing.colour, []).append(uv[index])
+                if thing.category in ("car", "van", "truck"):
+                    glass.append(glass_uv[index])
+                if thing.category in CLASSES:
+                    x0, y0 = uv[index].min(axis=0)
+                    x1, y1 = uv[index].max(axis=0)
+                    full = (x1 - x0) * (y1 - y0)
+                    cx0, cy0 = max(0.0, x0), max(0.0, y0)
+                    cx1, cy1 = min(float(width), x1), min(float(height), y1)
+                    clipped = max(0.0, cx1 - cx0) * max(0.0, cy1 - cy0)
+                    if full > 0 and clipped >= MIN_VISIBLE_FRACTION * full:
+                        boxes.append((cx0, cy0, cx1, cy1))
+                        categories.append(thing.category)
+                        ids.append(thing.object_id)
+                    elif clipped > 0:
+                        partial.append(thing.object_id)
+            for colour, polygons in by_colour.items():
+                self._fill(image, polygons, _bgr(colour))
+            self._fill(image, glass, (45.0, 40.0, 35.0))
+
+            # Trees last: they stand above the ground (and may hide a little of a car).
+            trees = len(scene.trees)
+            rings = np.concatenate([self._tree_rings, self._tree_shadows])
+            ring_uv, ring_front = self._project_ne(rings, position, camera_to_ned)
+            ring_uv, ring_front = (
+                ring_uv.reshape(2 * trees, 12, 2),
+                ring_front.reshape(2 * trees, 12),
+            )
+            shown = np.flatnonzero(self._visible(ring_uv[:trees], ring_front[:trees]))
+            self._fill(image, [ring_uv[trees + i] for i in shown], (20.0, 40.0, 25.0))
+            crowns: Dict[Tuple[int, int, int], List[NDArray[np.float64]]] = {}
+            for i in shown:
+                crowns.setdefault(scene.trees[i].colour, []).append(ring_uv[i])
+            for colour, polygons in crowns.items():
+                self._fill(image, polygons, _bgr(colour))
+
+            # The filters write into the one of two buffers the image is not in.
+            spare = self._buffer("spare", 3)
+            if optics_sigma_px > 0:
+                cv2.GaussianBlur(image, (0, 0), optics_sigma_px, dst=spare)
+                image, spare = spare, image
+            if exposure != 1.0:
+                image *= np.float32(exposure)
+            if motion_blur_px > 1:
+                # Along the image rows: a box filter is the blur of a straight pan.
+                cv2.blur(image, (int(motion_blur_px), 1), dst=spare)
+                image, spare = spare, image
+            if noise_sigma > 0:
+                # A window of a unit-noise field made once, at an offset drawn from
+                # the pose: fresh noise each frame, deterministic, and a tenth of
+                # the cost of drawing 2.8 million normals per frame.
+                field = self._noise_field()
+                pick = np.random.default_rng(
+                    (self.seed * 1_000_003 + hash(tuple(np.round(position, 3)))) % 2**32
+                )
+                dy = int(pick.integers(0, field.shape[0] - height + 1))
+                dx = int(pick.integers(0, field.shape[1] - width + 1))
+                image += np.multiply(
+                    np.float32(noise_sigma), field[dy : dy + height, dx : dx + width], out=spare
+                )
+            np.clip(image, 0, 255, out=image)
+            out = image.astype(np.uint8)
+            if jpeg_quality is not None:
+                ok, encoded = cv2.imencode(
+                    ".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
+                )
+                if ok:
+                    out = cv2.imdecode(encoded, cv2.IMREAD_COLOR)
+            return RenderedFrame(
+                image=out,
+                boxes_xyxy=np.array(boxes, dtype=np.float64).reshape(-1, 4),
+                categories=tuple(categories),
+                object_ids=tuple(ids),
+                partial_ids=tuple(partial),
+            )
 
     def render_state(
         self, state: TrueState, fixed_mount: bool = False, **effects: float
