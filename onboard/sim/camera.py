@@ -213,7 +213,9 @@ class SyntheticCamera:
         cv2.multiply(base_f, merged, dst=image)
         sky = np.less(hit_px, np.float32(0.5), out=self._buffer("sky", 1, np.bool_))
         if np.any(sky):
-            image[sky] = SKY
+            # copyto with where=, not image[sky] = SKY: a mask index makes two int64
+            # index arrays of the sky's pixel count (7 MB each when the sky fills the frame).
+            np.copyto(image, SKY, where=sky[:, :, np.newaxis])
         return image
 
     # -- polygons on the ground ------------------------------------------------------------

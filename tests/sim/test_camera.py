@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import tracemalloc
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
@@ -13,7 +14,7 @@ from numpy.typing import NDArray
 from onboard.config import default_config
 from onboard.core.geometry import quat_from_euler_deg
 from onboard.core.gsd import ground_sample_distance
-from onboard.sim.camera import SyntheticCamera
+from onboard.sim.camera import SKY, SyntheticCamera
 from onboard.sim.scene import GroundObject, Scene
 from onboard.sim.world import Flight, TrueState
 
@@ -93,6 +94,30 @@ def test_a_camera_reusing_its_buffers_renders_what_a_fresh_one_does() -> None:
     alone = [effects(SyntheticCamera(CAMERA, SCENE), state) for state in states]
     for index, image in enumerate(shared):
         assert np.array_equal(image, alone[index % len(states)])
+
+
+def test_after_the_first_a_render_allocates_little_more_than_its_frame() -> None:
+    """The camera's own arrays are reused, at nadir and with the sky in view (painting
+    the sky by a mask index made two int64 index arrays of 7 MB each a frame)."""
+    camera = SyntheticCamera(CAMERA, SCENE)
+    frame_bytes = CAMERA.image_width_px * CAMERA.image_height_px * 3
+    views = {
+        "nadir": ((0.0, 0.0, -40.0), NADIR),
+        "the horizon": ((60.0, 20.0, -60.0), quat_from_euler_deg(0, -12, 60)),
+        "mostly sky": ((0.0, 0.0, -30.0), quat_from_euler_deg(0, 20, 0)),
+    }
+    for name, (position, attitude) in views.items():
+        camera.render(position, attitude, noise_sigma=2.0)  # the camera's arrays made
+        tracemalloc.start()
+        try:
+            rendered = camera.render(position, attitude, noise_sigma=2.0)
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+        if name == "mostly sky":
+            top = rendered.image[: CAMERA.image_height_px // 2].reshape(-1, 3).mean(axis=0)
+            assert np.abs(top - SKY).max() < 2.0  # the upper half is sky (and noise)
+        assert peak < frame_bytes + 1_000_000, name
 
 
 def test_boxes_are_clipped_and_half_hidden_objects_dropped() -> None:
