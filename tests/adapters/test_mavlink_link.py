@@ -288,3 +288,42 @@ def test_a_connection_that_cannot_open_is_one_line() -> None:
 
     with pytest.raises(MavlinkLinkError, match="'/dev/does-not-exist,921600' cannot be opened"):
         asyncio.run(run())
+
+
+DIALECTS = r"""
+import json, sys
+import onboard
+from onboard.adapters.pymavlink_import import mavutil
+
+def dialects():
+    return sorted(m for m in sys.modules if m.startswith("pymavlink.dialects.v20."))
+
+at_import = dialects()
+link = mavutil.mavlink_connection("udpout:127.0.0.1:9", dialect="ardupilotmega")
+link.close()
+print(json.dumps({"at_import": at_import, "after_connection": dialects(),
+                  "version": mavutil.mavlink.WIRE_PROTOCOL_VERSION}))
+"""
+
+
+def test_the_one_dialect_is_loaded_at_import_and_connections_load_no_other() -> None:
+    """pymavlink's default dialect is ``all``; every connection here names
+    ``ardupilotmega``, a second 2 MB module loaded (and, without a .pyc, compiled: 65 MB
+    of heap) when the first connection opened, after the models had loaded."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from tests.helpers import ROOT
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MAVLINK_DIALECT", "MAVLINK20")}
+    done = subprocess.run(
+        [sys.executable, "-c", DIALECTS], cwd=str(ROOT), env=env,
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    loaded = json.loads(done.stdout)
+    assert loaded["at_import"] == ["pymavlink.dialects.v20.ardupilotmega"]
+    assert loaded["after_connection"] == loaded["at_import"]
+    assert loaded["version"] == "2.0"
