@@ -42,7 +42,7 @@ from onboard.adapters.link_base import (
     undecodable,
 )
 from onboard.adapters.protocols import MavlinkConnection, UdpServerConnection
-from onboard.adapters.pymavlink_import import mavutil
+from onboard.adapters.pymavlink_import import DIALECT, mavutil
 from onboard.adapters.sockets import bind_problem
 from onboard.core.autopilot_lock import AutopilotLock
 from onboard.core.link_health import LinkHealth
@@ -113,7 +113,7 @@ class MavlinkLink(TelemetryLinkBase):
                 self.config.connection,
                 source_system=self.config.source_system,
                 source_component=self.config.source_component,
-                dialect="ardupilotmega",
+                dialect=DIALECT,
                 autoreconnect=True,
                 robust_parsing=True,
             )

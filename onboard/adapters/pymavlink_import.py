@@ -19,11 +19,13 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MAVLINK20", "1")
-os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
+#: The dialect every connection here names (common.xml and ArduPilot's extensions).
+DIALECT = "ardupilotmega"
+os.environ.setdefault("MAVLINK_DIALECT", DIALECT)
 
-from pymavlink import mavutil
+from pymavlink import mavutil  # noqa: E402 — after the environment it reads
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # pragma: no cover - imported too early
     raise ImportError("pymavlink was imported before onboard set MAVLINK20=1; import onboard first")
 
-__all__ = ["mavutil"]
+__all__ = ["DIALECT", "mavutil"]

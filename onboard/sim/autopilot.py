@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
-from onboard.adapters.pymavlink_import import mavutil
+from onboard.adapters.pymavlink_import import DIALECT, mavutil
 from onboard.core.isa import pressure_hpa_at
 from onboard.sim.world import Flight, TrueState
 
@@ -154,7 +154,7 @@ class SimAutopilot:
             self.options.connection,
             source_system=self.options.system_id,
             source_component=1,
-            dialect="ardupilotmega",
+            dialect=DIALECT,
             autoreconnect=True,
         )
         if self.options.radio_connection is not None:
@@ -162,7 +162,7 @@ class SimAutopilot:
                 self.options.radio_connection,
                 source_system=self.options.system_id,
                 source_component=1,
-                dialect="ardupilotmega",
+                dialect=DIALECT,
             )
         now = self._now_ns()
         self.start_local_ns = now

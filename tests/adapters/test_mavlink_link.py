@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import os
 import socket
+import subprocess
+import sys
 import time
 from dataclasses import replace
 from typing import Any, Dict, Optional
@@ -13,6 +17,7 @@ from onboard.adapters.pymavlink_import import mavutil
 from onboard.core.telemetry import Telemetry
 from onboard.sim.autopilot import SimAutopilot
 from tests.adapters.harness import DEFAULTS, fly
+from tests.helpers import ROOT
 
 MS = 1_000_000
 
@@ -310,13 +315,6 @@ def test_the_one_dialect_is_loaded_at_import_and_connections_load_no_other() -> 
     """pymavlink's default dialect is ``all``; every connection here names
     ``ardupilotmega``, a second 2 MB module loaded (and, without a .pyc, compiled: 65 MB
     of heap) when the first connection opened, after the models had loaded."""
-    import json
-    import os
-    import subprocess
-    import sys
-
-    from tests.helpers import ROOT
-
     env = {k: v for k, v in os.environ.items() if k not in ("MAVLINK_DIALECT", "MAVLINK20")}
     done = subprocess.run(
         [sys.executable, "-c", DIALECTS], cwd=str(ROOT), env=env,
