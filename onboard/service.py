@@ -373,6 +373,9 @@ class Service:
         assert self._link is not None
         assert self._camera is not None
         assert self._slot is not None
+        # Read before the time: the detector thread may stamp a new frame at any moment
+        # after it, and a stamp later than `now` would make busy_s negative.
+        busy_since = self._busy_since_ns
         now = self.clock_ns()
         health = self._link.health()
         camera = self._camera.status
@@ -392,7 +395,6 @@ class Service:
         )
         summary = self.stats.summary(now, self.started_ns)
         agl = state.altitude_agl
-        busy_since = self._busy_since_ns
         return {
             "schema": SCHEMAS["status"],
             "vehicle_id": self.config.zenoh.vehicle_id,
