@@ -24,16 +24,18 @@ from onboard.config import default_config
 from tests.adapters.harness import free_udp_port
 from tests.adapters.test_zenoh_bus import free_endpoint
 from tests.helpers import ROOT, assert_one_line_error, run_onboard
-from tests.test_service import start_sim, validator
+from tests.test_service import launch_sim, start_sim, validator, wait_flown
 
-USERS = "uav-3:pw3\nuav-9:pw9\ngcs-a:pwa\ngcs-b:pwb\n"
+USERS = "uav-1:pw1\nuav-2:pw2\nuav-3:pw3\nuav-9:pw9\ngcs-a:pwa\ngcs-b:pwb\n"
 
 
-def router_toml(folder: Path, endpoint: str, extra: str = "") -> Path:
+def router_toml(
+    folder: Path, endpoint: str, extra: str = "", vehicles: Tuple[str, ...] = ("uav-3", "uav-9")
+) -> Path:
     (folder / "users.txt").write_text(USERS)
     toml = folder / "router.toml"
     toml.write_text(
-        f'[router]\nlisten = ["{endpoint}"]\nvehicles = ["uav-3", "uav-9"]\n'
+        f'[router]\nlisten = ["{endpoint}"]\nvehicles = {json.dumps(list(vehicles))}\n'
         f'ground_stations = ["gcs-a", "gcs-b"]\nusrpwd_dictionary = "{folder / "users.txt"}"\n'
         + extra
     )
@@ -111,13 +113,14 @@ class Observer:
         return message
 
 
-def vehicle_toml(folder: Path, endpoint: str) -> Path:
-    toml = folder / "vehicle.toml"
+def vehicle_toml(folder: Path, endpoint: str, vehicle: str = "uav-3", extra: str = "") -> Path:
+    """A vehicle of the router's: a client with its id as its username (USERS' password)."""
+    toml = folder / f"{vehicle}.toml"
     toml.write_text(
         f'[telemetry]\nconnection = "udpin:127.0.0.1:{free_udp_port()}"\n'
-        f'[zenoh]\nvehicle_id = "uav-3"\nmode = "client"\nlisten = []\n'
-        f'connect = ["{endpoint}"]\nusername = "uav-3"\npassword = "pw3"\n'
-        "[recorder]\nenabled = false\n"
+        f'[zenoh]\nvehicle_id = "{vehicle}"\nmode = "client"\nlisten = []\n'
+        f'connect = ["{endpoint}"]\nusername = "{vehicle}"\npassword = "pw{vehicle[-1]}"\n'
+        "[recorder]\nenabled = false\n" + extra
     )
     return toml
 
@@ -193,6 +196,71 @@ def test_a_fleet_flies_through_the_router_with_its_roles_enforced(tmp_path: Path
         out, err = router.communicate(timeout=30)
     assert router.returncode == 0, err
     assert "onboard router: stopped" in out
+
+
+FLEET = ("uav-1", "uav-2", "uav-3")
+STATIONS = ("gcs-a", "gcs-b")
+
+
+def start_station(folder: Path, user: str, endpoint: str, duration_s: float) -> Any:
+    """`onboard gcs --json` of every vehicle as a user starts it, with ``user``'s
+    credentials; what it prints goes to ``folder/user.out`` (a file, not a pipe: a pipe
+    read only after another station's would fill and stall it)."""
+    toml = folder / f"{user}.toml"
+    toml.write_text(f'[zenoh]\nmode = "client"\nusername = "{user}"\npassword = "pw{user[-1]}"\n')
+    command = ["gcs", "--config", str(toml), "--connect", endpoint, "--vehicle", "*"]
+    with open(folder / f"{user}.out", "w") as out, open(folder / f"{user}.err", "w") as err:
+        return subprocess.Popen(
+            [sys.executable, "-m", "onboard", *command, "--json", "--duration", str(duration_s)],
+            stdout=out,
+            stderr=err,
+            text=True,
+            cwd=str(ROOT),
+        )
+
+
+def test_three_simulated_flights_and_two_ground_stations_share_one_router(
+    tmp_path: Path,
+) -> None:
+    # Three full `onboard sim` (their own autopilots, cameras and models) as the router's
+    # clients, and two `onboard gcs` as users start them: each station hears every vehicle.
+    endpoint = free_endpoint()
+    router = start_router(router_toml(tmp_path, endpoint, vehicles=FLEET))
+    # 2 Hz: three flights share this machine's cores with the rest of the suite.
+    sims = [
+        launch_sim(vehicle_toml(tmp_path, endpoint, vehicle, "[capture]\nrate_hz = 2.0\n"))
+        for vehicle in FLEET
+    ]
+    try:
+        for sim in sims:
+            wait_flown(sim, until_s=1.0)
+            assert sim.poll() is None, sim.communicate()[1]
+        stations = [start_station(tmp_path, user, endpoint, 12.0) for user in STATIONS]
+        for station in stations:
+            station.wait(timeout=120)
+    finally:
+        for sim in sims:
+            sim.send_signal(signal.SIGINT)
+        ended = [sim.communicate(timeout=60) for sim in sims]
+        router.send_signal(signal.SIGTERM)
+        router.communicate(timeout=30)
+    for station, user in zip(stations, STATIONS):
+        assert station.returncode == 0, (tmp_path / f"{user}.err").read_text()
+        counts: Dict[Tuple[str, str], int] = {}
+        for line in (tmp_path / f"{user}.out").read_text().splitlines():
+            message = json.loads(line)
+            topic = message["schema"].split(".")[1].split("/")[0]
+            if topic != "presence":
+                validator(topic).validate(message)
+            key = (message["vehicle_id"], topic)
+            counts[key] = counts.get(key, 0) + 1
+        print(user, {f"{v} {t}": n for (v, t), n in sorted(counts.items())})
+        for vehicle in FLEET:
+            for topic in ("presence", "status", "detections", "tracks"):
+                assert counts.get((vehicle, topic), 0) >= 1, (user, vehicle, topic, counts)
+        assert {vehicle for vehicle, _ in counts} == set(FLEET), counts
+    for sim, (_, err) in zip(sims, ended):
+        assert sim.returncode == 0, err
 
 
 @pytest.mark.parametrize(

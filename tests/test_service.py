@@ -67,10 +67,9 @@ def loopback_toml(folder: Path, config: Config, extra: str = "") -> Path:
     return toml
 
 
-def start_sim(toml: Path, until_s: float, frames: int = 1) -> Any:
-    """`onboard sim` as a user starts it, returned once its status says ``until_s`` flown
-    and at least ``frames`` processed (however slowly a busy machine gets there)."""
-    process = subprocess.Popen(
+def launch_sim(toml: Path) -> Any:
+    """`onboard sim` as a user starts it (120 s of flight, a summary every second)."""
+    return subprocess.Popen(
         [
             sys.executable,
             "-u",
@@ -90,10 +89,17 @@ def start_sim(toml: Path, until_s: float, frames: int = 1) -> Any:
         cwd=str(ROOT),
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
+
+
+def wait_flown(process: Any, until_s: float, frames: int = 1) -> Any:
+    """``process`` (from `launch_sim`), returned once its status says ``until_s`` flown
+    and at least ``frames`` processed (however slowly a busy machine gets there)."""
     assert process.stdout is not None
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline:
         line = process.stdout.readline()
+        if not line and process.poll() is not None:
+            break  # it ended: the caller's checks say how
         processed = re.search(r" frames (\d+) ", line)
         if (
             line.startswith("t+")
@@ -103,6 +109,11 @@ def start_sim(toml: Path, until_s: float, frames: int = 1) -> Any:
         ):
             break
     return process
+
+
+def start_sim(toml: Path, until_s: float, frames: int = 1) -> Any:
+    """`onboard sim` started and flown to ``until_s`` (see `wait_flown`)."""
+    return wait_flown(launch_sim(toml), until_s, frames)
 
 
 class KeepSink(Sink):
