@@ -194,10 +194,16 @@ def match_boxes(
     return pairs
 
 
-#: Up to this many boxes NMS computes the whole IoU matrix (8 MB of float64 at 1,024;
-#: measured twice as fast as a row a kept box at 1,000 boxes, slower at 4,000);
-#: beyond, one row a kept box.
+#: Up to this many boxes NMS computes the whole IoU matrix (measured twice as fast as a
+#: row a kept box at 1,000 boxes, slower at 4,000); beyond, one row a kept box.
 NMS_MATRIX_MAX_BOXES = 1024
+#: The matrix is computed in blocks of rows, each of the IoU's float64 temporaries at most
+#: this large: N × N at once made a dozen of 8 MB alive together (a 64 MB peak at 1,000
+#: boxes, a frame's worth of candidates). Half the service's mmap threshold (256 KiB,
+#: onboard.adapters.allocator), so that they come from the heap and are reused, not
+#: mapped and faulted in anew: at 1,000 boxes 12 ms instead of 40 (whole) or 80 (blocks
+#: of 0.5 MB), with a 2 MB peak.
+NMS_BLOCK_BYTES = 128 * 1024
 
 
 def nms(boxes_xyxy: FloatArray, scores: FloatArray, iou_threshold: float) -> IntArray:
@@ -211,7 +217,11 @@ def nms(boxes_xyxy: FloatArray, scores: FloatArray, iou_threshold: float) -> Int
         # Every pair's overlap at once, then the greedy pass over rows of booleans:
         # one IoU computation instead of one a kept box.
         ordered = boxes_xyxy[order]
-        suppresses = iou_matrix(ordered, ordered) > iou_threshold
+        suppresses = np.empty((order.size, order.size), dtype=bool)
+        step = max(1, NMS_BLOCK_BYTES // (8 * order.size))
+        for start in range(0, order.size, step):
+            rows = slice(start, start + step)
+            np.greater(iou_matrix(ordered[rows], ordered), iou_threshold, out=suppresses[rows])
         suppressed = np.zeros(order.size, dtype=bool)
         kept = []
         for index in range(order.size):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tracemalloc
 from typing import Tuple
 
 import numpy as np
@@ -58,14 +59,35 @@ def test_nms_over_the_whole_matrix_keeps_what_row_by_row_keeps(
     data: Tuple[np.ndarray, np.ndarray], threshold: float
 ) -> None:
     boxes, scores = data
-    whole = nms(boxes, scores, threshold)  # 40 boxes at most: the matrix
-    saved = boxes_module.NMS_MATRIX_MAX_BOXES
-    boxes_module.NMS_MATRIX_MAX_BOXES = 0  # every set is over the limit: a row a kept box
+    whole = nms(boxes, scores, threshold)  # 40 boxes at most: the matrix, in one block
+    saved = boxes_module.NMS_MATRIX_MAX_BOXES, boxes_module.NMS_BLOCK_BYTES
     try:
+        boxes_module.NMS_BLOCK_BYTES = 1  # the matrix a row at a time
+        in_blocks = nms(boxes, scores, threshold)
+        boxes_module.NMS_MATRIX_MAX_BOXES = 0  # every set is over the limit: a row a kept box
         by_rows = nms(boxes, scores, threshold)
     finally:
-        boxes_module.NMS_MATRIX_MAX_BOXES = saved
-    assert whole.tolist() == by_rows.tolist()
+        boxes_module.NMS_MATRIX_MAX_BOXES, boxes_module.NMS_BLOCK_BYTES = saved
+    assert whole.tolist() == in_blocks.tolist() == by_rows.tolist()
+
+
+def test_nms_of_a_frames_candidates_holds_little_more_than_its_matrix_of_booleans() -> None:
+    # 1,000 candidates around 140 objects: the whole float64 IoU matrix at once held a
+    # dozen temporaries of 8 MB together (64 MB); in blocks, the N x N booleans and a
+    # block's temporaries.
+    rng = np.random.default_rng(1)
+    objects = np.repeat(rng.uniform(0, 1200, (140, 2)), 7, axis=0)
+    corners = objects + rng.normal(0, 2, objects.shape)
+    sizes = np.repeat(rng.uniform(10, 40, (140, 2)), 7, axis=0) + rng.normal(0, 2, objects.shape)
+    boxes, scores = np.concatenate([corners, corners + sizes], axis=1), rng.uniform(0, 1, 980)
+    tracemalloc.start()
+    try:
+        kept = nms(boxes, scores, 0.5)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert 100 < len(kept) < 300, len(kept)
+    assert peak < 980 * 980 + 4_000_000, peak
 
 
 def test_nms_per_class() -> None:
