@@ -292,7 +292,12 @@ def evaluate_model(
         **coco_scores(truth, results, [i["id"] for i in run]),
         "vehicles": vehicle_scores(truth, results, [i["id"] for i in run]),
         "by_altitude": rows,
-        "fps": 1000.0 / float(np.mean([f.times.total_ns / 1e6 for f in frames])),
+        # NaN, as the scores of a subset without frames: "—" in the tables.
+        "fps": (
+            1000.0 / float(np.mean([f.times.total_ns / 1e6 for f in frames]))
+            if frames
+            else float("nan")
+        ),
         "ms_by_side": {side: float(np.mean(v)) for side, v in sorted(by_side.items())},
         "parameters": training.get("parameters"),
         "training": _budget(training),
@@ -322,6 +327,10 @@ def load_split(root: Path) -> Dict[str, Any]:
 
 def _pct(value: float) -> str:
     return "—" if value != value else f"{100 * value:.1f}"
+
+
+def _fps(value: float) -> str:
+    return "—" if value != value else f"{value:.1f}"
 
 
 def _vehicles(row: Dict[str, Any]) -> str:
@@ -647,7 +656,7 @@ def print_rows(
             by_class = " / ".join(_pct(v) for v in found.get("AP50_by_class", {}).values())
             print(
                 f"| {name} ({found['training']}) | {subset} | {_pct(found['AP50'])} | "
-                f"{_pct(found['AP70'])} | {found['fps']:.1f} | {by_bin} | {by_class} |",
+                f"{_pct(found['AP70'])} | {_fps(found['fps'])} | {by_bin} | {by_class} |",
                 flush=True,
             )
             if subset == "oblique":

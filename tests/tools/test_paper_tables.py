@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -118,6 +119,11 @@ def test_rows_print_ap_by_altitude_and_class_and_false_vehicles(
     assert "| AP50 car / van / truck / person |" in printed
     assert "| bev (" in printed
     figures = json.loads(out.read_text())
+    # The dataset's 4 frames are all synthetic: the real-ground subset has none, and its
+    # FPS is no number, not a mean of nothing.
+    assert math.isnan(figures["bev"]["real"]["fps"])
+    real = [r.split("|") for r in printed.splitlines() if "| real |" in r]
+    assert [cells[5].strip() for cells in real] == ["—"], printed  # row, subset, AP50, AP70, FPS
     if real_imagery.available("test"):
         # No photographs (deepforest is installed for Python >= 3.10 only): said, not a crash.
         assert "paper_tables: no false vehicles measured: deepforest is not installed" in printed
