@@ -20,7 +20,7 @@ from typing import IO, Any, Dict, List, Optional, Sequence, Tuple
 
 from onboard.core.messages import SCHEMAS
 from onboard.errors import OnboardError
-from onboard.types import ZenohConfig
+from onboard.sections import ZenohConfig
 
 PRESENCE_SCHEMA = "onboard.presence/1"
 

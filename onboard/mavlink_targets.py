@@ -17,7 +17,7 @@ from typing import Any, Dict, Optional, Tuple
 
 from onboard.core.targets import FrameContext, TargetsState, on_tracks, parse_selection, select
 from onboard.ports import Link, Sink
-from onboard.types import TargetsConfig
+from onboard.sections import TargetsConfig
 
 
 class MavlinkTargets(Sink):

@@ -17,8 +17,8 @@ from typing import List
 from onboard.adapters.sockets import bind_problem
 from onboard.config import Config
 from onboard.errors import OnboardError
+from onboard.sections import CaptureConfig, RecorderConfig, RouterConfig, ZenohConfig
 from onboard.settings import host_port
-from onboard.types import CaptureConfig, RecorderConfig, RouterConfig, ZenohConfig
 
 
 def problems(config: Config, models: bool = True) -> List[str]:

@@ -17,7 +17,8 @@ from typing import Any, Awaitable, Callable, Deque, Dict, Generic, List, Optiona
 
 from onboard.core.clock import ClockEstimate
 from onboard.core.telemetry import Telemetry
-from onboard.types import Camera, TelemetryConfig, VehicleState
+from onboard.sections import CameraConfig, TelemetryConfig
+from onboard.types import VehicleState
 
 T = TypeVar("T")
 
@@ -147,7 +148,7 @@ class SharedTelemetry(Telemetry):
     keeps a reader from seeing a timeline half-updated.
     """
 
-    def __init__(self, config: TelemetryConfig, camera: Camera) -> None:
+    def __init__(self, config: TelemetryConfig, camera: CameraConfig) -> None:
         super().__init__(config, camera)
         self._lock = threading.RLock()
 

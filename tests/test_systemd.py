@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from onboard.cli import build_parser
-from onboard.types import ServiceConfig
+from onboard.sections import ServiceConfig
 from tests.helpers import ROOT
 
 UNIT = ROOT / "systemd" / "onboard.service"

@@ -25,7 +25,7 @@ import numpy as np
 
 from onboard.adapters.systemd_notify import SystemdNotify, socket_address
 from onboard.core.readiness import liveness, warm_up_text
-from onboard.types import ServiceConfig
+from onboard.sections import ServiceConfig
 from tests.adapters.harness import free_udp_port
 from tests.adapters.onnx_models import hanging_detector, onboard_metadata, yolov8_candidates
 from tests.adapters.test_zenoh_bus import free_endpoint

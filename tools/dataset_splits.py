@@ -12,7 +12,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from onboard.core.gsd import altitude_agl_m_for_gsd, scale_from_box_areas
 from onboard.core.resize import policy_target_gsd_m_per_px
-from onboard.types import AdaptiveConfig, Camera
+from onboard.sections import AdaptiveConfig, CameraConfig
 
 #: The paper's height-transfer splits: which share of the training images,
 #: ordered by altitude, each keeps.
@@ -49,7 +49,7 @@ def pseudo_scale(box_areas_px2: Sequence[float], policy: AdaptiveConfig) -> Opti
 def pseudo_altitude_m(
     box_areas_px2: Sequence[float],
     policy: AdaptiveConfig,
-    camera: Camera,
+    camera: CameraConfig,
     image_wh: Tuple[int, int],
 ) -> Optional[float]:
     """The altitude at which the reference boxes would have the reference size.

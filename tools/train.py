@@ -63,7 +63,8 @@ from onboard.core.resize import (
     policy_target_gsd_m_per_px,
 )
 from onboard.preprocess import prepare_input
-from onboard.types import AdaptiveConfig, Camera, ResizePlan
+from onboard.sections import AdaptiveConfig, CameraConfig
+from onboard.types import ResizePlan
 from tools import nets, recorded_command
 from tools.dataset_splits import below_altitude_fraction, is_birds_eye
 from tools.evaluate import coco_results, coco_scores
@@ -98,7 +99,7 @@ class Recipe:
         )
 
 
-def camera_of(image: Dict[str, Any]) -> Camera:
+def camera_of(image: Dict[str, Any]) -> CameraConfig:
     """The image's camera (``make_dataset`` records it per image), else the default one."""
     camera = default_config().camera
     fields = {f.name for f in dataclasses.fields(camera)}

@@ -32,7 +32,8 @@ import cv2
 
 from onboard.adapters.frame_slot import LatestFrameSlot
 from onboard.images import ImageRefused, compressed_format, decode_image
-from onboard.types import CaptureConfig, Frame
+from onboard.sections import CaptureConfig
+from onboard.types import Frame
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 

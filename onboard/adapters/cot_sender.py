@@ -15,8 +15,8 @@ from typing import Any, Callable, Dict, Optional
 
 from onboard.core import cot
 from onboard.ports import Sink
+from onboard.sections import CotConfig
 from onboard.settings import host_port
-from onboard.types import CotConfig
 
 
 class CotSender(Sink):

@@ -61,7 +61,8 @@ from onboard.core.resize import (
 )
 from onboard.errors import OnboardError
 from onboard.preprocess import prepare_input
-from onboard.types import AdaptiveConfig, DetectorConfig, ResizePlan, SizeWH
+from onboard.sections import AdaptiveConfig, DetectorConfig
+from onboard.types import ResizePlan, SizeWH
 
 LOG = logging.getLogger("onboard.detector")
 

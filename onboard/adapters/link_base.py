@@ -15,7 +15,7 @@ from typing import Any, Callable, Dict, List, Optional, Protocol, Sequence
 from onboard.core.link_health import LinkHealth, LinkStats
 from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
-from onboard.types import TelemetryConfig
+from onboard.sections import TelemetryConfig
 
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 #: A TIMESYNC request not answered within this is forgotten (lost, or a deaf autopilot).

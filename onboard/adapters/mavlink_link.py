@@ -51,8 +51,8 @@ from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
 from onboard.ports import RawListener
+from onboard.sections import TelemetryConfig
 from onboard.settings import host_port
-from onboard.types import TelemetryConfig
 
 QUEUE_LIMIT = 4096
 #: The largest datagram a UDP link reads (pymavlink's own limit).

@@ -33,7 +33,7 @@ from onboard.adapters.link_base import MAV_CMD_SET_MESSAGE_INTERVAL, TelemetryLi
 from onboard.core.mavlink_map import STREAMS_HZ
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
-from onboard.types import TelemetryConfig
+from onboard.sections import TelemetryConfig
 
 
 class MavsdkLinkError(OnboardError):

@@ -56,7 +56,8 @@ from onboard.core import foxglove
 from onboard.core.messages import SCHEMAS, encoded, vehicle_state_record
 from onboard.images import compressed_format
 from onboard.ports import ProcessedFrame, Sink
-from onboard.types import Frame, RecorderConfig
+from onboard.sections import RecorderConfig
+from onboard.types import Frame
 
 SCHEMA_DIR = Path(__file__).resolve().parent.parent / "schemas"
 FRAME_STATE_SCHEMA = {

@@ -18,7 +18,7 @@ from typing import Any, Callable, Dict, Mapping, Optional
 
 from onboard.core.readiness import liveness, warm_up_text
 from onboard.ports import Sink
-from onboard.types import ServiceConfig
+from onboard.sections import ServiceConfig
 
 log = logging.getLogger("onboard.systemd")
 

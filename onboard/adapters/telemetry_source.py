@@ -11,7 +11,7 @@ from typing import Sequence
 from onboard.adapters.link_base import TelemetryLinkBase
 from onboard.core.telemetry import Telemetry
 from onboard.ports import RawListener
-from onboard.types import TelemetryConfig
+from onboard.sections import TelemetryConfig
 
 
 def open_link(

@@ -23,7 +23,7 @@ from onboard.adapters.protocols import Closable, Undeclarable
 from onboard.core.messages import encoded
 from onboard.errors import OnboardError
 from onboard.ports import Sink
-from onboard.types import ZenohConfig
+from onboard.sections import ZenohConfig
 
 KEY_PREFIX = "onboard"
 

@@ -17,7 +17,7 @@ import zenoh
 from onboard.adapters.protocols import Closable
 from onboard.adapters.zenoh_bus import ZenohBusError, first_line, security_entries, zenoh_config
 from onboard.core.fleet import access_control, dictionary_users, roles_problem
-from onboard.types import RouterConfig
+from onboard.sections import RouterConfig
 
 
 def router_entries(config: RouterConfig) -> List[Tuple[str, str]]:

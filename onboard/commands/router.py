@@ -43,8 +43,8 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.adapters.zenoh_router import ZenohRouter
     from onboard.core.fleet import access_control, summary
     from onboard.errors import OnboardError
+    from onboard.sections import ServiceConfig
     from onboard.settings import zenoh_endpoint
-    from onboard.types import ServiceConfig
 
     positive("router", "--duration", args.duration)
     router = load(args.config)[0].router

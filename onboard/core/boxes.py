@@ -33,7 +33,7 @@ from typing import Any, List, Optional, Sequence, Tuple, Union
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.types import LAYOUTS as _LAYOUTS
+from onboard.sections import LAYOUTS as _LAYOUTS
 
 FloatArray = NDArray[np.float64]
 #: Model outputs as they come: float32 or float64.

@@ -20,7 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from onboard.core.geometry import Quaternion
-from onboard.types import Camera, SizeWH
+from onboard.sections import CameraConfig
+from onboard.types import SizeWH
 
 FloatArray = NDArray[np.float64]
 
@@ -50,7 +51,7 @@ class Intrinsics:
     height_px: int
 
     @classmethod
-    def from_camera(cls, camera: Camera, frame_wh: Optional[SizeWH] = None) -> Intrinsics:
+    def from_camera(cls, camera: CameraConfig, frame_wh: Optional[SizeWH] = None) -> Intrinsics:
         """From the sensor and lens; a frame of another size scales everything with it."""
         width_px, height_px = camera.image_wh if frame_wh is None else frame_wh
         sx = width_px / camera.image_width_px

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from onboard.types import ExpertsConfig
+from onboard.sections import ExpertsConfig
 
 EXPERTS = ("bev", "baseline")
 

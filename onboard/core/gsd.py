@@ -17,15 +17,16 @@ from __future__ import annotations
 import math
 from typing import Iterable, Optional, Tuple
 
-from onboard.types import Camera, GroundSampleDistance, SizeWH
+from onboard.sections import CameraConfig
+from onboard.types import GroundSampleDistance, SizeWH
 
 
-def _frame_wh(camera: Camera, image_wh: Optional[SizeWH]) -> SizeWH:
+def _frame_wh(camera: CameraConfig, image_wh: Optional[SizeWH]) -> SizeWH:
     return camera.image_wh if image_wh is None else image_wh
 
 
 def ground_sample_distance(
-    camera: Camera, altitude_agl_m: float, image_wh: Optional[SizeWH] = None
+    camera: CameraConfig, altitude_agl_m: float, image_wh: Optional[SizeWH] = None
 ) -> GroundSampleDistance:
     """GSD of a nadir frame taken ``altitude_agl_m`` above the ground (eq. 1, per axis).
 
@@ -47,7 +48,7 @@ def ground_sample_distance(
 
 
 def altitude_agl_m_for_gsd(
-    camera: Camera, gsd_m_per_px: float, image_wh: Optional[SizeWH] = None
+    camera: CameraConfig, gsd_m_per_px: float, image_wh: Optional[SizeWH] = None
 ) -> float:
     """The altitude at which a nadir frame has ``gsd_m_per_px`` (eq. 1 solved for A).
 

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import Dict, Optional, Tuple
 
-from onboard.types import TelemetryConfig
+from onboard.sections import TelemetryConfig
 
 #: Rejections in a row after which a rate gate takes the new value as its anchor.
 REANCHOR_AFTER = 5

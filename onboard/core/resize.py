@@ -23,7 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from onboard.core.gsd import ground_sample_distance, target_gsd_m_per_px
-from onboard.types import AdaptiveConfig, Camera, ResizePlan, SizeWH
+from onboard.sections import AdaptiveConfig, CameraConfig
+from onboard.types import ResizePlan, SizeWH
 
 FloatArray = NDArray[np.float64]
 
@@ -178,7 +179,7 @@ def plan_for_scale(native_wh: SizeWH, ideal_scale: float, policy: AdaptiveConfig
 
 
 def plan_for_altitude(
-    native_wh: SizeWH, altitude_agl_m: float, camera: Camera, policy: AdaptiveConfig
+    native_wh: SizeWH, altitude_agl_m: float, camera: CameraConfig, policy: AdaptiveConfig
 ) -> ResizePlan:
     """Plan the resize of a nadir frame taken ``altitude_agl_m`` above the ground.
 
@@ -380,7 +381,7 @@ def plan_tiles_for_scale(
 def plan_tiles_for_altitude(
     native_wh: SizeWH,
     altitude_agl_m: float,
-    camera: Camera,
+    camera: CameraConfig,
     policy: AdaptiveConfig,
     tile_wh: SizeWH,
     max_tiles: int,

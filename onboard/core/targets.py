@@ -31,7 +31,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from onboard.core.georef import meters_per_degree
-from onboard.types import TargetsConfig
+from onboard.sections import TargetsConfig
 
 #: At most this many announcements wait for their turn.
 ANNOUNCE_BACKLOG = 20

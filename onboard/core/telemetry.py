@@ -31,7 +31,8 @@ from onboard.core.isa import height_above_reference_m
 from onboard.core.mavlink_map import Observation, observations
 from onboard.core.plausibility import METRES_PER_DEGREE_AT_80, RATE_GATED, Envelope, Gates
 from onboard.core.timeline import QuaternionTimeline, Reading, VectorTimeline
-from onboard.types import Camera, Quaternion, Sourced, TelemetryConfig, VehicleState
+from onboard.sections import CameraConfig, TelemetryConfig
+from onboard.types import Quaternion, Sourced, VehicleState
 
 #: A TERRAIN_REPORT taken this close to home gives the ground's height at home.
 HOME_RADIUS_M = 10.0
@@ -51,7 +52,7 @@ _SCALAR_CHANNELS = (
 class Telemetry:
     """Timelines of every quantity, and the vehicle state read from them."""
 
-    def __init__(self, config: TelemetryConfig, camera: Camera) -> None:
+    def __init__(self, config: TelemetryConfig, camera: CameraConfig) -> None:
         self.config = config
         self.camera = camera
         self.clock = ClockSync()

@@ -61,7 +61,7 @@ from numpy.typing import NDArray
 from onboard.core.boxes import iou_matrix, iou_pairs
 from onboard.core.classes import VEHICLE_CLASSES
 from onboard.core.georef import meters_per_degree
-from onboard.types import TrackerConfig
+from onboard.sections import TrackerConfig
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -86,7 +86,7 @@ def measurement_sigmas_m(
 ) -> FloatArray:
     """Each detection's own ground 1-σ, the filter's measurement noise: the
     ``georef_sigma_share`` of georeferencing's (the rest is common to the frame's
-    detections, and slow: see :class:`~onboard.types.TrackerConfig`), at least
+    detections, and slow: see :class:`~onboard.sections.TrackerConfig`), at least
     ``min_sigma_m`` (a box's centre is not the object's), at least ``box_sigma_share``
     of the box's size on the ground (``extent_m``), and at least ``edge_sigma_m`` for a
     box the frame's edge cuts (``cut``: its centre is then off the object's by up to

@@ -27,9 +27,10 @@ from onboard.core.boxes import match_boxes
 from onboard.core.camera_model import Intrinsics, intersect_ground, pixel_rays, project
 from onboard.core.geometry import Quaternion
 from onboard.ports import FrameDetections
+from onboard.sections import CameraConfig
 from onboard.sim.scene import AREA_MIN, CLASSES, GRASS, LANDUSE_M_PER_PX, Scene
 from onboard.sim.world import TrueState
-from onboard.types import Camera, SizeWH
+from onboard.types import SizeWH
 
 SKY = np.array([215, 180, 150], dtype=np.float32)  # BGR, a pale blue
 DETAIL_M_PER_PX = 0.02
@@ -80,11 +81,11 @@ def _detail_texture(seed: int) -> List[NDArray[np.float32]]:
 
 
 class SyntheticCamera:
-    """Renders :class:`Scene` through a pinhole :class:`~onboard.types.Camera`."""
+    """Renders :class:`Scene` through a pinhole :class:`~onboard.sections.CameraConfig`."""
 
     def __init__(
         self,
-        camera: Camera,
+        camera: CameraConfig,
         scene: Scene,
         frame_wh: Optional[SizeWH] = None,
         grid: Tuple[int, int] = (40, 24),

@@ -10,8 +10,8 @@ from typing import Any, Callable, Dict, List, Optional
 
 from onboard.config import default_config
 from onboard.core.telemetry import Telemetry
+from onboard.sections import CameraConfig
 from onboard.sim.autopilot import SimAutopilot, SimOptions, run_in_thread
-from onboard.types import Camera
 
 DEFAULTS = default_config()
 
@@ -37,7 +37,7 @@ Probe = Callable[[int, Telemetry, SimAutopilot, Any], Optional[Dict[str, Any]]]
 def fly(
     seconds: float,
     backend: str = "pymavlink",
-    camera: Optional[Camera] = None,
+    camera: Optional[CameraConfig] = None,
     telemetry_changes: Optional[Dict[str, Any]] = None,
     probe: Optional[Probe] = None,
     probe_every_s: float = 0.1,

@@ -17,7 +17,7 @@ import pytest
 from onboard.adapters.zenoh_bus import ZenohBus
 from onboard.config import ConfigError, default_config, load_config
 from onboard.gcs import watch
-from onboard.types import ZenohConfig
+from onboard.sections import ZenohConfig
 from tests.adapters.test_zenoh_bus import free_endpoint
 from tests.conftest import WriteToml
 

@@ -18,7 +18,7 @@ from onboard.core.gsd import (
     scale_from_box_areas,
     target_gsd_m_per_px,
 )
-from onboard.types import Camera
+from onboard.sections import CameraConfig
 
 CAMERA = default_config().camera
 
@@ -75,7 +75,7 @@ def test_gsd_is_per_axis() -> None:
 
 
 @given(cameras, altitudes_m, st.floats(min_value=1.01, max_value=100.0))
-def test_gsd_is_linear_in_altitude(camera: Camera, altitude_m: float, factor: float) -> None:
+def test_gsd_is_linear_in_altitude(camera: CameraConfig, altitude_m: float, factor: float) -> None:
     low = ground_sample_distance(camera, altitude_m)
     high = ground_sample_distance(camera, altitude_m * factor)
     assert high.x_m_per_px == pytest.approx(low.x_m_per_px * factor, rel=1e-12)
@@ -84,7 +84,7 @@ def test_gsd_is_linear_in_altitude(camera: Camera, altitude_m: float, factor: fl
 
 @given(cameras, altitudes_m, st.integers(min_value=2, max_value=8))
 def test_a_downscaled_stream_sees_more_ground_per_pixel(
-    camera: Camera, altitude_m: float, divisor: int
+    camera: CameraConfig, altitude_m: float, divisor: int
 ) -> None:
     full = ground_sample_distance(camera, altitude_m)
     small_wh = (camera.image_width_px // divisor or 1, camera.image_height_px // divisor or 1)
@@ -95,7 +95,7 @@ def test_a_downscaled_stream_sees_more_ground_per_pixel(
 
 
 @given(cameras, altitudes_m)
-def test_altitude_for_gsd_inverts_eq_1(camera: Camera, altitude_m: float) -> None:
+def test_altitude_for_gsd_inverts_eq_1(camera: CameraConfig, altitude_m: float) -> None:
     gsd = ground_sample_distance(camera, altitude_m).mean_m_per_px
     assert altitude_agl_m_for_gsd(camera, gsd) == pytest.approx(altitude_m, rel=1e-12)
 
@@ -159,7 +159,9 @@ def test_method_2_brings_the_mean_area_to_the_reference(
 
 
 @given(cameras, altitudes_m)
-def test_methods_1_and_2_agree_on_a_true_size_object(camera: Camera, altitude_m: float) -> None:
+def test_methods_1_and_2_agree_on_a_true_size_object(
+    camera: CameraConfig, altitude_m: float
+) -> None:
     # A car of exactly the reference size, seen at this GSD, gives method 2 the
     # same scale that method 1 derives from the altitude.
     config = default_config().adaptive

@@ -35,6 +35,10 @@ ALLOWED_MODULES = {
     "numpy",
     "numpy.typing",
     "onboard.types",
+    # The configuration's declarations (frozen dataclasses; onboard.settings' checks): no I/O.
+    "onboard.sections",
+    # The one-line error type (a class): what a model that cannot be understood raises.
+    "onboard.errors",
 }
 FORBIDDEN_CALLS = {"open", "print", "input", "exec", "eval"}
 

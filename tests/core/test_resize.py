@@ -28,7 +28,8 @@ from onboard.core.resize import (
     policy_target_gsd_m_per_px,
     reference_length_px,
 )
-from onboard.types import CLAMPS, AdaptiveConfig, Camera, ResizePlan
+from onboard.sections import AdaptiveConfig, CameraConfig
+from onboard.types import CLAMPS, ResizePlan
 
 DEFAULTS = default_config()
 CAMERA = DEFAULTS.camera
@@ -69,7 +70,7 @@ def policies(draw: st.DrawFn, with_buckets: Optional[bool] = None) -> AdaptiveCo
 
 
 @st.composite
-def cameras(draw: st.DrawFn) -> Camera:
+def cameras(draw: st.DrawFn) -> CameraConfig:
     width_px = draw(st.integers(min_value=16, max_value=8192))
     height_px = draw(st.integers(min_value=16, max_value=8192))
     pitch_um = draw(st.floats(min_value=0.8, max_value=10.0))
@@ -135,7 +136,7 @@ def check_plan_invariants(plan: ResizePlan, policy: AdaptiveConfig) -> None:
 
 @given(cameras(), altitudes_m, policies())
 def test_every_plan_keeps_its_promises(
-    camera: Camera, altitude_m: float, policy: AdaptiveConfig
+    camera: CameraConfig, altitude_m: float, policy: AdaptiveConfig
 ) -> None:
     plan = plan_for_altitude(camera.image_wh, altitude_m, camera, policy)
     check_plan_invariants(plan, policy)
@@ -146,7 +147,7 @@ def test_every_plan_keeps_its_promises(
 
 @given(cameras(), policies(), st.floats(min_value=0.01, max_value=0.99))
 def test_unclamped_plans_bring_the_reference_object_to_the_reference_box(
-    camera: Camera, policy: AdaptiveConfig, where: float
+    camera: CameraConfig, policy: AdaptiveConfig, where: float
 ) -> None:
     # An altitude whose ideal scale lies inside the clamps.
     short_px, long_px = sorted(camera.image_wh)
@@ -170,7 +171,7 @@ def test_unclamped_plans_bring_the_reference_object_to_the_reference_box(
 
 @given(cameras(), policies(with_buckets=True))
 def test_buckets_give_a_finite_set_of_shapes_over_all_altitudes(
-    camera: Camera, policy: AdaptiveConfig
+    camera: CameraConfig, policy: AdaptiveConfig
 ) -> None:
     shapes = bucket_shapes(camera.image_wh, policy)
     assert len(shapes) == len(policy.buckets_px)
@@ -183,7 +184,7 @@ def test_buckets_give_a_finite_set_of_shapes_over_all_altitudes(
 
 @given(cameras(), altitudes_m, policies(), st.data())
 def test_boxes_round_trip_to_float_precision(
-    camera: Camera, altitude_m: float, policy: AdaptiveConfig, data: st.DataObject
+    camera: CameraConfig, altitude_m: float, policy: AdaptiveConfig, data: st.DataObject
 ) -> None:
     plan = plan_for_altitude(camera.image_wh, altitude_m, camera, policy)
     width_px, height_px = camera.image_wh

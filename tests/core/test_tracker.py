@@ -16,7 +16,7 @@ from onboard.config import ConfigError, default_config, load_config
 from onboard.core.georef import meters_per_degree
 from onboard.core.messages import tracks_message
 from onboard.core.tracker import GroundMeasurement, TrackerState, mahalanobis2, step
-from onboard.types import TrackerConfig
+from onboard.sections import TrackerConfig
 
 LAT0, LON0 = 48.5, 9.05
 PER_NORTH, PER_EAST = meters_per_degree(LAT0)
