@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import (
-    TYPE_CHECKING,
     Any,
     AsyncContextManager,
     Callable,
@@ -29,12 +28,10 @@ from onboard.core.experts import ExpertChoice
 from onboard.core.georef import GroundPoints
 from onboard.core.link_health import LinkHealth
 from onboard.core.targets import MavlinkOut
+from onboard.core.telemetry import Telemetry
 from onboard.core.tracker import TrackerState
+from onboard.runtime import LatestFrameSlot
 from onboard.types import Frame, ResizePlan, VehicleState
-
-if TYPE_CHECKING:  # pragma: no cover - names for annotations only
-    from onboard.adapters.frame_slot import LatestFrameSlot
-    from onboard.core.telemetry import Telemetry
 
 #: (off-nadir angle deg, altitude above ground m): what a frame's expert and plan come from.
 PlanInputs = Tuple[Optional[float], Optional[float]]

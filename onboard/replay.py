@@ -36,7 +36,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from onboard.adapters.camera import CaptureStatus
-from onboard.adapters.frame_slot import LatestFrameSlot
 from onboard.adapters.link_base import route, undecodable
 from onboard.app import Recording, build_service, run_service
 from onboard.config import Config
@@ -48,6 +47,7 @@ from onboard.errors import OnboardError
 from onboard.images import ImageRefused, decode_image
 from onboard.logs import bounded_messages
 from onboard.ports import PlanInputs, RawListener, Sink, Sources
+from onboard.runtime import LatestFrameSlot
 from onboard.service import ServiceReport
 from onboard.types import Frame, VehicleState
 

@@ -39,14 +39,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
-from onboard.adapters.frame_slot import LatestFrameSlot
 from onboard.config import Config
 from onboard.core.messages import SCHEMAS, encoded, link_health_record, telemetry_message
 from onboard.core.service_stats import FrameStat, StatsWindow, service_health
 from onboard.core.tracker import Assign
 from onboard.pipeline import Experts, Georeferencer, Tracking, process
 from onboard.ports import Camera, Link, PlanInputs, ProcessedFrame, Sink, Sources
-from onboard.runtime import CpuMeter, DropOldestQueue, SharedTelemetry, TaskGroup
+from onboard.runtime import CpuMeter, DropOldestQueue, LatestFrameSlot, SharedTelemetry, TaskGroup
 from onboard.types import Frame, VehicleState
 
 log = logging.getLogger("onboard.service")

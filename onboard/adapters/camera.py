@@ -30,8 +30,8 @@ from typing import Any, Callable, Iterator, List, Optional, Tuple
 
 import cv2
 
-from onboard.adapters.frame_slot import LatestFrameSlot
 from onboard.images import ImageRefused, compressed_format, decode_image
+from onboard.runtime import LatestFrameSlot
 from onboard.sections import CaptureConfig
 from onboard.types import Frame
 

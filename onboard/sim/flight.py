@@ -21,7 +21,6 @@ from typing import IO, Any, Callable, Dict, List, Optional, OrderedDict, Sequenc
 import numpy as np
 
 from onboard.adapters.camera import CameraCapture, CaptureOptions, FrameReader
-from onboard.adapters.frame_slot import LatestFrameSlot
 from onboard.adapters.telemetry_source import open_link
 from onboard.app import build_service, recording_of, run_service
 from onboard.config import Config
@@ -29,6 +28,7 @@ from onboard.core.georef import meters_per_degree
 from onboard.errors import OnboardError
 from onboard.pipeline import Experts, Georeferencer
 from onboard.ports import ProcessedFrame, Sink, Sources
+from onboard.runtime import LatestFrameSlot
 from onboard.service import Service, ServiceReport
 from onboard.sim.autopilot import SimAutopilot, SimOptions
 from onboard.sim.camera import RenderedFrame, SyntheticCamera, match_pairs

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from onboard.adapters.camera import CameraCapture, CaptureOptions
-from onboard.adapters.frame_slot import LatestFrameSlot
+from onboard.runtime import LatestFrameSlot
 from onboard.types import Frame
 
 
