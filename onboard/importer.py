@@ -43,11 +43,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable, Dict, Iterator, List, Optional, Tuple
 
-from onboard.errors import OnboardError
+import cv2
+from mcap.writer import CompressionType, Writer
 
-ULOG_MAGIC = b"ULog\x01\x12\x35"
-DATAFLASH_HEAD = b"\xa3\x95"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+from onboard.adapters.log_link import LogFeed
+from onboard.adapters.protocols import McapWriter
+from onboard.adapters.pymavlink_import import DFReader, mavutil
+from onboard.adapters.recorder import MAVLINK_ENCODING, ChannelBook
+from onboard.config import default_config
+from onboard.core.foxglove import compressed_image
+from onboard.core.messages import encoded, telemetry_message
+from onboard.core.telemetry import Telemetry
+from onboard.errors import OnboardError
+from onboard.logs import kind_of
+
 TELEMETRY_HZ = 10.0
 #: MAV_SENSOR_ROTATION_PITCH_270: a rangefinder looking down.
 DOWN = 25
@@ -66,39 +75,6 @@ class Imported:
     records: int = 0
 
 
-def kind_of(path: str) -> Optional[str]:
-    """ "mcap", "ulog", "dataflash", "tlog" or None, from the file's first bytes."""
-    try:
-        with open(path, "rb") as stream:
-            head = stream.read(64)
-    except OSError:
-        return None
-    if head.startswith(MCAP_MAGIC):
-        return "mcap"
-    if head.startswith(ULOG_MAGIC):
-        return "ulog"
-    if head.startswith(DATAFLASH_HEAD) and len(head) > 2 and head[2] == 0x80:
-        return "dataflash"  # the first record is a FMT (type 128)
-    if len(head) >= 10 and head[8] in (0xFE, 0xFD):
-        (t_us,) = struct.unpack(">Q", head[:8])
-        if 946_684_800_000_000 < t_us < 4_102_444_800_000_000:  # 2000–2100
-            return "tlog"
-    return None
-
-
-def foreign_log_hint(path: str) -> Optional[str]:
-    """For a flight log that is not MCAP, what to run instead (None: not one of those)."""
-    kind = kind_of(path)
-    names = {"tlog": "a MAVLink telemetry log", "dataflash": "an ArduPilot DataFlash log"}
-    names["ulog"] = "a PX4 ULog"
-    if kind not in names:
-        return None
-    return (
-        f"{path}: {names[kind]}, not an onboard MCAP log; bring it in with "
-        f"`onboard log import {path} OUT.mcap [--video FILE]`, then use OUT.mcap"
-    )
-
-
 # -- MAVLink 2 packets made from records -------------------------------------------------
 
 
@@ -106,8 +82,6 @@ class Packer:
     """MAVLink 2 packets as an autopilot (system 1, component 1) would send them."""
 
     def __init__(self) -> None:
-        from onboard.adapters.pymavlink_import import mavutil
-
         self.mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.packets: List[Tuple[int, bytes]] = []
         self._heartbeat_ns: Optional[int] = None
@@ -151,8 +125,6 @@ def _rangefinder(packer: Packer, t_ns: int, min_m: float, max_m: float, distance
 
 
 def read_tlog(path: str) -> Imported:
-    from onboard.adapters.pymavlink_import import mavutil
-
     out = Imported("tlog")
     connection = mavutil.mavlink_connection(path, robust_parsing=True)
     try:
@@ -186,8 +158,6 @@ def read_tlog(path: str) -> Imported:
 
 
 def read_dataflash(path: str) -> Imported:
-    from pymavlink import DFReader
-
     out = Imported("dataflash")
     packer = Packer()
     log = DFReader.DFReader_binary(path, zero_time_base=False)
@@ -279,6 +249,7 @@ def read_dataflash(path: str) -> Imported:
 
 def read_ulog(path: str) -> Imported:
     try:
+        # Lazy: pyulog is an optional dependency (the ulog extra); tlog and DataFlash need none.
         from pyulog import ULog
     except ImportError:
         raise OnboardError(
@@ -463,8 +434,6 @@ def video_frames(
 ) -> Iterator[Tuple[int, bytes, int, int]]:
     """(exposure on the log's timeline, JPEG bytes, frame number, frames in the file) of
     the video, at most ``frame_rate_hz`` a second."""
-    import cv2
-
     capture = cv2.VideoCapture(path)
     if not capture.isOpened():
         raise OnboardError(f"{path}: not a video OpenCV can open")
@@ -528,16 +497,6 @@ def import_log(
     progress: Optional[IO[str]] = None,
 ) -> Dict[str, Any]:
     """``source`` (+ ``video``) as an MCAP log at ``out_path``; returns what was written."""
-    from mcap.writer import CompressionType, Writer
-
-    from onboard.adapters.protocols import McapWriter
-    from onboard.adapters.recorder import MAVLINK_ENCODING, ChannelBook
-    from onboard.config import default_config
-    from onboard.core.foxglove import compressed_image
-    from onboard.core.messages import encoded, telemetry_message
-    from onboard.core.telemetry import Telemetry
-    from onboard.replay import LogFeed
-
     if not Path(source).is_file():
         raise OnboardError(f"{source}: no such file")
     kind = kind_of(source)

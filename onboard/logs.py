@@ -1,4 +1,6 @@
-"""``onboard log info`` and ``recover``: what a flight log holds; a cut-short log made whole.
+"""Flight logs as files: what kind a file is (MCAP, tlog, DataFlash, ULog, by its first
+bytes), MCAP read within bounds, ``onboard log info`` and ``recover`` (what a log holds; a
+cut-short log made whole).
 
 Reads the file front to back (the same path for a whole file and for one cut
 short by a crash: a truncated file is read up to its last whole chunk, and
@@ -9,12 +11,24 @@ a one-line :class:`~onboard.errors.OnboardError`.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+import struct
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any, Dict, Iterator, List, Optional, Tuple
 
+import lz4.frame
+from mcap.exceptions import EndOfFile, InvalidMagic
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import Writer
+
 from onboard.adapters.protocols import McapWriter
 from onboard.errors import OnboardError
+
+#: The first bytes that tell a log's kind (:func:`kind_of`).
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+DATAFLASH_HEAD = b"\xa3\x95"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 #: A channel silent for longer than this between two of its messages has a gap
 #: (twice the period of the slowest stream, the 1 Hz status).
@@ -61,11 +75,6 @@ def bounded_records(stream: IO[bytes]) -> Iterator[Any]:
     """Every MCAP record of ``stream``, the records of each chunk in their place. A record
     or a chunk larger than the limits ends the reading (raised as damage, so that what came
     before it is kept): nothing is allocated past MAX_CHUNK_BYTES."""
-    import dataclasses
-
-    from mcap.records import Chunk
-    from mcap.stream_reader import StreamReader, breakup_chunk
-
     reader = StreamReader(stream, emit_chunks=True, record_size_limit=MAX_RECORD_BYTES)
     for record in reader.records:
         if not isinstance(record, Chunk):
@@ -78,8 +87,6 @@ def bounded_records(stream: IO[bytes]) -> Iterator[Any]:
             )
         if record.compression == "lz4":
             # lz4 would inflate to whatever the frame holds, whatever the chunk declares.
-            import lz4.frame
-
             inflated = lz4.frame.LZ4FrameDecompressor().decompress(
                 record.data, max_length=record.uncompressed_size + 1
             )
@@ -88,7 +95,7 @@ def bounded_records(stream: IO[bytes]) -> Iterator[Any]:
                     f"an lz4 chunk inflates past the {record.uncompressed_size:,} bytes it "
                     "declares: not read"
                 )
-            record = dataclasses.replace(record, compression="", data=inflated)
+            record = replace(record, compression="", data=inflated)
         # zstd inflates to at most the declared (now bounded) size.
         yield from breakup_chunk(record)
 
@@ -96,8 +103,6 @@ def bounded_records(stream: IO[bytes]) -> Iterator[Any]:
 def bounded_messages(stream: IO[bytes]) -> Iterator[Tuple[Any, Any, Any]]:
     """(schema or None, channel, message) of every message, as ``NonSeekingReader`` gives
     them in file order, read through :func:`bounded_records`."""
-    from mcap.records import Channel, Message, Schema
-
     schemas: Dict[int, Any] = {}
     channels: Dict[int, Any] = {}
     for record in bounded_records(stream):
@@ -112,18 +117,47 @@ def bounded_messages(stream: IO[bytes]) -> Iterator[Tuple[Any, Any, Any]]:
             yield schemas.get(channel.schema_id), channel, record
 
 
+def kind_of(path: str) -> Optional[str]:
+    """ "mcap", "ulog", "dataflash", "tlog" or None, from the file's first bytes."""
+    try:
+        with open(path, "rb") as stream:
+            head = stream.read(64)
+    except OSError:
+        return None
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    if head.startswith(ULOG_MAGIC):
+        return "ulog"
+    if head.startswith(DATAFLASH_HEAD) and len(head) > 2 and head[2] == 0x80:
+        return "dataflash"  # the first record is a FMT (type 128)
+    if len(head) >= 10 and head[8] in (0xFE, 0xFD):
+        (t_us,) = struct.unpack(">Q", head[:8])
+        if 946_684_800_000_000 < t_us < 4_102_444_800_000_000:  # 2000–2100
+            return "tlog"
+    return None
+
+
+def foreign_log_hint(path: str) -> Optional[str]:
+    """For a flight log that is not MCAP, what to run instead (None: not one of those)."""
+    kind = kind_of(path)
+    names = {"tlog": "a MAVLink telemetry log", "dataflash": "an ArduPilot DataFlash log"}
+    names["ulog"] = "a PX4 ULog"
+    if kind not in names:
+        return None
+    return (
+        f"{path}: {names[kind]}, not an onboard MCAP log; bring it in with "
+        f"`onboard log import {path} OUT.mcap [--video FILE]`, then use OUT.mcap"
+    )
+
+
 def not_mcap(path: str) -> str:
     """The one-line error for a file that is no MCAP: what to run instead where it is a
     flight log of another kind (tlog, DataFlash, ULog)."""
-    from onboard.importer import foreign_log_hint
-
     return foreign_log_hint(path) or f"{path}: not an MCAP file (no MCAP magic bytes)"
 
 
 def why_it_ends(error: Exception) -> str:
     """What cut a log's reading short, in words (mcap's EndOfFile says nothing)."""
-    from mcap.exceptions import EndOfFile
-
     if isinstance(error, EndOfFile):
         return (
             "no summary and no footer after its last whole record, as a killed process leaves "
@@ -134,9 +168,6 @@ def why_it_ends(error: Exception) -> str:
 
 def read_summary(path: str) -> LogSummary:
     """Every message's channel and time, counted; stops (and says why) at a damaged end."""
-    from mcap.exceptions import InvalidMagic
-    from mcap.records import Metadata
-
     file = Path(path)
     if not file.is_file():
         raise OnboardError(f"{path}: no such file")
@@ -228,10 +259,6 @@ def recover(path: str, out_path: str) -> Tuple[LogSummary, int]:
     """Rewrite a log cut short (no footer, a torn last chunk) as a whole file: every message
     up to the damage, its schemas, channels and metadata, then a summary and footer.
     Returns the source's summary and the messages written."""
-    from mcap.exceptions import InvalidMagic
-    from mcap.records import Metadata
-    from mcap.writer import Writer
-
     source = read_summary(path)
     if Path(out_path).resolve() == Path(path).resolve():
         raise OnboardError(f"{out_path}: the recovered log must be a new file, not the source")

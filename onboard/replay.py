@@ -33,19 +33,18 @@ from pathlib import Path
 from typing import IO, Any, AsyncIterator, Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
+from mcap.exceptions import InvalidMagic
 from numpy.typing import NDArray
 
 from onboard.adapters.camera import CaptureStatus
-from onboard.adapters.link_base import route, undecodable
+from onboard.adapters.log_link import LogFeed
 from onboard.app import Recording, build_service, run_service
 from onboard.config import Config
 from onboard.core.boxes import match_boxes
-from onboard.core.link_health import LinkHealth, LinkStats
-from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
 from onboard.images import ImageRefused, decode_image
-from onboard.logs import bounded_messages
+from onboard.logs import bounded_messages, not_mcap, why_it_ends
 from onboard.ports import PlanInputs, RawListener, Sink, Sources
 from onboard.runtime import LatestFrameSlot
 from onboard.service import ServiceReport
@@ -115,10 +114,6 @@ def read_log(path: str) -> FlightLog:
     """The index of a log (:class:`FlightLog`): its raw MAVLink in time order and its frames'
     times, without their images; a truncated file up to its last whole chunk
     (``truncated`` says why it ended)."""
-    from mcap.exceptions import InvalidMagic
-
-    from onboard.logs import not_mcap, why_it_ends
-
     file = Path(path)
     if not file.is_file():
         raise OnboardError(f"{path}: no such file")
@@ -168,76 +163,6 @@ def read_log(path: str) -> FlightLog:
     log.frames = sorted(frames.values(), key=lambda f: f.exposure_ns)
     log.mavlink.sort(key=lambda m: m[0])
     return log
-
-
-class LogFeed:
-    """A log's raw MAVLink into the service's telemetry, as the pymavlink link fed it in
-    flight: parsed again, routed by :func:`~onboard.adapters.link_base.route`, each at
-    its logged arrival; every packet also goes to the raw listeners (a new log)."""
-
-    def __init__(
-        self,
-        packets: Sequence[Tuple[int, bytes]],
-        telemetry: Telemetry,
-        raw_listeners: Sequence[RawListener],
-        timeout_ms: float,
-    ) -> None:
-        from onboard.adapters.pymavlink_import import mavutil
-
-        self.packets = packets
-        self.telemetry = telemetry
-        self.raw_listeners = list(raw_listeners)
-        self.next = 0
-        self.parser = mavutil.mavlink.MAVLink(None)
-        self.parser.robust_parsing = True
-        self.stats = LinkStats(int(timeout_ms * 1e6))
-        self._lock = threading.Lock()
-
-    def until(self, t_ns: int) -> None:
-        """Feed every packet that had arrived by ``t_ns`` (any thread)."""
-        with self._lock:
-            packets = self.packets
-            while self.next < len(packets) and packets[self.next][0] <= t_ns:
-                arrival_ns, data = packets[self.next]
-                self.next += 1
-                self._feed(arrival_ns, data)
-
-    def _feed(self, arrival_ns: int, data: bytes) -> None:
-        for listener in self.raw_listeners:
-            listener(arrival_ns, "in", data)
-        try:
-            parsed = self.parser.parse_buffer(data) or []
-        except Exception:
-            self.stats.bad_frames += 1
-            return
-        for msg in parsed:
-            kind = msg.get_type()
-            if undecodable(kind, self.stats):
-                continue
-            sender = (msg.get_srcSystem(), msg.get_srcComponent())
-            self.stats.system_id = sender[0]
-            self.stats.note_message(arrival_ns, sender, msg.get_seq(), kind)
-            route(kind, msg, arrival_ns, self.telemetry, self)
-
-    # -- the routes of what is not telemetry ---------------------------------------------
-
-    def on_timesync_request(self, ts1: int) -> None:
-        return None  # the flight answered it; the answer is in /mavlink/out
-
-    def on_timesync_reply(self, tc1: int, ts1: int, arrival_ns: int) -> None:
-        # ts1 is the time the flight sent its request: our clock, echoed in the reply.
-        self.telemetry.add_timesync(ts1, tc1, arrival_ns)
-
-    def on_command_ack(self, command: int, result: int) -> None:
-        return None
-
-    def send(self, messages: Sequence[MavlinkOut]) -> int:
-        return 0  # a replay never transmits: nobody is flying
-
-    def health(self) -> LinkHealth:
-        with self._lock:
-            last = self.packets[self.next - 1][0] if self.next else 0
-            return self.stats.snapshot(last)
 
 
 class LogPlayer:

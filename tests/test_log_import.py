@@ -12,8 +12,11 @@ from __future__ import annotations
 import datetime
 import json
 import math
+import os
 import socket
 import struct
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any, Dict, List, Tuple
@@ -23,8 +26,7 @@ import numpy as np
 import pytest
 
 from onboard.config import default_config
-from onboard.importer import kind_of
-from onboard.logs import read_summary
+from onboard.logs import kind_of, read_summary
 from onboard.sim.autopilot import SimOptions, run_in_thread
 from onboard.sim.camera import SyntheticCamera
 from onboard.sim.scene import Scene
@@ -287,6 +289,25 @@ def test_a_dataflash_log_imports_with_its_states(flight: Flight, tmp_path: Path)
     assert candidates["relative"] == pytest.approx(truth.altitude_rel_m, abs=0.5)
     assert last["lat_deg"] == pytest.approx(truth.lat_deg, abs=5e-5)  # carried to its time
     assert last["roll_deg"] == pytest.approx(truth.roll_deg, abs=1.0)
+
+
+def test_a_dataflash_log_imports_from_a_users_shell(flight: Flight, tmp_path: Path) -> None:
+    # pymavlink reads MAVLINK20 once, when first imported; this suite's own process sets it
+    # (and every subprocess inherits it), a user's shell does not. DFReader imported
+    # before onboard set it left every .bin a one-line "damaged" error.
+    log = tmp_path / "00000043.BIN"
+    write_dataflash(log, flight)
+    env = {k: v for k, v in os.environ.items() if k not in ("MAVLINK20", "MAVLINK_DIALECT")}
+    done = subprocess.run(
+        [sys.executable, "-m", "onboard", "log", "import", str(log), str(tmp_path / "o.mcap")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "dataflash" in done.stdout
 
 
 def _imported(log: Path, kind: str, *video: str) -> Tuple[Path, Dict[str, Any]]:

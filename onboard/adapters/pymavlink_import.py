@@ -3,7 +3,7 @@
 pymavlink reads ``MAVLINK20`` once, at import, and without it speaks MAVLink 1
 and cannot send messages above id 255 (GIMBAL_DEVICE_ATTITUDE_STATUS,
 MOUNT_ORIENTATION). A MAVLink 2 parser reads MAVLink 1 frames as well. Every
-module that needs pymavlink imports ``mavutil`` from here.
+module that needs pymavlink imports ``mavutil`` (or ``DFReader``) from here.
 
 Its default dialect (``MAVLINK_DIALECT``) is set to the one every connection of this
 project names, ``ardupilotmega``: pymavlink's own default is ``all``, so the first
@@ -23,9 +23,10 @@ os.environ.setdefault("MAVLINK20", "1")
 DIALECT = "ardupilotmega"
 os.environ.setdefault("MAVLINK_DIALECT", DIALECT)
 
-from pymavlink import mavutil  # noqa: E402 — after the environment it reads
+# DFReader (DataFlash logs) imports mavutil itself: it too must come after the environment.
+from pymavlink import DFReader, mavutil  # noqa: E402 — after the environment it reads
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # pragma: no cover - imported too early
     raise ImportError("pymavlink was imported before onboard set MAVLINK20=1; import onboard first")
 
-__all__ = ["DIALECT", "mavutil"]
+__all__ = ["DIALECT", "DFReader", "mavutil"]

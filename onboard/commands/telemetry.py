@@ -9,6 +9,7 @@ from typing import IO
 
 from onboard.commands.common import above_zero_up_to, config_flag, duration_flag, json_flag, load
 from onboard.errors import OnboardError
+from onboard.logs import foreign_log_hint
 
 #: Faster than this the lines scroll by unread (and a typo like 1e9 is a busy loop).
 MAX_RATE_HZ = 50.0
@@ -42,8 +43,6 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     config, _ = load(args.config)
     overrides = {}
     if args.mavlink is not None:
-        from onboard.importer import foreign_log_hint
-
         # A flight log is no link: say how to bring it in rather than hear no autopilot.
         hint = foreign_log_hint(args.mavlink) if Path(args.mavlink).is_file() else None
         if hint is not None:
