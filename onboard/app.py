@@ -66,7 +66,7 @@ def info_message(config: Config, experts: Experts, describe: Dict[str, str]) -> 
             "path": str(detector.path),
             "layout": detector.spec.layout,
             "classes": list(detector.spec.classes),
-            "providers": list(detector.providers),
+            "providers": list(detector.model.providers),
             "fixed_input_wh": None if fixed is None else list(fixed),
         }
     camera = config.camera
@@ -113,7 +113,7 @@ def flight_metadata(config: Config, experts: Experts, describe: Dict[str, str]) 
             "name": detector.spec.name,
             "path": str(detector.path),
             "sha256": digest,
-            "providers": list(detector.providers),
+            "providers": list(detector.model.providers),
         }
     as_dict = dataclasses.asdict(config)
     # Secrets never reach a log: a flight log is shared far more widely than the vehicle.

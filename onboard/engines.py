@@ -71,7 +71,7 @@ def wanted(experts: Experts, config: Config) -> List[Wanted]:
     return [
         Wanted(
             expert=name,
-            model_sha256=detector.model_sha256(),
+            model_sha256=detector.model.model_sha256(),
             profile=profiles[name],
             fp16=config.detector.tensorrt_fp16,
             tensorrt=tensorrt_version(),
@@ -85,7 +85,7 @@ def missing_engines(experts: Experts, config: Config) -> Dict[str, str]:
     """The experts on TensorRT whose engine is not cached as wanted, and why."""
     records, _ = read_manifest(config)
     on_tensorrt = [
-        w for w in wanted(experts, config) if experts.detectors[w.expert].tensorrt_active
+        w for w in wanted(experts, config) if experts.detectors[w.expert].model.tensorrt_active
     ]
     return missing(records, on_tensorrt)
 
@@ -114,7 +114,7 @@ def warm_up_and_record(
             progress(done, total)
 
     runs = experts.warm_up(each, timed)
-    on_tensorrt = {n for n, d in experts.detectors.items() if d.tensorrt_active}
+    on_tensorrt = {n for n, d in experts.detectors.items() if d.model.tensorrt_active}
     if not on_tensorrt:
         return runs, []
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")

@@ -9,3 +9,7 @@ class OnboardError(Exception):
     The line names what is wrong and where (file, key, value). The command
     line prints it without a traceback and exits with status 2.
     """
+
+
+class DetectorError(OnboardError):
+    """A model that cannot be loaded or understood; the message names the file."""

@@ -10,18 +10,27 @@ half, :func:`detect_frame`.
 
 from __future__ import annotations
 
+import logging
 import time
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.adapters.detector import OnnxDetector
+from onboard.adapters.detector import OnnxModel, read_labels
 from onboard.config import Config
 from onboard.core.boxes import Detections
 from onboard.core.camera_model import Intrinsics
-from onboard.core.classes import unknown_threshold_class
-from onboard.core.engines import profile_for
+from onboard.core.decode import (
+    Decoder,
+    ModelSpec,
+    model_policy,
+    model_spec,
+    thresholds_problem,
+    warm_up_inputs,
+)
+from onboard.core.engines import Input, profile_for
 from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
 from onboard.core.georef import GroundPoints, box_pixels, georeference, of_boxes
 from onboard.core.messages import box_records, detection_message, tracks_message
@@ -36,13 +45,93 @@ from onboard.core.tracker import Assign, Measurements, TrackerState, cut_by_edge
 from onboard.errors import OnboardError
 from onboard.models import model_path
 from onboard.ports import FrameDetections, PlanInputs, ProcessedFrame, StageTimes
+from onboard.preprocess import prepare_input
+from onboard.sections import AdaptiveConfig, DetectorConfig
 from onboard.types import Frame, ResizePlan, SizeWH, VehicleState
 
 Clock = Callable[[], int]
 
+LOG = logging.getLogger("onboard.detector")
+
+
+class Detector:
+    """One model a frame goes through, whole: its onnxruntime session
+    (:class:`~onboard.adapters.detector.OnnxModel`: providers, warm-up, runs), what it is
+    (:class:`~onboard.core.decode.ModelSpec`) and what its outputs mean
+    (:class:`~onboard.core.decode.Decoder`). Made by :func:`open_detector`."""
+
+    def __init__(self, model: OnnxModel, spec: ModelSpec, decoder: Decoder) -> None:
+        self.model = model
+        self.spec = spec
+        self.decoder = decoder
+        self.path = model.path
+        self._policies: Dict[AdaptiveConfig, AdaptiveConfig] = {}
+
+    def policy(self, configured: AdaptiveConfig) -> AdaptiveConfig:
+        """The resize policy for this model (:func:`~onboard.core.decode.model_policy`)."""
+        # Asked for every frame, the same configured policy every time: worked out once.
+        found = self._policies.get(configured)
+        if found is None:
+            found = self._policies[configured] = model_policy(configured, self.spec)
+        return found
+
+    def prepare(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[np.float32]:
+        """Resize, pad and normalise a frame into the model's NCHW float input, in the
+        model's input memory (valid until the next ``prepare``)."""
+        spec = self.spec
+        width, height = plan.input_wh
+        size = max(1, len(plan.tiles)) * 3 * width * height
+        return prepare_input(
+            image_bgr,
+            plan,
+            spec.channels,
+            spec.input_scale,
+            spec.pad_value,
+            spec.mean,
+            spec.std,
+            self.model.input_buffer(size),
+        )
+
+    def detect(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> Detections:
+        """A frame's detections in native pixels, as ``plan`` says (untimed)."""
+        return self.decoder.decode(self.model.run(self.prepare(image_bgr, plan)), plan)
+
+    def warm_up_inputs(self, shapes: Sequence[SizeWH], max_batch: int = 1) -> List[Input]:
+        """(batch, width, height) of every input :meth:`warm_up` runs."""
+        return warm_up_inputs(self.spec, shapes, max_batch)
+
+    def warm_up(
+        self,
+        shapes: Sequence[SizeWH],
+        max_batch: int = 1,
+        on_input: Optional[Callable[[], None]] = None,
+    ) -> List[SizeWH]:
+        """Run every input shape once, so that no engine is built in flight; ``on_input``
+        after each. Returns the shapes run (a fixed-size model has one, its own)."""
+        inputs = self.warm_up_inputs(shapes, max_batch)
+        self.model.warm_up(inputs, 255.0 * self.spec.input_scale, on_input)
+        return [(w, h) for b, w, h in inputs if b == 1]
+
+
+def open_detector(
+    path: Union[str, Path],
+    config: DetectorConfig,
+    layout: Optional[str] = None,
+    labels_file: str = "",
+) -> Detector:
+    """A model ready for frames: its session, its spec, its decoder. ``layout`` and
+    ``labels_file`` (empty: ``[detector] labels_file``) override what the model's metadata
+    says. A model that cannot be loaded or understood is a one-line DetectorError."""
+    model = OnnxModel(path, config)
+    labels_path = labels_file or config.labels_file
+    spec = model_spec(model.signature, model.path, layout, read_labels(labels_path), labels_path)
+    if spec.classes_warning is not None:
+        LOG.warning("%s: %s", model.path, spec.classes_warning)
+    return Detector(model, spec, Decoder(spec, config))
+
 
 def frame_plan(
-    detector: OnnxDetector,
+    detector: Detector,
     native_wh: SizeWH,
     altitude_agl_m: Optional[float],
     config: Config,
@@ -69,7 +158,7 @@ def frame_plan(
 
 
 def detect_frame(
-    detector: OnnxDetector,
+    detector: Detector,
     image_bgr: NDArray[np.uint8],
     altitude_agl_m: Optional[float],
     config: Config,
@@ -85,7 +174,7 @@ def detect_frame(
 
 
 def detect_with_plan(
-    detector: OnnxDetector,
+    detector: Detector,
     image_bgr: NDArray[np.uint8],
     plan: ResizePlan,
     clock_ns: Clock = time.perf_counter_ns,
@@ -96,9 +185,9 @@ def detect_with_plan(
     started = clock_ns() if started_ns is None else started_ns
     tensor = detector.prepare(image_bgr, plan)
     resized = clock_ns()
-    outputs = detector.infer(tensor)
+    outputs = detector.model.run(tensor)
     inferred = clock_ns()
-    found = detector.decode(outputs, plan)
+    found = detector.decoder.decode(outputs, plan)
     decoded = clock_ns()
     times = StageTimes(resized - started, inferred - resized, decoded - inferred)
     return FrameDetections(plan, found, times)
@@ -106,7 +195,7 @@ def detect_with_plan(
 
 def open_expert(
     expert: str, config: Config, model: Optional[str] = None, layout: Optional[str] = None
-) -> OnnxDetector:
+) -> Detector:
     """One expert's session: ``model`` (bring your own), else the configured or bundled file;
     ``layout`` overrides the configured layout and the model's metadata."""
     experts = config.experts
@@ -114,22 +203,18 @@ def open_expert(
     path = model or str(model_path(expert, experts.bev_model if bev else experts.baseline_model))
     configured_layout = experts.bev_layout if bev else experts.baseline_layout
     labels = experts.bev_labels_file if bev else experts.baseline_labels_file
-    return OnnxDetector(path, config.detector, layout or configured_layout or None, labels)
+    return open_detector(path, config.detector, layout or configured_layout or None, labels)
 
 
-def check_thresholds(config: Config, detectors: Sequence[OnnxDetector]) -> None:
+def check_thresholds(config: Config, detectors: Sequence[Detector]) -> None:
     """A one-line error when ``[detector] class_score_thresholds`` names a class that none of
     ``detectors`` has, under its own name or its mapped one."""
-    known = sorted(
-        {n for d in detectors for n in d.spec.classes}
-        | {m for d in detectors for m in d.mapped if m is not None}
-    )
-    problem = unknown_threshold_class(config.detector.class_score_thresholds, known)
+    problem = thresholds_problem(config.detector, [d.decoder for d in detectors])
     if problem is not None:
         raise OnboardError(f"[detector] {problem}")
 
 
-def warm_up_shapes(detector: OnnxDetector, config: Config) -> Tuple[List[SizeWH], int]:
+def warm_up_shapes(detector: Detector, config: Config) -> Tuple[List[SizeWH], int]:
     """The input shapes the detector can meet (the plan's buckets), and the GSD tiles' batch."""
     native_wh = (config.camera.image_width_px, config.camera.image_height_px)
     shapes = bucket_shapes(native_wh, detector.policy(config.adaptive))
@@ -137,14 +222,14 @@ def warm_up_shapes(detector: OnnxDetector, config: Config) -> Tuple[List[SizeWH]
     return list(shapes), tiles
 
 
-def warm_up(detector: OnnxDetector, config: Config) -> int:
+def warm_up(detector: Detector, config: Config) -> int:
     """Run every input shape the detector can meet, so none is first seen in flight."""
     return len(detector.warm_up(*warm_up_shapes(detector, config)))
 
 
 #: Each expert's detector, the (batch, width, height) of every input it can meet, the
 #: GSD tiles' batch.
-Planned = Dict[str, Tuple[OnnxDetector, List[Tuple[int, int, int]], int]]
+Planned = Dict[str, Tuple[Detector, List[Tuple[int, int, int]], int]]
 
 
 class Experts:
@@ -152,7 +237,7 @@ class Experts:
 
     def __init__(self, config: Config) -> None:
         self.config = config
-        self.detectors: Dict[str, OnnxDetector] = {e: open_expert(e, config) for e in EXPERTS}
+        self.detectors: Dict[str, Detector] = {e: open_expert(e, config) for e in EXPERTS}
         self.previous: Optional[str] = None
         check_thresholds(config, list(self.detectors.values()))
 
@@ -198,7 +283,7 @@ class Experts:
         runs = {}
         for name, (detector, inputs, tiles) in planned.items():
             started = [time.monotonic()]
-            detector.use_profile(profiles[name])
+            detector.model.use_profile(profiles[name])
             queue = list(inputs)
 
             def one_more(
@@ -334,7 +419,7 @@ def process(
     ready_ns = clock_ns()
     found = result.detections
     ground, georef_reason = georeferencer.ground_of(state, found.boxes_xyxy, frame.size_wh)
-    names = tuple(detector.mapped_name(int(c)) for c in found.classes)
+    names = tuple(detector.decoder.mapped_name(int(c)) for c in found.classes)
     tracks = None
     if tracking is not None:
         tracks = tracking.update(frame.t_local_ns, found, names, ground, frame.size_wh)
@@ -343,7 +428,7 @@ def process(
         found.boxes_xyxy.tolist(),
         found.scores.tolist(),
         names,
-        [detector.class_name(int(c)) for c in found.classes],
+        [detector.decoder.class_name(int(c)) for c in found.classes],
         nan if ground is None else ground.lat_deg.tolist(),
         nan if ground is None else ground.lon_deg.tolist(),
         nan if ground is None else ground.sigma_m.tolist(),
@@ -398,12 +483,12 @@ def process(
     )
 
 
-def detection_records(detector: OnnxDetector, found: Detections) -> List[Dict[str, Any]]:
+def detection_records(detector: Detector, found: Detections) -> List[Dict[str, Any]]:
     """Detections as JSON-ready records: class, score, box_xyxy in native pixels."""
     return [
         {
-            "class": detector.mapped_name(int(index)),
-            "model_class": detector.class_name(int(index)),
+            "class": detector.decoder.mapped_name(int(index)),
+            "model_class": detector.decoder.class_name(int(index)),
             "score": float(score),
             "box_xyxy": [float(v) for v in box],
         }

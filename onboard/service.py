@@ -159,7 +159,7 @@ class Service:
         # With TensorRT, an engine not cached as the flight needs it is built here, before
         # READY=1, and the STATUS= line says so (onboard engines build does it on the
         # ground instead).
-        on_tensorrt = any(d.tensorrt_active for d in self.experts.detectors.values())
+        on_tensorrt = any(d.model.tensorrt_active for d in self.experts.detectors.values())
         gaps = missing_engines(self.experts, self.config) if on_tensorrt else {}
         building = "; ".join(f"{expert}: {why}" for expert, why in gaps.items())
         if building:

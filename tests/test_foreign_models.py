@@ -229,7 +229,7 @@ def test_a_dynamic_ultralytics_export_gets_the_adaptive_plan_at_its_stride(
         assert found.plan.tiles == ()
         assert found.plan.input_wh[0] % 32 == 0
         assert found.plan.input_wh[1] % 32 == 0
-        assert [detector.mapped_name(int(c)) for c in found.detections.classes] == ["car"]
+        assert [detector.decoder.mapped_name(int(c)) for c in found.detections.classes] == ["car"]
 
 
 def test_a_detr_style_model_runs_without_nms_of_its_own(image: Path, tmp_path: Path) -> None:

@@ -53,7 +53,7 @@ def test_gsd_tiles_keep_what_the_letterbox_loses_at_altitude(bev_320: Path) -> N
             if policy == "tiles":
                 assert found.plan.model_runs > 1
                 assert found.plan.input_wh == (320, 320)
-            hits[policy] += match_counts(found, frame.rendered, detector.service_classes)[0]
+            hits[policy] += match_counts(found, frame.rendered, detector.decoder.service_classes)[0]
     assert hits["tiles"] > 2 * hits["letterbox"] + 5
 
 

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard.adapters.detector import OnnxDetector
 from onboard.config import default_config
 from onboard.core.geometry import quat_from_euler_deg
 from onboard.core.resize import bucket_shapes, plan_for_altitude
@@ -17,6 +16,7 @@ from onboard.pipeline import (
     detect_frame,
     detection_records,
     frame_plan,
+    open_detector,
     open_expert,
     process,
     warm_up,
@@ -34,7 +34,7 @@ def test_dynamic_models_follow_the_altitude(tmp_path: Path) -> None:
     path = constant_detector(
         tmp_path / "m.onnx", candidates, metadata=onboard_metadata("yolov8", ["car"])
     )
-    detector = OnnxDetector(path, CONFIG.detector)
+    detector = open_detector(path, CONFIG.detector)
     low = detect_frame(detector, IMAGE, 20.0, CONFIG)
     high = detect_frame(detector, IMAGE, 80.0, CONFIG)
     assert low.plan == plan_for_altitude((1280, 720), 20.0, CONFIG.camera, CONFIG.adaptive)
@@ -53,7 +53,7 @@ def test_fixed_models_are_letterboxed(tmp_path: Path) -> None:
         input_hw=(320, 320),
         metadata=onboard_metadata("yolov8", ["car"]),
     )
-    frame = detect_frame(OnnxDetector(path, CONFIG.detector), IMAGE, 50.0, CONFIG)
+    frame = detect_frame(open_detector(path, CONFIG.detector), IMAGE, 50.0, CONFIG)
     assert frame.plan.input_wh == (320, 320)
     assert frame.plan.resized_wh == (320, 180)
 

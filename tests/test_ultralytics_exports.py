@@ -80,7 +80,7 @@ def test_tiles_in_one_batch_give_what_tiles_one_by_one_give(tmp_path: Path) -> N
     assert not low.spec.dynamic_batch
     tensor = high.prepare(image, frame_plan(high, (1280, 720), 120.0, CONFIG, gsd_tiles=True))
     assert len(tensor) > 1
-    for a, b in zip(low.infer(tensor), high.infer(tensor)):
+    for a, b in zip(low.model.run(tensor), high.model.run(tensor)):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-3)
 
 

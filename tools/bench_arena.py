@@ -99,7 +99,7 @@ def measure(pattern: bool, arena: str, passes: int) -> Dict[str, Any]:
             for batch, width, height in runs:
                 image = rng.random((batch, 3, height, width), dtype=np.float32)
                 begun = time.perf_counter()
-                detector.infer(image)
+                detector.model.run(image)
                 spent += time.perf_counter() - begun
         per_pass.append(spent)
     end = rss_mb()

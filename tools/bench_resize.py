@@ -110,7 +110,7 @@ def survey(config: Config, count: int, detects: Dict[str, Detect], baseline: Det
         for k, value in enumerate((hits, detected, true)):
             counts[name][k] += value
 
-    classes = open_expert("bev", config).service_classes
+    classes = open_expert("bev", config).decoder.service_classes
     speed = timed_runs(
         [(f.rendered.image, f.altitude_agl_m) for f in frames], detects, baseline, score
     )

@@ -252,7 +252,7 @@ def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
         "georef_pairs": len(run.score.score.nadir_errors_m),
         **error_figures("georef_nadir", run.score.score.nadir_errors_m),
         **error_figures("georef_truth_box", run.score.score.nadir_truth_box_errors_m),
-        "provider": run.service.experts.detectors["bev"].providers[0],
+        "provider": run.service.experts.detectors["bev"].model.providers[0],
         "recorder": report.extras.get("recorder"),
     }
     for name, values in (

@@ -96,7 +96,7 @@ def run(config: Config, model: Path, layout: Any, count: int) -> Dict[str, Any]:
             started = time.perf_counter()
             found = strategy(frame.rendered.image, frame.altitude_agl_m)
             seconds = time.perf_counter() - started
-            classes = (fixed if name != "adaptive (dynamic)" else dynamic).service_classes
+            classes = (fixed if name != "adaptive (dynamic)" else dynamic).decoder.service_classes
             hits, detected, true = match_counts(found, frame.rendered, classes)
             width, height = found.plan.input_wh
             low, high = band_of(frame.altitude_agl_m)

@@ -374,7 +374,7 @@ def evaluate_on(args: argparse.Namespace) -> int:
             detector=dataclasses.replace(config.detector, score_threshold=AP_SCORE_THRESHOLD),
         )
         detector = open_expert(args.expert, config, args.model, None)
-        classes = [detector.mapped_name(i) for i in range(len(detector.spec.classes))]
+        classes = [detector.decoder.mapped_name(i) for i in range(len(detector.spec.classes))]
         dataset = to_service_classes(read_any(args.format, args.root), classes)
         root = args.root.parent if args.format == "coco" else args.root
         results, run, _ = predict(detector, root, dataset["images"], config)

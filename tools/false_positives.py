@@ -25,13 +25,12 @@ from typing import Any, Dict, List, Sequence, Tuple
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.adapters.detector import OnnxDetector
 from onboard.config import Config, default_config, load_config
 from onboard.core.classes import VEHICLE_CLASSES
 from onboard.core.gsd import altitude_agl_m_for_gsd
 from onboard.errors import OnboardError
 from onboard.models import model_path
-from onboard.pipeline import detect_frame
+from onboard.pipeline import Detector, detect_frame, open_detector
 from tools import real_imagery
 
 
@@ -53,7 +52,7 @@ def frames_of(
 Photographs = Sequence[Tuple[real_imagery.RealImage, NDArray[np.uint8]]]
 
 
-def count(detector: OnnxDetector, config: Config, photos: Photographs) -> Dict[str, Any]:
+def count(detector: Detector, config: Config, photos: Photographs) -> Dict[str, Any]:
     """False vehicles (and people) per photograph and per megapixel for one model.
 
     ``photos`` come loaded (:func:`tools.real_imagery.load_all`): read once for every model.
@@ -69,7 +68,7 @@ def count(detector: OnnxDetector, config: Config, photos: Photographs) -> Dict[s
                 x0, y0, x1, y1 = (float(v) for v in box)
                 if (x0 + x1) / 2 >= real_w or (y0 + y1) / 2 >= real_h:
                     continue  # in the padding, not on the photograph
-                name = detector.mapped_name(int(index))
+                name = detector.decoder.mapped_name(int(index))
                 vehicles += name in VEHICLE_CLASSES
                 people += name == "person"
         megapixels = photo.shape[0] * photo.shape[1] / 1e6
@@ -101,7 +100,7 @@ def measure(models: Dict[str, str], config: Config) -> Dict[str, Dict[str, Any]]
     """:func:`count` for each expert's model, on every test photograph."""
     photos = real_imagery.load_all("test")
     return {
-        expert: count(OnnxDetector(path, config.detector), config, photos)
+        expert: count(open_detector(path, config.detector), config, photos)
         for expert, path in models.items()
     }
 

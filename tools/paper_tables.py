@@ -44,9 +44,9 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from onboard.adapters.detector import OnnxDetector
 from onboard.config import Config, default_config
 from onboard.models import model_path
+from onboard.pipeline import open_detector
 from tools import false_positives, real_imagery, recorded_command
 from tools.dataset_splits import is_birds_eye
 from tools.evaluate import (
@@ -278,7 +278,7 @@ def evaluate_model(
     model: Path, truth: Dict[str, Any], root: Path, images: List[Dict[str, Any]], config: Config
 ) -> Dict[str, Any]:
     """The service path over the images: COCO scores overall and by altitude, and speed."""
-    detector = OnnxDetector(model, config.detector)
+    detector = open_detector(model, config.detector)
     results, run, frames = predict(detector, root, images, config)
     by_side: Dict[int, List[float]] = {}
     for found in frames:
@@ -668,7 +668,7 @@ def print_rows(
         print(f"paper_tables: no false vehicles measured: {error}")
         photos = []
     for name in args.rows if photos else ():
-        detector = OnnxDetector(model_file(name, args.runs), config.detector)
+        detector = open_detector(model_file(name, args.runs), config.detector)
         negatives = false_positives.count(detector, config, photos)
         figures[name]["negatives"] = negatives
         print(
@@ -724,7 +724,7 @@ def main(argv: Sequence[str]) -> int:
     print("paper_tables: false vehicles on real vehicle-free imagery", flush=True)
     photos = real_imagery.load_all("test")
     negatives = {
-        name: false_positives.count(OnnxDetector(models[name], config.detector), config, photos)
+        name: false_positives.count(open_detector(models[name], config.detector), config, photos)
         for name in NEGATIVE_ROWS
     }
     plots = args.out.parent / "results"

@@ -54,7 +54,8 @@ import torch
 from torch import nn
 
 from onboard.config import default_config
-from onboard.core.boxes import LOG_SIZE_LIMIT, batched_nms, decode_onboard
+from onboard.core.boxes import batched_nms
+from onboard.core.decode import LOG_SIZE_LIMIT, decode_onboard
 from onboard.core.resize import (
     boxes_input_to_native,
     boxes_native_to_input,

@@ -120,13 +120,13 @@ def run_expert(expert: str, config: Config, frames: Sequence[SurveyFrame]) -> Di
         )
         times.append(result.times)
         inputs.append(result.plan.input_wh[0] * result.plan.input_wh[1])
-        tp, found, true = match_counts(result, frame.rendered, detector.service_classes)
+        tp, found, true = match_counts(result, frame.rendered, detector.decoder.service_classes)
         hits, found_total, true_total = hits + tp, found_total + found, true_total + true
     total_s = sum(t.total_ns for t in times) / 1e9
     return {
         "expert": expert,
         "model": detector.spec.name,
-        "provider": detector.providers[0],
+        "provider": detector.model.providers[0],
         "frames": len(frames),
         "fps": len(frames) / total_s if total_s > 0 else math.inf,
         "resize_ms": float(np.mean([t.resize_ns for t in times])) / 1e6,

@@ -9,9 +9,9 @@ from typing import IO, Tuple
 
 from onboard.commands.common import above_zero_up_to, config_flag, json_flag, load, wh
 from onboard.config import Config
-from onboard.core.boxes import LAYOUTS
 from onboard.core.experts import EXPERTS
 from onboard.errors import OnboardError
+from onboard.sections import LAYOUTS
 
 NAME = "detect"
 HELP = "run images through the detector path and print the boxes"
@@ -166,7 +166,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
                 f"{detector.spec.name}, model input {wh(frame.plan.input_wh)}"
                 + (f" × {len(frame.plan.tiles)} GSD tiles" if frame.plan.tiles else "")
                 + ", "
-                f"{frame.times.total_ns / 1e6:.1f} ms on {detector.providers[0]}",
+                f"{frame.times.total_ns / 1e6:.1f} ms on {detector.model.providers[0]}",
                 file=out,
             )
             for record in records:

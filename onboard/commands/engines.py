@@ -49,7 +49,7 @@ def build_engines(args: argparse.Namespace, out: IO[str]) -> int:
 
     _, built = warm_up_and_record(experts, config, line=line)
     if not built:
-        notes = "; ".join(n for d in experts.detectors.values() for n in d.provider_notes)
+        notes = "; ".join(n for d in experts.detectors.values() for n in d.model.provider_notes)
         raise OnboardError(
             f"onboard engines build: TensorRT did not take either expert ({notes or 'see the log'})"
         )

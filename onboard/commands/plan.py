@@ -8,7 +8,6 @@ import json
 import math
 from typing import IO, Any, Dict, List, Optional
 
-from onboard.adapters.detector import OnnxDetector
 from onboard.commands.common import (
     above_zero_up_to,
     config_flag,
@@ -18,12 +17,12 @@ from onboard.commands.common import (
     wh,
 )
 from onboard.config import Config
-from onboard.core.boxes import LAYOUTS
 from onboard.core.gsd import ground_sample_distance
 from onboard.core.messages import resize_plan_record
 from onboard.core.resize import bucket_shapes, reference_length_px
 from onboard.errors import OnboardError
-from onboard.pipeline import frame_plan, open_expert
+from onboard.pipeline import Detector, frame_plan, open_expert
+from onboard.sections import LAYOUTS
 from onboard.types import SizeWH
 
 NAME = "plan"
@@ -102,7 +101,7 @@ def parse_frame(text: Optional[str], config: Config) -> SizeWH:
 
 
 def plan_record(
-    config: Config, frame_wh: SizeWH, altitude_agl_m: float, detector: OnnxDetector
+    config: Config, frame_wh: SizeWH, altitude_agl_m: float, detector: Detector
 ) -> Dict[str, Any]:
     """The plan at one altitude as a record: the plan the BEV expert uses with ``detector``
     (``config`` carries the model's reference)."""

@@ -116,14 +116,3 @@ def map_classes(
 def did_you_mean(name: str, known: Sequence[str]) -> str:
     close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
-
-
-def unknown_threshold_class(
-    thresholds: Sequence[Tuple[str, float]], known: Sequence[str]
-) -> Optional[str]:
-    """The problem with a per-class threshold table: a name that is no class (of the model,
-    or of the service's taxonomy), with a did-you-mean; None when every name is known."""
-    for name, _ in thresholds:
-        if name not in known:
-            return f"class_score_thresholds names {name!r}, no class{did_you_mean(name, known)}"
-    return None

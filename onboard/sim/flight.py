@@ -129,7 +129,7 @@ class ScoreSink(Sink):
         state, truth = found
         expert = processed.choice.expert
         detector = self.experts.detectors[expert]
-        pairs = match_pairs(processed.result, truth, detector.service_classes)
+        pairs = match_pairs(processed.result, truth, detector.decoder.service_classes)
         score = self.score
         score.matched[expert] = score.matched.get(expert, 0) + len(pairs)
         score.found[expert] = score.found.get(expert, 0) + len(processed.result.detections)

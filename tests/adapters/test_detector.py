@@ -1,4 +1,5 @@
-"""The ONNX Runtime detector on real (small) ONNX models: providers, plans, decoding, NMS."""
+"""The detector whole (the onnxruntime session and its decoder) on real (small) ONNX models:
+providers, plans, decoding, NMS."""
 
 from __future__ import annotations
 
@@ -8,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.adapters.detector import DetectorError, OnnxDetector
 from onboard.config import default_config
-from onboard.core.boxes import efficientdet_anchors
+from onboard.core.decode import efficientdet_anchors
 from onboard.core.resize import bucket_shapes, plan_for_altitude
-from onboard.pipeline import frame_plan
+from onboard.errors import DetectorError
+from onboard.pipeline import frame_plan, open_detector
 from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
 
 DEFAULTS = default_config()
@@ -31,16 +32,16 @@ def adaptive_model(tmp_path: Path) -> Path:
 
 
 def test_a_dynamic_model_takes_the_adaptive_plan(tmp_path: Path) -> None:
-    detector = OnnxDetector(adaptive_model(tmp_path), DEFAULTS.detector)
+    detector = open_detector(adaptive_model(tmp_path), DEFAULTS.detector)
     assert detector.spec.fixed_input_wh is None
     assert detector.spec.classes == ("car", "person")
-    assert detector.providers[-1] == "CPUExecutionProvider"
+    assert detector.model.providers[-1] == "CPUExecutionProvider"
     adaptive = plan_for_altitude((1280, 720), 50.0, DEFAULTS.camera, DEFAULTS.adaptive)
     plan = frame_plan(detector, (1280, 720), 50.0, DEFAULTS)
     assert plan == adaptive
     found = detector.detect(IMAGE, plan)
     # NMS merged the two cars; the score threshold dropped the weak one.
-    assert [detector.class_name(c) for c in found.classes] == ["car", "person"]
+    assert [detector.decoder.class_name(c) for c in found.classes] == ["car", "person"]
     scale_x, scale_y = plan.scale_xy
     expected = [85 / scale_x, 44 / scale_y, 115 / scale_x, 56 / scale_y]
     np.testing.assert_allclose(found.boxes_xyxy[0], expected)
@@ -48,16 +49,16 @@ def test_a_dynamic_model_takes_the_adaptive_plan(tmp_path: Path) -> None:
 
 
 def test_missing_providers_fall_back_with_a_reason(tmp_path: Path) -> None:
-    detector = OnnxDetector(adaptive_model(tmp_path), DEFAULTS.detector)
+    detector = open_detector(adaptive_model(tmp_path), DEFAULTS.detector)
     import onnxruntime
 
     if "TensorrtExecutionProvider" not in onnxruntime.get_available_providers():
-        assert any("TensorrtExecutionProvider" in n for n in detector.provider_notes)
-    assert "CPUExecutionProvider" in detector.providers
+        assert any("TensorrtExecutionProvider" in n for n in detector.model.provider_notes)
+    assert "CPUExecutionProvider" in detector.model.providers
 
 
 def test_warm_up_runs_every_bucket(tmp_path: Path) -> None:
-    detector = OnnxDetector(adaptive_model(tmp_path), DEFAULTS.detector)
+    detector = open_detector(adaptive_model(tmp_path), DEFAULTS.detector)
     shapes = bucket_shapes((1280, 720), DEFAULTS.adaptive)
     assert detector.warm_up(shapes) == shapes
 
@@ -67,7 +68,7 @@ def test_a_fixed_model_is_letterboxed(tmp_path: Path) -> None:
     path = constant_detector(
         tmp_path / "fixed.onnx", candidates, input_hw=(640, 640), metadata={"names": "{0: 'car'}"}
     )  # an Ultralytics-style export
-    detector = OnnxDetector(path, DEFAULTS.detector, layout="yolov8")
+    detector = open_detector(path, DEFAULTS.detector, layout="yolov8")
     assert detector.spec.fixed_input_wh == (640, 640)
     assert detector.spec.classes == ("car",)
     plan = frame_plan(detector, (1280, 720), None, DEFAULTS)
@@ -80,15 +81,15 @@ def test_a_fixed_model_is_letterboxed(tmp_path: Path) -> None:
 def test_a_model_without_a_layout_is_refused(tmp_path: Path) -> None:
     path = constant_detector(tmp_path / "mystery.onnx", yolov8_candidates([[1, 1, 1, 1]], [[1]]))
     with pytest.raises(DetectorError, match="not recognised from its outputs"):
-        OnnxDetector(path, DEFAULTS.detector)
+        open_detector(path, DEFAULTS.detector)
 
 
 def test_files_that_are_not_models(tmp_path: Path) -> None:
     with pytest.raises(DetectorError, match="no such model file"):
-        OnnxDetector(tmp_path / "none.onnx", DEFAULTS.detector)
+        open_detector(tmp_path / "none.onnx", DEFAULTS.detector)
     (tmp_path / "junk.onnx").write_bytes(b"not a model")
     with pytest.raises(DetectorError, match="onnxruntime cannot load it"):
-        OnnxDetector(tmp_path / "junk.onnx", DEFAULTS.detector)
+        open_detector(tmp_path / "junk.onnx", DEFAULTS.detector)
 
 
 def onboard_layout_model(tmp_path: Path, **extra: str) -> Path:
@@ -103,7 +104,7 @@ def onboard_layout_model(tmp_path: Path, **extra: str) -> Path:
 
 def test_our_layout_takes_its_strides_and_reference_from_the_model(tmp_path: Path) -> None:
     reference = '{"class": "car", "length_m": 4.5, "width_m": 1.8, "area_px2": 300}'
-    detector = OnnxDetector(
+    detector = open_detector(
         onboard_layout_model(tmp_path, **{"onboard.reference": reference}), DEFAULTS.detector
     )
     assert detector.spec.strides == (8,)
@@ -112,7 +113,7 @@ def test_our_layout_takes_its_strides_and_reference_from_the_model(tmp_path: Pat
     assert policy.buckets_px == DEFAULTS.adaptive.buckets_px  # the deployment's, kept
     plan = plan_for_altitude((1280, 720), 60.0, DEFAULTS.camera, policy)
     found = detector.detect(IMAGE, plan)
-    assert [detector.class_name(int(c)) for c in found.classes] == ["car", "person"]
+    assert [detector.decoder.class_name(int(c)) for c in found.classes] == ["car", "person"]
     centre_x = (found.boxes_xyxy[0, 0] + found.boxes_xyxy[0, 2]) / 2
     # Cell 3's centre, back in native pixels through the resized width.
     assert centre_x == pytest.approx(3.5 * 8 * 1280 / plan.resized_wh[0])
@@ -122,19 +123,21 @@ def test_per_class_thresholds_replace_the_common_one(tmp_path: Path) -> None:
     config = replace(
         DEFAULTS.detector, score_threshold=0.3, class_score_thresholds=(("person", 0.5),)
     )
-    detector = OnnxDetector(onboard_layout_model(tmp_path), config)
-    assert detector.class_thresholds() == [0.3, 0.5]
+    detector = open_detector(onboard_layout_model(tmp_path), config)
+    assert detector.decoder.thresholds == [0.3, 0.5]
     plan = plan_for_altitude((1280, 720), 60.0, DEFAULTS.camera, DEFAULTS.adaptive)
-    assert [detector.class_name(int(c)) for c in detector.detect(IMAGE, plan).classes] == ["car"]
+    assert [detector.decoder.class_name(int(c)) for c in detector.detect(IMAGE, plan).classes] == [
+        "car"
+    ]
 
 
 def test_our_layout_needs_its_strides(tmp_path: Path) -> None:
     path = onboard_layout_model(tmp_path, **{"onboard.strides": "[8, 16]"})
     with pytest.raises(DetectorError, match=r"1 outputs but onboard.strides has 2"):
-        OnnxDetector(path, DEFAULTS.detector)
+        open_detector(path, DEFAULTS.detector)
     broken = onboard_layout_model(tmp_path, **{"onboard.reference": "{car"})
     with pytest.raises(DetectorError, match=r"metadata 'onboard.reference' is not JSON"):
-        OnnxDetector(broken, DEFAULTS.detector)
+        open_detector(broken, DEFAULTS.detector)
 
 
 def test_an_efficientdet_export_with_imagenet_normalisation(tmp_path: Path) -> None:
@@ -148,11 +151,11 @@ def test_an_efficientdet_export_with_imagenet_normalisation(tmp_path: Path) -> N
         input_hw=(512, 512),
         metadata={"onboard.classes": '["a", "b", "c"]'},
     )
-    detector = OnnxDetector(path, DEFAULTS.detector, layout="efficientdet")
+    detector = open_detector(path, DEFAULTS.detector, layout="efficientdet")
     assert detector.spec.mean == (0.485, 0.456, 0.406)
     plan = frame_plan(detector, (1280, 720), None, DEFAULTS)
     tensor = detector.prepare(np.zeros((720, 1280, 3), np.uint8), plan)
     assert tensor[0, 0, 0, 0] == pytest.approx(-0.485 / 0.229)  # black, normalised
     found = detector.detect(IMAGE, plan)
-    assert [detector.class_name(int(c)) for c in found.classes] == ["c"]
+    assert [detector.decoder.class_name(int(c)) for c in found.classes] == ["c"]
     np.testing.assert_allclose(found.boxes_xyxy[0], np.clip(anchors[100], 0, None) * 2.5)

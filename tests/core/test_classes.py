@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import pytest
 
-from onboard.core.boxes import layout_class_count
 from onboard.core.classes import (
     COCO_CLASSES,
     COCO_MAP,
@@ -12,8 +11,8 @@ from onboard.core.classes import (
     map_classes,
     parse_labels,
     resolve_class_names,
-    unknown_threshold_class,
 )
+from onboard.core.decode import unknown_threshold_class
 
 
 def test_names_come_from_the_first_source_that_has_them() -> None:
@@ -75,40 +74,3 @@ def test_unknown_names_in_a_map_or_a_threshold_table_are_named() -> None:
     assert unknown_threshold_class((("car", 0.3),), ("car",)) is None
     problem = unknown_threshold_class((("persn", 0.3),), ("person", "car"))
     assert problem == "class_score_thresholds names 'persn', no class (did you mean 'person'?)"
-
-
-@pytest.mark.parametrize(
-    ("layout", "shapes", "count"),
-    [
-        ("yolov8", [[1, 84, 8400]], 80),
-        ("yolov8", [[1, 84, "anchors"]], 80),
-        ("yolov5", [[1, 25200, 85]], 80),
-        ("yolox", [[1, "n", 85]], 80),
-        ("onboard", [[1, 8, "h", "w"], [1, 8, "h2", "w2"]], 4),
-        ("efficientdet", [[1, 100, 4], [1, 100, 90]], 90),
-        ("yolov8", [[1, "c", 8400]], None),
-        ("detr", [[1, 300, 4], [1, 300, 80]], 80),
-        ("nms", [[1, 1], [1, 100, 4], [1, 100], [1, 100]], None),
-    ],
-)
-def test_the_class_count_is_read_from_the_outputs(layout: str, shapes: list, count: object) -> None:
-    assert layout_class_count(layout, shapes) == (count, None)
-
-
-@pytest.mark.parametrize(
-    ("layout", "shapes"),
-    [
-        ("yolov8", [[1, 8, 92, 160]]),
-        ("yolox", [[1, 8, 92, 160], [1, 8, 46, 80]]),
-        ("efficientdet", [[1, 8, 92, 160]]),
-        ("onboard", [[1, 84, 8400]]),
-        ("yolov5", [[1, 100, 5]]),
-        ("detr", [[1, 300, 4]]),
-        ("nms", [[1, 100, 4]]),
-    ],
-)
-def test_outputs_that_do_not_fit_the_layout_are_named(layout: str, shapes: list) -> None:
-    count, problem = layout_class_count(layout, shapes)
-    assert count is None
-    assert problem is not None
-    assert f"do not fit layout {layout}" in problem

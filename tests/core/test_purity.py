@@ -23,6 +23,8 @@ ALLOWED_MODULES = {
     "itertools",
     "collections",
     "bisect",
+    # Ultralytics' class names, a Python dict literal (ast.literal_eval runs no code): no I/O.
+    "ast",
     # Did-you-mean for class names: string matching, no I/O.
     "difflib",
     # Bytes to text for JSON (the flight log's images): no I/O.

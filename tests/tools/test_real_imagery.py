@@ -73,15 +73,15 @@ def test_frames_cover_the_photograph_once_padded_black() -> None:
 
 @needs_photographs
 def test_false_vehicles_are_counted_per_megapixel_on_every_test_photograph() -> None:
-    from onboard.adapters.detector import OnnxDetector
     from onboard.config import default_config
     from onboard.models import model_path
+    from onboard.pipeline import open_detector
     from tools import false_positives
 
     config = default_config()
     sources = real_imagery.sources("test")
     result = false_positives.count(
-        OnnxDetector(model_path("bev"), config.detector), config, real_imagery.load_all("test")
+        open_detector(model_path("bev"), config.detector), config, real_imagery.load_all("test")
     )
     assert [r["image"] for r in result["images"]] == [s.name for s in sources]
     megapixels = sum(r["megapixels"] for r in result["images"])

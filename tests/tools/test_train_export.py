@@ -18,9 +18,11 @@ import pytest
 torch = pytest.importorskip("torch", reason="the train extra (torch) is for Python >= 3.10")
 pytest.importorskip("timm", reason="the train extra (timm) is for Python >= 3.10")
 
-from onboard.adapters.detector import OnnxDetector  # noqa: E402
 from onboard.config import default_config  # noqa: E402
-from onboard.pipeline import detect_frame  # noqa: E402
+from onboard.pipeline import (  # noqa: E402
+    detect_frame,
+    open_detector,
+)
 from tools import export, nets, train  # noqa: E402
 from tools.make_dataset import make  # noqa: E402
 
@@ -87,7 +89,7 @@ def test_bev_trains_exports_and_runs_in_the_service_path(dataset: Path, tmp_path
     assert set(record["evaluation"]) >= {"AP50", "AP70", "mAP"}
     model = _export(tmp_path, "tiny-bev")
     config = default_config()
-    detector = OnnxDetector(model, config.detector)
+    detector = open_detector(model, config.detector)
     spec = detector.spec
     assert (spec.layout, spec.strides, spec.fixed_input_wh) == ("onboard", (8,), None)
     assert spec.classes == ("car", "van", "truck", "person")
@@ -123,7 +125,7 @@ def test_the_fpn_baseline_exports_at_its_fixed_size_within_10_mb(
     model = _export(tmp_path, "tiny-fpn")
     # A full B0 with its pyramid: float16 storage keeps it under the package limit.
     assert model.stat().st_size < 10e6
-    detector = OnnxDetector(model, default_config().detector)
+    detector = open_detector(model, default_config().detector)
     assert detector.spec.fixed_input_wh == (320, 192)
     assert detector.spec.strides == (8, 16, 32)
 
@@ -219,7 +221,7 @@ def test_b0_from_scratch_and_the_low_altitudes_only(dataset: Path, tmp_path: Pat
     assert record["data"]["images"] < len(nadir)
     model = _export(tmp_path, "tiny-b0")
     training = json.loads(
-        OnnxDetector(model, default_config().detector).spec.metadata["onboard.training"]
+        open_detector(model, default_config().detector).spec.metadata["onboard.training"]
     )
     assert training["backbone"] == "b0"
 
