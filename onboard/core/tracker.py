@@ -548,12 +548,60 @@ def step(
     (``ValueError``; the caller counts it) rather than rewinding every filter.
     A measurement without a finite ground position and sigma is its box only
     (associated in image space); without a box either, it is left out.
+
+    The stages, in order: the frame's measurements on the plane (:func:`_observed`);
+    every track carried to the frame (:func:`_carried`); association on the ground
+    (:func:`_match_on_ground`), then in the image (:func:`_match_in_image`); the filters
+    updated (:func:`_filtered`); the histories, confirmations and ends
+    (:func:`_histories`); the new tracks (:func:`_births`); which track each
+    measurement went to (:func:`_assigned`); the next state (:func:`_next_state`).
     """
     if state.t_ns is not None and t_ns < state.t_ns:
         raise ValueError(f"frame at {t_ns} ns is older than the tracker's last, {state.t_ns} ns")
     found = (
         measurements if isinstance(measurements, Measurements) else Measurements.of(measurements)
     )
+    frame = _observed(state, found, config)
+    x, p = _carried(state, t_ns, config)
+    track_groups = frame.vocabulary_groups[state.class_index()]
+    matched = _match_on_ground(state, frame, x, p, track_groups, config, assign)
+    by_ground = matched >= 0
+    by_image = _match_in_image(state, frame, matched, by_ground, track_groups, config, assign)
+    seen = matched >= 0
+    filtered = _filtered(state, frame, x, p, matched, by_ground, by_image, config)
+    history = _histories(state, frame, t_ns, filtered.x, matched, seen, track_groups, config)
+    births = _births(state, frame, matched, seen, history.keep, filtered.x, track_groups, config)
+    assigned = _assigned(state, frame, matched, seen, history.merged_into, births)
+    return _next_state(state, frame, t_ns, filtered, history, births, assigned, config)
+
+
+@dataclass(frozen=True, eq=False)
+class _Observed:
+    """A frame's measurements as the tracker uses them."""
+
+    found: Measurements
+    #: The classes met so far, in the order first met (the state's, then this frame's).
+    vocabulary: Tuple[str, ...]
+    vocabulary_groups: IntArray
+    #: Each measurement's class (index in ``vocabulary``) and group.
+    measured_class: IntArray
+    groups: IntArray
+    #: Measurement → the better one it duplicates (one object, two boxes).
+    duplicates: Dict[int, int]
+    usable: BoolArray
+    on_ground: BoolArray
+    boxed: BoolArray
+    #: The plane's origin (the first ground measurement ever), the points on it, and each
+    #: measurement's own 1-sigma.
+    origin: Optional[Tuple[float, float]]
+    points: FloatArray
+    sigmas: FloatArray
+
+
+def _observed(state: TrackerState, found: Measurements, config: TrackerConfig) -> _Observed:
+    """The frame's classes in the vocabulary, its duplicates left out, its ground
+    measurements on the plane (its origin fixed at the first one ever) with their
+    sigmas."""
     count = len(found)
     vocabulary = list(state.vocabulary)
     slots = {name: k for k, name in enumerate(vocabulary)}
@@ -568,7 +616,6 @@ def step(
     usable = np.ones(count, dtype=bool)
     usable[list(duplicates)] = False
     on_ground = found.on_ground & usable
-    boxed = found.boxed
     origin = state.origin_deg
     if origin is None and on_ground.any():
         first = int(np.flatnonzero(on_ground)[0])
@@ -578,28 +625,65 @@ def step(
         if origin is not None
         else np.full((count, 2), np.nan)
     )
-    sigmas = measurement_sigmas_m(found.sigma_m, found.cut, config, found.extent_m)
+    return _Observed(
+        found=found,
+        vocabulary=tuple(vocabulary),
+        vocabulary_groups=vocabulary_groups,
+        measured_class=measured_class,
+        groups=groups,
+        duplicates=duplicates,
+        usable=usable,
+        on_ground=on_ground,
+        boxed=found.boxed,
+        origin=origin,
+        points=points,
+        sigmas=measurement_sigmas_m(found.sigma_m, found.cut, config, found.extent_m),
+    )
 
-    # Every track carried to this frame.
+
+def _carried(
+    state: TrackerState, t_ns: int, config: TrackerConfig
+) -> Tuple[FloatArray, FloatArray]:
+    """Every track's filter carried to the frame; a remembered track stays where it stood,
+    as sure as when it was last seen."""
     dt_s = 0.0 if state.t_ns is None else (t_ns - state.t_ns) / 1e9
     x, p = _predict(state.x, state.p, dt_s, config)
-    n = len(state)
     remembered = state.remembered
-    if remembered.any():  # where they stood, as sure as when they were last seen
+    if remembered.any():
         x, p = x.copy(), p.copy()
         x[remembered], p[remembered] = state.x[remembered], state.p[remembered]
-    track_groups = vocabulary_groups[state.class_index()]
-    matched = np.full(n, -1, dtype=np.int64)  # track row → measurement index
+    return x, p
 
-    # 1. On the ground: the Mahalanobis gate, one optimal assignment for the tracks seen
-    # in the last frame, then one for the others with what is left (a matching cascade of
-    # two levels, as DeepSORT's): a track that coasted for seconds has a wide covariance,
-    # so a small Mahalanobis distance to anything near, and would take the detection of
-    # an object from the track that followed it a frame ago. Last, the remembered tracks
-    # take what is left within reid_distance_m of where they stood.
-    fresh = (state.last_seen_ns == state.t_ns) if n else np.zeros(0, bool)
+
+def _fresh(state: TrackerState) -> BoolArray:
+    """The tracks seen in the last frame."""
+    return (state.last_seen_ns == state.t_ns) if len(state) else np.zeros(0, bool)
+
+
+def _match_on_ground(
+    state: TrackerState,
+    frame: _Observed,
+    x: FloatArray,
+    p: FloatArray,
+    track_groups: IntArray,
+    config: TrackerConfig,
+    assign: Assign,
+) -> IntArray:
+    """Track row → the measurement it continues on the ground (-1: none).
+
+    The Mahalanobis gate, one optimal assignment for the tracks seen in the last frame,
+    then one for the others with what is left (a matching cascade of two levels, as
+    DeepSORT's): a track that coasted for seconds has a wide covariance, so a small
+    Mahalanobis distance to anything near, and would take the detection of an object from
+    the track that followed it a frame ago. Last, the remembered tracks take what is left
+    within reid_distance_m of where they stood."""
+    n = len(state)
+    points, sigmas, groups = frame.points, frame.sigmas, frame.groups
+    matched = np.full(n, -1, dtype=np.int64)
+    fresh = _fresh(state)
     grounded = np.isfinite(x).all(axis=1) if n else np.zeros(0, bool)
-    free = on_ground.copy()
+    remembered = state.remembered
+    free = frame.on_ground.copy()
     levels = (grounded & fresh, grounded & ~fresh & ~remembered, grounded & remembered)
     for level, rows in enumerate(levels):
         rows, cols = np.flatnonzero(rows), np.flatnonzero(free)
@@ -619,56 +703,127 @@ def step(
         r, c = gated_pairs(tr, mc, d2, config.gate_chi2, assign)
         matched[r] = c
         free[c] = False
-    by_ground = matched >= 0
+    return matched
 
-    # 2. In the image: what is left of both, by the overlap of each box with the box of a
-    # track seen in the previous frame (an older one is where the object was, and by now
-    # may be where the next car of its lane is).
-    taken = np.zeros(count, dtype=bool)
+
+def _match_in_image(
+    state: TrackerState,
+    frame: _Observed,
+    matched: IntArray,
+    by_ground: BoolArray,
+    track_groups: IntArray,
+    config: TrackerConfig,
+    assign: Assign,
+) -> BoolArray:
+    """What is left of both, by the overlap of each box with the box of a track seen in
+    the previous frame (an older one is where the object was, and by now may be where the
+    next car of its lane is): ``matched`` completed; the rows matched so."""
+    n = len(state)
+    found = frame.found
+    taken = np.zeros(len(found), dtype=bool)
     taken[matched[by_ground]] = True
-    cols = np.flatnonzero(usable & boxed & ~taken)
+    cols = np.flatnonzero(frame.usable & frame.boxed & ~taken)
     rows = (
-        np.flatnonzero(~by_ground & np.isfinite(state.boxes).all(axis=1) & fresh)
+        np.flatnonzero(~by_ground & np.isfinite(state.boxes).all(axis=1) & _fresh(state))
         if n
         else np.zeros(0, np.int64)
     )
     by_image = np.zeros(n, dtype=bool)
     if rows.size and cols.size:
         overlap = iou_matrix(state.boxes[rows], found.boxes_xyxy[cols])
-        allowed = track_groups[rows][:, None] == groups[cols][None, :]
+        allowed = track_groups[rows][:, None] == frame.groups[cols][None, :]
         r, c = gated_assignment(
             np.where(allowed, 1.0 - overlap, _FORBIDDEN), 1.0 - config.min_iou, assign
         )
         matched[rows[r]] = cols[c]
         by_image[rows[r]] = True
-    seen = matched >= 0
+    return by_image
 
-    # Filters: ground updates at once; a georeferenced detection continuing a track by its
-    # box (the track was born of a box, or its ground estimate and the detection disagree
-    # past the gate while the boxes overlap: the overlap is the stronger evidence of
-    # identity) starts the ground state again at the detection, as does a remembered
-    # track's object seen again (its motion since is unknown).
+
+@dataclass(frozen=True, eq=False)
+class _Filtered:
+    """The filters after the frame's updates."""
+
+    x: FloatArray
+    p: FloatArray
+    in_image: BoolArray
+    georef_sigma_m: FloatArray
+
+
+def _filtered(
+    state: TrackerState,
+    frame: _Observed,
+    x: FloatArray,
+    p: FloatArray,
+    matched: IntArray,
+    by_ground: BoolArray,
+    by_image: BoolArray,
+    config: TrackerConfig,
+) -> _Filtered:
+    """Ground updates at once; a georeferenced detection continuing a track by its box
+    (the track was born of a box, or its ground estimate and the detection disagree past
+    the gate while the boxes overlap: the overlap is the stronger evidence of identity)
+    starts the ground state again at the detection, as does a remembered track's object
+    seen again (its motion since is unknown)."""
+    points, sigmas = frame.points, frame.sigmas
     x, p = x.copy(), p.copy()
     in_image = state.in_image.copy()
-    revived = by_ground & remembered
+    revived = by_ground & state.remembered
     if (by_ground & ~revived).any():
         rows = np.flatnonzero(by_ground & ~revived)
         z = points[matched[rows]]
         x[rows], p[rows] = _update(x[rows], p[rows], z, sigmas[matched[rows]])
         in_image[rows] = False
     restart = by_image.copy()
-    restart[by_image] = on_ground[matched[by_image]]
+    restart[by_image] = frame.on_ground[matched[by_image]]
     restart |= revived
     georef_sigma = state.georef_sigma_m.copy()
     grounded_now = by_ground | restart
-    georef_sigma[grounded_now] = found.sigma_m[matched[grounded_now]]
+    georef_sigma[grounded_now] = frame.found.sigma_m[matched[grounded_now]]
     if restart.any():
         rows = np.flatnonzero(restart)
         x[rows], p[rows] = _ground_start(points[matched[rows]], sigmas[matched[rows]], config)
         in_image[rows] = False
     in_image[by_image & ~restart] = True
+    return _Filtered(x, p, in_image, georef_sigma)
 
-    # Histories.
+
+@dataclass(frozen=True, eq=False)
+class _History:
+    """Each track's history after the frame, and which tracks end or are remembered."""
+
+    hits: BoolArray
+    age: IntArray
+    last_seen_ns: IntArray
+    frames_seen: IntArray
+    best_score: FloatArray
+    boxes: FloatArray
+    votes: FloatArray
+    met_rank: IntArray
+    confirmed: BoolArray
+    remember: BoolArray
+    gone: BoolArray
+    #: Track row → the older row whose object it is (it ends).
+    merged_into: Dict[int, int]
+    keep: BoolArray
+
+
+def _histories(
+    state: TrackerState,
+    frame: _Observed,
+    t_ns: int,
+    x: FloatArray,
+    matched: IntArray,
+    seen: BoolArray,
+    track_groups: IntArray,
+    config: TrackerConfig,
+) -> _History:
+    """Hits, ages, sightings, scores, boxes and class votes; confirmations; the tracks that
+    end (a tentative one whose window failed, one unseen too long), are remembered (a
+    confirmed one that ends unseen while it stood still, where it stood: ``x``'s speed is
+    zeroed in place) or merge into an older one of their group."""
+    n = len(state)
+    found = frame.found
     window = config.confirm_window
     hits = _window(state.hits, window, n)
     hits = np.concatenate([hits[:, 1:], seen[:, None]], axis=1)
@@ -677,14 +832,14 @@ def step(
     frames_seen = state.frames_seen + seen
     best = state.best_score.copy()
     boxes = state.boxes.copy()
-    votes = _widen(state.votes, n, len(vocabulary), 0)
-    met_rank = _widen(state.met_rank, n, len(vocabulary), NOT_MET)
+    votes = _widen(state.votes, n, len(frame.vocabulary), 0)
+    met_rank = _widen(state.met_rank, n, len(frame.vocabulary), NOT_MET)
     rows = np.flatnonzero(seen)
     ks = matched[rows]
     best[rows] = np.maximum(best[rows], found.scores[ks])
-    with_box = boxed[ks]
+    with_box = frame.boxed[ks]
     boxes[rows[with_box]] = found.boxes_xyxy[ks[with_box]]
-    classes = measured_class[ks]
+    classes = frame.measured_class[ks]
     np.add.at(votes, (rows, classes), found.scores[ks])
     new_class = met_rank[rows, classes] == NOT_MET
     met_rank[rows[new_class], classes[new_class]] = frames_seen[rows[new_class]]
@@ -693,6 +848,7 @@ def step(
     )
     failed = ~confirmed & (age >= window)
     # A confirmed track that ends unseen while it stood still is remembered where it stood.
+    remembered = state.remembered
     unseen_ns = t_ns - last_seen
     ends = unseen_ns > config.end_after_ns
     still = np.hypot(x[:, 2], x[:, 3]) <= config.still_speed_mps
@@ -708,73 +864,149 @@ def step(
             # The frame saw the object through the younger track: the older one was seen.
             last_seen[into], boxes[into] = t_ns, boxes[row]
             hits[into, -1], frames_seen[into] = True, frames_seen[into] + 1
-    keep = ~gone
+    return _History(
+        hits=hits,
+        age=age,
+        last_seen_ns=last_seen,
+        frames_seen=frames_seen,
+        best_score=best,
+        boxes=boxes,
+        votes=votes,
+        met_rank=met_rank,
+        confirmed=confirmed,
+        remember=remember,
+        gone=gone,
+        merged_into=merged_into,
+        keep=~gone,
+    )
 
-    # New tracks: every usable detection no track took (with a ground position or a box).
+
+@dataclass(frozen=True, eq=False)
+class _Births:
+    """The tracks the frame starts: which measurements, and their first rows."""
+
+    born: IntArray
+    #: Measurement → the track row seen in this frame whose object it is a second box of.
+    second: Dict[int, int]
+    x: FloatArray
+    p: FloatArray
+    grounded: BoolArray
+    hits: BoolArray
+    votes: FloatArray
+    met_rank: IntArray
+    ids: IntArray
+
+
+def _births(
+    state: TrackerState,
+    frame: _Observed,
+    matched: IntArray,
+    seen: BoolArray,
+    keep: BoolArray,
+    x: FloatArray,
+    track_groups: IntArray,
+    config: TrackerConfig,
+) -> _Births:
+    """A new track for every usable detection no track took (with a ground position or a
+    box), but a box the frame's edge cuts, or a second box on an object a track saw in
+    this frame."""
+    found = frame.found
+    count = len(found)
+    on_ground = frame.on_ground
     used = np.zeros(count, dtype=bool)
     used[matched[seen]] = True
     # A box the frame's edge cuts starts no track: an object coming into view is born
     # whole a few frames later, not at a centre that moves as the edge uncovers it.
     whole = ~found.cut if found.cut is not None else np.ones(count, dtype=bool)
-    starts = usable & ~used & (on_ground | boxed) & whole
+    starts = frame.usable & ~used & (on_ground | frame.boxed) & whole
     # Nor does one closer than merge_distance_m to a track of its group seen in this
     # frame: it is a second box on that track's object (which the rule above would end
     # a frame later — or not, once the two drifted apart).
-    second = _second_boxes(points, groups, starts & on_ground, x, track_groups, seen & keep, config)
+    second = _second_boxes(
+        frame.points, frame.groups, starts & on_ground, x, track_groups, seen & keep, config
+    )
     starts[list(second)] = False
     born = np.flatnonzero(starts)
     b = born.size
-    start_x, start_p = _ground_start(points[born], sigmas[born], config)
+    start_x, start_p = _ground_start(frame.points[born], frame.sigmas[born], config)
     grounded = on_ground[born]
     start_x[~grounded] = np.nan
     start_p[~grounded] = np.nan
-    born_hits = np.zeros((b, window), dtype=bool)
+    born_hits = np.zeros((b, config.confirm_window), dtype=bool)
     born_hits[:, -1] = True
-    born_votes = np.zeros((b, len(vocabulary)))
-    born_votes[np.arange(b), measured_class[born]] = found.scores[born]
-    born_rank = np.full((b, len(vocabulary)), NOT_MET, dtype=np.int64)
-    born_rank[np.arange(b), measured_class[born]] = 1
+    classes = len(frame.vocabulary)
+    born_votes = np.zeros((b, classes))
+    born_votes[np.arange(b), frame.measured_class[born]] = found.scores[born]
+    born_rank = np.full((b, classes), NOT_MET, dtype=np.int64)
+    born_rank[np.arange(b), frame.measured_class[born]] = 1
     new_ids = state.next_id + np.arange(b, dtype=np.int64)
+    return _Births(
+        born, second, start_x, start_p, grounded, born_hits, born_votes, born_rank, new_ids
+    )
 
-    assigned_ids = np.full(count, -1, dtype=np.int64)
+
+def _assigned(
+    state: TrackerState,
+    frame: _Observed,
+    matched: IntArray,
+    seen: BoolArray,
+    merged_into: Dict[int, int],
+    births: _Births,
+) -> Tuple[Optional[int], ...]:
+    """Per measurement, the identity of the track it continued or started (None: none)."""
+    assigned_ids = np.full(len(frame.found), -1, dtype=np.int64)
     assigned_ids[matched[seen]] = state.ids[seen]
     for row, into in merged_into.items():
         assigned_ids[assigned_ids == state.ids[row]] = state.ids[into]
-    assigned_ids[born] = new_ids
-    for k, row in second.items():
+    assigned_ids[births.born] = births.ids
+    for k, row in births.second.items():
         assigned_ids[k] = state.ids[row]
-    for k, keeper in duplicates.items():
+    for k, keeper in frame.duplicates.items():
         assigned_ids[k] = assigned_ids[keeper]
-    assigned = tuple(i if i >= 0 else None for i in assigned_ids.tolist())
+    return tuple(i if i >= 0 else None for i in assigned_ids.tolist())
 
+
+def _next_state(
+    state: TrackerState,
+    frame: _Observed,
+    t_ns: int,
+    filtered: _Filtered,
+    history: _History,
+    births: _Births,
+    assigned: Tuple[Optional[int], ...],
+    config: TrackerConfig,
+) -> TrackerState:
+    """The tracks kept, then the tracks born, row by row."""
+    found, born, keep = frame.found, births.born, history.keep
+    b = born.size
     steady = b == 0 and bool(keep.all())  # most frames: no track ends, none is born
 
     def joined(kept: NDArray, new: NDArray) -> NDArray:  # type: ignore[type-arg]
         return kept if steady else np.concatenate([kept[keep], new])
 
     return TrackerState(
-        origin_deg=origin,
+        origin_deg=frame.origin,
         next_id=state.next_id + b,
         t_ns=t_ns,
-        ended=state.ended + int(gone.sum()),
+        ended=state.ended + int(history.gone.sum()),
         assigned=assigned,
-        ids=joined(state.ids, new_ids),
-        x=joined(x, start_x),
-        p=joined(p, start_p),
+        ids=joined(state.ids, births.ids),
+        x=joined(filtered.x, births.x),
+        p=joined(filtered.p, births.p),
         first_seen_ns=joined(state.first_seen_ns, np.full(b, t_ns, dtype=np.int64)),
-        last_seen_ns=joined(last_seen, np.full(b, t_ns, dtype=np.int64)),
-        frames_seen=joined(frames_seen, np.ones(b, dtype=np.int64)),
-        hits=joined(hits, born_hits),
-        age=joined(age, np.ones(b, dtype=np.int64)),
-        is_confirmed=joined(confirmed, np.full(b, config.confirm_hits == 1)),
-        best_score=joined(best, found.scores[born]),
-        in_image=joined(in_image, ~grounded),
-        boxes=joined(boxes, found.boxes_xyxy[born]),
-        vocabulary=tuple(vocabulary),
-        votes=joined(votes, born_votes),
-        met_rank=joined(met_rank, born_rank),
-        georef_sigma_m=joined(georef_sigma, found.sigma_m[born]),
-        remembered=joined(remember, np.zeros(b, dtype=bool)),
+        last_seen_ns=joined(history.last_seen_ns, np.full(b, t_ns, dtype=np.int64)),
+        frames_seen=joined(history.frames_seen, np.ones(b, dtype=np.int64)),
+        hits=joined(history.hits, births.hits),
+        age=joined(history.age, np.ones(b, dtype=np.int64)),
+        is_confirmed=joined(history.confirmed, np.full(b, config.confirm_hits == 1)),
+        best_score=joined(history.best_score, found.scores[born]),
+        in_image=joined(filtered.in_image, ~births.grounded),
+        boxes=joined(history.boxes, found.boxes_xyxy[born]),
+        vocabulary=frame.vocabulary,
+        votes=joined(history.votes, births.votes),
+        met_rank=joined(history.met_rank, births.met_rank),
+        georef_sigma_m=joined(filtered.georef_sigma_m, found.sigma_m[born]),
+        remembered=joined(history.remember, np.zeros(b, dtype=bool)),
     )
 
 
