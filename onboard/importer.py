@@ -52,7 +52,9 @@ from onboard.adapters.pymavlink_import import DFReader, mavutil
 from onboard.adapters.recorder import MAVLINK_ENCODING, ChannelBook
 from onboard.config import default_config
 from onboard.core.foxglove import compressed_image
+from onboard.core.mavlink_out import attitude
 from onboard.core.messages import encoded, telemetry_message
+from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
 from onboard.logs import kind_of
@@ -87,14 +89,22 @@ class Packer:
         self._heartbeat_ns: Optional[int] = None
 
     def add(self, t_ns: int, name: str, *fields: Any) -> None:
+        """The message ``name`` of these fields (in the message's order) at ``t_ns``."""
+        self._heartbeat(t_ns)
+        self._pack(t_ns, getattr(self.mav, f"{name}_encode")(*fields))
+
+    def send(self, t_ns: int, message: MavlinkOut) -> None:
+        """A message an encoder of :mod:`onboard.core.mavlink_out` made, at ``t_ns``."""
+        self._heartbeat(t_ns)
+        self._pack(t_ns, getattr(self.mav, f"{message.name}_encode")(**message.as_kwargs()))
+
+    def _heartbeat(self, t_ns: int) -> None:
         if self._heartbeat_ns is None or t_ns - self._heartbeat_ns >= 1_000_000_000:
             self._heartbeat_ns = t_ns
             # MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_GENERIC: the replay's link sees an autopilot.
-            self._pack(t_ns, "heartbeat", 2, 0, 0, 0, 4)
-        self._pack(t_ns, name, *fields)
+            self._pack(t_ns, self.mav.heartbeat_encode(2, 0, 0, 0, 4))
 
-    def _pack(self, t_ns: int, name: str, *fields: Any) -> None:
-        message = getattr(self.mav, f"{name}_encode")(*fields)
+    def _pack(self, t_ns: int, message: Any) -> None:
         self.packets.append((t_ns, message.pack(self.mav)))
 
 
@@ -124,15 +134,22 @@ def _rangefinder(packer: Packer, t_ns: int, min_m: float, max_m: float, distance
 # -- the sources ---------------------------------------------------------------------------
 
 
+def _records(reader: Any, out: Imported) -> Iterator[Any]:
+    """Every record a pymavlink reader (``recv_msg``: a tlog's connection, DataFlash's
+    DFReader) gives, counted in ``out.records``, to its end."""
+    while True:
+        msg = reader.recv_msg()
+        if msg is None:
+            return
+        out.records += 1
+        yield msg
+
+
 def read_tlog(path: str) -> Imported:
     out = Imported("tlog")
     connection = mavutil.mavlink_connection(path, robust_parsing=True)
     try:
-        while True:
-            msg = connection.recv_msg()
-            if msg is None:
-                break
-            out.records += 1
+        for msg in _records(connection, out):
             kind = msg.get_type()
             if kind == "BAD_DATA":
                 continue
@@ -162,11 +179,7 @@ def read_dataflash(path: str) -> Imported:
     packer = Packer()
     log = DFReader.DFReader_binary(path, zero_time_base=False)
     offsets: List[float] = []
-    while True:
-        msg = log.recv_msg()
-        if msg is None:
-            break
-        out.records += 1
+    for msg in _records(log, out):
         kind = msg.get_type()
         time_us = getattr(msg, "TimeUS", None)
         if time_us is None:
@@ -192,17 +205,7 @@ def read_dataflash(path: str) -> Imported:
                 getattr(msg, "NSats", 255),
             )
         elif kind == "ATT":
-            packer.add(
-                t_ns,
-                "attitude",
-                boot_ms,
-                math.radians(msg.Roll),
-                math.radians(msg.Pitch),
-                math.radians(msg.Yaw),
-                0.0,
-                0.0,
-                0.0,
-            )
+            packer.send(t_ns, attitude(boot_ms, msg.Roll, msg.Pitch, msg.Yaw))
         elif kind == "POS":
             relative = getattr(msg, "RelHomeAlt", float("nan"))
             _position(packer, t_ns, msg.Lat, msg.Lng, msg.Alt, relative)
@@ -307,7 +310,7 @@ def read_ulog(path: str) -> Imported:
         )
     for row in rows("gimbal_device_attitude_status"):
         t_us = int(row["timestamp"])
-        attitude = [row[f"q[{i}]"] for i in range(4)]
+        quaternion = [row[f"q[{i}]"] for i in range(4)]
         flags = int(row.get("device_flags", 0))
         nan = float("nan")
         packer.add(
@@ -317,7 +320,7 @@ def read_ulog(path: str) -> Imported:
             0,
             t_us // 1000,
             flags,
-            attitude,
+            quaternion,
             nan,
             nan,
             nan,

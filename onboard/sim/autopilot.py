@@ -25,6 +25,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 
 from onboard.adapters.pymavlink_import import DIALECT, mavutil
 from onboard.core.isa import pressure_hpa_at
+from onboard.core.mavlink_out import attitude
 from onboard.sim.world import Flight, TrueState
 
 PROFILES = ("ardupilot", "px4")
@@ -424,15 +425,8 @@ class SimAutopilot:
                 14,
             )
         if name == "ATTITUDE":
-            return mav.attitude_encode(
-                boot_ms,
-                math.radians(state.roll_deg),
-                math.radians(state.pitch_deg),
-                math.radians(state.yaw_deg),
-                0.0,
-                0.0,
-                0.0,
-            )
+            angles = attitude(boot_ms, state.roll_deg, state.pitch_deg, state.yaw_deg)
+            return mav.attitude_encode(**angles.as_kwargs())
         if name == "ATTITUDE_QUATERNION":
             w, x, y, z = state.attitude
             return mav.attitude_quaternion_encode(boot_ms, w, x, y, z, 0.0, 0.0, 0.0)
