@@ -9,8 +9,9 @@ from onboard.adapters import allocator
 allocator.tune()
 
 from onboard.images import limit_pixels  # noqa: E402
+from onboard.version import __version__  # noqa: E402
 
-__version__ = "0.1.0"
+__all__ = ["__version__"]
 
 # Before anything imports cv2: OpenCV reads its decoding limit once, when it loads.
 limit_pixels()

@@ -16,27 +16,40 @@ import asyncio
 import contextlib
 import dataclasses
 import hashlib
-import json
 import platform
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import IO, Any, Dict, List, Optional, Sequence
 
+import cv2
 import numpy as np
+import onnxruntime
+from scipy.optimize import linear_sum_assignment
 
-from onboard import __version__
+from onboard.adapters.camera import CameraCapture, CaptureOptions
+from onboard.adapters.cot_sender import CotSender
+from onboard.adapters.recorder import FlightRecorder
+from onboard.adapters.systemd_notify import SystemdNotify
+from onboard.adapters.telemetry_source import open_link
+from onboard.adapters.zenoh_bus import ZenohBus
 from onboard.config import Config
-from onboard.core.messages import SCHEMAS
+from onboard.core.messages import (
+    InfoMessage,
+    ModelRecord,
+    flight_metadata,
+    info_message,
+    model_record,
+)
+from onboard.mavlink_targets import MavlinkTargets
 from onboard.pipeline import Experts
 from onboard.ports import Sink, Sources
+from onboard.runtime import install_stop_signals
 from onboard.service import Service, ServiceReport
+from onboard.version import __version__
 
 
 def software_versions() -> Dict[str, str]:
     """Versions of everything that changes what the service does."""
-    import cv2
-    import onnxruntime
-
     versions = {
         "onboard": __version__,
         "python": platform.python_version(),
@@ -56,76 +69,40 @@ def software_versions() -> Dict[str, str]:
     return versions
 
 
-def info_message(config: Config, experts: Experts, describe: Dict[str, str]) -> Dict[str, Any]:
-    """The ``info`` message: versions, models, the configuration that matters, the sources."""
-    models = {}
-    for name, detector in experts.detectors.items():
-        fixed = detector.spec.fixed_input_wh
-        models[name] = {
-            "name": detector.spec.name,
-            "path": str(detector.path),
-            "layout": detector.spec.layout,
-            "classes": list(detector.spec.classes),
-            "providers": list(detector.model.providers),
-            "fixed_input_wh": None if fixed is None else list(fixed),
-        }
-    camera = config.camera
+def model_records(experts: Experts) -> Dict[str, ModelRecord]:
+    """Each expert's model as the ``info`` message and the flight log name it."""
     return {
-        "schema": SCHEMAS["info"],
-        "vehicle_id": config.zenoh.vehicle_id,
-        "versions": software_versions(),
-        "models": models,
-        "config": {
-            "camera": {
-                "image_wh": [camera.image_width_px, camera.image_height_px],
-                "sensor_mm": [camera.sensor_width_mm, camera.sensor_height_mm],
-                "focal_length_mm": camera.focal_length_mm,
-                "mount": camera.mount,
-            },
-            "capture_source": config.capture.source,
-            "telemetry": {
-                "backend": config.telemetry.backend,
-                "connection": config.telemetry.connection,
-                "altitude_priority": list(config.telemetry.altitude_priority),
-            },
-            "experts": {
-                "bev_max_off_nadir_deg": config.experts.bev_max_off_nadir_deg,
-                "hysteresis_deg": config.experts.hysteresis_deg,
-            },
-            "zenoh": {
-                "mode": config.zenoh.mode,
-                "listen": list(config.zenoh.listen),
-                "connect": list(config.zenoh.connect),
-                "tls": bool(config.zenoh.tls_root_ca),
-            },
-            "sources": dict(describe),
-        },
+        name: model_record(detector.spec, detector.model.providers)
+        for name, detector in experts.detectors.items()
     }
 
 
-def flight_metadata(config: Config, experts: Experts, describe: Dict[str, str]) -> Dict[str, str]:
+def info_of(config: Config, experts: Experts, describe: Dict[str, str]) -> InfoMessage:
+    """The ``info`` message: versions, models, the configuration that matters, the sources."""
+    return info_message(
+        config.zenoh,
+        software_versions(),
+        model_records(experts),
+        config.camera,
+        config.capture.source,
+        config.telemetry,
+        config.experts,
+        describe,
+    )
+
+
+def flight_metadata_of(
+    config: Config, experts: Experts, describe: Dict[str, str]
+) -> Dict[str, str]:
     """The flight log's ``onboard`` metadata record: versions, configuration, models (with
     their SHA-256), camera and sources, each as JSON."""
-    models = {}
-    for name, detector in experts.detectors.items():
-        digest = hashlib.sha256(Path(detector.path).read_bytes()).hexdigest()
-        models[name] = {
-            "name": detector.spec.name,
-            "path": str(detector.path),
-            "sha256": digest,
-            "providers": list(detector.model.providers),
-        }
-    as_dict = dataclasses.asdict(config)
-    # Secrets never reach a log: a flight log is shared far more widely than the vehicle.
-    as_dict["zenoh"]["password"] = "***" if config.zenoh.password else ""
-    as_dict["telemetry"]["signing_key"] = "***" if config.telemetry.signing_key else ""
-    return {
-        "versions": json.dumps(software_versions()),
-        "config": json.dumps(as_dict),
-        "models": json.dumps(models),
-        "camera": json.dumps(as_dict["camera"]),
-        "sources": json.dumps(describe),
+    digests = {
+        name: hashlib.sha256(Path(detector.path).read_bytes()).hexdigest()
+        for name, detector in experts.detectors.items()
     }
+    return flight_metadata(
+        dataclasses.asdict(config), software_versions(), model_records(experts), digests, describe
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,14 +128,8 @@ def build_service(
     (always: a replay's link sends nothing), systemd's notify protocol (where
     ``$NOTIFY_SOCKET`` is set) and Cursor-on-Target (``[cot] enabled``), then ``sinks``. The path of
     each log file the recorder starts is printed to ``out``."""
-    from onboard.adapters.cot_sender import CotSender
-    from onboard.adapters.recorder import FlightRecorder
-    from onboard.adapters.systemd_notify import SystemdNotify
-    from onboard.adapters.zenoh_bus import ZenohBus
-    from onboard.mavlink_targets import MavlinkTargets
-
     experts = experts or Experts(config)
-    info = info_message(config, experts, sources.describe)
+    info = info_of(config, experts, sources.describe)
     wired: List[Sink] = []
     targets = MavlinkTargets(config.targets)
     if zenoh:
@@ -167,14 +138,12 @@ def build_service(
         wired.append(
             FlightRecorder(
                 config.recorder,
-                {**flight_metadata(config, experts, sources.describe), **recording.metadata},
+                {**flight_metadata_of(config, experts, sources.describe), **recording.metadata},
                 name=f"onboard-{config.zenoh.vehicle_id}",
                 on_file=None if out is None else _announce(out),
                 path=recording.path,
             )
         )
-    from scipy.optimize import linear_sum_assignment
-
     wired.append(targets)
     # Under systemd (Type=notify) only: elsewhere $NOTIFY_SOCKET is unset and it says nothing.
     wired.append(SystemdNotify(config.service))
@@ -198,9 +167,6 @@ def _announce(out: IO[str]) -> Any:
 def live_sources(config: Config) -> Sources:
     """The vehicle's own: the autopilot link ``[telemetry]`` names and the camera of
     ``[capture]``."""
-    from onboard.adapters.camera import CameraCapture, CaptureOptions
-    from onboard.adapters.telemetry_source import open_link
-
     options = CaptureOptions.from_config(config.capture)
     return Sources(
         open_link=lambda telemetry, raw: open_link(config.telemetry, telemetry, raw),
@@ -213,8 +179,6 @@ async def run_service(
     service: Service, duration_s: Optional[float] = None, stop: Optional[asyncio.Event] = None
 ) -> ServiceReport:
     """Run until SIGINT or SIGTERM, ``stop``, ``duration_s`` or the source's end."""
-    from onboard.runtime import install_stop_signals
-
     stop = stop or asyncio.Event()
     restore = install_stop_signals(stop)
     timer = None

@@ -11,7 +11,6 @@ import sys
 from types import ModuleType
 from typing import IO, Optional, Sequence
 
-from onboard import __version__
 from onboard.commands import (
     bench,
     config,
@@ -28,6 +27,7 @@ from onboard.commands import (
     telemetry,
 )
 from onboard.errors import OnboardError
+from onboard.version import __version__
 
 #: In the order ``onboard --help`` lists them.
 COMMANDS: Sequence[ModuleType] = (

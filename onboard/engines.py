@@ -14,6 +14,8 @@ import os
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
+import onnxruntime as ort
+
 from onboard.adapters.detector import device_name, tensorrt_version
 from onboard.config import Config
 from onboard.core.engines import (
@@ -33,8 +35,6 @@ TENSORRT = "TensorrtExecutionProvider"
 
 def no_tensorrt_here(config: Config) -> Optional[str]:
     """Why no expert can run on TensorRT here (one line), or None when one can."""
-    import onnxruntime as ort
-
     if TENSORRT not in config.detector.providers:
         return f"[detector] providers does not list {TENSORRT}"
     available = ort.get_available_providers()

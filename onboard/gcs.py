@@ -13,16 +13,21 @@ scripts. ``classes`` keeps only the tracks of those classes (in both views).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import queue
 import time
 from typing import IO, Any, Dict, List, Optional, Sequence, Tuple
 
-from onboard.core.messages import SCHEMAS
+import zenoh
+
+from onboard.adapters.zenoh_bus import ZenohBusError, first_line, session_entries
+from onboard.adapters.zenoh_bus import zenoh_config as config_of
+from onboard.config import default_config
+from onboard.core.messages import SCHEMAS, presence_record, target_selection
 from onboard.errors import OnboardError
 from onboard.sections import ZenohConfig
-
-PRESENCE_SCHEMA = "onboard.presence/1"
+from onboard.settings import zenoh_endpoint
 
 
 def _session(connect: Sequence[str], zenoh_config: Optional[ZenohConfig] = None) -> Any:
@@ -30,15 +35,6 @@ def _session(connect: Sequence[str], zenoh_config: Optional[ZenohConfig] = None)
     vehicle's own ``[zenoh]`` mapping (``session_entries``) — with ``zenoh_config``'s mode
     (a client of a fleet's router), TLS files and credentials when given — and the ground
     station's endpoints."""
-    import dataclasses
-
-    import zenoh
-
-    from onboard.adapters.zenoh_bus import ZenohBusError, first_line, session_entries
-    from onboard.adapters.zenoh_bus import zenoh_config as config_of
-    from onboard.config import default_config
-    from onboard.settings import zenoh_endpoint
-
     for endpoint in connect:
         if zenoh_endpoint(endpoint) is not None:
             raise OnboardError(
@@ -181,7 +177,7 @@ def watch(
             if topic == "presence":
                 alive = payload.endswith(b"PUT")
                 if alive and target is not None:
-                    selection = {"track_id": target[0]}
+                    selection = target_selection(target[0])
                     session.put(f"onboard/{vehicle}/target", json.dumps(selection))
                     if not as_json:
                         print(
@@ -190,7 +186,7 @@ def watch(
                             flush=True,
                         )
                     target = None
-                record = {"schema": PRESENCE_SCHEMA, "vehicle_id": _vehicle_of(key), "alive": alive}
+                record = presence_record(_vehicle_of(key), alive)
                 print(
                     json.dumps(record)
                     if as_json

@@ -40,6 +40,8 @@ def limit_pixels() -> int:
 def read_image(path: str) -> Optional[NDArray[np.uint8]]:
     """The image at ``path`` (BGR uint8), None when it is no image OpenCV reads;
     :class:`ImageRefused` when its header declares more than the limit."""
+    # Lazy (here and in decode_image): this module is imported by the package's own
+    # __init__, which sets OpenCV's limit before cv2 loads and reads it once.
     import cv2
 
     try:
@@ -60,7 +62,7 @@ def compressed_format(data: bytes) -> Optional[str]:
 
 def decode_image(data: bytes, name: str) -> Optional[NDArray[np.uint8]]:
     """``data`` decoded (BGR uint8), as :func:`read_image`."""
-    import cv2
+    import cv2  # lazy: see read_image
 
     try:
         image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)

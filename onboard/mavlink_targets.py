@@ -13,7 +13,7 @@ other links). A replay's link sends nothing.
 
 from __future__ import annotations
 
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, Mapping, Optional, Tuple
 
 from onboard.core.targets import FrameContext, TargetsState, on_tracks, parse_selection, select
 from onboard.ports import Link, Sink
@@ -53,7 +53,7 @@ class MavlinkTargets(Sink):
     def attach_link(self, link: Link) -> None:
         self.link = link
 
-    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+    def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
         if topic == "detections":
             self.context = FrameContext.of(message)
             return

@@ -33,7 +33,15 @@ from onboard.core.decode import (
 from onboard.core.engines import Input, profile_for
 from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
 from onboard.core.georef import GroundPoints, box_pixels, georeference, of_boxes
-from onboard.core.messages import box_records, detection_message, tracks_message
+from onboard.core.messages import (
+    FrameTimes,
+    box_records,
+    detection_message,
+    expert_record,
+    frame_record,
+    latency_record,
+    tracks_message,
+)
 from onboard.core.resize import (
     bucket_shapes,
     centred,
@@ -44,10 +52,10 @@ from onboard.core.resize import (
 from onboard.core.tracker import Assign, Measurements, TrackerState, cut_by_edge, step
 from onboard.errors import OnboardError
 from onboard.models import model_path
-from onboard.ports import FrameDetections, PlanInputs, ProcessedFrame, StageTimes
+from onboard.ports import FrameDetections, PlanInputs, ProcessedFrame
 from onboard.preprocess import prepare_input
 from onboard.sections import AdaptiveConfig, DetectorConfig
-from onboard.types import Frame, ResizePlan, SizeWH, VehicleState
+from onboard.types import Frame, ResizePlan, SizeWH, StageTimes, VehicleState
 
 Clock = Callable[[], int]
 
@@ -435,41 +443,14 @@ def process(
         None if tracks is None else confirmed_ids(tracks),
     )
     done_ns = clock_ns()
-    times = result.times
-    capture_ns = frame.t_capture_ns or frame.t_local_ns
-    latency_ms = {
-        "slot_wait": (taken_ns - capture_ns) / 1e6,
-        "telemetry_wait": (ready_ns - inferred_ns) / 1e6,
-        "resize": times.resize_ns / 1e6,
-        "inference": times.inference_ns / 1e6,
-        "decode": times.decode_ns / 1e6,
-        "georeference": (done_ns - ready_ns) / 1e6,  # and tracking
-        "total": (done_ns - capture_ns) / 1e6,
-    }
-    width, height = frame.size_wh
-    frame_record = {
-        "index": frame.index,
-        "source": frame.source,
-        "width_px": width,
-        "height_px": height,
-        "t_exposure_local_ns": frame.t_local_ns,
-        "t_capture_local_ns": capture_ns,
-        "t_exposure_boot_ns": state.t_boot_ns,
-    }
-    expert = {
-        "name": choice.expert,
-        "reason": choice.reason,
-        "model": detector.spec.name,
-        "off_nadir_deg": off_nadir_deg,
-        "altitude_agl_m": altitude_agl_m,
-    }
+    times = FrameTimes(frame.t_read_ns, taken_ns, inferred_ns, ready_ns, done_ns, result.times)
     message = detection_message(
         config.zenoh.vehicle_id,
-        frame_record,
+        frame_record(frame, state.t_boot_ns),
         state,
-        expert,
+        expert_record(choice, detector.spec.name, off_nadir_deg, altitude_agl_m),
         result.plan,
-        latency_ms,
+        latency_record(times),
         georef_reason,
         boxes,
     )
@@ -481,16 +462,3 @@ def process(
     return ProcessedFrame(
         frame, state, choice, result, ground, names, message, plan_inputs, tracks, tracked
     )
-
-
-def detection_records(detector: Detector, found: Detections) -> List[Dict[str, Any]]:
-    """Detections as JSON-ready records: class, score, box_xyxy in native pixels."""
-    return [
-        {
-            "class": detector.decoder.mapped_name(int(index)),
-            "model_class": detector.decoder.class_name(int(index)),
-            "score": float(score),
-            "box_xyxy": [float(v) for v in box],
-        }
-        for box, score, index in zip(found.boxes_xyxy, found.scores, found.classes)
-    ]

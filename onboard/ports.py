@@ -17,6 +17,8 @@ from typing import (
     Callable,
     Dict,
     List,
+    Mapping,
+    NamedTuple,
     Optional,
     Protocol,
     Sequence,
@@ -27,30 +29,24 @@ from onboard.core.boxes import Detections
 from onboard.core.experts import ExpertChoice
 from onboard.core.georef import GroundPoints
 from onboard.core.link_health import LinkHealth
+from onboard.core.messages import CameraReport, DetectionsMessage, TracksMessage
 from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
 from onboard.core.tracker import TrackerState
 from onboard.runtime import LatestFrameSlot
-from onboard.types import Frame, ResizePlan, VehicleState
+from onboard.types import Frame, ResizePlan, StageTimes, VehicleState
 
-#: (off-nadir angle deg, altitude above ground m): what a frame's expert and plan come from.
-PlanInputs = Tuple[Optional[float], Optional[float]]
+
+class PlanInputs(NamedTuple):
+    """What a frame's expert and plan come from: the camera axis's angle from straight
+    down and the height above the ground at its exposure (None: not known)."""
+
+    off_nadir_deg: Optional[float]
+    altitude_agl_m: Optional[float]
+
 
 #: Called with (local arrival ns, "in" or "out", the frame's bytes) for every MAVLink frame.
 RawListener = Callable[[int, str, bytes], None]
-
-
-@dataclass(frozen=True)
-class StageTimes:
-    """Nanoseconds spent in each stage of one frame's detection."""
-
-    resize_ns: int
-    inference_ns: int
-    decode_ns: int
-
-    @property
-    def total_ns(self) -> int:
-        return self.resize_ns + self.inference_ns + self.decode_ns
 
 
 @dataclass(frozen=True)
@@ -73,11 +69,11 @@ class ProcessedFrame:
     result: FrameDetections
     ground: Optional[GroundPoints]
     class_names: Tuple[str, ...]
-    message: Dict[str, Any]
-    plan_inputs: PlanInputs = (None, None)
+    message: DetectionsMessage
+    plan_inputs: PlanInputs
     #: The tracks after this frame, and their ``tracks`` message (None: not tracked).
     tracks: Optional[TrackerState] = None
-    tracks_message: Optional[Dict[str, Any]] = None
+    tracks_message: Optional[TracksMessage] = None
 
 
 class Sink:
@@ -97,7 +93,7 @@ class Sink:
     async def __aexit__(self, *exc: object) -> None:
         return None
 
-    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+    def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
         """One message: ``detections``, ``tracks``, ``telemetry`` or ``status``; ``data`` is
         its JSON (:func:`onboard.core.messages.encoded`), made once for every sink."""
 
@@ -131,17 +127,10 @@ class Link(Protocol):
         ...
 
 
-class CaptureState(Protocol):
-    """What the service reads of a camera's status (``CaptureStatus``)."""
+class CaptureState(CameraReport, Protocol):
+    """What the service reads of a camera's status (``CaptureStatus``): what the status
+    message says of it, its CPU time and its events."""
 
-    frames: int
-    connected: bool
-    finished: bool
-    opens: int
-    open_failures: int
-    read_failures: int
-    reopens: int
-    last_error: str
     cpu_ns: int
     history: List[str]
 

@@ -15,8 +15,11 @@ from pathlib import Path
 from typing import List
 
 from onboard.adapters.sockets import bind_problem
+from onboard.adapters.zenoh_bus import ZenohBusError
+from onboard.adapters.zenoh_router import router_entries
 from onboard.config import Config
 from onboard.errors import OnboardError
+from onboard.pipeline import Experts
 from onboard.sections import CaptureConfig, RecorderConfig, RouterConfig, ZenohConfig
 from onboard.settings import host_port
 
@@ -56,9 +59,6 @@ def _router(router: RouterConfig) -> List[str]:
     a user:password file that is missing, or lacks a role's user."""
     if not (router.vehicles or router.ground_stations or router.usrpwd_dictionary):
         return []  # a vehicle's file: no router's roles in it
-    from onboard.adapters.zenoh_bus import ZenohBusError
-    from onboard.adapters.zenoh_router import router_entries
-
     try:
         router_entries(router)
     except ZenohBusError as error:
@@ -131,8 +131,6 @@ def _recorder(recorder: RecorderConfig) -> List[str]:
 
 
 def _models(config: Config) -> List[str]:
-    from onboard.pipeline import Experts
-
     try:
         Experts(config)
     except OnboardError as error:

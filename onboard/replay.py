@@ -30,7 +30,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, AsyncIterator, Dict, Iterator, List, Optional, Sequence, Tuple
+from typing import IO, Any, AsyncIterator, Dict, Iterator, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 from mcap.exceptions import InvalidMagic
@@ -69,7 +69,7 @@ class LoggedFrame:
     capture_ns: int = 0
     #: When the flight had finished the frame (capture + its total latency).
     done_ns: int = 0
-    plan_inputs: Optional[Tuple[Optional[float], Optional[float]]] = None
+    plan_inputs: Optional[PlanInputs] = None
 
     def image(self) -> Optional[NDArray[np.uint8]]:
         """The frame decoded; None when it cannot be, or declares more pixels than the
@@ -157,7 +157,9 @@ def read_log(path: str) -> FlightLog:
             frame.done_ns = frame.capture_ns + int(record["total_ms"] * 1e6)
             expert = record["expert"]
             if "altitude_agl_m" in expert:
-                frame.plan_inputs = (expert.get("off_nadir_deg"), expert.get("altitude_agl_m"))
+                frame.plan_inputs = PlanInputs(
+                    expert.get("off_nadir_deg"), expert.get("altitude_agl_m")
+                )
         else:
             frame.capture_ns = frame.done_ns = exposure_ns
     log.frames = sorted(frames.values(), key=lambda f: f.exposure_ns)
@@ -207,7 +209,7 @@ class LogPlayer:
         if logged.plan_inputs is not None:
             return logged.plan_inputs
         known = telemetry.state_at(logged.exposure_ns)
-        return (known.off_nadir_deg, known.altitude_agl_m)
+        return PlanInputs(known.off_nadir_deg, known.altitude_agl_m)
 
     def state_at_exposure(self, frame: Frame, telemetry: Telemetry) -> VehicleState:
         assert self.feed is not None
@@ -317,9 +319,9 @@ class KeepDetections(Sink):
     """Keeps every detections message (for ``--json`` and ``--compare``)."""
 
     def __init__(self) -> None:
-        self.messages: List[Dict[str, Any]] = []
+        self.messages: List[Mapping[str, Any]] = []
 
-    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+    def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
         if topic == "detections":
             self.messages.append(message)
 
@@ -329,7 +331,7 @@ class ReplayReport:
     """What a replay did: the service's report, every detections message, the MAVLink."""
 
     service: ServiceReport
-    messages: List[Dict[str, Any]]
+    messages: List[Mapping[str, Any]]
     mavlink_messages: int
     mavlink_bad: int
 
@@ -361,14 +363,18 @@ async def replay(
     )
 
 
-def _boxes(message: Dict[str, Any]) -> Tuple[NDArray[np.float64], NDArray[np.float64], List[str]]:
+def _boxes(
+    message: Mapping[str, Any],
+) -> Tuple[NDArray[np.float64], NDArray[np.float64], List[str]]:
     found = message.get("detections", [])
     boxes = np.array([d["box_xyxy"] for d in found], dtype=np.float64).reshape(-1, 4)
     scores = np.array([d["score"] for d in found], dtype=np.float64)
     return boxes, scores, [d["class"] for d in found]
 
 
-def frame_agreement(a: Dict[str, Any], b: Dict[str, Any], iou: float = 0.5) -> Tuple[int, int, int]:
+def frame_agreement(
+    a: Mapping[str, Any], b: Mapping[str, Any], iou: float = 0.5
+) -> Tuple[int, int, int]:
     """(matched, only in a, only in b): :func:`~onboard.core.boxes.match_boxes` of the two."""
     boxes_a, scores_a, classes_a = _boxes(a)
     boxes_b, _, classes_b = _boxes(b)
@@ -376,7 +382,9 @@ def frame_agreement(a: Dict[str, Any], b: Dict[str, Any], iou: float = 0.5) -> T
     return matched, len(boxes_a) - matched, len(boxes_b) - matched
 
 
-def compare(new: Sequence[Dict[str, Any]], old: Sequence[Dict[str, Any]], out: IO[str]) -> float:
+def compare(
+    new: Sequence[Mapping[str, Any]], old: Sequence[Mapping[str, Any]], out: IO[str]
+) -> float:
     """Per-frame differences of two runs over the same frames, and their agreement: matched
     boxes over all distinct boxes (1.0: the same detections)."""
     by_exposure = {m["frame"]["t_exposure_local_ns"]: m for m in old}

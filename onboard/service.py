@@ -37,12 +37,21 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 from onboard.config import Config
-from onboard.core.messages import SCHEMAS, encoded, link_health_record, telemetry_message
-from onboard.core.service_stats import FrameStat, StatsWindow, service_health
+from onboard.core.messages import (
+    InfoMessage,
+    ServiceSnapshot,
+    StatusMessage,
+    encoded,
+    status_message,
+    telemetry_message,
+)
+from onboard.core.service_stats import FrameStat, StatsWindow
+from onboard.core.telemetry import Telemetry
 from onboard.core.tracker import Assign
+from onboard.engines import missing_engines, warm_up_and_record
 from onboard.pipeline import Experts, Georeferencer, Tracking, process
 from onboard.ports import Camera, Link, PlanInputs, ProcessedFrame, Sink, Sources
 from onboard.runtime import CpuMeter, DropOldestQueue, LatestFrameSlot, SharedTelemetry, TaskGroup
@@ -60,7 +69,7 @@ TELEMETRY_POLL_S = 0.002
 HANDOFFS_PENDING = 8
 
 #: (topic, message, the processed frame behind a detections message); "" topic ends.
-Outgoing = Tuple[str, Dict[str, Any], Optional[ProcessedFrame]]
+Outgoing = Tuple[str, Mapping[str, Any], Optional[ProcessedFrame]]
 _END: Outgoing = ("", {}, None)
 #: What the detector thread hands the event loop: a processed frame, or a frame's failure.
 Detected = Optional[Union[ProcessedFrame, Tuple[Frame, Exception]]]
@@ -81,7 +90,7 @@ class ServiceReport:
     wall_s: float = 0.0
     cpu_s: Dict[str, float] = field(default_factory=dict)
     stop_s: float = 0.0
-    last_status: Dict[str, Any] = field(default_factory=dict)
+    last_status: Mapping[str, Any] = field(default_factory=dict)
     #: The sinks' parts of the status (the recorder's) once every sink has closed.
     extras: Dict[str, Any] = field(default_factory=dict)
     #: Tracks started, ended, and confirmed when the run ended.
@@ -90,6 +99,28 @@ class ServiceReport:
     tracks_confirmed: int = 0
     #: The detector was still on a frame ``detector_stall_s`` after the stop (abandoned).
     detector_hung: bool = False
+
+
+class LiveTiming:
+    """How a live frame is timed (the service's :class:`~onboard.ports.FrameTiming` when its
+    sources give none): the plan inputs at the exposure as telemetry knows it when the
+    detector takes the frame (interpolated, or extrapolated a little where telemetry has
+    not yet reached the exposure); the state once telemetry has reached the exposure,
+    waiting at most ``wait_ns``."""
+
+    def __init__(self, wait_ns: int, clock_ns: Callable[[], int]) -> None:
+        self.wait_ns = wait_ns
+        self.clock_ns = clock_ns
+
+    def plan_inputs(self, frame: Frame, telemetry: Telemetry) -> PlanInputs:
+        state = telemetry.state_at(frame.t_local_ns)
+        return PlanInputs(state.off_nadir_deg, state.altitude_agl_m)
+
+    def state_at_exposure(self, frame: Frame, telemetry: Telemetry) -> VehicleState:
+        deadline_ns = self.clock_ns() + self.wait_ns
+        while telemetry.lags(frame.t_local_ns) and self.clock_ns() < deadline_ns:
+            time.sleep(TELEMETRY_POLL_S)
+        return telemetry.state_at(frame.t_local_ns)
 
 
 class Service:
@@ -101,7 +132,7 @@ class Service:
         sources: Sources,
         sinks: Sequence[Sink],
         experts: Experts,
-        info: Dict[str, Any],
+        info: InfoMessage,
         assign: Assign,
         clock_ns: Callable[[], int] = time.monotonic_ns,
     ) -> None:
@@ -123,7 +154,7 @@ class Service:
         self.started_ns = 0
         self.stopping = False
         self.events: List[str] = []
-        self._wait_ns = int(config.service.telemetry_wait_ms * 1e6)
+        self._live = LiveTiming(int(config.service.telemetry_wait_ms * 1e6), clock_ns)
         self._link: Optional[Link] = None
         self._camera: Optional[Camera] = None
         self._slot: Optional[LatestFrameSlot] = None
@@ -153,9 +184,6 @@ class Service:
     def warm_up(self) -> Dict[str, int]:
         """Every input shape of both experts, before the first frame; each sink hears the
         progress (systemd's STATUS=)."""
-
-        from onboard.engines import missing_engines, warm_up_and_record
-
         # With TensorRT, an engine not cached as the flight needs it is built here, before
         # READY=1, and the STATUS= line says so (onboard engines build does it on the
         # ground instead).
@@ -173,33 +201,11 @@ class Service:
 
     # -- the detector thread ---------------------------------------------------------------
 
-    def _plan_inputs(self, frame: Frame) -> PlanInputs:
-        """The off-nadir angle and altitude at the exposure, as known when the detector takes
-        the frame (interpolated, or extrapolated a little where telemetry has not yet reached
-        the exposure): what the frame's expert and plan come from."""
-        state = self.telemetry.state_at(frame.t_local_ns)
-        return (state.off_nadir_deg, state.altitude_agl_m)
-
-    def _live_state(self, frame: Frame) -> VehicleState:
-        """The state at the exposure once telemetry has reached it (bounded wait)."""
-        deadline_ns = self.clock_ns() + self._wait_ns
-        while self.telemetry.lags(frame.t_local_ns) and self.clock_ns() < deadline_ns:
-            time.sleep(TELEMETRY_POLL_S)
-        return self.telemetry.state_at(frame.t_local_ns)
-
     def _process(self, frame: Frame) -> ProcessedFrame:
-        timing = self.sources.timing
+        """:func:`~onboard.pipeline.process`, with the plan inputs and the state at the
+        exposure as the sources time them (a log), or as a live frame's are."""
+        timing = self.sources.timing or self._live
         telemetry = self.telemetry
-        if timing is None:
-            return process(
-                frame,
-                self._plan_inputs(frame),
-                lambda: self._live_state(frame),
-                self.experts,
-                self.georeferencer,
-                self.clock_ns,
-                self.tracking,
-            )
         return process(
             frame,
             timing.plan_inputs(frame, telemetry),
@@ -364,10 +370,10 @@ class Service:
 
     # -- status -----------------------------------------------------------------------------
 
-    def _sink_status(self) -> Dict[str, Any]:
+    def _sink_status(self) -> Dict[str, Dict[str, Any]]:
         return {s.status_name: s.status() for s in self.sinks if s.status_name is not None}
 
-    def status(self) -> Dict[str, Any]:
+    def status(self) -> StatusMessage:
         """The ``status`` message now."""
         assert self._link is not None
         assert self._camera is not None
@@ -376,69 +382,29 @@ class Service:
         # after it, and a stamp later than `now` would make busy_s negative.
         busy_since = self._busy_since_ns
         now = self.clock_ns()
-        health = self._link.health()
-        camera = self._camera.status
-        state = self.telemetry.state_at(now)
-        drops = [
-            ("messages to publishers", self._queue.dropped),
-            ("detector results", self._detected.dropped),
-            ("MAVLink messages (reader queue full)", health.queue_drops),
-        ]
-        verdict, problems = service_health(
-            health.state,
-            camera.connected,
-            camera.finished,
-            state.altitude_source,
-            drops,
-            self.frame_errors,
+        return status_message(
+            ServiceSnapshot(
+                vehicle_id=self.config.zenoh.vehicle_id,
+                now_ns=now,
+                started_ns=self.started_ns,
+                stopping=self.stopping,
+                busy_since_ns=busy_since,
+                link=self._link.health(),
+                camera_source=self.config.capture.source,
+                camera=self._camera.status,
+                state=self.telemetry.state_at(now),
+                window=self.stats.summary(now, self.started_ns),
+                frames_dropped=self._slot.dropped,
+                frames_failed=self.frame_errors,
+                rejected=self.telemetry.gates.rejected,
+                publish_queued=len(self._queue),
+                publish_dropped=self._queue.dropped,
+                results_dropped=self._detected.dropped,
+                last_error=self.last_error,
+                events=self.events,
+                sinks=self._sink_status(),
+            )
         )
-        summary = self.stats.summary(now, self.started_ns)
-        agl = state.altitude_agl
-        return {
-            "schema": SCHEMAS["status"],
-            "vehicle_id": self.config.zenoh.vehicle_id,
-            "t_local_ns": now,
-            "uptime_s": (now - self.started_ns) / 1e9,
-            "state": "stopping" if self.stopping else "running",
-            "health": verdict,
-            "problems": problems,
-            "fps": summary["fps"],
-            "window_s": summary["window_s"],
-            "latency_ms": summary["latency_ms"],
-            "inference_ms": summary["inference_ms"],
-            "expert_share": summary["expert_share"],
-            "frames": {
-                "captured": camera.frames,
-                "processed": sum(summary["frames_by_expert"].values()),
-                "dropped": self._slot.dropped,
-                "failed": self.frame_errors,
-                "by_expert": summary["frames_by_expert"],
-                "detections": summary["detections"],
-            },
-            "altitude": {
-                "source": None if agl is None else agl.source,
-                "altitude_agl_m": None if agl is None else agl.value,
-                "age_ms": None if agl is None else agl.age_ns / 1e6,
-                "null_reason": state.altitude_null_reason,
-            },
-            "telemetry": {"rejected": dict(self.telemetry.gates.rejected)},
-            "link": link_health_record(health),
-            "camera": {
-                "source": self.config.capture.source,
-                "connected": camera.connected,
-                "finished": camera.finished,
-                "opens": camera.opens,
-                "open_failures": camera.open_failures,
-                "read_failures": camera.read_failures,
-                "reopens": camera.reopens,
-                "last_error": camera.last_error,
-            },
-            "publish": {"queued": len(self._queue), "dropped": self._queue.dropped},
-            "detector": {"busy_s": None if busy_since is None else (now - busy_since) / 1e9},
-            "last_error": self.last_error,
-            "events": list(self.events),
-            **self._sink_status(),
-        }
 
     # -- the run ----------------------------------------------------------------------------
 

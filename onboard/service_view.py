@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import IO, Any, Dict, List, Optional, Sequence
+from typing import IO, Any, List, Mapping, Optional, Sequence
 
 from onboard.ports import Sink
 from onboard.service import ServiceReport
 from onboard.telemetry_view import fmt_optional
 
 
-def status_line(status: Dict[str, Any]) -> str:
+def status_line(status: Mapping[str, Any]) -> str:
     """One terminal line from a status message."""
     share = status["expert_share"]
     altitude = status["altitude"]
@@ -40,7 +40,7 @@ class LiveSummary(Sink):
         self.out, self.every_s = out, every_s
         self._next_s = 0.0
 
-    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+    def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
         if topic != "status":
             return
         if message["uptime_s"] >= self._next_s or message["state"] == "stopping":

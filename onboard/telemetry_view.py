@@ -11,26 +11,13 @@ import asyncio
 import json
 import math
 import time
-from typing import IO, Any, Dict, Optional
+from typing import IO, Optional
 
+from onboard.adapters.telemetry_source import open_link
 from onboard.config import Config
-from onboard.core.messages import link_health_record, vehicle_state_record
+from onboard.core.messages import TelemetryViewRecord, telemetry_view_record
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
-
-
-def telemetry_record(telemetry: Telemetry, health: Any, now_ns: int) -> Dict[str, Any]:
-    """The view's JSON object: the state now, the clock, the link."""
-    state = telemetry.state_at(now_ns)
-    estimate = telemetry.clock_estimate(now_ns)
-    record = vehicle_state_record(state)
-    record["clock_offset_ns"] = None if estimate is None else estimate.offset_at(now_ns)
-    record["clock_source"] = "none" if estimate is None else estimate.source
-    record["clock_drift_ppm"] = None if estimate is None else estimate.drift * 1e6
-    record["clock_best_rtt_ms"] = None if estimate is None else estimate.best_rtt_ns / 1e6
-    record["link_ok"] = health.ok
-    record["link"] = link_health_record(health)
-    return record
 
 
 def fmt_optional(value: Optional[float], spec: str, unit: str = "") -> str:
@@ -38,7 +25,7 @@ def fmt_optional(value: Optional[float], spec: str, unit: str = "") -> str:
     return "—" if value is None or not math.isfinite(value) else f"{value:{spec}}{unit}"
 
 
-def format_line(record: Dict[str, Any], start_ns: int) -> str:
+def format_line(record: TelemetryViewRecord, start_ns: int) -> str:
     age = record["altitude_age_ms"]
     source = record["altitude_source"]
     link = record["link"]
@@ -61,8 +48,6 @@ async def watch(
     config: Config, duration_s: Optional[float], as_json: bool, rate_hz: float, out: IO[str]
 ) -> int:
     """Run the view until the duration ends (or forever); returns the exit status."""
-    from onboard.adapters.telemetry_source import open_link
-
     telemetry = Telemetry(config.telemetry, config.camera)
     start = time.monotonic_ns()
     deadline = None if duration_s is None else start + int(duration_s * 1e9)
@@ -78,7 +63,9 @@ async def watch(
         while deadline is None or time.monotonic_ns() < deadline:
             await asyncio.sleep(period)
             now = time.monotonic_ns()
-            record = telemetry_record(telemetry, link.health(), now)
+            health = link.health()
+            state = telemetry.state_at(now)
+            record = telemetry_view_record(state, telemetry.clock_estimate(now), health, now)
             if as_json:
                 print(json.dumps(record), file=out, flush=True)
             else:

@@ -119,6 +119,19 @@ class ResizePlan:
 
 
 @dataclass(frozen=True)
+class StageTimes:
+    """Nanoseconds spent in each stage of one frame's detection."""
+
+    resize_ns: int
+    inference_ns: int
+    decode_ns: int
+
+    @property
+    def total_ns(self) -> int:
+        return self.resize_ns + self.inference_ns + self.decode_ns
+
+
+@dataclass(frozen=True)
 class Sourced:
     """A value with where it came from and how old it was at the instant asked."""
 
@@ -195,3 +208,9 @@ class Frame:
     @property
     def size_wh(self) -> SizeWH:
         return (int(self.image.shape[1]), int(self.image.shape[0]))
+
+    @property
+    def t_read_ns(self) -> int:
+        """When the frame was read: ``t_capture_ns``, or its exposure where the source did
+        not say."""
+        return self.t_capture_ns or self.t_local_ns

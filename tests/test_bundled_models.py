@@ -13,7 +13,7 @@ import json
 import numpy as np
 import pytest
 
-from onboard.commands.bench import survey_frames
+from onboard.bench import survey_frames
 from onboard.config import default_config
 from onboard.core.boxes import match_boxes
 from onboard.core.classes import VEHICLE_CLASSES

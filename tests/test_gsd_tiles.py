@@ -7,12 +7,12 @@ import dataclasses
 import io
 import json
 from pathlib import Path
-from typing import Any, Dict
+from typing import Any, Mapping
 
 import numpy as np
 import pytest
 
-from onboard.commands.bench import survey_frames
+from onboard.bench import survey_frames
 from onboard.config import Config, default_config
 from onboard.models import MODELS_DIR
 from onboard.pipeline import detect_frame, open_expert
@@ -139,7 +139,7 @@ def test_a_fixed_input_bev_expert_flies_and_replays_through_the_service(
     )
 
     class StopAfterBev(StopAfter):
-        def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+        def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
             if topic == "detections" and message["expert"]["name"] == "bev":
                 super().put(topic, message, data)
 

@@ -9,18 +9,19 @@ import numpy as np
 
 from onboard.config import default_config
 from onboard.core.geometry import quat_from_euler_deg
+from onboard.core.messages import detection_records
 from onboard.core.resize import bucket_shapes, plan_for_altitude
 from onboard.pipeline import (
     Experts,
     Georeferencer,
     detect_frame,
-    detection_records,
     frame_plan,
     open_detector,
     open_expert,
     process,
     warm_up,
 )
+from onboard.ports import PlanInputs
 from onboard.preprocess import prepare_input
 from onboard.types import Frame, Sourced, VehicleState
 from tests.adapters.onnx_models import constant_detector, onboard_metadata, yolov8_candidates
@@ -42,7 +43,7 @@ def test_dynamic_models_follow_the_altitude(tmp_path: Path) -> None:
     low_width = low.detections.boxes_xyxy[0, 2] - low.detections.boxes_xyxy[0, 0]
     high_width = high.detections.boxes_xyxy[0, 2] - high.detections.boxes_xyxy[0, 0]
     assert low_width > 3 * high_width
-    assert detection_records(detector, low.detections)[0]["class"] == "car"
+    assert detection_records(detector.decoder, low.detections)[0]["class"] == "car"
 
 
 def test_fixed_models_are_letterboxed(tmp_path: Path) -> None:
@@ -132,7 +133,11 @@ def test_a_vehicle_on_the_ground_is_served_by_the_baseline_and_not_placed() -> N
     for altitude_m in (-0.03, 0.0):
         state = _state(altitude_m)
         done = process(
-            frame, (0.0, altitude_m), functools.partial(_state, altitude_m), experts, georeferencer
+            frame,
+            PlanInputs(0.0, altitude_m),
+            functools.partial(_state, altitude_m),
+            experts,
+            georeferencer,
         )
         assert done.choice.expert == "baseline"
         assert "below the BEV expert's" in done.choice.reason

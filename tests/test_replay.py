@@ -8,7 +8,7 @@ import io
 import json
 import threading
 from pathlib import Path
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Mapping
 
 import jsonschema
 import pytest
@@ -33,7 +33,7 @@ class StopAfter(Sink):
         self.seen = 0
         self.stop = asyncio.Event()
 
-    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+    def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
         self.seen += topic == "detections"
         if self.seen >= self.frames:
             self.stop.set()

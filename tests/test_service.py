@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Mapping, Tuple
 
 import cv2
 import jsonschema
@@ -120,13 +120,13 @@ class KeepSink(Sink):
     """Keeps every message, by topic."""
 
     def __init__(self) -> None:
-        self.messages: Dict[str, List[Dict[str, Any]]] = {
+        self.messages: Dict[str, List[Mapping[str, Any]]] = {
             "detections": [],
             "tracks": [],
             "status": [],
         }
 
-    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+    def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
         self.messages[topic].append(message)
 
 

@@ -30,7 +30,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import cv2
 import numpy as np
 
-from onboard.commands.bench import survey_frames
+from onboard.bench import survey_frames
 from onboard.config import Config, default_config
 from onboard.pipeline import detect_frame, detect_with_plan, frame_plan, open_expert
 from onboard.ports import FrameDetections

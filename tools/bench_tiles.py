@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Dict, Sequence, Tuple
 
-from onboard.commands.bench import survey_frames
+from onboard.bench import survey_frames
 from onboard.config import Config, default_config
 from onboard.core.resize import plan_letterbox, tile_origins
 from onboard.models import MODELS_DIR

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import socket
 import time
-from typing import Any, Callable, Dict, Optional
+from typing import Any, Callable, Dict, Mapping, Optional
 
 from onboard.core import cot
 from onboard.ports import Sink
@@ -55,7 +55,7 @@ class CotSender(Sink):
             self._socket.close()
             self._socket = None
 
-    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+    def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
         if topic != "tracks" or self._socket is None:
             return
         due, self._last_sent = cot.due(

@@ -29,6 +29,11 @@ import time
 from types import SimpleNamespace
 from typing import Any, Callable, Dict, Optional
 
+from mavsdk.asyncio import Configuration, Mavsdk
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+from mavsdk.logging import LogLevel, log_subscribe
+from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
 from onboard.adapters.link_base import MAV_CMD_SET_MESSAGE_INTERVAL, TelemetryLinkBase, route
 from onboard.core.mavlink_map import STREAMS_HZ
 from onboard.core.telemetry import Telemetry
@@ -77,8 +82,6 @@ def _route_mavsdk_logs() -> None:
     Its messages go to Python logging instead (``onboard.mavsdk``), where the
     service's log configuration decides what is shown.
     """
-    from mavsdk.logging import LogLevel, log_subscribe
-
     levels = {
         LogLevel.DEBUG: logging.DEBUG,
         LogLevel.INFO: logging.INFO,
@@ -112,8 +115,6 @@ class MavsdkLink(TelemetryLinkBase):
         self._system: Any = None
 
     async def __aenter__(self) -> MavsdkLink:
-        from mavsdk.asyncio import Configuration, Mavsdk
-
         url = mavsdk_url(self.config.connection)
         _route_mavsdk_logs()
         configuration = Configuration.create_manual(
@@ -152,8 +153,6 @@ class MavsdkLink(TelemetryLinkBase):
                         return candidate
 
     async def _run(self) -> None:
-        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
-
         self._system = await self._find_autopilot()
         self.stats.system_id = await self._system.get_system_id()
         self._direct = MavlinkDirectAsync(self._system)
@@ -187,8 +186,6 @@ class MavsdkLink(TelemetryLinkBase):
             await self._request_streams()
 
     async def _send(self, name: str, fields: Dict[str, Any]) -> None:
-        from mavsdk.plugins.mavlink_direct import MavlinkMessage
-
         message = MavlinkMessage(
             message_name=name,
             system_id=self.config.source_system,

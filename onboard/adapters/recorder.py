@@ -41,19 +41,21 @@ so.
 
 from __future__ import annotations
 
+import asyncio
 import errno
 import json
 import queue
 import threading
 import time
 from pathlib import Path
-from typing import Any, BinaryIO, Callable, Dict, List, Optional, Tuple
+from typing import Any, BinaryIO, Callable, Dict, List, Mapping, Optional, Tuple
 
 import cv2
+from mcap.writer import CompressionType, Writer
 
 from onboard.adapters.protocols import McapWriter
 from onboard.core import foxglove
-from onboard.core.messages import SCHEMAS, encoded, vehicle_state_record
+from onboard.core.messages import FRAME_STATE, SCHEMAS, encoded, frame_state_message
 from onboard.images import compressed_format
 from onboard.ports import ProcessedFrame, Sink
 from onboard.sections import RecorderConfig
@@ -67,7 +69,6 @@ FRAME_STATE_SCHEMA = {
     "type": "object",
     "properties": {"frame_index": {"type": "integer"}, "vehicle": {"type": "object"}},
 }
-FRAME_STATE = "onboard.frame_state/1"
 #: The raw MAVLink channels' message encoding (no MCAP reader decodes it: the decoded
 #: vehicle state is on ``/onboard/telemetry`` and ``/onboard/frame_state``), and what
 #: their channel records say of it.
@@ -82,8 +83,6 @@ _END = ("end",)
 
 
 def _compression(name: str) -> Any:
-    from mcap.writer import CompressionType
-
     return {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[
         name
     ]
@@ -143,7 +142,7 @@ class FlightRecorder(Sink):
         except queue.Full:
             self.dropped[kind] = self.dropped.get(kind, 0) + 1
 
-    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+    def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
         # The time a message is about: a frame's exposure, else when it was made.
         about_ns = (
             message.get("frame", {}).get("t_exposure_local_ns")
@@ -185,8 +184,6 @@ class FlightRecorder(Sink):
         return self
 
     async def __aexit__(self, *exc: object) -> None:
-        import asyncio
-
         # The end marker must get in, even into a full queue: wait for room.
         await asyncio.get_event_loop().run_in_executor(None, self._queue.put, _END)
         if self._thread is not None:
@@ -195,8 +192,6 @@ class FlightRecorder(Sink):
     # -- the writer thread ----------------------------------------------------------------
 
     def _open_file(self) -> None:
-        from mcap.writer import Writer
-
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
         self._sequence += 1
         path = (
@@ -246,7 +241,7 @@ class FlightRecorder(Sink):
         self.bytes_written += len(data)
 
     def _json(
-        self, topic: str, about_ns: int, handed_ns: int, record: Dict[str, Any], schema: str
+        self, topic: str, about_ns: int, handed_ns: int, record: Mapping[str, Any], schema: str
     ) -> None:
         self._write(topic, about_ns, handed_ns, encoded(record), schema)
 
@@ -255,11 +250,10 @@ class FlightRecorder(Sink):
         t_ns = frame.t_local_ns
         wall_ns = t_ns + self._wall_offset_ns
 
-        def write(topic: str, record: Dict[str, Any], schema: str) -> None:
+        def write(topic: str, record: Mapping[str, Any], schema: str) -> None:
             self._json(topic, t_ns, handed_ns, record, schema)
 
-        state_record = {"frame_index": frame.index, "vehicle": vehicle_state_record(state)}
-        write("/onboard/frame_state", state_record, FRAME_STATE)
+        write("/onboard/frame_state", frame_state_message(frame.index, state), FRAME_STATE)
         if state.lat_deg is not None and state.lon_deg is not None:
             fix = foxglove.location_fix(
                 wall_ns, "vehicle", state.lat_deg, state.lon_deg, state.altitude_amsl_m, None

@@ -113,7 +113,7 @@ class SystemdNotify(Sink):
                 )
         return self
 
-    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+    def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
         if topic != "status" or not self.enabled:
             return
         waited_s = (self.clock_ns() - self.started_ns) / 1e9

@@ -23,9 +23,11 @@ def open_link(
     frame's bytes as it crosses the link (the flight recorder); the MAVSDK backend has no
     raw bytes to give, and ignores them."""
     if config.backend == "mavsdk":
+        # Lazy, both: only the configured backend is loaded (MAVSDK's native library adds
+        # 3.2 MB of RSS to the service when it reads the autopilot with pymavlink).
         from onboard.adapters.mavsdk_link import MavsdkLink
 
         return MavsdkLink(config, telemetry)
-    from onboard.adapters.mavlink_link import MavlinkLink
+    from onboard.adapters.mavlink_link import MavlinkLink  # lazy: see above
 
     return MavlinkLink(config, telemetry, raw_listeners=raw_listeners)

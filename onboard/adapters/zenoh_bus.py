@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import threading
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import zenoh
 
@@ -113,7 +113,7 @@ class ZenohBus(Sink):
     def __init__(
         self,
         config: ZenohConfig,
-        info: Optional[Callable[[], Dict[str, Any]]] = None,
+        info: Optional[Callable[[], Mapping[str, Any]]] = None,
         on_target: Optional[Callable[[bytes], None]] = None,
     ) -> None:
         self.config = config
@@ -206,7 +206,7 @@ class ZenohBus(Sink):
         """Put one JSON message on ``onboard/<id>/<topic>``."""
         self.put(topic, record, encoded(record))
 
-    def put(self, topic: str, message: Dict[str, Any], data: bytes) -> None:
+    def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
         session = self._session
         if session is None:  # a client still waiting for its router
             self.dropped += 1

@@ -1,37 +1,13 @@
-"""``onboard bench``: both experts over the same frames of a simulated nadir survey.
-
-The frames are rendered first (not timed) by the synthetic camera looking
-straight down from altitudes spread evenly over 10–120 m, over a scene the
-bundled models were not trained on. Each expert then runs every frame
-through the service's path (:func:`onboard.pipeline.detect_frame`) after its
-warm-up; the adaptive expert with its altitude, the baseline letterboxed.
-Reported per expert: frames per second, the mean time of each stage
-(resize, inference, decode), the peak resident memory while it ran, and its
-recall and precision at IoU 0.5 against the world's truth — a faster
-detector that finds nothing would be no result.
-"""
+"""``onboard bench``: both experts over the same frames of a simulated nadir survey
+(:mod:`onboard.bench`)."""
 
 from __future__ import annotations
 
 import argparse
-import math
-import random
-import resource
-import sys
-from dataclasses import dataclass
-from pathlib import Path
-from typing import IO, Any, Dict, List, Sequence
-
-import numpy as np
+from typing import IO
 
 from onboard.commands.common import config_flag, json_flag, load
-from onboard.config import Config
-from onboard.core.geometry import quat_from_euler_deg, quat_multiply
 from onboard.errors import OnboardError
-from onboard.pipeline import detect_frame, open_expert, warm_up
-from onboard.sim.camera import RenderedFrame, SyntheticCamera, match_counts
-from onboard.sim.scene import Scene
-from onboard.sim.world import Flight
 
 NAME = "bench"
 HELP = "both experts over the same simulated nadir survey: FPS, speedup, stages, memory"
@@ -48,154 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
+    # Lazy: see onboard.commands (the models and the simulated world load when it runs).
+    from onboard.bench import bench_main
+
     config, _ = load(args.config)
     if args.frames < 2:
         raise OnboardError(f"onboard bench: --frames must be at least 2, got {args.frames}")
     return bench_main(config, args.frames, args.json, out)
-
-
-#: A scene seed the bundled models' training data did not use.
-BENCH_SEED = 7
-ALTITUDE_RANGE_M = (10.0, 120.0)
-
-
-@dataclass(frozen=True)
-class SurveyFrame:
-    altitude_agl_m: float
-    rendered: RenderedFrame
-
-
-def survey_frames(
-    config: Config, count: int, seed: int = BENCH_SEED, pitch_deg: float = -90.0
-) -> List[SurveyFrame]:
-    """``count`` frames, altitudes evenly over 10–120 m, positions and headings drawn; the
-    camera looks ``pitch_deg`` below the horizon (−90: nadir, the survey's)."""
-    rng = random.Random(seed)
-    flight = Flight(seed)
-    scene = Scene(flight.terrain, seed)
-    camera = SyntheticCamera(config.camera, scene, seed=seed)
-    low, high = ALTITUDE_RANGE_M
-    frames = []
-    for index in range(count):
-        altitude = low + (high - low) * (index / max(1, count - 1))
-        north, east = rng.uniform(0.0, 300.0), rng.uniform(0.0, 250.0)
-        ground = flight.terrain.height_m(north, east)
-        heading = quat_from_euler_deg(0.0, 0.0, rng.uniform(-180.0, 180.0))
-        attitude = quat_multiply(heading, quat_from_euler_deg(0.0, pitch_deg, 0.0))
-        rendered = camera.render((north, east, -(ground + altitude)), attitude, noise_sigma=2.0)
-        frames.append(SurveyFrame(altitude, rendered))
-    return frames
-
-
-def _reset_peak_rss() -> bool:
-    """Zero the kernel's high-water mark of this process (Linux); False where it cannot."""
-    try:
-        Path("/proc/self/clear_refs").write_text("5")
-        return True
-    except OSError:
-        return False
-
-
-def _peak_rss_mb() -> float:
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return float(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    # ru_maxrss: kilobytes on Linux, bytes on macOS; never reset.
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return peak / (1024.0 * 1024.0 if sys.platform == "darwin" else 1024.0)
-
-
-def run_expert(expert: str, config: Config, frames: Sequence[SurveyFrame]) -> Dict[str, Any]:
-    """One expert over the frames: FPS, stage means, peak RSS, recall and precision."""
-    resettable = _reset_peak_rss()
-    detector = open_expert(expert, config)
-    shapes = warm_up(detector, config)
-    times, inputs, hits, found_total, true_total = [], [], 0, 0, 0
-    for frame in frames:
-        result = detect_frame(
-            detector, frame.rendered.image, frame.altitude_agl_m, config, gsd_tiles=expert == "bev"
-        )
-        times.append(result.times)
-        inputs.append(result.plan.input_wh[0] * result.plan.input_wh[1])
-        tp, found, true = match_counts(result, frame.rendered, detector.decoder.service_classes)
-        hits, found_total, true_total = hits + tp, found_total + found, true_total + true
-    total_s = sum(t.total_ns for t in times) / 1e9
-    return {
-        "expert": expert,
-        "model": detector.spec.name,
-        "provider": detector.model.providers[0],
-        "frames": len(frames),
-        "fps": len(frames) / total_s if total_s > 0 else math.inf,
-        "resize_ms": float(np.mean([t.resize_ns for t in times])) / 1e6,
-        "inference_ms": float(np.mean([t.inference_ns for t in times])) / 1e6,
-        "decode_ms": float(np.mean([t.decode_ns for t in times])) / 1e6,
-        "p95_ms": float(np.percentile([t.total_ns for t in times], 95)) / 1e6,
-        "mean_input_mpx": float(np.mean(inputs)) / 1e6,
-        "warm_up_shapes": shapes,
-        "peak_rss_mb": _peak_rss_mb(),
-        "peak_rss_scope": "this expert" if resettable else "the process so far",
-        "recall": hits / true_total if true_total else math.nan,
-        "precision": hits / found_total if found_total else math.nan,
-    }
-
-
-def run_bench(config: Config, count: int) -> Dict[str, Any]:
-    frames = survey_frames(config, count)
-    adaptive = run_expert("bev", config, frames)
-    baseline = run_expert("baseline", config, frames)
-    return {
-        "frames": count,
-        "altitudes_m": list(ALTITUDE_RANGE_M),
-        "frame_wh": [config.camera.image_width_px, config.camera.image_height_px],
-        "fps_adaptive": adaptive["fps"],
-        "fps_baseline": baseline["fps"],
-        "speedup": adaptive["fps"] / baseline["fps"],
-        "adaptive": adaptive,
-        "baseline": baseline,
-    }
-
-
-def print_report(report: Dict[str, Any], out: IO[str]) -> None:
-    width, height = report["frame_wh"]
-    low, high = report["altitudes_m"]
-    print(
-        f"onboard bench: {report['frames']} nadir frames {width} × {height}, altitudes "
-        f"{low:g}–{high:g} m, same frames for both experts",
-        file=out,
-    )
-    print(
-        f"  {'expert':<9}{'model':<16}{'fps':>7}{'resize':>9}{'infer':>9}{'decode':>9}"
-        f"{'p95':>9}{'input':>9}{'peak RSS':>10}{'recall':>8}{'prec.':>7}",
-        file=out,
-    )
-    for key in ("adaptive", "baseline"):
-        r = report[key]
-        print(
-            f"  {r['expert']:<9}{r['model']:<16}{r['fps']:7.1f}{r['resize_ms']:7.1f}ms"
-            f"{r['inference_ms']:7.1f}ms{r['decode_ms']:7.1f}ms{r['p95_ms']:7.1f}ms"
-            f"{r['mean_input_mpx']:6.2f}Mpx{r['peak_rss_mb']:7.0f} MB"
-            f"{r['recall']:8.2f}{r['precision']:7.2f}",
-            file=out,
-        )
-    print(
-        f"  speedup (fps adaptive / fps baseline): {report['speedup']:.2f}x   goal >= 3.0", file=out
-    )
-    print(
-        f"  provider {report['adaptive']['provider']}; input = mean model input; peak RSS of "
-        f"{report['adaptive']['peak_rss_scope']}",
-        file=out,
-    )
-
-
-def bench_main(config: Config, frames: int, as_json: bool, out: IO[str]) -> int:
-    import json
-
-    report = run_bench(config, frames)
-    if as_json:
-        print(json.dumps(report), file=out)
-    else:
-        print_report(report, out)
-    return 0

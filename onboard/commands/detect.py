@@ -9,7 +9,9 @@ from typing import IO, Tuple
 
 from onboard.commands.common import above_zero_up_to, config_flag, json_flag, load, wh
 from onboard.config import Config
-from onboard.core.experts import EXPERTS
+from onboard.core.experts import EXPERTS, choose_expert
+from onboard.core.gsd import altitude_agl_m_for_gsd
+from onboard.core.messages import detection_records
 from onboard.errors import OnboardError
 from onboard.sections import LAYOUTS
 
@@ -67,9 +69,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def detect_expert(args: argparse.Namespace, config: Config) -> Tuple[str, str]:
     """The expert ``onboard detect`` uses, and why (auto: the service's own choice)."""
-    from onboard.core.experts import choose_expert
-    from onboard.core.gsd import altitude_agl_m_for_gsd
-
     if args.expert != "auto":
         return args.expert, "--expert"
     altitude_m = args.altitude_m
@@ -81,11 +80,11 @@ def detect_expert(args: argparse.Namespace, config: Config) -> Tuple[str, str]:
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
+    # Lazy: see onboard.commands (what run needs loads when it runs).
     import cv2
 
-    from onboard.core.gsd import altitude_agl_m_for_gsd
     from onboard.images import read_image
-    from onboard.pipeline import check_thresholds, detect_frame, detection_records, open_expert
+    from onboard.pipeline import check_thresholds, detect_frame, open_expert
 
     config, _ = load(args.config)
     above_zero_up_to(
@@ -140,7 +139,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         frame = detect_frame(detector, image, altitude_m, config, gsd_tiles=expert == "bev")
         records = [
             {"image": name, "expert": expert, **r, "input": model_input}
-            for r in detection_records(detector, frame.detections)
+            for r in detection_records(detector.decoder, frame.detections)
         ]
         results += records
         if args.draw is not None:

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from typing import IO
 
 from onboard.commands.common import config_flag, json_flag, load
+from onboard.core.engines import Input, build_line, manifest_dict, record_line, why_stale
 from onboard.errors import OnboardError
 
 NAME = "engines"
@@ -34,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def build_engines(args: argparse.Namespace, out: IO[str]) -> int:
-    from onboard.core.engines import Input, build_line, record_line
+    # Lazy: see onboard.commands (what run needs loads when it runs).
     from onboard.engines import manifest_path, no_tensorrt_here, warm_up_and_record
     from onboard.pipeline import Experts
 
@@ -60,9 +62,7 @@ def build_engines(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def list_engines(args: argparse.Namespace, out: IO[str]) -> int:
-    import json
-
-    from onboard.core.engines import manifest_dict, record_line, why_stale
+    # Lazy: see onboard.commands (what run needs loads when it runs).
     from onboard.engines import manifest_path, no_tensorrt_here, read_manifest, wanted
     from onboard.pipeline import Experts
 

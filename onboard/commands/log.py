@@ -5,9 +5,12 @@ ULog, and a video) brought in for replay."""
 from __future__ import annotations
 
 import argparse
+import json
+import math
 from typing import IO
 
 from onboard.commands.common import json_flag, new_output_file
+from onboard.errors import OnboardError
 
 NAME = "log"
 HELP = "flight logs (MCAP): what they hold"
@@ -57,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def info_of(args: argparse.Namespace, out: IO[str]) -> int:
+    # Lazy: see onboard.commands (what run needs loads when it runs).
     from onboard.logs import print_info, read_summary
 
     print_info(read_summary(args.file), args.json, out)
@@ -64,6 +68,7 @@ def info_of(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def recover_log(args: argparse.Namespace, out: IO[str]) -> int:
+    # Lazy: see onboard.commands (what run needs loads when it runs).
     from onboard.logs import read_summary, recover
 
     new_output_file("log recover", "OUT", args.out)
@@ -80,10 +85,7 @@ def recover_log(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def import_flight(args: argparse.Namespace, out: IO[str]) -> int:
-    import json
-    import math
-
-    from onboard.errors import OnboardError
+    # Lazy: see onboard.commands (what run needs loads when it runs).
     from onboard.importer import import_log
 
     rate = args.frame_rate_hz

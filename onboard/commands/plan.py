@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 import json
 import math
-from typing import IO, Any, Dict, List, Optional
+from typing import IO, TYPE_CHECKING, Any, Dict, List, Optional
 
 from onboard.commands.common import (
     above_zero_up_to,
@@ -21,9 +21,11 @@ from onboard.core.gsd import ground_sample_distance
 from onboard.core.messages import resize_plan_record
 from onboard.core.resize import bucket_shapes, reference_length_px
 from onboard.errors import OnboardError
-from onboard.pipeline import Detector, frame_plan, open_expert
 from onboard.sections import LAYOUTS
 from onboard.types import SizeWH
+
+if TYPE_CHECKING:  # pragma: no cover - a name for annotations only
+    from onboard.pipeline import Detector
 
 NAME = "plan"
 HELP = "print the adaptive resize plan for an altitude, or a table over altitudes"
@@ -105,6 +107,8 @@ def plan_record(
 ) -> Dict[str, Any]:
     """The plan at one altitude as a record: the plan the BEV expert uses with ``detector``
     (``config`` carries the model's reference)."""
+    from onboard.pipeline import frame_plan  # lazy: see run
+
     plan = frame_plan(detector, frame_wh, altitude_agl_m, config, gsd_tiles=True)
     gsd = ground_sample_distance(config.camera, altitude_agl_m, frame_wh)
     record = {"altitude_agl_m": altitude_agl_m, **resize_plan_record(plan)}
@@ -211,6 +215,9 @@ def print_sweep(
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
+    # Lazy: see onboard.commands (what run needs loads when it runs).
+    from onboard.pipeline import open_expert
+
     config, source = load(args.config)
     frame_wh = parse_frame(args.frame, config)
     # The plan of the BEV expert the service would run: --model, else the configured

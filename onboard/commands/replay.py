@@ -41,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
+    # Lazy: see onboard.commands (what run needs loads when it runs).
     from onboard.replay import compare, flight_messages, read_log, replay
     from onboard.service_view import exit_status
 

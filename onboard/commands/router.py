@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import signal
 import threading
 from typing import IO, Any
 
 from onboard.commands.common import config_flag, duration_flag, load, positive
+from onboard.core.fleet import access_control, summary
+from onboard.errors import OnboardError
+from onboard.sections import ServiceConfig
+from onboard.settings import zenoh_endpoint
 
 NAME = "router"
 HELP = "a Zenoh router for a fleet: vehicles and ground stations connect to it"
@@ -37,14 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
-    import dataclasses
-
+    # Lazy: see onboard.commands (what run needs loads when it runs).
     from onboard.adapters.systemd_notify import SystemdNotify
-    from onboard.adapters.zenoh_router import ZenohRouter
-    from onboard.core.fleet import access_control, summary
-    from onboard.errors import OnboardError
-    from onboard.sections import ServiceConfig
-    from onboard.settings import zenoh_endpoint
+    from onboard.adapters.zenoh_router import ZenohRouter, zenohd_config
 
     positive("router", "--duration", args.duration)
     router = load(args.config)[0].router
@@ -55,8 +55,6 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
                 raise OnboardError(f"onboard router: --listen {endpoint!r} {problem}")
         router = dataclasses.replace(router, listen=tuple(args.listen))
     if args.zenohd_config:
-        from onboard.adapters.zenoh_router import zenohd_config
-
         print(zenohd_config(router), file=out)
         return 0
     stop = threading.Event()

@@ -31,6 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
+    # Lazy: see onboard.commands (what run needs loads when it runs).
     from onboard.app import build_service, live_sources, recording_of, run_service
     from onboard.preflight import problems
     from onboard.service_view import LiveSummary, exit_status, summary_lines

@@ -47,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
+    # Lazy: see onboard.commands (what run needs loads when it runs).
     from onboard.service_view import LiveSummary, exit_status, summary_lines
     from onboard.sim.flight import build_sim, fly, score_lines
 

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import asyncio
+import dataclasses
 import math
 from pathlib import Path
 from typing import IO
 
 from onboard.commands.common import above_zero_up_to, config_flag, duration_flag, json_flag, load
 from onboard.errors import OnboardError
-from onboard.logs import foreign_log_hint
 
 #: Faster than this the lines scroll by unread (and a typo like 1e9 is a busy loop).
 MAX_RATE_HZ = 50.0
@@ -35,9 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
-    import asyncio
-    import dataclasses
-
+    # Lazy: see onboard.commands (what run needs loads when it runs).
+    from onboard.logs import foreign_log_hint
     from onboard.telemetry_view import watch
 
     config, _ = load(args.config)

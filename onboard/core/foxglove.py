@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import base64
 import json
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 #: Outline colours per class index (RGBA, 0–1), cycling.
 PALETTE = (
@@ -131,7 +131,7 @@ def location_fixes(
     }
 
 
-def tracks_geojson(tracks: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
+def tracks_geojson(tracks: Sequence[Mapping[str, Any]]) -> Dict[str, Any]:
     """The confirmed tracks (records of a ``tracks`` message) as a GeoJSON
     FeatureCollection of points, each named "class #id" (Foxglove's Map panel shows the
     name and the properties on hover); tracks without a ground position are left out."""

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Deque, Dict, List, Optional, Sequence, Tuple
+from typing import Deque, Dict, List, Optional, Sequence, Tuple, TypedDict
 
 import numpy as np
 
@@ -27,7 +27,27 @@ class FrameStat:
     detections: int
 
 
-def _percentiles_ms(values_ns: Sequence[int]) -> Dict[str, Optional[float]]:
+class Percentiles(TypedDict):
+    """Milliseconds at the median and the 99th percentile (None: no frame)."""
+
+    p50: Optional[float]
+    p99: Optional[float]
+
+
+class WindowSummary(TypedDict):
+    """The status window's figures: FPS, percentiles and expert share over the window;
+    frames and detections since start."""
+
+    window_s: float
+    fps: float
+    latency_ms: Percentiles
+    inference_ms: Percentiles
+    expert_share: Dict[str, float]
+    frames_by_expert: Dict[str, int]
+    detections: int
+
+
+def _percentiles_ms(values_ns: Sequence[int]) -> Percentiles:
     if not values_ns:
         return {"p50": None, "p99": None}
     p50, p99 = np.percentile(np.asarray(values_ns, dtype=np.float64), [50, 99])
@@ -48,7 +68,7 @@ class StatsWindow:
         self.totals[stat.expert] = self.totals.get(stat.expert, 0) + 1
         self.detections_total += stat.detections
 
-    def summary(self, now_ns: int, started_ns: int) -> Dict[str, Any]:
+    def summary(self, now_ns: int, started_ns: int) -> WindowSummary:
         """FPS, latency and inference percentiles, and expert share over the window
         (or the time since ``started_ns``, when shorter)."""
         while self._recent and self._recent[0].t_done_ns < now_ns - self.window_ns:

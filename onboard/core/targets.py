@@ -28,7 +28,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, replace
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from onboard.core.georef import meters_per_degree
 from onboard.sections import TargetsConfig
@@ -71,7 +71,7 @@ class FrameContext:
     altitude_agl_m: Optional[float] = None
 
     @classmethod
-    def of(cls, detections: Dict[str, Any]) -> FrameContext:
+    def of(cls, detections: Mapping[str, Any]) -> FrameContext:
         frame, vehicle = detections["frame"], detections["vehicle"]
         return cls(
             int(frame["index"]),
@@ -125,7 +125,7 @@ def select(state: TargetsState, track_id: Optional[int]) -> TargetsState:
     return replace(state, selected=track_id)
 
 
-def announcement(record: Dict[str, Any]) -> str:
+def announcement(record: Mapping[str, Any]) -> str:
     """The STATUSTEXT of a new track, within MAVLink's 50 bytes."""
     name = f"onboard: {record['class']} #{record['track_id']}"
     lat, lon = record["lat_deg"], record["lon_deg"]
@@ -133,7 +133,7 @@ def announcement(record: Dict[str, Any]) -> str:
     return text.encode("utf-8")[:STATUSTEXT_BYTES].decode("utf-8", "ignore")
 
 
-def choose_target(records: Sequence[Dict[str, Any]], config: TargetsConfig) -> Optional[int]:
+def choose_target(records: Sequence[Mapping[str, Any]], config: TargetsConfig) -> Optional[int]:
     """The target by the configured rule among the confirmed tracks, or None."""
     if config.target == "none":
         return None
@@ -148,7 +148,7 @@ def choose_target(records: Sequence[Dict[str, Any]], config: TargetsConfig) -> O
 
 
 def _geo_status(
-    record: Optional[Dict[str, Any]], context: Optional[FrameContext], camera_device_id: int
+    record: Optional[Mapping[str, Any]], context: Optional[FrameContext], camera_device_id: int
 ) -> MavlinkOut:
     if record is None or record["lat_deg"] is None or record["lon_deg"] is None:
         fields: Dict[str, Any] = {
@@ -200,7 +200,7 @@ def _geo_status(
 
 
 def _image_status(
-    record: Optional[Dict[str, Any]], context: FrameContext, camera_device_id: int
+    record: Optional[Mapping[str, Any]], context: FrameContext, camera_device_id: int
 ) -> MavlinkOut:
     box = None if record is None else record["box_xyxy"]
     if box is None:
@@ -230,7 +230,7 @@ def _or_nan(value: Optional[float]) -> float:
 
 def on_tracks(
     state: TargetsState,
-    message: Dict[str, Any],
+    message: Mapping[str, Any],
     context: Optional[FrameContext],
     config: TargetsConfig,
 ) -> Tuple[TargetsState, List[MavlinkOut]]:

@@ -24,6 +24,7 @@ import random
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Tuple
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -415,8 +416,6 @@ class Scene:
 
     def _landuse(self) -> NDArray[np.uint8]:
         """The base colours of the ground, one pixel per LANDUSE_M_PER_PX, row = north."""
-        import cv2
-
         rows = int((AREA_MAX[0] - AREA_MIN[0]) / LANDUSE_M_PER_PX)
         cols = int((AREA_MAX[1] - AREA_MIN[1]) / LANDUSE_M_PER_PX)
         rng = np.random.default_rng(self.seed)
