@@ -20,6 +20,7 @@ from onboard.replay import compare, flight_messages, read_log
 from onboard.sim.flight import build_sim, fly
 from tests.helpers import assert_one_line_error, run_onboard
 from tests.test_service import SCHEMAS, loopback_config, loopback_toml
+from tools.replay_identity import differences, replayed_messages
 
 #: Frames a recorded flight has at least, however slow the machine.
 FLIGHT_FRAMES = 8
@@ -121,6 +122,24 @@ def test_replays_are_deterministic_and_write_a_log_that_replays(
     done = run_onboard("replay", str(tmp_path / "replay.mcap"), "--compare", str(jpeg_flight))
     assert done.returncode == 0, done.stderr
     assert "agreement" in done.stdout
+
+
+def test_two_replays_agree_on_every_message_but_the_clocks(
+    jpeg_flight: Path, tmp_path: Path
+) -> None:
+    # What tools/replay_identity holds a change to, across two revisions: here, one code.
+    for name in ("a.mcap", "b.mcap"):
+        replay_messages(jpeg_flight, "--out", str(tmp_path / name))
+    first = replayed_messages(tmp_path / "a.mcap")
+    second = replayed_messages(tmp_path / "b.mcap")
+    assert differences(first, second) == []
+    for channel in ("/onboard/detections", "/onboard/tracks", "/onboard/frame_state"):
+        assert len(first[channel]) >= FLIGHT_FRAMES, channel
+    shorter = {**second, "/onboard/tracks": second["/onboard/tracks"][:-1]}
+    assert differences(first, shorter) == [
+        f"/onboard/tracks: {len(first['/onboard/tracks'])} messages against "
+        f"{len(shorter['/onboard/tracks'])}"
+    ]
 
 
 def test_a_replay_never_overwrites_a_log_and_says_where_it_cannot_write(
