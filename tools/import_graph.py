@@ -189,7 +189,8 @@ def report(arrows: Dict[str, Set[str]]) -> List[str]:
     for number in range(len(FLOORS) - 1, -1, -1):
         name, _ = FLOORS[number]
         members = sorted(m for m in arrows if floor_of(m) == number)
-        lines.append(f"floor {number:2d}  {name} ({len(members)} modules)")
+        count = f"{len(members)} module{'' if len(members) == 1 else 's'}"
+        lines.append(f"floor {number:2d}  {name} ({count})")
         for module in members:
             targets = ", ".join(sorted(arrows[module])) or "-"
             lines.append(f"    {module} -> {targets}")
