@@ -15,10 +15,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
-import hashlib
 import platform
 from importlib import metadata as importlib_metadata
-from pathlib import Path
 from typing import IO, Any, Dict, List, Optional, Sequence
 
 import cv2
@@ -34,7 +32,6 @@ from onboard.adapters.telemetry_source import open_link
 from onboard.adapters.zenoh_bus import ZenohBus
 from onboard.config import Config
 from onboard.core.messages import (
-    InfoMessage,
     ModelRecord,
     flight_metadata,
     info_message,
@@ -77,34 +74,6 @@ def model_records(experts: Experts) -> Dict[str, ModelRecord]:
     }
 
 
-def info_of(config: Config, experts: Experts, describe: Dict[str, str]) -> InfoMessage:
-    """The ``info`` message: versions, models, the configuration that matters, the sources."""
-    return info_message(
-        config.zenoh,
-        software_versions(),
-        model_records(experts),
-        config.camera,
-        config.capture.source,
-        config.telemetry,
-        config.experts,
-        describe,
-    )
-
-
-def flight_metadata_of(
-    config: Config, experts: Experts, describe: Dict[str, str]
-) -> Dict[str, str]:
-    """The flight log's ``onboard`` metadata record: versions, configuration, models (with
-    their SHA-256), camera and sources, each as JSON."""
-    digests = {
-        name: hashlib.sha256(Path(detector.path).read_bytes()).hexdigest()
-        for name, detector in experts.detectors.items()
-    }
-    return flight_metadata(
-        dataclasses.asdict(config), software_versions(), model_records(experts), digests, describe
-    )
-
-
 @dataclasses.dataclass(frozen=True)
 class Recording:
     """Where the flight recorder writes: rotating files in ``[recorder] directory`` (no
@@ -129,7 +98,19 @@ def build_service(
     ``$NOTIFY_SOCKET`` is set) and Cursor-on-Target (``[cot] enabled``), then ``sinks``. The path of
     each log file the recorder starts is printed to ``out``."""
     experts = experts or Experts(config)
-    info = info_of(config, experts, sources.describe)
+    # Worked out once, for the info message and the flight log alike.
+    versions = software_versions()
+    models = model_records(experts)
+    info = info_message(
+        config.zenoh,
+        versions,
+        models,
+        config.camera,
+        config.capture.source,
+        config.telemetry,
+        config.experts,
+        sources.describe,
+    )
     wired: List[Sink] = []
     targets = MavlinkTargets(config.targets)
     if zenoh:
@@ -138,7 +119,16 @@ def build_service(
         wired.append(
             FlightRecorder(
                 config.recorder,
-                {**flight_metadata_of(config, experts, sources.describe), **recording.metadata},
+                {
+                    **flight_metadata(
+                        dataclasses.asdict(config),
+                        versions,
+                        models,
+                        {n: d.model.model_sha256() for n, d in experts.detectors.items()},
+                        sources.describe,
+                    ),
+                    **recording.metadata,
+                },
                 name=f"onboard-{config.zenoh.vehicle_id}",
                 on_file=None if out is None else _announce(out),
                 path=recording.path,

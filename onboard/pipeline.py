@@ -72,8 +72,12 @@ class Detector:
         self.model = model
         self.spec = spec
         self.decoder = decoder
-        self.path = model.path
         self._policies: Dict[AdaptiveConfig, AdaptiveConfig] = {}
+
+    @property
+    def path(self) -> str:
+        """The model's file."""
+        return self.model.path
 
     def policy(self, configured: AdaptiveConfig) -> AdaptiveConfig:
         """The resize policy for this model (:func:`~onboard.core.decode.model_policy`)."""
@@ -101,8 +105,8 @@ class Detector:
         )
 
     def detect(self, image_bgr: NDArray[np.uint8], plan: ResizePlan) -> Detections:
-        """A frame's detections in native pixels, as ``plan`` says (untimed)."""
-        return self.decoder.decode(self.model.run(self.prepare(image_bgr, plan)), plan)
+        """A frame's detections in native pixels, as ``plan`` says."""
+        return detect_with_plan(self, image_bgr, plan).detections
 
     def warm_up_inputs(self, shapes: Sequence[SizeWH], max_batch: int = 1) -> List[Input]:
         """(batch, width, height) of every input :meth:`warm_up` runs."""
@@ -132,7 +136,10 @@ def open_detector(
     says. A model that cannot be loaded or understood is a one-line DetectorError."""
     model = OnnxModel(path, config)
     labels_path = labels_file or config.labels_file
-    spec = model_spec(model.signature, model.path, layout, read_labels(labels_path), labels_path)
+    labels = read_labels(labels_path)
+    spec = model_spec(
+        model.signature, model.path, Path(model.path).stem, layout, labels, labels_path
+    )
     if spec.classes_warning is not None:
         LOG.warning("%s: %s", model.path, spec.classes_warning)
     return Detector(model, spec, Decoder(spec, config))

@@ -92,7 +92,9 @@ def replay(code: Path, log: Path, out: Path, config: Optional[str]) -> None:
     command = [sys.executable, "-m", "onboard", "replay", str(log), "--out", str(out)]
     if config:
         command += ["--config", config]
-    done = subprocess.run(command, cwd=str(code), env=env, capture_output=True, text=True)
+    done = subprocess.run(
+        command, cwd=str(code), env=env, capture_output=True, text=True, timeout=3600
+    )
     if done.returncode != 0:
         raise SystemExit(f"replay_identity: {code}: {done.stderr.strip() or done.stdout}")
 

@@ -251,12 +251,14 @@ def _triple(value: Any, name: str, path: str) -> Optional[Tuple[float, float, fl
 def model_spec(
     signature: ModelSignature,
     path: str,
+    default_name: str,
     layout: Optional[str] = None,
     labels: Optional[Sequence[str]] = None,
     labels_file: str = "",
 ) -> ModelSpec:
     """What a model is, from what the runtime says of it (``path`` names it in the
-    errors): ``layout`` (else its metadata's, else what its outputs show), its class
+    errors; ``default_name``, its file's stem, names it where its metadata does not):
+    ``layout`` (else its metadata's, else what its outputs show), its class
     names (its metadata's, else ``labels`` — the lines of ``labels_file`` —, else
     placeholders, checked against its outputs' class count), its pre-processing, its
     strides and reference. A model that cannot be understood is a one-line
@@ -303,7 +305,7 @@ def model_spec(
         )
     return ModelSpec(
         path=path,
-        name=metadata.get("onboard.name", _stem(path)),
+        name=metadata.get("onboard.name", default_name),
         layout=chosen,
         classes=names.names,
         classes_from=names.source,
@@ -323,13 +325,6 @@ def model_spec(
         output_names=tuple(signature.output_names),
         classes_warning=names.warning,
     )
-
-
-def _stem(path: str) -> str:
-    """A file's name without its folder and its last suffix (``pathlib``'s stem)."""
-    name = path.replace("\\", "/").rsplit("/", 1)[-1]
-    stem, dot, _ = name.rpartition(".")
-    return stem if dot and stem else name
 
 
 def model_policy(configured: AdaptiveConfig, spec: ModelSpec) -> AdaptiveConfig:
@@ -779,6 +774,8 @@ class Decoder:
         self._mapped_kept = np.array([m is not None for m in mapped], dtype=bool)
         #: Each model class's score threshold (:func:`class_thresholds`).
         self.thresholds = class_thresholds(spec.classes, mapped, config)
+        # Ours drops the cells below the lowest before any exponential (decode_onboard).
+        self._lowest = min(self.thresholds, default=config.score_threshold)
 
     def decode(self, outputs: Sequence[RawArray], plan: ResizePlan) -> Detections:
         """Raw outputs → thresholded, per-class NMS'd detections in native pixels, the classes
@@ -809,7 +806,7 @@ class Decoder:
         model-input pixels."""
         spec = self.spec
         try:
-            found = decode_layout(spec, outputs, plan.input_wh, min(self.thresholds))
+            found = decode_layout(spec, outputs, plan.input_wh, self._lowest)
         except (ValueError, IndexError) as error:
             shapes = [list(o.shape) for o in outputs]
             raise DetectorError(

@@ -570,7 +570,7 @@ def step(
     seen = matched >= 0
     filtered = _filtered(state, frame, x, p, matched, by_ground, by_image, config)
     history = _histories(state, frame, t_ns, filtered.x, matched, seen, track_groups, config)
-    births = _births(state, frame, matched, seen, history.keep, filtered.x, track_groups, config)
+    births = _births(state, frame, matched, seen, history.keep, history.x, track_groups, config)
     assigned = _assigned(state, frame, matched, seen, history.merged_into, births)
     return _next_state(state, frame, t_ns, filtered, history, births, assigned, config)
 
@@ -792,6 +792,8 @@ def _filtered(
 class _History:
     """Each track's history after the frame, and which tracks end or are remembered."""
 
+    #: The filters' states, a track remembered anew standing still (its speed 0).
+    x: FloatArray
     hits: BoolArray
     age: IntArray
     last_seen_ns: IntArray
@@ -821,7 +823,7 @@ def _histories(
     """Hits, ages, sightings, scores, boxes and class votes; confirmations; the tracks that
     end (a tentative one whose window failed, one unseen too long), are remembered (a
     confirmed one that ends unseen while it stood still, where it stood: ``x``'s speed is
-    zeroed in place) or merge into an older one of their group."""
+    zeroed in the state returned) or merge into an older one of their group."""
     n = len(state)
     found = frame.found
     window = config.confirm_window
@@ -855,7 +857,10 @@ def _histories(
     remember = ((remembered & ~seen) | (ends & confirmed & still & np.isfinite(x).all(axis=1))) & (
         unseen_ns <= config.remember_s * 1e9
     )
-    x[remember & ~remembered, 2:] = 0.0
+    newly = remember & ~remembered
+    if newly.any():
+        x = x.copy()
+        x[newly, 2:] = 0.0
     gone = failed | (ends & ~remember)
     merged_into = _merged(x, track_groups, gone | remember, config.merge_distance_m)
     gone[list(merged_into)] = True
@@ -865,6 +870,7 @@ def _histories(
             last_seen[into], boxes[into] = t_ns, boxes[row]
             hits[into, -1], frames_seen[into] = True, frames_seen[into] + 1
     return _History(
+        x=x,
         hits=hits,
         age=age,
         last_seen_ns=last_seen,
@@ -991,7 +997,7 @@ def _next_state(
         ended=state.ended + int(history.gone.sum()),
         assigned=assigned,
         ids=joined(state.ids, births.ids),
-        x=joined(filtered.x, births.x),
+        x=joined(history.x, births.x),
         p=joined(filtered.p, births.p),
         first_seen_ns=joined(state.first_seen_ns, np.full(b, t_ns, dtype=np.int64)),
         last_seen_ns=joined(history.last_seen_ns, np.full(b, t_ns, dtype=np.int64)),

@@ -239,7 +239,7 @@ OUR_OUTPUTS = (("p3", (1, 6, "h8", "w8")), ("p4", (1, 6, "h16", "w16")))
 
 
 def test_our_metadata_says_what_the_model_is() -> None:
-    spec = model_spec(signature(OURS, OUR_OUTPUTS), "models/bev.onnx")
+    spec = model_spec(signature(OURS, OUR_OUTPUTS), "models/bev.onnx", "bev")
     assert (spec.name, spec.layout, spec.classes) == ("bev-test", "onboard", ("car", "person"))
     assert spec.classes_from == "metadata onboard.classes"
     assert (spec.strides, spec.stride_px) == ((8, 16), 16)
@@ -255,7 +255,9 @@ def test_our_metadata_says_what_the_model_is() -> None:
 
 def test_an_ultralytics_export_is_recognised_by_its_outputs_and_names() -> None:
     metadata = {"names": "{0: 'person', 1: 'car'}", "stride": "32", "task": "detect"}
-    spec = model_spec(signature(metadata, (("output0", (1, 6, 8400)),), (1, 3, 640, 640)), "y.onnx")
+    spec = model_spec(
+        signature(metadata, (("output0", (1, 6, 8400)),), (1, 3, 640, 640)), "y.onnx", "y"
+    )
     assert (spec.name, spec.layout, spec.classes) == ("y", "yolov8", ("person", "car"))
     assert (spec.fixed_input_wh, spec.dynamic_batch) == ((640, 640), False)
     assert (spec.pad_value, spec.stride_px) == (114.0, 32)
@@ -266,9 +268,9 @@ def test_an_ultralytics_export_is_recognised_by_its_outputs_and_names() -> None:
 
 def test_classes_from_a_labels_file_or_placeholders() -> None:
     plain = signature({"onboard.layout": "yolov8"})
-    spec = model_spec(plain, "m.onnx", labels=["a", "b"], labels_file="m.txt")
+    spec = model_spec(plain, "m.onnx", "m", labels=["a", "b"], labels_file="m.txt")
     assert (spec.classes, spec.classes_from) == (("a", "b"), "labels file m.txt")
-    placeholders = model_spec(plain, "m.onnx")
+    placeholders = model_spec(plain, "m.onnx", "m")
     assert placeholders.classes == ("class_0", "class_1")
     assert placeholders.classes_warning is not None
     assert "labels_file" in placeholders.classes_warning
@@ -297,7 +299,7 @@ def test_a_model_that_cannot_be_understood_is_one_line_naming_it(
     fragment: str,
 ) -> None:
     with pytest.raises(DetectorError, match=re.escape(fragment)) as raised:
-        model_spec(signature(metadata, outputs, input_shape), "zoo/m.onnx")
+        model_spec(signature(metadata, outputs, input_shape), "zoo/m.onnx", "m")
     assert str(raised.value).startswith("zoo/m.onnx: ")
     assert "\n" not in str(raised.value)
 
@@ -340,7 +342,7 @@ def test_each_class_has_its_threshold_by_its_name_or_its_mapped_name() -> None:
         class_map=(("car", "car"), ("bus", "truck"), ("person", "person")),
         unmapped="drop",
     )
-    spec = model_spec(signature({"onboard.layout": "yolov8"}, (("o", (1, 8, 9)),)), "m.onnx",
+    spec = model_spec(signature({"onboard.layout": "yolov8"}, (("o", (1, 8, 9)),)), "m.onnx", "m",
                       labels=["car", "bus", "person", "kite"])  # fmt: skip
     decoder = Decoder(spec, config)
     assert decoder.thresholds == [0.3, 0.5, 0.6, 0.3]
@@ -368,7 +370,7 @@ def yolov8_rows(boxes_cxcywh: Sequence[Sequence[float]], scores: Sequence[Sequen
 
 def test_a_letterboxed_frame_decodes_to_native_pixels_with_nms_per_class() -> None:
     model = signature({"onboard.layout": "yolov8"}, (("o", (1, 6, "n")),), (1, 3, 640, 640))
-    spec = model_spec(model, "m.onnx", labels=["car", "person"])
+    spec = model_spec(model, "m.onnx", "m", labels=["car", "person"])
     decoder = Decoder(spec, DEFAULTS.detector)
     plan = plan_letterbox((1280, 720), (640, 640))  # × 0.5, padded below
     output = yolov8_rows(
@@ -388,7 +390,7 @@ def test_a_letterboxed_frame_decodes_to_native_pixels_with_nms_per_class() -> No
 
 def test_gsd_tiles_come_back_to_the_frame_and_a_box_a_tile_edge_cuts_is_dropped() -> None:
     model = signature({"onboard.layout": "yolov8"}, (("o", (2, 5, "n")),), ("b", 3, 100, 120))
-    spec = model_spec(model, "m.onnx", labels=["car"])
+    spec = model_spec(model, "m.onnx", "m", labels=["car"])
     assert spec.dynamic_batch
     decoder = Decoder(spec, DEFAULTS.detector)
     # A 200 × 100 frame at scale 1 in two 120 × 100 tiles, at x 0 and 80 (40 px overlap).
