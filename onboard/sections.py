@@ -270,6 +270,14 @@ class DetectorConfig:
     iou_threshold: float = setting(
         0.5, "", "Per-class NMS: a box overlapping a better one by more than this is dropped.",
         within(0, 1))
+    merge_classes: Tuple[str, ...] = setting(
+        ("car", "van", "truck"), "", "Classes (the service's names) that are one object where "
+        "their boxes overlap: NMS runs across them, the best-scoring class kept (a car box and "
+        "a truck box on one vehicle are one detection). Empty: NMS within each class only.")
+    containment_threshold: float = setting(
+        0.7, "", "NMS also drops a box when more than this share of the smaller box lies "
+        "inside a better one of its class (or merged classes): the part-length boxes on a "
+        "bus or a truck, whose IoU with the whole is small. 1: off.", within(0, 1))
     labels_file: str = setting(
         "", "", "Class names, one a line in class order, for a model that carries none in "
         "its metadata (ours or Ultralytics' names); empty: none. [experts] bev_labels_file "

@@ -7,7 +7,7 @@ the tracker and the scores against the truth. Boxes are (x1, y1, x2, y2) in pixe
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -111,12 +111,20 @@ NMS_MATRIX_MAX_BOXES = 1024
 NMS_BLOCK_BYTES = 128 * 1024
 
 
-def nms(boxes_xyxy: FloatArray, scores: FloatArray, iou_threshold: float) -> IntArray:
+def nms(
+    boxes_xyxy: FloatArray,
+    scores: FloatArray,
+    iou_threshold: float,
+    containment_threshold: float = 1.0,
+) -> IntArray:
     """Greedy non-maximum suppression: indices kept, highest score first.
 
     A box is suppressed when its IoU with a kept, higher-scoring box exceeds
-    ``iou_threshold``. Ties in score keep the lower index (stable order).
+    ``iou_threshold``, or when more than ``containment_threshold`` of the smaller of
+    the two lies inside the other (below 1: a part-length box on a bus, whose IoU
+    with the whole is small). Ties in score keep the lower index (stable order).
     """
+    contained = containment_threshold < 1.0
     order = np.argsort(-scores, kind="stable")
     if order.size <= NMS_MATRIX_MAX_BOXES:
         # Every pair's overlap at once, then the greedy pass over rows of booleans:
@@ -127,6 +135,9 @@ def nms(boxes_xyxy: FloatArray, scores: FloatArray, iou_threshold: float) -> Int
         for start in range(0, order.size, step):
             rows = slice(start, start + step)
             np.greater(iou_matrix(ordered[rows], ordered), iou_threshold, out=suppresses[rows])
+            if contained:
+                inside = iou_matrix(ordered[rows], ordered, of_smaller=True)
+                suppresses[rows] |= inside > containment_threshold
         suppressed = np.zeros(order.size, dtype=bool)
         kept = []
         for index in range(order.size):
@@ -141,23 +152,37 @@ def nms(boxes_xyxy: FloatArray, scores: FloatArray, iou_threshold: float) -> Int
         if order.size == 1:
             break
         overlaps = iou_matrix(boxes_xyxy[best : best + 1], boxes_xyxy[order[1:]])[0]
-        order = order[1:][overlaps <= iou_threshold]
+        apart = overlaps <= iou_threshold
+        if contained:
+            inside = iou_matrix(boxes_xyxy[best : best + 1], boxes_xyxy[order[1:]], True)[0]
+            apart &= inside <= containment_threshold
+        order = order[1:][apart]
     return np.array(keep, dtype=np.int64)
 
 
-def batched_nms(detections: Detections, iou_threshold: float) -> Detections:
-    """NMS within each class: a car never suppresses a person."""
+def batched_nms(
+    detections: Detections,
+    iou_threshold: float,
+    groups: Optional[IntArray] = None,
+    containment_threshold: float = 1.0,
+) -> Detections:
+    """NMS within each group of classes (``groups[class]``: its group; None: each class its
+    own): a car never suppresses a person, and where car, van and truck are one group, a
+    truck box on a car's place is one object, the best-scoring class kept.
+    ``containment_threshold`` as :func:`nms`'s."""
     if not len(detections):
         return detections
+    group_of = detections.classes if groups is None else groups[detections.classes]
     kept = [
-        np.flatnonzero(detections.classes == c)[
+        np.flatnonzero(group_of == g)[
             nms(
-                detections.boxes_xyxy[detections.classes == c],
-                detections.scores[detections.classes == c],
+                detections.boxes_xyxy[group_of == g],
+                detections.scores[group_of == g],
                 iou_threshold,
+                containment_threshold,
             )
         ]
-        for c in np.unique(detections.classes)
+        for g in np.unique(group_of)
     ]
     index = np.concatenate(kept)
     index = index[np.argsort(-detections.scores[index], kind="stable")]

@@ -755,10 +755,18 @@ def thresholds_problem(config: DetectorConfig, decoders: Sequence[Decoder]) -> O
 # -- a model's outputs, whole ------------------------------------------------------------
 
 
+def nms_groups(names: Sequence[str], merged: Sequence[str]) -> NDArray[np.int64]:
+    """Each class's NMS group by its (service) name: the classes named in ``merged`` share
+    one, every other class is its own."""
+    shared = len(names)
+    return np.array([shared if n in merged else i for i, n in enumerate(names)], dtype=np.int64)
+
+
 class Decoder:
     """A model's outputs → its detections in native pixels: each class at or above its
     threshold, the classes the map drops left out, GSD tiles back on the frame, NMS within
-    each class. Fixed for the model's life (worked out once, not per frame)."""
+    each class and across the merged ones ([detector] merge_classes). Fixed for the model's
+    life (worked out once, not per frame)."""
 
     def __init__(self, spec: ModelSpec, config: DetectorConfig) -> None:
         """A class map that names a class the model lacks is a DetectorError."""
@@ -776,6 +784,9 @@ class Decoder:
         self.thresholds = class_thresholds(spec.classes, mapped, config)
         # Ours drops the cells below the lowest before any exponential (decode_onboard).
         self._lowest = min(self.thresholds, default=config.score_threshold)
+        self.containment_threshold = config.containment_threshold
+        #: Each class's NMS group: the merged classes share one (:func:`nms_groups`).
+        self.groups = nms_groups(self.service_classes, config.merge_classes)
 
     def decode(self, outputs: Sequence[RawArray], plan: ResizePlan) -> Detections:
         """Raw outputs → thresholded, per-class NMS'd detections in native pixels, the classes
@@ -794,7 +805,9 @@ class Decoder:
             else:
                 boxes = boxes_input_to_native(item.boxes_xyxy, plan)
             found.append(Detections(boxes, item.scores, item.classes))
-        kept = batched_nms(concatenate(found), self.iou_threshold)
+        kept = batched_nms(
+            concatenate(found), self.iou_threshold, self.groups, self.containment_threshold
+        )
         # A box wholly in the padding maps to nothing in the frame.
         area = (kept.boxes_xyxy[:, 2] - kept.boxes_xyxy[:, 0]) * (
             kept.boxes_xyxy[:, 3] - kept.boxes_xyxy[:, 1]

@@ -424,3 +424,36 @@ def test_decoding_needs_no_onnxruntime() -> None:
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
+
+
+def test_a_packed_row_of_buses_and_cars_is_one_box_per_vehicle() -> None:
+    """Real nadir frames gave two or three boxes a bus (a car box on its front, a truck box
+    on its rear, shifted) and a straddling box between parked cars: across the vehicle
+    classes, and within one another, they are one vehicle, its best box kept."""
+    model = signature({"onboard.layout": "yolov8"}, (("o", (1, 8, "n")),), (1, 3, 640, 640))
+    spec = model_spec(model, "m.onnx", "m", labels=["car", "van", "truck", "person"])
+    plan = plan_letterbox((640, 640), (640, 640))
+    boxes, scores = [], []
+    for k in range(4):  # four 12 m buses nose to tail-gap, 60 × 14 px, in a row
+        x = 40.0 + 70.0 * k
+        boxes += [[x + 30, 100, 60, 14], [x + 14, 100, 28, 14], [x + 38, 101, 44, 13]]
+        scores += [[0.0, 0.0, 0.8, 0.0], [0.6, 0.0, 0.0, 0.0], [0.0, 0.0, 0.5, 0.0]]
+    for k in range(5):  # five parked cars side by side, 10 × 22 px, 1 px apart
+        boxes.append([60.0 + 11.0 * k, 200, 10, 22])
+        scores.append([0.7, 0.0, 0.0, 0.0])
+    # A person standing at a bus's door is not a vehicle: never suppressed by one.
+    boxes.append([70.0, 104, 4, 4])
+    scores.append([0.0, 0.0, 0.0, 0.6])
+    output = yolov8_rows(boxes, scores)
+    found = Decoder(spec, DEFAULTS.detector).decode([output], plan)
+    names = [spec.classes[int(c)] for c in found.classes]
+    assert names.count("truck") == 4  # one box a bus, the whole bus's
+    assert names.count("car") == 5  # every parked car, none merged with its neighbour
+    assert names.count("person") == 1
+    buses = found.boxes_xyxy[[n == "truck" for n in names]]
+    np.testing.assert_allclose(np.sort(buses[:, 2] - buses[:, 0]), [60.0] * 4)
+    # Within each class only (the settings off), today's duplicates come back.
+    per_class = replace(DEFAULTS.detector, merge_classes=(), containment_threshold=1.0)
+    doubled = Decoder(spec, per_class).decode([output], plan)
+    assert len(doubled) > len(found)
+    assert [spec.classes[int(c)] for c in doubled.classes].count("car") == 9
