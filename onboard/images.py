@@ -10,6 +10,7 @@ before it allocates, and reads that variable once, when ``cv2`` is loaded: the p
 from __future__ import annotations
 
 import os
+import stat
 import sys
 from typing import Optional
 
@@ -49,6 +50,23 @@ def read_image(path: str) -> Optional[NDArray[np.uint8]]:
     except cv2.error as error:
         raise _refusal(path, error) from None
     return None if image is None else np.asarray(image, dtype=np.uint8)
+
+
+#: How much of a photo's start :func:`read_head` reads: its EXIF and XMP segments (a
+#: JPEG's APP1 segments are at most 64 KiB each and come first).
+HEAD_BYTES = 256 * 1024
+
+
+def read_head(path: str, limit: int = HEAD_BYTES) -> bytes:
+    """The first ``limit`` bytes of a regular file (its metadata), b"" for anything else: a
+    FIFO or a device is never opened (it could block, or never end)."""
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return b""
+        with open(path, "rb") as handle:
+            return handle.read(limit)
+    except OSError:
+        return b""
 
 
 def compressed_format(data: bytes) -> Optional[str]:

@@ -15,6 +15,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE_CONFIG = ROOT / "deploy" / "onboard.example.toml"
+#: The real material beside the project (../shared/realdata: evaluation only, never
+#: copied in); ONBOARD_REALDATA points elsewhere (a clone made outside the workspace).
+REALDATA = Path(os.environ.get("ONBOARD_REALDATA", str(ROOT.parent / "shared" / "realdata")))
+
+
+def real_file(relative: str) -> Path:
+    """A file of the real material; the test skips, saying why, where it is not there."""
+    path = REALDATA / relative
+    if not path.is_file():
+        pytest.skip(f"{path}: the real material (../shared/realdata) is not beside this checkout")
+    return path
 
 
 def run_onboard(*args: str, cwd: Optional[Path] = None) -> subprocess.CompletedProcess:

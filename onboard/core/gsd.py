@@ -14,6 +14,7 @@ Pure functions: numbers in, numbers out.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Iterable, Optional, Tuple
 
@@ -44,6 +45,30 @@ def ground_sample_distance(
     return GroundSampleDistance(
         x_m_per_px=camera.sensor_width_mm / camera.focal_length_mm * altitude_agl_m / width_px,
         y_m_per_px=camera.sensor_height_mm / camera.focal_length_mm * altitude_agl_m / height_px,
+    )
+
+
+def camera_for_image(
+    camera: CameraConfig,
+    image_wh: SizeWH,
+    sensor_width_mm: Optional[float] = None,
+    focal_length_mm: Optional[float] = None,
+) -> CameraConfig:
+    """``camera`` (or the one a photo names: its sensor's width and focal length) taking an
+    image of ``image_wh`` with square pixels: the sensor's height is its width × H / W, so
+    that a 1024 × 808 image gets one GSD across and down, whatever the configured camera's
+    aspect. The principal point is the image's centre."""
+    width_px, height_px = image_wh
+    sensor_width = camera.sensor_width_mm if sensor_width_mm is None else sensor_width_mm
+    return dataclasses.replace(
+        camera,
+        sensor_width_mm=sensor_width,
+        sensor_height_mm=sensor_width * height_px / width_px,
+        focal_length_mm=camera.focal_length_mm if focal_length_mm is None else focal_length_mm,
+        image_width_px=int(width_px),
+        image_height_px=int(height_px),
+        principal_point_px=None,
+        distortion=(),
     )
 
 

@@ -23,6 +23,9 @@ ALLOWED_MODULES = {
     "itertools",
     "collections",
     "bisect",
+    # A photo's EXIF and XMP parsed from its bytes (onboard.core.photo_meta): no I/O.
+    "re",
+    "struct",
     # Ultralytics' class names, a Python dict literal (ast.literal_eval runs no code): no I/O.
     "ast",
     # Did-you-mean for class names: string matching, no I/O.
