@@ -1,14 +1,21 @@
-"""``onboard bench``: both experts over the same frames of a simulated nadir survey.
+"""``onboard bench``: both experts over the same frames of a simulated nadir survey, and the
+oblique path against the baseline over the same oblique frames.
 
 The frames are rendered first (not timed) by the synthetic camera looking
 straight down from altitudes spread evenly over 10–120 m, over a scene the
 bundled models were not trained on. Each expert then runs every frame
-through the service's path (:func:`onboard.pipeline.detect_frame`) after its
-warm-up; the adaptive expert with its altitude, the baseline letterboxed.
-Reported per expert: frames per second, the mean time of each stage
-(resize, inference, decode), the peak resident memory while it ran, and its
-recall and precision at IoU 0.5 against the world's truth — a faster
-detector that finds nothing would be no result.
+through the service's path (:func:`onboard.pipeline.detect_still`, the way
+``onboard detect`` and the service take a frame) after its warm-up; the
+adaptive expert with its altitude, the baseline letterboxed. Then the same
+poses with the gimbal 45° off nadir: the BEV expert on each frame's ground
+plane (the service's route for them) and the baseline, on the same frames.
+Reported per route: frames per second, the mean time of each stage (resize —
+for the ground plane the warp —, inference, decode), the peak resident memory
+while it ran, and its recall and precision at IoU 0.5 against the world's
+truth — a faster detector that finds nothing would be no result. The oblique
+truth holds every vehicle in view up to the horizon; the ground plane stops
+where its GSD would be too coarse (docs/detectors.md), so its recall here
+counts the far vehicles it is not meant to see.
 """
 
 from __future__ import annotations
@@ -25,8 +32,10 @@ from typing import IO, Any, Dict, List, Sequence
 import numpy as np
 
 from onboard.config import Config
-from onboard.core.geometry import quat_from_euler_deg, quat_multiply
-from onboard.pipeline import detect_frame, open_expert, warm_up
+from onboard.core.experts import ExpertChoice
+from onboard.core.geometry import Quaternion, off_nadir_deg, quat_from_euler_deg, quat_multiply
+from onboard.core.photo_meta import PhotoPose
+from onboard.pipeline import Detector, detect_still, open_expert, warm_up
 from onboard.sim.camera import RenderedFrame, SyntheticCamera, match_counts
 from onboard.sim.scene import Scene
 from onboard.sim.world import Flight
@@ -34,12 +43,25 @@ from onboard.sim.world import Flight
 #: A scene seed the bundled models' training data did not use.
 BENCH_SEED = 7
 ALTITUDE_RANGE_M = (10.0, 120.0)
+#: The oblique survey's gimbal: 45° off nadir (the middle of the real photographs' 41–58°).
+OBLIQUE_PITCH_DEG = -45.0
+#: Each route: the expert, how it sees a frame.
+ROUTES = {
+    "bev": ExpertChoice("bev", "bench"),
+    "ground": ExpertChoice("bev", "bench", "ground"),
+    "baseline": ExpertChoice("baseline", "bench"),
+}
 
 
 @dataclass(frozen=True)
 class SurveyFrame:
     altitude_agl_m: float
     rendered: RenderedFrame
+    camera_to_ned: Quaternion
+
+    @property
+    def off_nadir_deg(self) -> float:
+        return off_nadir_deg(self.camera_to_ned)
 
 
 def survey_frames(
@@ -60,7 +82,7 @@ def survey_frames(
         heading = quat_from_euler_deg(0.0, 0.0, rng.uniform(-180.0, 180.0))
         attitude = quat_multiply(heading, quat_from_euler_deg(0.0, pitch_deg, 0.0))
         rendered = camera.render((north, east, -(ground + altitude)), attitude, noise_sigma=2.0)
-        frames.append(SurveyFrame(altitude, rendered))
+        frames.append(SurveyFrame(altitude, rendered, attitude))
     return frames
 
 
@@ -85,23 +107,30 @@ def _peak_rss_mb() -> float:
     return peak / (1024.0 * 1024.0 if sys.platform == "darwin" else 1024.0)
 
 
-def run_expert(expert: str, config: Config, frames: Sequence[SurveyFrame]) -> Dict[str, Any]:
-    """One expert over the frames: FPS, stage means, peak RSS, recall and precision."""
+def run_expert(route: str, config: Config, frames: Sequence[SurveyFrame]) -> Dict[str, Any]:
+    """One route over the frames: FPS, stage means, peak RSS, recall and precision."""
     resettable = _reset_peak_rss()
-    detector = open_expert(expert, config)
+    choice = ROUTES[route]
+    detector = open_expert(choice.expert, config)
     shapes = warm_up(detector, config)
+
+    def only(expert: str) -> Detector:
+        assert expert == choice.expert, (expert, choice)  # the ground plane never falls back here
+        return detector
+
     times, inputs, hits, found_total, true_total = [], [], 0, 0, 0
     for frame in frames:
-        result = detect_frame(
-            detector, frame.rendered.image, frame.altitude_agl_m, config, gsd_tiles=expert == "bev"
+        pose = PhotoPose(
+            config.camera, frame.altitude_agl_m, frame.off_nadir_deg, frame.camera_to_ned, ""
         )
+        _, result = detect_still(only, frame.rendered.image, pose, choice, config)
         times.append(result.times)
         inputs.append(result.plan.input_wh[0] * result.plan.input_wh[1])
         tp, found, true = match_counts(result, frame.rendered, detector.decoder.service_classes)
         hits, found_total, true_total = hits + tp, found_total + found, true_total + true
     total_s = sum(t.total_ns for t in times) / 1e9
     return {
-        "expert": expert,
+        "expert": route,
         "model": detector.spec.name,
         "provider": detector.model.providers[0],
         "frames": len(frames),
@@ -123,6 +152,9 @@ def run_bench(config: Config, count: int) -> Dict[str, Any]:
     frames = survey_frames(config, count)
     adaptive = run_expert("bev", config, frames)
     baseline = run_expert("baseline", config, frames)
+    oblique = survey_frames(config, count, pitch_deg=OBLIQUE_PITCH_DEG)
+    ground = run_expert("ground", config, oblique)
+    oblique_baseline = run_expert("baseline", config, oblique)
     return {
         "frames": count,
         "altitudes_m": list(ALTITUDE_RANGE_M),
@@ -132,7 +164,28 @@ def run_bench(config: Config, count: int) -> Dict[str, Any]:
         "speedup": adaptive["fps"] / baseline["fps"],
         "adaptive": adaptive,
         "baseline": baseline,
+        "oblique_off_nadir_deg": 90.0 + OBLIQUE_PITCH_DEG,
+        "oblique_ground": ground,
+        "oblique_baseline": oblique_baseline,
+        "oblique_cost_ratio": oblique_baseline["fps"] / ground["fps"],
     }
+
+
+def _rows(report: Dict[str, Any], keys: Sequence[str], out: IO[str]) -> None:
+    print(
+        f"  {'route':<9}{'model':<16}{'fps':>7}{'resize':>9}{'infer':>9}{'decode':>9}"
+        f"{'p95':>9}{'input':>9}{'peak RSS':>10}{'recall':>8}{'prec.':>7}",
+        file=out,
+    )
+    for key in keys:
+        r = report[key]
+        print(
+            f"  {r['expert']:<9}{r['model']:<16}{r['fps']:7.1f}{r['resize_ms']:7.1f}ms"
+            f"{r['inference_ms']:7.1f}ms{r['decode_ms']:7.1f}ms{r['p95_ms']:7.1f}ms"
+            f"{r['mean_input_mpx']:6.2f}Mpx{r['peak_rss_mb']:7.0f} MB"
+            f"{r['recall']:8.2f}{r['precision']:7.2f}",
+            file=out,
+        )
 
 
 def print_report(report: Dict[str, Any], out: IO[str]) -> None:
@@ -143,22 +196,23 @@ def print_report(report: Dict[str, Any], out: IO[str]) -> None:
         f"{low:g}–{high:g} m, same frames for both experts",
         file=out,
     )
-    print(
-        f"  {'expert':<9}{'model':<16}{'fps':>7}{'resize':>9}{'infer':>9}{'decode':>9}"
-        f"{'p95':>9}{'input':>9}{'peak RSS':>10}{'recall':>8}{'prec.':>7}",
-        file=out,
-    )
-    for key in ("adaptive", "baseline"):
-        r = report[key]
-        print(
-            f"  {r['expert']:<9}{r['model']:<16}{r['fps']:7.1f}{r['resize_ms']:7.1f}ms"
-            f"{r['inference_ms']:7.1f}ms{r['decode_ms']:7.1f}ms{r['p95_ms']:7.1f}ms"
-            f"{r['mean_input_mpx']:6.2f}Mpx{r['peak_rss_mb']:7.0f} MB"
-            f"{r['recall']:8.2f}{r['precision']:7.2f}",
-            file=out,
-        )
+    _rows(report, ("adaptive", "baseline"), out)
     print(
         f"  speedup (fps adaptive / fps baseline): {report['speedup']:.2f}x   goal >= 3.0", file=out
+    )
+    print(
+        f"then the same poses {report['oblique_off_nadir_deg']:g}° off nadir, the same frames "
+        "for both routes: the BEV expert on the ground plane (the service's route) and the "
+        "baseline",
+        file=out,
+    )
+    _rows(report, ("oblique_ground", "oblique_baseline"), out)
+    ground, baseline = report["oblique_ground"], report["oblique_baseline"]
+    print(
+        f"  ground plane per frame: {1e3 / ground['fps']:.1f} ms against the baseline's "
+        f"{1e3 / baseline['fps']:.1f} ms ({1 / report['oblique_cost_ratio']:.2f}x its "
+        "frames per second); recall counts every vehicle up to the horizon",
+        file=out,
     )
     print(
         f"  provider {report['adaptive']['provider']}; input = mean model input; peak RSS of "

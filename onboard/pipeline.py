@@ -10,6 +10,7 @@ half, :func:`detect_frame`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from pathlib import Path
@@ -33,6 +34,7 @@ from onboard.core.decode import (
 from onboard.core.engines import Input, profile_for
 from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
 from onboard.core.georef import GroundPoints, box_pixels, georeference, of_boxes
+from onboard.core.ground_plane import GroundView, plan_ground_view, raster_boxes_to_frame
 from onboard.core.messages import (
     FrameTimes,
     box_records,
@@ -42,20 +44,24 @@ from onboard.core.messages import (
     latency_record,
     tracks_message,
 )
+from onboard.core.photo_meta import PhotoPose
 from onboard.core.resize import (
     bucket_shapes,
     centred,
     plan_for_altitude,
+    plan_for_scale,
     plan_letterbox,
     plan_tiles_for_altitude,
+    plan_tiles_for_scale,
+    policy_target_gsd_m_per_px,
 )
 from onboard.core.tracker import Assign, Measurements, TrackerState, cut_by_edge, step
 from onboard.errors import OnboardError
 from onboard.models import model_path
 from onboard.ports import FrameDetections, PlanInputs, ProcessedFrame
-from onboard.preprocess import prepare_input
+from onboard.preprocess import prepare_input, warp_to_ground
 from onboard.sections import AdaptiveConfig, DetectorConfig
-from onboard.types import Frame, ResizePlan, SizeWH, StageTimes, VehicleState
+from onboard.types import Frame, Quaternion, ResizePlan, SizeWH, StageTimes, VehicleState
 
 Clock = Callable[[], int]
 
@@ -208,16 +214,129 @@ def detect_with_plan(
     return FrameDetections(plan, found, times)
 
 
+def ground_view(
+    detector: Detector,
+    intrinsics: Intrinsics,
+    camera_to_ned: Quaternion,
+    altitude_agl_m: float,
+    config: Config,
+) -> Tuple[Optional[GroundView], str]:
+    """The ground plane of a frame for ``detector`` (at its target GSD, within [experts]
+    ground_max_*, no larger than its largest input for the frame's size), or None and why
+    not."""
+    policy = detector.policy(config.adaptive)
+    experts = config.experts
+    frame_wh = (intrinsics.width_px, intrinsics.height_px)
+    return plan_ground_view(
+        intrinsics,
+        camera_to_ned,
+        altitude_agl_m,
+        policy_target_gsd_m_per_px(policy),
+        experts.ground_max_range_m,
+        experts.ground_max_stretch,
+        experts.ground_max_raster_px,
+        ground_input_shapes(frame_wh, policy)[-1],
+    )
+
+
+def ground_input_shapes(frame_wh: SizeWH, policy: AdaptiveConfig) -> List[SizeWH]:
+    """The model inputs a frame's ground plane may be given, smallest first: the frame's own
+    size buckets (the shapes warmed up before flight, and TensorRT's profile), else the
+    largest input of the frame's aspect."""
+    shapes = bucket_shapes(frame_wh, policy)
+    if shapes:
+        return shapes
+    width, height = frame_wh
+    side = policy.max_input_side_px
+    return [
+        (side, max(1, side * height // width))
+        if width >= height
+        else (max(1, side * width // height), side)
+    ]
+
+
+def ground_plan(view: GroundView, frame_wh: SizeWH, policy: AdaptiveConfig) -> ResizePlan:
+    """The raster as the adaptive model's input: at scale 1 (it is at the target GSD),
+    padded into the smallest of the frame's input shapes that holds it, so that an oblique
+    frame never meets the model in a shape it was not warmed up with."""
+    plan = plan_for_scale(view.raster_wh, 1.0, policy)
+    width, height = plan.resized_wh
+    for shape in ground_input_shapes(frame_wh, policy):
+        if shape[0] >= width and shape[1] >= height:
+            return dataclasses.replace(plan, input_wh=shape, bucket_px=max(shape))
+    return plan
+
+
+def detect_on_ground(
+    detector: Detector,
+    image_bgr: NDArray[np.uint8],
+    view: GroundView,
+    config: Config,
+    clock_ns: Clock = time.perf_counter_ns,
+) -> FrameDetections:
+    """An oblique frame through its ground plane: warped onto the raster (already at the
+    target GSD: :func:`ground_plan`, or GSD tiles of it for a fixed-input model), detected,
+    the boxes mapped back to frame pixels. Timed; the warp counts as the resize."""
+    started = clock_ns()
+    raster = warp_to_ground(image_bgr, view, detector.spec.pad_value)
+    policy = detector.policy(config.adaptive)
+    fixed = detector.spec.fixed_input_wh
+    native_wh = (int(image_bgr.shape[1]), int(image_bgr.shape[0]))
+    if fixed is None:
+        plan = ground_plan(view, native_wh, policy)
+    elif config.detector.fixed_input == "tiles":
+        plan = plan_tiles_for_scale(view.raster_wh, 1.0, policy, fixed, config.detector.max_tiles)
+    else:
+        plan = plan_letterbox(view.raster_wh, fixed)
+    if detector.spec.padding == "centre":
+        plan = centred(plan)
+    found = detect_with_plan(detector, raster, plan, clock_ns, started)
+    boxes = raster_boxes_to_frame(view, found.detections.boxes_xyxy, native_wh)
+    detections = Detections(boxes, found.detections.scores, found.detections.classes)
+    return FrameDetections(plan, detections, found.times, view)
+
+
+def detect_still(
+    detector_for: Callable[[str], Detector],
+    image_bgr: NDArray[np.uint8],
+    pose: PhotoPose,
+    choice: ExpertChoice,
+    config: Config,
+) -> Tuple[ExpertChoice, FrameDetections]:
+    """A still (``onboard detect``, ``tools/evaluate``) the way the service takes a frame:
+    ``choice``'s expert (``detector_for`` opens it) with the still's own camera; on the
+    ground plane where chosen and the ground in view allows, else the baseline with the
+    reason. Returns the choice as carried out and the detections in the still's pixels."""
+    seen = dataclasses.replace(config, camera=pose.camera)
+    if choice.view == "ground" and pose.altitude_agl_m is not None:
+        wh_px = (int(image_bgr.shape[1]), int(image_bgr.shape[0]))
+        intrinsics = Intrinsics.from_camera(pose.camera, wh_px)
+        bev = detector_for("bev")
+        view, why = ground_view(bev, intrinsics, pose.camera_to_ned, pose.altitude_agl_m, seen)
+        if view is not None:
+            return choice, detect_on_ground(bev, image_bgr, view, seen)
+        choice = ExpertChoice("baseline", f"{choice.reason}, but {why}")
+    on_bev = choice.expert == "bev"
+    detector = detector_for(choice.expert)
+    adaptive = detector.spec.fixed_input_wh is None
+    altitude_m = pose.altitude_agl_m if on_bev or adaptive else None
+    return choice, detect_frame(detector, image_bgr, altitude_m, seen, gsd_tiles=on_bev)
+
+
 def open_expert(
-    expert: str, config: Config, model: Optional[str] = None, layout: Optional[str] = None
+    expert: str,
+    config: Config,
+    model: Optional[str] = None,
+    layout: Optional[str] = None,
+    labels_file: Optional[str] = None,
 ) -> Detector:
     """One expert's session: ``model`` (bring your own), else the configured or bundled file;
-    ``layout`` overrides the configured layout and the model's metadata."""
+    ``layout`` and ``labels_file`` override the configured ones and the model's metadata."""
     experts = config.experts
     bev = expert == "bev"
     path = model or str(model_path(expert, experts.bev_model if bev else experts.baseline_model))
     configured_layout = experts.bev_layout if bev else experts.baseline_layout
-    labels = experts.bev_labels_file if bev else experts.baseline_labels_file
+    labels = labels_file or (experts.bev_labels_file if bev else experts.baseline_labels_file)
     return open_detector(path, config.detector, layout or configured_layout or None, labels)
 
 
@@ -260,7 +379,7 @@ class Experts:
         self, off_nadir_deg: Optional[float], altitude_agl_m: Optional[float]
     ) -> ExpertChoice:
         choice = choose_expert(off_nadir_deg, altitude_agl_m, self.previous, self.config.experts)
-        self.previous = choice.expert
+        self.previous = choice.route
         return choice
 
     def planned_inputs(self) -> Planned:
@@ -424,11 +543,26 @@ def process(
     ``tracks`` messages. Raises what a bad frame raises (the caller counts it)."""
     config = experts.config
     taken_ns = clock_ns()
-    off_nadir_deg, altitude_agl_m = plan_inputs
+    off_nadir_deg, altitude_agl_m, camera_q = plan_inputs
     choice = experts.choose(off_nadir_deg, altitude_agl_m)
+    view = None
+    if choice.view == "ground":
+        view, why = None, "camera attitude unknown"
+        if camera_q is not None and altitude_agl_m is not None:
+            intrinsics = georeferencer.intrinsics(frame.size_wh)
+            view, why = ground_view(
+                experts.detectors["bev"], intrinsics, camera_q, altitude_agl_m, config
+            )
+        if view is None:
+            choice = ExpertChoice("baseline", f"{choice.reason}, but {why}")
     detector = experts.detectors[choice.expert]
-    bev = choice.expert == "bev"
-    result = detect_frame(detector, frame.image, altitude_agl_m, config, clock_ns, gsd_tiles=bev)
+    if view is not None:
+        result = detect_on_ground(detector, frame.image, view, config, clock_ns)
+    else:
+        bev = choice.expert == "bev"
+        result = detect_frame(
+            detector, frame.image, altitude_agl_m, config, clock_ns, gsd_tiles=bev
+        )
     inferred_ns = clock_ns()
     state = state_at_exposure()
     ready_ns = clock_ns()
@@ -455,7 +589,9 @@ def process(
         config.zenoh.vehicle_id,
         frame_record(frame, state.t_boot_ns),
         state,
-        expert_record(choice, detector.spec.name, off_nadir_deg, altitude_agl_m),
+        expert_record(
+            choice, detector.spec.name, off_nadir_deg, altitude_agl_m, camera_q, result.ground_view
+        ),
         result.plan,
         latency_record(times),
         georef_reason,

@@ -28,21 +28,24 @@ from typing import (
 from onboard.core.boxes import Detections
 from onboard.core.experts import ExpertChoice
 from onboard.core.georef import GroundPoints
+from onboard.core.ground_plane import GroundView
 from onboard.core.link_health import LinkHealth
 from onboard.core.messages import CameraReport, DetectionsMessage, TracksMessage
 from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
 from onboard.core.tracker import TrackerState
 from onboard.runtime import LatestFrameSlot
-from onboard.types import Frame, ResizePlan, StageTimes, VehicleState
+from onboard.types import Frame, Quaternion, ResizePlan, StageTimes, VehicleState
 
 
 class PlanInputs(NamedTuple):
     """What a frame's expert and plan come from: the camera axis's angle from straight
-    down and the height above the ground at its exposure (None: not known)."""
+    down, the height above the ground and the camera's attitude (the ground plane's
+    homography) at its exposure (None: not known)."""
 
     off_nadir_deg: Optional[float]
     altitude_agl_m: Optional[float]
+    camera_to_ned: Optional[Quaternion] = None
 
 
 #: Called with (local arrival ns, "in" or "out", the frame's bytes) for every MAVLink frame.
@@ -56,6 +59,8 @@ class FrameDetections:
     plan: ResizePlan
     detections: Detections
     times: StageTimes
+    #: The ground plane the plan is of (None: the plan is of the frame).
+    ground_view: Optional[GroundView] = None
 
 
 @dataclass(frozen=True)

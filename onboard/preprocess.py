@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from onboard.core.ground_plane import GroundView
 from onboard.types import ResizePlan
 
 _INTERPOLATION = {"area-exact": cv2.INTER_AREA, "linear": cv2.INTER_LINEAR}
@@ -65,6 +66,27 @@ def resize_for_plan(image_bgr: NDArray[np.uint8], plan: ResizePlan) -> NDArray[n
     if interpolation is None:
         return image_bgr
     return np.asarray(cv2.resize(image_bgr, plan.resized_wh, interpolation=interpolation))
+
+
+def warp_to_ground(
+    image_bgr: NDArray[np.uint8], view: GroundView, pad_value: float
+) -> NDArray[np.uint8]:
+    """The frame's ground plane as ``view`` says: shrunk by its prescale (area averaging,
+    so that no part finer than the raster aliases), then warped through its homography;
+    the raster's pixels outside the frame are ``pad_value``."""
+    source = image_bgr
+    if view.prescaled_wh != (image_bgr.shape[1], image_bgr.shape[0]):
+        source = cv2.resize(image_bgr, view.prescaled_wh, interpolation=cv2.INTER_AREA)
+    pad = float(pad_value)
+    warped: NDArray[np.uint8] = cv2.warpPerspective(
+        source,
+        view.source_from_raster,
+        view.raster_wh,
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=(pad, pad, pad),
+    )
+    return warped
 
 
 def prepare_input(

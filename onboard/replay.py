@@ -25,6 +25,7 @@ import base64
 import contextlib
 import dataclasses
 import json
+import math
 import queue
 import threading
 import time
@@ -48,7 +49,7 @@ from onboard.logs import bounded_messages, not_mcap, why_it_ends
 from onboard.ports import PlanInputs, RawListener, Sink, Sources
 from onboard.runtime import LatestFrameSlot
 from onboard.service import ServiceReport
-from onboard.types import Frame, VehicleState
+from onboard.types import Frame, Quaternion, VehicleState
 
 SPEEDS = ("1", "2", "max")
 
@@ -70,6 +71,8 @@ class LoggedFrame:
     #: When the flight had finished the frame (capture + its total latency).
     done_ns: int = 0
     plan_inputs: Optional[PlanInputs] = None
+    #: Whether the flight recorded the camera's attitude with the plan inputs.
+    camera_recorded: bool = False
 
     def image(self) -> Optional[NDArray[np.uint8]]:
         """The frame decoded; None when it cannot be, or declares more pixels than the
@@ -157,14 +160,38 @@ def read_log(path: str) -> FlightLog:
             frame.done_ns = frame.capture_ns + int(record["total_ms"] * 1e6)
             expert = record["expert"]
             if "altitude_agl_m" in expert:
+                camera = expert.get("camera_q_wxyz")
                 frame.plan_inputs = PlanInputs(
-                    expert.get("off_nadir_deg"), expert.get("altitude_agl_m")
+                    expert.get("off_nadir_deg"),
+                    expert.get("altitude_agl_m"),
+                    logged_quaternion(camera),
+                )
+                # A log from before the ground plane did not record the camera's attitude:
+                # the replay takes it from telemetry at the exposure instead.
+                frame.camera_recorded = "camera_q_wxyz" in expert and (
+                    camera is None or logged_quaternion(camera) is not None
                 )
         else:
             frame.capture_ns = frame.done_ns = exposure_ns
     log.frames = sorted(frames.values(), key=lambda f: f.exposure_ns)
     log.mavlink.sort(key=lambda m: m[0])
     return log
+
+
+def logged_quaternion(value: Any) -> Optional[Quaternion]:
+    """A quaternion a log recorded: four finite numbers of unit length (within 1 %), made
+    exactly unit; None for anything else (a log is not trusted)."""
+    if not isinstance(value, (list, tuple)) or len(value) != 4:
+        return None
+    if not all(
+        isinstance(q, (int, float)) and not isinstance(q, bool) and math.isfinite(q) for q in value
+    ):
+        return None
+    norm = math.sqrt(sum(float(q) ** 2 for q in value))
+    if not 0.99 <= norm <= 1.01:
+        return None
+    w, x, y, z = (float(q) / norm for q in value)
+    return (w, x, y, z)
 
 
 class LogPlayer:
@@ -206,10 +233,12 @@ class LogPlayer:
         assert self.feed is not None
         logged = self._frames[frame.t_local_ns]
         self.feed.until(logged.capture_ns)
-        if logged.plan_inputs is not None:
+        if logged.plan_inputs is not None and logged.camera_recorded:
             return logged.plan_inputs
         known = telemetry.state_at(logged.exposure_ns)
-        return PlanInputs(known.off_nadir_deg, known.altitude_agl_m)
+        if logged.plan_inputs is not None:
+            return logged.plan_inputs._replace(camera_to_ned=known.camera_to_ned)
+        return PlanInputs(known.off_nadir_deg, known.altitude_agl_m, known.camera_to_ned)
 
     def state_at_exposure(self, frame: Frame, telemetry: Telemetry) -> VehicleState:
         assert self.feed is not None

@@ -332,6 +332,26 @@ class ExpertsConfig:
         3.0, "m", "Below this height above the ground nadir frames go to the baseline expert "
         "(a vehicle on the ground, taking off or landing: the ground in view is too small "
         "for the BEV expert's resolution).", at_least(0))
+    ground_plane: bool = setting(
+        True, "", "Oblique frames (beyond bev_max_off_nadir_deg, up to "
+        "ground_max_off_nadir_deg) go to the BEV expert through ground-plane resizing: the "
+        "frame warped onto the ground at the expert's GSD with the altitude and the camera "
+        "attitude at the exposure, its boxes mapped back (docs/detectors.md). Off: they go "
+        "to the baseline expert.")
+    ground_max_off_nadir_deg: float = setting(
+        65.0, "deg", "The most off-nadir angle that goes to the ground plane; beyond it (a "
+        "view near the horizon) the baseline expert.", within(0, 90))
+    ground_max_range_m: float = setting(
+        400.0, "m", "The ground plane reaches at most this far (horizontally) from the point "
+        "below the camera.", greater_than(0))
+    ground_max_stretch: float = setting(
+        2.0, "", "The ground plane reaches only where the frame's own GSD is at most this "
+        "many times the expert's target GSD (farther, the warp would only enlarge blur).",
+        greater_than(0))
+    ground_max_raster_px: int = setting(
+        2_000_000, "px", "The most pixels of the ground plane's raster (the far side is cut "
+        "first); it also fits the BEV expert's largest input for the frame's size (one of "
+        "the shapes warmed up at start: [adaptive] buckets_px).", greater_than(0))
 # fmt: on
 
 

@@ -114,7 +114,7 @@ class LiveTiming:
 
     def plan_inputs(self, frame: Frame, telemetry: Telemetry) -> PlanInputs:
         state = telemetry.state_at(frame.t_local_ns)
-        return PlanInputs(state.off_nadir_deg, state.altitude_agl_m)
+        return PlanInputs(state.off_nadir_deg, state.altitude_agl_m, state.camera_to_ned)
 
     def state_at_exposure(self, frame: Frame, telemetry: Telemetry) -> VehicleState:
         deadline_ns = self.clock_ns() + self.wait_ns

@@ -32,6 +32,15 @@ def test_json_report_has_both_experts_and_their_ratio() -> None:
     mean_mpx = sum(p.input_wh[0] * p.input_wh[1] for p in sizes) / 2 / 1e6
     assert report["adaptive"]["mean_input_mpx"] == mean_mpx
     assert report["baseline"]["mean_input_mpx"] == 1280 * 736 / 1e6
+    # The oblique path against the baseline on the same frames 45° off nadir: its cost and
+    # its ratio stated; every ground plane one of the frame's warmed-up input shapes.
+    assert report["oblique_off_nadir_deg"] == 45.0
+    ground, baseline = report["oblique_ground"], report["oblique_baseline"]
+    assert (ground["expert"], ground["model"]) == ("ground", bev.spec.name)
+    assert report["oblique_cost_ratio"] == baseline["fps"] / ground["fps"]
+    assert ground["frames"] == baseline["frames"] == 2
+    assert 0.0 <= ground["recall"] <= 1.0
+    assert ground["warm_up_shapes"] == report["adaptive"]["warm_up_shapes"]
 
 
 def test_text_report_and_bad_frames() -> None:
@@ -40,6 +49,8 @@ def test_text_report_and_bad_frames() -> None:
     assert "speedup (fps adaptive / fps baseline)" in done.stdout
     assert "  bev " in done.stdout
     assert "  baseline " in done.stdout
+    assert "  ground " in done.stdout
+    assert "ground plane per frame:" in done.stdout
     bad = run_onboard("bench", "--frames", "1")
     assert bad.returncode == 2
     assert bad.stderr.strip() == "onboard bench: --frames must be at least 2, got 1"

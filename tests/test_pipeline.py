@@ -16,6 +16,8 @@ from onboard.pipeline import (
     Georeferencer,
     detect_frame,
     frame_plan,
+    ground_plan,
+    ground_view,
     open_detector,
     open_expert,
     process,
@@ -63,9 +65,11 @@ def test_both_bundled_experts_and_the_choice_between_them() -> None:
     experts = Experts(CONFIG)
     assert experts.detectors["bev"].spec.fixed_input_wh is None
     assert experts.detectors["baseline"].spec.fixed_input_wh is not None
-    # The choice keeps its state across frames: hysteresis at the 15° threshold.
-    chosen = [experts.choose(angle, 50.0).expert for angle in (5.0, 17.0, 19.0, 16.0)]
-    assert chosen == ["bev", "bev", "baseline", "baseline"]
+    # The choice keeps its state across frames: hysteresis at the 15° threshold; oblique
+    # frames go to the ground plane, and beyond 65° (+3° hysteresis) to the baseline.
+    angles = (5.0, 17.0, 19.0, 16.0, 67.0, 69.0, 66.0)
+    chosen = [experts.choose(angle, 50.0).route for angle in angles]
+    assert chosen == ["bev", "bev", "ground", "ground", "ground", "baseline", "baseline"]
     assert experts.choose(2.0, None).reason == "altitude unknown or stale"
 
 
@@ -157,3 +161,49 @@ def test_a_vehicle_on_the_ground_is_served_by_the_baseline_and_not_placed() -> N
     assert reason == "ok"
     assert ground is not None
     assert np.isfinite(ground.lat_deg).all()
+
+
+def test_every_ground_plane_is_a_shape_the_expert_was_warmed_up_with() -> None:
+    """TensorRT builds an engine a shape before flight; an oblique frame must not bring a
+    new one: its raster is padded into one of the frame's own input shapes."""
+    bev = open_expert("bev", CONFIG)
+    policy = bev.policy(CONFIG.adaptive)
+    shapes = bucket_shapes((1280, 720), policy)
+    intrinsics = Georeferencer(CONFIG).intrinsics((1280, 720))
+    for pitch in (-74.0, -60.0, -45.0, -35.0, -26.0):
+        for altitude in (4.0, 20.0, 60.0, 120.0):
+            view, why = ground_view(
+                bev, intrinsics, quat_from_euler_deg(0.0, pitch, 0.0), altitude, CONFIG
+            )
+            assert view is not None, why
+            plan = ground_plan(view, (1280, 720), policy)
+            assert plan.input_wh in shapes, (pitch, altitude, view.raster_wh)
+            # At the target GSD; a raster smaller than the least input (a few metres up)
+            # is enlarged to it, as a nadir frame is.
+            assert plan.scale == 1.0 or plan.clamp == "min_side"
+            if plan.scale == 1.0:
+                assert plan.resized_wh == view.raster_wh
+
+
+def test_an_oblique_frame_goes_to_the_ground_plane_or_says_why_not() -> None:
+    experts = Experts(CONFIG)
+    georeferencer = Georeferencer(CONFIG)
+    frame = Frame(index=0, t_local_ns=1, image=IMAGE, source="test", t_capture_ns=1)
+    oblique = quat_from_euler_deg(0.0, -45.0, 0.0)
+    done = process(
+        frame, PlanInputs(45.0, 60.0, oblique), lambda: _state(60.0), experts, georeferencer
+    )
+    assert (done.choice.expert, done.choice.view) == ("bev", "ground")
+    assert done.result.ground_view is not None
+    expert = done.message["expert"]
+    assert expert["view"] == "ground"
+    assert expert["camera_q_wxyz"] == list(oblique)
+    assert expert["ground"]["raster_wh"] == list(done.result.ground_view.raster_wh)
+    # Without the camera's attitude there is no ground plane: the baseline, and the reason.
+    experts = Experts(CONFIG)
+    done = process(
+        frame, PlanInputs(45.0, 60.0, None), lambda: _state(60.0), experts, georeferencer
+    )
+    assert done.choice.expert == "baseline"
+    assert done.choice.reason.endswith("the ground plane, but camera attitude unknown")
+    assert done.message["expert"]["ground"] is None

@@ -96,6 +96,11 @@ def test_a_lossless_log_replays_to_the_flights_own_detections(png_flight: Path) 
         check.validate(new)
         assert new["frame"]["t_exposure_local_ns"] == old["frame"]["t_exposure_local_ns"]
         assert new["expert"]["name"] == old["expert"]["name"]
+        # The ground plane of an oblique frame again, from the camera attitude the flight
+        # recorded with its plan inputs.
+        assert new["expert"]["view"] == old["expert"]["view"]
+        assert new["expert"]["camera_q_wxyz"] == old["expert"]["camera_q_wxyz"]
+        assert new["expert"]["ground"] == old["expert"]["ground"]
         # The state at exposure is rebuilt from the logged MAVLink (clock sync included).
         assert new["vehicle"]["t_boot_ns"] == pytest.approx(old["vehicle"]["t_boot_ns"], abs=2e6)
         assert new["vehicle"]["altitude_agl_m"] == pytest.approx(
@@ -267,3 +272,21 @@ def test_a_replay_reproduces_the_flights_tracks(png_flight: Path, tmp_path: Path
             if a["lat_deg"] is not None and b["lat_deg"] is not None:
                 assert a["lat_deg"] == pytest.approx(b["lat_deg"], abs=2e-6)
                 assert a["lon_deg"] == pytest.approx(b["lon_deg"], abs=3e-6)
+
+
+def test_a_logged_quaternion_is_taken_only_when_it_is_one() -> None:
+    from onboard.replay import logged_quaternion
+
+    assert logged_quaternion([1.0, 0.0, 0.0, 0.0]) == (1.0, 0.0, 0.0, 0.0)
+    w, x, y, z = logged_quaternion([0.7072, 0.0, -0.7072, 0.0]) or (0, 0, 0, 0)
+    assert w * w + x * x + y * y + z * z == pytest.approx(1.0)
+    for bad in (
+        None,
+        [],
+        [1, 0, 0],
+        [float("nan"), 0, 0, 1],
+        [2.0, 0, 0, 0],
+        "1,0,0,0",
+        [True, 0, 0, 0],
+    ):
+        assert logged_quaternion(bad) is None

@@ -235,33 +235,57 @@ def test_experts_follow_the_gimbal_with_reasons() -> None:
     run.service.warm_up()
     asyncio.run(fly(run, 9.0))
     seen = keep.messages["detections"]
-    experts = {m["expert"]["name"] for m in seen if m["vehicle"]["off_nadir_deg"] is not None}
-    assert experts == {"bev", "baseline"}
+    routes = {
+        (m["expert"]["name"], m["expert"]["view"])
+        for m in seen
+        if m["vehicle"]["off_nadir_deg"] is not None
+    }
+    # Nadir: the BEV expert on the frame; oblique: the BEV expert on the ground plane.
+    assert {("bev", "frame"), ("bev", "ground")} <= routes, routes
     limit = config.experts.bev_max_off_nadir_deg + config.experts.hysteresis_deg
+    check = validator("detections")
     for message in seen:
+        check.validate(message)
         # The expert was chosen from the state at the exposure as known when the frame was
         # taken (extrapolated at most max_extrapolation_ms, 300 ms: the sweep's 3.8°/s at
         # most moves the gimbal 1.1° in that time); the message carries the state
         # interpolated there after inference.
         off_nadir = message["vehicle"]["off_nadir_deg"]
-        reason = message["expert"]["reason"]
+        expert = message["expert"]
+        reason = expert["reason"]
+        chosen_at = None
         if reason.startswith("off-nadir "):
             chosen_at = float(reason.split()[1].rstrip("°"))
             if off_nadir is not None:
                 assert chosen_at == pytest.approx(off_nadir, abs=2.0)
-        if message["expert"]["name"] == "bev":
+        plan = message["plan"]
+        if expert["name"] == "bev" and expert["view"] == "frame":
+            assert chosen_at is not None
             assert chosen_at <= limit
+            assert expert["ground"] is None
             assert (
-                message["plan"]["gsd_model_m_per_px"]
-                == pytest.approx(message["plan"]["gsd_target_m_per_px"], rel=0.05)
-                or message["plan"]["clamped"]
+                plan["gsd_model_m_per_px"] == pytest.approx(plan["gsd_target_m_per_px"], rel=0.05)
+                or plan["clamped"]
             )
+        elif expert["view"] == "ground":
+            # The ground plane is the model input at the target GSD (scale 1, never clamped
+            # by size: the raster is bounded by the largest input side), made with the
+            # camera attitude the choice was made from.
+            assert chosen_at is not None
+            assert chosen_at > config.experts.bev_max_off_nadir_deg
+            assert expert["camera_q_wxyz"] is not None
+            ground = expert["ground"]
+            assert ground["gsd_m_per_px"] == pytest.approx(plan["gsd_target_m_per_px"])
+            assert plan["native_wh"] == ground["raster_wh"]
+            assert 0 < ground["prescale"] <= 1
+            assert ground["near_m"] < ground["far_m"]
+            for box in message["detections"]:
+                x0, y0, x1, y1 = box["box_xyxy"]
+                assert 0 <= x0 <= x1 <= 1280
+                assert 0 <= y0 <= y1 <= 720
         else:
-            assert message["plan"]["input_wh"] == [1280, 736]
-            assert (
-                "off-nadir" in message["expert"]["reason"]
-                or "unknown" in message["expert"]["reason"]
-            )
+            assert plan["input_wh"] == [1280, 736]
+            assert "unknown" in reason or "ground plane" in reason
 
 
 def test_run_on_an_image_folder_ends_with_the_folder(tmp_path: Path) -> None:

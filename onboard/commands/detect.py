@@ -1,17 +1,24 @@
-"""``onboard detect``: images through the detector path, boxes printed."""
+"""``onboard detect``: images through the detector path, boxes printed.
+
+Each image's scale and pose come from the flags, else from the photo itself (a DJI
+photo's XMP height and gimbal pitch, its EXIF focal length and camera model, the
+sensor's width from :data:`onboard.core.photo_meta.SENSOR_WIDTH_MM`); the expert and
+its view (the frame, or the ground plane of an oblique photo) are the service's choice
+from them.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
-from typing import IO, Tuple
+from typing import IO, Any, Dict, List
 
 from onboard.commands.common import above_zero_up_to, config_flag, json_flag, load, wh
 from onboard.config import Config
-from onboard.core.experts import EXPERTS, choose_expert
-from onboard.core.gsd import altitude_agl_m_for_gsd
+from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
 from onboard.core.messages import detection_records
+from onboard.core.photo_meta import PhotoPose, photo_metadata, photo_pose
 from onboard.errors import OnboardError
 from onboard.sections import LAYOUTS
 
@@ -23,7 +30,10 @@ PARENTS = (config_flag(), json_flag("a list of {image, expert, class, score, box
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Resize each image for its altitude (or letterbox it into a fixed-size "
-        "model), run the ONNX model, decode, NMS, and print boxes in native pixels."
+        "model), run the ONNX model, decode, NMS, and print boxes in native pixels. "
+        "Without --altitude-m or --gsd-m a drone photo's own metadata gives its height, "
+        "gimbal pitch, focal length and sensor (DJI's XMP and EXIF); an oblique photo "
+        "is seen on its ground plane."
     )
     parser.add_argument("images", nargs="+", metavar="IMAGE")
     scale = parser.add_mutually_exclusive_group()
@@ -31,28 +41,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--altitude-m",
         type=float,
         metavar="A",
-        help="altitude above ground of the images, taken by [camera] (the BEV expert needs it "
-        "or --gsd-m)",
+        help="altitude above ground of the images, taken by [camera] (else the photo's own "
+        "height; the BEV expert needs one, or --gsd-m)",
     )
     scale.add_argument(
         "--gsd-m",
         type=float,
         metavar="G",
-        help="ground sample distance of the images in m/px, for imagery whose GSD is known "
-        "(orthophotos, satellite tiles) instead of an altitude",
+        help="ground sample distance of the images in m/px (square pixels, any image size), "
+        "for imagery whose GSD is known (orthophotos, satellite tiles)",
     )
     parser.add_argument(
         "--expert",
         choices=["auto", *EXPERTS],
         default="auto",
-        help="auto (default): the service's choice from --off-nadir-deg and the altitude",
+        help="auto (default): the service's choice from the off-nadir angle and the altitude",
     )
     parser.add_argument(
         "--off-nadir-deg",
         type=float,
-        default=0.0,
         metavar="D",
-        help="camera axis from straight down, for --expert auto (default 0)",
+        help="camera axis from straight down, for --expert auto (default: the photo's gimbal "
+        "pitch, else 0)",
     )
     parser.add_argument(
         "--model",
@@ -64,27 +74,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=list(LAYOUTS),
         help="output layout when the model's metadata does not say",
     )
+    parser.add_argument(
+        "--labels",
+        metavar="FILE",
+        help="class names of --model, one a line in class order (a foreign model's names)",
+    )
     parser.add_argument("--draw", metavar="OUT.png", help="write the image with its boxes")
 
 
-def detect_expert(args: argparse.Namespace, config: Config) -> Tuple[str, str]:
-    """The expert ``onboard detect`` uses, and why (auto: the service's own choice)."""
-    if args.expert != "auto":
-        return args.expert, "--expert"
-    altitude_m = args.altitude_m
-    if args.gsd_m is not None:
-        # The altitude at which the configured camera has this GSD.
-        altitude_m = altitude_agl_m_for_gsd(config.camera, args.gsd_m, config.camera.image_wh)
-    choice = choose_expert(args.off_nadir_deg, altitude_m, None, config.experts)
-    return choice.expert, choice.reason
+def detect_expert(args: argparse.Namespace, pose: PhotoPose, config: Config) -> ExpertChoice:
+    """The expert ``onboard detect`` uses for an image, how, and why (auto: the service's
+    own choice; --expert bev on an oblique image: its ground plane)."""
+    auto = choose_expert(pose.off_nadir_deg, pose.altitude_agl_m, None, config.experts)
+    if args.expert == "auto":
+        return auto
+    if args.expert == "bev" and auto.view == "ground":
+        return ExpertChoice("bev", "--expert, on the ground plane", "ground")
+    return ExpertChoice(args.expert, "--expert")
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
     # Lazy: see onboard.commands (what run needs loads when it runs).
     import cv2
 
-    from onboard.images import read_image
-    from onboard.pipeline import check_thresholds, detect_frame, open_expert
+    from onboard.images import read_head, read_image
+    from onboard.pipeline import Detector, check_thresholds, detect_still, open_expert
 
     config, _ = load(args.config)
     above_zero_up_to(
@@ -99,70 +113,77 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         raise OnboardError(
             f"onboard detect: --gsd-m must be within (0, 100] m per pixel, got {args.gsd_m:g}"
         )
-    if not (math.isfinite(args.off_nadir_deg) and 0 <= args.off_nadir_deg <= 180):
+    if args.off_nadir_deg is not None and not (
+        math.isfinite(args.off_nadir_deg) and 0 <= args.off_nadir_deg <= 180
+    ):
         raise OnboardError(
             f"onboard detect: --off-nadir-deg must be within [0, 180], got {args.off_nadir_deg:g}"
         )
     if args.draw is not None and len(args.images) != 1:
         raise OnboardError(f"onboard detect: --draw takes one image, got {len(args.images)}")
-    expert, reason = detect_expert(args, config)
-    detector = open_expert(expert, config, args.model, args.layout)
-    check_thresholds(config, [detector])
-    if detector.spec.fixed_input_wh is None and args.altitude_m is None and args.gsd_m is None:
-        raise OnboardError(
-            f"onboard detect: {detector.path} resizes by altitude: give --altitude-m or --gsd-m "
-            "(or --expert baseline)"
-        )
-    spec = detector.spec
-    # What the model was given, as the layout or its metadata says: stated with every box.
-    model_input = {
-        "layout": spec.layout,
-        "channels": spec.channels,
-        "scale": spec.input_scale,
-        "pad_value": spec.pad_value,
-        "mean": None if spec.mean is None else list(spec.mean),
-        "std": None if spec.std is None else list(spec.std),
-        "padding": spec.padding,
-        "classes_from": spec.classes_from,
-    }
-    results = []
+    if args.labels is not None and args.model is None:
+        raise OnboardError("onboard detect: --labels names the classes of --model; give --model")
+    detectors: Dict[str, Detector] = {}
+
+    def detector_for(expert: str) -> Detector:
+        if expert not in detectors:
+            detectors[expert] = open_expert(expert, config, args.model, args.layout, args.labels)
+            check_thresholds(config, [detectors[expert]])
+        return detectors[expert]
+
+    results: List[Dict[str, Any]] = []
     for name in args.images:
         image = read_image(name)  # refused in one line when it declares too many pixels
         if image is None:
             raise OnboardError(f"{name}: not a readable image")
-        altitude_m = args.altitude_m
-        if args.gsd_m is not None:
-            # The altitude at which [camera] would see this image at its GSD: eq. (1)
-            # with the image's own width, so the plan resizes it to the target GSD.
-            wh_px = (image.shape[1], image.shape[0])
-            altitude_m = altitude_agl_m_for_gsd(config.camera, args.gsd_m, wh_px)
-        frame = detect_frame(detector, image, altitude_m, config, gsd_tiles=expert == "bev")
+        wh_px = (image.shape[1], image.shape[0])
+        meta = photo_metadata(read_head(name))
+        pose = photo_pose(
+            meta, config.camera, wh_px, args.altitude_m, args.gsd_m, args.off_nadir_deg
+        )
+        choice = detect_expert(args, pose, config)
+        detector = detector_for(choice.expert)
+        if detector.spec.fixed_input_wh is None and pose.altitude_agl_m is None:
+            raise OnboardError(
+                f"onboard detect: {detector.path} resizes by altitude and {name} says none: "
+                "give --altitude-m or --gsd-m (or --expert baseline)"
+            )
+        choice, frame = detect_still(detector_for, image, pose, choice, config)
+        detector = detector_for(choice.expert)
+        spec = detector.spec
+        # What the model was given, as the layout or its metadata says: stated with every box.
+        model_input = {
+            "layout": spec.layout,
+            "channels": spec.channels,
+            "scale": spec.input_scale,
+            "pad_value": spec.pad_value,
+            "mean": None if spec.mean is None else list(spec.mean),
+            "std": None if spec.std is None else list(spec.std),
+            "padding": spec.padding,
+            "classes_from": spec.classes_from,
+        }
         records = [
-            {"image": name, "expert": expert, **r, "input": model_input}
+            {"image": name, "expert": choice.expert, "view": choice.view, **r, "input": model_input}
             for r in detection_records(detector.decoder, frame.detections)
         ]
         results += records
         if args.draw is not None:
-            for record in records:
-                x0, y0, x1, y1 = (int(v) for v in record["box_xyxy"])
-                cv2.rectangle(image, (x0, y0), (x1, y1), (0, 0, 255), 2)
-                cv2.putText(
-                    image,
-                    record["class"],
-                    (x0, max(0, y0 - 4)),
-                    cv2.FONT_HERSHEY_SIMPLEX,
-                    0.5,
-                    (0, 0, 255),
-                    1,
-                )
+            draw_boxes(cv2, image, records)
             if not cv2.imwrite(args.draw, image):
                 raise OnboardError(f"{args.draw}: cannot write the image")
         if not args.json:
+            view = frame.ground_view
+            ground = (
+                f" on the ground plane {wh(view.raster_wh)} at {view.gsd_m_per_px:.2f} m/px, "
+                f"{view.near_m:.0f}–{view.far_m:.0f} m ahead"
+                if view is not None
+                else ""
+            )
             print(
-                f"{name}: {len(records)} detections by {expert} ({reason}"
-                + (f", GSD {args.gsd_m:g} m/px" if args.gsd_m is not None else "")
+                f"{name}: {len(records)} detections by {choice.expert}{ground} ({choice.reason}"
+                + (f"; {pose.said}" if pose.said else "")
                 + "): "
-                f"{detector.spec.name}, model input {wh(frame.plan.input_wh)}"
+                f"{spec.name}, model input {wh(frame.plan.input_wh)}"
                 + (f" × {len(frame.plan.tiles)} GSD tiles" if frame.plan.tiles else "")
                 + ", "
                 f"{frame.times.total_ns / 1e6:.1f} ms on {detector.model.providers[0]}",
@@ -178,3 +199,19 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     if args.json:
         print(json.dumps(results), file=out)
     return 0
+
+
+def draw_boxes(cv2: Any, image: Any, records: List[Dict[str, Any]]) -> None:
+    """Each record's box and class on the image, in red."""
+    for record in records:
+        x0, y0, x1, y1 = (int(v) for v in record["box_xyxy"])
+        cv2.rectangle(image, (x0, y0), (x1, y1), (0, 0, 255), 2)
+        cv2.putText(
+            image,
+            record["class"],
+            (x0, max(0, y0 - 4)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.5,
+            (0, 0, 255),
+            1,
+        )

@@ -1,10 +1,14 @@
-"""Which expert sees a frame: the BEV adaptive model or the baseline, and why.
+"""Which expert sees a frame — the BEV adaptive model, on the frame or on its ground plane,
+or the baseline — and why.
 
 The adaptive model is trained on frames looking straight down and resized by
-altitude; it is only right when both hold. Everything else — an oblique
-camera, an unknown camera attitude, an altitude that is missing or stale —
-goes to the baseline expert, which needs neither. A hysteresis band keeps a
-gimbal hovering at the threshold from flipping experts frame by frame.
+altitude; it is right when both hold. An oblique frame with the altitude and
+the camera's attitude known is warped onto the ground plane at the expert's GSD
+(:mod:`onboard.core.ground_plane`) and seen by the same model: on real oblique
+photographs it finds far more than the baseline (docs/results.md). Everything
+else — a view near the horizon, an unknown camera attitude, an altitude that is
+missing or stale — goes to the baseline expert, which needs neither. Hysteresis
+bands keep a gimbal hovering at a threshold from flipping routes frame by frame.
 """
 
 from __future__ import annotations
@@ -15,14 +19,23 @@ from typing import Optional
 from onboard.sections import ExpertsConfig
 
 EXPERTS = ("bev", "baseline")
+#: How the BEV expert sees a frame: the frame resized, or its ground plane.
+VIEWS = ("frame", "ground")
 
 
 @dataclass(frozen=True)
 class ExpertChoice:
-    """The expert for one frame and the reason, in words fit for a status line."""
+    """The expert for one frame, how it sees it, and the reason, in words fit for a status
+    line."""
 
     expert: str  # one of EXPERTS
     reason: str
+    view: str = "frame"  # one of VIEWS (the baseline: "frame")
+
+    @property
+    def route(self) -> str:
+        """ "bev", "ground" or "baseline": what the hysteresis remembers."""
+        return "ground" if self.view == "ground" else self.expert
 
 
 def choose_expert(
@@ -31,10 +44,13 @@ def choose_expert(
     previous: Optional[str],
     policy: ExpertsConfig,
 ) -> ExpertChoice:
-    """BEV when the camera looks down (within the threshold, widened by the
-    hysteresis while the previous frame was BEV) and a fresh altitude above the
-    ground is known and at least ``bev_min_agl_m``: on the ground, taking off or
-    landing, a frame goes to the baseline, never to a plan it cannot have."""
+    """BEV on the frame when the camera looks down (within the threshold, widened by the
+    hysteresis while the previous route was BEV) and a fresh altitude above the ground is
+    known and at least ``bev_min_agl_m``: on the ground, taking off or landing, a frame goes
+    to the baseline, never to a plan it cannot have. Beyond it, BEV on the ground plane
+    up to ``ground_max_off_nadir_deg`` (widened while the previous route was the ground
+    plane) where ``ground_plane`` is on; the baseline beyond. ``previous`` is the previous
+    choice's :attr:`ExpertChoice.route`."""
     if off_nadir_deg is None:
         return ExpertChoice("baseline", "camera attitude unknown")
     if altitude_agl_m is None:
@@ -49,4 +65,15 @@ def choose_expert(
         limit += policy.hysteresis_deg
     if off_nadir_deg <= limit:
         return ExpertChoice("bev", f"off-nadir {off_nadir_deg:.1f}° ≤ {limit:g}°")
+    if policy.ground_plane:
+        ground = policy.ground_max_off_nadir_deg
+        if previous == "ground":
+            ground += policy.hysteresis_deg
+        if off_nadir_deg <= ground:
+            return ExpertChoice(
+                "bev",
+                f"off-nadir {off_nadir_deg:.1f}° > {limit:g}°, ≤ {ground:g}°: the ground plane",
+                "ground",
+            )
+        return ExpertChoice("baseline", f"off-nadir {off_nadir_deg:.1f}° > {ground:g}°")
     return ExpertChoice("baseline", f"off-nadir {off_nadir_deg:.1f}° > {limit:g}°")

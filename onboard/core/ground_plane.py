@@ -126,7 +126,7 @@ def plan_ground_view(
     max_range_m: float,
     max_stretch: float,
     max_raster_px: int,
-    max_raster_side_px: int,
+    max_raster_wh: SizeWH,
 ) -> Tuple[Optional[GroundView], str]:
     """The raster of the ground in view at ``gsd_m_per_px``, or None and why not.
 
@@ -134,8 +134,9 @@ def plan_ground_view(
     distance) where the frame's own GSD, along both pixel axes, is at most
     ``max_stretch`` × ``gsd_m_per_px``; the raster is their bounding rectangle in the
     look direction's axes, its far edge pulled in until it holds at most
-    ``max_raster_px`` pixels and no side longer than ``max_raster_side_px`` (the
-    detector's largest input: the raster is its input at scale 1).
+    ``max_raster_px`` pixels and fits ``max_raster_wh`` (the detector's largest input for
+    frames of this camera: the raster is its input at scale 1, in a shape the detector
+    was warmed up with).
     """
     if not (math.isfinite(altitude_agl_m) and altitude_agl_m > 0):
         return None, f"altitude above ground {altitude_agl_m:g} m is not above the ground"
@@ -193,7 +194,11 @@ def plan_ground_view(
         )
 
     def fits(wh: Tuple[int, int]) -> bool:
-        return wh[0] * wh[1] <= max_raster_px and max(wh) <= max_raster_side_px
+        return (
+            wh[0] * wh[1] <= max_raster_px
+            and wh[0] <= max_raster_wh[0]
+            and wh[1] <= max_raster_wh[1]
+        )
 
     raster_w, raster_h = size(far_m)
     if not fits((raster_w, raster_h)):

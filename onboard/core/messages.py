@@ -25,6 +25,7 @@ from onboard.core.clock import ClockEstimate
 from onboard.core.decode import Decoder, ModelSpec
 from onboard.core.experts import ExpertChoice
 from onboard.core.geometry import quat_to_euler_deg
+from onboard.core.ground_plane import GroundView
 from onboard.core.link_health import LinkHealth
 from onboard.core.service_stats import Percentiles, WindowSummary, service_health
 from onboard.core.tracker import TrackerState
@@ -300,14 +301,29 @@ def frame_record(frame: Frame, t_exposure_boot_ns: Optional[int]) -> FrameRecord
     }
 
 
+class GroundRecord(TypedDict):
+    """The ground plane an oblique frame was seen on (:mod:`onboard.core.ground_plane`)."""
+
+    raster_wh: List[int]
+    gsd_m_per_px: float
+    near_m: float
+    far_m: float
+    far_limit: str
+    prescale: float
+
+
 class ExpertRecord(TypedDict):
-    """Which expert saw the frame, why, and what the choice came from."""
+    """Which expert saw the frame, how (the frame or its ground plane), why, and what the
+    choice came from."""
 
     name: str
+    view: str
     reason: str
     model: str
     off_nadir_deg: Optional[float]
     altitude_agl_m: Optional[float]
+    camera_q_wxyz: Optional[List[float]]
+    ground: Optional[GroundRecord]
 
 
 def expert_record(
@@ -315,14 +331,29 @@ def expert_record(
     model_name: str,
     off_nadir_deg: Optional[float],
     altitude_agl_m: Optional[float],
+    camera_to_ned: Optional[Quaternion] = None,
+    ground: Optional[GroundView] = None,
 ) -> ExpertRecord:
-    """The expert chosen (and its model), its reason, and the plan inputs it came from."""
+    """The expert chosen (and its model), how it saw the frame, its reason, and the plan
+    inputs it came from (a replay plans from them again)."""
     return {
         "name": choice.expert,
+        "view": choice.view,
         "reason": choice.reason,
         "model": model_name,
         "off_nadir_deg": off_nadir_deg,
         "altitude_agl_m": altitude_agl_m,
+        "camera_q_wxyz": None if camera_to_ned is None else [float(q) for q in camera_to_ned],
+        "ground": None
+        if ground is None
+        else {
+            "raster_wh": [int(ground.raster_wh[0]), int(ground.raster_wh[1])],
+            "gsd_m_per_px": float(ground.gsd_m_per_px),
+            "near_m": float(ground.near_m),
+            "far_m": float(ground.far_m),
+            "far_limit": ground.far_limit,
+            "prescale": float(ground.prescale),
+        },
     }
 
 

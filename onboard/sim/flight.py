@@ -131,9 +131,11 @@ class ScoreSink(Sink):
         detector = self.experts.detectors[expert]
         pairs = match_pairs(processed.result, truth, detector.decoder.service_classes)
         score = self.score
-        score.matched[expert] = score.matched.get(expert, 0) + len(pairs)
-        score.found[expert] = score.found.get(expert, 0) + len(processed.result.detections)
-        score.true[expert] = score.true.get(expert, 0) + len(truth.categories)
+        # The BEV expert on the ground plane is scored apart from it on the frame.
+        route = "bev, ground plane" if processed.result.ground_view is not None else expert
+        score.matched[route] = score.matched.get(route, 0) + len(pairs)
+        score.found[route] = score.found.get(route, 0) + len(processed.result.detections)
+        score.true[route] = score.true.get(route, 0) + len(truth.categories)
         if state.off_nadir_deg() > NADIR_DEG or not pairs or processed.ground is None:
             return
         gsd = processed.result.plan.gsd_model_m_per_px

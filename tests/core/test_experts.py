@@ -1,11 +1,16 @@
-"""The expert for a frame: BEV only when looking down with a fresh altitude, with hysteresis."""
+"""The expert for a frame: BEV on the frame when looking down with a fresh altitude, BEV on
+the ground plane when oblique, the baseline near the horizon or without the state; with
+hysteresis."""
 
 from __future__ import annotations
+
+import dataclasses
 
 from onboard.config import default_config
 from onboard.core.experts import choose_expert
 
-POLICY = default_config().experts  # 15° threshold, 3° hysteresis
+POLICY = default_config().experts  # 15° threshold, 65° for the ground plane, 3° hysteresis
+WITHOUT_GROUND = dataclasses.replace(POLICY, ground_plane=False)
 
 
 def test_nadir_frames_with_an_altitude_go_to_the_bev_expert() -> None:
@@ -14,8 +19,25 @@ def test_nadir_frames_with_an_altitude_go_to_the_bev_expert() -> None:
     assert "2.0°" in choice.reason
 
 
+def test_oblique_frames_go_to_the_ground_plane_up_to_its_limit() -> None:
+    oblique = choose_expert(40.0, 50.0, None, POLICY)
+    assert (oblique.expert, oblique.view, oblique.route) == ("bev", "ground", "ground")
+    assert "40.0° > 15°, ≤ 65°: the ground plane" in oblique.reason
+    horizon = choose_expert(70.0, 50.0, None, POLICY)
+    assert (horizon.expert, horizon.view, horizon.reason) == (
+        "baseline",
+        "frame",
+        "off-nadir 70.0° > 65°",
+    )
+    # The ground plane's own hysteresis: it keeps an oblique frame until 68°.
+    assert choose_expert(67.0, 50.0, "ground", POLICY).view == "ground"
+    assert choose_expert(67.0, 50.0, "baseline", POLICY).expert == "baseline"
+    # Off, every oblique frame goes to the baseline, as before the ground plane.
+    assert choose_expert(40.0, 50.0, None, WITHOUT_GROUND).expert == "baseline"
+
+
 def test_oblique_or_unknown_goes_to_the_baseline() -> None:
-    assert choose_expert(40.0, 50.0, None, POLICY).expert == "baseline"
+    assert choose_expert(40.0, 50.0, None, WITHOUT_GROUND).expert == "baseline"
     unknown = choose_expert(None, 50.0, None, POLICY)
     assert (unknown.expert, unknown.reason) == ("baseline", "camera attitude unknown")
     stale = choose_expert(0.0, None, "bev", POLICY)
@@ -26,10 +48,11 @@ def test_hysteresis_keeps_the_expert_across_the_threshold() -> None:
     angles = [10.0, 16.0, 17.9, 18.5, 16.0, 14.9]
     previous, chosen = None, []
     for angle in angles:
-        previous = choose_expert(angle, 50.0, previous, POLICY).expert
+        choice = choose_expert(angle, 50.0, previous, POLICY)
+        previous = choice.route
         chosen.append(previous)
-    # Leaves BEV only beyond 18°, comes back only at or below 15°.
-    assert chosen == ["bev", "bev", "bev", "baseline", "baseline", "bev"]
+    # Leaves the frame only beyond 18°, comes back only at or below 15°.
+    assert chosen == ["bev", "bev", "bev", "ground", "ground", "bev"]
 
 
 def test_on_the_ground_or_landing_goes_to_the_baseline() -> None:

@@ -35,7 +35,7 @@ def attitude(pitch_deg: float, yaw_deg: float = 0.0, roll_deg: float = 0.0) -> t
 def view(
     pitch_deg: float, altitude_m: float = 60.0, yaw_deg: float = 0.0, **limits: float
 ) -> GroundView:
-    bounds = {"max_range_m": 400.0, "max_stretch": 2.0, "max_px": 4e6, "max_side": 4096}
+    bounds = {"max_range_m": 400.0, "max_stretch": 2.0, "max_px": 4e6, "max_w": 4096, "max_h": 4096}
     bounds.update(limits)
     found, why = plan_ground_view(
         INTRINSICS,
@@ -45,7 +45,7 @@ def view(
         bounds["max_range_m"],
         bounds["max_stretch"],
         int(bounds["max_px"]),
-        int(bounds["max_side"]),
+        (int(bounds["max_w"]), int(bounds["max_h"])),
     )
     assert found is not None, why
     return found
@@ -144,20 +144,25 @@ def test_the_raster_is_bounded_by_range_stretch_and_pixels() -> None:
     ranged = view(-20.0, altitude_m=60.0, max_range_m=100.0, max_stretch=100.0)
     assert ranged.far_limit == "range"
     assert ranged.far_m <= 100.0
-    small = view(-45.0, max_px=200_000, max_side=600)
+    small = view(-45.0, max_px=200_000, max_w=600, max_h=300)
     width, height = small.raster_wh
     assert small.far_limit == "pixels"
     assert width * height <= 200_000
-    assert max(width, height) <= 600
+    assert width <= 600
+    assert height <= 300
     # The frame finer than the raster everywhere in it is shrunk first (no aliasing).
     assert 0.0 < small.prescale < 1.0
 
 
 def test_no_ground_no_raster() -> None:
-    found, why = plan_ground_view(INTRINSICS, attitude(20.0), 60.0, GSD, 400.0, 2.0, 10**6, 2048)
+    found, why = plan_ground_view(
+        INTRINSICS, attitude(20.0), 60.0, GSD, 400.0, 2.0, 10**6, (2048, 2048)
+    )
     assert found is None
     assert "no ground in view" in why
-    found, why = plan_ground_view(INTRINSICS, attitude(-45.0), 0.0, GSD, 400.0, 2.0, 10**6, 2048)
+    found, why = plan_ground_view(
+        INTRINSICS, attitude(-45.0), 0.0, GSD, 400.0, 2.0, 10**6, (2048, 2048)
+    )
     assert found is None
     assert "not above the ground" in why
 
