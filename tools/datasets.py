@@ -30,6 +30,16 @@ Where each format is specified:
   quadrilateral). The box is the quadrilateral's bounds; the GSD becomes the
   image's ``gsd_m_per_px``, its scale (the BEV expert resizes by it).
 - **COCO** — cocodataset.org/#format-data; extra image keys pass through.
+- **YOLO txt** (darknet, Ultralytics; what people label their own footage with in
+  labelImg, CVAT, Roboflow): every image under ``root`` (or ``root/images``) with a
+  ``.txt`` of the same stem beside it or in the parallel ``labels`` folder, a line per
+  box ``class cx cy w h``, normalised to the image; an image without one holds no
+  labelled object. Class names from ``--names FILE``, else ``root``'s ``*.names``,
+  ``classes.txt`` or ``data.yaml`` (its ``names:`` list or mapping).
+- **Pascal VOC** (the VOC devkit's XML, labelImg's default): one ``.xml`` per image
+  (``root/Annotations`` or beside the images), ``<filename>``, ``<size>`` and per
+  ``<object>`` its ``<name>`` and ``<bndbox>`` (``xmin ymin xmax ymax``, 1-based
+  pixels); ``difficult`` objects are kept out of the truth, as VOC's evaluation does.
 
 :data:`TO_SERVICE` maps each format's category names to the service's
 classes (car, van, truck with buses, person), for evaluating our experts.
@@ -76,6 +86,7 @@ TO_SERVICE = {
     "person": "person",
     "small-vehicle": "car",
     "large-vehicle": "truck",
+    "minibus": "van",
 }
 UAVDT_FLAGS = (
     "daylight",
@@ -306,8 +317,200 @@ def read_dota(root: Path) -> Dataset:
     }
 
 
-def read_any(format_name: str, root: Path, gt_root: Optional[Path] = None) -> Dataset:
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
+
+
+def _image_files(root: Path) -> List[Path]:
+    folder = root / "images" if (root / "images").is_dir() else root
+    return sorted(
+        p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+    )
+
+
+def _add_image(images: List[Dict[str, Any]], path: Path, root: Path) -> Tuple[int, int, int]:
+    """Append an image (its size read from the file) to ``images``: its id and size."""
+    width, height = _image_size(path)
+    image_id = len(images) + 1
+    images.append(
+        {"id": image_id, "file_name": str(path.relative_to(root)), "width": width, "height": height}
+    )
+    return image_id, width, height
+
+
+def yolo_names(root: Path, names: Optional[Path] = None) -> List[str]:
+    """The class names of a YOLO set: ``names``, else the set's own file (one a line, or
+    data.yaml's ``names``)."""
+    candidates = (
+        [names]
+        if names is not None
+        else [
+            *sorted(root.glob("*.names")),
+            root / "classes.txt",
+            root / "data.yaml",
+        ]
+    )
+    for path in candidates:
+        if path is None or not path.is_file():
+            if names is not None:
+                raise DatasetError(f"{names}: no such names file")
+            continue
+        text = path.read_text(encoding="utf-8", errors="replace")
+        if path.suffix in (".yaml", ".yml"):
+            return _yaml_names(path, text)
+        return [line.strip() for line in text.splitlines() if line.strip()]
+    raise DatasetError(
+        f"{root}: no class names (give --names FILE, or put a .names, classes.txt or "
+        "data.yaml beside the images)"
+    )
+
+
+def _yaml_names(path: Path, text: str) -> List[str]:
+    """data.yaml's ``names``: a flow list ``[a, b]``, a block list or a block mapping
+    ``0: a`` (without a YAML library: only these three shapes)."""
+    lines = text.splitlines()
+    for index, line in enumerate(lines):
+        if not line.startswith("names:"):
+            continue
+        rest = line[len("names:") :].strip()
+        if rest.startswith("["):
+            return [n.strip().strip("'\"") for n in rest.strip("[]").split(",") if n.strip()]
+        found: List[str] = []
+        for item in lines[index + 1 :]:
+            stripped = item.strip()
+            if not item.startswith((" ", "\t")) or not stripped:
+                break
+            value = stripped[1:] if stripped.startswith("-") else stripped.partition(":")[2]
+            found.append(value.strip().strip("'\""))
+        if found:
+            return found
+    raise DatasetError(f"{path}: no names list in it")
+
+
+def read_yolo(root: Path, names: Optional[Path] = None) -> Dataset:
+    """A YOLO txt set (see the module's docstring)."""
+    classes = yolo_names(root, names)
+    images: List[Dict[str, Any]] = []
+    annotations: List[Dict[str, Any]] = []
+    for path in _image_files(root):
+        labels = path.with_suffix(".txt")
+        if not labels.is_file() and "images" in path.parts:
+            parts = list(path.parts)
+            parts[len(parts) - 1 - parts[::-1].index("images")] = "labels"
+            labels = Path(*parts).with_suffix(".txt")
+        image_id, width, height = _add_image(images, path, root)
+        if not labels.is_file():
+            continue
+        for line_no, line in enumerate(labels.read_text(errors="replace").splitlines(), 1):
+            fields = line.split()
+            if not fields:
+                continue
+            if len(fields) < 5:
+                raise DatasetError(f"{labels}:{line_no}: expected class cx cy w h, got {line!r}")
+            try:
+                klass = int(fields[0])
+                cx, cy, w, h = (float(f) for f in fields[1:5])
+            except ValueError:
+                raise DatasetError(f"{labels}:{line_no}: not a number in {line!r}") from None
+            if not 0 <= klass < len(classes):
+                raise DatasetError(
+                    f"{labels}:{line_no}: class {klass} has no name ({len(classes)} names)"
+                )
+            if not all(0.0 <= v <= 1.0 for v in (cx, cy, w, h)):
+                raise DatasetError(f"{labels}:{line_no}: values outside [0, 1] in {line!r}")
+            annotations.append(
+                _annotation(
+                    len(annotations) + 1,
+                    image_id,
+                    klass,
+                    (cx - w / 2) * width,
+                    (cy - h / 2) * height,
+                    w * width,
+                    h * height,
+                )
+            )
+    if not images:
+        raise DatasetError(f"{root}: no images ({', '.join(IMAGE_SUFFIXES)})")
+    return {
+        "images": images,
+        "annotations": annotations,
+        "categories": [{"id": i, "name": n} for i, n in enumerate(classes)],
+    }
+
+
+def read_voc(root: Path) -> Dataset:
+    """A Pascal VOC set (see the module's docstring)."""
+    import xml.etree.ElementTree as ElementTree  # lazy: VOC only
+
+    folder = root / "Annotations" if (root / "Annotations").is_dir() else root
+    pictures = {p.name: p for p in _image_files(root)}
+    if (root / "JPEGImages").is_dir():
+        pictures.update({p.name: p for p in _image_files(root / "JPEGImages")})
+    names: Dict[str, int] = {}
+    images: List[Dict[str, Any]] = []
+    annotations: List[Dict[str, Any]] = []
+    for xml in sorted(folder.glob("*.xml")):
+        try:
+            tree = ElementTree.parse(xml).getroot()
+        except ElementTree.ParseError as error:
+            raise DatasetError(f"{xml}: not XML ({error})") from None
+        filename = (tree.findtext("filename") or "").strip()
+        path = pictures.get(filename) or next(
+            (p for n, p in pictures.items() if Path(n).stem == xml.stem), None
+        )
+        if path is None:
+            raise DatasetError(f"{xml}: its image {filename or xml.stem!r} is not in {root}")
+        image_id, width, height = _add_image(images, path, root)
+        for index, item in enumerate(tree.findall("object"), 1):
+            name = (item.findtext("name") or "").strip()
+            box = item.find("bndbox")
+            if not name or box is None:
+                raise DatasetError(f"{xml}: object {index} has no name or no bndbox")
+            if (item.findtext("difficult") or "0").strip() == "1":
+                continue
+            try:
+                x0, y0, x1, y1 = (
+                    float(box.findtext(k) or "") for k in ("xmin", "ymin", "xmax", "ymax")
+                )
+            except ValueError:
+                raise DatasetError(
+                    f"{xml}: object {index} ({name}): bndbox is not four numbers"
+                ) from None
+            if not (x1 > x0 and y1 > y0):
+                raise DatasetError(f"{xml}: object {index} ({name}): an empty bndbox")
+            if x0 < 0 or y0 < 0 or x1 > width + 1 or y1 > height + 1:
+                raise DatasetError(
+                    f"{xml}: object {index} ({name}): bndbox outside the {width} × {height} image"
+                )
+            category = names.setdefault(name, len(names))
+            # VOC's pixels are 1-based: xmin 1 is the first column's left edge.
+            annotations.append(
+                _annotation(
+                    len(annotations) + 1,
+                    image_id,
+                    category,
+                    x0 - 1,
+                    y0 - 1,
+                    x1 - x0 + 1,
+                    y1 - y0 + 1,
+                )
+            )
+    if not images:
+        raise DatasetError(f"{folder}: no .xml annotations")
+    return {
+        "images": images,
+        "annotations": annotations,
+        "categories": [{"id": i, "name": n} for n, i in names.items()],
+    }
+
+
+def read_any(
+    format_name: str, root: Path, gt_root: Optional[Path] = None, names: Optional[Path] = None
+) -> Dataset:
     """One of the formats above, by name."""
+    if format_name == "yolo":
+        return read_yolo(root, names)
+    if format_name == "voc":
+        return read_voc(root)
     if format_name == "visdrone":
         return read_visdrone(root)
     if format_name == "uavdt":
@@ -319,7 +522,7 @@ def read_any(format_name: str, root: Path, gt_root: Optional[Path] = None) -> Da
     raise DatasetError(f"unknown format {format_name!r}; expected one of {FORMATS}")
 
 
-FORMATS = ("visdrone", "uavdt", "dota", "coco")
+FORMATS = ("visdrone", "uavdt", "dota", "coco", "yolo", "voc")
 
 
 def to_service_classes(dataset: Dataset, classes: Sequence[str]) -> Dataset:

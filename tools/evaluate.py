@@ -1,8 +1,15 @@
 """COCO-standard evaluation, overall and per altitude bin, with the paper's plots.
 
     python3 tools/dev.py tool evaluate --dataset annotations.json --predictions P.json [--out DIR]
-    python3 tools/dev.py tool evaluate --format visdrone|uavdt|dota|coco --root DIR
-        [--expert bev|baseline | --model F] [--config onboard.toml] [--out DIR]
+    python3 tools/dev.py tool evaluate --format visdrone|uavdt|dota|coco|yolo|voc --root DIR
+        [--expert auto|bev|baseline] [--model F] [--config onboard.toml] [--out DIR]
+        [--names FILE] [--sidecar FILE.json] [--gsd-m G | --altitude-m A]
+        [--off-nadir-deg D] [--draw DIR] [--per-image]
+
+The shared real set (../shared/realdata, evaluation only):
+
+    python3 tools/dev.py tool evaluate --format yolo --root ../shared/realdata/images/jekhor \
+        --sidecar tools/real_sets/jekhor.json --expert auto
 
 The second form judges a model on labelled imagery you have: it reads the
 dataset (:mod:`tools.datasets`), maps its categories to the service's
@@ -13,6 +20,21 @@ cars), runs every image through the service's own path
 ``[camera]`` sees that GSD), else a pseudo-altitude — and scores the boxes.
 Images without a scale cannot be resized for the BEV expert and are
 counted and left out (the baseline takes them all).
+
+With ``--expert auto`` every image takes the service's own route from its pose
+(:func:`onboard.pipeline.detect_still`, as ``onboard detect`` does): the BEV
+expert on the frame at nadir, on the ground plane when oblique, the baseline
+near the horizon or without a pose. An image's pose comes from, first to last:
+its ``--sidecar`` entry (a JSON ``{"images": {"<file name>": {"gsd_m_per_px" |
+"altitude_agl_m", "off_nadir_deg" | "gimbal_pitch_deg", "complete"}}}``),
+the flags, the dataset's own fields, the photo's EXIF/XMP (DJI's height,
+gimbal pitch, focal length, camera model). Per image and per set it prints
+class-agnostic vehicle recall and precision at the service's score threshold
+(IoU 0.5, a detection matched once) and COCOeval's AP50 of "a vehicle";
+``"complete": false`` marks labels that leave vehicles out (only moving traffic
+labelled): their precision is not a precision, and is shown as "—". ``--draw
+DIR`` writes each image with the truth matched (green), the truth missed
+(yellow), the boxes matched (blue) and the false boxes (red).
 
 AP50, AP70 and COCO mAP (AP at IoU 0.50:0.95) come from pycocotools' COCOeval,
 the reference implementation: nothing here computes an AP of its own; AP70
@@ -409,6 +431,237 @@ def evaluate_on(args: argparse.Namespace) -> int:
     return 0
 
 
+@dataclasses.dataclass(frozen=True)
+class StillScore:
+    """One image judged: the route it took, its truth, its boxes, what matched."""
+
+    name: str
+    route: str
+    pose: str
+    truth: int
+    boxes: int
+    matched: int
+    complete: bool
+    megapixels: float
+    ms: float
+    off_nadir_deg: float
+
+
+def _sidecar(path: Optional[Path]) -> Dict[str, Dict[str, Any]]:
+    if path is None:
+        return {}
+    data = _load(path, "sidecar")
+    images = data.get("images") if isinstance(data, dict) else None
+    if not isinstance(images, dict) or not all(isinstance(v, dict) for v in images.values()):
+        raise EvaluationError(f'{path}: a sidecar is {{"images": {{name: {{...}}}}}}')
+    return images
+
+
+def still_pose(
+    image: Dict[str, Any], entry: Dict[str, Any], path: Path, args: Any, config: Config
+) -> Any:
+    """An image's pose: its sidecar entry, the flags, the dataset's fields, its EXIF/XMP."""
+    from onboard.core.photo_meta import photo_metadata, photo_pose
+    from onboard.images import read_head
+
+    def first(*values: Any) -> Optional[float]:
+        return next((float(v) for v in values if v is not None), None)
+
+    gsd = first(entry.get("gsd_m_per_px"), args.gsd_m)
+    altitude = first(entry.get("altitude_agl_m"), args.altitude_m)
+    if gsd is None and altitude is None:
+        altitude = first(image.get("altitude_agl_m"))
+        gsd = None if altitude is not None else first(image.get("gsd_m_per_px"))
+    pitch = first(entry.get("gimbal_pitch_deg"), image.get("gimbal_pitch_deg"))
+    off_nadir = first(
+        entry.get("off_nadir_deg"),
+        args.off_nadir_deg,
+        None if pitch is None else abs(90.0 + pitch),
+        image.get("off_nadir_deg"),
+    )
+    camera = config.camera
+    if isinstance(image.get("camera"), dict):  # our synthetic sets say their camera
+        known = {k: v for k, v in image["camera"].items() if hasattr(camera, k)}
+        camera = dataclasses.replace(camera, **known)
+    wh = (int(image["width"]), int(image["height"]))
+    return photo_pose(photo_metadata(read_head(str(path))), camera, wh, altitude, gsd, off_nadir)
+
+
+def evaluate_stills(args: argparse.Namespace) -> int:
+    """Each image through the service's route (or the expert named), judged one by one."""
+    import cv2
+
+    from onboard.config import load_config
+    from onboard.core.boxes import match_boxes
+    from onboard.core.experts import ExpertChoice, choose_expert
+    from onboard.errors import OnboardError
+    from onboard.pipeline import Detector, detect_still, open_expert
+    from tools.datasets import DatasetError, read_any, to_service_classes
+
+    detectors: Dict[str, Detector] = {}
+    try:
+        config = load_config(args.config) if args.config else default_config()
+        service_threshold = config.detector.score_threshold
+        config = dataclasses.replace(
+            config,
+            detector=dataclasses.replace(config.detector, score_threshold=AP_SCORE_THRESHOLD),
+        )
+
+        def detector_for(expert: str) -> Detector:
+            if expert not in detectors:
+                detectors[expert] = open_expert(expert, config, args.model)
+            return detectors[expert]
+
+        classes = list(detector_for("bev").decoder.service_classes)
+        dataset = to_service_classes(read_any(args.format, args.root, names=args.names), classes)
+        sidecar = _sidecar(args.sidecar)
+        root = args.root.parent if args.format == "coco" else args.root
+        vehicle_ids = {i + 1 for i, n in enumerate(classes) if n in VEHICLE_CLASSES}
+        results: List[Dict[str, Any]] = []
+        scores: List[StillScore] = []
+        if args.draw:
+            args.draw.mkdir(parents=True, exist_ok=True)
+        for image in dataset["images"]:
+            path = root / image["file_name"]
+            entry = sidecar.get(Path(image["file_name"]).name, {})
+            frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if frame is None:
+                raise EvaluationError(f"{path}: not a readable image")
+            pose = still_pose(image, entry, path, args, config)
+            auto = choose_expert(pose.off_nadir_deg, pose.altitude_agl_m, None, config.experts)
+            if args.expert == "auto" or (args.expert == "bev" and auto.view == "ground"):
+                choice = (
+                    auto if args.expert == "auto" else ExpertChoice("bev", "--expert", "ground")
+                )
+            else:
+                choice = ExpertChoice(args.expert, "--expert")
+            if choice.expert == "bev" and pose.altitude_agl_m is None:
+                choice = ExpertChoice("baseline", "no altitude or GSD")
+            choice, found = detect_still(detector_for, frame, pose, choice, config)
+            results += coco_results(image["id"], found.detections)
+            names = detector_for(choice.expert).decoder.service_classes
+            vehicles = [
+                k
+                for k, c in enumerate(found.detections.classes)
+                if names[int(c)] in VEHICLE_CLASSES
+                and found.detections.scores[k] >= service_threshold
+            ]
+            boxes = found.detections.boxes_xyxy[vehicles]
+            truth = np.array(
+                [
+                    [x, y, x + w, y + h]
+                    for a in dataset["annotations"]
+                    if a["image_id"] == image["id"] and a["category_id"] in vehicle_ids
+                    for x, y, w, h in [a["bbox"]]
+                ],
+                dtype=np.float64,
+            ).reshape(-1, 4)
+            pairs = match_boxes(
+                boxes,
+                found.detections.scores[vehicles],
+                ["v"] * len(boxes),
+                truth,
+                ["v"] * len(truth),
+            )
+            route = "ground" if found.ground_view is not None else choice.expert
+            scores.append(
+                StillScore(
+                    Path(image["file_name"]).name,
+                    route,
+                    pose.said,
+                    len(truth),
+                    len(boxes),
+                    len(pairs),
+                    bool(entry.get("complete", True)),
+                    frame.shape[0] * frame.shape[1] / 1e6,
+                    found.times.total_ns / 1e6,
+                    pose.off_nadir_deg,
+                )
+            )
+            if args.draw:
+                draw_judged(
+                    cv2,
+                    frame,
+                    truth,
+                    boxes,
+                    pairs,
+                    args.draw / f"{Path(image['file_name']).stem}.png",
+                )
+    except (DatasetError, EvaluationError, OnboardError) as error:
+        print(f"evaluate: {error}", file=sys.stderr)
+        return 2
+    print_stills(dataset, results, scores, detectors, args)
+    return 0
+
+
+def draw_judged(cv2: Any, frame: Any, truth: Any, boxes: Any, pairs: Any, out: Path) -> None:
+    """Truth matched green, truth missed yellow, boxes matched blue, false boxes red."""
+    matched_boxes = {a for a, _ in pairs}
+    matched_truth = {b for _, b in pairs}
+    for k, box in enumerate(truth):
+        colour = (0, 200, 0) if k in matched_truth else (0, 220, 255)
+        cv2.rectangle(frame, (int(box[0]), int(box[1])), (int(box[2]), int(box[3])), colour, 3)
+    for k, box in enumerate(boxes):
+        colour = (255, 90, 0) if k in matched_boxes else (0, 0, 255)
+        cv2.rectangle(frame, (int(box[0]), int(box[1])), (int(box[2]), int(box[3])), colour, 1)
+    if not cv2.imwrite(str(out), frame):
+        raise EvaluationError(f"{out}: cannot write the image")
+
+
+def _ratio(a: int, b: int) -> str:
+    return "   —" if b == 0 else f"{a / b:4.2f}"
+
+
+def print_stills(
+    dataset: Dict[str, Any],
+    results: List[Dict[str, Any]],
+    scores: List[StillScore],
+    detectors: Dict[str, Any],
+    args: argparse.Namespace,
+) -> None:
+    """The table: per image, then the set (complete labels only for precision), by route."""
+    models = ", ".join(f"{k} {d.spec.name}" for k, d in sorted(detectors.items()))
+    print(f"evaluate: {len(scores)} images of {args.root} ({models})")
+    print("vehicles, class-agnostic, IoU 0.5; recall and precision at the service's threshold")
+    print(
+        f"{'image':<28} {'route':<8} {'angle':>5} {'truth':>5} {'boxes':>5} {'found':>5} "
+        f"{'recall':>6} {'prec.':>6} {'AP50':>6} {'ms':>7}"
+    )
+    for k, score in enumerate(scores):
+        ap = vehicle_scores(dataset, results, [dataset["images"][k]["id"]])["AP50"]
+        precision = _ratio(score.matched, score.boxes) if score.complete else "   —"
+        print(
+            f"{score.name[:28]:<28} {score.route:<8} {score.off_nadir_deg:5.1f} {score.truth:5d} "
+            f"{score.boxes:5d} {score.matched:5d} {_ratio(score.matched, score.truth):>6} "
+            f"{precision:>6} {_format(ap):>6} {score.ms:7.1f}"
+        )
+    for low in range(0, 90, 15):
+        binned = [s for s in scores if low <= s.off_nadir_deg < low + 15 and s.truth]
+        if binned and len(binned) < len(scores):
+            found, truth = sum(s.matched for s in binned), sum(s.truth for s in binned)
+            print(
+                f"off-nadir {low:2d}–{low + 15:2d}°: {len(binned)} images, truth {truth}, "
+                f"recall {_ratio(found, truth)}"
+            )
+    for route in [*sorted({s.route for s in scores}), "all"]:
+        chosen = [s for s in scores if route in ("all", s.route)]
+        complete = [s for s in chosen if s.complete]
+        empty = [s for s in complete if s.truth == 0]
+        ids = [dataset["images"][k]["id"] for k, s in enumerate(scores) if s in chosen]
+        ap = vehicle_scores(dataset, results, ids)["AP50"]
+        line = (
+            f"set {route:<8}: {len(chosen)} images, truth {sum(s.truth for s in chosen)}, "
+            f"recall {_ratio(sum(s.matched for s in chosen), sum(s.truth for s in chosen))}, "
+            f"precision {_ratio(sum(s.matched for s in complete), sum(s.boxes for s in complete))} "
+            f"({len(complete)} with complete labels), AP50 {_format(ap).strip()}, "
+            f"{sum(s.ms for s in chosen) / max(1, len(chosen)):.0f} ms an image"
+        )
+        if empty:
+            megapixels = sum(s.megapixels for s in empty)
+            line += f"; vehicle-free: {sum(s.boxes for s in empty) / megapixels:.2f} false a MP"
+        print(line)
+
+
 def _format(value: float) -> str:
     return "   —" if value != value else f"{100 * value:5.1f}"
 
@@ -419,15 +672,35 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--predictions", type=Path, help="COCO results")
     parser.add_argument("--out", type=Path, help="folder for the plots and results.json")
     parser.add_argument("--times", type=Path, help="JSON {input side px: inference ms}")
-    parser.add_argument("--format", choices=("visdrone", "uavdt", "dota", "coco"))
+    parser.add_argument("--format", choices=("visdrone", "uavdt", "dota", "coco", "yolo", "voc"))
+    parser.add_argument("--names", type=Path, help="YOLO: the class names file")
+    parser.add_argument("--sidecar", type=Path, help="JSON: each image's GSD or altitude, pose")
+    parser.add_argument("--gsd-m", type=float, help="every image's GSD (m/px)")
+    parser.add_argument("--altitude-m", type=float, help="every image's altitude above ground")
+    parser.add_argument("--off-nadir-deg", type=float, help="every image's camera axis angle")
+    parser.add_argument("--draw", type=Path, help="folder for each image drawn with its boxes")
+    parser.add_argument(
+        "--per-image",
+        action="store_true",
+        help="judge image by image (implied by yolo, voc, auto, --draw and --sidecar)",
+    )
     parser.add_argument("--root", type=Path, help="the dataset (a COCO file for --format coco)")
-    parser.add_argument("--expert", choices=("bev", "baseline"), default="bev")
+    parser.add_argument(
+        "--expert",
+        choices=("auto", "bev", "baseline"),
+        default="bev",
+        help="auto: the service's route per image from its pose; bev: on the ground plane "
+        "where oblique",
+    )
     parser.add_argument("--model", help="an ONNX model of your own for the expert")
     parser.add_argument("--config", help="a configuration ([camera], [detector] thresholds)")
     args = parser.parse_args(argv)
     if args.format or args.root:
         if not (args.format and args.root):
             parser.error("--format and --root go together")
+        stills = args.per_image or args.format in ("yolo", "voc")
+        if stills or args.expert == "auto" or args.draw or args.sidecar:
+            return evaluate_stills(args)
         return evaluate_on(args)
     if not (args.dataset and args.predictions):
         parser.error("give --dataset and --predictions, or --format and --root")

@@ -22,6 +22,8 @@ from tools.datasets import (
     read_coco,
     read_uavdt,
     read_visdrone,
+    read_voc,
+    read_yolo,
 )
 
 DEFAULTS = default_config()
@@ -278,3 +280,74 @@ def test_the_lowest_share_of_the_altitude_range() -> None:
     assert len(below_altitude_fraction(images, 1.0)) == 6
     with pytest.raises(ValueError, match="within"):
         below_altitude_fraction(images, 0.0)
+
+
+def test_yolo_labels_beside_or_in_a_labels_folder_with_their_names(tmp_path: Path) -> None:
+    # Ultralytics' layout: images/ and labels/ side by side, names in data.yaml.
+    write_image(tmp_path / "images" / "a.jpg", 200, 100)
+    write_image(tmp_path / "images" / "empty.png", 200, 100)  # no label file: background
+    (tmp_path / "labels").mkdir()
+    (tmp_path / "labels" / "a.txt").write_text("1 0.5 0.5 0.1 0.2\n\n0 0.25 0.75 0.05 0.1\n")
+    (tmp_path / "data.yaml").write_text("path: .\nnames:\n  0: car\n  1: bus\n")
+    data = read_yolo(tmp_path)
+    assert [i["file_name"] for i in data["images"]] == ["images/a.jpg", "images/empty.png"]
+    assert [c["name"] for c in data["categories"]] == ["car", "bus"]
+    boxes = [(a["category_id"], a["bbox"]) for a in data["annotations"]]
+    assert boxes == [(1, [90.0, 40.0, 20.0, 20.0]), (0, [45.0, 70.0, 10.0, 10.0])]
+    # darknet's layout: the .txt beside the image, names one a line.
+    flat = tmp_path / "flat"
+    write_image(flat / "b.jpg", 100, 100)
+    (flat / "b.txt").write_text("0 0.5 0.5 0.2 0.2\n")
+    (flat / "obj.names").write_text("car\n")
+    assert read_yolo(flat)["annotations"][0]["bbox"] == [40.0, 40.0, 20.0, 20.0]
+    (flat / "flow.yaml").write_text("names: [car, 'bus']\n")
+    assert [c["name"] for c in read_yolo(flat, flat / "flow.yaml")["categories"]] == ["car", "bus"]
+
+
+@pytest.mark.parametrize(
+    ("line", "problem"),
+    [
+        ("0 0.5 0.5", "expected class cx cy w h"),
+        ("x 0.5 0.5 0.1 0.1", "not a number"),
+        ("7 0.5 0.5 0.1 0.1", "class 7 has no name"),
+        ("0 1.5 0.5 0.1 0.1", "outside [0, 1]"),
+    ],
+)
+def test_a_broken_yolo_line_names_file_and_line(tmp_path: Path, line: str, problem: str) -> None:
+    write_image(tmp_path / "a.jpg")
+    (tmp_path / "a.txt").write_text("0 0.5 0.5 0.1 0.1\n" + line + "\n")
+    (tmp_path / "classes.txt").write_text("car\n")
+    with pytest.raises(DatasetError, match=r"a\.txt:2: .*") as raised:
+        read_yolo(tmp_path)
+    assert problem in str(raised.value)
+    (tmp_path / "classes.txt").unlink()
+    with pytest.raises(DatasetError, match="no class names"):
+        read_yolo(tmp_path)
+
+
+VOC = """<annotation><filename>{name}</filename><size><width>96</width><height>54</height></size>
+<object><name>car</name><difficult>0</difficult>
+<bndbox><xmin>11</xmin><ymin>21</ymin><xmax>30</xmax><ymax>30</ymax></bndbox></object>
+<object><name>bus</name><difficult>1</difficult>
+<bndbox><xmin>1</xmin><ymin>1</ymin><xmax>5</xmax><ymax>5</ymax></bndbox></object>
+<object><name>person</name>
+<bndbox><xmin>41</xmin><ymin>11</ymin><xmax>44</xmax><ymax>20</ymax></bndbox></object>
+</annotation>"""
+
+
+def test_pascal_voc_xml_with_its_one_based_pixels_and_difficult_objects(tmp_path: Path) -> None:
+    write_image(tmp_path / "JPEGImages" / "000001.jpg", 96, 54)
+    (tmp_path / "Annotations").mkdir()
+    (tmp_path / "Annotations" / "000001.xml").write_text(VOC.format(name="000001.jpg"))
+    data = read_voc(tmp_path)
+    assert data["images"][0]["file_name"] == "JPEGImages/000001.jpg"
+    names = {c["id"]: c["name"] for c in data["categories"]}
+    boxes = [(names[a["category_id"]], a["bbox"]) for a in data["annotations"]]
+    # xmin 11 is the 11th column: 10 in pixels from 0; the difficult bus is left out.
+    assert boxes == [("car", [10.0, 20.0, 20.0, 10.0]), ("person", [40.0, 10.0, 4.0, 10.0])]
+    (tmp_path / "Annotations" / "000002.xml").write_text(VOC.format(name="missing.jpg"))
+    with pytest.raises(DatasetError, match=r"000002\.xml: its image 'missing\.jpg' is not in"):
+        read_voc(tmp_path)
+    (tmp_path / "Annotations" / "000002.xml").write_text("<annotation><filename>")
+    with pytest.raises(DatasetError, match=r"000002\.xml: not XML"):
+        read_voc(tmp_path)

@@ -231,3 +231,107 @@ def test_a_vehicle_named_wrongly_is_found_as_a_vehicle_and_scored_by_its_size() 
     assert math.isnan(by_size["≥ 96 px"])  # none that large
     nothing = vehicle_scores(truth, [predictions[2]])  # only the person: no vehicle predicted
     assert math.isnan(nothing["AP50"])
+
+
+def _table(printed: str) -> Dict[str, List[str]]:
+    """The per-image rows of the stills table, by image name."""
+    rows = {}
+    for line in printed.splitlines():
+        fields = line.split()
+        if len(fields) == 10 and fields[0].endswith((".jpg", ".png", ".JPG")):
+            rows[fields[0]] = fields
+    return rows
+
+
+def test_a_users_yolo_labels_judged_image_by_image_and_drawn(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Our synthetic frames relabelled as a user's YOLO set: recall, precision and AP50 per
+    image and per set, the scale from a sidecar, every image drawn."""
+    from tools.make_dataset import make
+
+    made = make(
+        tmp_path / "synth",
+        3,
+        seed=11,
+        oblique_fraction=0.0,
+        splits=(0.0, 0.0, 1.0),
+        frame_wh=(640, 360),
+        progress=False,
+    )
+    yolo = tmp_path / "yolo"
+    yolo.mkdir()
+    names = {1: "car", 2: "van", 3: "bus", 4: "person"}
+    (yolo / "classes.txt").write_text("\n".join(names.values()) + "\n")
+    sidecar: Dict[str, Any] = {"images": {}}
+    for image in made["images"]:
+        stem = f"img{image['id']}"
+        cv2.imwrite(
+            str(yolo / f"{stem}.png"), cv2.imread(str(tmp_path / "synth" / image["file_name"]))
+        )
+        lines = []
+        for a in made["annotations"]:
+            if a["image_id"] == image["id"]:
+                x, y, w, h = a["bbox"]
+                centre = f"{(x + w / 2) / 640} {(y + h / 2) / 360}"
+                lines.append(f"{a['category_id'] - 1} {centre} {w / 640} {h / 360}")
+        (yolo / f"{stem}.txt").write_text("\n".join(lines) + "\n")
+        sidecar["images"][f"{stem}.png"] = {"gsd_m_per_px": image["gsd_m_per_px"]}
+    (tmp_path / "sidecar.json").write_text(json.dumps(sidecar))
+    drawn = tmp_path / "drawn"
+    args = ["--format", "yolo", "--root", str(yolo), "--sidecar", str(tmp_path / "sidecar.json")]
+    assert main([*args, "--expert", "auto", "--draw", str(drawn)]) == 0
+    printed = capsys.readouterr().out
+    rows = _table(printed)
+    assert sorted(rows) == ["img1.png", "img2.png", "img3.png"]
+    vehicles = {1, 2, 3}
+    for image in made["images"]:
+        _, route, _, truth, boxes, found, recall = rows[f"img{image['id']}.png"][:7]
+        assert route == "bev"  # nadir with a GSD: the BEV expert on the frame
+        labelled = sum(
+            1
+            for a in made["annotations"]
+            if a["image_id"] == image["id"] and a["category_id"] in vehicles
+        )
+        assert int(truth) == labelled
+        assert int(found) <= min(int(truth), int(boxes))
+        if int(truth):
+            assert float(recall) == pytest.approx(int(found) / int(truth), abs=0.006)
+        assert (drawn / f"img{image['id']}.png").is_file()
+    assert "set all     : 3 images" in printed
+    # Without the sidecar's scale, auto sends the frames to the baseline (no altitude).
+    assert main(["--format", "yolo", "--root", str(yolo), "--expert", "auto"]) == 0
+    assert {r[1] for r in _table(capsys.readouterr().out).values()} == {"baseline"}
+    # A sidecar that is no sidecar is one line.
+    (tmp_path / "bad.json").write_text("[1, 2]")
+    assert main([*args[:4], "--sidecar", str(tmp_path / "bad.json")]) == 2
+    assert "bad.json: a sidecar is" in capsys.readouterr().err
+
+
+def test_real_oblique_photos_go_to_the_ground_plane_and_find_more_than_the_baseline(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The three oblique DJI photos of ../shared/realdata (41°, 49°, 58° off nadir from
+    120 m, their pose from their own XMP): the ground plane finds more of their labelled
+    traffic than the baseline expert."""
+    from tests.helpers import ROOT, real_file
+
+    root = real_file("images/jekhor/DJI_0020.JPG").parent
+    sidecar = ROOT / "tools" / "real_sets" / "jekhor.json"
+    args = ["--format", "yolo", "--root", str(root), "--sidecar", str(sidecar)]
+    assert main([*args, "--expert", "auto"]) == 0
+    auto = _table(capsys.readouterr().out)
+    off = tmp_path / "off.toml"
+    off.write_text("[experts]\nground_plane = false\n")
+    assert main([*args, "--expert", "auto", "--config", str(off)]) == 0
+    baseline = _table(capsys.readouterr().out)
+    oblique = ("DJI_0019.JPG", "DJI_0020.JPG", "DJI_0031.JPG")
+    assert {auto[n][1] for n in oblique} == {"ground"}
+    assert {baseline[n][1] for n in oblique} == {"baseline"}
+    truth = sum(int(auto[n][3]) for n in oblique)
+    on_ground = sum(int(auto[n][5]) for n in oblique)
+    by_baseline = sum(int(baseline[n][5]) for n in oblique)
+    assert on_ground > by_baseline
+    assert on_ground >= 0.5 * truth  # the issue's goal: recall 0.5 on labelled traffic
+    # The labels leave parked cars out: no precision is claimed for these photos.
+    assert {auto[n][7] for n in oblique} == {"—"}
