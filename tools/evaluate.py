@@ -81,6 +81,20 @@ ALTITUDE_BINS_M: Tuple[Tuple[float, float], ...] = (
 AP_SCORE_THRESHOLD = 0.05
 
 
+def ap_config(config: Config) -> Config:
+    """``config`` as COCO's per-class AP is measured: the score threshold low (the whole
+    precision–recall curve), NMS within each class only — the service's merge across car,
+    van and truck (``[detector] merge_classes``) can only lose per-class AP, since the box
+    of the right class it suppresses under a better one of another class is gone (on our
+    synthetic test frames −1.2 AP50 over the four classes, vans −6.4, any vehicle −0.2).
+    The per-image, class-agnostic judgement (:func:`evaluate_stills`) keeps the service's
+    NMS."""
+    detector = dataclasses.replace(
+        config.detector, score_threshold=AP_SCORE_THRESHOLD, merge_classes=()
+    )
+    return dataclasses.replace(config, detector=detector)
+
+
 class EvaluationError(Exception):
     """Input the evaluation cannot use; the message names the file and the problem."""
 
@@ -389,12 +403,7 @@ def evaluate_on(args: argparse.Namespace) -> int:
     from tools.datasets import DatasetError, read_any, to_service_classes
 
     try:
-        config = load_config(args.config) if args.config else default_config()
-        # AP needs the whole precision–recall curve: low-scoring boxes are kept.
-        config = dataclasses.replace(
-            config,
-            detector=dataclasses.replace(config.detector, score_threshold=AP_SCORE_THRESHOLD),
-        )
+        config = ap_config(load_config(args.config) if args.config else default_config())
         detector = open_expert(args.expert, config, args.model, None)
         classes = [detector.decoder.mapped_name(i) for i in range(len(detector.spec.classes))]
         dataset = to_service_classes(read_any(args.format, args.root), classes)
@@ -493,7 +502,7 @@ def evaluate_stills(args: argparse.Namespace) -> int:
 
     from onboard.config import load_config
     from onboard.core.boxes import match_boxes
-    from onboard.core.experts import ExpertChoice, choose_expert
+    from onboard.core.experts import ExpertChoice, choose_requested
     from onboard.errors import OnboardError
     from onboard.pipeline import Detector, detect_still, open_expert
     from tools.datasets import DatasetError, read_any, to_service_classes
@@ -528,13 +537,9 @@ def evaluate_stills(args: argparse.Namespace) -> int:
             if frame is None:
                 raise EvaluationError(f"{path}: not a readable image")
             pose = still_pose(image, entry, path, args, config)
-            auto = choose_expert(pose.off_nadir_deg, pose.altitude_agl_m, None, config.experts)
-            if args.expert == "auto" or (args.expert == "bev" and auto.view == "ground"):
-                choice = (
-                    auto if args.expert == "auto" else ExpertChoice("bev", "--expert", "ground")
-                )
-            else:
-                choice = ExpertChoice(args.expert, "--expert")
+            choice = choose_requested(
+                args.expert, pose.off_nadir_deg, pose.altitude_agl_m, config.experts
+            )
             if choice.expert == "bev" and pose.altitude_agl_m is None:
                 choice = ExpertChoice("baseline", "no altitude or GSD")
             choice, found = detect_still(detector_for, frame, pose, choice, config)

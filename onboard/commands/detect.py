@@ -15,10 +15,9 @@ import math
 from typing import IO, Any, Dict, List
 
 from onboard.commands.common import above_zero_up_to, config_flag, json_flag, load, wh
-from onboard.config import Config
-from onboard.core.experts import EXPERTS, ExpertChoice, choose_expert
+from onboard.core.experts import EXPERTS, choose_requested
 from onboard.core.messages import detection_records
-from onboard.core.photo_meta import PhotoPose, photo_metadata, photo_pose
+from onboard.core.photo_meta import photo_metadata, photo_pose
 from onboard.errors import OnboardError
 from onboard.sections import LAYOUTS
 
@@ -82,17 +81,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--draw", metavar="OUT.png", help="write the image with its boxes")
 
 
-def detect_expert(args: argparse.Namespace, pose: PhotoPose, config: Config) -> ExpertChoice:
-    """The expert ``onboard detect`` uses for an image, how, and why (auto: the service's
-    own choice; --expert bev on an oblique image: its ground plane)."""
-    auto = choose_expert(pose.off_nadir_deg, pose.altitude_agl_m, None, config.experts)
-    if args.expert == "auto":
-        return auto
-    if args.expert == "bev" and auto.view == "ground":
-        return ExpertChoice("bev", "--expert, on the ground plane", "ground")
-    return ExpertChoice(args.expert, "--expert")
-
-
 def run(args: argparse.Namespace, out: IO[str]) -> int:
     # Lazy: see onboard.commands (what run needs loads when it runs).
     import cv2
@@ -141,7 +129,9 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         pose = photo_pose(
             meta, config.camera, wh_px, args.altitude_m, args.gsd_m, args.off_nadir_deg
         )
-        choice = detect_expert(args, pose, config)
+        choice = choose_requested(
+            args.expert, pose.off_nadir_deg, pose.altitude_agl_m, config.experts
+        )
         detector = detector_for(choice.expert)
         if detector.spec.fixed_input_wh is None and pose.altitude_agl_m is None:
             raise OnboardError(

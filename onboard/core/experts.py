@@ -77,3 +77,20 @@ def choose_expert(
             )
         return ExpertChoice("baseline", f"off-nadir {off_nadir_deg:.1f}° > {ground:g}°")
     return ExpertChoice("baseline", f"off-nadir {off_nadir_deg:.1f}° > {limit:g}°")
+
+
+def choose_requested(
+    requested: str,
+    off_nadir_deg: Optional[float],
+    altitude_agl_m: Optional[float],
+    policy: ExpertsConfig,
+) -> ExpertChoice:
+    """A still's expert as a user asks for it (``onboard detect --expert``, ``tools/evaluate
+    --expert``): "auto", the service's own choice; "bev", the BEV expert on the frame within
+    ``bev_max_off_nadir_deg`` and on the ground plane beyond (whatever the ground plane's
+    own limit); "baseline", the baseline."""
+    if requested == "auto":
+        return choose_expert(off_nadir_deg, altitude_agl_m, None, policy)
+    if requested == "bev" and (off_nadir_deg or 0.0) > policy.bev_max_off_nadir_deg:
+        return ExpertChoice("bev", "--expert, on the ground plane", "ground")
+    return ExpertChoice(requested, "--expert")

@@ -63,3 +63,13 @@ def test_on_the_ground_or_landing_goes_to_the_baseline() -> None:
         assert choice.expert == "baseline"
         assert "below the BEV expert's 3 m" in choice.reason
     assert choose_expert(0.0, 3.0, None, POLICY).expert == "bev"
+
+
+def test_what_a_user_asks_for_a_still() -> None:
+    from onboard.core.experts import choose_requested
+
+    assert choose_requested("auto", 40.0, 50.0, POLICY) == choose_expert(40.0, 50.0, None, POLICY)
+    # bev: the frame at nadir, the ground plane when oblique, even beyond the service's 65°.
+    assert choose_requested("bev", 5.0, 50.0, POLICY).view == "frame"
+    assert choose_requested("bev", 70.0, 50.0, POLICY).view == "ground"
+    assert choose_requested("baseline", 5.0, 50.0, POLICY).expert == "baseline"
