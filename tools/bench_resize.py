@@ -35,7 +35,7 @@ from onboard.config import Config, default_config
 from onboard.pipeline import detect_frame, detect_with_plan, frame_plan, open_expert
 from onboard.ports import FrameDetections
 from onboard.sim.camera import match_counts
-from tools.evaluate import AP_SCORE_THRESHOLD, coco_results, coco_scores, image_altitude_m
+from tools.evaluate import ap_config, coco_results, coco_scores, image_altitude_m
 from tools.paper_tables import load_split, subset_images
 
 RESIZES = ("INTER_AREA", "shrink")
@@ -156,11 +156,8 @@ def main(argv: Sequence[str]) -> int:
     detects, baseline = detectors(config)
     figures: Dict[str, Any] = {"survey": survey(config, args.frames, detects, baseline)}
     if args.dataset is not None:
-        ap_config = dataclasses.replace(
-            config,
-            detector=dataclasses.replace(config.detector, score_threshold=AP_SCORE_THRESHOLD),
-        )
-        figures["ap50"] = dataset_ap50(args.dataset, ap_config, detectors(ap_config)[0])
+        at_ap = ap_config(config)
+        figures["ap50"] = dataset_ap50(args.dataset, at_ap, detectors(at_ap)[0])
     if args.json:
         print(json.dumps(figures, indent=1))
         return 0

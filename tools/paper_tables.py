@@ -51,8 +51,8 @@ from tools import false_positives, real_imagery, recorded_command
 from tools.dataset_splits import is_birds_eye
 from tools.evaluate import (
     ALTITUDE_BINS_M,
-    AP_SCORE_THRESHOLD,
     SIZE_LABELS,
+    ap_config,
     coco_scores,
     input_sides,
     plot_ap_by_altitude,
@@ -701,13 +701,11 @@ def main(argv: Sequence[str]) -> int:
     if args.train_missing:
         train_missing(args.dataset, args.runs, args.rows or page_rows(), max(1, args.jobs))
     config = default_config()
-    # AP needs the whole precision–recall curve: keep low-scoring boxes.
-    ap_config = dataclasses.replace(
-        config, detector=dataclasses.replace(config.detector, score_threshold=AP_SCORE_THRESHOLD)
-    )
+    # AP needs the whole precision–recall curve, per class as COCO measures it.
+    at_ap = ap_config(config)
     truth = load_split(args.dataset)
     if args.rows:
-        return print_rows(args, truth, ap_config, config)
+        return print_rows(args, truth, at_ap, config)
     models = {name: model_file(name, args.runs) for name in page_rows()}
     results: Dict[str, Dict[str, Dict[str, Any]]] = {}
     counts: Dict[str, int] = {}
@@ -718,9 +716,7 @@ def main(argv: Sequence[str]) -> int:
         results[subset] = {}
         for name in names:
             print(f"paper_tables: {name} on {subset} ({len(images)} images)", flush=True)
-            results[subset][name] = evaluate_model(
-                models[name], truth, args.dataset, images, ap_config
-            )
+            results[subset][name] = evaluate_model(models[name], truth, args.dataset, images, at_ap)
     print("paper_tables: false vehicles on real vehicle-free imagery", flush=True)
     photos = real_imagery.load_all("test")
     negatives = {
