@@ -198,6 +198,7 @@ def test_an_oblique_frame_goes_to_the_ground_plane_or_says_why_not() -> None:
     expert = done.message["expert"]
     assert expert["view"] == "ground"
     assert expert["camera_q_wxyz"] == list(oblique)
+    assert expert["ground"] is not None
     assert expert["ground"]["raster_wh"] == list(done.result.ground_view.raster_wh)
     # Without the camera's attitude there is no ground plane: the baseline, and the reason.
     experts = Experts(CONFIG)
