@@ -3,7 +3,7 @@
     python3 tools/dev.py tool make_dataset --out DIR --count N --seed S
         [--oblique-fraction 0.3] [--altitude-shift] [--frame 1280x720]
         [--splits 0.7,0.15,0.15] [--jpeg-quality 90]
-        [--real-fraction 0.4] [--negative-fraction 0.3] [--optics-blur-px 0]
+        [--real-fraction 0.4] [--negative-fraction 0.3] [--optics-blur-px 0] [--solid-vehicles]
 
 Frames are rendered by the synthetic camera (``onboard/sim``) at random poses
 over the simulated ground: altitudes between 5 and 120 m, most between 20 and
@@ -109,6 +109,7 @@ def make(
     real_fraction: float = 0.0,
     negative_fraction: float = 0.3,
     optics_blur_px: float = 0.0,
+    solid_vehicles: bool = False,
 ) -> Dict[str, Any]:
     """Render and write the dataset; returns the whole COCO dictionary.
 
@@ -120,7 +121,9 @@ def make(
     camera_config = default_config().camera
     flight = Flight(seed)
     scene = Scene(flight.terrain, seed)
-    camera = SyntheticCamera(camera_config, scene, frame_wh=frame_wh, seed=seed)
+    camera = SyntheticCamera(
+        camera_config, scene, frame_wh=frame_wh, seed=seed, solid=solid_vehicles
+    )
     width, height = camera.frame_wh
     camera_record = {
         f.name: getattr(camera_config, f.name)
@@ -226,6 +229,8 @@ def make(
     }
     if optics_blur_px > 0:  # absent when 0: the datasets made before it keep their hash
         info["optics_blur_px"] = optics_blur_px
+    if solid_vehicles:  # likewise
+        info["solid_vehicles"] = True
     dataset = {"info": info, "images": images, "annotations": annotations, "categories": CATEGORIES}
     out.mkdir(parents=True, exist_ok=True)
     (out / "annotations.json").write_text(json.dumps(dataset))
@@ -265,6 +270,12 @@ def main(argv: Sequence[str]) -> int:
         default=0.0,
         help="the lens's blur on the rendered world, a Gaussian sigma in pixels (0: none)",
     )
+    parser.add_argument(
+        "--solid-vehicles",
+        action="store_true",
+        help="vehicles of the rendered world as bodies with their height, seen in perspective "
+        "(their boxes the whole body's); without it, flat footprints",
+    )
     args = parser.parse_args(argv)
     if not 0.0 <= args.optics_blur_px <= 5.0:
         raise SystemExit(
@@ -303,6 +314,7 @@ def main(argv: Sequence[str]) -> int:
             real_fraction=args.real_fraction,
             negative_fraction=args.negative_fraction,
             optics_blur_px=args.optics_blur_px,
+            solid_vehicles=args.solid_vehicles,
         )
     except real_imagery.RealImageryError as error:
         raise SystemExit(f"make_dataset: {error}") from None

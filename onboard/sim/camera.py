@@ -90,8 +90,14 @@ class SyntheticCamera:
         frame_wh: Optional[SizeWH] = None,
         grid: Tuple[int, int] = (40, 24),
         seed: int = 0,
+        solid: bool = False,
     ) -> None:
+        """``solid``: vehicles as bodies with their height (roof, sides, the windscreen on
+        the roof) in true perspective, their true box the bounds of the whole body as a
+        person labels it; without it, flat footprints (the world the bundled experts were
+        trained on)."""
         self.camera = camera
+        self.solid = solid
         self.scene = scene
         self.intrinsics = Intrinsics.from_camera(camera, frame_wh)
         self.seed = seed
@@ -263,6 +269,38 @@ class SyntheticCamera:
         glass = glass * 0.88 + centre[:, None, :] * 0.12
         return shadows, glass
 
+    def _bodies(
+        self,
+        visible_ids: NDArray[np.int64],
+        moved: NDArray[np.float64],
+        position: NDArray[np.float64],
+        attitude: Quaternion,
+    ) -> Dict[int, Tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]:
+        """With ``solid``: each visible vehicle's silhouette (the hull of its footprint and
+        its roof, projected), roof and windscreen (on the roof), in pixels; {} without."""
+        scene = self.scene
+        chosen = [
+            int(i) for i in visible_ids if scene.objects[i].category in ("car", "van", "truck")
+        ]
+        if not self.solid or not chosen:
+            return {}
+        lift = np.array([HEIGHTS_M[scene.objects[i].category] for i in chosen])
+        feet = scene.corners[chosen] + moved[chosen]
+        glass = self._glass[chosen] + moved[chosen]
+        points = np.concatenate([feet, glass]).reshape(-1, 2)
+        ned = self._to_ned(points).reshape(2 * len(chosen), 4, 3)
+        lifted = ned.copy()
+        lifted[:, :, 2] -= np.concatenate([lift, lift])[:, None]
+        both = np.concatenate([ned[: len(chosen)], lifted]).reshape(-1, 3)
+        uv, _ = project(both, position, attitude, self.intrinsics)
+        uv = uv.reshape(3 * len(chosen), 4, 2)
+        foot_uv, roof_uv, glass_uv = np.split(uv, 3)
+        out = {}
+        for k, index in enumerate(chosen):
+            hull = cv2.convexHull(np.concatenate([foot_uv[k], roof_uv[k]]).astype(np.float32))
+            out[index] = (hull.reshape(-1, 2).astype(np.float64), roof_uv[k], glass_uv[k])
+        return out
+
     def _project_ne(
         self, ne: NDArray[np.float64], position: NDArray[np.float64], attitude: Quaternion
     ) -> Tuple[NDArray[np.float64], NDArray[np.bool_]]:
@@ -354,14 +392,26 @@ class SyntheticCamera:
             # One fillPoly per colour: an oblique frame shows hundreds of objects.
             by_colour: Dict[Tuple[int, int, int], List[NDArray[np.float64]]] = {}
             glass: List[NDArray[np.float64]] = []
+            sides: List[NDArray[np.float64]] = []
+            bodies = self._bodies(visible_ids, moved, position, camera_to_ned)
             for index in visible_ids:
                 thing = scene.objects[index]
-                by_colour.setdefault(thing.colour, []).append(uv[index])
-                if thing.category in ("car", "van", "truck"):
-                    glass.append(glass_uv[index])
+                outline = uv[index]
+                if index in bodies:
+                    # A body: its silhouette in the sides' shade, its roof in its colour
+                    # and its windscreen on the roof; its box is the whole body's.
+                    silhouette, roof, windscreen = bodies[index]
+                    sides.append(silhouette)
+                    by_colour.setdefault(thing.colour, []).append(roof)
+                    glass.append(windscreen)
+                    outline = silhouette
+                else:
+                    by_colour.setdefault(thing.colour, []).append(uv[index])
+                    if thing.category in ("car", "van", "truck"):
+                        glass.append(glass_uv[index])
                 if thing.category in CLASSES:
-                    x0, y0 = uv[index].min(axis=0)
-                    x1, y1 = uv[index].max(axis=0)
+                    x0, y0 = outline.min(axis=0)
+                    x1, y1 = outline.max(axis=0)
                     full = (x1 - x0) * (y1 - y0)
                     cx0, cy0 = max(0.0, x0), max(0.0, y0)
                     cx1, cy1 = min(float(width), x1), min(float(height), y1)
@@ -372,6 +422,7 @@ class SyntheticCamera:
                         ids.append(thing.object_id)
                     elif clipped > 0:
                         partial.append(thing.object_id)
+            self._fill(image, sides, (60.0, 62.0, 64.0))
             for colour, polygons in by_colour.items():
                 self._fill(image, polygons, _bgr(colour))
             self._fill(image, glass, (45.0, 40.0, 35.0))

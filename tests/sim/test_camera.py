@@ -181,3 +181,33 @@ def test_the_lens_blur_softens_edges_and_keeps_the_truth() -> None:
     # The blur moves no light: the frame's brightness stays, and so do the boxes.
     assert abs(float(soft.image.mean()) - float(sharp.image.mean())) < 1.0
     np.testing.assert_array_equal(sharp.boxes_xyxy, soft.boxes_xyxy)
+
+
+def test_solid_vehicles_show_their_height_in_perspective() -> None:
+    """A car seen 45° off nadir: as a body its box holds its side and roof, taller than its
+    footprint's; straight above its centre, body and footprint are one box (the roof is
+    the footprint, nearer: a little larger)."""
+    solid = SyntheticCamera(CAMERA, SCENE, solid=True)
+    car = a_car(0.0)
+    ground_m = FLIGHT.terrain.height_m(car.north_m, car.east_m)
+    # 30 m up and 30 m south of it, looking north and 45° down: the car at the centre.
+    oblique = quat_from_euler_deg(0.0, -45.0, 0.0)
+    pose = (car.north_m - 30.0, car.east_m, -(ground_m + 30.0))
+    flat_frame = RENDERER.render(pose, oblique)
+    solid_frame = solid.render(pose, oblique)
+    flat_box = flat_frame.boxes_xyxy[flat_frame.object_ids.index(car.object_id)]
+    solid_box = solid_frame.boxes_xyxy[solid_frame.object_ids.index(car.object_id)]
+    flat_h, solid_h = flat_box[3] - flat_box[1], solid_box[3] - solid_box[1]
+    # Its roof 1.5 m up at 42 m's range adds about 1.5 · sin 45° / 42 · fy px to its height.
+    fy = CAMERA.focal_length_mm / CAMERA.sensor_height_mm * CAMERA.image_height_px
+    lean_px = 1.5 * math.sin(math.radians(45)) / 42.4 * fy
+    assert solid_h - flat_h == pytest.approx(lean_px, rel=0.35)
+    assert solid_box[0] <= flat_box[0] + 1
+    assert solid_box[2] >= flat_box[2] - 1
+    # The sides are drawn: pixels inside the body's box that the footprint did not cover.
+    assert not np.array_equal(solid_frame.image, flat_frame.image)
+    above = solid.render((car.north_m, car.east_m, -(ground_m + 40.0)), NADIR)
+    flat_above = RENDERER.render((car.north_m, car.east_m, -(ground_m + 40.0)), NADIR)
+    a = above.boxes_xyxy[above.object_ids.index(car.object_id)]
+    b = flat_above.boxes_xyxy[flat_above.object_ids.index(car.object_id)]
+    np.testing.assert_allclose(a, b, atol=0.06 * (b[2] - b[0]) + 1.0)
