@@ -142,21 +142,26 @@ def test_bad_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert "missing.json: no such dataset file" in capsys.readouterr().err
 
 
-def test_a_model_on_labelled_imagery_at_its_gsd(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    """`evaluate --format dota`: the GSD line is the scale; the same as the frame's altitude."""
+def nadir_test_frames(out: Path, count: int, seed: int) -> Dict[str, Any]:
+    """``count`` small nadir frames of the synthetic world, all in the test split."""
     from tools.make_dataset import make
 
-    made = make(
-        tmp_path / "synth",
-        4,
-        seed=6,
+    return make(
+        out,
+        count,
+        seed=seed,
         oblique_fraction=0.0,
         splits=(0.0, 0.0, 1.0),
         frame_wh=(640, 360),
         progress=False,
     )
+
+
+def test_a_model_on_labelled_imagery_at_its_gsd(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`evaluate --format dota`: the GSD line is the scale; the same as the frame's altitude."""
+    made = nadir_test_frames(tmp_path / "synth", 4, seed=6)
     dota = tmp_path / "dota"
     (dota / "images").mkdir(parents=True)
     (dota / "labelTxt").mkdir()
@@ -248,17 +253,7 @@ def test_a_users_yolo_labels_judged_image_by_image_and_drawn(
 ) -> None:
     """Our synthetic frames relabelled as a user's YOLO set: recall, precision and AP50 per
     image and per set, the scale from a sidecar, every image drawn."""
-    from tools.make_dataset import make
-
-    made = make(
-        tmp_path / "synth",
-        3,
-        seed=11,
-        oblique_fraction=0.0,
-        splits=(0.0, 0.0, 1.0),
-        frame_wh=(640, 360),
-        progress=False,
-    )
+    made = nadir_test_frames(tmp_path / "synth", 3, seed=11)
     yolo = tmp_path / "yolo"
     yolo.mkdir()
     names = {1: "car", 2: "van", 3: "bus", 4: "person"}
