@@ -530,6 +530,11 @@ def evaluate_stills(args: argparse.Namespace) -> int:
         scores: List[StillScore] = []
         if args.draw:
             args.draw.mkdir(parents=True, exist_ok=True)
+        # Each image's vehicle boxes, gathered in one pass over the annotations.
+        vehicles_of: Dict[int, List[Any]] = {}
+        for a in dataset["annotations"]:
+            if a["category_id"] in vehicle_ids:
+                vehicles_of.setdefault(a["image_id"], []).append(a["bbox"])
         for image in dataset["images"]:
             path = root / image["file_name"]
             entry = sidecar.get(Path(image["file_name"]).name, {})
@@ -553,12 +558,7 @@ def evaluate_stills(args: argparse.Namespace) -> int:
             ]
             boxes = found.detections.boxes_xyxy[vehicles]
             truth = np.array(
-                [
-                    [x, y, x + w, y + h]
-                    for a in dataset["annotations"]
-                    if a["image_id"] == image["id"] and a["category_id"] in vehicle_ids
-                    for x, y, w, h in [a["bbox"]]
-                ],
+                [[x, y, x + w, y + h] for x, y, w, h in vehicles_of.get(image["id"], [])],
                 dtype=np.float64,
             ).reshape(-1, 4)
             pairs = match_boxes(
@@ -652,7 +652,9 @@ def print_stills(
         chosen = [s for s in scores if route in ("all", s.route)]
         complete = [s for s in chosen if s.complete]
         empty = [s for s in complete if s.truth == 0]
-        ids = [dataset["images"][k]["id"] for k, s in enumerate(scores) if s in chosen]
+        ids = [
+            dataset["images"][k]["id"] for k, s in enumerate(scores) if route in ("all", s.route)
+        ]
         ap = vehicle_scores(dataset, results, ids)["AP50"]
         line = (
             f"set {route:<8}: {len(chosen)} images, truth {sum(s.truth for s in chosen)}, "
