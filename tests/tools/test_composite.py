@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import math
 import random
+from typing import Any, List
 
+import cv2
 import numpy as np
 
 from tools import composite
@@ -70,3 +72,50 @@ def test_the_background_keeps_the_photographs_scale() -> None:
     fy, fx = np.unravel_index(int(np.argmax(spectrum)), spectrum.shape)
     cycles = math.hypot(min(fx, 200 - fx), min(fy, 200 - fy))
     assert 18.0 < 200 / cycles < 22.0
+
+
+def test_in_town_no_vehicle_stands_on_a_building(monkeypatch: Any) -> None:
+    photos = [(_photo(), 0.10)]
+    covered: List[np.ndarray] = []
+    town = composite._town
+
+    def recorded(*args: Any) -> List[np.ndarray]:
+        covered[:] = town(*args)
+        return covered
+
+    monkeypatch.setattr(composite, "_town", recorded)
+    placed_any = 0
+    for seed in range(6):
+        image, placed = composite.compose(
+            photos, (1280, 720), 0.06, random.Random(seed), False, True
+        )
+        assert covered, "a town frame has buildings"
+        for p in placed:
+            x0, y0, x1, y1 = p.box_xyxy
+            centre = ((x0 + x1) / 2, (y0 + y1) / 2)
+            assert not composite._on(covered, centre, 0.0), (seed, p)
+        placed_any += len(placed)
+        # The roofs are drawn: under them the frame is not the one without a town.
+        country, _ = composite.compose(photos, (1280, 720), 0.06, random.Random(seed), False, False)
+        inside = np.zeros(image.shape[:2], np.uint8)
+        cv2.fillPoly(inside, [np.round(covered[0]).astype(np.int32)], 1)
+        assert np.abs(image.astype(int) - country)[inside > 0].mean() > 10
+    assert placed_any > 0
+    # A town negative holds buildings and squares and still no object.
+    for seed in range(4):
+        _, placed = composite.compose(photos, (640, 360), 0.08, random.Random(seed), True, True)
+        assert placed == []
+
+
+def test_long_vehicles_have_their_real_lengths() -> None:
+    gsd = 0.05
+    canvas = composite.Canvas(np.zeros((400, 1400, 3), np.uint8))
+    light = composite.Light((1.0, 0.0), 0.5)
+    for kind, (low, high) in (("articulated", (17.5, 18.75)), ("tram", (24.0, 32.0))):
+        for seed in range(5):
+            placed = composite.draw_vehicle(
+                canvas, kind, (700.0, 200.0), 0.0, gsd, light, random.Random(seed)
+            )
+            x0, _, x1, _ = placed.box_xyxy
+            assert placed.label == "truck"
+            assert low / gsd - 1 <= x1 - x0 <= high / gsd + 1
