@@ -14,7 +14,9 @@ behaves as a companion computer does:
   heartbeats come from, and sends only there (a stray datagram from another
   port no longer receives our packets); everything else is counted, by reason;
 - with ``signing_key`` it verifies MAVLink 2 signatures (unsigned and wrongly
-  signed frames are rejected and counted) and signs its own frames; without,
+  signed frames are rejected and counted) and signs its own frames; the
+  signature is checked before a stream's timestamp is stored
+  (:mod:`onboard.core.signing`), so forged frames cannot poison it; without,
   signed frames are counted as signed by an unknown key;
 - a ``udpin`` port that another process has bound already is a one-line error,
   not a stream taken silently;
@@ -44,6 +46,7 @@ from onboard.adapters.link_base import (
 from onboard.adapters.protocols import MavlinkConnection, UdpServerConnection
 from onboard.adapters.pymavlink_import import DIALECT, mavutil
 from onboard.adapters.sockets import bind_problem
+from onboard.core import signing
 from onboard.core.autopilot_lock import AutopilotLock
 from onboard.core.link_health import LinkHealth
 from onboard.core.mavlink_map import STREAMS_HZ
@@ -96,6 +99,9 @@ class MavlinkLink(TelemetryLinkBase):
             config.state_components,
         )
         self.streams_requested = 0
+        #: Signed frames refused, by the reason of :func:`onboard.core.signing.check`
+        #: (written by the reader thread only).
+        self.signature_refusals: Dict[str, int] = {}
         #: The last autopilot HEARTBEAT of each sender (its autopilot type, at the lock).
         self._heartbeats: Dict[Tuple[int, int], Any] = {}
 
@@ -125,6 +131,7 @@ class MavlinkLink(TelemetryLinkBase):
             self._connection.setup_signing(
                 bytes.fromhex(self.config.signing_key), sign_outgoing=True
             )
+            verify_signatures_first(self._connection.mav, self.signature_refusals)
         self._loop = asyncio.get_running_loop()
         self._queue = asyncio.Queue(QUEUE_LIMIT)
         self._reader = threading.Thread(
@@ -293,6 +300,8 @@ class MavlinkLink(TelemetryLinkBase):
             self.stats.signed_unverified = int(conn.mav.signing.sig_count)
         for reason, count in self.lock.refused.items():
             self.stats.refused[reason] = count
+        for reason, count in list(self.signature_refusals.items()):
+            self.stats.refused[f"signature: {reason}"] = count
         self.stats.other_systems = self.lock.refused.get("other system", 0)
         return super().health()
 
@@ -353,3 +362,32 @@ def _refuse_a_bound_port(connection: str) -> None:
             f"telemetry.connection {connection!r}: {problem.text} (a second service, a GCS or "
             "a router on the same port)"
         )
+
+
+def verify_signatures_first(mav: Any, refusals: Dict[str, int]) -> None:
+    """Make ``mav`` (a pymavlink ``MAVLink``) check each signed frame with
+    :func:`onboard.core.signing.check`: the signature before the timestamp, so that a
+    frame without the key's signature stores nothing (pymavlink 2.4.50 stores the
+    stream's timestamp first: one forged frame with a timestamp near 2⁴⁸ shuts the real
+    autopilot out). The streams' timestamps stay in pymavlink's own book; a refusal is
+    counted in ``refusals`` by its reason."""
+    book = mav.signing
+
+    def check_signature(msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        verdict = signing.check(
+            book.secret_key,
+            bytes(msgbuf),
+            src_system,
+            src_component,
+            book.stream_timestamps,
+            book.timestamp,
+        )
+        if verdict.refusal is not None:
+            refusals[verdict.refusal] = refusals.get(verdict.refusal, 0) + 1
+            return False
+        book.stream_timestamps[verdict.stream] = verdict.timestamp
+        # What we send next is stamped after the newest genuine frame, as the spec asks.
+        book.timestamp = max(book.timestamp, verdict.timestamp)
+        return True
+
+    mav.check_signature = check_signature

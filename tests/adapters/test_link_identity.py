@@ -200,3 +200,89 @@ def test_without_a_key_signed_frames_are_counted_as_signed_by_an_unknown_key() -
     health = link.health()
     assert health.system_id == 1
     assert health.signed_unverified > 20
+
+
+def poisoned_heartbeats(port: int, link_id: int, count: int = 256) -> None:
+    """Forged HEARTBEATs as the autopilot (1/1, its link id) with a signature made without
+    the key and a timestamp near 2⁴⁸: what poisons pymavlink 2.4.50's signing book."""
+    forger = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    forger.signing.secret_key = WRONG_KEY
+    forger.signing.sign_outgoing = True
+    forger.signing.link_id = link_id
+    forger.signing.timestamp = 2**48 - 2 - count
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for _ in range(count):
+            frame = forger.heartbeat_encode(
+                mavutil.mavlink.MAV_TYPE_QUADROTOR,
+                mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                0,
+                0,
+                4,
+            ).pack(forger)
+            out.sendto(frame, ("127.0.0.1", port))
+            time.sleep(0.001)
+    finally:
+        out.close()
+
+
+def test_forged_frames_with_a_far_timestamp_do_not_shut_the_signed_autopilot_out() -> None:
+    heights = [40.0]
+
+    def scenario(port: int, done: threading.Event) -> None:
+        autopilot = Sender(port, 1, 1, KEY)
+
+        def stream() -> None:
+            start = time.monotonic()
+            beat = 0.0
+            while not done.is_set():
+                now = time.monotonic() - start
+                if now >= beat:
+                    autopilot.heartbeat()
+                    beat += 0.2
+                autopilot.position(heights[-1], int(now * 1000) + 10_000)
+                time.sleep(0.05)
+
+        threading.Thread(target=stream, daemon=True).start()
+        time.sleep(1.0)
+        poisoned_heartbeats(port, autopilot.conn.mav.signing.link_id)
+        heights.append(60.0)  # what the autopilot says after the poison must be believed
+        done.wait(10)
+        autopilot.close()
+
+    link, stopped_ns = run_link(3.0, scenario, signing_key=KEY.hex())
+    health = link.health()
+    assert health.system_id == 1
+    assert health.state == "ok"
+    assert link.telemetry.state_at(stopped_ns - 100 * MS).altitude_relative_m == pytest.approx(
+        60.0, abs=0.5
+    )
+    refused = dict(health.refused)
+    assert refused.get("signature: wrong signature", 0) > 0
+    assert "signature: old timestamp (a replay)" not in refused
+
+
+def test_a_replayed_signed_frame_is_refused_as_old() -> None:
+    def scenario(port: int, done: threading.Event) -> None:
+        autopilot = Sender(port, 1, 1, KEY)
+        frames: List[bytes] = []
+        for _ in range(5):
+            msg = autopilot.conn.mav.heartbeat_encode(
+                mavutil.mavlink.MAV_TYPE_QUADROTOR,
+                mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                0,
+                0,
+                4,
+            )
+            frames.append(msg.pack(autopilot.conn.mav))
+        replayer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for frame in frames + frames:  # each frame twice: the second time a replay
+            replayer.sendto(frame, ("127.0.0.1", port))
+            time.sleep(0.01)
+        replayer.close()
+        done.wait(10)
+        autopilot.close()
+
+    link, _ = run_link(1.0, scenario, signing_key=KEY.hex())
+    refused = dict(link.health().refused)
+    assert refused.get("signature: old timestamp (a replay)", 0) >= 1

@@ -37,6 +37,9 @@ ALLOWED_MODULES = {
     "xml.sax.saxutils",
     # A given UTC time as ISO 8601 (CoT); reading the clock is the adapter's.
     "datetime",
+    # MAVLink 2 signatures checked from the frame's bytes (onboard.core.signing): no I/O.
+    "hashlib",
+    "hmac",
     "numpy",
     "numpy.typing",
     "onboard.types",
