@@ -136,6 +136,9 @@ def test_sweep_steps_do_not_drift() -> None:
             "--sweep STOP must be within (0, 2000] m above ground ([telemetry] max_agl_m), "
             "got 9e+08",
         ),
+        # A height so small that the frame's scale underflows (issue 34: a traceback).
+        (["--altitude-m", "1e-300"], "no plan at 1e-300 m above ground"),
+        (["--sweep", "1e-300:1:1"], "no plan at 1e-300 m above ground"),
         (["--altitude-m", "50", "--frame", "1280"], "--frame must be WIDTHxHEIGHT"),
         (["--altitude-m", "50", "--frame", "0x720"], "--frame must be WIDTHxHEIGHT"),
     ],
@@ -143,6 +146,28 @@ def test_sweep_steps_do_not_drift() -> None:
 def test_bad_plan_arguments_get_one_line(args: List[str], fragment: str) -> None:
     line = assert_one_line_error(run_onboard("plan", *args), fragment)
     assert line.startswith("onboard plan: ")
+
+
+@pytest.mark.parametrize(
+    ("command", "args", "fragment"),
+    [
+        # Each was a traceback or a run that never ended (issue 34).
+        ("sim-autopilot", ["--clock-drift-ppm", "nan"], "--clock-drift-ppm must be within"),
+        ("sim-autopilot", ["--system-id", "999"], "--system-id must be within [1, 255]"),
+        ("sim-autopilot", ["--system-id", "0"], "--system-id must be within [1, 255]"),
+        ("sim-autopilot", ["--start-at-s", "1e300"], "--start-at-s must be within [0, "),
+        ("sim-autopilot", ["--reboot-at-s", "nan"], "--reboot-at-s must be within [0, "),
+        ("sim-autopilot", ["--silence-at-s", "-5"], "--silence-at-s must be within [0, "),
+        ("sim", ["--start-at-s", "1e300"], "the survey of seed 0"),
+    ],
+)
+def test_bad_simulation_arguments_get_one_line(
+    command: str, args: List[str], fragment: str
+) -> None:
+    target = f"udpout:127.0.0.1:{free_udp_port()}"
+    extra = ["--mavlink", target] if command == "sim-autopilot" else []
+    line = assert_one_line_error(run_onboard(command, *extra, *args), fragment)
+    assert line.startswith(f"onboard {command}: ")
 
 
 def test_config_example_prints_the_documented_file() -> None:

@@ -64,6 +64,35 @@ def above_zero_up_to(
         )
 
 
+def within(
+    command: str,
+    flag: str,
+    value: Optional[float],
+    low: float,
+    high: float,
+    unit: str,
+    why: str = "",
+) -> None:
+    """A one-line error unless ``value`` is unset or a finite number in [``low``, ``high``]
+    (``why`` names where the bounds come from)."""
+    if value is not None and not (math.isfinite(value) and low <= value <= high):
+        bound = "".join(f" {part}" for part in (unit, f"({why})" if why else "") if part)
+        raise OnboardError(
+            f"onboard {command}: {flag} must be within [{low:g}, {high:g}]{bound}, got {value:g}"
+        )
+
+
+def flight_times(command: str, seed: int, **flags: Optional[float]) -> None:
+    """A one-line error unless each flight time (``start_at_s=...``: the flag's name) lies
+    within the simulated survey of ``seed``."""
+    from onboard.sim.world import Flight  # lazy: only the simulating commands need it
+
+    flight_s = Flight(seed).duration_s
+    for name, value in flags.items():
+        flag = "--" + name.replace("_", "-")
+        within(command, flag, value, 0.0, flight_s, "s", f"the survey of seed {seed}")
+
+
 def new_output_file(command: str, flag: str, path: str) -> None:
     """A one-line error unless ``path`` can be created as a new file: never an existing
     file (a log already written is never overwritten, the input of the command least of

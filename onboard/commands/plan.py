@@ -109,7 +109,12 @@ def plan_record(
     (``config`` carries the model's reference)."""
     from onboard.pipeline import frame_plan  # lazy: see run
 
-    plan = frame_plan(detector, frame_wh, altitude_agl_m, config, gsd_tiles=True)
+    try:
+        plan = frame_plan(detector, frame_wh, altitude_agl_m, config, gsd_tiles=True)
+    except ValueError as error:  # a height so small that the frame's scale underflows to 0
+        raise OnboardError(
+            f"onboard plan: no plan at {altitude_agl_m:g} m above ground: {error}"
+        ) from None
     gsd = ground_sample_distance(config.camera, altitude_agl_m, frame_wh)
     record = {"altitude_agl_m": altitude_agl_m, **resize_plan_record(plan)}
     record["gsd_native_xy_m_per_px"] = [gsd.x_m_per_px, gsd.y_m_per_px]

@@ -11,6 +11,7 @@ from typing import IO
 from onboard.commands.common import (
     config_flag,
     duration_flag,
+    flight_times,
     json_flag,
     load,
     positive,
@@ -53,6 +54,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
 
     config, name = load(args.config)
     positive("sim", "--duration", args.duration)
+    flight_times("sim", args.seed, start_at_s=args.start_at_s)
     if config.capture.source != "sim":
         config = dataclasses.replace(
             config, capture=dataclasses.replace(config.capture, source="sim")

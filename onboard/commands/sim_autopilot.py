@@ -8,6 +8,7 @@ import math
 import signal
 from typing import IO
 
+from onboard.commands.common import flight_times, within
 from onboard.errors import OnboardError
 
 NAME = "sim-autopilot"
@@ -90,6 +91,17 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         silence_at_s=args.silence_at_s,
         silence_s=args.silence_s,
         start_at_s=args.start_at_s,
+    )
+    # A MAVLink system id is one byte, and 0 is "everyone"; a crystal drifts by tens of ppm,
+    # a broken one by hundreds: beyond 1 % no clock sync is meant to hold.
+    within(NAME, "--system-id", args.system_id, 1, 255, "", "a MAVLink system id")
+    within(NAME, "--clock-drift-ppm", args.clock_drift_ppm, -10_000, 10_000, "ppm")
+    flight_times(
+        NAME,
+        args.seed,
+        start_at_s=args.start_at_s,
+        reboot_at_s=args.reboot_at_s,
+        silence_at_s=args.silence_at_s,
     )
     if not 0.0 <= args.loss < 1.0:
         raise OnboardError(
