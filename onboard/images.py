@@ -10,7 +10,6 @@ before it allocates, and reads that variable once, when ``cv2`` is loaded: the p
 from __future__ import annotations
 
 import os
-import stat
 import sys
 from typing import Optional
 
@@ -18,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from onboard.errors import OnboardError
+from onboard.files import FileRefused, open_regular, read_bounded
 
 #: The most pixels an image may declare (100 MP: an orthophoto tile of 10,000² px; a
 #: camera frame is 2–20 MP). ``OPENCV_IO_MAX_IMAGE_PIXELS`` set by the user wins.
@@ -40,16 +40,10 @@ def limit_pixels() -> int:
 
 def read_image(path: str) -> Optional[NDArray[np.uint8]]:
     """The image at ``path`` (BGR uint8), None when it is no image OpenCV reads;
-    :class:`ImageRefused` when its header declares more than the limit."""
-    # Lazy (here and in decode_image): this module is imported by the package's own
-    # __init__, which sets OpenCV's limit before cv2 loads and reads it once.
-    import cv2
-
-    try:
-        image = cv2.imread(path, cv2.IMREAD_COLOR)
-    except cv2.error as error:
-        raise _refusal(path, error) from None
-    return None if image is None else np.asarray(image, dtype=np.uint8)
+    :class:`ImageRefused` when its header declares more than the limit;
+    :class:`onboard.files.FileRefused` when it is no regular file (a FIFO blocked
+    ``cv2.imread`` for ever) or larger than an image file may be."""
+    return decode_image(read_bounded(path, "image", "image"), path)
 
 
 #: How much of a photo's start :func:`read_head` reads: its EXIF and XMP segments (a
@@ -61,11 +55,9 @@ def read_head(path: str, limit: int = HEAD_BYTES) -> bytes:
     """The first ``limit`` bytes of a regular file (its metadata), b"" for anything else: a
     FIFO or a device is never opened (it could block, or never end)."""
     try:
-        if not stat.S_ISREG(os.stat(path).st_mode):
-            return b""
-        with open(path, "rb") as handle:
+        with os.fdopen(open_regular(path, "image"), "rb") as handle:
             return handle.read(limit)
-    except OSError:
+    except (FileRefused, OSError):
         return b""
 
 
@@ -79,8 +71,11 @@ def compressed_format(data: bytes) -> Optional[str]:
 
 
 def decode_image(data: bytes, name: str) -> Optional[NDArray[np.uint8]]:
-    """``data`` decoded (BGR uint8), as :func:`read_image`."""
-    import cv2  # lazy: see read_image
+    """``data`` decoded (BGR uint8), None when it is no image OpenCV reads;
+    :class:`ImageRefused` when its header declares more than the limit."""
+    # Lazy: this module is imported by the package's own __init__, which sets OpenCV's
+    # limit before cv2 loads and reads it once.
+    import cv2
 
     try:
         image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)

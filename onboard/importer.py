@@ -40,7 +40,6 @@ import struct
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import IO, Any, Callable, Dict, Iterator, List, Optional, Tuple
 
 import cv2
@@ -57,6 +56,7 @@ from onboard.core.messages import encoded, telemetry_message
 from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
+from onboard.files import FileRefused, check_file, open_stream
 from onboard.logs import kind_of
 
 TELEMETRY_HZ = 10.0
@@ -365,9 +365,9 @@ def mp4_creation_utc_s(path: str) -> Optional[float]:
     """The creation time an MP4/MOV file's movie header (``mvhd``) states, as UNIX
     seconds; None when there is none (or it says 0, as many cameras write)."""
     try:
-        with open(path, "rb") as stream:
+        with open_stream(path, "log", "video") as stream:
             head = stream.read(8 * 1024 * 1024)
-    except OSError:
+    except (FileRefused, OSError):
         return None
     at = head.find(b"mvhd")
     if at < 0 or len(head) < at + 16:
@@ -500,8 +500,7 @@ def import_log(
     progress: Optional[IO[str]] = None,
 ) -> Dict[str, Any]:
     """``source`` (+ ``video``) as an MCAP log at ``out_path``; returns what was written."""
-    if not Path(source).is_file():
-        raise OnboardError(f"{source}: no such file")
+    check_file(source, "log", "log")  # a FIFO or a device is refused, never read
     kind = kind_of(source)
     if kind == "mcap":
         raise OnboardError(f"{source}: an MCAP log already; replay it as it is")
@@ -510,8 +509,8 @@ def import_log(
             f"{source}: not a flight log this reads (a MAVLink .tlog, an ArduPilot DataFlash "
             ".bin or a PX4 .ulg, told by their first bytes)"
         )
-    if video is not None and not Path(video).is_file():
-        raise OnboardError(f"{video}: no such file")
+    if video is not None:
+        check_file(video, "log", "--video")
     parse_video_start(video_start)
     shown = Progress(progress or sys.stderr)
     shown.show(f"reading {source} ({kind})")

@@ -24,6 +24,7 @@ from mcap.writer import Writer
 
 from onboard.adapters.protocols import McapWriter
 from onboard.errors import OnboardError
+from onboard.files import FileRefused, open_stream
 
 #: The first bytes that tell a log's kind (:func:`kind_of`).
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -120,9 +121,9 @@ def bounded_messages(stream: IO[bytes]) -> Iterator[Tuple[Any, Any, Any]]:
 def kind_of(path: str) -> Optional[str]:
     """ "mcap", "ulog", "dataflash", "tlog" or None, from the file's first bytes."""
     try:
-        with open(path, "rb") as stream:
+        with open_stream(path, "log", "log") as stream:
             head = stream.read(64)
-    except OSError:
+    except (FileRefused, OSError):
         return None
     if head.startswith(MCAP_MAGIC):
         return "mcap"
@@ -172,7 +173,7 @@ def read_summary(path: str) -> LogSummary:
     if not file.is_file():
         raise OnboardError(f"{path}: no such file")
     summary = LogSummary(str(file), file.stat().st_size)
-    with open(file, "rb") as stream:
+    with open_stream(str(file), "log", "log") as stream:
         try:
             for schema, channel, message in bounded_messages(stream):
                 entry = summary.channels.get(channel.topic)

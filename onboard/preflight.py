@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import List
 
 from onboard.adapters.sockets import bind_problem
-from onboard.adapters.zenoh_bus import ZenohBusError
+from onboard.adapters.zenoh_bus import ZenohBusError, file_problems
 from onboard.adapters.zenoh_router import router_entries
 from onboard.config import Config
 from onboard.errors import OnboardError
@@ -41,17 +41,8 @@ def problems(config: Config, models: bool = True) -> List[str]:
 
 
 def _tls_files(zenoh: ZenohConfig) -> List[str]:
-    found = []
-    for key in ("tls_root_ca", "tls_certificate", "tls_private_key", "usrpwd_dictionary"):
-        path = getattr(zenoh, key)
-        if not path:
-            continue
-        try:
-            with open(path, "rb") as file:
-                file.read(1)
-        except OSError as error:
-            found.append(f"zenoh.{key} {path}: {error.strerror}")
-    return found
+    # The check run makes before Zenoh reads them: regular files within their limits.
+    return file_problems(zenoh, "zenoh")
 
 
 def _router(router: RouterConfig) -> List[str]:

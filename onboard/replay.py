@@ -44,6 +44,7 @@ from onboard.config import Config
 from onboard.core.boxes import match_boxes
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
+from onboard.files import open_stream
 from onboard.images import ImageRefused, decode_image
 from onboard.logs import bounded_messages, not_mcap, why_it_ends
 from onboard.ports import PlanInputs, RawListener, Sink, Sources
@@ -124,7 +125,7 @@ def read_log(path: str) -> FlightLog:
     frames: Dict[int, LoggedFrame] = {}
     messages: Dict[int, Dict[str, Any]] = {}
     seen_any = False
-    with open(file, "rb") as stream:
+    with open_stream(str(file), "log", "log") as stream:
         try:
             for _, channel, message in bounded_messages(stream):
                 seen_any = True

@@ -224,7 +224,7 @@ def test_config_check_checks_what_run_will_meet(write_toml: WriteToml, tmp_path:
     assert "Traceback" not in done.stderr
     lines = done.stderr.splitlines()
     assert lines == [
-        f"{path}: zenoh.tls_root_ca {tmp_path}/ca.pem: No such file or directory",
+        f"{path}: zenoh.tls_root_ca {tmp_path}/ca.pem: no such file",
         f"{path}: zenoh.listen tcp/127.0.0.1:{held}: port {held} is in use by another process",
         f"{path}: capture.source folder:{tmp_path}/frames: no such folder",
         lines[3],

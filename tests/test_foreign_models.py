@@ -161,7 +161,7 @@ def test_a_wrong_layout_on_the_bundled_baseline_is_one_line(
     [
         ("car\nbus\n", "", ["the model's output has 80 classes but labels file", "names 2"]),
         ("", "", ["labels file", "lists no class names"]),
-        (None, "", ["no such labels file"]),
+        (None, "", ["labels file", "no such file"]),
         (
             None,
             '[detector]\nclass_map = { buss = "truck" }\n',

@@ -30,6 +30,7 @@ from typing import Any, Callable, Iterator, List, Optional, Tuple
 
 import cv2
 
+from onboard.files import FileRefused, read_bounded
 from onboard.images import ImageRefused, compressed_format, decode_image
 from onboard.runtime import LatestFrameSlot
 from onboard.sections import CaptureConfig
@@ -63,13 +64,10 @@ def _folder_frames(folder: Path) -> Iterator[Tuple[Path, Any, Optional[bytes]]]:
     for each image file, in name order."""
     for path in sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES):
         try:
-            data = path.read_bytes()
+            data = read_bounded(str(path), "image", "image")
             image = decode_image(data, str(path))
-        except ImageRefused as refused:
+        except (ImageRefused, FileRefused) as refused:  # a FIFO among the images: skipped
             yield path, str(refused), None
-            continue
-        except OSError as error:
-            yield path, f"{path}: {error.strerror or error}", None
             continue
         if image is None:
             yield path, f"{path}: not a readable image", None

@@ -30,6 +30,7 @@ from onboard.core.classes import parse_labels
 from onboard.core.decode import ModelSignature
 from onboard.core.engines import Input
 from onboard.errors import DetectorError
+from onboard.files import FileRefused, check_file, read_text_bounded
 from onboard.sections import DetectorConfig
 
 LOG = logging.getLogger("onboard.detector")
@@ -76,11 +77,9 @@ def read_labels(path: str) -> Optional[Tuple[str, ...]]:
     if not path:
         return None
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DetectorError(f"{path}: no such labels file") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise DetectorError(f"{path}: cannot read the labels file: {error}") from None
+        text = read_text_bounded(path, "labels", "labels file")
+    except FileRefused as error:
+        raise DetectorError(str(error)) from None
     return parse_labels(text)
 
 
@@ -101,8 +100,12 @@ class OnnxModel:
         """A file that is not there, or that onnxruntime cannot load, is a DetectorError."""
         self.config = config
         self.path = str(path)
-        if not Path(path).is_file():
+        if not Path(path).exists():
             raise DetectorError(f"{path}: no such model file")
+        try:  # a FIFO or a device is never handed to onnxruntime
+            check_file(self.path, "model", "model")
+        except FileRefused as error:
+            raise DetectorError(str(error)) from None
         self.provider_notes: List[str] = []
         self.profile: Dict[str, str] = {}
         self.session = self._open_session()

@@ -22,6 +22,7 @@ import zenoh
 from onboard.adapters.protocols import Closable, Undeclarable
 from onboard.core.messages import encoded
 from onboard.errors import OnboardError
+from onboard.files import file_problem
 from onboard.ports import Sink
 from onboard.sections import ZenohConfig
 
@@ -74,6 +75,28 @@ def session_entries(config: ZenohConfig) -> List[Tuple[str, str]]:
     return entries + security_entries(
         tls, (config.username, config.password), config.usrpwd_dictionary
     )
+
+
+#: The files Zenoh reads itself, by key, and their kind (onboard.files.LIMITS).
+ZENOH_FILES = (
+    ("tls_root_ca", "tls"),
+    ("tls_certificate", "tls"),
+    ("tls_private_key", "tls"),
+    ("usrpwd_dictionary", "dictionary"),
+)
+
+
+def file_problems(config: Any, section: str) -> List[str]:
+    """Each file of ``config`` (a [zenoh] or [router] section) that Zenoh would read and that
+    is not a regular file within its kind's limit, one line each naming ``section.key``:
+    what ``run`` refuses before Zenoh opens it, and what ``config check`` lists."""
+    found = []
+    for key, kind in ZENOH_FILES:
+        path = getattr(config, key, "")
+        problem = file_problem(path, kind, f"{section}.{key}") if path else None
+        if problem is not None:
+            found.append(problem)
+    return found
 
 
 def zenoh_config(entries: Sequence[Tuple[str, str]]) -> zenoh.Config:
@@ -132,6 +155,9 @@ class ZenohBus(Sink):
         self._opener: Optional[threading.Thread] = None
 
     async def __aenter__(self) -> ZenohBus:
+        problems = file_problems(self.config, "zenoh")  # before Zenoh reads them, unbounded
+        if problems:
+            raise ZenohBusError(problems[0])
         zconfig = zenoh_config(session_entries(self.config))
         try:
             session = zenoh.open(zconfig)

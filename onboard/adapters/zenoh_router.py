@@ -9,27 +9,38 @@ told the router's endpoints.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
 import zenoh
 
 from onboard.adapters.protocols import Closable
-from onboard.adapters.zenoh_bus import ZenohBusError, first_line, security_entries, zenoh_config
+from onboard.adapters.zenoh_bus import (
+    ZenohBusError,
+    file_problems,
+    first_line,
+    security_entries,
+    zenoh_config,
+)
 from onboard.core.fleet import access_control, dictionary_users, roles_problem
+from onboard.files import FileRefused, read_text_bounded
 from onboard.sections import RouterConfig
 
 
 def router_entries(config: RouterConfig) -> List[Tuple[str, str]]:
     """(key, JSON5 value) pairs for the router's ``zenoh.Config``; ZenohBusError when the
     roles cannot run (the user:password file read here, to say which user lacks a line)."""
+    problems = file_problems(config, "router")
+    if problems:
+        raise ZenohBusError(problems[0])
     users: Optional[List[str]] = None
     if config.usrpwd_dictionary:
-        path = Path(config.usrpwd_dictionary)
+        path = config.usrpwd_dictionary
         try:
-            users = dictionary_users(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError) as error:
-            raise ZenohBusError(f"router: usrpwd_dictionary {path}: {error}") from None
+            users = dictionary_users(
+                read_text_bounded(path, "dictionary", "router.usrpwd_dictionary")
+            )
+        except FileRefused as error:
+            raise ZenohBusError(str(error)) from None
         if users is None:
             raise ZenohBusError(
                 f"router: usrpwd_dictionary {path}: every line must be user:password"
