@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import difflib
 import math
-import os
-import stat
 import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Type, Union
 
 from onboard.errors import OnboardError
+from onboard.files import LIMITS, FileRefused, read_bounded
 from onboard.sections import (
     AdaptiveConfig,
     CameraConfig,
@@ -485,25 +484,10 @@ def default_config() -> Config:
 def load_config(path: Union[str, Path]) -> Config:
     """Read, parse and validate one TOML file; every failure is a ConfigError."""
     source = str(path)
-    try:
-        mode = os.stat(path).st_mode
-        if stat.S_ISDIR(mode):
-            raise IsADirectoryError(source)
-        if not stat.S_ISREG(mode):
-            # /dev/zero, a FIFO, a terminal: reading it hangs or never ends.
-            raise ConfigError(f"{source}: not a regular file")
-        with open(path, "rb") as file:
-            raw = file.read(MAX_CONFIG_BYTES + 1)
-    except FileNotFoundError:
-        raise ConfigError(f"{source}: no such file") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{source}: is a directory, not a configuration file") from None
-    except PermissionError:
-        raise ConfigError(f"{source}: permission denied") from None
-    except OSError as error:
-        raise ConfigError(f"{source}: cannot read: {error.strerror or error}") from None
-    if len(raw) > MAX_CONFIG_BYTES:
-        raise ConfigError(f"{source}: larger than {MAX_CONFIG_BYTES // 1024} KiB")
+    try:  # /dev/zero, a FIFO, a terminal: reading it hangs or never ends
+        raw = read_bounded(source, "config", "")
+    except FileRefused as error:
+        raise ConfigError(str(error)) from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as error:
@@ -520,7 +504,7 @@ def load_config(path: Union[str, Path]) -> Config:
 
 
 #: A configuration is a few KiB; anything this large is not one.
-MAX_CONFIG_BYTES = 1024 * 1024
+MAX_CONFIG_BYTES = LIMITS["config"]
 #: Sections hold values and lists of lists at most (class_map): 3 levels. Deep nesting
 #: is an attack on the parser (5,000 levels: a RecursionError and 3,000 lines of trace).
 MAX_CONFIG_NESTING = 16

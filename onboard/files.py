@@ -42,6 +42,11 @@ class FileRefused(OnboardError):
     names what it was for and why."""
 
 
+def _named(what: str, path: str) -> str:
+    """``what`` and ``path`` as the start of a refusal; the path alone when ``what`` is ""."""
+    return f"{what} {path}" if what else path
+
+
 def open_regular(path: str, what: str) -> int:
     """A descriptor of ``path`` opened for reading without blocking; a FileRefused unless it
     is a regular file."""
@@ -49,20 +54,22 @@ def open_regular(path: str, what: str) -> int:
     try:
         fd = os.open(path, flags)
     except FileNotFoundError:
-        raise FileRefused(f"{what} {path}: no such file") from None
+        raise FileRefused(f"{_named(what, path)}: no such file") from None
     except IsADirectoryError:
-        raise FileRefused(f"{what} {path}: is a directory") from None
+        raise FileRefused(f"{_named(what, path)}: is a directory") from None
     except PermissionError:
-        raise FileRefused(f"{what} {path}: permission denied") from None
+        raise FileRefused(f"{_named(what, path)}: permission denied") from None
     except OSError as error:
-        raise FileRefused(f"{what} {path}: cannot open: {error.strerror or error}") from None
+        raise FileRefused(f"{_named(what, path)}: cannot open: {error.strerror or error}") from None
     mode = os.fstat(fd).st_mode
     if not stat.S_ISREG(mode):
         os.close(fd)
         kind = (
-            "is a directory" if stat.S_ISDIR(mode) else "not a regular file (a device, FIFO or socket)"
+            "is a directory"
+            if stat.S_ISDIR(mode)
+            else "not a regular file (a device, FIFO or socket)"
         )
-        raise FileRefused(f"{what} {path}: {kind}")
+        raise FileRefused(f"{_named(what, path)}: {kind}")
     return fd
 
 
@@ -74,7 +81,7 @@ def _within(path: str, kind: str, what: str) -> int:
     if size > limit:
         os.close(fd)
         raise FileRefused(
-            f"{what} {path}: {size:,} bytes, more than {kind} files may hold ({limit:,})"
+            f"{_named(what, path)}: {size:,} bytes, more than {kind} files may hold ({limit:,})"
         )
     return fd
 
@@ -104,9 +111,11 @@ def read_bounded(path: str, kind: str, what: str) -> bytes:
         with os.fdopen(fd, "rb") as handle:
             data = handle.read(limit + 1)
     except OSError as error:
-        raise FileRefused(f"{what} {path}: cannot read: {error.strerror or error}") from None
+        raise FileRefused(f"{_named(what, path)}: cannot read: {error.strerror or error}") from None
     if len(data) > limit:
-        raise FileRefused(f"{what} {path}: more than {kind} files may hold ({limit:,} bytes)")
+        raise FileRefused(
+            f"{_named(what, path)}: more than {kind} files may hold ({limit:,} bytes)"
+        )
     return data
 
 
@@ -115,7 +124,7 @@ def read_text_bounded(path: str, kind: str, what: str) -> str:
     try:
         return read_bounded(path, kind, what).decode("utf-8")
     except UnicodeDecodeError as error:
-        raise FileRefused(f"{what} {path}: not UTF-8 text ({error.reason})") from None
+        raise FileRefused(f"{_named(what, path)}: not UTF-8 text ({error.reason})") from None
 
 
 def file_problem(path: str, kind: str, what: str) -> Optional[str]:

@@ -261,7 +261,7 @@ def test_hostile_files_are_refused_before_they_are_parsed(write_toml: WriteToml)
     # RecursionError with 3,002 lines of traceback.
     with pytest.raises(ConfigError, match="/dev/zero: not a regular file"):
         load_config("/dev/zero")
-    with pytest.raises(ConfigError, match="larger than 1024 KiB"):
+    with pytest.raises(ConfigError, match="more than config files may hold"):
         load_config(write_toml(b"# " + b"x" * (1024 * 1024) + b"\n"))
     for depth in (20, 5000):
         nested = b"[camera]\ndistortion = " + b"[" * depth + b"]" * depth + b"\n"
