@@ -24,6 +24,7 @@ from onboard.settings import (
     name_chunk,
     not_empty,
     one_of,
+    optional_udp_address,
     setting,
     stays_inside,
     strictly_increasing,
@@ -160,7 +161,8 @@ class TelemetryConfig:
         "/dev/ttyTHS0,921600.", not_empty)
     system_id: int = setting(
         0, "", "Autopilot system id to lock onto; 0: the first autopilot whose heartbeat is "
-        "steady (2 in a row), re-locking when it falls silent and another is steady.",
+        "steady (2 in a row), re-locking when it has been silent for relock_after_s and "
+        "another, not heard while it spoke, is steady.",
         within(0, 255))
     component_id: int = setting(
         0, "", "Autopilot component id to lock onto; 0: the one whose heartbeat locks.",
@@ -207,6 +209,20 @@ class TelemetryConfig:
     link_timeout_ms: float = setting(
         3000.0, "ms", "No message from the autopilot for this long: the link is lost.",
         greater_than(0))
+    relock_after_s: float = setting(
+        30.0, "s", "Another autopilot (or the same ids at another address) takes the lock only "
+        "after the locked one has been silent this long, and never one heard while the "
+        "locked one spoke: a flood that makes the kernel drop the autopilot's datagrams "
+        "silences it for seconds, not for this long. 0: never re-lock.", within(0, 3600))
+    autopilot_address: str = setting(
+        "", "", "UDP HOST:PORT the autopilot sends from (its router's or its own): only the "
+        "autopilot at this address is locked onto, whoever speaks first — the field default "
+        "for a known wiring (docs/trust.md). Empty: any address.", optional_udp_address)
+    receive_buffer_bytes: int = setting(
+        4 * 1024 * 1024, "bytes", "The UDP socket's receive buffer asked of the kernel (it "
+        "grants at most net.core.rmem_max): room for bursts and floods before datagrams are "
+        "dropped; the kernel's drops are counted in the link's health.",
+        within(65536, 256 * 1024 * 1024))
     history_s: float = setting(
         20.0, "s", "Telemetry kept for interpolation.", greater_than(0))
     min_amsl_m: float = setting(

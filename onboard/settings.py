@@ -123,6 +123,11 @@ def udp_address(value: str) -> Optional[str]:
     return None if host else "must name a host before the port, such as 127.0.0.1:4242"
 
 
+def optional_udp_address(value: str) -> Optional[str]:
+    """Empty, or ``HOST:PORT`` as :func:`udp_address`."""
+    return None if value == "" else udp_address(value)
+
+
 def zenoh_endpoint(value: str) -> Optional[str]:
     """``PROTOCOL/ADDRESS`` as Zenoh parses it: a known protocol, and for the IP ones a
     host (an IPv4 or [IPv6] literal, or a name) and a port within 0–65535. Checked here,

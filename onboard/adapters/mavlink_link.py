@@ -45,7 +45,7 @@ from onboard.adapters.link_base import (
 )
 from onboard.adapters.protocols import MavlinkConnection, UdpServerConnection
 from onboard.adapters.pymavlink_import import DIALECT, mavutil
-from onboard.adapters.sockets import bind_problem
+from onboard.adapters.sockets import bind_problem, grow_receive_buffer, kernel_drops
 from onboard.core import signing
 from onboard.core.autopilot_lock import AutopilotLock
 from onboard.core.link_health import LinkHealth
@@ -97,6 +97,8 @@ class MavlinkLink(TelemetryLinkBase):
             config.component_id,
             int(config.link_timeout_ms * 1e6),
             config.state_components,
+            relock_after_ns=int(config.relock_after_s * 1e9),
+            pinned=_pinned_address(config),
         )
         self.streams_requested = 0
         #: Signed frames refused, by the reason of :func:`onboard.core.signing.check`
@@ -127,6 +129,11 @@ class MavlinkLink(TelemetryLinkBase):
             raise MavlinkLinkError(
                 f"telemetry.connection {self.config.connection!r} cannot be opened: {error}"
             ) from None
+        if isinstance(self._conn, mavutil.mavudp):
+            # Room for bursts and floods before the kernel drops the autopilot's datagrams.
+            self.stats.receive_buffer_bytes = grow_receive_buffer(
+                self._conn.port, self.config.receive_buffer_bytes
+            )
         if self.config.signing_key:
             self._connection.setup_signing(
                 bytes.fromhex(self.config.signing_key), sign_outgoing=True
@@ -147,6 +154,7 @@ class MavlinkLink(TelemetryLinkBase):
         if self._reader is not None:
             await asyncio.get_running_loop().run_in_executor(None, self._reader.join, 2.0)
         if self._conn is not None:
+            self._read_kernel_drops()  # the last count, while the socket is open
             self._conn.close()
 
     # -- the reader thread -------------------------------------------------------
@@ -300,10 +308,18 @@ class MavlinkLink(TelemetryLinkBase):
             self.stats.signed_unverified = int(conn.mav.signing.sig_count)
         for reason, count in self.lock.refused.items():
             self.stats.refused[reason] = count
+        self._read_kernel_drops()
         for reason, count in list(self.signature_refusals.items()):
             self.stats.refused[f"signature: {reason}"] = count
         self.stats.other_systems = self.lock.refused.get("other system", 0)
         return super().health()
+
+    def _read_kernel_drops(self) -> None:
+        conn = self._conn
+        if isinstance(conn, mavutil.mavudp) and conn.port.fileno() >= 0:
+            drops = kernel_drops(conn.port)
+            if drops is not None:  # a closed socket says nothing: the last count stays
+                self.stats.kernel_drops = drops
 
     def _request_streams(self) -> None:
         if self._target is None or not self.config.request_streams:
@@ -344,6 +360,21 @@ class MavlinkLink(TelemetryLinkBase):
 
     def _send_timesync(self, ts1: int) -> None:
         self._send(self._connection.mav.timesync_encode(0, ts1))
+
+
+def _pinned_address(config: TelemetryConfig) -> Optional[Tuple[str, int]]:
+    """``autopilot_address`` as the (IP, port) that ``recvfrom`` reports, for a UDP link;
+    None when unset or the link is not UDP (a serial port has one autopilot)."""
+    if not config.autopilot_address or not config.connection.startswith(("udp", "udpin")):
+        return None
+    host, port = host_port(config.autopilot_address)
+    try:
+        return socket.gethostbyname(host), port
+    except OSError as error:
+        raise MavlinkLinkError(
+            f"telemetry.autopilot_address {config.autopilot_address!r}: {host} does not "
+            f"resolve ({error})"
+        ) from None
 
 
 def _refuse_a_bound_port(connection: str) -> None:

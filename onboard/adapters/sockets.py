@@ -8,10 +8,12 @@ silently, the other process taking the stream).
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import os
 import socket
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 
 @dataclass(frozen=True)
@@ -47,4 +49,39 @@ def bind_problem(kind: int, host: str, port: int) -> Optional[BindProblem]:
         return BindProblem(f"cannot be bound: {error.strerror}")
     finally:
         probe.close()
+    return None
+
+
+def grow_receive_buffer(sock: socket.socket, wanted_bytes: int) -> int:
+    """Ask the kernel for a receive buffer of ``wanted_bytes`` on ``sock``; returns what it
+    granted (Linux grants at most ``net.core.rmem_max`` and reports twice the size it
+    books). Never fails: the buffer it has stays."""
+    with contextlib.suppress(OSError):
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, wanted_bytes)
+    try:
+        return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
+    except OSError:
+        return 0
+
+
+def kernel_drops(
+    sock: socket.socket, tables: Sequence[str] = ("/proc/net/udp", "/proc/net/udp6")
+) -> Optional[int]:
+    """Datagrams the kernel dropped for ``sock`` because its receive buffer was full (the
+    ``drops`` column of ``/proc/net/udp`` for the socket's inode); None where the system
+    does not say (not Linux, or the table unreadable)."""
+    try:
+        inode = str(os.fstat(sock.fileno()).st_ino)
+    except OSError:
+        return None
+    for table in tables:
+        try:
+            with open(table, encoding="ascii", errors="replace") as rows:
+                next(rows, None)  # the header
+                for row in rows:
+                    fields = row.split()
+                    if len(fields) >= 13 and fields[9] == inode:
+                        return int(fields[-1])
+        except (OSError, ValueError):
+            continue
     return None

@@ -43,6 +43,11 @@ class LinkHealth:
     #: Locks and re-locks, newest last (the last 20), and how many there were in all.
     events: Tuple[str, ...] = ()
     event_count: int = 0
+    #: Datagrams the kernel dropped on the link's UDP socket, its receive buffer full (a
+    #: flood, or a service too slow to read); None where the system does not say.
+    kernel_drops: Optional[int] = None
+    #: The UDP socket's receive buffer the kernel granted (bytes; 0: not UDP).
+    receive_buffer_bytes: int = 0
 
     @property
     def ok(self) -> bool:
@@ -68,6 +73,8 @@ class LinkStats:
         self.time_travel = 0
         self.events: List[str] = []
         self.event_count = 0
+        self.kernel_drops: Optional[int] = None
+        self.receive_buffer_bytes = 0
         self._lost_before_reset = 0
         # Per sender: [first, newest] unwrapped sequence numbers, and frames received.
         self._sequences: Dict[Tuple[int, int], List[int]] = {}
@@ -168,4 +175,6 @@ class LinkStats:
             time_travel=self.time_travel,
             events=tuple(self.events),
             event_count=self.event_count,
+            kernel_drops=self.kernel_drops,
+            receive_buffer_bytes=self.receive_buffer_bytes,
         )

@@ -222,6 +222,8 @@ class LinkRecord(TypedDict):
     refused: Dict[str, int]
     signed_unverified: int
     time_travel: int
+    kernel_drops: Optional[int]
+    receive_buffer_bytes: int
 
 
 def link_health_record(health: LinkHealth) -> LinkRecord:
@@ -243,6 +245,8 @@ def link_health_record(health: LinkHealth) -> LinkRecord:
         "refused": dict(health.refused),
         "signed_unverified": health.signed_unverified,
         "time_travel": health.time_travel,
+        "kernel_drops": health.kernel_drops,
+        "receive_buffer_bytes": health.receive_buffer_bytes,
     }
 
 

@@ -286,3 +286,105 @@ def test_a_replayed_signed_frame_is_refused_as_old() -> None:
     link, _ = run_link(1.0, scenario, signing_key=KEY.hex())
     refused = dict(link.health().refused)
     assert refused.get("signature: old timestamp (a replay)", 0) >= 1
+
+
+class BoundAutopilot:
+    """An autopilot sending from a port it holds already (so the link can be pinned to it)."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.address = f"127.0.0.1:{self.sock.getsockname()[1]}"
+        self.mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def stream(self, port: int, done: threading.Event, relative_m: float, pause: Any) -> None:
+        """Heartbeats at 5 Hz and positions at 20 Hz to ``port`` until ``done``; silent while
+        ``pause()`` is true."""
+        start = time.monotonic()
+        beat = 0.0
+        while not done.is_set():
+            now = time.monotonic() - start
+            if not pause(now):
+                if now >= beat:
+                    self._send(port, self.mav.heartbeat_encode(2, 3, 0, 0, 4))
+                    beat = now + 0.2
+                t_ms = int(now * 1000) + 10_000
+                self._send(
+                    port,
+                    self.mav.global_position_int_encode(
+                        t_ms,
+                        485216000,
+                        90576000,
+                        int((400 + relative_m) * 1000),
+                        int(relative_m * 1000),
+                        0,
+                        0,
+                        0,
+                        0,
+                    ),
+                )
+            time.sleep(0.05)
+
+    def _send(self, port: int, msg: Any) -> None:
+        self.sock.sendto(msg.pack(self.mav), ("127.0.0.1", port))
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def spoofer_flood(port: int, done: threading.Event, relative_m: float = 900.0) -> None:
+    """The autopilot's ids from another port, streaming ten times an autopilot's rate."""
+    spoofer = Sender(port, 1, 1)
+    start = time.monotonic()
+    beat = 0.0
+    while not done.is_set():
+        now = time.monotonic() - start
+        if now >= beat:
+            spoofer.heartbeat()
+            beat = now + 0.2
+        for _ in range(10):
+            spoofer.position(relative_m, int(now * 1000) + 10_000)
+        time.sleep(0.05)
+    spoofer.close()
+
+
+def test_a_flooding_spoofer_does_not_take_the_lock_when_the_autopilot_falls_silent() -> None:
+    autopilot = BoundAutopilot()
+
+    def scenario(port: int, done: threading.Event) -> None:
+        # The autopilot speaks, the spoofer floods beside it, then the autopilot is silent
+        # for 4 s (longer than the link timeout, as a flood makes it) and speaks again.
+        threading.Thread(
+            target=autopilot.stream,
+            args=(port, done, 40.0, lambda t: 1.0 <= t < 5.0),
+            daemon=True,
+        ).start()
+        time.sleep(0.5)
+        spoofer_flood(port, done)
+
+    link, stopped_ns = run_link(6.5, scenario, relock_after_s=30.0)
+    autopilot.close()
+    health = link.health()
+    assert list(health.events) == ["locked onto autopilot 1/1"]  # never re-locked
+    assert link.lock.address == ("127.0.0.1", int(autopilot.address.split(":")[1]))
+    state = link.telemetry.state_at(stopped_ns - 100 * MS)
+    assert state.altitude_relative_m == pytest.approx(40.0, abs=0.5)
+    assert dict(health.refused)["another address"] > 100
+    assert health.receive_buffer_bytes > 0
+    assert health.kernel_drops is not None  # Linux says how many it dropped (0 here)
+
+
+def test_a_pinned_address_keeps_a_spoofer_that_speaks_first_out() -> None:
+    autopilot = BoundAutopilot()
+
+    def scenario(port: int, done: threading.Event) -> None:
+        threading.Thread(target=spoofer_flood, args=(port, done), daemon=True).start()
+        time.sleep(1.0)  # the spoofer is steady long before the autopilot speaks
+        autopilot.stream(port, done, 40.0, lambda t: False)
+
+    link, stopped_ns = run_link(3.0, scenario, autopilot_address=autopilot.address)
+    autopilot.close()
+    assert list(link.health().events) == ["locked onto autopilot 1/1"]
+    assert link.lock.address == ("127.0.0.1", int(autopilot.address.split(":")[1]))
+    state = link.telemetry.state_at(stopped_ns - 100 * MS)
+    assert state.altitude_relative_m == pytest.approx(40.0, abs=0.5)

@@ -41,15 +41,48 @@ def test_state_comes_only_from_the_locked_component_its_gimbals_and_its_address(
 
 def test_silence_re_locks_onto_another_steady_autopilot_but_never_under_a_speaking_one() -> None:
     lock = AutopilotLock(0, 0, 3 * S)
-    beat(lock, REAL, REAL_AT, 0.0, STEADY_HEARTBEATS)
-    # Another autopilot beats steadily while the locked one still speaks: no switch.
-    assert beat(lock, (2, 1), ("127.0.0.1", 5000), 1.5, 2) == [None, None]
-    assert lock.locked == REAL
-    # The locked one falls silent (its last beat at 2 s); 3 s later the other one takes over.
-    events = beat(lock, (2, 1), ("127.0.0.1", 5000), 3.5, 3)
-    assert [e for e in events if e] == ["autopilot 1/1 silent for 3.5 s: locked onto 2/1"]
+    beat(lock, REAL, REAL_AT, 0.0, STEADY_HEARTBEATS)  # its last beat at 1 s
+    # The locked one falls silent; 3.5 s later another autopilot, never heard before,
+    # takes over.
+    events = beat(lock, (2, 1), ("127.0.0.1", 5000), 4.5, 3)
+    assert [e for e in events if e] == ["autopilot 1/1 silent for 4.5 s: locked onto 2/1"]
     assert lock.locked == (2, 1)
     assert lock.changes == 2
+
+
+def test_a_source_heard_while_the_locked_autopilot_spoke_never_takes_the_lock() -> None:
+    # A flood: the spoofer streams beside the real autopilot until the kernel drops the
+    # real one's datagrams; its silence must not hand the lock to the spoofer.
+    lock = AutopilotLock(0, 0, 3 * S, relock_after_ns=30 * S)
+    beat(lock, REAL, REAL_AT, 0.0, STEADY_HEARTBEATS)
+    assert beat(lock, SPOOF, SPOOF_AT, 1.5, 2) == [None, None]  # heard while REAL speaks
+    assert beat(lock, SPOOF, SPOOF_AT, 5.0, 60) == [None] * 60  # REAL silent for a minute
+    assert lock.locked == REAL
+    assert lock.address == REAL_AT
+
+
+def test_re_locking_waits_for_a_silence_far_longer_than_a_flood_can_cause() -> None:
+    lock = AutopilotLock(0, 0, 3 * S, relock_after_ns=30 * S)
+    beat(lock, REAL, REAL_AT, 0.0, STEADY_HEARTBEATS)  # last beat at 1 s
+    other = ("127.0.0.1", 5000)
+    assert [e for e in beat(lock, (2, 1), other, 10.0, 21) if e] == []  # up to 30 s: no
+    events = beat(lock, (2, 1), other, 31.5, 2)
+    assert events[0] == "autopilot 1/1 silent for 30.5 s: locked onto 2/1"
+
+
+def test_relock_after_zero_never_re_locks() -> None:
+    lock = AutopilotLock(0, 0, 3 * S, relock_after_ns=0)
+    beat(lock, REAL, REAL_AT, 0.0, STEADY_HEARTBEATS)
+    assert beat(lock, REAL, ("127.0.0.1", 14999), 100.0, 5) == [None] * 5
+    assert lock.address == REAL_AT
+
+
+def test_a_pinned_address_is_the_only_autopilot_believed_whoever_speaks_first() -> None:
+    lock = AutopilotLock(0, 0, 3 * S, pinned=REAL_AT)
+    assert beat(lock, SPOOF, SPOOF_AT, 0.0, 10) == [None] * 10  # steady, first, not pinned
+    assert lock.locked is None
+    assert beat(lock, REAL, REAL_AT, 10.0, STEADY_HEARTBEATS)[-1] == "locked onto autopilot 1/1"
+    assert lock.address == REAL_AT
 
 
 def test_an_autopilot_back_from_a_reboot_on_a_new_port_is_locked_again() -> None:

@@ -98,7 +98,7 @@ def test_in_town_no_vehicle_stands_on_a_building(monkeypatch: Any) -> None:
         # The roofs are drawn: under them the frame is not the one without a town.
         country, _ = composite.compose(photos, (1280, 720), 0.06, random.Random(seed), False, False)
         inside = np.zeros(image.shape[:2], np.uint8)
-        cv2.fillPoly(inside, [np.round(covered[0]).astype(np.int32)], 1)
+        cv2.fillPoly(inside, [np.round(covered[0]).astype(np.int32)], (1,))
         assert np.abs(image.astype(int) - country)[inside > 0].mean() > 10
     assert placed_any > 0
     # A town negative holds buildings and squares and still no object.
