@@ -19,6 +19,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Type, Union
 
+from onboard.core.resize import frame_problem
 from onboard.errors import OnboardError
 from onboard.files import LIMITS, FileRefused, read_bounded
 from onboard.sections import (
@@ -263,6 +264,9 @@ def _section(name: str, section_type: Type[Any], *cross_checks: CrossCheck) -> S
 
 def _camera_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
     width_px, height_px = values["image_width_px"], values["image_height_px"]
+    problem = frame_problem((width_px, height_px))
+    if problem is not None:
+        return ("image_height_px", f"with image_width_px {width_px}: {problem}")
     pitch_x_um = 1000.0 * values["sensor_width_mm"] / width_px
     pitch_y_um = 1000.0 * values["sensor_height_mm"] / height_px
     if abs(pitch_x_um - pitch_y_um) > PIXEL_ASPECT_TOLERANCE * max(pitch_x_um, pitch_y_um):
@@ -377,6 +381,28 @@ def _describe(value: Any) -> str:
     return f"{_toml(value)} ({kind})"
 
 
+#: The longest string a key may hold (a path: Linux's PATH_MAX), and the most items of a
+#: list or table: a 900 KB vehicle_id was accepted.
+MAX_STRING_CHARS = 4096
+MAX_ITEMS = 1024
+
+
+def _too_long(value: Any) -> Optional[str]:
+    """Why a string, list or table is too long for any key, or None."""
+    items = list(value.values()) if isinstance(value, dict) else value
+    if isinstance(items, list):
+        if len(items) > MAX_ITEMS:
+            return f"must hold at most {MAX_ITEMS} items, got {len(items)}"
+        strings = [
+            v for v in [*items, *(value if isinstance(value, dict) else [])] if isinstance(v, str)
+        ]
+    else:
+        strings = [items] if isinstance(items, str) else []
+    if any(len(v) > MAX_STRING_CHARS for v in strings):
+        return f"must be at most {MAX_STRING_CHARS} characters a string"
+    return None
+
+
 def _convert(key: Key, value: Any) -> Tuple[Any, Optional[str]]:
     """The value in its Python form, or the problem with it."""
     if key.kind == "number":
@@ -389,6 +415,9 @@ def _convert(key: Key, value: Any) -> Tuple[Any, Optional[str]]:
         if not _is_integer(value):
             return None, f"must be an integer, got {_describe(value)}"
         return value, None
+    too_long = _too_long(value)
+    if too_long is not None:
+        return None, too_long
     if key.kind == "string":
         if not isinstance(value, str):
             return None, f"must be a string, got {_describe(value)}"

@@ -20,7 +20,9 @@ from onboard.settings import (
     each_value,
     greater_than,
     hex_key,
+    length_at_most,
     length_in,
+    mavlink_connection,
     name_chunk,
     not_empty,
     one_of,
@@ -59,15 +61,16 @@ class CameraConfig:
         4.5, "mm", "Focal length of the lens (the real one, not the 35 mm equivalent).",
         greater_than(0))
     image_width_px: int = setting(
-        1280, "px", "Width of the frames as captured.", greater_than(0))
+        1280, "px", "Width of the frames as captured.", within(16, 16384))
     image_height_px: int = setting(
-        720, "px", "Height of the frames as captured.", greater_than(0))
+        720, "px", "Height of the frames as captured.", within(16, 16384))
     principal_point_px: Optional[Tuple[float, float]] = setting(
         None, "px", "Principal point [cx, cy] in native pixels. Unset: the image centre.",
         length_in((2,)), example=[640.0, 360.0])
     distortion: Tuple[float, ...] = setting(
-        (), "", "OpenCV distortion coefficients [k1, k2, p1, p2(, k3, ...)]; empty: none.",
-        length_in(DISTORTION_LENGTHS))
+        (), "", "OpenCV distortion coefficients [k1, k2, p1, p2(, k3, ...)]; empty: none. "
+        "Each within ±100 (a fisheye's are a few units).",
+        length_in(DISTORTION_LENGTHS), each(within(-100, 100)))
     mount: str = setting(
         "gimbal", "", '"gimbal": the camera attitude comes from the autopilot\'s gimbal '
         'messages; "fixed": the camera is fixed to the airframe at the angles below.',
@@ -107,10 +110,10 @@ class AdaptiveConfig:
         8, "px", "Model stride: every input side is a multiple of it.", greater_than(0))
     min_input_side_px: int = setting(
         64, "px", "Smallest shorter side of the model input (a multiple of stride_px).",
-        greater_than(0))
+        within(8, 4096))
     max_input_side_px: int = setting(
         1536, "px", "Largest longer side of the model input (a multiple of stride_px).",
-        greater_than(0))
+        within(8, 8192))
     max_upscale: float = setting(
         2.0, "", "Largest enlargement of a frame; above it the objects stay smaller than the "
         "reference area.", at_least(1))
@@ -158,7 +161,7 @@ class TelemetryConfig:
     connection: str = setting(
         "udpin:127.0.0.1:14550", "", "pymavlink connection string: udpin:HOST:PORT, "
         "udpout:HOST:PORT, tcp:HOST:PORT, or a serial port with its baud rate such as "
-        "/dev/ttyTHS0,921600.", not_empty)
+        "/dev/ttyTHS0,921600.", mavlink_connection)
     system_id: int = setting(
         0, "", "Autopilot system id to lock onto; 0: the first autopilot whose heartbeat is "
         "steady (2 in a row), re-locking when it has been silent for relock_after_s and "
@@ -224,7 +227,7 @@ class TelemetryConfig:
         "dropped; the kernel's drops are counted in the link's health.",
         within(65536, 256 * 1024 * 1024))
     history_s: float = setting(
-        20.0, "s", "Telemetry kept for interpolation.", greater_than(0))
+        20.0, "s", "Telemetry kept for interpolation.", greater_than(0), within(0, 600))
     min_amsl_m: float = setting(
         -500.0, "m", "Lowest plausible altitude above mean sea level (the Dead Sea shore is "
         "at -430 m); a value below it is rejected and counted.")
@@ -232,9 +235,10 @@ class TelemetryConfig:
         10000.0, "m", "Highest plausible altitude above mean sea level; a value above it is "
         "rejected and counted.")
     max_agl_m: float = setting(
-        2000.0, "m", "Highest plausible height above the ground or home (a rangefinder "
+        500.0, "m", "Highest plausible height above the ground or home (a rangefinder "
         "distance, a terrain clearance, a relative altitude); beyond it a value is rejected "
-        "and counted.", greater_than(0))
+        "and counted. The vehicle's flight envelope: a multirotor survey flies at 120 m, "
+        "few drones reach 500.", greater_than(0), within(0, 10000))
     max_climb_rate_mps: float = setting(
         50.0, "m/s", "Fastest plausible climb or descent: a height that changed faster since "
         "the last value accepted is rejected (after 5 in a row the new one is taken), and no "
@@ -383,7 +387,7 @@ class ZenohConfig:
 
     vehicle_id: str = setting(
         "1", "", "This vehicle's name in the key expressions onboard/<vehicle_id>/...; "
-        "letters, digits, '-' and '_'.", name_chunk)
+        "letters, digits, '-' and '_', at most 64.", name_chunk, length_at_most(64))
     mode: str = setting(
         "peer", "", "Zenoh mode: peer, or client of a router.", one_of(ZENOH_MODES))
     listen: Tuple[str, ...] = setting(

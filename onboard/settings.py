@@ -64,6 +64,10 @@ def length_in(lengths: Sequence[int]) -> Check:
     return lambda value: None if len(value) in lengths else f"must have {allowed} values"
 
 
+def length_at_most(most: int) -> Check:
+    return lambda value: None if len(value) <= most else f"must be at most {most} long"
+
+
 def each(check: Check) -> Check:
     """``check`` on every value of a list."""
 
@@ -121,6 +125,34 @@ def udp_address(value: str) -> Optional[str]:
     except ValueError:
         return "must be HOST:PORT with a port within 0-65535, such as 127.0.0.1:4242"
     return None if host else "must name a host before the port, such as 127.0.0.1:4242"
+
+
+#: The pymavlink network schemes the link opens, each followed by HOST:PORT.
+MAVLINK_NETWORK_SCHEMES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:")
+
+
+def mavlink_connection(value: str) -> Optional[str]:
+    """A connection string the link will open as given: a network scheme with HOST:PORT (a
+    port within 1–65535), or a serial device path with an optional baud rate."""
+    usage = (
+        "must be udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial device with "
+        "its baud rate such as /dev/ttyTHS0,921600"
+    )
+    scheme = next((s for s in MAVLINK_NETWORK_SCHEMES if value.startswith(s)), None)
+    if scheme is not None:
+        try:
+            host, port = host_port(value[len(scheme) :])
+        except ValueError:
+            return f"{usage}: no port within 1-65535"
+        if not host or port == 0:
+            return f"{usage}: a host and a port within 1-65535"
+        return None
+    device, comma, baud = value.partition(",")
+    if not device.startswith(("/dev/", "COM")):
+        return usage
+    if comma and not (baud.isdigit() and 50 <= int(baud) <= 20_000_000):
+        return f"{usage}: the baud rate must be a number of bits a second"
+    return None
 
 
 def optional_udp_address(value: str) -> Optional[str]:

@@ -116,24 +116,24 @@ def test_sweep_steps_do_not_drift() -> None:
         (["--sweep", "1:100000:0.001"], "more than 10000"),
         (
             ["--altitude-m", "0"],
-            "--altitude-m must be within (0, 2000] m above ground ([telemetry] max_agl_m), got 0",
+            "--altitude-m must be within (0, 500] m above ground ([telemetry] max_agl_m), got 0",
         ),
         (
             ["--altitude-m", "-3"],
-            "--altitude-m must be within (0, 2000] m above ground ([telemetry] max_agl_m), got -3",
+            "--altitude-m must be within (0, 500] m above ground ([telemetry] max_agl_m), got -3",
         ),
         (
             ["--altitude-m", "nan"],
-            "--altitude-m must be within (0, 2000] m above ground ([telemetry] max_agl_m), got nan",
+            "--altitude-m must be within (0, 500] m above ground ([telemetry] max_agl_m), got nan",
         ),
         (
             ["--altitude-m", "1e300"],
-            "--altitude-m must be within (0, 2000] m above ground ([telemetry] max_agl_m), "
+            "--altitude-m must be within (0, 500] m above ground ([telemetry] max_agl_m), "
             "got 1e+300",
         ),
         (
             ["--sweep", "5:1e9:1e8"],
-            "--sweep STOP must be within (0, 2000] m above ground ([telemetry] max_agl_m), "
+            "--sweep STOP must be within (0, 500] m above ground ([telemetry] max_agl_m), "
             "got 9e+08",
         ),
         # A height so small that the frame's scale underflows (issue 34: a traceback).

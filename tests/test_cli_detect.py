@@ -82,8 +82,8 @@ def test_text_output(model: Path, image: Path) -> None:
     [
         (["--expert", "bev", "--model", "MODEL"], "says none: give --altitude-m or --gsd-m"),
         (["--altitude-m", "50", "--off-nadir-deg", "200"], "--off-nadir-deg must be within"),
-        (["--altitude-m", "0", "--model", "MODEL"], "--altitude-m must be within (0, 2000]"),
-        (["--altitude-m", "1e300", "--model", "MODEL"], "--altitude-m must be within (0, 2000]"),
+        (["--altitude-m", "0", "--model", "MODEL"], "--altitude-m must be within (0, 500]"),
+        (["--altitude-m", "1e300", "--model", "MODEL"], "--altitude-m must be within (0, 500]"),
         (["--gsd-m", "0", "--model", "MODEL"], "--gsd-m must be within (0, 100]"),
         (["--gsd-m", "nan", "--model", "MODEL"], "--gsd-m must be within (0, 100]"),
         (["--altitude-m", "50", "--model", "nowhere.onnx"], "nowhere.onnx: no such model file"),

@@ -214,6 +214,49 @@ BAD_FILES = [
         "onboard.toml: adaptive.max_upscale must be >= 1, got 0.5",
         id="upscale-below-one",
     ),
+    # Accepted before, and nothing could fly them (issue 34).
+    pytest.param(
+        "[telemetry]\nmax_agl_m = 1e300\n",
+        "onboard.toml: telemetry.max_agl_m must be within [0, 10000]",
+        id="agl-envelope-1e300",
+    ),
+    pytest.param(
+        "[telemetry]\nhistory_s = 1e308\n",
+        "onboard.toml: telemetry.history_s must be within [0, 600]",
+        id="history-1e308",
+    ),
+    pytest.param(
+        "[adaptive]\nmax_input_side_px = 1000000000\n",
+        "onboard.toml: adaptive.max_input_side_px must be within [8, 8192]",
+        id="input-side-1e9",
+    ),
+    pytest.param(
+        "[camera]\ndistortion = [1e30, 0, 0, 0]\n",
+        "onboard.toml: camera.distortion values must be within [-100, 100], got [1e+30, 0, 0, 0]",
+        id="distortion-1e30",
+    ),
+    pytest.param(
+        f'[zenoh]\nvehicle_id = "{"a" * 900_000}"\n',
+        "onboard.toml: zenoh.vehicle_id must be at most 4096 characters a string",
+        id="vehicle-id-900-kb",
+    ),
+    pytest.param(
+        f'[zenoh]\nvehicle_id = "{"uav-" * 17}"\n',
+        "onboard.toml: zenoh.vehicle_id must be at most 64 long",
+        id="vehicle-id-too-long",
+    ),
+    pytest.param(
+        '[telemetry]\nconnection = "garbage"\n',
+        "onboard.toml: telemetry.connection must be udpin:HOST:PORT",
+        id="connection-garbage",
+    ),
+    pytest.param(
+        '[telemetry]\nconnection = "udpin:127.0.0.1:99999"\n',
+        "onboard.toml: telemetry.connection must be udpin:HOST:PORT, udpout:HOST:PORT, "
+        "tcp:HOST:PORT or a serial device with its baud rate such as /dev/ttyTHS0,921600: "
+        "no port within 1-65535",
+        id="connection-port-99999",
+    ),
 ]
 
 

@@ -112,3 +112,13 @@ def test_the_bus_refuses_tls_files_that_never_end_before_zenoh_reads_them() -> N
 
     with pytest.raises(ZenohBusError, match=r"zenoh\.tls_root_ca /dev/zero: not a regular file"):
         asyncio.run(main())
+
+
+def test_detect_refuses_a_strip_no_plan_can_keep_usable(tmp_path: Path) -> None:
+    import cv2
+    import numpy as np
+
+    strip = tmp_path / "strip.png"
+    cv2.imwrite(str(strip), np.full((1, 100_000, 3), 128, np.uint8))
+    done = run_onboard("detect", str(strip), "--altitude-m", "50")
+    assert_one_line_error(done, "100000×1 px is more elongated than 24:1")

@@ -35,8 +35,14 @@ FLOORS: Tuple[Tuple[str, Tuple[str, ...]], ...] = (
     ("configuration's sections", ("onboard.sections",)),
     ("core: mathematics and decisions", ("onboard.core", "onboard.core.*")),
     (
-        "configuration, images, model inputs, bundled models",
-        ("onboard.config", "onboard.images", "onboard.preprocess", "onboard.models"),
+        "configuration, files, images, model inputs, bundled models",
+        (
+            "onboard.config",
+            "onboard.files",
+            "onboard.images",
+            "onboard.preprocess",
+            "onboard.models",
+        ),
     ),
     ("plumbing and the ports", ("onboard.runtime", "onboard.ports")),
     ("adapters: one resource each", ("onboard.adapters", "onboard.adapters.*")),

@@ -18,6 +18,7 @@ from onboard.commands.common import above_zero_up_to, config_flag, json_flag, lo
 from onboard.core.experts import EXPERTS, choose_requested
 from onboard.core.messages import detection_records
 from onboard.core.photo_meta import photo_metadata, photo_pose
+from onboard.core.resize import frame_problem
 from onboard.errors import OnboardError
 from onboard.sections import LAYOUTS
 
@@ -125,6 +126,9 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         if image is None:
             raise OnboardError(f"{name}: not a readable image")
         wh_px = (image.shape[1], image.shape[0])
+        problem = frame_problem(wh_px)
+        if problem is not None:
+            raise OnboardError(f"{name}: {problem}")
         meta = photo_metadata(read_head(name))
         pose = photo_pose(
             meta, config.camera, wh_px, args.altitude_m, args.gsd_m, args.off_nadir_deg

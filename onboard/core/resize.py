@@ -45,10 +45,30 @@ def _ceil_to_multiple(value: int, multiple: int) -> int:
     return -(-value // multiple) * multiple
 
 
-def _check_native_wh(native_wh: SizeWH) -> None:
+#: The most elongated frame planned: the default input bounds' ratio (1536 / 64), so that
+#: a plan keeps both; no drone camera takes a longer strip (a line scan's 1 × 100,000 px
+#: became an 8 × 1536 input, below any shorter side the network can use).
+MAX_ASPECT = 24.0
+
+
+def frame_problem(native_wh: SizeWH) -> Optional[str]:
+    """Why a frame of this size cannot be planned (not positive, or more elongated than
+    ``MAX_ASPECT``), or None."""
     width_px, height_px = native_wh
     if width_px <= 0 or height_px <= 0:
-        raise ValueError(f"frame size must be positive, got {width_px}×{height_px}")
+        return f"frame size must be positive, got {width_px}×{height_px}"
+    if max(width_px, height_px) > MAX_ASPECT * min(width_px, height_px):
+        return (
+            f"a frame of {width_px}×{height_px} px is more elongated than "
+            f"{MAX_ASPECT:g}:1; no plan keeps its shorter side usable"
+        )
+    return None
+
+
+def _check_native_wh(native_wh: SizeWH) -> None:
+    problem = frame_problem(native_wh)
+    if problem is not None:
+        raise ValueError(problem)
 
 
 def _bounded_scale(

@@ -55,8 +55,8 @@ def test_values_a_vehicle_can_have_pass(channel: str, value: tuple) -> None:
 def test_a_height_that_jumps_faster_than_the_climb_rate_is_rejected_then_re_anchored() -> None:
     gates = Gates(ENVELOPE)
     assert gates.check("altitude_relative", (50.0,), 0)
-    # 777 m a tenth of a second later: 50 m/s × 0.1 s + 15 m of noise allow 20 m.
-    assert not gates.check("altitude_relative", (777.0,), 100 * MS)
+    # 377 m a tenth of a second later: 50 m/s × 0.1 s + 15 m of noise allow 20 m.
+    assert not gates.check("altitude_relative", (377.0,), 100 * MS)
     assert gates.check("altitude_relative", (51.0,), 200 * MS)
     assert gates.rejected == {"altitude_relative: faster than the climb rate": 1}
     # A new height that keeps coming: after REANCHOR_AFTER rejections it is the anchor.

@@ -72,7 +72,10 @@ def policies(draw: st.DrawFn, with_buckets: Optional[bool] = None) -> AdaptiveCo
 @st.composite
 def cameras(draw: st.DrawFn) -> CameraConfig:
     width_px = draw(st.integers(min_value=16, max_value=8192))
-    height_px = draw(st.integers(min_value=16, max_value=8192))
+    # Any frame a plan takes: no more elongated than MAX_ASPECT (24:1).
+    height_px = draw(
+        st.integers(min_value=max(16, -(-width_px // 24)), max_value=min(8192, width_px * 24))
+    )
     pitch_um = draw(st.floats(min_value=0.8, max_value=10.0))
     return replace(
         CAMERA,
@@ -258,12 +261,12 @@ def test_maximum_upscale() -> None:
     assert plan.interpolation == "linear"
 
 
-def test_maximum_side_wins_over_minimum_side_for_a_panorama() -> None:
-    # 1536 / 64 = 24: a 30:1 strip cannot meet both; the resource bound wins.
-    plan = plan_for_scale((3000, 100), 0.1, POLICY)
-    assert plan.clamp == "max_side"
-    assert max(plan.resized_wh) == POLICY.max_input_side_px
-    assert min(plan.resized_wh) < POLICY.min_input_side_px
+def test_a_panorama_beyond_the_input_bounds_ratio_is_refused() -> None:
+    # 1536 / 64 = 24: a 30:1 strip cannot meet both bounds, and is not planned below one.
+    with pytest.raises(ValueError, match="more elongated than 24:1"):
+        plan_for_scale((3000, 100), 0.1, POLICY)
+    plan = plan_for_scale((2400, 100), 0.1, POLICY)  # 24:1 meets both
+    assert max(plan.resized_wh) <= POLICY.max_input_side_px
 
 
 def test_portrait_frames_bucket_their_longer_side() -> None:
@@ -330,3 +333,13 @@ def test_boxes_must_have_four_coordinates() -> None:
     plan = plan_for_altitude((1280, 720), 50.0, CAMERA, POLICY)
     with pytest.raises(ValueError, match=r"shape \(\.\.\., 4\)"):
         boxes_native_to_input(np.zeros((3, 5)), plan)
+
+
+def test_a_strip_more_elongated_than_any_camera_is_refused_not_planned_below_the_minimum() -> None:
+    from onboard.core.resize import MAX_ASPECT, frame_problem
+
+    # A 1 × 100,000 image became an 8 × 1536 input, below min_input_side_px (issue 34).
+    assert "more elongated than 24:1" in str(frame_problem((100_000, 1)))
+    assert frame_problem((1764, 430)) is None  # a KIT AIS strip, 4.1:1
+    assert frame_problem((int(MAX_ASPECT * 100), 100)) is None
+    assert frame_problem((0, 720)) == "frame size must be positive, got 0×720"
