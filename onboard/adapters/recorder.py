@@ -42,8 +42,10 @@ so.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import errno
 import json
+import os
 import queue
 import threading
 import time
@@ -165,7 +167,10 @@ class FlightRecorder(Sink):
             "file": self.files[-1] if self.files else None,
             "files": len(self.files),
             "records": self.records,
-            "bytes": self.bytes_written,
+            # What the files hold on disk (compressed, and only what was written: a full
+            # disk's summary said 22.2 MB for a file of 8.4 MB); the messages' own bytes apart.
+            "bytes": self._bytes_on_disk(),
+            "message_bytes": self.bytes_written,
             "frames_logged": self.frames_logged,
             "images_as_delivered": self.images_as_delivered,
             "cpu_s": self.cpu_ns / 1e9,
@@ -174,6 +179,13 @@ class FlightRecorder(Sink):
             "disk_full": self.disk_full,
             "last_error": self.last_error,
         }
+
+    def _bytes_on_disk(self) -> int:
+        total = 0
+        for name in list(self.files):
+            with contextlib.suppress(OSError):
+                total += os.stat(name).st_size
+        return total
 
     async def __aenter__(self) -> FlightRecorder:
         directory = Path(self.path).parent if self.path else Path(self.config.directory)

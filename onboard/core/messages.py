@@ -895,6 +895,7 @@ def status_message(snapshot: ServiceSnapshot) -> StatusMessage:
         state.altitude_source,
         drops,
         snapshot.frames_failed,
+        snapshot.sinks.get("recorder"),
     )
     agl = state.altitude_agl
     busy = snapshot.busy_since_ns

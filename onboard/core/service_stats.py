@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Deque, Dict, List, Optional, Sequence, Tuple, TypedDict
+from typing import Any, Deque, Dict, List, Mapping, Optional, Sequence, Tuple, TypedDict
 
 import numpy as np
 
@@ -95,14 +95,19 @@ def service_health(
     altitude_source: Optional[str],
     drops: Sequence[Tuple[str, int]],
     frame_errors: int,
+    recorder: Optional[Mapping[str, Any]] = None,
 ) -> Tuple[str, List[str]]:
     """("ok" | "degraded" | "down", the problems in words) from what the parts report.
 
     Down: no camera, or no frames can be processed. Degraded: the service
     works, but something a pilot should know is wrong (no autopilot, no
-    altitude — every frame goes to the baseline expert —, lost messages).
+    altitude — every frame goes to the baseline expert —, lost messages, a
+    flight recorder that cannot write: ``recorder`` is its status).
     """
     problems: List[str] = []
+    problem = recorder_problem(recorder or {})
+    if problem is not None:
+        problems.append(problem)
     down = False
     if not camera_connected:
         problems.append("camera source finished" if camera_finished else "camera not delivering")
@@ -119,3 +124,15 @@ def service_health(
     if down:
         return "down", problems
     return ("degraded" if problems else "ok"), problems
+
+
+def recorder_problem(status: Mapping[str, Any]) -> Optional[str]:
+    """The flight recorder's trouble in words, from its status (its ``disk_full`` and its
+    dropped ``write errors``), or None: a log that is not being written is a problem a
+    pilot must know of, not a counter."""
+    errors = int(dict(status.get("dropped") or {}).get("write errors", 0))
+    if status.get("disk_full"):
+        return f"recorder: disk full ({errors} write errors)"
+    if errors:
+        return f"recorder: {errors} write errors ({status.get('last_error', '')})"
+    return None

@@ -221,6 +221,13 @@ def test_a_full_disk_stops_images_first_and_detections_go_on(tmp_path: Path) -> 
         # Detection went on: every processed frame reached the other sinks.
         assert len(keep.messages["detections"]) == report.frames_processed > 10
         assert any(s.get("recorder", {}).get("disk_full") for s in keep.messages["status"])
+        # A full disk is a problem a pilot sees, not a counter (issue 34).
+        full = [s for s in keep.messages["status"] if s.get("recorder", {}).get("disk_full")]
+        assert all(s["health"] != "ok" for s in full)
+        assert any(p.startswith("recorder: disk full (") for p in full[-1]["problems"])
+        # The summary's bytes are the bytes on the disk.
+        on_disk = sum(os.stat(name).st_size for name in recorder.files if os.path.exists(name))
+        assert status["bytes"] == on_disk <= 1024 * 1024
     finally:
         subprocess.run(["umount", str(disk)], check=False)
 

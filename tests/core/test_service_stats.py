@@ -49,3 +49,17 @@ def test_health_names_each_problem() -> None:
         ["camera not delivering"],
     )
     assert service_health("ok", False, True, "terrain", [], 0)[0] == "degraded"
+
+
+def test_a_recorder_that_cannot_write_degrades_the_health() -> None:
+    from onboard.core.service_stats import recorder_problem, service_health
+
+    full = {"disk_full": True, "dropped": {"write errors": 7639}, "last_error": "ENOSPC"}
+    assert recorder_problem(full) == "recorder: disk full (7639 write errors)"
+    failing = {"disk_full": False, "dropped": {"write errors": 3}, "last_error": "EIO"}
+    assert recorder_problem(failing) == "recorder: 3 write errors (EIO)"
+    assert recorder_problem({"disk_full": False, "dropped": {"frames": 2}}) is None
+    verdict, problems = service_health("ok", True, False, "rangefinder", [], 0, full)
+    assert verdict == "degraded"
+    assert problems == ["recorder: disk full (7639 write errors)"]
+    assert service_health("ok", True, False, "rangefinder", [], 0, None) == ("ok", [])
