@@ -479,6 +479,8 @@ class Georeferencer:
             georef.altitude_sigma_m(agl.source),
             georef.attitude_sigma_deg,
             georef.position_sigma_m,
+            georef.max_ground_range_m,
+            georef.max_sigma_m,
         )
         return of_boxes(ground), "ok"
 

@@ -494,6 +494,14 @@ class GeorefConfig:
     barometric_sigma_m: float = setting(
         1.5, "m", "Altitude error of barometric height over the start's ground pressure.",
         at_least(0))
+    max_ground_range_m: float = setting(
+        750.0, "m", "A detection further than this from the point below the camera gets no "
+        "latitude and longitude (1.5 × the default [telemetry] max_agl_m): near the horizon a "
+        "ray lands kilometres away.", greater_than(0), within(0, 100000))
+    max_sigma_m: float = setting(
+        50.0, "m", "A detection whose georeferencing 1-sigma exceeds this gets no latitude "
+        "and longitude: a position that uncertain misleads more than it tells.",
+        greater_than(0), within(0, 100000))
 
     def altitude_sigma_m(self, source: str) -> float:
         """The altitude error of one source (one of ALTITUDE_SOURCES)."""

@@ -67,8 +67,13 @@ def georeference(
     altitude_sigma_m: float = 0.0,
     attitude_sigma_deg: float = 0.0,
     position_sigma_m: float = 0.0,
+    max_range_m: float = math.inf,
+    max_sigma_m: float = math.inf,
 ) -> GroundPoints:
-    """Where pixels (N × 2, native) lie on the ground below a camera at (lat, lon)."""
+    """Where pixels (N × 2, native) lie on the ground below a camera at (lat, lon). A point
+    further than ``max_range_m`` from the point below the camera, or whose 1-σ exceeds
+    ``max_sigma_m``, is withheld (no hit): a ray near the horizon lands kilometres away
+    with an uncertainty of hundreds (33 km, σ 384 km, with the gimbal at the horizon)."""
     rays = pixel_rays(np.asarray(uv, dtype=np.float64).reshape(-1, 2), camera_to_ned, intrinsics)
     down = rays[:, 2]
     hits = down > 1e-6
@@ -87,7 +92,7 @@ def georeference(
     # Across the antimeridian longitude wraps; a latitude past a pole is no point on
     # WGS-84 (a ray grazing the horizon): neither is ever published.
     lon = np.mod(lon_deg + east / per_deg_east + 180.0, 360.0) - 180.0
-    hits = hits & (np.abs(lat) <= 90.0)
+    hits = hits & (np.abs(lat) <= 90.0) & (horizontal_m <= max_range_m) & (sigma <= max_sigma_m)
     return GroundPoints(
         north_m=np.where(hits, north, np.nan),
         east_m=np.where(hits, east, np.nan),

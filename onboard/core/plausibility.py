@@ -8,9 +8,17 @@ counted by its reason; it never reaches a timeline, so it can neither be
 read nor extrapolated from.
 
 A rate gate that rejects every value after one bad value would lock the good
-ones out for good: after ``REANCHOR_AFTER`` rejections in a row the gate takes
-the new value as its anchor (the old one was the wrong one, or the link was
-down while the vehicle climbed), and counts that too.
+ones out for good, so the gate re-anchors — takes a new value as its anchor
+(the old one was the wrong one, or the link was down while the vehicle
+climbed) and counts that too — but only on a **sustained, consistent**
+sequence: ``REANCHOR_AFTER`` rejected values in a row, each consistent with the
+one before it by the same rate limit, spanning at least ``REANCHOR_MIN_S``. A
+burst of forged values (a teleport to 0, 0 five frames long, interleaved or
+not) is not one; a GPS that really jumped keeps saying so for seconds. An
+accepted value in between ends the sequence. After a re-anchor
+:attr:`Gates.reanchored` says so, and the timeline is started anew: no value
+is ever interpolated across the jump (frames in between were published at a
+blend of the true and the forged position).
 
 Pure: values and local times are arguments.
 """
@@ -23,8 +31,10 @@ from typing import Dict, Optional, Tuple
 
 from onboard.sections import TelemetryConfig
 
-#: Rejections in a row after which a rate gate takes the new value as its anchor.
+#: Rejected values in a row, consistent with each other, after which a rate gate takes the
+#: new value as its anchor — and no sooner than ``REANCHOR_MIN_S`` after the first of them.
 REANCHOR_AFTER = 5
+REANCHOR_MIN_S = 2.0
 #: A quaternion whose norm is further than this from 1 is not an attitude.
 QUATERNION_NORM_TOLERANCE = 0.1
 #: Static pressure a flying vehicle can read (hPa): 10 km ISA is 264 hPa.
@@ -101,6 +111,9 @@ class _RateGate:
     def __init__(self) -> None:
         self.anchor: Optional[Tuple[int, Tuple[float, ...]]] = None
         self.in_row = 0
+        #: The rejected sequence that may become the anchor: (first time, last time and
+        #: value); ``in_row`` counts it.
+        self.candidate: Optional[Tuple[int, int, Tuple[float, ...]]] = None
 
 
 class Gates:
@@ -113,6 +126,9 @@ class Gates:
         }
         #: Rejections by "channel: reason", and re-anchored rate gates by channel.
         self.rejected: Dict[str, int] = {}
+        #: Whether the value :meth:`check` just accepted re-anchored its channel (its
+        #: timeline must start anew: nothing is interpolated across the jump).
+        self.reanchored = False
 
     def _count(self, key: str) -> None:
         self.rejected[key] = self.rejected.get(key, 0) + 1
@@ -126,6 +142,7 @@ class Gates:
     ) -> bool:
         """True when ``value`` may enter ``channel``'s timeline; a rejection is counted.
         ``problem``: what the message's decoder already found wrong with its fields."""
+        self.reanchored = False
         problem = problem or value_problem(channel, value, self.envelope)
         if problem is not None:
             self._count(f"{channel}: {problem}")
@@ -134,25 +151,48 @@ class Gates:
         if gate is None:
             return True
         if gate.anchor is not None:
-            anchor_ns, anchor = gate.anchor
-            seconds = abs(t_local_ns - anchor_ns) / 1e9
-            if channel == "position":
-                moved = _ground_distance_m(anchor, value)
-                allowed = self.envelope.max_ground_speed_mps * seconds + POSITION_NOISE_M
-                too_fast = "faster than the ground speed"
-            else:
-                moved = abs(value[0] - anchor[0])
-                allowed = self.envelope.max_climb_rate_mps * seconds + self.envelope.height_noise_m
-                too_fast = "faster than the climb rate"
-            if moved > allowed:
-                gate.in_row += 1
-                if gate.in_row < REANCHOR_AFTER:
+            too_fast = self._too_fast(channel, gate.anchor, (t_local_ns, value))
+            if too_fast is not None:
+                if not self._sustained(channel, gate, t_local_ns, value):
                     self._count(f"{channel}: {too_fast}")
                     return False
                 self._count(f"{channel}: re-anchored after {REANCHOR_AFTER} rejections")
+                self.reanchored = True
         gate.anchor = (t_local_ns, value)
         gate.in_row = 0
+        gate.candidate = None
         return True
+
+    def _too_fast(
+        self,
+        channel: str,
+        before: Tuple[int, Tuple[float, ...]],
+        after: Tuple[int, Tuple[float, ...]],
+    ) -> Optional[str]:
+        """Why ``after`` cannot follow ``before`` (faster than the vehicle), or None."""
+        seconds = abs(after[0] - before[0]) / 1e9
+        if channel == "position":
+            moved = _ground_distance_m(before[1], after[1])
+            allowed = self.envelope.max_ground_speed_mps * seconds + POSITION_NOISE_M
+            return "faster than the ground speed" if moved > allowed else None
+        moved = abs(after[1][0] - before[1][0])
+        allowed = self.envelope.max_climb_rate_mps * seconds + self.envelope.height_noise_m
+        return "faster than the climb rate" if moved > allowed else None
+
+    def _sustained(
+        self, channel: str, gate: _RateGate, t_local_ns: int, value: Tuple[float, ...]
+    ) -> bool:
+        """A rejected value joins the sequence that may re-anchor (or starts one, when it
+        cannot follow the sequence's last); True when the sequence is long enough."""
+        candidate = gate.candidate
+        if candidate is None or self._too_fast(channel, candidate[1:], (t_local_ns, value)):
+            gate.candidate = (t_local_ns, t_local_ns, value)
+            gate.in_row = 1
+        else:
+            gate.candidate = (candidate[0], t_local_ns, value)
+            gate.in_row += 1
+        first_ns = gate.candidate[0]
+        return gate.in_row >= REANCHOR_AFTER and t_local_ns - first_ns >= REANCHOR_MIN_S * 1e9
 
 
 def _ground_distance_m(a: Tuple[float, ...], b: Tuple[float, ...]) -> float:

@@ -117,6 +117,10 @@ class Telemetry:
         channel = observation.channel
         if not self.gates.check(channel, observation.value, t_local_ns, observation.problem):
             return
+        if self.gates.reanchored and channel in self._vectors:
+            # A sustained jump was taken: the timeline starts at it, so that no frame is
+            # stamped with a blend of the positions before and after it.
+            self._vectors[channel].clear()
         if channel == "attitude":
             self._attitude.add(t_local_ns, _quaternion(observation.value))
         elif channel == "gimbal":

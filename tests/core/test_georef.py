@@ -126,3 +126,61 @@ def test_no_point_outside_wgs84_is_ever_given() -> None:
     assert grazing.hits.tolist() == [False]
     assert np.isnan(grazing.lat_deg).all()
     assert np.isnan(grazing.lon_deg).all()
+
+
+def test_points_beyond_the_range_or_too_uncertain_are_withheld() -> None:
+    # The gimbal at the horizon: the ray just below the centre lands kilometres away with
+    # a huge σ (issue 34: 33 km, σ 384 km); with the service's bounds it gets no position.
+    georef = default_config().georef
+    just_below = np.array([[INTRINSICS.cx_px, INTRINSICS.cy_px + 2.0]])
+    unbounded = georeference(
+        just_below, camera_attitude(0.0), INTRINSICS, 48.5, 9.05, 100.0, 2.0, 1.0, 1.5
+    )
+    assert unbounded.hits.tolist() == [True]
+    assert math.hypot(unbounded.north_m[0], unbounded.east_m[0]) > 10_000
+    bounded = georeference(
+        just_below,
+        camera_attitude(0.0),
+        INTRINSICS,
+        48.5,
+        9.05,
+        100.0,
+        2.0,
+        1.0,
+        1.5,
+        georef.max_ground_range_m,
+        georef.max_sigma_m,
+    )
+    assert bounded.hits.tolist() == [False]
+    assert math.isnan(bounded.lat_deg[0])
+    # Within both bounds nothing changes: a nadir frame's corner from 100 m.
+    corner = np.array([[0.0, 0.0]])
+    near = georeference(
+        corner,
+        camera_attitude(-90.0),
+        INTRINSICS,
+        48.5,
+        9.05,
+        100.0,
+        2.0,
+        1.0,
+        1.5,
+        georef.max_ground_range_m,
+        georef.max_sigma_m,
+    )
+    assert near.hits.tolist() == [True]
+    # σ alone: a point within range but more uncertain than max_sigma_m is withheld.
+    tight = georeference(
+        corner,
+        camera_attitude(-90.0),
+        INTRINSICS,
+        48.5,
+        9.05,
+        100.0,
+        2.0,
+        1.0,
+        1.5,
+        georef.max_ground_range_m,
+        1.0,
+    )
+    assert tight.hits.tolist() == [False]

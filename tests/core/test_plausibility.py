@@ -8,7 +8,13 @@ from types import SimpleNamespace
 import pytest
 
 from onboard.config import default_config
-from onboard.core.plausibility import REANCHOR_AFTER, Envelope, Gates, value_problem
+from onboard.core.plausibility import (
+    REANCHOR_AFTER,
+    REANCHOR_MIN_S,
+    Envelope,
+    Gates,
+    value_problem,
+)
 from onboard.core.telemetry import Telemetry
 from tests.core.test_telemetry import MS, attitude, feed, flying, msg, position
 
@@ -59,15 +65,56 @@ def test_a_height_that_jumps_faster_than_the_climb_rate_is_rejected_then_re_anch
     assert not gates.check("altitude_relative", (377.0,), 100 * MS)
     assert gates.check("altitude_relative", (51.0,), 200 * MS)
     assert gates.rejected == {"altitude_relative: faster than the climb rate": 1}
-    # A new height that keeps coming: after REANCHOR_AFTER rejections it is the anchor.
+    # A new height that keeps coming, consistent with itself, for REANCHOR_MIN_S: after
+    # REANCHOR_AFTER rejections it is the anchor.
     t_ns = 300 * MS
     verdicts = []
+    step_ns = int(REANCHOR_MIN_S * 1e9) // (REANCHOR_AFTER - 1)
     for _ in range(REANCHOR_AFTER):
         verdicts.append(gates.check("altitude_relative", (400.0,), t_ns))
-        t_ns += 10 * MS
+        t_ns += step_ns
     assert verdicts == [False] * (REANCHOR_AFTER - 1) + [True]
+    assert gates.reanchored
     assert gates.rejected["altitude_relative: re-anchored after 5 rejections"] == 1
     assert gates.check("altitude_relative", (400.5,), t_ns)
+    assert not gates.reanchored
+
+
+def test_a_burst_of_forged_values_never_re_anchors() -> None:
+    # A teleport to (0, 0): five frames, or fifty in 2 s that do not agree with each other,
+    # or a steady forgery while the real positions keep coming (issue 34).
+    gates = Gates(ENVELOPE)
+    real = (48.52, 9.06)
+    assert gates.check("position", real, 0)
+    t_ns = 0
+    for _ in range(REANCHOR_AFTER * 3):  # a burst in 150 ms
+        t_ns += 10 * MS
+        assert not gates.check("position", (0.0, 0.0), t_ns)
+    for k in range(50):  # 2.5 s of forgeries that jump about
+        t_ns += 50 * MS
+        assert not gates.check("position", (float(k % 2) * 10.0, 0.0), t_ns)
+    for _ in range(40):  # the forger steady, the real autopilot interleaved
+        t_ns += 50 * MS
+        assert not gates.check("position", (0.0, 0.0), t_ns)
+        assert gates.check("position", real, t_ns + MS)
+    assert "position: re-anchored after 5 rejections" not in gates.rejected
+
+
+def test_after_a_re_anchor_nothing_is_interpolated_across_the_jump() -> None:
+    telemetry = flying()
+    for t_ms in range(1000, 1600, 100):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t_ms, 50.0), t_ms)
+    # The relative altitude jumps by 300 m and stays there, consistently, for 2 s.
+    step_ms = int(REANCHOR_MIN_S * 1000) // (REANCHOR_AFTER - 1)
+    jump_ms = [1600 + k * step_ms for k in range(REANCHOR_AFTER)]
+    for t_ms in [*jump_ms, jump_ms[-1] + 100]:
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t_ms, 350.0), t_ms)
+    assert telemetry.gates.rejected["altitude_relative: re-anchored after 5 rejections"] == 1
+    assert telemetry.state_at((jump_ms[-1] + 50) * MS).altitude_relative_m == pytest.approx(350.0)
+    # Just after the last value before the jump (within the age a value may have): no
+    # blend of the two (it was 79 m, a tenth of the way to the forged 350).
+    between = telemetry.state_at(1700 * MS).altitude_relative_m
+    assert between is None or between in (pytest.approx(50.0), pytest.approx(350.0))
 
 
 def test_the_issues_absurd_values_never_reach_the_state() -> None:
