@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import List
 
 import numpy as np
 import pytest
@@ -12,7 +13,13 @@ from hypothesis import strategies as st
 from onboard.config import default_config
 from onboard.core.camera_model import Intrinsics, project
 from onboard.core.geometry import quat_from_euler_deg, quat_multiply
-from onboard.core.georef import box_pixels, georeference, meters_per_degree, of_boxes
+from onboard.core.georef import (
+    GroundPoints,
+    box_pixels,
+    georeference,
+    meters_per_degree,
+    of_boxes,
+)
 from onboard.core.gsd import ground_sample_distance
 
 CAMERA = default_config().camera
@@ -132,55 +139,25 @@ def test_points_beyond_the_range_or_too_uncertain_are_withheld() -> None:
     # The gimbal at the horizon: the ray just below the centre lands kilometres away with
     # a huge σ (issue 34: 33 km, σ 384 km); with the service's bounds it gets no position.
     georef = default_config().georef
-    just_below = np.array([[INTRINSICS.cx_px, INTRINSICS.cy_px + 2.0]])
-    unbounded = georeference(
-        just_below, camera_attitude(0.0), INTRINSICS, 48.5, 9.05, 100.0, 2.0, 1.0, 1.5
-    )
+
+    def ground(uv: List[float], pitch_deg: float, *bounds: float) -> GroundPoints:
+        sigmas = (2.0, 1.0, 1.5)  # altitude, attitude, position
+        attitude = camera_attitude(pitch_deg)
+        return georeference(
+            np.array([uv]), attitude, INTRINSICS, 48.5, 9.05, 100.0, *sigmas, *bounds
+        )
+
+    just_below = [INTRINSICS.cx_px, INTRINSICS.cy_px + 2.0]
+    unbounded = ground(just_below, 0.0)
     assert unbounded.hits.tolist() == [True]
     assert math.hypot(unbounded.north_m[0], unbounded.east_m[0]) > 10_000
-    bounded = georeference(
-        just_below,
-        camera_attitude(0.0),
-        INTRINSICS,
-        48.5,
-        9.05,
-        100.0,
-        2.0,
-        1.0,
-        1.5,
-        georef.max_ground_range_m,
-        georef.max_sigma_m,
-    )
+    bounded = ground(just_below, 0.0, georef.max_ground_range_m, georef.max_sigma_m)
     assert bounded.hits.tolist() == [False]
     assert math.isnan(bounded.lat_deg[0])
-    # Within both bounds nothing changes: a nadir frame's corner from 100 m.
-    corner = np.array([[0.0, 0.0]])
-    near = georeference(
-        corner,
-        camera_attitude(-90.0),
-        INTRINSICS,
-        48.5,
-        9.05,
-        100.0,
-        2.0,
-        1.0,
-        1.5,
-        georef.max_ground_range_m,
-        georef.max_sigma_m,
-    )
-    assert near.hits.tolist() == [True]
-    # σ alone: a point within range but more uncertain than max_sigma_m is withheld.
-    tight = georeference(
-        corner,
-        camera_attitude(-90.0),
-        INTRINSICS,
-        48.5,
-        9.05,
-        100.0,
-        2.0,
-        1.0,
-        1.5,
-        georef.max_ground_range_m,
-        1.0,
-    )
-    assert tight.hits.tolist() == [False]
+    # Within both bounds nothing changes: a nadir frame's corner from 100 m; σ alone: a
+    # point within range but more uncertain than max_sigma_m is withheld.
+    corner = [0.0, 0.0]
+    assert ground(corner, -90.0, georef.max_ground_range_m, georef.max_sigma_m).hits.tolist() == [
+        True
+    ]
+    assert ground(corner, -90.0, georef.max_ground_range_m, 1.0).hits.tolist() == [False]
