@@ -167,3 +167,16 @@ def test_check_jobs_default_to_two_on_two_cores(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setenv("ONBOARD_CHECK_JOBS", "1")
     monkeypatch.setattr(dev.os, "cpu_count", lambda: 2)
     assert dev.check_jobs() == 1
+
+
+def test_cpu_load_keeps_busy_processes_running_and_stops_them() -> None:
+    with dev.CpuLoad(per_core=1) as load:
+        assert len(load.processes) == dev.cores_of_this_machine()
+        assert all(p.poll() is None for p in load.processes)  # spinning
+    assert all(p.poll() is not None for p in load.processes)  # stopped, and reaped
+    assert dev.CpuLoad(per_core=0).count == 0
+
+
+def test_check_takes_under_load_and_nothing_else(capsys: pytest.CaptureFixture[str]) -> None:
+    assert dev.main(["check", "--under-load", "--extra"]) == 2
+    assert "unknown command" in capsys.readouterr().err

@@ -6,6 +6,8 @@ virtual environments by itself.
 
     python3 tools/dev.py onboard ARGS...   run `onboard ARGS...` from .venv
     python3 tools/dev.py check             everything CI runs (what .ci/run calls)
+    python3 tools/dev.py check --under-load   the same, with two busy processes a core
+                                           beside it the whole time
     python3 tools/dev.py venv              create or refresh the environments only
     python3 tools/dev.py bench NAME ARGS   python -m tools.bench_NAME from .venv (figures)
     python3 tools/dev.py tool NAME ARGS    python -m tools.NAME from .venv (make_dataset, ...)
@@ -425,7 +427,56 @@ def run_steps_at_once(
     return [result for result in results if result is not None]
 
 
-def cmd_check() -> int:
+#: The tests of what meets time and the machine's load — the service, replay, the
+#: recorder, the link — run again under load as the last step of every check.
+UNDER_LOAD_TESTS = (
+    "tests/test_service.py",
+    "tests/test_replay.py",
+    "tests/adapters/test_recorder.py",
+    "tests/adapters/test_mavlink_link.py",
+    "tests/adapters/test_link_identity.py",
+)
+#: Busy processes a core beside a run under load.
+BURNERS_A_CORE = 2
+
+
+def cores_of_this_machine() -> int:
+    return os.cpu_count() or 1
+
+
+class CpuLoad:
+    """``with CpuLoad():`` keeps ``BURNERS_A_CORE`` busy processes a core running (plain
+    Python spinning), and stops them however the block ends: the machine as busy as
+    another job can make it, for tests that must hold there."""
+
+    def __init__(self, per_core: int = BURNERS_A_CORE) -> None:
+        self.count = per_core * cores_of_this_machine()
+        self.processes: List[subprocess.Popen[bytes]] = []
+
+    def __enter__(self) -> CpuLoad:
+        spin = "while True: pass"
+        cores = cores_of_this_machine()
+        for _ in range(self.count):
+            self.processes.append(subprocess.Popen([sys.executable, "-c", spin]))
+        if self.count:
+            say(f"{self.count} busy processes beside the run ({self.count // cores} a core)")
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        for process in self.processes:
+            process.kill()
+        for process in self.processes:
+            process.wait()
+
+
+def cmd_check(under_load: bool = False) -> int:
+    if under_load:
+        with CpuLoad():
+            return _check(under_load)
+    return _check(under_load)
+
+
+def _check(under_load: bool) -> int:
     jobs = check_jobs()
     started = time.monotonic()
     default_python = str(ensure_venv(DEFAULT_VENV, base_python(), CHECK_EXTRAS))
@@ -491,6 +542,10 @@ def cmd_check() -> int:
     if jobs > 1:
         say(f"the {len(long)} long steps, {jobs} at a time (${CHECK_JOBS_VARIABLE}=1: one by one)")
     results += run_steps_at_once(long, jobs)
+    # What must hold on a busy machine, once more with the machine made busy.
+    loaded = [default_python, "-m", "pytest", "-p", "no:cacheprovider", *UNDER_LOAD_TESTS]
+    with CpuLoad(0 if under_load else BURNERS_A_CORE):  # --under-load: loaded already
+        results.append(run_step("pytest under load (service, replay, recorder, link)", loaded))
     print("\n=== summary", flush=True)
     print(f"  (the environments, the exports and the second MCAP reader: {setup_s:.1f} s)")
     for name, ok, seconds in results:
@@ -530,8 +585,8 @@ def main(argv: Sequence[str]) -> int:
             return cmd_script("bench_", rest)
         if command == "tool":
             return cmd_script("", rest)
-        if command == "check" and not rest:
-            return cmd_check()
+        if command == "check" and rest in ([], ["--under-load"]):
+            return cmd_check(under_load=bool(rest))
         if command == "venv" and not rest:
             return cmd_venv()
     except DevError as error:
