@@ -1,6 +1,7 @@
 """Hostile MAVLink through the real link: what reaches the vehicle state, and what does not.
 
     python3 tools/dev.py tool fuzz_link [--frames 20000] [--seed 1] [--json]
+        [--scenario-s 10] [--only flood|poison|teleport ...]
 
 An "autopilot" on loopback UDP (its own port; heartbeats at 5 Hz, so the link locks onto
 it) sends, among its ordinary position and attitude stream, frames of every message the
@@ -9,6 +10,9 @@ integer limits, random values — plus frames with flipped bytes and random data
 A spoofer on another port sends the same ids. Throughout, the state is sampled at 20 Hz;
 printed at the end: the frames sent by kind, the link's refusals and the gates' rejections
 by reason, the state's worst values (each within the envelope, or none), and the peak RSS.
+Then three scenarios of their own (:func:`scenarios`): a spoofer's flood while the
+autopilot falls silent, signing poisoned by forged timestamps, and teleports from the
+locked autopilot — each must leave the lock, the signed link and the position true.
 Exits 1 when a sampled value left the envelope (a height beyond [telemetry] max_agl_m, a
 latitude or longitude outside WGS-84, a quaternion that is not one).
 """
@@ -185,6 +189,226 @@ def campaign(frames: int, seed: int) -> Dict[str, Any]:
     return asyncio.run(main())
 
 
+#: The key both ends of the poisoning scenario sign with, and one the forger does not have.
+SCENARIO_KEY = bytes(range(32))
+FORGER_KEY = bytes(32)
+#: The autopilot's relative altitude in the scenarios, and the spoofer's.
+TRUE_RELATIVE_M = 40.0
+SPOOFED_RELATIVE_M = 300.0
+
+
+def _run_scenario(
+    seconds: float,
+    send: Callable[[int, threading.Event, Dict[str, int]], None],
+    watch: Callable[[VehicleState], None],
+    **changes: Any,
+) -> Dict[str, Any]:
+    """One scenario through a real link on a free port: ``send`` in a thread for
+    ``seconds``, the state sampled at 20 Hz by ``watch``; the link's figures at the end."""
+    port = _free_udp_port()
+    config = replace(default_config().telemetry, connection=f"udpin:127.0.0.1:{port}", **changes)
+    telemetry = Telemetry(config, default_config().camera)
+    sent: Dict[str, int] = {}
+    done = threading.Event()
+
+    async def main() -> Dict[str, Any]:
+        async with MavlinkLink(config, telemetry) as link:
+            thread = threading.Thread(target=send, args=(port, done, sent), daemon=True)
+            thread.start()
+            stop = time.monotonic() + seconds
+            while time.monotonic() < stop:
+                await asyncio.sleep(0.05)
+                watch(telemetry.state_at(time.monotonic_ns()))
+            done.set()
+            thread.join(5)
+            health = link.health()
+        return {
+            "sent": dict(sorted(sent.items())),
+            "events": list(health.events),
+            "link_state": health.state,
+            "refused": dict(health.refused),
+            "kernel_drops": health.kernel_drops,
+            "rejected": dict(sorted(telemetry.gates.rejected.items())),
+        }
+
+    return asyncio.run(main())
+
+
+def _stream(
+    out: socket.socket,
+    mav: Any,
+    port: int,
+    done: threading.Event,
+    sent: Dict[str, int],
+    kind: str,
+    relative_m: float,
+    burst: int = 1,
+    lat_e7: int = 485216000,
+) -> None:
+    """Heartbeats at 5 Hz and ``burst`` positions every 50 ms from ``out`` until ``done``."""
+    start = time.monotonic()
+    beat = 0.0
+    target = ("127.0.0.1", port)
+    while not done.is_set():
+        now = time.monotonic() - start
+        if now >= beat:
+            out.sendto(bytes(mav.heartbeat_encode(2, 3, 0, 0, 4).pack(mav)), target)
+            beat = now + 0.2
+        t_ms = 10_000 + int(now * 1000)
+        for _ in range(burst):
+            position = mav.global_position_int_encode(
+                t_ms,
+                lat_e7,
+                90576000,
+                int((400 + relative_m) * 1000),
+                int(relative_m * 1000),
+                0,
+                0,
+                0,
+                0,
+            )
+            out.sendto(bytes(position.pack(mav)), target)
+            sent[kind] = sent.get(kind, 0) + 1
+        time.sleep(0.05)
+
+
+def _sockets(count: int) -> List[socket.socket]:
+    return [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
+
+
+SCENARIOS = ("flood", "poison", "teleport")
+
+
+def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict[str, Any]]:
+    """The attacks of issue 34, each through its own real link for ``seconds``:
+
+    - **flood**: a spoofer with the autopilot's ids on another port floods ten times the
+      autopilot's rate, and the autopilot falls silent for a third of the run (a flood
+      drowns it): the lock must stay, and no spoofed value reach the state;
+    - **poison**: with a signing key, 256 HEARTBEATs as the autopilot with a signature
+      made without the key and a timestamp near 2⁴⁸, then the autopilot's signed stream:
+      its values must reach the state;
+    - **teleport**: the locked autopilot itself sends bursts of positions at (0, 0)
+      between its true ones: no state position may be away from the truth.
+    """
+    found: Dict[str, Dict[str, Any]] = {}
+    spoofed: List[float] = []
+
+    def flood(port: int, done: threading.Event, sent: Dict[str, int]) -> None:
+        autopilot, spoofer = _sockets(2)
+        real = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        fake = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+        def spoof() -> None:  # once the autopilot is locked (a first speaker needs a pin)
+            if not done.wait(min(1.0, seconds / 6)):
+                _stream(spoofer, fake, port, done, sent, "spoofer", SPOOFED_RELATIVE_M, 10)
+
+        threading.Thread(target=spoof, daemon=True).start()
+        start = time.monotonic()
+        beat = 0.0
+        target = ("127.0.0.1", port)
+        while not done.is_set():
+            now = time.monotonic() - start
+            if not seconds / 3 <= now < 2 * seconds / 3:  # the middle third: drowned
+                if now >= beat:
+                    autopilot.sendto(bytes(real.heartbeat_encode(2, 3, 0, 0, 4).pack(real)), target)
+                    beat = now + 0.2
+                msg = real.global_position_int_encode(
+                    10_000 + int(now * 1000),
+                    485216000,
+                    90576000,
+                    int((400 + TRUE_RELATIVE_M) * 1000),
+                    int(TRUE_RELATIVE_M * 1000),
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+                autopilot.sendto(bytes(msg.pack(real)), target)
+                sent["autopilot"] = sent.get("autopilot", 0) + 1
+            time.sleep(0.05)
+        autopilot.close()
+        spoofer.close()
+
+    def watch_spoofed(state: VehicleState) -> None:
+        if state.altitude_relative_m is not None:
+            spoofed.append(state.altitude_relative_m)
+
+    if "flood" in only:
+        found["flood"] = _run_scenario(seconds, flood, watch_spoofed, relock_after_s=30.0)
+        found["flood"]["spoofed_values_in_state"] = sum(
+            1 for v in spoofed if abs(v - SPOOFED_RELATIVE_M) < 1.0
+        )
+        found["flood"]["samples"] = len(spoofed)
+
+    believed: List[float] = []
+
+    def poison(port: int, done: threading.Event, sent: Dict[str, int]) -> None:
+        (out,) = _sockets(1)
+        autopilot = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        forger = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        for mav, key, timestamp in (
+            (autopilot, SCENARIO_KEY, None),
+            (forger, FORGER_KEY, 2**48 - 300),
+        ):
+            mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+            mav.signing.link_id = 0
+            mav.signing.timestamp = timestamp or int((time.time() - 1420070400) * 100_000)
+        for _ in range(256):
+            frame = forger.heartbeat_encode(2, 3, 0, 0, 4).pack(forger)
+            out.sendto(bytes(frame), ("127.0.0.1", port))
+            sent["poisoned heartbeats"] = sent.get("poisoned heartbeats", 0) + 1
+        _stream(out, autopilot, port, done, sent, "signed autopilot", TRUE_RELATIVE_M)
+        out.close()
+
+    def watch_believed(state: VehicleState) -> None:
+        if state.altitude_relative_m is not None:
+            believed.append(state.altitude_relative_m)
+
+    if "poison" in only:
+        key = SCENARIO_KEY.hex()
+        found["poison"] = _run_scenario(seconds, poison, watch_believed, signing_key=key)
+        found["poison"]["autopilot_values_in_state"] = len(believed)
+
+    strays: List[float] = []
+
+    def teleport(port: int, done: threading.Event, sent: Dict[str, int]) -> None:
+        (out,) = _sockets(1)
+        mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        rng = random.Random(5)
+        start = time.monotonic()
+        beat = 0.0
+        target = ("127.0.0.1", port)
+        while not done.is_set():
+            now = time.monotonic() - start
+            if now >= beat:
+                out.sendto(bytes(mav.heartbeat_encode(2, 3, 0, 0, 4).pack(mav)), target)
+                beat = now + 0.2
+            t_ms = 10_000 + int(now * 1000)
+            teleporting = rng.random() < 0.3
+            for _ in range(rng.randint(5, 50) if teleporting else 1):
+                lat = 0 if teleporting else 485216000
+                lon = 0 if teleporting else 90576000
+                msg = mav.global_position_int_encode(t_ms, lat, lon, 440000, 40000, 0, 0, 0, 0)
+                out.sendto(bytes(msg.pack(mav)), target)
+                kind = "teleported positions" if teleporting else "true positions"
+                sent[kind] = sent.get(kind, 0) + 1
+            time.sleep(0.05)
+        out.close()
+
+    def watch_position(state: VehicleState) -> None:
+        if state.lat_deg is not None and state.lon_deg is not None:
+            north = (state.lat_deg - 48.5216) * 111_320.0
+            east = (state.lon_deg - 9.0576) * 111_320.0 * math.cos(math.radians(48.5216))
+            strays.append(math.hypot(north, east))
+
+    if "teleport" in only:
+        found["teleport"] = _run_scenario(seconds, teleport, watch_position)
+        found["teleport"]["positions_sampled"] = len(strays)
+        found["teleport"]["positions_off_by_100_m"] = sum(1 for d in strays if d > 100.0)
+    return found
+
+
 def report(figures: Dict[str, Any]) -> str:
     lines = [
         f"fuzz_link: {figures['frames']} attack frames in {figures['seconds']:.1f} s; "
@@ -199,7 +423,41 @@ def report(figures: Dict[str, Any]) -> str:
         f"{len(figures['escaped'])}",
         f"  peak RSS {figures['peak_rss_mb']:.0f} MB",
     ]
+    for name, found in figures.get("scenarios", {}).items():
+        sent = ", ".join(f"{k} {v}" for k, v in found["sent"].items())
+        kept = {
+            "flood": f"spoofed values in the state {found.get('spoofed_values_in_state')} of "
+            f"{found.get('samples')} samples; kernel drops {found.get('kernel_drops')}",
+            "poison": f"the signed autopilot's values in the state: "
+            f"{found.get('autopilot_values_in_state')} samples",
+            "teleport": f"positions off the truth by 100 m: "
+            f"{found.get('positions_off_by_100_m')} of {found.get('positions_sampled')}",
+        }[name]
+        lines.append(
+            f"  {name}: sent {sent}; locks {found['events']}; link {found['link_state']}; "
+            f"{kept}; refused {json.dumps(found['refused'])}"
+        )
     return "\n".join(lines)
+
+
+def scenario_failures(found: Dict[str, Dict[str, Any]]) -> List[str]:
+    """What a scenario let through: each a line (empty: all held)."""
+    failures = []
+    flood = found.get("flood")
+    if flood is not None:
+        if flood["events"] != ["locked onto autopilot 1/1"]:
+            failures.append(f"flood: the lock changed: {flood['events']}")
+        if flood["spoofed_values_in_state"]:
+            failures.append(
+                f"flood: {flood['spoofed_values_in_state']} spoofed values reached the state"
+            )
+    poison = found.get("poison")
+    if poison is not None and not poison["autopilot_values_in_state"]:
+        failures.append("poison: the signed autopilot was shut out")
+    teleport = found.get("teleport")
+    if teleport is not None and teleport["positions_off_by_100_m"]:
+        failures.append(f"teleport: {teleport['positions_off_by_100_m']} positions off the truth")
+    return failures
 
 
 def main(argv: Sequence[str], out: Callable[[str], None] = print) -> int:
@@ -207,12 +465,27 @@ def main(argv: Sequence[str], out: Callable[[str], None] = print) -> int:
     parser.add_argument("--frames", type=int, default=20000)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--scenario-s",
+        type=float,
+        default=10.0,
+        help="seconds of each scenario (flood, poison, teleport); 0: none",
+    )
+    parser.add_argument("--only", nargs="+", choices=SCENARIOS, help="these scenarios only")
     args = parser.parse_args(argv)
     if args.frames < 1:
         raise SystemExit(f"fuzz_link: --frames must be >= 1, got {args.frames}")
+    if not (math.isfinite(args.scenario_s) and 0 <= args.scenario_s <= 3600):
+        raise SystemExit(f"fuzz_link: --scenario-s must be within [0, 3600], got {args.scenario_s}")
     figures = campaign(args.frames, args.seed)
+    if args.scenario_s:
+        figures["scenarios"] = scenarios(args.scenario_s, args.only or SCENARIOS)
+    failures = scenario_failures(figures.get("scenarios", {}))
+    figures["failures"] = failures
     out(json.dumps(figures, indent=1) if args.json else report(figures))
-    return 1 if figures["escaped"] else 0
+    for failure in failures:
+        out(f"fuzz_link: FAILED {failure}")
+    return 1 if figures["escaped"] or failures else 0
 
 
 if __name__ == "__main__":
