@@ -30,7 +30,7 @@ import sys
 import threading
 import time
 from dataclasses import replace
-from typing import Any, Callable, Dict, List, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from onboard.adapters.mavlink_link import MavlinkLink
 from onboard.adapters.pymavlink_import import mavutil
@@ -234,41 +234,40 @@ def _run_scenario(
     return asyncio.run(main())
 
 
+#: Where the scenarios' autopilot is (1e-7 degrees, as GLOBAL_POSITION_INT says it).
+LAT_E7, LON_E7 = 485216000, 90576000
+#: One position a scenario sends: (its kind for the counts, lat e7, lon e7, relative m).
+Position = Tuple[str, int, int, float]
+
+
 def _stream(
     out: socket.socket,
     mav: Any,
     port: int,
     done: threading.Event,
     sent: Dict[str, int],
-    kind: str,
-    relative_m: float,
-    burst: int = 1,
-    lat_e7: int = 485216000,
+    positions: Callable[[float], Optional[Sequence[Position]]],
 ) -> None:
-    """Heartbeats at 5 Hz and ``burst`` positions every 50 ms from ``out`` until ``done``."""
+    """Every 50 ms until ``done``: the positions ``positions(seconds since the start)``
+    gives, from ``out``, with a heartbeat at 5 Hz; None: silence (no heartbeat either)."""
     start = time.monotonic()
     beat = 0.0
     target = ("127.0.0.1", port)
     while not done.is_set():
         now = time.monotonic() - start
-        if now >= beat:
-            out.sendto(bytes(mav.heartbeat_encode(2, 3, 0, 0, 4).pack(mav)), target)
-            beat = now + 0.2
-        t_ms = 10_000 + int(now * 1000)
-        for _ in range(burst):
-            position = mav.global_position_int_encode(
-                t_ms,
-                lat_e7,
-                90576000,
-                int((400 + relative_m) * 1000),
-                int(relative_m * 1000),
-                0,
-                0,
-                0,
-                0,
-            )
-            out.sendto(bytes(position.pack(mav)), target)
-            sent[kind] = sent.get(kind, 0) + 1
+        these = positions(now)
+        if these is not None:
+            if now >= beat:
+                out.sendto(bytes(mav.heartbeat_encode(2, 3, 0, 0, 4).pack(mav)), target)
+                beat = now + 0.2
+            t_ms = 10_000 + int(now * 1000)
+            for kind, lat_e7, lon_e7, relative_m in these:
+                amsl_mm, relative_mm = int((400 + relative_m) * 1000), int(relative_m * 1000)
+                msg = mav.global_position_int_encode(
+                    t_ms, lat_e7, lon_e7, amsl_mm, relative_mm, 0, 0, 0, 0
+                )
+                out.sendto(bytes(msg.pack(mav)), target)
+                sent[kind] = sent.get(kind, 0) + 1
         time.sleep(0.05)
 
 
@@ -298,35 +297,18 @@ def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict
         autopilot, spoofer = _sockets(2)
         real = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         fake = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        flood_of = [("spoofer", LAT_E7, LON_E7, SPOOFED_RELATIVE_M)] * 10
 
         def spoof() -> None:  # once the autopilot is locked (a first speaker needs a pin)
             if not done.wait(min(1.0, seconds / 6)):
-                _stream(spoofer, fake, port, done, sent, "spoofer", SPOOFED_RELATIVE_M, 10)
+                _stream(spoofer, fake, port, done, sent, lambda now: flood_of)
+
+        def true(now: float) -> Optional[List[Position]]:  # the middle third: drowned
+            drowned = seconds / 3 <= now < 2 * seconds / 3
+            return None if drowned else [("autopilot", LAT_E7, LON_E7, TRUE_RELATIVE_M)]
 
         threading.Thread(target=spoof, daemon=True).start()
-        start = time.monotonic()
-        beat = 0.0
-        target = ("127.0.0.1", port)
-        while not done.is_set():
-            now = time.monotonic() - start
-            if not seconds / 3 <= now < 2 * seconds / 3:  # the middle third: drowned
-                if now >= beat:
-                    autopilot.sendto(bytes(real.heartbeat_encode(2, 3, 0, 0, 4).pack(real)), target)
-                    beat = now + 0.2
-                msg = real.global_position_int_encode(
-                    10_000 + int(now * 1000),
-                    485216000,
-                    90576000,
-                    int((400 + TRUE_RELATIVE_M) * 1000),
-                    int(TRUE_RELATIVE_M * 1000),
-                    0,
-                    0,
-                    0,
-                    0,
-                )
-                autopilot.sendto(bytes(msg.pack(real)), target)
-                sent["autopilot"] = sent.get("autopilot", 0) + 1
-            time.sleep(0.05)
+        _stream(autopilot, real, port, done, sent, true)
         autopilot.close()
         spoofer.close()
 
@@ -358,7 +340,8 @@ def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict
             frame = forger.heartbeat_encode(2, 3, 0, 0, 4).pack(forger)
             out.sendto(bytes(frame), ("127.0.0.1", port))
             sent["poisoned heartbeats"] = sent.get("poisoned heartbeats", 0) + 1
-        _stream(out, autopilot, port, done, sent, "signed autopilot", TRUE_RELATIVE_M)
+        signed = [("signed autopilot", LAT_E7, LON_E7, TRUE_RELATIVE_M)]
+        _stream(out, autopilot, port, done, sent, lambda now: signed)
         out.close()
 
     def watch_believed(state: VehicleState) -> None:
@@ -376,30 +359,19 @@ def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict
         (out,) = _sockets(1)
         mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         rng = random.Random(5)
-        start = time.monotonic()
-        beat = 0.0
-        target = ("127.0.0.1", port)
-        while not done.is_set():
-            now = time.monotonic() - start
-            if now >= beat:
-                out.sendto(bytes(mav.heartbeat_encode(2, 3, 0, 0, 4).pack(mav)), target)
-                beat = now + 0.2
-            t_ms = 10_000 + int(now * 1000)
-            teleporting = rng.random() < 0.3
-            for _ in range(rng.randint(5, 50) if teleporting else 1):
-                lat = 0 if teleporting else 485216000
-                lon = 0 if teleporting else 90576000
-                msg = mav.global_position_int_encode(t_ms, lat, lon, 440000, 40000, 0, 0, 0, 0)
-                out.sendto(bytes(msg.pack(mav)), target)
-                kind = "teleported positions" if teleporting else "true positions"
-                sent[kind] = sent.get(kind, 0) + 1
-            time.sleep(0.05)
+
+        def positions(now: float) -> List[Position]:
+            if rng.random() < 0.3:  # a burst of 5-50 positions at (0, 0)
+                return [("teleported positions", 0, 0, TRUE_RELATIVE_M)] * rng.randint(5, 50)
+            return [("true positions", LAT_E7, LON_E7, TRUE_RELATIVE_M)]
+
+        _stream(out, mav, port, done, sent, positions)
         out.close()
 
     def watch_position(state: VehicleState) -> None:
         if state.lat_deg is not None and state.lon_deg is not None:
-            north = (state.lat_deg - 48.5216) * 111_320.0
-            east = (state.lon_deg - 9.0576) * 111_320.0 * math.cos(math.radians(48.5216))
+            north = (state.lat_deg - LAT_E7 / 1e7) * 111_320.0
+            east = (state.lon_deg - LON_E7 / 1e7) * 111_320.0 * math.cos(math.radians(48.5))
             strays.append(math.hypot(north, east))
 
     if "teleport" in only:
