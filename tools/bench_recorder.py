@@ -34,6 +34,7 @@ from typing import Any, Dict, List, Sequence
 
 import numpy as np
 
+from onboard.adapters import sockets
 from onboard.config import default_config
 from onboard.logs import read_summary
 from onboard.pipeline import Experts, detect_frame
@@ -306,9 +307,7 @@ def import_figures(source: str, folder: Path, seconds: float = 200.0) -> Dict[st
 
 def free_port(kind: int) -> int:
     """A loopback port nothing holds now (the benchmark never uses the defaults)."""
-    with socket.socket(socket.AF_INET, kind) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
+    return sockets.free_port(kind)
 
 
 def sigkill_loss(folder: Path) -> Dict[str, Any]:

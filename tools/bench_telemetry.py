@@ -33,6 +33,7 @@ import sys
 import time
 from typing import Any, Dict, List, Sequence
 
+from onboard.adapters import sockets
 from onboard.adapters.pymavlink_import import mavutil
 from onboard.adapters.telemetry_source import open_link
 from onboard.config import default_config
@@ -44,9 +45,7 @@ MS = 1_000_000
 
 
 def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
+    return sockets.free_port(socket.SOCK_DGRAM)
 
 
 def percentiles(values: Sequence[float]) -> Dict[str, float]:

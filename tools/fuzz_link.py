@@ -34,6 +34,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from onboard.adapters.mavlink_link import MavlinkLink
 from onboard.adapters.pymavlink_import import mavutil
+from onboard.adapters.sockets import free_port
 from onboard.config import default_config
 from onboard.core.telemetry import Telemetry
 from onboard.types import VehicleState
@@ -42,9 +43,7 @@ HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e30, -1e30, 3.4e38, 0.0, -5.0,
 
 
 def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
+    return free_port(socket.SOCK_DGRAM)
 
 
 def _value(rng: random.Random, kind: str) -> Any:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import random
 import socket
 from dataclasses import dataclass
 from typing import Optional, Sequence
@@ -85,3 +86,23 @@ def kernel_drops(
         except (OSError, ValueError):
             continue
     return None
+
+
+#: Ports handed out by :func:`free_port`: below Linux's ephemeral range (32768-60999), so
+#: that no socket the kernel numbers itself — another test's probe, a client's source
+#: port — takes one between the choosing and the binding, and above the registered
+#: services most machines run.
+FREE_PORTS = (20000, 32767)
+
+
+def free_port(kind: int = socket.SOCK_DGRAM, host: str = "127.0.0.1") -> int:
+    """A port of ``host`` that nothing holds now, for tests and benchmarks (never a
+    default such as 7447 or 14550), drawn at random from ``FREE_PORTS``: a port the kernel
+    picked for a probe (port 0) was often picked again for someone else's socket before
+    the child bound it."""
+    draw = random.SystemRandom()
+    for _ in range(200):
+        port = draw.randint(*FREE_PORTS)
+        if bind_problem(kind, host, port) is None:
+            return port
+    raise OSError(f"no free port of {host} within {FREE_PORTS[0]}-{FREE_PORTS[1]}")

@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Dict, List, Optional
 
+from onboard.adapters.sockets import free_port
 from onboard.config import default_config
 from onboard.core.telemetry import Telemetry
 from onboard.sections import CameraConfig
@@ -17,9 +18,7 @@ DEFAULTS = default_config()
 
 
 def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
+    return free_port(socket.SOCK_DGRAM)
 
 
 @dataclass

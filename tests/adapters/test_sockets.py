@@ -33,3 +33,14 @@ def test_an_address_not_ours_or_unresolved_is_a_problem_but_not_in_use() -> None
     assert unresolved is not None
     assert not unresolved.in_use
     assert unresolved.text.startswith("no-such-host.invalid does not resolve")
+
+
+def test_free_ports_lie_below_the_kernels_own_range_and_can_be_bound() -> None:
+    from onboard.adapters.sockets import FREE_PORTS, free_port
+
+    for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
+        port = free_port(kind)
+        assert FREE_PORTS[0] <= port <= FREE_PORTS[1]
+        assert port not in (7447, 14550)
+        with socket.socket(socket.AF_INET, kind) as bound:
+            bound.bind(("127.0.0.1", port))  # free when handed out

@@ -12,6 +12,7 @@ from typing import Any, Callable, List
 import pytest
 import zenoh
 
+from onboard.adapters.sockets import free_port
 from onboard.adapters.zenoh_bus import ZenohBus, session_entries
 from onboard.config import ConfigError, default_config, load_config
 from tests.conftest import WriteToml
@@ -20,9 +21,7 @@ DEFAULTS = default_config().zenoh
 
 
 def free_endpoint() -> str:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+    return f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
 
 
 def ground_station(endpoint: str) -> Any:
