@@ -219,7 +219,10 @@ class MavlinkLink(TelemetryLinkBase):
     def _handle(self, arrival_ns: int, msg: Any, address: Optional[Hashable] = None) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA" and "signature" in str(getattr(msg, "reason", "")).lower():
-            self.stats.refuse("unsigned or wrongly signed")
+            # A signed frame refused was counted by its reason when its signature was
+            # checked ("signature: <why>"); what is left had no signature at all.
+            if not _signed(bytes(getattr(msg, "data", b""))):
+                self.stats.refuse("unsigned")
             return
         if undecodable(kind, self.stats):
             return
@@ -393,6 +396,11 @@ def _refuse_a_bound_port(connection: str) -> None:
             f"telemetry.connection {connection!r}: {problem.text} (a second service, a GCS or "
             "a router on the same port)"
         )
+
+
+def _signed(frame: bytes) -> bool:
+    """Whether ``frame`` is a MAVLink 2 frame whose header says it carries a signature."""
+    return len(frame) > 2 and frame[0] == 0xFD and bool(frame[2] & 0x01)
 
 
 def verify_signatures_first(mav: Any, refusals: Dict[str, int]) -> None:

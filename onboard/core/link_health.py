@@ -33,8 +33,9 @@ class LinkHealth:
     last_message_age_ms: Optional[float]
     queue_drops: int
     #: Frames refused, by reason: "before the lock", "other system", "other component",
-    #: "another address", "unsigned or wrongly signed", "signature: <why>" (a signed frame
-    #: refused by onboard.core.signing: a wrong signature, a replay, a stale new stream).
+    #: "another address", "unsigned" (with a signing key), "signature: <why>" (a signed
+    #: frame refused by onboard.core.signing: a wrong signature, a replay, a stale new
+    #: stream); each refused frame is counted once.
     refused: Tuple[Tuple[str, int], ...] = ()
     #: Frames that carried a MAVLink 2 signature no key was configured to verify.
     signed_unverified: int = 0
