@@ -239,7 +239,7 @@ LAT_E7, LON_E7 = 485216000, 90576000
 Position = Tuple[str, int, int, float]
 
 
-def _stream(
+def stream(
     out: socket.socket,
     mav: Any,
     port: int,
@@ -300,14 +300,14 @@ def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict
 
         def spoof() -> None:  # once the autopilot is locked (a first speaker needs a pin)
             if not done.wait(min(1.0, seconds / 6)):
-                _stream(spoofer, fake, port, done, sent, lambda now: flood_of)
+                stream(spoofer, fake, port, done, sent, lambda now: flood_of)
 
         def true(now: float) -> Optional[List[Position]]:  # the middle third: drowned
             drowned = seconds / 3 <= now < 2 * seconds / 3
             return None if drowned else [("autopilot", LAT_E7, LON_E7, TRUE_RELATIVE_M)]
 
         threading.Thread(target=spoof, daemon=True).start()
-        _stream(autopilot, real, port, done, sent, true)
+        stream(autopilot, real, port, done, sent, true)
         autopilot.close()
         spoofer.close()
 
@@ -340,7 +340,7 @@ def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict
             out.sendto(bytes(frame), ("127.0.0.1", port))
             sent["poisoned heartbeats"] = sent.get("poisoned heartbeats", 0) + 1
         signed = [("signed autopilot", LAT_E7, LON_E7, TRUE_RELATIVE_M)]
-        _stream(out, autopilot, port, done, sent, lambda now: signed)
+        stream(out, autopilot, port, done, sent, lambda now: signed)
         out.close()
 
     def watch_believed(state: VehicleState) -> None:
@@ -364,7 +364,7 @@ def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict
                 return [("teleported positions", 0, 0, TRUE_RELATIVE_M)] * rng.randint(5, 50)
             return [("true positions", LAT_E7, LON_E7, TRUE_RELATIVE_M)]
 
-        _stream(out, mav, port, done, sent, positions)
+        stream(out, mav, port, done, sent, positions)
         out.close()
 
     def watch_position(state: VehicleState) -> None:

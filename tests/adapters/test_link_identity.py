@@ -15,6 +15,8 @@ from onboard.adapters.mavlink_link import MavlinkLink, MavlinkLinkError
 from onboard.adapters.pymavlink_import import mavutil
 from onboard.core.telemetry import Telemetry
 from tests.adapters.harness import DEFAULTS, free_udp_port
+from tools import fuzz_link
+from tools.fuzz_link import LAT_E7, LON_E7
 
 KEY = bytes(range(32))
 WRONG_KEY = bytes(range(1, 33))
@@ -187,7 +189,11 @@ def test_with_a_key_only_frames_signed_with_it_are_believed() -> None:
     assert health.system_id == 1
     state = link.telemetry.state_at(stopped_ns - 100 * MS)
     assert state.altitude_relative_m == pytest.approx(40.0, abs=0.5)
-    assert dict(health.refused)["unsigned or wrongly signed"] > 50
+    refused = dict(health.refused)
+    # Each refused frame counted once, under what was wrong with it.
+    assert refused["unsigned"] > 50
+    assert refused["signature: wrong signature"] > 50
+    assert "unsigned or wrongly signed" not in refused
 
 
 def test_without_a_key_signed_frames_are_counted_as_signed_by_an_unknown_key() -> None:
@@ -233,15 +239,14 @@ def test_forged_frames_with_a_far_timestamp_do_not_shut_the_signed_autopilot_out
         autopilot = Sender(port, 1, 1, KEY)
 
         def stream() -> None:
-            start = time.monotonic()
-            beat = 0.0
-            while not done.is_set():
-                now = time.monotonic() - start
-                if now >= beat:
-                    autopilot.heartbeat()
-                    beat += 0.2
-                autopilot.position(heights[-1], int(now * 1000) + 10_000)
-                time.sleep(0.05)
+            fuzz_link.stream(
+                autopilot.conn.port,
+                autopilot.conn.mav,
+                port,
+                done,
+                {},
+                lambda t: [("autopilot", LAT_E7, LON_E7, heights[-1])],
+            )
 
         threading.Thread(target=stream, daemon=True).start()
         time.sleep(1.0)
@@ -300,33 +305,8 @@ class BoundAutopilot:
     def stream(self, port: int, done: threading.Event, relative_m: float, pause: Any) -> None:
         """Heartbeats at 5 Hz and positions at 20 Hz to ``port`` until ``done``; silent while
         ``pause()`` is true."""
-        start = time.monotonic()
-        beat = 0.0
-        while not done.is_set():
-            now = time.monotonic() - start
-            if not pause(now):
-                if now >= beat:
-                    self._send(port, self.mav.heartbeat_encode(2, 3, 0, 0, 4))
-                    beat = now + 0.2
-                t_ms = int(now * 1000) + 10_000
-                self._send(
-                    port,
-                    self.mav.global_position_int_encode(
-                        t_ms,
-                        485216000,
-                        90576000,
-                        int((400 + relative_m) * 1000),
-                        int(relative_m * 1000),
-                        0,
-                        0,
-                        0,
-                        0,
-                    ),
-                )
-            time.sleep(0.05)
-
-    def _send(self, port: int, msg: Any) -> None:
-        self.sock.sendto(msg.pack(self.mav), ("127.0.0.1", port))
+        here = [("autopilot", LAT_E7, LON_E7, relative_m)]
+        fuzz_link.stream(self.sock, self.mav, port, done, {}, lambda t: None if pause(t) else here)
 
     def close(self) -> None:
         self.sock.close()
@@ -335,16 +315,8 @@ class BoundAutopilot:
 def spoofer_flood(port: int, done: threading.Event, relative_m: float = 900.0) -> None:
     """The autopilot's ids from another port, streaming ten times an autopilot's rate."""
     spoofer = Sender(port, 1, 1)
-    start = time.monotonic()
-    beat = 0.0
-    while not done.is_set():
-        now = time.monotonic() - start
-        if now >= beat:
-            spoofer.heartbeat()
-            beat = now + 0.2
-        for _ in range(10):
-            spoofer.position(relative_m, int(now * 1000) + 10_000)
-        time.sleep(0.05)
+    flood = [("spoofer", LAT_E7, LON_E7, relative_m)] * 10
+    fuzz_link.stream(spoofer.conn.port, spoofer.conn.mav, port, done, {}, lambda t: flood)
     spoofer.close()
 
 
