@@ -38,6 +38,7 @@ environment exists.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shutil
@@ -544,7 +545,8 @@ def _check(under_load: bool) -> int:
     results += run_steps_at_once(long, jobs)
     # What must hold on a busy machine, once more with the machine made busy.
     loaded = [default_python, "-m", "pytest", "-p", "no:cacheprovider", *UNDER_LOAD_TESTS]
-    with CpuLoad(0 if under_load else BURNERS_A_CORE):  # --under-load: loaded already
+    # With --under-load the whole check runs beside a CpuLoad already.
+    with contextlib.nullcontext() if under_load else CpuLoad():
         results.append(run_step("pytest under load (service, replay, recorder, link)", loaded))
     print("\n=== summary", flush=True)
     print(f"  (the environments, the exports and the second MCAP reader: {setup_s:.1f} s)")
