@@ -44,14 +44,32 @@ def format_line(record: TelemetryViewRecord, start_ns: int) -> str:
     )
 
 
+def known(record: TelemetryViewRecord) -> bool:
+    """Whether the line says the vehicle's state: the link ok, an altitude above ground and
+    the autopilot's clock."""
+    return (
+        record["link"]["state"] == "ok"
+        and record["altitude_agl_m"] is not None
+        and record["clock_offset_ns"] is not None
+    )
+
+
 async def watch(
-    config: Config, duration_s: Optional[float], as_json: bool, rate_hz: float, out: IO[str]
+    config: Config,
+    duration_s: Optional[float],
+    as_json: bool,
+    rate_hz: float,
+    out: IO[str],
+    count: Optional[int] = None,
 ) -> int:
-    """Run the view until the duration ends (or forever); returns the exit status."""
+    """Run the view until the duration ends, ``count`` lines said the state (:func:`known`),
+    or forever; returns the exit status. A duration that ends before ``count`` such lines
+    is an error, as is one in which no autopilot was heard."""
     telemetry = Telemetry(config.telemetry, config.camera)
     start = time.monotonic_ns()
     deadline = None if duration_s is None else start + int(duration_s * 1e9)
     period = 1.0 / rate_hz
+    lines_known = 0
     async with open_link(config.telemetry, telemetry) as link:
         if not as_json:
             print(
@@ -60,12 +78,15 @@ async def watch(
                 file=out,
                 flush=True,
             )
-        while deadline is None or time.monotonic_ns() < deadline:
+        while (deadline is None or time.monotonic_ns() < deadline) and (
+            count is None or lines_known < count
+        ):
             await asyncio.sleep(period)
             now = time.monotonic_ns()
             health = link.health()
             state = telemetry.state_at(now)
             record = telemetry_view_record(state, telemetry.clock_estimate(now), health, now)
+            lines_known += known(record)
             if as_json:
                 print(json.dumps(record), file=out, flush=True)
             else:
@@ -74,5 +95,10 @@ async def watch(
             raise OnboardError(
                 f"onboard telemetry: no autopilot heard on {config.telemetry.connection} "
                 f"within {duration_s:g} s"
+            )
+        if count is not None and lines_known < count:
+            raise OnboardError(
+                f"onboard telemetry: {lines_known} of {count} lines with the state known "
+                f"(link ok, altitude, clock) within {duration_s:g} s"
             )
     return 0

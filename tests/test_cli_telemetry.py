@@ -59,7 +59,9 @@ def test_telemetry_json_lines_from_a_simulated_autopilot(backend: str) -> None:
             "--backend",
             backend,
             "--duration",
-            "5",
+            "120",
+            "--count",
+            "3",
             "--json",
             "--rate-hz",
             "4",
@@ -68,9 +70,11 @@ def test_telemetry_json_lines_from_a_simulated_autopilot(backend: str) -> None:
         summary = stop(sim)
     assert done.returncode == 0, done.stderr
     records = [json.loads(line) for line in done.stdout.splitlines()]
-    # A record every 1/4 s at most (how many come in 5 s depends on how busy the machine is:
-    # they start once the link has locked on the autopilot's heartbeats).
-    assert len(records) >= 2
+    # A record every 1/4 s at most, and it ended at the third with the state known (how
+    # long that takes depends on how busy the machine is, and on MAVSDK's server starting).
+    known = [r for r in records if r["link"]["state"] == "ok" and r["clock_offset_ns"]]
+    assert len([r for r in known if r["altitude_agl_m"] is not None]) == 3
+    assert records[-1] in known
     gaps_s = [(b["t_local_ns"] - a["t_local_ns"]) / 1e9 for a, b in zip(records, records[1:])]
     assert min(gaps_s) >= 0.2, gaps_s
     last = records[-1]
@@ -119,6 +123,29 @@ def test_no_autopilot_is_one_line() -> None:
     assert line == f"onboard telemetry: no autopilot heard on udpin:127.0.0.1:{port} within 1 s"
 
 
+def test_a_count_the_duration_does_not_reach_is_one_line() -> None:
+    port = free_udp_port()
+    sim, _ = start_sim(port)
+    try:
+        done = run_onboard(
+            "telemetry",
+            "--mavlink",
+            f"udpin:127.0.0.1:{port}",
+            "--duration",
+            "2",
+            "--count",
+            "1000",
+        )
+    finally:
+        stop(sim)
+    # The lines it printed stay on stdout; why it failed is one line on stderr.
+    assert done.returncode == 2, done.stderr
+    assert done.stdout.splitlines()
+    (line,) = done.stderr.splitlines()
+    assert line.startswith("onboard telemetry: ")
+    assert line.endswith("of 1000 lines with the state known (link ok, altitude, clock) within 2 s")
+
+
 @pytest.mark.parametrize(
     ("args", "fragment"),
     [
@@ -132,6 +159,7 @@ def test_no_autopilot_is_one_line() -> None:
         (["telemetry", "--duration", "0"], "--duration must be > 0 s, got 0"),
         (["telemetry", "--rate-hz", "0"], "--rate-hz must be within (0, 50] Hz, got 0"),
         (["telemetry", "--rate-hz", "-1"], "--rate-hz must be within (0, 50] Hz, got -1"),
+        (["telemetry", "--count", "0"], "--count must be within 1–1600000000, got 0"),
     ],
 )
 def test_bad_arguments_get_one_line(args: List[str], fragment: str) -> None:

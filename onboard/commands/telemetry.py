@@ -14,6 +14,8 @@ from onboard.errors import OnboardError
 
 #: Faster than this the lines scroll by unread (and a typo like 1e9 is a busy loop).
 MAX_RATE_HZ = 50.0
+#: A year of lines at the highest rate: beyond it a count is a typo.
+MAX_COUNT = 1_600_000_000
 
 NAME = "telemetry"
 HELP = "live view of the vehicle state and the link"
@@ -32,6 +34,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backend", choices=["pymavlink", "mavsdk"])
     parser.add_argument(
         "--rate-hz", type=float, default=2.0, help=f"lines a second, at most {MAX_RATE_HZ:g}"
+    )
+    parser.add_argument(
+        "--count",
+        type=int,
+        metavar="N",
+        help="exit after N lines with the state known (link ok, an altitude above ground "
+        "and the autopilot's clock)",
     )
 
 
@@ -57,7 +66,11 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise OnboardError(f"onboard telemetry: --duration must be > 0 s, got {args.duration:g}")
     above_zero_up_to("telemetry", "--rate-hz", args.rate_hz, MAX_RATE_HZ, "Hz")
+    if args.count is not None and not 1 <= args.count <= MAX_COUNT:
+        raise OnboardError(
+            f"onboard telemetry: --count must be within 1–{MAX_COUNT}, got {args.count}"
+        )
     try:
-        return asyncio.run(watch(config, args.duration, args.json, args.rate_hz, out))
+        return asyncio.run(watch(config, args.duration, args.json, args.rate_hz, out, args.count))
     except KeyboardInterrupt:
         return 0
