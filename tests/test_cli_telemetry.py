@@ -132,18 +132,21 @@ def test_a_count_the_duration_does_not_reach_is_one_line() -> None:
             "--mavlink",
             f"udpin:127.0.0.1:{port}",
             "--duration",
-            "2",
+            "8",
+            "--rate-hz",
+            "10",
             "--count",
             "1000",
         )
     finally:
         stop(sim)
-    # The lines it printed stay on stdout; why it failed is one line on stderr.
+    # At most 80 lines in 8 s (long enough to hear the autopilot on a busy machine): the
+    # lines it printed stay on stdout; why it failed is one line on stderr.
     assert done.returncode == 2, done.stderr
     assert done.stdout.splitlines()
     (line,) = done.stderr.splitlines()
     assert line.startswith("onboard telemetry: ")
-    assert line.endswith("of 1000 lines with the state known (link ok, altitude, clock) within 2 s")
+    assert line.endswith("of 1000 lines with the state known (link ok, altitude, clock) within 8 s")
 
 
 @pytest.mark.parametrize(

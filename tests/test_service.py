@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Tuple
 
 import cv2
 import jsonschema
@@ -116,6 +116,23 @@ def start_sim(toml: Path, until_s: float, frames: int = 1) -> Any:
     return wait_flown(launch_sim(toml), until_s, frames)
 
 
+async def fly_until(run: Any, done: Callable[[], bool], max_s: float = 60.0) -> Any:
+    """Fly until ``done()`` holds (asked every 100 ms), at most ``max_s``: a test waits for
+    what it needs, not for what a fixed wall-clock window gave on this machine's day."""
+    stop = asyncio.Event()
+
+    async def watch() -> None:
+        while not done():
+            await asyncio.sleep(0.1)
+        stop.set()
+
+    watcher = asyncio.ensure_future(watch())
+    try:
+        return await fly(run, max_s, stop)
+    finally:
+        watcher.cancel()
+
+
 class KeepSink(Sink):
     """Keeps every message, by topic."""
 
@@ -154,9 +171,24 @@ def test_simulated_flight_reaches_a_ground_station_with_valid_messages() -> None
     # (key, encoding, payload) of everything the vehicle puts, as a generic Zenoh tool sees it.
     samples: List[Tuple[str, str, bytes]] = []
 
+    def heard_enough() -> bool:
+        """The tap heard 10 telemetry messages (about 1 s at 10 Hz) and a detections
+        message, and the station a detections message with a georeferenced box."""
+        keys = [key for key, _, _ in samples]
+        if sum(k.endswith("/telemetry") for k in keys) < 10:
+            return False
+        if not any(k.endswith("/detections") for k in keys):
+            return False
+        return any(
+            m.get("schema") == "onboard.detections/1"
+            and m["georeference"] == "ok"
+            and m["detections"]
+            for m in station.messages()
+        )
+
     async def flight() -> Any:
         stop = asyncio.Event()
-        task = asyncio.ensure_future(fly(run, 8.0, stop))
+        task = asyncio.ensure_future(fly(run, 90.0, stop))
         loop = asyncio.get_event_loop()
         # The vehicle first, then the ground station, as in the field.
         await asyncio.sleep(1.0)
@@ -166,16 +198,21 @@ def test_simulated_flight_reaches_a_ground_station_with_valid_messages() -> None
             "onboard/uav-3/*",
             lambda s: samples.append((str(s.key_expr), str(s.encoding), s.payload.to_bytes())),
         )
-        await asyncio.sleep(2.0)
+        # Until it heard what the checks need, however slow the machine is today.
+        deadline = time.monotonic() + 60.0
+        while not heard_enough() and time.monotonic() < deadline and not task.done():
+            await asyncio.sleep(0.2)
+        await asyncio.sleep(1.0)  # and another second of it
         tap.undeclare()
         info_replies.extend(
             json.loads(r.ok.payload.to_bytes()) for r in gcs.get("onboard/uav-3/info")
         )
         gcs.close()
+        stop.set()
         return await task
 
     report = asyncio.run(flight())
-    assert wait_for(lambda: '"alive": false' in station.out.getvalue(), 5.0)
+    assert wait_for(lambda: '"alive": false' in station.out.getvalue(), 30.0)
     messages = station.messages()
     detections = [m for m in messages if m.get("schema") == "onboard.detections/1"]
     statuses = [m for m in messages if m.get("schema") == "onboard.status/1"]
@@ -190,7 +227,7 @@ def test_simulated_flight_reaches_a_ground_station_with_valid_messages() -> None
     assert {key.rsplit("/", 1)[1] for key, _, _ in samples} >= {"detections", "telemetry"}
     assert {encoding for _, encoding, _ in samples} == {"application/json"}
     telemetry = [json.loads(p) for key, _, p in samples if key.endswith("/telemetry")]
-    assert len(telemetry) >= 10  # 10 Hz for about 2 s
+    assert len(telemetry) >= 10
     for message in telemetry:
         validator("telemetry").validate(message)
     assert telemetry[-1]["vehicle"]["altitude_agl_m"] is not None
@@ -233,15 +270,21 @@ def test_experts_follow_the_gimbal_with_reasons() -> None:
     keep = KeepSink()
     run = build_sim(config, seed=0, start_at_s=104.0, extra_sinks=[keep], zenoh=False)
     run.service.warm_up()
-    asyncio.run(fly(run, 9.0))
+
+    def routes_of(seen: List[Mapping[str, Any]]) -> set:
+        return {
+            (m["expert"]["name"], m["expert"]["view"])
+            for m in seen
+            if m["vehicle"]["off_nadir_deg"] is not None
+        }
+
+    both = {("bev", "frame"), ("bev", "ground")}
+    # Until both routes were taken (a busy machine processes fewer frames of the sweep).
+    asyncio.run(fly_until(run, lambda: both <= routes_of(keep.messages["detections"])))
     seen = keep.messages["detections"]
-    routes = {
-        (m["expert"]["name"], m["expert"]["view"])
-        for m in seen
-        if m["vehicle"]["off_nadir_deg"] is not None
-    }
+    routes = routes_of(seen)
     # Nadir: the BEV expert on the frame; oblique: the BEV expert on the ground plane.
-    assert {("bev", "frame"), ("bev", "ground")} <= routes, routes
+    assert both <= routes, routes
     limit = config.experts.bev_max_off_nadir_deg + config.experts.hysteresis_deg
     check = validator("detections")
     for message in seen:
@@ -416,9 +459,22 @@ def test_a_vanishing_camera_and_a_rebooting_autopilot_are_survived_and_reported(
         opener=lambda reader: FlakyCamera(reader, frames_before_loss=4),
     )
     run.service.warm_up()
-    # 11 s: the reboot at 3 s, 2 s down, then two heartbeats to lock again and the clock to
-    # synchronise — with room for a busy machine (9 s failed once beside a CI run).
-    report = asyncio.run(fly(run, 11.0))
+
+    def recovered() -> bool:
+        # The reboot at 3 s, 2 s down, then two heartbeats to lock again and the clock to
+        # synchronise; the camera back, and frames from it after the loss.
+        statuses = keep.messages["status"]
+        if not statuses or len(keep.messages["detections"]) <= 5:
+            return False
+        last = statuses[-1]
+        return (
+            last["camera"]["reopens"] >= 1
+            and last["camera"]["connected"]
+            and last["link"]["reboots"] >= 1
+            and last["link"]["state"] == "ok"
+        )
+
+    report = asyncio.run(fly_until(run, recovered))
     statuses = keep.messages["status"]
     indices = [m["frame"]["index"] for m in keep.messages["detections"]]
     camera = statuses[-1]["camera"]

@@ -15,7 +15,7 @@ import threading
 import time
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Set, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Set, Tuple
 
 import pytest
 
@@ -25,6 +25,8 @@ from onboard.sim.flight import build_sim, fly
 from tests.adapters.harness import free_udp_port
 from tests.adapters.test_zenoh_bus import ground_station, wait_for
 from tests.test_service import GroundStation, KeepSink, loopback_config, validator
+
+VEHICLES = ("car", "van", "truck")
 
 needs_mavproxy = pytest.mark.skipif(
     shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) is None,
@@ -145,21 +147,36 @@ def test_the_same_confirmed_tracks_reach_zenoh_mavlink_and_cot(tmp_path: Path) -
     run.service.warm_up()
     try:
 
+        def vehicle_in_view() -> Optional[Mapping[str, Any]]:
+            """The newest tracks message with a confirmed vehicle seen in its frame."""
+            return next(
+                (
+                    m
+                    for m in reversed(kept.messages["tracks"])
+                    if any(t["seen"] and t["class"] in VEHICLES for t in m["tracks"])
+                ),
+                None,
+            )
+
+        async def until(condition: Callable[[], Any], task: Any, bound_s: float = 60.0) -> None:
+            """Wait for ``condition`` (a busy machine confirms tracks later), bounded."""
+            deadline = time.monotonic() + bound_s
+            while not condition() and time.monotonic() < deadline and not task.done():
+                await asyncio.sleep(0.2)
+
         async def flight() -> Any:
-            task = asyncio.ensure_future(fly(run, 9.0))
+            stop = asyncio.Event()
+            task = asyncio.ensure_future(fly(run, 120.0, stop))
             await asyncio.sleep(0.5)
             station.thread.start()
-            await asyncio.sleep(5.0)
+            await until(lambda: vehicle_in_view() is not None, task)
             # A ground station selects a vehicle as the target, by `onboard gcs --target`:
             # the one seen nearest the frame's centre (the longest in view still); another
             # sends a selection that is not one.
-            last = next(
-                m
-                for m in reversed(kept.messages["tracks"])
-                if any(t["seen"] and t["class"] in ("car", "van", "truck") for t in m["tracks"])
-            )
+            last = vehicle_in_view()
+            assert last is not None, "no vehicle was confirmed as a track"
             central = min(
-                (t for t in last["tracks"] if t["seen"] and t["class"] in ("car", "van", "truck")),
+                (t for t in last["tracks"] if t["seen"] and t["class"] in VEHICLES),
                 key=lambda t: (
                     abs((t["box_xyxy"][0] + t["box_xyxy"][2]) / 2 - 640)
                     + abs((t["box_xyxy"][1] + t["box_xyxy"][3]) / 2 - 360)
@@ -177,10 +194,23 @@ def test_the_same_confirmed_tracks_reach_zenoh_mavlink_and_cot(tmp_path: Path) -
             other.put("onboard/uav-3/target", b'{"track_id": "12; DROP"}')
             await asyncio.sleep(0.3)
             other.close()
+            # Until the target reached the MAVLink ground station, then a second more.
+            await until(
+                lambda: (
+                    any(
+                        m.tracking_status == 1 and m.lat != 0
+                        for m in gcs.of("CAMERA_TRACKING_GEO_STATUS", component=191)
+                    )
+                    and gcs.of("STATUSTEXT", component=191)
+                ),
+                task,
+            )
+            await asyncio.sleep(1.0)
+            stop.set()
             return await task
 
         report = asyncio.run(flight())
-        assert wait_for(lambda: '"alive": false' in station.out.getvalue(), 5.0)
+        assert wait_for(lambda: '"alive": false' in station.out.getvalue(), 30.0)
         time.sleep(0.5)  # the last datagrams through the router
     finally:
         router.terminate()
@@ -216,10 +246,10 @@ def test_the_same_confirmed_tracks_reach_zenoh_mavlink_and_cot(tmp_path: Path) -
             votes.setdefault(t["track_id"], set()).add(t["class"])
             if t["lat_deg"] is not None:
                 positions.setdefault(t["track_id"], []).append((t["lat_deg"], t["lon_deg"]))
-    vehicles = {i for i, c in classes.items() if c in ("car", "van", "truck")}
-    # How many tracks are confirmed in 9 s depends on how many frames a busy machine
-    # processes (3 or more when idle, 2 under CI's load): what matters is that the sinks
-    # agree on every one.
+    vehicles = {i for i, c in classes.items() if c in VEHICLES}
+    # How many tracks are confirmed depends on how many frames a busy machine processes
+    # (3 or more when idle, 2 under CI's load): what matters is that the sinks agree on
+    # every one.
     assert vehicles, classes
 
     # Cursor-on-Target: one uid per confirmed track on the ground, at its positions.
