@@ -436,6 +436,8 @@ UNDER_LOAD_TESTS = (
     "tests/adapters/test_recorder.py",
     "tests/adapters/test_mavlink_link.py",
     "tests/adapters/test_link_identity.py",
+    "tests/test_tracks_out.py",
+    "tests/test_cli_telemetry.py",
 )
 #: Busy processes a core beside a run under load.
 BURNERS_A_CORE = 2
@@ -547,7 +549,8 @@ def _check(under_load: bool) -> int:
     loaded = [default_python, "-m", "pytest", "-p", "no:cacheprovider", *UNDER_LOAD_TESTS]
     # With --under-load the whole check runs beside a CpuLoad already.
     with contextlib.nullcontext() if under_load else CpuLoad():
-        results.append(run_step("pytest under load (service, replay, recorder, link)", loaded))
+        name = "pytest under load (service, replay, recorder, link, tracks, telemetry CLI)"
+        results.append(run_step(name, loaded))
     print("\n=== summary", flush=True)
     print(f"  (the environments, the exports and the second MCAP reader: {setup_s:.1f} s)")
     for name, ok, seconds in results:
