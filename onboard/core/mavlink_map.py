@@ -12,6 +12,10 @@ What each autopilot sends (the field has learnt it):
   and ``bottom_clearance`` are NaN without terrain data;
 - ``DISTANCE_SENSOR`` counts only with orientation PITCH_270 (down), and only
   between its ``min_distance`` and ``max_distance``;
+- ArduPilot's own ``RANGEFINDER`` (173: ``distance`` in metres, ``voltage``)
+  is its first rangefinder, which ArduPilot mounts looking down; it has no time,
+  no orientation and no range (on the ground it reads the sensor's height, about
+  0.12 m), so it stands in only where no ``DISTANCE_SENSOR`` is heard;
 - ``GIMBAL_DEVICE_ATTITUDE_STATUS`` (gimbal protocol v2) has horizon-relative
   roll and pitch; its flags say whether yaw is the vehicle's or north's;
   older ArduPilot sends ``MOUNT_ORIENTATION`` (degrees) or ``MOUNT_STATUS``
@@ -39,6 +43,7 @@ CHANNELS = (
     "altitude_relative",  # (m,) above home
     "altitude_gps",  # (m,) GPS MSL
     "rangefinder",  # (distance_m, min_m, max_m)
+    "rangefinder_ardupilot",  # (distance_m, 0, UNKNOWN_MAX_M): RANGEFINDER (173)
     "terrain",  # (height above terrain m,)
     "ground_amsl",  # (terrain height AMSL m,) under the vehicle
     "pressure",  # (hPa,)
@@ -131,6 +136,15 @@ def _distance_sensor(msg: Any) -> List[Observation]:
     ]
 
 
+#: RANGEFINDER says no maximum: one beyond any rangefinder, so that [telemetry]
+#: rangefinder_max_m and the envelope decide.
+UNKNOWN_MAX_M = 10_000.0
+
+
+def _rangefinder(msg: Any) -> List[Observation]:
+    return [Observation("rangefinder_ardupilot", (float(msg.distance), 0.0, UNKNOWN_MAX_M))]
+
+
 def _terrain_report(msg: Any) -> List[Observation]:
     # pending > 0: tiles still loading; current_height is then unreliable.
     height = float(msg.current_height)
@@ -201,6 +215,7 @@ HANDLERS: Dict[str, Handler] = {
     "GPS_RAW_INT": _gps_raw_int,
     "SCALED_PRESSURE": _scaled_pressure,
     "DISTANCE_SENSOR": _distance_sensor,
+    "RANGEFINDER": _rangefinder,
     "TERRAIN_REPORT": _terrain_report,
     "ALTITUDE": _altitude,
     "HOME_POSITION": _home_position,

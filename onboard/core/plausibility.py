@@ -90,7 +90,7 @@ def value_problem(channel: str, value: Tuple[float, ...], envelope: Envelope) ->
     if channel in ("altitude_relative", "terrain"):
         inside = -envelope.max_agl_m <= value[0] <= envelope.max_agl_m
         return None if inside else "height outside the envelope"
-    if channel == "rangefinder":
+    if channel in ("rangefinder", "rangefinder_ardupilot"):
         return None if 0.0 <= value[0] <= envelope.max_agl_m else "distance outside the envelope"
     if channel == "pressure":
         low, high = PRESSURE_RANGE_HPA

@@ -43,6 +43,7 @@ _SCALAR_CHANNELS = (
     "altitude_relative",
     "altitude_gps",
     "rangefinder",
+    "rangefinder_ardupilot",
     "terrain",
     "ground_amsl",
     "pressure",
@@ -190,6 +191,9 @@ class Telemetry:
         found: List[Tuple[Sourced, bool]] = []
         for source in self.config.altitude_priority:
             reading, fresh = self._lookup(self._vectors[_SOURCE_CHANNEL[source]], t_ns)
+            if source == "rangefinder" and self._vectors["rangefinder"].latest() is None:
+                # ArduPilot's own RANGEFINDER, where no DISTANCE_SENSOR was ever heard.
+                reading, fresh = self._lookup(self._vectors["rangefinder_ardupilot"], t_ns)
             if reading is None:
                 continue
             value: float

@@ -160,6 +160,41 @@ def test_the_rangefinder_wins_within_its_range_corrected_for_tilt() -> None:
     assert state.altitude_candidates[2].age_ns > DEFAULTS.telemetry.max_age_ms * MS
 
 
+def test_ardupilots_rangefinder_message_stands_in_where_no_distance_sensor_is() -> None:
+    telemetry = flying()
+    for t in (1000, 1100):
+        feed(telemetry, "ATTITUDE", attitude(t), t)
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 30.0), t)
+        feed(telemetry, "RANGEFINDER", msg(distance=20.5, voltage=1.2), t)
+    state = telemetry.state_at(1100 * MS)
+    assert state.altitude_source == "rangefinder"
+    assert state.altitude_agl_m == pytest.approx(20.5)
+    # Beyond [telemetry] rangefinder_max_m (40 m) it is nothing in range: the next source.
+    for t in (1200, 1300):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 30.0), t)
+        feed(telemetry, "RANGEFINDER", msg(distance=41.0, voltage=1.2), t)
+    assert telemetry.state_at(1300 * MS).altitude_source == "relative"
+    # Where DISTANCE_SENSOR is heard too (ArduPilot sends both), it is the one believed:
+    # it has its time, orientation and range.
+    for t in (1400, 1500):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 30.0), t)
+        feed(telemetry, "RANGEFINDER", msg(distance=19.0, voltage=1.2), t)
+        feed(telemetry, "DISTANCE_SENSOR", rangefinder(t, 22.0), t)
+    state = telemetry.state_at(1500 * MS)
+    assert (state.altitude_source, state.altitude_agl_m) == ("rangefinder", pytest.approx(22.0))
+
+
+def test_a_rangefinder_message_out_of_physics_is_a_counted_rejection() -> None:
+    telemetry = flying()
+    feed(telemetry, "RANGEFINDER", msg(distance=-3.0, voltage=1.2), 1000)
+    feed(telemetry, "RANGEFINDER", msg(distance=float("nan"), voltage=1.2), 1000)
+    assert telemetry.gates.rejected == {
+        "rangefinder_ardupilot: distance outside the envelope": 1,
+        "rangefinder_ardupilot: not finite": 1,
+    }
+    assert telemetry.state_at(1000 * MS).altitude_agl_m is None
+
+
 def test_out_of_range_falls_back_to_terrain_then_relative() -> None:
     telemetry = flying()
     for t in (1000, 1100):
