@@ -494,6 +494,9 @@ class GeorefConfig:
     barometric_sigma_m: float = setting(
         1.5, "m", "Altitude error of barometric height over the start's ground pressure.",
         at_least(0))
+    landed_sigma_m: float = setting(
+        0.3, "m", "Altitude error on the ground (the autopilot says landed): the camera's "
+        "mount height, taken as 0.", at_least(0))
     max_ground_range_m: float = setting(
         750.0, "m", "A detection further than this from the point below the camera gets no "
         "latitude and longitude (1.5 × the default [telemetry] max_agl_m): near the horizon a "
@@ -504,7 +507,7 @@ class GeorefConfig:
         greater_than(0), within(0, 100000))
 
     def altitude_sigma_m(self, source: str) -> float:
-        """The altitude error of one source (one of ALTITUDE_SOURCES)."""
+        """The altitude error of one source (one of ALTITUDE_SOURCES, or "landed")."""
         sigma: float = getattr(self, f"{source}_sigma_m")
         return sigma
 

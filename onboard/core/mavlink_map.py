@@ -16,6 +16,10 @@ What each autopilot sends (the field has learnt it):
   is its first rangefinder, which ArduPilot mounts looking down; it has no time,
   no orientation and no range (on the ground it reads the sensor's height, about
   0.12 m), so it stands in only where no ``DISTANCE_SENSOR`` is heard;
+- on the ground: ``EXTENDED_SYS_STATE.landed_state`` (PX4, ArduCopter; ON_GROUND
+  against IN_AIR, TAKEOFF, LANDING), a HEARTBEAT without MAV_MODE_FLAG_SAFETY_ARMED,
+  and ArduPilot's "Land complete" STATUSTEXT (ArduPlane sends no EXTENDED_SYS_STATE),
+  which holds until a HEARTBEAT says armed;
 - ``GIMBAL_DEVICE_ATTITUDE_STATUS`` (gimbal protocol v2) has horizon-relative
   roll and pitch; its flags say whether yaw is the vehicle's or north's;
   older ArduPilot sends ``MOUNT_ORIENTATION`` (degrees) or ``MOUNT_STATUS``
@@ -34,6 +38,8 @@ MAV_SENSOR_ROTATION_PITCH_270 = 25
 GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME = 32
 GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME = 64
 GIMBAL_DEVICE_FLAGS_YAW_LOCK = 16
+#: MAV_MODE_FLAG_SAFETY_ARMED.
+SAFETY_ARMED = 128
 
 #: Channels an observation can feed.
 CHANNELS = (
@@ -44,6 +50,9 @@ CHANNELS = (
     "altitude_gps",  # (m,) GPS MSL
     "rangefinder",  # (distance_m, min_m, max_m)
     "rangefinder_ardupilot",  # (distance_m, 0, UNKNOWN_MAX_M): RANGEFINDER (173)
+    "landed",  # (1 on the ground, 0 in the air,): EXTENDED_SYS_STATE.landed_state
+    "land_complete",  # (1,): ArduPilot's "Land complete" text
+    "armed",  # (1 armed, 0 disarmed,): HEARTBEAT base_mode
     "terrain",  # (height above terrain m,)
     "ground_amsl",  # (terrain height AMSL m,) under the vehicle
     "pressure",  # (hPa,)
@@ -62,6 +71,9 @@ class Observation:
     remote_ns: Optional[int] = None
     #: Gimbal observations: "yaw_vehicle" or "yaw_earth".
     frame: Optional[str] = None
+    #: Where on the ground the value is of (lat_deg, lon_deg), for a value of a place
+    #: (TERRAIN_REPORT answers a ground station's TERRAIN_CHECK of any place too).
+    where: Optional[Tuple[float, float]] = None
     #: Why the message's fields cannot be a value of this channel (then ``value`` is
     #: empty): the plausibility gates count it as a rejection.
     problem: Optional[str] = None
@@ -145,6 +157,32 @@ def _rangefinder(msg: Any) -> List[Observation]:
     return [Observation("rangefinder_ardupilot", (float(msg.distance), 0.0, UNKNOWN_MAX_M))]
 
 
+#: MAV_LANDED_STATE: 1 on the ground; 2 in the air, 3 taking off, 4 landing (0: undefined).
+ON_GROUND = 1
+IN_AIR_STATES = (2, 3, 4)
+#: ArduPilot's text when a landing has ended (it sends no EXTENDED_SYS_STATE on planes).
+LAND_COMPLETE = "Land complete"
+
+
+def _extended_sys_state(msg: Any) -> List[Observation]:
+    state = int(msg.landed_state)
+    if state == ON_GROUND:
+        return [Observation("landed", (1.0,))]
+    if state in IN_AIR_STATES:
+        return [Observation("landed", (0.0,))]
+    return []  # undefined: the autopilot does not know
+
+
+def _statustext(msg: Any) -> List[Observation]:
+    text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
+    return [Observation("land_complete", (1.0,))] if text.startswith(LAND_COMPLETE) else []
+
+
+def _heartbeat(msg: Any) -> List[Observation]:
+    armed = bool(int(msg.base_mode) & SAFETY_ARMED)
+    return [Observation("armed", (1.0 if armed else 0.0,))]
+
+
 def _terrain_report(msg: Any) -> List[Observation]:
     # pending > 0: tiles still loading; current_height is then unreliable.
     height = float(msg.current_height)
@@ -155,7 +193,10 @@ def _terrain_report(msg: Any) -> List[Observation]:
     # the telemetry composes it with the timestamped relative altitude. Where the
     # report was taken goes with the ground's height (the ground at home).
     where = (float(msg.lat) / 1e7, float(msg.lon) / 1e7)
-    return [Observation("terrain", (height,)), Observation("ground_amsl", (ground, *where))]
+    return [
+        Observation("terrain", (height,), where=where),
+        Observation("ground_amsl", (ground, *where), where=where),
+    ]
 
 
 def _altitude(msg: Any) -> List[Observation]:
@@ -216,6 +257,9 @@ HANDLERS: Dict[str, Handler] = {
     "SCALED_PRESSURE": _scaled_pressure,
     "DISTANCE_SENSOR": _distance_sensor,
     "RANGEFINDER": _rangefinder,
+    "EXTENDED_SYS_STATE": _extended_sys_state,
+    "STATUSTEXT": _statustext,
+    "HEARTBEAT": _heartbeat,
     "TERRAIN_REPORT": _terrain_report,
     "ALTITUDE": _altitude,
     "HOME_POSITION": _home_position,

@@ -130,7 +130,8 @@ class Gates:
         #: timeline must start anew: nothing is interpolated across the jump).
         self.reanchored = False
 
-    def _count(self, key: str) -> None:
+    def count(self, key: str) -> None:
+        """One more rejection of ``key`` ("channel: why")."""
         self.rejected[key] = self.rejected.get(key, 0) + 1
 
     def check(
@@ -145,7 +146,7 @@ class Gates:
         self.reanchored = False
         problem = problem or value_problem(channel, value, self.envelope)
         if problem is not None:
-            self._count(f"{channel}: {problem}")
+            self.count(f"{channel}: {problem}")
             return False
         gate = self._rates.get(channel)
         if gate is None:
@@ -154,9 +155,9 @@ class Gates:
             too_fast = self._too_fast(channel, gate.anchor, (t_local_ns, value))
             if too_fast is not None:
                 if not self._sustained(channel, gate, t_local_ns, value):
-                    self._count(f"{channel}: {too_fast}")
+                    self.count(f"{channel}: {too_fast}")
                     return False
-                self._count(f"{channel}: re-anchored after {REANCHOR_AFTER} rejections")
+                self.count(f"{channel}: re-anchored after {REANCHOR_AFTER} rejections")
                 self.reanchored = True
         gate.anchor = (t_local_ns, value)
         gate.in_row = 0

@@ -36,8 +36,15 @@ from onboard.types import Quaternion, Sourced, VehicleState
 
 #: A TERRAIN_REPORT taken this close to home gives the ground's height at home.
 HOME_RADIUS_M = 10.0
+#: A TERRAIN_REPORT further than this from the vehicle's position is of another place (an
+#: answer to a ground station's TERRAIN_CHECK): its height is not the vehicle's. The
+#: vehicle's own reports lie within a metre, or the distance flown since the position.
+PLACE_RADIUS_M = 10.0
 
+#: The vehicle's ground state, read as held (not interpolated): see _landed_age_ns.
+_STATE_CHANNELS = ("landed", "land_complete", "armed")
 _SCALAR_CHANNELS = (
+    *_STATE_CHANNELS,
     "position",
     "altitude_amsl",
     "altitude_relative",
@@ -48,6 +55,17 @@ _SCALAR_CHANNELS = (
     "ground_amsl",
     "pressure",
 )
+
+
+#: A message without a time of its own that arrives within this of a timed one came in
+#: the same group (ArduPilot sends TERRAIN_REPORT after SYSTEM_TIME and
+#: GLOBAL_POSITION_INT): it was delayed as much. A link that delivers a second of
+#: reports in one burst would otherwise stamp five heights within 20 ms, a slope of
+#: 60 m/s that extrapolation carries on.
+UNTIMED_GROUP_NS = 50_000_000
+#: An EXTENDED_SYS_STATE or a disarmed HEARTBEAT is believed this long (autopilots send
+#: them at 1-5 Hz): a stream that stopped must not hold a vehicle that took off at 0 m.
+LANDED_MAX_AGE_NS = 3_000_000_000
 
 
 class Telemetry:
@@ -80,6 +98,8 @@ class Telemetry:
         #: turns the relative altitude into height above the terrain.
         self.home_ground_amsl_m: Optional[float] = None
         self.counts: Dict[str, int] = {}
+        #: (arrival, delay) of the newest timed message: see _untimed_local_ns.
+        self._group: Optional[Tuple[int, int]] = None
         self._fixed_mount: Optional[Quaternion] = (
             quat_from_euler_deg(camera.fixed_roll_deg, camera.fixed_pitch_deg, camera.fixed_yaw_deg)
             if camera.mount == "fixed"
@@ -109,13 +129,37 @@ class Telemetry:
         boot_ms = getattr(msg, "time_boot_ms", None)
         if isinstance(boot_ms, int) and boot_ms > 0:
             self.clock.add_message_time(boot_ms * 1_000_000, arrival_local_ns)
+            self._note_delay(boot_ms * 1_000_000, arrival_local_ns)
         found = observations(msg_type, msg)
         for observation in found:
-            self._store(observation, self.to_local_ns(observation.remote_ns, arrival_local_ns))
+            if observation.remote_ns is None:
+                t_local_ns = self._untimed_local_ns(arrival_local_ns)
+            else:
+                t_local_ns = self._note_delay(observation.remote_ns, arrival_local_ns)
+            self._store(observation, t_local_ns)
         return len(found)
+
+    def _note_delay(self, remote_ns: int, arrival_local_ns: int) -> int:
+        """A timed message's local time; its delay is kept for the untimed ones after it."""
+        t_local_ns = self.to_local_ns(remote_ns, arrival_local_ns)
+        self._group = (arrival_local_ns, arrival_local_ns - t_local_ns)
+        return t_local_ns
+
+    def _untimed_local_ns(self, arrival_local_ns: int) -> int:
+        """The local time of a message without its own (TERRAIN_REPORT, RANGEFINDER):
+        where a timed message arrived within UNTIMED_GROUP_NS before it, the two were
+        sent together and it was delayed as much; else its arrival."""
+        if self._group is not None:
+            group_arrival_ns, delay_ns = self._group
+            if 0 <= arrival_local_ns - group_arrival_ns <= UNTIMED_GROUP_NS:
+                return arrival_local_ns - delay_ns
+        return arrival_local_ns
 
     def _store(self, observation: Observation, t_local_ns: int) -> None:
         channel = observation.channel
+        if observation.where is not None and not self._below_vehicle(observation.where, t_local_ns):
+            self.gates.count(f"{channel}: a report of another place")
+            return
         if not self.gates.check(channel, observation.value, t_local_ns, observation.problem):
             return
         if self.gates.reanchored and channel in self._vectors:
@@ -140,6 +184,17 @@ class Telemetry:
                     count = len(self._ground_pressures)
                     self.ground_pressure_hpa = sum(self._ground_pressures) / count
             self._vectors[channel].add(t_local_ns, observation.value)
+
+    def _below_vehicle(self, lat_lon: Tuple[float, float], t_ns: int) -> bool:
+        """Whether a value of the place ``lat_lon`` is of the ground below the vehicle (its
+        position at ``t_ns`` within PLACE_RADIUS_M; True before any position)."""
+        known = self._vectors["position"].held(t_ns)
+        if known is None:
+            return True
+        per_deg_north, per_deg_east = meters_per_degree(known[1][0])
+        north = (lat_lon[0] - known[1][0]) * per_deg_north
+        east = (lat_lon[1] - known[1][1]) * per_deg_east
+        return math.hypot(north, east) <= PLACE_RADIUS_M
 
     def _at_home(self, lat_lon: Tuple[float, ...]) -> bool:
         if self.home is None or len(lat_lon) < 2:
@@ -237,6 +292,25 @@ class Telemetry:
             found.append((Sourced(value, source, reading.age_ns), fresh and plausible))
         return found
 
+    def _landed_age_ns(self, t_ns: int) -> Optional[int]:
+        """How long the vehicle has been said to be on the ground at ``t_ns``, or None
+        where it is not. In this order: the newest EXTENDED_SYS_STATE of the last
+        LANDED_MAX_AGE_NS; the newest HEARTBEAT of that time saying disarmed (no autopilot
+        flies with its motors disarmed; 2016's ArduPlane sat disarmed on the runway for
+        eight minutes); a "Land complete" with no armed HEARTBEAT after it."""
+        report = self._vectors["landed"].held(t_ns)
+        if report is not None and t_ns - report[0] <= LANDED_MAX_AGE_NS:
+            return t_ns - report[0] if report[1][0] == 1.0 else None
+        heartbeat = self._vectors["armed"].held(t_ns)
+        fresh = heartbeat is not None and t_ns - heartbeat[0] <= LANDED_MAX_AGE_NS
+        if heartbeat is not None and fresh and heartbeat[1][0] == 0.0:
+            return t_ns - heartbeat[0]
+        complete = self._vectors["land_complete"].held(t_ns)
+        if complete is None:
+            return None
+        armed = self._vectors["armed"].between(complete[0], t_ns)
+        return None if any(value[0] == 1.0 for value in armed) else t_ns - complete[0]
+
     def state_at(self, t_local_ns: int) -> VehicleState:
         """The vehicle's state at a local instant, from the data that supports it; nothing
         at all while the clock is unsynchronised (its drift beyond ±500 ppm): every value
@@ -255,6 +329,11 @@ class Telemetry:
                 stale.append("attitude")
 
         candidates = self._altitude_candidates(t_local_ns, attitude)
+        landed_age_ns = self._landed_age_ns(t_local_ns)
+        if landed_age_ns is not None:
+            # On the ground the camera is at its mount's height: 0 m, whatever a
+            # barometer's drift or the terrain database says (-2.6 m after a landing).
+            candidates.insert(0, (Sourced(0.0, "landed", landed_age_ns), True))
         chosen = next((c for c, ok in candidates if ok), None)
         null_reason: Optional[str] = None
         if chosen is None:

@@ -62,6 +62,18 @@ class _Timeline(Generic[V]):
     def latest(self) -> Optional[Tuple[int, V]]:
         return (self._times[-1], self._values[-1]) if self._times else None
 
+    def held(self, t_ns: int) -> Optional[Tuple[int, V]]:
+        """The newest sample at or before ``t_ns`` as it was (no interpolation: a state
+        such as "landed" holds until the next sample says otherwise)."""
+        index = bisect.bisect_right(self._times, t_ns)
+        return (self._times[index - 1], self._values[index - 1]) if index else None
+
+    def between(self, after_ns: int, until_ns: int) -> List[V]:
+        """The values of the samples in (``after_ns``, ``until_ns``]."""
+        start = bisect.bisect_right(self._times, after_ns)
+        end = bisect.bisect_right(self._times, until_ns)
+        return self._values[start:end]
+
     def add(self, t_ns: int, value: V) -> None:
         """Insert a sample; a sample at a time already held replaces it."""
         times = self._times

@@ -23,11 +23,17 @@ def msg(**fields: Any) -> SimpleNamespace:
     return SimpleNamespace(**fields)
 
 
-def position(t_ms: int, relative_m: float, amsl_m: float = 400.0) -> SimpleNamespace:
+def position(
+    t_ms: int,
+    relative_m: float,
+    amsl_m: float = 400.0,
+    lat_deg: float = 48.5216,
+    lon_deg: float = 9.0576,
+) -> SimpleNamespace:
     return msg(
         time_boot_ms=t_ms,
-        lat=485216000,
-        lon=90576000,
+        lat=round(lat_deg * 1e7),
+        lon=round(lon_deg * 1e7),
         alt=int(amsl_m * 1000),
         relative_alt=int(relative_m * 1000),
         vx=0,
@@ -61,8 +67,9 @@ def attitude(
 
 
 def terrain_report(
-    ground_amsl_m: float, height_m: float, lat_deg: float = 0.0, lon_deg: float = 0.0
+    ground_amsl_m: float, height_m: float, lat_deg: float = 48.5216, lon_deg: float = 9.0576
 ) -> SimpleNamespace:
+    """A report of the ground below the vehicle (where position() puts it) by default."""
     return msg(
         lat=int(lat_deg * 1e7),
         lon=int(lon_deg * 1e7),
@@ -218,7 +225,8 @@ def test_terrain_is_the_height_above_home_less_the_rise_of_the_ground() -> None:
     # Flying 90 m above home over ground at 420 m: 90 - (420 - 398) = 68 m above it,
     # where GPS AMSL less the ground would say 75.5 and the late report 70.
     for t, relative in ((1000, 89.5), (1100, 90.0)):
-        feed(telemetry, "GLOBAL_POSITION_INT", position(t, relative, amsl_m=495.5), t)
+        away = position(t, relative, amsl_m=495.5, lat_deg=48.53, lon_deg=9.06)
+        feed(telemetry, "GLOBAL_POSITION_INT", away, t)
     feed(telemetry, "TERRAIN_REPORT", terrain_report(420.0, 70.0, 48.53, 9.06), 1100)
     state = telemetry.state_at(1100 * MS)
     assert state.altitude_source == "terrain"
@@ -237,7 +245,8 @@ def test_after_landing_at_home_the_height_above_the_terrain_is_zero() -> None:
 def test_without_the_ground_at_home_the_report_is_taken_as_it_is() -> None:
     telemetry = flying()
     for t in (1000, 1100):
-        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 90.0, amsl_m=495.5), t)
+        away = position(t, 90.0, amsl_m=495.5, lat_deg=48.53, lon_deg=9.06)
+        feed(telemetry, "GLOBAL_POSITION_INT", away, t)
     feed(telemetry, "TERRAIN_REPORT", terrain_report(420.0, 70.0, 48.53, 9.06), 1100)
     assert telemetry.state_at(1100 * MS).altitude_agl_m == pytest.approx(70.0)
 
@@ -356,3 +365,98 @@ def test_lags_only_while_streaming_attitude_has_not_reached_the_instant() -> Non
     assert telemetry.lags(1010 * MS)  # 10 ms past the newest sample: worth a short wait
     assert not telemetry.lags(500 * MS)  # reached: the state there is interpolated
     assert not telemetry.lags(6000 * MS)  # the stream stopped long ago: no use waiting
+
+
+def test_a_report_without_a_time_takes_the_delay_of_the_timed_one_it_came_with() -> None:
+    """A link that delivers 1.2 s of reports in one burst (the shared ArduPlane tlog):
+    TERRAIN_REPORT has no time of its own, so on arrival five heights would lie within
+    a few milliseconds, a slope of 60 m/s that extrapolation carries on. Stamped as the
+    GLOBAL_POSITION_INT sent with each, they lie 240 ms apart as the autopilot made them."""
+    telemetry = Telemetry(DEFAULTS.telemetry, DEFAULTS.camera)
+    offset_ms = 5000
+    for boot_ms in range(0, 1001, 100):  # prompt: the clock's lower envelope, no latency
+        feed(telemetry, "GLOBAL_POSITION_INT", position(boot_ms, 60.0), boot_ms + offset_ms)
+    heights = (60.0, 59.75, 59.5, 59.25, 59.0)
+    last_ms = 2960
+    for k, height in enumerate(heights):
+        boot_ms = 2000 + 240 * k
+        arrival_ms = last_ms + offset_ms + 4 * k  # all within 16 ms of the last one's time
+        feed(telemetry, "GLOBAL_POSITION_INT", position(boot_ms, 60.0), arrival_ms)
+        feed(telemetry, "TERRAIN_REPORT", terrain_report(400.0, height), arrival_ms + 1)
+    between = telemetry.state_at((offset_ms + 2360) * MS)
+    assert between.altitude_source == "terrain"
+    assert between.altitude_agl_m == pytest.approx(59.625, abs=0.01)
+    # 100 ms past the newest: along the autopilot's own slope (about 1 m/s), not 50 m/s.
+    after = telemetry.state_at((offset_ms + last_ms + 100) * MS)
+    assert after.altitude_source == "terrain"
+    assert after.altitude_agl_m == pytest.approx(59.0 - 0.104, abs=0.02)
+
+
+def landed_state(state: int) -> SimpleNamespace:
+    return msg(vtol_state=0, landed_state=state)
+
+
+def heartbeat(armed: bool) -> SimpleNamespace:
+    return msg(type=2, autopilot=3, base_mode=(128 if armed else 0) | 1, custom_mode=0,
+               system_status=4)  # fmt: skip
+
+
+def test_on_the_ground_the_height_is_zero_with_the_landed_source() -> None:
+    """EXTENDED_SYS_STATE says ON_GROUND: 0 m, whatever the relative altitude or a
+    barometer says; IN_AIR: the sources again; a stream that stopped holds nothing."""
+    telemetry = flying()
+    for t in (1000, 1100):
+        feed(telemetry, "ATTITUDE", attitude(t), t)
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, -2.6), t)
+        feed(telemetry, "EXTENDED_SYS_STATE", landed_state(1), t)
+    state = telemetry.state_at(1100 * MS)
+    assert (state.altitude_source, state.altitude_agl_m) == ("landed", 0.0)
+    assert state.altitude_candidates[1].source == "relative"  # still shown, not chosen
+    for t in (1200, 1300):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 5.0), t)
+        feed(telemetry, "EXTENDED_SYS_STATE", landed_state(3), t)  # taking off
+    state = telemetry.state_at(1300 * MS)
+    assert (state.altitude_source, state.altitude_agl_m) == ("relative", pytest.approx(5.0))
+    # The last report said ON_GROUND, then the stream stopped: after 3 s it says nothing.
+    feed(telemetry, "EXTENDED_SYS_STATE", landed_state(1), 1400)
+    for t in range(1500, 5000, 100):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 30.0), t)
+    assert telemetry.state_at(2000 * MS).altitude_source == "landed"
+    assert telemetry.state_at(4900 * MS).altitude_source == "relative"
+    # Undefined (0) is no word on the matter.
+    assert observations("EXTENDED_SYS_STATE", landed_state(0)) == []
+
+
+def test_ardupilots_land_complete_holds_until_the_vehicle_is_armed_again() -> None:
+    telemetry = flying()
+    for t in (1000, 1100):
+        feed(telemetry, "HEARTBEAT", heartbeat(armed=True), t)
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 0.4), t)
+    feed(telemetry, "STATUSTEXT", msg(severity=6, text="Land complete"), 1150)
+    for t in range(1200, 60_000, 1000):  # a minute on the ground, disarmed
+        feed(telemetry, "HEARTBEAT", heartbeat(armed=False), t)
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, -2.64), t)
+    state = telemetry.state_at(59_200 * MS)
+    assert (state.altitude_source, state.altitude_agl_m) == ("landed", 0.0)
+    assert telemetry.state_at(1100 * MS).altitude_source == "relative"  # before it
+    feed(telemetry, "HEARTBEAT", heartbeat(armed=True), 60_000)
+    feed(telemetry, "GLOBAL_POSITION_INT", position(60_000, 0.5), 60_000)
+    assert telemetry.state_at(60_000 * MS).altitude_source == "relative"
+    assert observations("STATUSTEXT", msg(severity=6, text="Throttle disarmed")) == []
+
+
+def test_a_terrain_report_of_another_place_is_not_the_height_below_the_vehicle() -> None:
+    """ArduPilot answers a ground station's TERRAIN_CHECK with a TERRAIN_REPORT of the place
+    asked (the shared ArduPlane tlog has two, 11 and 23 m away, 2 m off the vehicle's)."""
+    telemetry = flying()
+    for t in (1000, 1100, 1200):
+        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 50.0), t)
+        feed(telemetry, "TERRAIN_REPORT", terrain_report(400.0, 51.2), t + 1)
+    feed(telemetry, "TERRAIN_REPORT", terrain_report(400.5, 49.2, 48.5218, 9.0576), 1206)
+    assert telemetry.gates.rejected == {
+        "terrain: a report of another place": 1,
+        "ground_amsl: a report of another place": 1,
+    }
+    state = telemetry.state_at(1300 * MS)
+    assert state.altitude_source == "terrain"
+    assert state.altitude_agl_m == pytest.approx(51.2)
