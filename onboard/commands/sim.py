@@ -17,6 +17,8 @@ from onboard.commands.common import (
     positive,
     print_lines,
 )
+from onboard.errors import OnboardError
+from onboard.settings import mavlink_connection
 
 NAME = "sim"
 HELP = "the main job on one machine: simulated autopilot and camera, the service, Zenoh"
@@ -45,6 +47,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "sweep)",
     )
     parser.add_argument("--summary-every-s", type=float, default=5.0, metavar="S")
+    parser.add_argument(
+        "--radio",
+        metavar="ENDPOINT",
+        help="the simulated autopilot's second MAVLink port, its telemetry radio, for MAVProxy "
+        "or QGroundControl: udpout:HOST:PORT (sends to a ground station listening there), "
+        "udpin:HOST:PORT, tcp:HOST:PORT or a serial device such as /dev/ttyUSB0,57600",
+    )
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
@@ -60,14 +69,27 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
             config, capture=dataclasses.replace(config.capture, source="sim")
         )
     endpoints = [*config.zenoh.listen, *config.zenoh.connect]
+    radio = {}
+    if args.radio is not None:
+        wrong = mavlink_connection(args.radio)
+        if wrong is not None:
+            raise OnboardError(f"onboard sim: --radio {args.radio!r} {wrong}")
+        radio = {"radio_connection": args.radio}
     flight = build_sim(
-        config, args.seed, args.start_at_s, [LiveSummary(out, args.summary_every_s)], out=out
+        config,
+        args.seed,
+        args.start_at_s,
+        [LiveSummary(out, args.summary_every_s)],
+        out=out,
+        **radio,
     )
     print(
         f"onboard sim: {name}; simulated autopilot on {config.telemetry.connection} "
         f"(seed {args.seed}, from flight time {args.start_at_s:g} s), synthetic camera at "
         f"{config.capture.rate_hz:g} Hz, bundled models, Zenoh on {', '.join(endpoints)} as "
-        f"onboard/{config.zenoh.vehicle_id}/; warming up the models",
+        f"onboard/{config.zenoh.vehicle_id}/"
+        + (f"; its radio on {args.radio}" if args.radio else "")
+        + "; warming up the models",
         file=out,
         flush=True,
     )

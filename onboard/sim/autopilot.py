@@ -31,8 +31,9 @@ from onboard.sim.world import Flight, TrueState
 PROFILES = ("ardupilot", "px4")
 GIMBAL_MODES = ("v2", "legacy", "fixed")
 
-#: What the autopilot streams on the radio port too.
-RADIO_STREAMS = ("HEARTBEAT", "GLOBAL_POSITION_INT")
+#: What the autopilot streams on the radio port too: what a ground station shows of a
+#: vehicle (QGroundControl's map, attitude and GPS widgets).
+RADIO_STREAMS = ("HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "GPS_RAW_INT", "SYSTEM_TIME")
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_RESULT_ACCEPTED = 0
