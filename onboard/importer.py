@@ -33,6 +33,7 @@ DataFlash or ULog log's time since boot. ``log_time`` is UTC where the log tells
 
 from __future__ import annotations
 
+import bisect
 import datetime
 import json
 import math
@@ -49,8 +50,10 @@ from onboard.adapters.log_link import LogFeed
 from onboard.adapters.protocols import McapWriter
 from onboard.adapters.pymavlink_import import DFReader, mavutil
 from onboard.adapters.recorder import MAVLINK_ENCODING, ChannelBook
-from onboard.config import default_config
+from onboard.config import Config, default_config
 from onboard.core.foxglove import compressed_image
+from onboard.core.log_clock import autopilot_timeline
+from onboard.core.mavlink_map import LAND_COMPLETE, SAFETY_ARMED
 from onboard.core.mavlink_out import attitude
 from onboard.core.messages import encoded, telemetry_message
 from onboard.core.targets import MavlinkOut
@@ -60,6 +63,15 @@ from onboard.files import FileRefused, check_file, open_stream
 from onboard.logs import kind_of
 
 TELEMETRY_HZ = 10.0
+NAN = float("nan")
+#: ULog topics published together (vehicle_global_position, vehicle_local_position)
+#: are logged microseconds apart: associated by the nearest timestamp within this
+#: (half a 10 Hz logging period), else not at all.
+ULOG_ASSOCIATION_US = 50_000
+#: ArduPilot's DataFlash EV ids (LogEvent): arming, disarming, a landing complete.
+EV_ARMED, EV_DISARMED, EV_LAND_COMPLETE = 10, 11, 18
+#: A state made a stream (see Packer.hold): once a second, as autopilots send them.
+HELD_PERIOD_NS = 1_000_000_000
 #: MAV_SENSOR_ROTATION_PITCH_270: a rangefinder looking down.
 DOWN = 25
 
@@ -75,6 +87,10 @@ class Imported:
     utc_offset_ns: Optional[int] = None
     system_id: Optional[int] = None
     records: int = 0
+    #: Messages not made from records, by name (see Packer.add).
+    left_out: Dict[str, int] = field(default_factory=dict)
+    #: Where a log cut short stops (a crash, a full card), as a sentence; None when whole.
+    cut_short: Optional[str] = None
 
 
 # -- MAVLink 2 packets made from records -------------------------------------------------
@@ -87,11 +103,39 @@ class Packer:
         self.mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.packets: List[Tuple[int, bytes]] = []
         self._heartbeat_ns: Optional[int] = None
+        #: Messages not made, by name: an integer field the log does not hold (NaN).
+        self.left_out: Dict[str, int] = {}
+        self._held: Dict[str, List[Tuple[int, Tuple[Any, ...]]]] = {}
+        #: What the HEARTBEATs say: armed, as DataFlash and ULog logs begin at arming by
+        #: default (LOG_DISARMED 0, SDLOG_MODE 0); a DataFlash log's arming events set it.
+        self.armed = True
 
     def add(self, t_ns: int, name: str, *fields: Any) -> None:
-        """The message ``name`` of these fields (in the message's order) at ``t_ns``."""
+        """The message ``name`` of these fields (in the message's order) at ``t_ns``; none,
+        counted in ``left_out``, where a field is None (see :func:`_int`): MAVLink's
+        integers have no "unknown", and 0 would be a value the log never held."""
+        if any(value is None for value in fields):
+            self.left_out[name] = self.left_out.get(name, 0) + 1
+            return
         self._heartbeat(t_ns)
         self._pack(t_ns, getattr(self.mav, f"{name}_encode")(*fields))
+
+    def hold(self, t_ns: int, name: str, *fields: Any) -> None:
+        """A state the log records on change (a ULog's vehicle_land_detected) that an
+        autopilot streams: made at ``t_ns`` and, by :meth:`repeat_held`, each
+        HELD_PERIOD_NS after until the next change."""
+        self._held.setdefault(name, []).append((t_ns, fields))
+
+    def repeat_held(self, end_ns: int) -> None:
+        """Every held state, streamed to ``end_ns`` (the log's last record)."""
+        for name, changes in self._held.items():
+            changes.sort(key=lambda change: change[0])
+            for k, (t_ns, fields) in enumerate(changes):
+                until_ns = changes[k + 1][0] if k + 1 < len(changes) else end_ns + 1
+                while t_ns < until_ns:
+                    self.add(t_ns, name, *fields)
+                    t_ns += HELD_PERIOD_NS
+        self._held.clear()
 
     def send(self, t_ns: int, message: MavlinkOut) -> None:
         """A message an encoder of :mod:`onboard.core.mavlink_out` made, at ``t_ns``."""
@@ -102,14 +146,25 @@ class Packer:
         if self._heartbeat_ns is None or t_ns - self._heartbeat_ns >= 1_000_000_000:
             self._heartbeat_ns = t_ns
             # MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_GENERIC: the replay's link sees an autopilot.
-            self._pack(t_ns, self.mav.heartbeat_encode(2, 0, 0, 0, 4))
+            base_mode = SAFETY_ARMED if self.armed else 0
+            self._pack(t_ns, self.mav.heartbeat_encode(2, 0, base_mode, 0, 4))
 
     def _pack(self, t_ns: int, message: Any) -> None:
         self.packets.append((t_ns, message.pack(self.mav)))
 
 
-def _int(value: float, scale: float = 1.0) -> int:
-    return round(value * scale) if math.isfinite(value) else 0
+def _int(value: float, scale: float = 1.0) -> Optional[int]:
+    """An integer field of ``value`` × ``scale``; None (no message) where it is not finite."""
+    scaled = float(value) * scale
+    return round(scaled) if math.isfinite(scaled) else None
+
+
+def nearest_within(times: List[int], t: int, tolerance: int) -> Optional[int]:
+    """The element of the sorted ``times`` nearest ``t``, if within ``tolerance``."""
+    index = bisect.bisect_left(times, t)
+    near = [times[i] for i in (index - 1, index) if 0 <= i < len(times)]
+    best = min(near, key=lambda x: abs(x - t), default=None)
+    return best if best is not None and abs(best - t) <= tolerance else None
 
 
 def _position(
@@ -147,6 +202,8 @@ def _records(reader: Any, out: Imported) -> Iterator[Any]:
 
 def read_tlog(path: str) -> Imported:
     out = Imported("tlog")
+    boot_ns: List[Optional[int]] = []  # each packet's time_boot_ms, in ns
+    cameras: List[int] = []  # the camera records' packets
     connection = mavutil.mavlink_connection(path, robust_parsing=True)
     try:
         for msg in _records(connection, out):
@@ -164,13 +221,19 @@ def read_tlog(path: str) -> Imported:
             if source != out.system_id or kind == "TIMESYNC":
                 continue
             if kind in ("CAMERA_FEEDBACK", "CAMERA_IMAGE_CAPTURED"):
-                out.camera_ns.append(t_ns)
+                cameras.append(len(out.packets))
+            boot_ms = getattr(msg, "time_boot_ms", None)
+            boot_ns.append(boot_ms * 1_000_000 if isinstance(boot_ms, int) and boot_ms else None)
             out.packets.append((t_ns, bytes(msg.get_msgbuf())))
     finally:
         connection.close()
-    out.utc_offset_ns = 0  # a tlog's times are UTC already
+    out.utc_offset_ns = 0  # a tlog's times are UTC already (the receiver's clock)
     if not out.packets:
         raise OnboardError(f"{path}: no autopilot's MAVLink in it (no vehicle HEARTBEAT)")
+    # On the autopilot's clock, not the receive times of a buffering link (log_clock).
+    times = autopilot_timeline([t for t, _ in out.packets], boot_ns)
+    out.camera_ns = sorted(times[i] for i in cameras)
+    out.packets = [(t, data) for t, (_, data) in zip(times, out.packets)]
     return out
 
 
@@ -179,6 +242,7 @@ def read_dataflash(path: str) -> Imported:
     packer = Packer()
     log = DFReader.DFReader_binary(path, zero_time_base=False)
     offsets: List[float] = []
+    last_us: Optional[int] = None
     for msg in _records(log, out):
         kind = msg.get_type()
         time_us = getattr(msg, "TimeUS", None)
@@ -186,6 +250,7 @@ def read_dataflash(path: str) -> Imported:
             continue
         t_ns = int(time_us) * 1000
         boot_ms = int(time_us) // 1000
+        last_us = max(last_us or 0, int(time_us))
         if kind == "GPS" and getattr(msg, "Status", 0) >= 3 and getattr(msg, "GWk", 0):
             # GPS week and milliseconds: UTC (leap seconds of today: 18).
             utc_s = 315_964_800 + msg.GWk * 604_800 + msg.GMS / 1000.0 - 18
@@ -218,10 +283,10 @@ def read_dataflash(path: str) -> Imported:
             packer.add(
                 t_ns,
                 "terrain_report",
-                _int(getattr(msg, "Lat", 0.0), 1e7),
-                _int(getattr(msg, "Lng", 0.0), 1e7),
+                _int(getattr(msg, "Lat", NAN), 1e7),
+                _int(getattr(msg, "Lng", NAN), 1e7),
                 0,
-                float(getattr(msg, "TerrH", 0.0)),
+                float(getattr(msg, "TerrH", NAN)),
                 float(msg.CHeight),
                 0,
                 0,
@@ -240,11 +305,28 @@ def read_dataflash(path: str) -> Imported:
             )
         elif kind in ("CAM", "TRIG"):
             out.camera_ns.append(t_ns)
+        elif kind == "ARM" and hasattr(msg, "ArmState"):
+            packer.armed = bool(msg.ArmState)
+        elif kind == "EV" and hasattr(msg, "Id"):
+            if msg.Id in (EV_ARMED, EV_DISARMED):
+                packer.armed = msg.Id == EV_ARMED
+            elif msg.Id == EV_LAND_COMPLETE:
+                # What ArduPilot says over MAVLink when it logs this event.
+                packer.add(t_ns, "statustext", 6, LAND_COMPLETE.encode())
+    remaining = int(log.data_len) - int(log.offset)
+    if remaining > 0:
+        # DFReader stops at a record that does not fit: the log was cut mid-record.
+        last_s = (last_us or 0) / 1e6
+        out.cut_short = (
+            f"cut short: its last {remaining} bytes (from byte {log.offset}) are not a whole "
+            f"record; imported what is whole, to {last_s:.3f} s after boot"
+        )
     if not packer.packets:
         raise OnboardError(
             f"{path}: no records the service uses in it (ATT, POS, GPS, RFND, TERR, BARO, MNT)"
         )
     out.packets = packer.packets
+    out.left_out = packer.left_out
     if offsets:
         out.utc_offset_ns = int(sorted(offsets)[len(offsets) // 2] * 1e9)
     return out
@@ -282,11 +364,28 @@ def read_ulog(path: str) -> Imported:
         q = (row["q[0]"], row["q[1]"], row["q[2]"], row["q[3]"])
         packer.add(t_us * 1000, "attitude_quaternion", t_us // 1000, *q, 0.0, 0.0, 0.0)
     local = {int(r["timestamp"]): r for r in rows("vehicle_local_position")}
+    local_times = sorted(local)
+    homes = sorted((int(r["timestamp"]), float(r["z"])) for r in rows("home_position"))
+
+    def above_home(t_us: int, z: float) -> float:
+        """As PX4 sends relative_alt: above the home in effect at ``t_us`` (set at arming,
+        at take-off; before the first, the first); above the local origin without one."""
+        if not homes:
+            return -z
+        index = bisect.bisect_right(homes, (t_us, math.inf))
+        return homes[max(index - 1, 0)][1] - z
+
     for row in rows("vehicle_global_position"):
         t_us = int(row["timestamp"])
-        nearest = local.get(t_us)
-        relative = -float(nearest["z"]) if nearest is not None else float("nan")
+        # The two topics are published apart (by 4-19 us in a real log): the nearest.
+        nearest = nearest_within(local_times, t_us, ULOG_ASSOCIATION_US)
+        relative = NAN if nearest is None else above_home(nearest, float(local[nearest]["z"]))
         _position(packer, t_us * 1000, row["lat"], row["lon"], row["alt"], relative)
+    for row in rows("vehicle_land_detected"):
+        # Logged on change only; EXTENDED_SYS_STATE is a stream: sent again each second
+        # until the next change, as PX4 streams it.
+        t_us = int(row["timestamp"])
+        packer.hold(t_us * 1000, "extended_sys_state", 0, 1 if row["landed"] else 2)
     for t_us, row in local.items():
         valid = bool(row.get("dist_bottom_valid", 0))
         nan = float("nan")
@@ -297,7 +396,7 @@ def read_ulog(path: str) -> Imported:
             nan,
             nan,
             -float(row["z"]),
-            -float(row["z"]),
+            above_home(t_us, float(row["z"])),
             nan,
             float(row["dist_bottom"]) if valid else nan,
         )
@@ -340,6 +439,8 @@ def read_ulog(path: str) -> Imported:
     ]
     if offsets:
         out.utc_offset_ns = int(sorted(offsets)[len(offsets) // 2] * 1e9)
+    if packer.packets:
+        packer.repeat_held(max(t for t, _ in packer.packets))
     if not packer.packets:
         raise OnboardError(
             f"{path}: no topics the service uses in it (vehicle_attitude, "
@@ -347,6 +448,7 @@ def read_ulog(path: str) -> Imported:
         )
     packer.packets.sort(key=lambda p: p[0])
     out.packets = packer.packets
+    out.left_out = packer.left_out
     out.camera_ns.sort()
     return out
 
@@ -356,6 +458,39 @@ READERS: Dict[str, Callable[[str], Imported]] = {
     "dataflash": read_dataflash,
     "ulog": read_ulog,
 }
+
+
+def lookahead_ns(config: Config) -> int:
+    """How far past an instant an imported flight's telemetry reads the log: ``max_age_ms``
+    (no sample further can make a value fresh). The log is whole: between two samples its
+    state is interpolated, where the service in flight could only extrapolate (at most
+    ``max_extrapolation_ms``) — a 2 Hz link's log holds a height at every instant; that
+    flight had none fresh for half of each second."""
+    return int(config.telemetry.max_age_ms * 1e6)
+
+
+def read_flight(source: str) -> Imported:
+    """The flight log at ``source``, of any kind READERS knows (told by its bytes), its
+    packets in time order; a one-line error for anything else or a damaged file."""
+    check_file(source, "log", "log")  # a FIFO or a device is refused, never read
+    kind = kind_of(source)
+    if kind == "mcap":
+        raise OnboardError(f"{source}: an MCAP log already; replay it as it is")
+    if kind is None:
+        raise OnboardError(
+            f"{source}: not a flight log this reads (a MAVLink .tlog, an ArduPilot DataFlash "
+            ".bin or a PX4 .ulg, told by their first bytes)"
+        )
+    try:
+        imported = READERS[kind](source)
+    except OnboardError:
+        raise
+    except Exception as error:  # a damaged file: the readers' own errors, in one line
+        raise OnboardError(
+            f"{source}: damaged {kind} log ({type(error).__name__}: {error})"[:300]
+        ) from None
+    imported.packets.sort(key=lambda p: p[0])
+    return imported
 
 
 # -- the video -------------------------------------------------------------------------------
@@ -500,29 +635,13 @@ def import_log(
     progress: Optional[IO[str]] = None,
 ) -> Dict[str, Any]:
     """``source`` (+ ``video``) as an MCAP log at ``out_path``; returns what was written."""
-    check_file(source, "log", "log")  # a FIFO or a device is refused, never read
-    kind = kind_of(source)
-    if kind == "mcap":
-        raise OnboardError(f"{source}: an MCAP log already; replay it as it is")
-    if kind is None:
-        raise OnboardError(
-            f"{source}: not a flight log this reads (a MAVLink .tlog, an ArduPilot DataFlash "
-            ".bin or a PX4 .ulg, told by their first bytes)"
-        )
     if video is not None:
         check_file(video, "log", "--video")
     parse_video_start(video_start)
     shown = Progress(progress or sys.stderr)
-    shown.show(f"reading {source} ({kind})")
-    try:
-        imported = READERS[kind](source)
-    except OnboardError:
-        raise
-    except Exception as error:  # a damaged file: the readers' own errors, in one line
-        raise OnboardError(
-            f"{source}: damaged {kind} log ({type(error).__name__}: {error})"[:300]
-        ) from None
-    imported.packets.sort(key=lambda p: p[0])
+    shown.show(f"reading {source}")
+    imported = read_flight(source)
+    kind = imported.kind
     start = video_start_ns(video_start, imported, video) if video is not None else None
     config = default_config()
     utc = imported.utc_offset_ns or 0
@@ -532,6 +651,8 @@ def import_log(
         "mavlink": 0,
         "telemetry": 0,
         "frames": 0,
+        "left_out": dict(sorted(imported.left_out.items())),
+        "cut_short": imported.cut_short,
     }
     with open(out_path, "wb") as stream:
         writer: McapWriter = Writer(stream, compression=CompressionType.ZSTD)
@@ -564,7 +685,7 @@ def import_log(
                 book.write("/mavlink/in", arrival, arrival + utc, data, encoding=MAVLINK_ENCODING)
                 at += 1
                 written["mavlink"] += 1
-            feed.until(t_ns)
+            feed.until(t_ns + lookahead_ns(config))
             if t_ns <= last:
                 message = telemetry_message(
                     "imported",

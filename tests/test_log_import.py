@@ -347,9 +347,11 @@ def _channel(path: Path, topic: str) -> List[Dict[str, Any]]:
         return [json.loads(m.data) for _, _, m in make_reader(stream).iter_messages(topics=[topic])]
 
 
-def write_ulog(path: Path, flight: Flight) -> None:
+def write_ulog(path: Path, flight: Flight, local_after_us: int = 0) -> None:
     """A ULog (PX4's format, as its logger writes it): header, flag bits, formats,
-    subscriptions and data."""
+    subscriptions and data; vehicle_local_position ``local_after_us`` after the global
+    position (a real logger writes them microseconds apart), vehicle_land_detected on
+    change, as PX4 logs it: landed for the first frame, then in the air."""
 
     def message(kind: bytes, body: bytes) -> bytes:
         return struct.pack("<HB", len(body), kind[0]) + body
@@ -361,6 +363,7 @@ def write_ulog(path: Path, flight: Flight) -> None:
             "uint64_t timestamp;float z;float dist_bottom;bool dist_bottom_valid;",
             3,
         ),
+        "vehicle_land_detected": ("uint64_t timestamp;bool landed;", 4),
     }
     with open(path, "wb") as stream:
         stream.write(b"ULog\x01\x12\x35" + bytes([1]) + struct.pack("<Q", 0))
@@ -374,8 +377,15 @@ def write_ulog(path: Path, flight: Flight) -> None:
             rows = {
                 1: struct.pack("<Q4f", t_us, *state.attitude),
                 2: struct.pack("<Qddf", t_us, state.lat_deg, state.lon_deg, state.altitude_amsl_m),
-                3: struct.pack("<Qff?", t_us, -state.altitude_rel_m, state.altitude_agl_m, True),
-            }
+                3: struct.pack(
+                    "<Qff?", t_us + local_after_us, -state.altitude_rel_m, state.altitude_agl_m,
+                    True,
+                ),
+            }  # fmt: skip
+            if t_s == flight.frames[0][0]:
+                rows[4] = struct.pack("<Q?", t_us, True)
+            elif t_s == flight.frames[1][0]:
+                rows[4] = struct.pack("<Q?", t_us, False)
             for msg_id, row in rows.items():
                 stream.write(message(b"D", struct.pack("<H", msg_id) + row))
 
@@ -394,3 +404,73 @@ def test_a_ulog_imports_with_its_states(flight: Flight, tmp_path: Path) -> None:
     assert last["lat_deg"] == pytest.approx(truth.lat_deg, abs=5e-5)  # carried to its time
     for command in (["log", "info", str(log)], ["replay", str(log)]):
         assert "onboard log import" in assert_one_line_error(run_onboard(*command), "PX4 ULog")
+
+
+def test_ulog_topics_logged_microseconds_apart_are_associated(
+    flight: Flight, tmp_path: Path
+) -> None:
+    """A real PX4 logger writes vehicle_global_position and vehicle_local_position 4-19 us
+    apart: the relative altitude comes from the nearest local position within 50 ms, not
+    from an exact match that never happens (then NaN, which the packer made 0 m)."""
+    pytest.importorskip("pyulog")
+    log = tmp_path / "log_8_2026-12-24.ulg"
+    write_ulog(log, flight, local_after_us=7)
+    out, written = _imported(log, "ulog")
+    assert written["left_out"] == {}
+    messages = _channel(out, "/onboard/telemetry")
+    flying = [m["vehicle"] for m in messages if m["vehicle"]["altitude_source"] != "landed"]
+    assert flying
+    for vehicle in flying:
+        candidates = {c["source"]: c["altitude_m"] for c in vehicle["altitude_candidates"]}
+        truth = _truth_at(flight, vehicle)
+        assert candidates["relative"] == pytest.approx(truth.altitude_rel_m, abs=0.5)
+    # Landed at the first frame (vehicle_land_detected, streamed as EXTENDED_SYS_STATE):
+    # 0 m with the landed source, then in the air.
+    assert messages[0]["vehicle"]["altitude_source"] == "landed"
+    assert messages[0]["vehicle"]["altitude_agl_m"] == 0.0
+
+
+def test_no_packer_makes_0_of_a_value_the_log_does_not_hold() -> None:
+    """Every integer field the importer packs from a record: NaN in any one leaves the
+    message out, counted, rather than sending 0 (a position at 0 deg, 0 m above home)."""
+    from onboard.importer import Packer, _int, _position, _rangefinder
+
+    nan = float("nan")
+    assert _int(nan) is None
+    assert _int(float("inf"), 1e7) is None
+    assert _int(1.5, 100) == 150
+    helpers = (
+        (_position, (48.5, 9.0, 400.0, 30.0), "global_position_int"),
+        (_rangefinder, (0.1, 40.0, 12.0), "distance_sensor"),
+    )
+    for pack, good, name in helpers:
+        for k in range(len(good)):
+            packer = Packer()
+            fields = list(good)
+            fields[k] = nan
+            pack(packer, 1_000_000, *fields)
+            assert packer.packets == []
+            assert packer.left_out == {name: 1}
+    # Float fields keep NaN: MAVLink's "unknown" for them (ALTITUDE, MOUNT_ORIENTATION).
+    packer = Packer()
+    packer.add(1_000_000, "altitude", 1000, nan, nan, 1.0, 1.0, nan, nan)
+    assert packer.left_out == {}
+    assert len(packer.packets) == 2  # a HEARTBEAT and it
+
+
+def test_a_dataflash_position_without_its_relative_altitude_is_left_out_and_said(
+    flight: Flight, tmp_path: Path
+) -> None:
+    log = tmp_path / "00000044.BIN"
+    write_dataflash(log, flight)
+    data = bytearray(log.read_bytes())
+    # The first POS record's RelHomeAlt (its last 4 bytes) made NaN, as a log without home.
+    start = data.index(bytes([0xA3, 0x95, 130]))
+    end = start + 3 + struct.calcsize("<Qiiff")
+    data[end - 4 : end] = struct.pack("<f", float("nan"))
+    log.write_bytes(bytes(data))
+    done = run_onboard("log", "import", str(log), str(tmp_path / "o.mcap"))
+    assert done.returncode == 0, done.stderr
+    assert "left out (an integer field the log does not hold): global_position_int 1" in (
+        done.stdout
+    )

@@ -1,64 +1,130 @@
 """The shared real flight logs (../shared/realdata/logs, evaluation only) through the
-telemetry core, message by message as they were received; each test skips, saying why,
-where the real material is not beside the checkout."""
+import and the telemetry core, and through the command line as a user runs it; each test
+skips, saying why, where the real material is not beside the checkout."""
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 from typing import List, Tuple
 
+import pytest
+
+from onboard.adapters.log_link import LogFeed
 from onboard.adapters.pymavlink_import import mavutil
 from onboard.config import default_config
 from onboard.core.telemetry import Telemetry
-from tests.helpers import real_file
-
-INVALID_AUTOPILOT = 8  # MAV_AUTOPILOT_INVALID: a ground station's or a companion's heartbeat
+from onboard.importer import read_flight
+from onboard.log_truth import table, truth_of_file
+from tests.helpers import ROOT, assert_second_reader_passes, real_file
 
 
 def test_a_2016_arduplanes_own_rangefinder_message_gives_its_height() -> None:
     """CanberraUAV's 2016 ArduPlane flight sends RANGEFINDER (173) and no DISTANCE_SENSOR:
-    its distance is the height above ground on the runway and in the climb, up to
-    [telemetry] rangefinder_max_m, and nothing is invented beyond it."""
+    its distance is the height above ground in the air, up to [telemetry]
+    rangefinder_max_m, and nothing is invented beyond it. Read as the import reads it:
+    on the autopilot's clock (its first eight minutes arrived within 19 s: on those
+    arrival times 213 of the 1,089 states were unsynchronised, none is now)."""
     config = default_config()
+    imported = read_flight(str(real_file("logs/cuav-2016/flight.tlog")))
     telemetry = Telemetry(config.telemetry, config.camera)
-    log = mavutil.mavlink_connection(str(real_file("logs/cuav-2016/flight.tlog")))
+    feed = LogFeed(imported.packets, telemetry, [], config.telemetry.link_timeout_ms)
+    parser = mavutil.mavlink.MAVLink(None)
     seen: List[Tuple[float, object, object]] = []
-    unsynchronised = 0
-    autopilot = None
-    while True:
-        msg = log.recv_match()
-        if msg is None:
-            break
-        kind = msg.get_type()
-        if kind == "BAD_DATA":
-            continue
-        sender = (msg.get_srcSystem(), msg.get_srcComponent())
-        if kind == "HEARTBEAT" and autopilot is None and msg.autopilot != INVALID_AUTOPILOT:
-            autopilot = sender  # what the link locks onto; the ground station's are not
-        if sender != autopilot:
-            continue
-        arrival_ns = int(msg._timestamp * 1e9)
-        telemetry.handle(kind, msg, arrival_ns)
-        if kind == "RANGEFINDER":
-            state = telemetry.state_at(arrival_ns)
-            if state.altitude_null_reason == "unsynchronised":
-                # The clock's fit of this log's bursty arrivals leaves a plausible drift
-                # at times (213 of the 1,089 here): no state then, rightly (issue 35).
-                unsynchronised += 1
-                continue
-            seen.append((float(msg.distance), state.altitude_source, state.altitude_agl_m))
-    assert len(seen) > 800  # of the flight's 1,089
-    assert unsynchronised < 250
-    in_range = [s for s in seen if 0.0 < s[0] < config.telemetry.rangefinder_max_m]
-    assert len(in_range) > 800
+    for t_ns, data in imported.packets:
+        feed.until(t_ns)
+        for msg in parser.parse_buffer(data) or []:
+            if msg.get_type() == "RANGEFINDER":
+                state = telemetry.state_at(t_ns)
+                assert state.altitude_null_reason != "unsynchronised"
+                seen.append((float(msg.distance), state.altitude_source, state.altitude_agl_m))
+    assert len(seen) > 1000  # of 1,089 (two are in packets of bytes the parser rejects)
+    # On the runway, disarmed: 0 m, "landed" (the sensor reads its own height, 0.12 m).
+    on_the_ground = seen[:50]
+    assert all(source == "landed" and agl == 0.0 for _, source, agl in on_the_ground)
+    flying = [s for s in seen if s[1] != "landed"]
+    in_range = [s for s in flying if 0.0 < s[0] < config.telemetry.rangefinder_max_m]
+    assert len(in_range) > 50
     for distance_m, source, agl_m in in_range:
         assert source == "rangefinder"
         assert isinstance(agl_m, float)
-        # Corrected for the airframe's tilt: never longer than the slant distance.
-        assert distance_m * math.cos(math.radians(30.0)) <= agl_m <= distance_m + 1e-9
-    # On the runway before take-off: the sensor's height, 0.12 m, within 0.3 m of 0.
-    on_the_ground = seen[:50]
-    assert all(source == "rangefinder" and 0.0 < agl <= 0.3 for _, source, agl in on_the_ground)  # type: ignore[operator]
+        # Corrected for the airframe's tilt: not longer than the slant distance (but for
+        # the interpolation between two samples at one instant: centimetres).
+        assert distance_m * math.cos(math.radians(30.0)) <= agl_m <= distance_m + 0.05
     # Beyond the rangefinder's configured reach its distance is never the height.
-    beyond = [s for s in seen if s[0] >= config.telemetry.rangefinder_max_m]
+    beyond = [s for s in flying if s[0] >= config.telemetry.rangefinder_max_m]
+    assert beyond
     assert all(source != "rangefinder" for _, source, _ in beyond)
+
+
+#: The shared real logs, and what each shows (../shared/realdata/SOURCES.md).
+SHARED_LOGS = (
+    "ardupilot-quadplane-sitl.tlog",  # bursts: 1.2 s of reports within 20 ms
+    "cuav-2016/flight.tlog",  # its first 8 min of autopilot time received within 19 s
+    "ardupilot-pixracer-truncated.BIN",  # cut at 64 KiB, mid-record
+    "px4-fmu-v6c.ulg",  # topics logged microseconds apart; land detector
+)
+
+
+def _users_onboard(*args: str) -> subprocess.CompletedProcess:
+    """The installed ``onboard`` as a user's shell runs it: no MAVLINK20 set beforehand
+    (this suite's own process sets it), nothing imported first."""
+    env = {k: v for k, v in os.environ.items() if k not in ("MAVLINK20", "MAVLINK_DIALECT")}
+    script = Path(sys.executable).with_name("onboard")
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "onboard"]
+    return subprocess.run(
+        [*command, *args], capture_output=True, text=True, env=env, timeout=300, check=False
+    )
+
+
+@pytest.mark.parametrize("name", SHARED_LOGS)
+def test_each_shared_log_imports_from_the_command_line_and_its_heights_hold(
+    name: str, tmp_path: Path
+) -> None:
+    """`onboard log import` and `onboard log truth` on each shared real log, as a user runs
+    them: the import's telemetry carries heights, none is published where the log has a
+    gap, and the heights published are the log's own within the goals of issue 35 (p95
+    0.5 m, max 2 m)."""
+    log = real_file(f"logs/{name}")
+    if name.endswith(".ulg"):
+        pytest.importorskip("pyulog")
+    out = tmp_path / "imported.mcap"
+    done = _users_onboard("log", "import", str(log), str(out), "--json")
+    assert done.returncode == 0, done.stderr
+    written = json.loads(done.stdout)
+    assert written["mavlink"] > 0
+    assert written["telemetry"] > 0
+    if name.endswith(".BIN"):
+        assert "cut short" in written["cut_short"]
+    assert_second_reader_passes(out)
+    done = _users_onboard("log", "truth", str(log), "--json")
+    assert done.returncode == 0, done.stderr
+    truth = json.loads(done.stdout)
+    assert truth["in_gaps"] == 0
+    if truth["compared"]:
+        assert truth["p95_m"] <= 0.5
+        assert truth["max_m"] <= 2.0
+    if truth["airborne_s"] > 10:
+        assert truth["covered_share"] >= 0.95
+    # Every height published is the log's or "landed"; the table names each source.
+    assert set(truth["by_source"]) <= {"rangefinder", "terrain", "relative", "barometric",
+                                       "landed"}  # fmt: skip
+
+
+def test_the_truth_table_is_the_one_in_the_results() -> None:
+    """docs/results.md pastes `onboard log truth` of every shared log: each row there is
+    what the command prints now (`onboard log truth` of the four, from the checkout)."""
+    rows = []
+    for name in SHARED_LOGS:
+        log = real_file(f"logs/{name}")
+        if name.endswith(".ulg"):
+            pytest.importorskip("pyulog")
+        _, truth = truth_of_file(str(log))
+        rows.append((Path(name).name, truth))
+    page = (ROOT / "docs" / "results.md").read_text(encoding="utf-8")
+    for line in table(rows)[2:]:
+        assert line in page, line

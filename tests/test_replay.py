@@ -107,7 +107,11 @@ def test_a_lossless_log_replays_to_the_flights_own_detections(png_flight: Path) 
         # The ground plane of an oblique frame again, from the camera attitude the flight
         # recorded with its plan inputs.
         assert new["expert"]["view"] == old["expert"]["view"]
-        assert new["expert"]["camera_q_wxyz"] == old["expert"]["camera_q_wxyz"]
+        # (Equal to the last bit but one: a busy machine once gave 0.7103444866944577 for
+        # 0.7103444866944576, the same attitude.)
+        assert new["expert"]["camera_q_wxyz"] == pytest.approx(
+            old["expert"]["camera_q_wxyz"], abs=1e-12
+        )
         assert new["expert"]["ground"] == old["expert"]["ground"]
         # The state at exposure is rebuilt from the logged MAVLink (clock sync included).
         assert new["vehicle"]["t_boot_ns"] == pytest.approx(old["vehicle"]["t_boot_ns"], abs=2e6)

@@ -64,7 +64,14 @@ FLOORS: Tuple[Tuple[str, Tuple[str, ...]], ...] = (
     ),
     (
         "the sources: a log, the simulated world, an import, the bench",
-        ("onboard.replay", "onboard.sim", "onboard.sim.*", "onboard.importer", "onboard.bench"),
+        (
+            "onboard.replay",
+            "onboard.sim",
+            "onboard.sim.*",
+            "onboard.importer",
+            "onboard.bench",
+            "onboard.log_truth",
+        ),
     ),
     ("the commands", ("onboard.commands", "onboard.commands.*")),
     ("the command line, the package's face", ("onboard.cli", "onboard.__main__", "onboard")),

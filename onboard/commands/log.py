@@ -1,15 +1,17 @@
-"""``onboard log info``, ``onboard log recover`` and ``onboard log import``: what a flight
-log holds; a log cut short made whole; a flight recorded the usual way (tlog, DataFlash,
-ULog, and a video) brought in for replay."""
+"""``onboard log info``, ``recover``, ``import`` and ``truth``: what a flight log holds; a
+log cut short made whole; a flight recorded the usual way (tlog, DataFlash, ULog, and a
+video) brought in for replay; the heights the service makes of such a flight against the
+log's own."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
+from pathlib import Path
 from typing import IO
 
-from onboard.commands.common import json_flag, new_output_file
+from onboard.commands.common import config_flag, json_flag, load, new_output_file
 from onboard.errors import OnboardError
 
 NAME = "log"
@@ -57,6 +59,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="at most this many of the video's frames a second (default 10)",
     )
     bring.set_defaults(handler=import_flight)
+    truth = actions.add_parser(
+        "truth",
+        parents=[
+            config_flag("TOML configuration whose [telemetry] is used (default: built-in)"),
+            json_flag(),
+        ],
+        help="the height above ground the service publishes from a flight log (.tlog, .bin, "
+        ".ulg) against the log's own heights: coverage, error, gaps, on the ground",
+    )
+    truth.add_argument(
+        "files", nargs="+", metavar="FLIGHT", help=".tlog, .bin or .ulg (told by content)"
+    )
+    truth.set_defaults(handler=truth_of)
 
 
 def info_of(args: argparse.Namespace, out: IO[str]) -> int:
@@ -103,5 +118,37 @@ def import_flight(args: argparse.Namespace, out: IO[str]) -> int:
             + (f" (video start: {written['video_start']})" if written["video_start"] else ""),
             file=out,
         )
+        if written["cut_short"]:
+            print(f"{args.file}: {written['cut_short']}", file=out)
+        if written["left_out"]:
+            left = ", ".join(f"{name} {count}" for name, count in written["left_out"].items())
+            print(f"left out (an integer field the log does not hold): {left}", file=out)
         print(f"replay it: onboard replay {args.out}", file=out)
+    return 0
+
+
+def truth_of(args: argparse.Namespace, out: IO[str]) -> int:
+    # Lazy: see onboard.commands (what run needs loads when it runs).
+    from dataclasses import asdict
+
+    from onboard.log_truth import table, truth_of_file
+
+    config, _ = load(args.config)
+    found = [(path, *truth_of_file(path, config)) for path in args.files]
+    if args.json:
+        for path, imported, truth in found:
+            print(json.dumps({"file": path, "kind": imported.kind, **asdict(truth)}), file=out)
+        return 0
+    for path, imported, _ in found:
+        print(f"{path}: {imported.kind}, {imported.records} records", file=out)
+    for line in table([(Path(path).name, truth) for path, _, truth in found]):
+        print(line, file=out)
+    print(
+        "coverage: of the airborne time (the log's height above 0.3 m), the share with a "
+        "published height; error: against the log's own height of the source published; "
+        "extrapolated: carried on from a sample of the last max_age_ms where the log has no "
+        "next one near; in gaps: published from an older sample; landed airborne: 0 m "
+        "published where the log's height is above 0.3 m",
+        file=out,
+    )
     return 0
