@@ -7,11 +7,12 @@ Sources, told apart by their first bytes (not their names):
 - an ArduPilot DataFlash log (``.bin``), read by pymavlink's DFReader;
 - a PX4 ULog (``.ulg``), read by pyulog (the ``ulog`` extra);
 
-and, optionally, a video of the flight (any file OpenCV opens) with its start on the
-log's timeline: ``auto`` (the first camera record — CAMERA_FEEDBACK or
-CAMERA_IMAGE_CAPTURED in a tlog, CAM or TRIG in DataFlash, camera_capture or
-camera_trigger in a ULog — else the video's own creation time, on the log's UTC), a
-UTC time (ISO 8601), or ``+SECONDS`` after the log's first record.
+and, optionally, the photographs the flight took (``--images``: a folder of JPEG or PNG
+files, each at its capture time by its EXIF or its name) or a video of the flight (any
+file OpenCV opens) with its start on the log's timeline: ``auto`` (the first camera
+record — CAMERA_FEEDBACK or CAMERA_IMAGE_CAPTURED in a tlog, CAM or TRIG in DataFlash,
+camera_capture or camera_trigger in a ULog — else the video's own creation time, on the
+log's UTC), a UTC time (ISO 8601), or ``+SECONDS`` after the log's first record.
 
 What it writes, in the layout of the service's own logs (:mod:`onboard.adapters.recorder`):
 
@@ -41,7 +42,8 @@ import struct
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import IO, Any, Callable, Dict, Iterator, List, Optional, Tuple
+from pathlib import Path
+from typing import IO, Any, Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 
 import cv2
 from mcap.writer import CompressionType, Writer
@@ -56,10 +58,12 @@ from onboard.core.log_clock import autopilot_timeline
 from onboard.core.mavlink_map import LAND_COMPLETE, SAFETY_ARMED
 from onboard.core.mavlink_out import attitude
 from onboard.core.messages import encoded, telemetry_message
+from onboard.core.photo_meta import photo_metadata, time_from_name
 from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
-from onboard.files import FileRefused, check_file, open_stream
+from onboard.files import FileRefused, check_file, open_stream, read_bounded
+from onboard.images import ImageRefused, decode_image
 from onboard.logs import kind_of
 
 TELEMETRY_HZ = 10.0
@@ -569,9 +573,9 @@ def _from_utc(utc_s: float, imported: Imported, what: str) -> int:
 
 def video_frames(
     path: str, start_ns: int, frame_rate_hz: float
-) -> Iterator[Tuple[int, bytes, int, int]]:
-    """(exposure on the log's timeline, JPEG bytes, frame number, frames in the file) of
-    the video, at most ``frame_rate_hz`` a second."""
+) -> Iterator[Tuple[int, bytes, int, int, str]]:
+    """(exposure on the log's timeline, JPEG bytes, frame number, frames in the file,
+    "jpeg") of the video, at most ``frame_rate_hz`` a second."""
     capture = cv2.VideoCapture(path)
     if not capture.isOpened():
         raise OnboardError(f"{path}: not a video OpenCV can open")
@@ -596,9 +600,81 @@ def video_frames(
             last = t_ns
             encoded_ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
             if encoded_ok:
-                yield t_ns, jpeg.tobytes(), number, total
+                yield t_ns, jpeg.tobytes(), number, total, "jpeg"
     finally:
         capture.release()
+
+
+#: The photographs ``--images`` takes from a folder, by suffix (any case).
+PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png")
+#: Photographs further than this outside the log's span have no telemetry: left out, said.
+PHOTO_MARGIN_NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Photo:
+    """One photograph of a sequence: its capture time (UTC, the camera's offset applied),
+    its file and how the time was found."""
+
+    utc_s: float
+    path: str
+    how: str
+
+
+def photos_of(folder: str, time_pattern: Optional[str], camera_offset_s: float) -> List[Photo]:
+    """The photographs in ``folder`` (its JPEG and PNG files) with their capture times, in
+    time order: by ``time_pattern`` in the file name where given, else the EXIF
+    DateTimeOriginal (with SubSecTimeOriginal and OffsetTimeOriginal); plus
+    ``camera_offset_s`` (a camera clock that is off). A one-line error for a photo whose
+    time neither gives, and for a folder with none."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise OnboardError(f"--images {folder}: not a folder")
+    found: List[Photo] = []
+    for path in sorted(p for p in root.iterdir() if p.suffix.lower() in PHOTO_SUFFIXES):
+        if time_pattern is not None:
+            utc_s = time_from_name(path.stem, time_pattern)
+            how = f"its name by {time_pattern}"
+            if utc_s is None:
+                raise OnboardError(f"{path}: its name has no time by --time-pattern {time_pattern}")
+        else:
+            try:
+                meta = photo_metadata(read_bounded(str(path), "image", "--images"))
+            except FileRefused as error:
+                raise OnboardError(str(error)) from None
+            utc_s = meta.taken_utc_s
+            how = "EXIF DateTimeOriginal" + ("" if meta.taken_zone_known else " (read as UTC)")
+            if utc_s is None:
+                raise OnboardError(
+                    f"{path}: no capture time in it (no EXIF DateTimeOriginal); give "
+                    "--time-pattern for the times in the file names"
+                )
+        found.append(Photo(utc_s + camera_offset_s, str(path), how))
+    if not found:
+        raise OnboardError(f"--images {folder}: no photographs in it (.jpg, .jpeg, .png)")
+    return sorted(found, key=lambda photo: photo.utc_s)
+
+
+def photo_frames(
+    photos: Sequence[Photo], imported: Imported, left_out: List[str]
+) -> Iterator[Tuple[int, bytes, int, int, str]]:
+    """(exposure on the log's timeline, the file's bytes as they are, number, count, its
+    format) of each photograph inside the log's span; the others named in ``left_out``.
+    Each is decoded once within the pixel limit: a file that is no image is a one-line
+    error here, not in a replay."""
+    first, last = imported.packets[0][0], imported.packets[-1][0]
+    for number, photo in enumerate(photos, start=1):
+        t_ns = _from_utc(photo.utc_s, imported, f"{photo.path}'s capture time")
+        if not first - PHOTO_MARGIN_NS <= t_ns <= last + PHOTO_MARGIN_NS:
+            left_out.append(photo.path)
+            continue
+        data = read_bounded(photo.path, "image", "--images")
+        try:
+            decode_image(data, photo.path)
+        except ImageRefused as error:
+            raise OnboardError(str(error)) from None
+        kind = "png" if data[:8] == b"\x89PNG\r\n\x1a\n" else "jpeg"
+        yield t_ns, data, number, len(photos), kind
 
 
 # -- the whole import ----------------------------------------------------------------------
@@ -633,8 +709,10 @@ def import_log(
     video_start: str = "auto",
     frame_rate_hz: float = 10.0,
     progress: Optional[IO[str]] = None,
+    photos: Sequence[Photo] = (),
 ) -> Dict[str, Any]:
-    """``source`` (+ ``video``) as an MCAP log at ``out_path``; returns what was written."""
+    """``source`` (+ ``video``, or ``photos``: :func:`photos_of`) as an MCAP log at
+    ``out_path``; returns what was written."""
     if video is not None:
         check_file(video, "log", "--video")
     parse_video_start(video_start)
@@ -643,6 +721,7 @@ def import_log(
     imported = read_flight(source)
     kind = imported.kind
     start = video_start_ns(video_start, imported, video) if video is not None else None
+    outside: List[str] = []
     config = default_config()
     utc = imported.utc_offset_ns or 0
     written: Dict[str, Any] = {
@@ -663,6 +742,7 @@ def import_log(
                 "imported_from": str(source),
                 "format": kind,
                 "video": str(video or ""),
+                "photos": str(len(photos)),
                 "video_start": "" if start is None else f"{start[0]} ({start[1]})",
                 "config": json.dumps({"camera": {}}),
             },
@@ -670,9 +750,11 @@ def import_log(
         book = ChannelBook(writer)
         telemetry = Telemetry(config.telemetry, config.camera)
         feed = LogFeed(imported.packets, telemetry, [], config.telemetry.link_timeout_ms)
-        frames = (
-            video_frames(video, start[0], frame_rate_hz) if video is not None and start else None
-        )
+        frames: Optional[Iterator[Tuple[int, bytes, int, int, str]]] = None
+        if video is not None and start:
+            frames = video_frames(video, start[0], frame_rate_hz)
+        elif photos:
+            frames = photo_frames(photos, imported, outside)
         pending = next(frames, None) if frames is not None else None
         first, last = imported.packets[0][0], imported.packets[-1][0]
         step_ns = int(1e9 / TELEMETRY_HZ)
@@ -699,8 +781,8 @@ def import_log(
                 )
                 written["telemetry"] += 1
             while pending is not None and pending[0] <= t_ns:
-                exposure, jpeg, number, total = pending
-                picture = compressed_image(exposure + utc, "camera", jpeg, "jpeg")
+                exposure, data, number, total, image_format = pending
+                picture = compressed_image(exposure + utc, "camera", data, image_format)
                 book.write(
                     "/camera/image",
                     exposure,
@@ -725,4 +807,7 @@ def import_log(
         final=True,
     )
     written["video_start"] = None if start is None else start[1]
+    written["photos_outside"] = outside
+    if photos:
+        written["photo_times"] = sorted({photo.how for photo in photos})
     return written

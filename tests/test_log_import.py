@@ -159,14 +159,17 @@ def test_a_tlog_and_its_video_import_and_replay(flight: Flight, tmp_path: Path) 
     truths = [state for _, state, _ in flight.frames]
     for message, truth in zip(messages, truths):
         assert message["expert"]["name"] == "bev", message["expert"]
-        vehicle = message["vehicle"]
-        expected = (
-            truth.altitude_rel_m
-            if vehicle["altitude_source"] == "relative"
-            else truth.altitude_agl_m
-        )
-        assert vehicle["altitude_agl_m"] == pytest.approx(expected, abs=2.0), vehicle
+        _assert_altitude_of(message["vehicle"], truth)
     assert sum(len(m["detections"]) for m in messages) > 0
+
+
+def _assert_altitude_of(vehicle: Dict[str, Any], truth: Any) -> None:
+    """The altitude a replayed frame had is the autopilot's at its exposure (above the
+    ground, or only above home where the log holds no terrain or rangefinder)."""
+    expected = (
+        truth.altitude_rel_m if vehicle["altitude_source"] == "relative" else truth.altitude_agl_m
+    )
+    assert vehicle["altitude_agl_m"] == pytest.approx(expected, abs=2.0), vehicle
 
 
 def test_the_video_start_from_an_offset_and_bad_starts_are_one_line(
@@ -474,3 +477,55 @@ def test_a_dataflash_position_without_its_relative_altitude_is_left_out_and_said
     assert "left out (an integer field the log does not hold): global_position_int 1" in (
         done.stdout
     )
+
+
+def test_a_tlog_and_the_photos_the_flight_took_import_and_replay(
+    flight: Flight, tmp_path: Path
+) -> None:
+    """Photographs named by their capture time (as the shared 2016 flight's camera named
+    them), a camera clock 2.5 s behind: each frame at its exposure, with the altitude of
+    that instant; a photo outside the log's time is left out and said."""
+    tlog = flight.write_tlog(tmp_path / "flight.tlog")
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for t_s, _, image in flight.frames:
+        moment = datetime.datetime.fromtimestamp(t_s - 2.5, datetime.timezone.utc)
+        name = "raw" + moment.strftime("%Y%m%d%H%M%S") + f"{moment.microsecond // 10000:02d}Z"
+        assert cv2.imwrite(str(photos / f"{name}.png"), image)
+    assert cv2.imwrite(str(photos / "raw2001010100000000Z.png"), flight.frames[0][2])
+    (photos / "notes.txt").write_text("not a photo")
+    out = tmp_path / "photos.mcap"
+    done = run_onboard(
+        "log", "import", str(tlog), str(out), "--images", str(photos),
+        "--time-pattern", "%Y%m%d%H%M%S%fZ", "--camera-offset-s", "2.5", "--json",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    written = json.loads(done.stdout)
+    assert written["frames"] == len(flight.frames)
+    assert written["photos_outside"] == [str(photos / "raw2001010100000000Z.png")]
+    assert_second_reader_passes(out)
+    messages = _replayed(out)
+    assert len(messages) == len(flight.frames)
+    for message, (t_s, truth, _) in zip(messages, flight.frames):
+        # At the exposure to the hundredth the name holds (the camera's clock put right).
+        exposure_s = message["frame"]["t_exposure_local_ns"] / 1e9
+        assert exposure_s == pytest.approx(t_s, abs=0.011)
+        _assert_altitude_of(message["vehicle"], truth)
+
+
+def test_photos_without_a_time_and_bad_flags_are_one_line(flight: Flight, tmp_path: Path) -> None:
+    tlog = flight.write_tlog(tmp_path / "flight.tlog")
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    assert cv2.imwrite(str(photos / "DSC_0001.jpg"), flight.frames[0][2])
+    out = str(tmp_path / "o.mcap")
+    cases = [
+        (["--images", str(photos)], "no capture time in it"),
+        (["--images", str(photos), "--time-pattern", "%Y%m%d"], "its name has no time"),
+        (["--images", str(tmp_path / "none")], "not a folder"),
+        (["--images", str(photos), "--video", str(tlog)], "not both"),
+        (["--time-pattern", "%Y"], "--time-pattern is for --images"),
+        (["--images", str(photos), "--camera-offset-s", "nan"], "--camera-offset-s"),
+    ]
+    for flags, fragment in cases:
+        assert_one_line_error(run_onboard("log", "import", str(tlog), out, *flags), fragment)

@@ -128,3 +128,29 @@ def test_the_truth_table_is_the_one_in_the_results() -> None:
     page = (ROOT / "docs" / "results.md").read_text(encoding="utf-8")
     for line in table(rows)[2:]:
         assert line in page, line
+
+
+def test_the_2016_flight_and_the_photos_its_camera_took_import_and_replay(
+    tmp_path: Path,
+) -> None:
+    """The four frames of the 2016 flight's fixed nadir camera, named by their capture
+    time (``raw2016111223465120Z``: 23:46:51.20 UTC), imported with its tlog and replayed:
+    each with a height from the log at its instant."""
+    folder = real_file("logs/cuav-2016/flight.tlog").parent
+    out = tmp_path / "flight.mcap"
+    done = _users_onboard(
+        "log", "import", str(folder / "flight.tlog"), str(out), "--images", str(folder),
+        "--time-pattern", "%Y%m%d%H%M%S%fZ", "--json",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    written = json.loads(done.stdout)
+    assert written["frames"] == 4
+    assert written["photos_outside"] == []
+    done = _users_onboard("replay", str(out), "--json", "--speed", "max")
+    assert done.returncode == 0, done.stderr
+    replayed = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+    assert len(replayed) == 4
+    for message in replayed:
+        vehicle = message["vehicle"]
+        assert vehicle["altitude_source"] in ("rangefinder", "terrain", "relative")
+        assert 5.0 < vehicle["altitude_agl_m"] < 40.0  # in the climb after take-off

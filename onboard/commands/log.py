@@ -15,6 +15,8 @@ from onboard.commands.common import config_flag, json_flag, load, new_output_fil
 from onboard.errors import OnboardError
 
 NAME = "log"
+#: The largest camera clock error --camera-offset-s takes: a year.
+MAX_CAMERA_OFFSET_S = 366 * 86400.0
 HELP = "flight logs (MCAP): what they hold"
 PARENTS = ()
 
@@ -57,6 +59,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=10.0,
         metavar="HZ",
         help="at most this many of the video's frames a second (default 10)",
+    )
+    bring.add_argument(
+        "--images",
+        metavar="DIR",
+        help="the photographs the flight took (a folder of .jpg/.png), each at its capture "
+        "time: its EXIF DateTimeOriginal, or its name by --time-pattern",
+    )
+    bring.add_argument(
+        "--time-pattern",
+        metavar="PATTERN",
+        help="the capture time in each photo's file name, strptime's codes matched where "
+        "they first match (%%f takes hundredths too), UTC unless %%z: e.g. %%Y%%m%%d%%H%%M%%S%%fZ",
+    )
+    bring.add_argument(
+        "--camera-offset-s",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="added to each photo's capture time: a camera clock S seconds behind (default 0)",
     )
     bring.set_defaults(handler=import_flight)
     truth = actions.add_parser(
@@ -101,13 +122,24 @@ def recover_log(args: argparse.Namespace, out: IO[str]) -> int:
 
 def import_flight(args: argparse.Namespace, out: IO[str]) -> int:
     # Lazy: see onboard.commands (what run needs loads when it runs).
-    from onboard.importer import import_log
+    from onboard.importer import import_log, photos_of
 
     rate = args.frame_rate_hz
     if not (math.isfinite(rate) and 0 < rate <= 1000):
         raise OnboardError(f"onboard log import: --frame-rate-hz must be in (0, 1000], got {rate}")
+    offset = args.camera_offset_s
+    if not (math.isfinite(offset) and abs(offset) <= MAX_CAMERA_OFFSET_S):
+        raise OnboardError(
+            f"onboard log import: --camera-offset-s must be within ±{MAX_CAMERA_OFFSET_S:g} s "
+            f"(a year), got {offset}"
+        )
+    if args.images is not None and args.video is not None:
+        raise OnboardError("onboard log import: --images or --video, not both")
+    if args.time_pattern is not None and args.images is None:
+        raise OnboardError("onboard log import: --time-pattern is for --images")
     new_output_file("log import", "OUT", args.out)
-    written = import_log(args.file, args.out, args.video, args.video_start, rate)
+    photos = photos_of(args.images, args.time_pattern, offset) if args.images else ()
+    written = import_log(args.file, args.out, args.video, args.video_start, rate, photos=photos)
     if args.json:
         print(json.dumps(written), file=out)
     else:
@@ -118,6 +150,14 @@ def import_flight(args: argparse.Namespace, out: IO[str]) -> int:
             + (f" (video start: {written['video_start']})" if written["video_start"] else ""),
             file=out,
         )
+        if written["photos_outside"]:
+            print(
+                f"left out {len(written['photos_outside'])} photographs outside the log's time "
+                f"(first: {written['photos_outside'][0]})",
+                file=out,
+            )
+        if written.get("photo_times"):
+            print(f"photo times from {', '.join(written['photo_times'])}", file=out)
         if written["cut_short"]:
             print(f"{args.file}: {written['cut_short']}", file=out)
         if written["left_out"]:

@@ -18,6 +18,7 @@ Pure: bytes in, a frozen value out.
 
 from __future__ import annotations
 
+import datetime
 import math
 import re
 import struct
@@ -77,6 +78,11 @@ class PhotoMeta:
     gimbal_pitch_deg: Optional[float] = None
     gimbal_roll_deg: Optional[float] = None
     gimbal_yaw_deg: Optional[float] = None
+    #: When it was taken (EXIF DateTimeOriginal with SubSecTimeOriginal), as UNIX seconds:
+    #: UTC where OffsetTimeOriginal says the camera's zone, else the camera's clock read
+    #: as UTC (``taken_zone_known`` False: the caller gives the camera's offset).
+    taken_utc_s: Optional[float] = None
+    taken_zone_known: bool = False
     #: What could not be read, one short phrase each.
     problems: Tuple[str, ...] = ()
 
@@ -215,6 +221,9 @@ def _exif_fields(payload: bytes) -> Dict[str, object]:
             found[field] = tiff.text(ifd0[tag])
     if 0x8769 in ifd0:
         exif = tiff.entries(ifd0[0x8769][3])
+        for tag, field in ((0x9003, "taken"), (0x9291, "taken_subsec"), (0x9011, "taken_zone")):
+            if tag in exif:
+                found[field] = tiff.text(exif[tag])
         if 0x920A in exif:
             found["focal_length_mm"] = tiff.rational(exif[0x920A])
         if 0xA405 in exif:
@@ -242,7 +251,12 @@ def photo_metadata(data: bytes) -> PhotoMeta:
         if not (isinstance(value, float) and low <= value <= high):
             problems.append(f"{name} {value} outside [{low:g}, {high:g}]")
             fields[name] = None
+    taken_s, zone_known, problem = _taken(fields)
+    if problem is not None:
+        problems.append(problem)
     return PhotoMeta(
+        taken_utc_s=taken_s,
+        taken_zone_known=zone_known,
         make=_as_text(fields.get("make")),
         model=_as_text(fields.get("model")),
         focal_length_mm=_as_float(fields.get("focal_length_mm")),
@@ -253,6 +267,48 @@ def photo_metadata(data: bytes) -> PhotoMeta:
         gimbal_yaw_deg=_as_float(fields.get("gimbal_yaw_deg")),
         problems=tuple(problems),
     )
+
+
+def _taken(fields: Dict[str, object]) -> Tuple[Optional[float], bool, Optional[str]]:
+    """(UNIX seconds, whether the zone was said, a problem) of EXIF's capture time."""
+    text = _as_text(fields.get("taken"))
+    if text is None:
+        return None, False, None
+    try:
+        moment = datetime.datetime.strptime(text, "%Y:%m:%d %H:%M:%S")
+    except ValueError:
+        return None, False, f"DateTimeOriginal {text[:32]!r} is no time"
+    subsec = _as_text(fields.get("taken_subsec")) or ""
+    fraction = float(f"0.{subsec}") if subsec.isdigit() and len(subsec) <= 9 else 0.0
+    zone = _as_text(fields.get("taken_zone"))
+    offset_s = _zone_offset_s(zone) if zone else None
+    utc = moment.replace(tzinfo=datetime.timezone.utc).timestamp() + fraction
+    return utc - (offset_s or 0.0), offset_s is not None, None
+
+
+def _zone_offset_s(zone: str) -> Optional[float]:
+    """``+HH:MM`` or ``-HH:MM`` (EXIF's OffsetTime) in seconds; None for anything else."""
+    match = re.fullmatch(r"([+-])(\d\d):(\d\d)", zone.strip())
+    if match is None or int(match.group(2)) > 14 or int(match.group(3)) > 59:
+        return None
+    sign = 1.0 if match.group(1) == "+" else -1.0
+    return sign * (int(match.group(2)) * 3600 + int(match.group(3)) * 60)
+
+
+def time_from_name(name: str, pattern: str) -> Optional[float]:
+    """The UTC time (UNIX seconds) a file name says by ``pattern`` (``strptime``'s codes;
+    ``%f`` takes 1-6 digits: hundredths are ``%f`` too), matched at the first place in the
+    name where it matches (a prefix such as ``raw`` is passed over); None where it
+    nowhere does. A pattern with ``%z`` gives the zone; else the time is UTC."""
+    for start in range(len(name)):
+        try:
+            moment = datetime.datetime.strptime(name[start:], pattern)
+        except ValueError:
+            continue
+        if moment.tzinfo is None:
+            moment = moment.replace(tzinfo=datetime.timezone.utc)
+        return moment.timestamp()
+    return None
 
 
 def _as_text(value: object) -> Optional[str]:

@@ -104,3 +104,47 @@ def test_an_unknown_camera_falls_back_to_its_35mm_equivalent() -> None:
     width, said = with_35.sensor_width_mm()
     assert width == pytest.approx(36.0 * 4.73 / 26.0)
     assert "35 mm equivalent" in said
+
+
+def _exif_taken(taken: bytes, subsec: bytes, zone: bytes) -> bytes:
+    """A little-endian EXIF whose EXIF IFD holds DateTimeOriginal, SubSecTimeOriginal and
+    (where given) OffsetTimeOriginal."""
+    entries = [(0x9003, taken), (0x9291, subsec)] + ([(0x9011, zone)] if zone else [])
+    ifd0_at = 8
+    exif_at = ifd0_at + 2 + 12 + 4
+    data_at = exif_at + 2 + 12 * len(entries) + 4
+    tiff = b"II" + struct.pack("<HI", 42, ifd0_at)
+    tiff += struct.pack("<H", 1) + struct.pack("<HHII", 0x8769, 4, 1, exif_at)
+    tiff += struct.pack("<I", 0) + struct.pack("<H", len(entries))
+    data = b""
+    for tag, text in entries:
+        if len(text) <= 4:
+            tiff += struct.pack("<HHI4s", tag, 2, len(text), text)
+        else:
+            tiff += struct.pack("<HHII", tag, 2, len(text), data_at + len(data))
+            data += text
+    return b"Exif\x00\x00" + tiff + struct.pack("<I", 0) + data
+
+
+def test_the_capture_time_is_read_in_utc_where_the_zone_is_said() -> None:
+    # 2016-11-12 23:46:51.20 UTC, written by a camera at UTC+11 (Canberra in summer).
+    zoned = photo_metadata(_jpeg(_exif_taken(b"2016:11:13 10:46:51\x00", b"20\x00", b"+11:00\x00")))
+    assert zoned.taken_utc_s == pytest.approx(1478994411.20)
+    assert zoned.taken_zone_known
+    # Without OffsetTimeOriginal the camera's clock is read as UTC, and said to be.
+    bare = photo_metadata(_jpeg(_exif_taken(b"2016:11:12 23:46:51\x00", b"20\x00", b"")))
+    assert bare.taken_utc_s == pytest.approx(1478994411.20)
+    assert not bare.taken_zone_known
+    broken = photo_metadata(_jpeg(_exif_taken(b"2016:13:45 99:00:00\x00", b"2\x00", b"")))
+    assert broken.taken_utc_s is None
+    assert any("DateTimeOriginal" in p for p in broken.problems)
+
+
+def test_a_time_in_a_file_name_by_a_pattern() -> None:
+    from onboard.core.photo_meta import time_from_name
+
+    assert time_from_name("raw2016111223465120Z", "%Y%m%d%H%M%S%fZ") == pytest.approx(1478994411.20)
+    assert time_from_name("IMG_20161112_234651+1100", "%Y%m%d_%H%M%S%z") == pytest.approx(
+        1478994411.0 - 11 * 3600
+    )
+    assert time_from_name("DSC_0001", "%Y%m%d%H%M%S%fZ") is None
