@@ -34,6 +34,7 @@ LIMITS: Dict[str, int] = {
     "model": 2048 * MIB,  # onnxruntime's protobuf limit is 2 GiB
     "engine": 2048 * MIB,
     "log": 64 * 1024 * MIB,  # a long flight's MCAP or DataFlash log
+    "subtitles": 256 * MIB,  # a DJI .SRT: 2 hours at 60 fps, 300 bytes a cue, is 130 MB
 }
 
 

@@ -53,7 +53,9 @@ from onboard.adapters.protocols import McapWriter
 from onboard.adapters.pymavlink_import import DFReader, mavutil
 from onboard.adapters.recorder import MAVLINK_ENCODING, ChannelBook
 from onboard.config import Config, default_config
+from onboard.core.dji_srt import SrtError, parse_srt
 from onboard.core.foxglove import compressed_image
+from onboard.core.geometry import quat_from_euler_deg
 from onboard.core.log_clock import autopilot_timeline
 from onboard.core.mavlink_map import LAND_COMPLETE, SAFETY_ARMED
 from onboard.core.mavlink_out import attitude
@@ -62,7 +64,7 @@ from onboard.core.photo_meta import photo_metadata, time_from_name
 from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
 from onboard.errors import OnboardError
-from onboard.files import FileRefused, check_file, open_stream, read_bounded
+from onboard.files import FileRefused, check_file, open_stream, read_bounded, read_text_bounded
 from onboard.images import ImageRefused, decode_image
 from onboard.logs import kind_of
 
@@ -457,10 +459,58 @@ def read_ulog(path: str) -> Imported:
     return out
 
 
+#: GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME: DJI's gimbal yaw is a heading.
+YAW_IN_EARTH_FRAME = 64
+#: A DJI import's time since boot at the video's first frame (MAVLink times of 0 are
+#: "none").
+SRT_BOOT_MS = 1000
+
+
+def read_srt(path: str) -> Imported:
+    """A DJI drone's subtitle telemetry (:mod:`onboard.core.dji_srt`) as an autopilot's
+    MAVLink, on the video's clock: each cue at its start after the first frame, made
+    GLOBAL_POSITION_INT (where the cue has a position and both heights), ALTITUDE (its
+    height above the take-off otherwise) and GIMBAL_DEVICE_ATTITUDE_STATUS (where the
+    firmware writes the gimbal's angles); the first frame is the camera record that
+    places the video; UTC is the drone's clock read as UTC."""
+    out = Imported("dji-srt")
+    try:
+        cues = parse_srt(read_text_bounded(path, "subtitles", "log"))
+    except FileRefused as error:
+        raise OnboardError(str(error)) from None
+    except SrtError as error:
+        raise OnboardError(f"{path}: {error}") from None
+    packer = Packer()
+    for cue in cues:
+        boot_ms = SRT_BOOT_MS + cue.start_ms
+        t_ns = boot_ms * 1_000_000
+        out.records += 1
+        whole = None not in (cue.lat_deg, cue.amsl_m, cue.relative_m)
+        if whole:
+            _position(packer, t_ns, cue.lat_deg, cue.lon_deg, cue.amsl_m, cue.relative_m)  # type: ignore[arg-type]
+        elif cue.relative_m is not None:
+            packer.add(t_ns, "altitude", boot_ms * 1000, NAN, NAN, NAN, cue.relative_m, NAN, NAN)
+        if cue.gimbal_deg is not None:
+            q = quat_from_euler_deg(*cue.gimbal_deg)
+            packer.add(
+                t_ns, "gimbal_device_attitude_status", 0, 0, boot_ms, YAW_IN_EARTH_FRAME,
+                list(q), NAN, NAN, NAN, 0,
+            )  # fmt: skip
+        if out.utc_offset_ns is None and cue.clock_s is not None:
+            out.utc_offset_ns = int(cue.clock_s * 1e9) - t_ns
+    if not packer.packets:
+        raise OnboardError(f"{path}: no cue with a height or a position in it")
+    out.packets = packer.packets
+    out.left_out = packer.left_out
+    out.camera_ns = [SRT_BOOT_MS * 1_000_000]  # the video's first frame
+    return out
+
+
 READERS: Dict[str, Callable[[str], Imported]] = {
     "tlog": read_tlog,
     "dataflash": read_dataflash,
     "ulog": read_ulog,
+    "dji-srt": read_srt,
 }
 
 
@@ -483,7 +533,7 @@ def read_flight(source: str) -> Imported:
     if kind is None:
         raise OnboardError(
             f"{source}: not a flight log this reads (a MAVLink .tlog, an ArduPilot DataFlash "
-            ".bin or a PX4 .ulg, told by their first bytes)"
+            ".bin, a PX4 .ulg or a DJI .SRT, told by their first bytes)"
         )
     try:
         imported = READERS[kind](source)

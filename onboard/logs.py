@@ -23,6 +23,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import Writer
 
 from onboard.adapters.protocols import McapWriter
+from onboard.core.dji_srt import is_srt
 from onboard.errors import OnboardError
 from onboard.files import FileRefused, open_stream
 
@@ -119,7 +120,8 @@ def bounded_messages(stream: IO[bytes]) -> Iterator[Tuple[Any, Any, Any]]:
 
 
 def kind_of(path: str) -> Optional[str]:
-    """ "mcap", "ulog", "dataflash", "tlog" or None, from the file's first bytes."""
+    """ "mcap", "ulog", "dataflash", "tlog", "dji-srt" or None, from the file's first
+    bytes."""
     try:
         with open_stream(path, "log", "log") as stream:
             head = stream.read(64)
@@ -131,6 +133,8 @@ def kind_of(path: str) -> Optional[str]:
         return "ulog"
     if head.startswith(DATAFLASH_HEAD) and len(head) > 2 and head[2] == 0x80:
         return "dataflash"  # the first record is a FMT (type 128)
+    if is_srt(head):
+        return "dji-srt"
     if len(head) >= 10 and head[8] in (0xFE, 0xFD):
         (t_us,) = struct.unpack(">Q", head[:8])
         if 946_684_800_000_000 < t_us < 4_102_444_800_000_000:  # 2000–2100
@@ -143,6 +147,7 @@ def foreign_log_hint(path: str) -> Optional[str]:
     kind = kind_of(path)
     names = {"tlog": "a MAVLink telemetry log", "dataflash": "an ArduPilot DataFlash log"}
     names["ulog"] = "a PX4 ULog"
+    names["dji-srt"] = "a DJI telemetry subtitle file"
     if kind not in names:
         return None
     return (

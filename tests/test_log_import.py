@@ -529,3 +529,73 @@ def test_photos_without_a_time_and_bad_flags_are_one_line(flight: Flight, tmp_pa
     ]
     for flags, fragment in cases:
         assert_one_line_error(run_onboard("log", "import", str(tlog), out, *flags), fragment)
+
+
+def _srt(flight: Flight, style: str) -> str:
+    """The flight's truth as a DJI drone writes it in its .SRT, one cue a frame, in the
+    firmware style named (the lines as DJI writes them, from public samples)."""
+    cues = []
+    period_ms = round(1000 / flight.frame_hz)
+    for k, (t_s, state, _) in enumerate(flight.frames):
+        start, end = k * period_ms, (k + 1) * period_ms
+        span = f"{_srt_time(start)} --> {_srt_time(end)}"
+        moment = datetime.datetime.fromtimestamp(t_s, datetime.timezone.utc)
+        heading = (state.yaw_deg + state.gimbal_yaw_deg) % 360.0
+        if style == "mini3":
+            body = (
+                f'<font size="28">FrameCnt: {k + 1}, DiffTime: {period_ms}ms\n'
+                f"{moment.strftime('%Y-%m-%d %H:%M:%S.%f')[:-3]}\n"
+                "[iso: 100] [shutter: 1/3200.0] [fnum: 1.7] [ev: 0] [color_md: default] "
+                f"[focal_len: 24.00] [latitude: {state.lat_deg:.6f}] "
+                f"[longitude: {state.lon_deg:.6f}] [rel_alt: {state.altitude_rel_m:.3f} "
+                f"abs_alt: {state.altitude_amsl_m:.3f}] [ct: 5310] "
+                f"[gb_yaw: {heading:.1f} gb_pitch: {state.gimbal_pitch_deg:.1f} "
+                f"gb_roll: {state.gimbal_roll_deg:.1f}] </font>"
+            )
+        else:  # Phantom 4, 2017: longitude first, satellites, the barometer's height
+            body = (
+                f"HOME({state.lon_deg:.4f},{state.lat_deg:.4f}) "
+                f"{moment.strftime('%Y.%m.%d %H:%M:%S')}\n"
+                f"GPS({state.lon_deg:.4f},{state.lat_deg:.4f},16) "
+                f"BAROMETER:{state.altitude_rel_m:.1f}\nISO:100 Shutter:60 EV: Fnum:2.2 "
+            )
+        cues.append(f"{k + 1}\n{span}\n{body}\n")
+    return "\n".join(cues)
+
+
+def _srt_time(ms: int) -> str:
+    return f"{ms // 3_600_000:02d}:{ms // 60_000 % 60:02d}:{ms // 1000 % 60:02d},{ms % 1000:03d}"
+
+
+@pytest.mark.parametrize("style", ["mini3", "phantom4"])
+def test_a_dji_srt_and_its_mp4_import_and_replay(
+    flight: Flight, tmp_path: Path, style: str
+) -> None:
+    """A DJI drone's video and its subtitle telemetry, for drones that speak no MAVLink:
+    every frame replays with the height the subtitles give (above the take-off); where
+    the firmware writes the gimbal (mini3), at nadir it goes to the BEV expert; the
+    Phantom 4 style has no sea-level altitude, so no position: its frames have none."""
+    srt = tmp_path / "DJI_0001.SRT"
+    srt.write_text(_srt(flight, style), encoding="utf-8")
+    video = flight.write_video(tmp_path / "DJI_0001.MP4")
+    out, written = _imported(srt, "dji-srt", "--video", str(video))
+    assert written["frames"] == len(flight.frames)
+    assert written["video_start"] == "the first camera record"
+    messages = _replayed(out)
+    assert len(messages) == len(flight.frames)
+    for message, (_, truth, _) in zip(messages, flight.frames):
+        vehicle = message["vehicle"]
+        assert vehicle["altitude_source"] == "relative"
+        assert vehicle["altitude_agl_m"] == pytest.approx(truth.altitude_rel_m, abs=0.3)
+        if style == "mini3":
+            assert vehicle["lat_deg"] == pytest.approx(truth.lat_deg, abs=1e-5)
+            assert message["expert"]["name"] == "bev", message["expert"]
+        else:
+            assert vehicle["lat_deg"] is None
+
+
+def test_a_subtitle_file_without_telemetry_is_one_line(tmp_path: Path) -> None:
+    srt = tmp_path / "song.srt"
+    srt.write_text("1\n00:00:01,000 --> 00:00:02,000\nHello, world\n", encoding="utf-8")
+    done = run_onboard("log", "import", str(srt), str(tmp_path / "o.mcap"))
+    assert_one_line_error(done, "no cue with a height or a position")

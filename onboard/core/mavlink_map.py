@@ -205,6 +205,10 @@ def _altitude(msg: Any) -> List[Observation]:
     found = []
     if _finite(float(msg.altitude_amsl)):
         found.append(Observation("altitude_amsl", (float(msg.altitude_amsl),), t))
+    # Above home, as GLOBAL_POSITION_INT.relative_alt (PX4 sends both; a DJI import whose
+    # subtitles have no sea-level altitude, only this).
+    if _finite(float(msg.altitude_relative)):
+        found.append(Observation("altitude_relative", (float(msg.altitude_relative),), t))
     # bottom_clearance is the distance to the ground below; altitude_terrain
     # the same from the terrain database. NaN or negative: not known.
     for field in ("bottom_clearance", "altitude_terrain"):

@@ -116,7 +116,8 @@ def test_px4_altitude_nan_terrain_is_unknown() -> None:
             bottom_clearance=math.nan,
         ),
     )
-    assert [o.channel for o in found] == ["altitude_amsl"]
+    # Its height above home is GLOBAL_POSITION_INT.relative_alt's (PX4 sends both).
+    assert [o.channel for o in found] == ["altitude_amsl", "altitude_relative"]
 
 
 def test_gimbal_flags_choose_the_frame() -> None:
