@@ -171,6 +171,9 @@ class Sources:
     at the exposure as known when the frame is taken, the state once telemetry has
     reached the exposure.
     ``lossless``: the camera waits for the detector instead of replacing frames (a log).
+    ``stamp_ns``: the time the status and telemetry messages are stamped with, and the
+    vehicle state they carry read at — a replay's is the log's, as far as it has been
+    played (None: the service's clock, live).
     """
 
     open_link: Callable[[Telemetry, Sequence[RawListener]], AsyncContextManager[Link]]
@@ -178,3 +181,4 @@ class Sources:
     describe: Dict[str, str] = field(default_factory=dict)
     timing: Optional[FrameTiming] = None
     lossless: bool = False
+    stamp_ns: Optional[Callable[[], int]] = None

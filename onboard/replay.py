@@ -211,6 +211,23 @@ class LogPlayer:
         self.factor = None if speed == "max" else float(speed)
         self.feed: Optional[LogFeed] = None
         self._frames = {f.exposure_ns: f for f in log.frames}
+        times = [t for t, _ in log.mavlink] + [f.done_ns for f in log.frames]
+        times += [f.capture_ns for f in log.frames]
+        self._start_ns = min(times, default=0)
+        self._end_ns = max(times, default=0)
+        #: How far the log has been played (see stamp_ns).
+        self._reached_ns = self._start_ns
+
+    def stamp_ns(self) -> int:
+        """The log's time as far as it has been played: the latest instant the telemetry
+        was fed to, within the log's span (status and telemetry are stamped with it and
+        read the state there, so that a replayed log's timeline is the flight's)."""
+        return self._reached_ns
+
+    def feed_until(self, t_ns: int) -> None:
+        assert self.feed is not None
+        self.feed.until(t_ns)
+        self._reached_ns = max(self._reached_ns, min(t_ns, self._end_ns))
 
     def sources(self) -> Sources:
         return Sources(
@@ -219,6 +236,7 @@ class LogPlayer:
             describe={"replay": self.log.path},
             timing=self,
             lossless=True,
+            stamp_ns=self.stamp_ns,
         )
 
     @contextlib.asynccontextmanager
@@ -231,9 +249,8 @@ class LogPlayer:
         yield self.feed
 
     def plan_inputs(self, frame: Frame, telemetry: Telemetry) -> PlanInputs:
-        assert self.feed is not None
         logged = self._frames[frame.t_local_ns]
-        self.feed.until(logged.capture_ns)
+        self.feed_until(logged.capture_ns)
         if logged.plan_inputs is not None and logged.camera_recorded:
             return logged.plan_inputs
         known = telemetry.state_at(logged.exposure_ns)
@@ -242,9 +259,8 @@ class LogPlayer:
         return PlanInputs(known.off_nadir_deg, known.altitude_agl_m, known.camera_to_ned)
 
     def state_at_exposure(self, frame: Frame, telemetry: Telemetry) -> VehicleState:
-        assert self.feed is not None
         logged = self._frames[frame.t_local_ns]
-        self.feed.until(max(logged.done_ns, logged.capture_ns))
+        self.feed_until(max(logged.done_ns, logged.capture_ns))
         return telemetry.state_at(logged.exposure_ns)
 
 
@@ -282,7 +298,7 @@ class LogCamera:
         await loop.run_in_executor(None, self._thread.join, 5.0)
         await loop.run_in_executor(None, self._reader.join, 5.0)
         if self.player.feed is not None and self.status.finished:
-            self.player.feed.until(2**63 - 1)  # what came after the last frame, for a new log
+            self.player.feed_until(2**63 - 1)  # what came after the last frame, for a new log
 
     def _offer(self, item: Optional[Tuple[LoggedFrame, Optional[NDArray[np.uint8]]]]) -> bool:
         """Into the queue, waiting while it is full; False once stopping."""

@@ -143,6 +143,9 @@ class Service:
         #: The ``info`` message: a function of the configuration, the models and the sources.
         self.info = info
         self.clock_ns = clock_ns
+        #: The messages' time (the log's in a replay): see Sources.stamp_ns.
+        self.stamp_ns = sources.stamp_ns or clock_ns
+        self.started_stamp_ns = 0
         self.telemetry = SharedTelemetry(config.telemetry, config.camera)
         self.georeferencer = Georeferencer(config)
         self.tracking = Tracking(config, assign)
@@ -343,7 +346,7 @@ class Service:
         assert self._link is not None
         period = 1.0 / self.config.service.telemetry_hz
         while True:
-            now = self.clock_ns()
+            now = self.stamp_ns()
             message = telemetry_message(
                 self.config.zenoh.vehicle_id,
                 now,
@@ -382,17 +385,18 @@ class Service:
         # after it, and a stamp later than `now` would make busy_s negative.
         busy_since = self._busy_since_ns
         now = self.clock_ns()
+        stamp = self.stamp_ns()
         return status_message(
             ServiceSnapshot(
                 vehicle_id=self.config.zenoh.vehicle_id,
-                now_ns=now,
-                started_ns=self.started_ns,
+                now_ns=stamp,
+                started_ns=self.started_stamp_ns,
                 stopping=self.stopping,
-                busy_since_ns=busy_since,
+                busy_s=None if busy_since is None else (now - busy_since) / 1e9,
                 link=self._link.health(),
                 camera_source=self.config.capture.source,
                 camera=self._camera.status,
-                state=self.telemetry.state_at(now),
+                state=self.telemetry.state_at(stamp),
                 window=self.stats.summary(now, self.started_ns),
                 frames_dropped=self._slot.dropped,
                 frames_failed=self.frame_errors,
@@ -417,6 +421,7 @@ class Service:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         loop = asyncio.get_event_loop()
         self.started_ns = self.clock_ns()
+        self.started_stamp_ns = self.stamp_ns()
         loop_cpu_started = time.thread_time_ns()
         process_cpu_started = time.process_time_ns()
         self._slot = LatestFrameSlot(loop, lossless=self.sources.lossless)

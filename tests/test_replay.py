@@ -144,6 +144,34 @@ def test_replays_are_deterministic_and_write_a_log_that_replays(
     assert "agreement" in done.stdout
 
 
+def test_a_replays_status_and_telemetry_are_on_the_logs_clock_with_its_state(
+    jpeg_flight: Path, tmp_path: Path
+) -> None:
+    """`replay --out`: the new log's status and telemetry are stamped on the flight's own
+    timeline, as far as it had been played (not the replay's clock: a 40 s flight read
+    "over 98.5 s"), and carry the vehicle's state there, its altitude included."""
+    from mcap.reader import make_reader
+
+    out = tmp_path / "replay.mcap"
+    replay_messages(jpeg_flight, "--out", str(out))
+    flight = read_log(str(jpeg_flight))
+    times = [t for t, _ in flight.mavlink] + [f.capture_ns for f in flight.frames]
+    start, end = min(times), max(max(times), max(f.done_ns for f in flight.frames))
+    found: Dict[str, List[Dict[str, Any]]] = {"/onboard/telemetry": [], "/onboard/status": []}
+    with open(out, "rb") as stream:
+        for _, channel, message in make_reader(stream).iter_messages(topics=list(found)):
+            record = json.loads(message.data)
+            assert start <= record["t_local_ns"] <= end, channel.topic
+            assert message.publish_time == record["t_local_ns"]
+            found[channel.topic].append(record)
+    assert found["/onboard/status"]
+    assert found["/onboard/telemetry"]
+    with_altitude = [m for m in found["/onboard/telemetry"] if m["vehicle"]["altitude_agl_m"]]
+    assert len(with_altitude) >= len(found["/onboard/telemetry"]) // 2
+    summary = read_summary(str(out))
+    assert summary.duration_s <= (end - start) / 1e9 + 1.0
+
+
 def test_two_replays_agree_on_every_message_but_the_clocks(
     jpeg_flight: Path, tmp_path: Path
 ) -> None:

@@ -782,11 +782,13 @@ class ServiceSnapshot:
     """Everything the ``status`` message says, as the parts report it at one instant."""
 
     vehicle_id: str
+    #: The message's time and the run's start on the same clock: the service's live, the
+    #: log's in a replay (Sources.stamp_ns).
     now_ns: int
     started_ns: int
     stopping: bool
-    #: When the detector took the frame it is on (None: between frames).
-    busy_since_ns: Optional[int]
+    #: How long the detector has been on its frame (None: between frames).
+    busy_s: Optional[float]
     link: LinkHealth
     #: The camera's source (``[capture] source``) and what it reports.
     camera_source: str
@@ -898,7 +900,6 @@ def status_message(snapshot: ServiceSnapshot) -> StatusMessage:
         snapshot.sinks.get("recorder"),
     )
     agl = state.altitude_agl
-    busy = snapshot.busy_since_ns
     message: StatusMessage = {
         "schema": SCHEMAS["status"],
         "vehicle_id": snapshot.vehicle_id,
@@ -939,7 +940,7 @@ def status_message(snapshot: ServiceSnapshot) -> StatusMessage:
             "last_error": camera.last_error,
         },
         "publish": {"queued": snapshot.publish_queued, "dropped": snapshot.publish_dropped},
-        "detector": {"busy_s": None if busy is None else (now - busy) / 1e9},
+        "detector": {"busy_s": snapshot.busy_s},
         "last_error": snapshot.last_error,
         "events": list(snapshot.events),
     }
