@@ -144,7 +144,7 @@ class KeepSink(Sink):
         }
 
     def put(self, topic: str, message: Mapping[str, Any], data: bytes) -> None:
-        self.messages[topic].append(message)
+        self.messages.setdefault(topic, []).append(message)
 
 
 class GroundStation:

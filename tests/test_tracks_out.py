@@ -194,12 +194,17 @@ def test_the_same_confirmed_tracks_reach_zenoh_mavlink_and_cot(tmp_path: Path) -
             other.put("onboard/uav-3/target", b'{"track_id": "12; DROP"}')
             await asyncio.sleep(0.3)
             other.close()
-            # Until the target reached the MAVLink ground station, then a second more.
+            # Until the target reached the MAVLink ground station, on the ground and in the
+            # image (a busy machine once stopped between the two), then a second more.
             await until(
                 lambda: (
                     any(
                         m.tracking_status == 1 and m.lat != 0
                         for m in gcs.of("CAMERA_TRACKING_GEO_STATUS", component=191)
+                    )
+                    and any(
+                        m.tracking_status == 1
+                        for m in gcs.of("CAMERA_TRACKING_IMAGE_STATUS", component=191)
                     )
                     and gcs.of("STATUSTEXT", component=191)
                 ),
