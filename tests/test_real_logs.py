@@ -19,7 +19,7 @@ from onboard.adapters.pymavlink_import import mavutil
 from onboard.config import default_config
 from onboard.core.telemetry import Telemetry
 from onboard.importer import read_flight
-from onboard.log_truth import table, truth_of_file
+from onboard.log_truth import Truth, table
 from tests.helpers import ROOT, assert_second_reader_passes, real_file
 
 
@@ -82,13 +82,10 @@ def _users_onboard(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("name", SHARED_LOGS)
-def test_each_shared_log_imports_from_the_command_line_and_its_heights_hold(
-    name: str, tmp_path: Path
-) -> None:
-    """`onboard log import` and `onboard log truth` on each shared real log, as a user runs
-    them: the import's telemetry carries heights, none is published where the log has a
-    gap, and the heights published are the log's own within the goals of issue 35 (p95
-    0.5 m, max 2 m)."""
+def test_each_shared_log_imports_from_the_command_line(name: str, tmp_path: Path) -> None:
+    """`onboard log import` on each shared real log, as a user runs it: the autopilot's
+    MAVLink and the telemetry written, a log cut short said where it stops, the new log
+    read by the second reader."""
     log = real_file(f"logs/{name}")
     if name.endswith(".ulg"):
         pytest.importorskip("pyulog")
@@ -101,30 +98,32 @@ def test_each_shared_log_imports_from_the_command_line_and_its_heights_hold(
     if name.endswith(".BIN"):
         assert "cut short" in written["cut_short"]
     assert_second_reader_passes(out)
-    done = _users_onboard("log", "truth", str(log), "--json")
+
+
+def test_the_shared_logs_heights_hold_and_are_the_table_in_the_results() -> None:
+    """`onboard log truth --json` of the four shared logs, as a user runs it: nothing
+    published where a log has a gap, the heights published the log's own within the goals
+    of issue 35 (p95 0.5 m, max 2 m, coverage 95 % of a flight); and docs/results.md
+    pastes its table: each row there is what the command gives now."""
+    logs = [real_file(f"logs/{name}") for name in SHARED_LOGS]
+    pytest.importorskip("pyulog")
+    done = _users_onboard("log", "truth", *map(str, logs), "--json")
     assert done.returncode == 0, done.stderr
-    truth = json.loads(done.stdout)
-    assert truth["in_gaps"] == 0
-    if truth["compared"]:
-        assert truth["p95_m"] <= 0.5
-        assert truth["max_m"] <= 2.0
-    if truth["airborne_s"] > 10:
-        assert truth["covered_share"] >= 0.95
-    # Every height published is the log's or "landed"; the table names each source.
-    assert set(truth["by_source"]) <= {"rangefinder", "terrain", "relative", "barometric",
-                                       "landed"}  # fmt: skip
-
-
-def test_the_truth_table_is_the_one_in_the_results() -> None:
-    """docs/results.md pastes `onboard log truth` of every shared log: each row there is
-    what the command prints now (`onboard log truth` of the four, from the checkout)."""
+    found = [json.loads(line) for line in done.stdout.splitlines()]
+    assert [f["file"] for f in found] == [str(log) for log in logs]
     rows = []
-    for name in SHARED_LOGS:
-        log = real_file(f"logs/{name}")
-        if name.endswith(".ulg"):
-            pytest.importorskip("pyulog")
-        _, truth = truth_of_file(str(log))
-        rows.append((Path(name).name, truth))
+    for record in found:
+        assert record["in_gaps"] == 0
+        if record["compared"]:
+            assert record["p95_m"] <= 0.5
+            assert record["max_m"] <= 2.0
+        if record["airborne_s"] > 10:
+            assert record["covered_share"] >= 0.95
+        # Every height published is the log's or "landed".
+        sources = {"rangefinder", "terrain", "relative", "barometric", "landed"}
+        assert set(record["by_source"]) <= sources
+        fields = {k: v for k, v in record.items() if k not in ("file", "kind")}
+        rows.append((Path(record["file"]).name, Truth(**fields)))
     page = (ROOT / "docs" / "results.md").read_text(encoding="utf-8")
     for line in table(rows)[2:]:
         assert line in page, line

@@ -29,7 +29,7 @@ import datetime
 import math
 import re
 from dataclasses import dataclass
-from typing import List, Optional, Tuple
+from typing import List, Optional, Pattern, Tuple
 
 #: The most cues read (a 2-hour video at 60 fps): a crafted file must not take memory.
 MAX_CUES = 500_000
@@ -106,7 +106,7 @@ def _clock(text: str) -> Optional[float]:
     return moment.timestamp() + sub
 
 
-def _number(pattern: re.Pattern[str], text: str) -> Optional[float]:
+def _number(pattern: Pattern[str], text: str) -> Optional[float]:
     match = pattern.search(text)
     if match is None:
         return None
