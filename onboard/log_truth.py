@@ -32,7 +32,7 @@ from onboard.adapters.pymavlink_import import mavutil
 from onboard.config import Config, default_config
 from onboard.core.geometry import quat_to_euler
 from onboard.core.mavlink_map import observations
-from onboard.core.telemetry import Telemetry
+from onboard.core.telemetry import Telemetry, rangefinder_in_range
 from onboard.importer import TELEMETRY_HZ, Imported, lookahead_ns, read_flight
 
 #: At or below this the log's height says the vehicle is on the ground (the issue's
@@ -63,9 +63,7 @@ def log_heights(packets: List[Tuple[int, bytes]], rangefinder_max_m: float) -> D
 
 def _source(channel: str, value: Tuple[float, ...], rangefinder_max_m: float) -> Optional[str]:
     if channel in ("rangefinder", "rangefinder_ardupilot"):
-        distance_m, min_m, max_m = value
-        inside = min_m < distance_m < min(max_m, rangefinder_max_m)
-        return "rangefinder" if inside else None
+        return "rangefinder" if rangefinder_in_range(value, rangefinder_max_m) else None
     return {"terrain": "terrain", "altitude_relative": "relative"}.get(channel)
 
 

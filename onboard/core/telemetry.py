@@ -68,6 +68,14 @@ UNTIMED_GROUP_NS = 50_000_000
 LANDED_MAX_AGE_NS = 3_000_000_000
 
 
+def rangefinder_in_range(value: Tuple[float, ...], rangefinder_max_m: float) -> bool:
+    """Whether a rangefinder sample (distance, min, max) is a distance: strictly inside the
+    sensor's range and below ``rangefinder_max_m`` (a reading at the sensor's limit is
+    "nothing in range", not a distance)."""
+    distance_m, min_m, max_m = value
+    return min_m < distance_m < min(max_m, rangefinder_max_m)
+
+
 class Telemetry:
     """Timelines of every quantity, and the vehicle state read from them."""
 
@@ -253,9 +261,8 @@ class Telemetry:
                 continue
             value: float
             if source == "rangefinder":
-                distance_m, min_m, max_m = reading.value
-                # A reading at the sensor's limit is "nothing in range", not a distance.
-                valid = min_m < distance_m < min(max_m, self.config.rangefinder_max_m)
+                distance_m = reading.value[0]
+                valid = rangefinder_in_range(reading.value, self.config.rangefinder_max_m)
                 tilt = 1.0
                 if attitude is not None:
                     roll, pitch, _ = quat_to_euler(attitude)
