@@ -132,6 +132,9 @@ def build_service(
                 name=f"onboard-{config.zenoh.vehicle_id}",
                 on_file=None if out is None else _announce(out),
                 path=recording.path,
+                # A log's replay has no deadline to keep: its recorder waits, drops nothing.
+                wait=sources.lossless,
+                wall_offset_ns=sources.wall_offset_ns,
             )
         )
     wired.append(targets)

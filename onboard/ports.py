@@ -161,6 +161,27 @@ class FrameTiming(Protocol):
         """The vehicle state the frame's boxes are georeferenced with."""
         ...
 
+    def frame_over(self, frame: Frame) -> None:
+        """The detector is done with the frame (processed, or failed on the way)."""
+        ...
+
+
+class Pace(Protocol):
+    """A source's own time, for the service's periodic messages: a log's, as far as it
+    has been played (a replay publishes its telemetry and status on the log's time, at
+    the log's rates, whatever the speed)."""
+
+    @property
+    def start_ns(self) -> int:
+        """Where the source's time begins."""
+        ...
+
+    async def reach(self, t_ns: int) -> bool:
+        """Return once the source has been played to ``t_ns`` — its telemetry fed up to
+        there, at the replay's speed — True; False once ``t_ns`` is past its end (all of it
+        played)."""
+        ...
+
 
 @dataclass(frozen=True)
 class Sources:
@@ -174,6 +195,8 @@ class Sources:
     ``stamp_ns``: the time the status and telemetry messages are stamped with, and the
     vehicle state they carry read at — a replay's is the log's, as far as it has been
     played (None: the service's clock, live).
+    ``pace``: the source's own time, which the periodic telemetry and status messages
+    follow (None: they follow the service's clock).
     """
 
     open_link: Callable[[Telemetry, Sequence[RawListener]], AsyncContextManager[Link]]
@@ -182,3 +205,7 @@ class Sources:
     timing: Optional[FrameTiming] = None
     lossless: bool = False
     stamp_ns: Optional[Callable[[], int]] = None
+    pace: Optional[Pace] = None
+    #: The wall clock less the source's clock (a log: its flight's), for the timestamps
+    #: that want a date (Foxglove's); None: this machine's.
+    wall_offset_ns: Optional[int] = None

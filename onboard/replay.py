@@ -8,6 +8,13 @@ replies included, so the clock sync is rebuilt too), and the logged frames
 after is the service's own code — :func:`onboard.pipeline.process` on the
 detector thread, the same sinks: Zenoh when asked, a new MCAP log when asked.
 
+The telemetry and status messages follow the log's own time: every
+1/``telemetry_hz`` and 1/``status_hz`` of it from its start, stamped with their
+instant and reading the state there, at any speed — a log of telemetry alone
+(a tlog, a ULog imported without video) replays its telemetry, status and
+ground track. Nothing is dropped for speed: the recorder of a replay waits for
+its writer.
+
 Deterministic: frames are processed one by one in log order, none dropped;
 before a frame, the telemetry that had arrived by its read time is fed; the
 expert and plan come from the plan inputs the flight recorded with the frame
@@ -31,7 +38,19 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, AsyncIterator, Dict, Iterator, List, Mapping, Optional, Sequence, Tuple
+from typing import (
+    IO,
+    Any,
+    AsyncIterator,
+    Dict,
+    Iterator,
+    List,
+    Mapping,
+    Optional,
+    Sequence,
+    Set,
+    Tuple,
+)
 
 import numpy as np
 from mcap.exceptions import InvalidMagic
@@ -58,6 +77,8 @@ SPEEDS = ("1", "2", "max")
 #: Frames read and decoded ahead of the detector in a replay (the bounded queue between
 #: the log's reader thread and the camera's).
 FRAMES_AHEAD = 4
+#: How often the log's periodic messages look again while the detector plays the log.
+REACH_POLL_S = 0.005
 
 
 @dataclass
@@ -94,6 +115,10 @@ class FlightLog:
     frames: List[LoggedFrame] = field(default_factory=list)
     metadata: Dict[str, Dict[str, str]] = field(default_factory=dict)
     truncated: Optional[str] = None
+    #: The flight's wall clock less its log's clock: the least log_time - publish_time
+    #: (a recorder's first record is a MAVLink packet it logged on arrival; an import's
+    #: are both UTC, or UTC and the time since boot).
+    wall_offset_ns: Optional[int] = None
 
     def images(self) -> Iterator[LoggedFrame]:
         """The frames of :attr:`frames` with their image bytes, in exposure order, read
@@ -130,6 +155,9 @@ def read_log(path: str) -> FlightLog:
             for _, channel, message in bounded_messages(stream):
                 seen_any = True
                 topic = channel.topic
+                offset = message.log_time - message.publish_time
+                if log.wall_offset_ns is None or offset < log.wall_offset_ns:
+                    log.wall_offset_ns = offset
                 if topic == "/mavlink/in":
                     log.mavlink.append((message.publish_time, bytes(message.data)))
                 elif topic == "/camera/image":
@@ -197,12 +225,20 @@ def logged_quaternion(value: Any) -> Optional[Quaternion]:
 
 class LogPlayer:
     """A flight log as the service's sources: its MAVLink as the link, its frames as the
-    camera, each frame's plan inputs and state at exposure as the flight had them.
+    camera, each frame's plan inputs and state at exposure as the flight had them, and its
+    time as the pace of the periodic messages.
 
     Deterministic: the slot is lossless (every frame, in log order); before a frame's
     expert and plan, the telemetry that had arrived by its read time is fed, and the plan
     inputs are those the flight recorded (for logs without them, the state at exposure);
     before georeferencing, the telemetry that had arrived when the flight finished it.
+
+    The log is played by its frames and by its time (:meth:`reach`, for the telemetry
+    and status messages): between frames, and where there are none (a log of telemetry
+    alone), the telemetry is fed up to each periodic message's instant — never past the
+    next frame not yet done, which must see the log as the flight did. At a speed other
+    than "max", frames and messages are due at the log's time over the speed from one
+    start.
     """
 
     def __init__(self, log: FlightLog, config: Config, speed: str) -> None:
@@ -215,8 +251,20 @@ class LogPlayer:
         times += [f.capture_ns for f in log.frames]
         self._start_ns = min(times, default=0)
         self._end_ns = max(times, default=0)
+        self._lock = threading.Lock()
         #: How far the log has been played (see stamp_ns).
         self._reached_ns = self._start_ns
+        #: Frames the detector is done with, or that will never reach it; the first of
+        #: log.frames not among them bounds how far the log's time may feed telemetry.
+        self._over: Set[int] = set()
+        self._next_frame = 0
+        self._wall_started_ns: Optional[int] = None
+        #: Set once the log has been played to its end (the camera then ends the replay).
+        self.played = threading.Event()
+
+    @property
+    def start_ns(self) -> int:
+        return self._start_ns
 
     def stamp_ns(self) -> int:
         """The log's time as far as it has been played: the latest instant the telemetry
@@ -227,7 +275,53 @@ class LogPlayer:
     def feed_until(self, t_ns: int) -> None:
         assert self.feed is not None
         self.feed.until(t_ns)
-        self._reached_ns = max(self._reached_ns, min(t_ns, self._end_ns))
+        with self._lock:
+            self._reached_ns = max(self._reached_ns, min(t_ns, self._end_ns))
+
+    def due_ns(self, t_ns: int) -> Optional[int]:
+        """The monotonic time at which the log's ``t_ns`` is due at this speed (the first
+        call starts the clock); None at the speed "max": at once."""
+        if self.factor is None:
+            return None
+        with self._lock:
+            if self._wall_started_ns is None:
+                self._wall_started_ns = time.monotonic_ns()
+            return self._wall_started_ns + int((t_ns - self._start_ns) / self.factor)
+
+    def over(self, exposure_ns: int) -> None:
+        """A frame of the index is done with: processed, failed, or never to be offered."""
+        with self._lock:
+            self._over.add(exposure_ns)
+            frames = self.log.frames
+            while self._next_frame < len(frames) and frames[self._next_frame].exposure_ns in (
+                self._over
+            ):
+                self._over.discard(frames[self._next_frame].exposure_ns)
+                self._next_frame += 1
+
+    def _frontier_ns(self) -> int:
+        """The capture time of the first frame not yet done with (the log's time may feed
+        telemetry up to it), or past every time once all are."""
+        with self._lock:
+            if self._next_frame < len(self.log.frames):
+                return self.log.frames[self._next_frame].capture_ns
+        return 2**63 - 1
+
+    async def reach(self, t_ns: int) -> bool:
+        if t_ns > self._end_ns:
+            if self.feed is not None:
+                self.feed_until(self._end_ns)
+            self.played.set()
+            return False
+        due = self.due_ns(t_ns)
+        if due is not None:
+            await asyncio.sleep(max(0, due - time.monotonic_ns()) / 1e9)
+        # Up to the next frame not yet done, the detector plays the log (by its frames).
+        while self._frontier_ns() < t_ns and self._reached_ns < t_ns:
+            await asyncio.sleep(REACH_POLL_S)
+        if self._reached_ns < t_ns:
+            self.feed_until(t_ns)
+        return True
 
     def sources(self) -> Sources:
         return Sources(
@@ -237,6 +331,8 @@ class LogPlayer:
             timing=self,
             lossless=True,
             stamp_ns=self.stamp_ns,
+            pace=self,
+            wall_offset_ns=self.log.wall_offset_ns,
         )
 
     @contextlib.asynccontextmanager
@@ -263,10 +359,14 @@ class LogPlayer:
         self.feed_until(max(logged.done_ns, logged.capture_ns))
         return telemetry.state_at(logged.exposure_ns)
 
+    def frame_over(self, frame: Frame) -> None:
+        self.over(frame.t_local_ns)
+
 
 class LogCamera:
     """The log's frames into the (lossless) slot at the flight's pace times ``speed``, or
-    as fast as the detector takes them.
+    as fast as the detector takes them; it ends once the log has been played to its end
+    (:attr:`LogPlayer.played`: a log without frames is its telemetry and status alone).
 
     Two threads: a reader streams the frames from the file and decodes them, at most
     :data:`FRAMES_AHEAD` ahead (a bounded queue: the reader waits when it is full — in a
@@ -323,10 +423,11 @@ class LogCamera:
 
     def _run(self) -> None:
         started = time.thread_time_ns()
-        factor = self.player.factor
-        first: Optional[int] = None
-        wall_started = time.monotonic_ns()
+        player = self.player
+        frames = player.log.frames
         position = 0
+        #: The index's frames before this one that the file did not give are never offered.
+        unread = 0
         try:
             while not self._stop.is_set():
                 try:
@@ -334,15 +435,22 @@ class LogCamera:
                 except queue.Empty:
                     continue
                 if item is None:
-                    self.status.finished = True
+                    for missing in frames[unread:]:
+                        player.over(missing.exposure_ns)
+                    while not self._stop.is_set() and not player.played.wait(0.1):
+                        pass
+                    self.status.finished = player.played.is_set()
                     return
                 logged, image = item
-                first = logged.capture_ns if first is None else first
-                if factor is not None:
-                    due = wall_started + int((logged.capture_ns - first) / factor)
-                    if self._stop.wait(max(0, due - time.monotonic_ns()) / 1e9):
-                        return
+                while unread < len(frames) and frames[unread].exposure_ns < logged.exposure_ns:
+                    player.over(frames[unread].exposure_ns)
+                    unread += 1
+                unread += 1
+                due = player.due_ns(logged.capture_ns)
+                if due is not None and self._stop.wait(max(0, due - time.monotonic_ns()) / 1e9):
+                    return
                 if image is None:
+                    player.over(logged.exposure_ns)
                     self.status.read_failures += 1
                     self.status.last_error = f"frame {logged.index}: not a decodable image"
                     position += 1

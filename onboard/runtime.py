@@ -92,6 +92,7 @@ class DropOldestQueue(Generic[T]):
         self.limit = limit
         self._items: Deque[T] = deque()
         self._ready = asyncio.Event()
+        self._taken = asyncio.Event()
         self.dropped = 0
         self.put_count = 0
 
@@ -107,7 +108,15 @@ class DropOldestQueue(Generic[T]):
         while not self._items:
             self._ready.clear()
             await self._ready.wait()
+        self._taken.set()
         return self._items.popleft()
+
+    async def room(self) -> None:
+        """Return once the queue is at most half full: a producer with no deadline (a
+        replay) waits here instead of having its messages dropped."""
+        while len(self._items) > self.limit // 2:
+            self._taken.clear()
+            await self._taken.wait()
 
     def __len__(self) -> int:
         return len(self._items)

@@ -641,7 +641,7 @@ class CotConfig:
 class ServiceConfig:
     """The service's rhythm and its queues."""
 
-    status_hz: float = setting(1.0, "Hz", "Rate of the status message.", greater_than(0))
+    status_hz: float = setting(1.0, "Hz", "Rate of the status message.", within(0.01, 100))
     telemetry_hz: float = setting(
         10.0, "Hz", "Rate of the telemetry message (the vehicle state the service holds, "
         "its clock sync and the link's health) on Zenoh and in the flight log, where "
@@ -699,7 +699,8 @@ class RecorderConfig:
         within(0, 100_000))
     queue: int = setting(
         512, "", "Records waiting for the writer thread; beyond it new records are dropped "
-        "(counted, in status): logging never slows detection.", within(1, 1_000_000))
+        "(counted, in status): logging never slows detection. A replay, with no deadline, "
+        "waits for the writer instead.", within(1, 1_000_000))
     rotate_mb: float = setting(
         1024.0, "MB", "Start a new file after this size; 0: never.", at_least(0))
     rotate_s: float = setting(

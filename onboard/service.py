@@ -18,7 +18,10 @@ in one :class:`~onboard.runtime.TaskGroup`):
 - ``detection`` — takes each processed frame of the detector thread, counts
   it and queues its ``detections`` and ``tracks`` messages;
 - ``publishing`` — hands every message to every sink;
-- ``status`` — the status message at ``[service] status_hz``.
+- ``status`` — the status message at ``[service] status_hz``;
+- ``vehicle`` — the telemetry message at ``[service] telemetry_hz``; for a
+  source with its own time (a replay: the log's), ``log time`` instead makes
+  both periodic messages on that time, as the log is played.
 
 Queues: frames keep the latest (drops counted), or, for a log, wait for the
 detector; messages to the sinks are a bounded drop-oldest queue (drops
@@ -53,7 +56,7 @@ from onboard.core.telemetry import Telemetry
 from onboard.core.tracker import Assign
 from onboard.engines import missing_engines, warm_up_and_record
 from onboard.pipeline import Experts, Georeferencer, Tracking, process
-from onboard.ports import Camera, Link, PlanInputs, ProcessedFrame, Sink, Sources
+from onboard.ports import Camera, FrameTiming, Link, Pace, PlanInputs, ProcessedFrame, Sink, Sources
 from onboard.runtime import CpuMeter, DropOldestQueue, LatestFrameSlot, SharedTelemetry, TaskGroup
 from onboard.types import Frame, VehicleState
 
@@ -121,6 +124,9 @@ class LiveTiming:
         while telemetry.lags(frame.t_local_ns) and self.clock_ns() < deadline_ns:
             time.sleep(TELEMETRY_POLL_S)
         return telemetry.state_at(frame.t_local_ns)
+
+    def frame_over(self, frame: Frame) -> None:
+        return None
 
 
 class Service:
@@ -207,7 +213,7 @@ class Service:
     def _process(self, frame: Frame) -> ProcessedFrame:
         """:func:`~onboard.pipeline.process`, with the plan inputs and the state at the
         exposure as the sources time them (a log), or as a live frame's are."""
-        timing = self.sources.timing or self._live
+        timing = self._timing
         telemetry = self.telemetry
         return process(
             frame,
@@ -218,6 +224,10 @@ class Service:
             self.clock_ns,
             self.tracking,
         )
+
+    @property
+    def _timing(self) -> FrameTiming:
+        return self.sources.timing or self._live
 
     def _detector_thread(self, loop: asyncio.AbstractEventLoop) -> None:
         """Newest frame → :func:`~onboard.pipeline.process` → the event loop, and straight on
@@ -237,6 +247,7 @@ class Service:
                     done = (frame, error)
                 finally:
                     self._busy_since_ns = None
+                    self._timing.frame_over(frame)
                 self._handoffs.acquire()
                 loop.call_soon_threadsafe(self._taken, done)
         finally:
@@ -309,7 +320,8 @@ class Service:
 
     async def _status_task(self) -> None:
         assert self._detection_done is not None
-        period = 1.0 / self.config.service.status_hz
+        # On a source's own time the periodic status comes from _paced_task: only the last here.
+        period = None if self.sources.pace else 1.0 / self.config.service.status_hz
         while True:
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._detection_done.wait(), period)
@@ -343,19 +355,48 @@ class Service:
 
     async def _vehicle_task(self) -> None:
         """The ``telemetry`` message at ``[service] telemetry_hz``."""
-        assert self._link is not None
         period = 1.0 / self.config.service.telemetry_hz
         while True:
-            now = self.stamp_ns()
-            message = telemetry_message(
-                self.config.zenoh.vehicle_id,
-                now,
-                self.telemetry.state_at(now),
-                self.telemetry.clock_estimate(now),
-                self._link.health(),
-            )
-            self._queue.put(("telemetry", message, None))
+            self._put_telemetry(self.stamp_ns())
             await asyncio.sleep(period)
+
+    def _put_telemetry(self, t_ns: int) -> None:
+        """The ``telemetry`` message of the state at ``t_ns``, queued."""
+        assert self._link is not None
+        message = telemetry_message(
+            self.config.zenoh.vehicle_id,
+            t_ns,
+            self.telemetry.state_at(t_ns),
+            self.telemetry.clock_estimate(t_ns),
+            self._link.health(),
+        )
+        self._queue.put(("telemetry", message, None))
+
+    async def _paced_task(self, pace: Pace) -> None:
+        """The periodic messages on a source's own time (a replay: the log's): ``telemetry``
+        every 1/``telemetry_hz`` and ``status`` every 1/``status_hz`` of it from its start,
+        each stamped with its instant and reading the state there, once the source has been
+        played to it. Nothing is dropped for speed: at the speed "max" it waits while the
+        queue to the sinks is over half full. Ends at the source's end."""
+        hz = self.config.service.telemetry_hz
+        telemetry_ns = round(1e9 / hz) if hz > 0 else 0
+        status_ns = round(1e9 / self.config.service.status_hz)
+        next_telemetry = next_status = pace.start_ns
+        while True:
+            t_ns = min(next_status, next_telemetry) if telemetry_ns else next_status
+            if not await pace.reach(t_ns):
+                return
+            started = time.thread_time_ns()
+            if telemetry_ns and t_ns == next_telemetry:
+                self._put_telemetry(t_ns)
+                next_telemetry += telemetry_ns
+            if t_ns == next_status:
+                status = self.status(t_ns)
+                self.report.last_status = status
+                self._queue.put(("status", status, None))
+                next_status += status_ns
+            self.cpu.add("status", time.thread_time_ns() - started)
+            await self._queue.room()
 
     async def _capture_task(self) -> None:
         assert self._camera is not None
@@ -376,8 +417,9 @@ class Service:
     def _sink_status(self) -> Dict[str, Dict[str, Any]]:
         return {s.status_name: s.status() for s in self.sinks if s.status_name is not None}
 
-    def status(self) -> StatusMessage:
-        """The ``status`` message now."""
+    def status(self, stamp_ns: Optional[int] = None) -> StatusMessage:
+        """The ``status`` message now (stamped ``stamp_ns``, and with the state there, when
+        given: a source's own time)."""
         assert self._link is not None
         assert self._camera is not None
         assert self._slot is not None
@@ -385,7 +427,7 @@ class Service:
         # after it, and a stamp later than `now` would make busy_s negative.
         busy_since = self._busy_since_ns
         now = self.clock_ns()
-        stamp = self.stamp_ns()
+        stamp = self.stamp_ns() if stamp_ns is None else stamp_ns
         return status_message(
             ServiceSnapshot(
                 vehicle_id=self.config.zenoh.vehicle_id,
@@ -444,7 +486,10 @@ class Service:
                         group.create_task(self._telemetry_task(), "telemetry"),
                         group.create_task(self._capture_task(), "capture"),
                     ]
-                    if self.config.service.telemetry_hz > 0:
+                    if self.sources.pace is not None:
+                        paced = self._paced_task(self.sources.pace)
+                        watchers.append(group.create_task(paced, "log time"))
+                    elif self.config.service.telemetry_hz > 0:
                         watchers.append(group.create_task(self._vehicle_task(), "vehicle"))
                     detection = group.create_task(self._detection_task(), "detection")
                     group.create_task(self._publishing_task(), "publishing")

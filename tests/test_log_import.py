@@ -27,6 +27,7 @@ import pytest
 
 from onboard.config import default_config
 from onboard.logs import kind_of, read_summary
+from onboard.replay import read_log
 from onboard.sim.autopilot import SimOptions, run_in_thread
 from onboard.sim.camera import SyntheticCamera
 from onboard.sim.scene import Scene
@@ -161,6 +162,53 @@ def test_a_tlog_and_its_video_import_and_replay(flight: Flight, tmp_path: Path) 
         assert message["expert"]["name"] == "bev", message["expert"]
         _assert_altitude_of(message["vehicle"], truth)
     assert sum(len(m["detections"]) for m in messages) > 0
+
+
+def test_a_tlog_alone_replays_its_telemetry_status_and_ground_track_at_any_speed(
+    flight: Flight, tmp_path: Path
+) -> None:
+    """A log without frames (a tlog imported without video) replays: its telemetry every
+    0.1 s and its status every second of the log's own time, each with the state there
+    (the autopilot's altitude), the vehicle's ground track, and the same messages at the
+    speed 2 as at "max" (the log's time, not the machine's)."""
+    imported = tmp_path / "flight.mcap"
+    tlog = flight.write_tlog(tmp_path / "flight.tlog")
+    done = run_onboard("log", "import", str(tlog), str(imported))
+    assert done.returncode == 0, done.stderr
+    replays = {}
+    for speed in ("max", "2"):
+        out = tmp_path / f"replay-{speed}.mcap"
+        done = run_onboard("replay", str(imported), "--out", str(out), "--speed", speed)
+        assert done.returncode == 0, done.stderr
+        assert "0 frames (telemetry and status only)" in done.stdout
+        replays[speed] = out
+        assert_second_reader_passes(out)
+    telemetry = _channel(replays["max"], "/onboard/telemetry")
+    stamps = [m["t_local_ns"] for m in telemetry]
+    packets = [t_ns for t_ns, _ in read_log(str(imported)).mavlink]
+    # One every 0.1 s of the log's time from its first packet to its last.
+    assert stamps[0] == packets[0]
+    assert all(b - a == 100_000_000 for a, b in zip(stamps, stamps[1:]))
+    assert stamps[-1] <= packets[-1] < stamps[-1] + 100_000_000
+    with_altitude = [m["vehicle"] for m in telemetry if m["vehicle"]["altitude_agl_m"]]
+    assert len(with_altitude) >= len(telemetry) - 10  # but for the first moments
+    for vehicle in with_altitude[::5]:
+        _assert_altitude_of(vehicle, _truth_of_time(flight, vehicle["t_local_ns"] / 1e9))
+    span_s = (packets[-1] - packets[0]) / 1e9
+    status = _channel(replays["max"], "/onboard/status")
+    assert len(status) >= int(span_s)
+    assert all(s["frames"]["processed"] == 0 for s in status)
+    track = _channel(replays["max"], "/vehicle/track")
+    assert len(track) == len([m for m in telemetry if m["vehicle"]["lat_deg"] is not None])
+    assert len(track) >= len(telemetry) - 10
+    assert _channel(replays["2"], "/onboard/telemetry") == telemetry
+    assert _channel(replays["2"], "/vehicle/track") == track
+
+
+def _truth_of_time(flight: Flight, t_s: float) -> Any:
+    """The true state of the frame nearest a UNIX time of the flight (frames at 4 Hz: the
+    state within an eighth of a second)."""
+    return min(flight.frames, key=lambda f: abs(f[0] - t_s))[1]
 
 
 def _assert_altitude_of(vehicle: Dict[str, Any], truth: Any) -> None:

@@ -10,7 +10,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
-from typing import List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import pytest
 
@@ -98,6 +98,30 @@ def test_each_shared_log_imports_from_the_command_line(name: str, tmp_path: Path
     if name.endswith(".BIN"):
         assert "cut short" in written["cut_short"]
     assert_second_reader_passes(out)
+    # A log without frames replays: its telemetry every 0.1 s of its time, with the
+    # height the import found wherever the import found one.
+    replayed = tmp_path / "replayed.mcap"
+    done = _users_onboard("replay", str(out), "--out", str(replayed))
+    assert done.returncode == 0, done.stderr
+    assert "0 frames (telemetry and status only)" in done.stdout
+    assert_second_reader_passes(replayed)
+    imported = _heights(out)
+    heights = _heights(replayed)
+    assert len(heights) == pytest.approx(len(imported), abs=1)
+    assert all(b - a == 100_000_000 for a, b in zip(heights, list(heights)[1:]))
+    with_height = [t for t, h in heights.items() if h is not None]
+    assert len(with_height) >= int(0.9 * sum(h is not None for h in imported.values()))
+
+
+def _heights(path: Path) -> Dict[int, Optional[float]]:
+    """The height above ground of each telemetry message of a log, by its time."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as stream:
+        messages = make_reader(stream).iter_messages(topics=["/onboard/telemetry"])
+        return {
+            m.publish_time: json.loads(m.data)["vehicle"]["altitude_agl_m"] for _, _, m in messages
+        }
 
 
 def test_the_shared_logs_heights_hold_and_are_the_table_in_the_results() -> None:

@@ -8,8 +8,9 @@ run with this checkout's environment (its dependencies must be the same). The me
 compared are those a replay makes from the log alone — detections, tracks, the state of
 each frame, the image annotations, the positions and the map layer — in full, but for
 what the machine's clock decides: the latencies (``latency_ms``) and Foxglove's
-timestamps (the wall clock when the replay started, plus the log's time). ``status`` and
-``telemetry`` come at wall-clock rates and are not compared. Prints what agreed, or the
+timestamps (the flight's wall clock now; the replay's, in revisions before). ``status``
+and ``telemetry`` come on the log's time but read the link's counters as far as it has
+been played, and are not compared. Prints what agreed, or the
 first difference on each channel; exit 1 when they differ.
 
 Replaying a log recorded with ``[recorder] image_format = "png"`` compares the

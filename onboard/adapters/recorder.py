@@ -18,6 +18,7 @@ topic                      schema                        what
 ``/camera/image``          ``foxglove.CompressedImage``  frames as JPEG (every ``frame_every``-th)
 ``/camera/annotations``    ``foxglove.ImageAnnotations``  the boxes, on the image's timestamp
 ``/vehicle/fix``           ``foxglove.LocationFix``      the vehicle at each frame
+``/vehicle/track``         ``foxglove.LocationFix``      the vehicle at each telemetry message
 ``/detections/fixes``      ``foxglove.LocationFixes``    each frame's georeferenced detections
 ``/tracks/geojson``        ``foxglove.GeoJSON``          the confirmed tracks, labelled, on the map
 =========================  ============================  =====================
@@ -82,6 +83,9 @@ MAVLINK_CHANNEL = {
     "decoded_on": "/onboard/telemetry, /onboard/frame_state",
 }
 _END = ("end",)
+#: A waiting recorder's caller waits at most this long for room (a writer this far behind
+#: has stalled: the record is dropped and counted as any other).
+WAIT_S = 10.0
 
 
 def _compression(name: str) -> Any:
@@ -104,17 +108,27 @@ class FlightRecorder(Sink):
         on_file: Optional[Callable[[str], None]] = None,
         clock_ns: Callable[[], int] = time.monotonic_ns,
         path: Optional[str] = None,
+        wait: bool = False,
+        wall_offset_ns: Optional[int] = None,
     ) -> None:
         """``path``: write exactly this one file (no rotation), else files named
-        ``<name>-<UTC time>-<n>.mcap`` in ``config.directory``."""
+        ``<name>-<UTC time>-<n>.mcap`` in ``config.directory``. ``wait``: when the queue
+        is full, the caller waits for the writer (up to WAIT_S) instead of the record
+        being dropped — for a source with no deadline, a replay. ``wall_offset_ns``: the
+        wall clock less the source's clock, for the Foxglove timestamps (a replay: its
+        flight's, so that a replayed log's map and images are on the flight's day);
+        None: this machine's, now."""
         self.config = config
         self.path = path
         self.metadata = metadata
         self.name = name
         self.on_file = on_file
         self.clock_ns = clock_ns
+        self.wait = wait
         # Wall clock = monotonic + this, measured once: the log's timeline.
         self._wall_offset_ns = time.time_ns() - time.monotonic_ns()
+        #: Foxglove's timestamps: the source's time plus this (in the metadata, for replays).
+        self._stamp_offset_ns = self._wall_offset_ns if wall_offset_ns is None else wall_offset_ns
         # (kind, ...) records; queue.Queue[...] is 3.9+ syntax.
         self._queue: Any = queue.Queue(config.queue)
         self._thread: Optional[threading.Thread] = None
@@ -140,7 +154,10 @@ class FlightRecorder(Sink):
 
     def _enqueue(self, kind: str, item: Tuple[Any, ...]) -> None:
         try:
-            self._queue.put_nowait(item)
+            if self.wait:
+                self._queue.put(item, timeout=WAIT_S)
+            else:
+                self._queue.put_nowait(item)
         except queue.Full:
             self.dropped[kind] = self.dropped.get(kind, 0) + 1
 
@@ -153,6 +170,8 @@ class FlightRecorder(Sink):
         )
         now = self.clock_ns()
         self._enqueue(topic, ("json", f"/onboard/{topic}", about_ns or now, data, now))
+        if topic == "telemetry":
+            self._enqueue("track", ("track", message, now))
 
     def frame(self, processed: ProcessedFrame) -> None:
         self._enqueue("frames", ("frame", processed, self.clock_ns()))
@@ -219,7 +238,9 @@ class FlightRecorder(Sink):
         )
         self._writer.start(profile="", library="onboard-detector")
         self._book = ChannelBook(self._writer)
-        self._writer.add_metadata("onboard", self.metadata)
+        self._writer.add_metadata(
+            "onboard", {**self.metadata, "wall_offset_ns": str(self._stamp_offset_ns)}
+        )
         self._file_started_ns = self.clock_ns()
         self.files.append(str(path))
         if self.on_file is not None:
@@ -260,7 +281,7 @@ class FlightRecorder(Sink):
     def _frame(self, processed: ProcessedFrame, handed_ns: int) -> None:
         frame, state, result = processed.frame, processed.state, processed.result
         t_ns = frame.t_local_ns
-        wall_ns = t_ns + self._wall_offset_ns
+        wall_ns = t_ns + self._stamp_offset_ns
 
         def write(topic: str, record: Mapping[str, Any], schema: str) -> None:
             self._json(topic, t_ns, handed_ns, record, schema)
@@ -342,6 +363,25 @@ class FlightRecorder(Sink):
             self._write(topic, about_ns, handed_ns, data, SCHEMAS.get(name, name))
         elif kind == "frame":
             self._frame(item[1], item[2])
+        elif kind == "track":
+            self._track(item[1], item[2])
+
+    def _track(self, telemetry: Mapping[str, Any], handed_ns: int) -> None:
+        """The vehicle's ground track: its position in every telemetry message that has one
+        (a log of telemetry alone, without frames, has a track on the map too)."""
+        vehicle = telemetry["vehicle"]
+        if vehicle["lat_deg"] is None or vehicle["lon_deg"] is None:
+            return
+        t_ns = telemetry["t_local_ns"]
+        fix = foxglove.location_fix(
+            t_ns + self._stamp_offset_ns,
+            "vehicle",
+            vehicle["lat_deg"],
+            vehicle["lon_deg"],
+            vehicle["altitude_amsl_m"],
+            None,
+        )
+        self._json("/vehicle/track", t_ns, handed_ns, fix, "foxglove.LocationFix")
 
     def _run(self) -> None:
         flush_ns = int(self.config.flush_s * 1e9)

@@ -9,7 +9,6 @@ import sys
 from typing import IO
 
 from onboard.commands.common import config_flag, json_flag, load, new_output_file
-from onboard.errors import OnboardError
 
 NAME = "replay"
 HELP = "a flight log through the same pipeline (software in the loop)"
@@ -56,11 +55,10 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
             "replaying what can be read",
             file=sys.stderr,
         )
-    if not log.frames:
-        raise OnboardError(f"{args.log}: no frames to replay (/camera/image is empty)")
     print(
-        f"onboard replay: {args.log}: {len(log.frames)} frames, {len(log.mavlink)} MAVLink "
-        f"packets; {name}; speed {args.speed}"
+        f"onboard replay: {args.log}: {len(log.frames)} frames"
+        + ("" if log.frames else " (telemetry and status only)")
+        + f", {len(log.mavlink)} MAVLink packets; {name}; speed {args.speed}"
         + (f"; publishing as onboard/{config.zenoh.vehicle_id}/" if args.publish else "")
         + (f"; writing {args.out}" if args.out else ""),
         file=out,
@@ -74,7 +72,8 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     print(
         f"replayed {report.frames_processed} frames in {report.wall_s:.1f} s ({fps:.2f} fps): "
         f"{report.detections} detections; experts {experts}; MAVLink {done.mavlink_messages} "
-        f"messages, {done.mavlink_bad} bad",
+        f"messages, {done.mavlink_bad} bad; published "
+        + ", ".join(f"{topic} {n}" for topic, n in sorted(report.published.items())),
         file=out,
     )
     if args.json:

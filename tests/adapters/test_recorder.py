@@ -29,6 +29,7 @@ FOXGLOVE = {
     "/camera/image": "foxglove.CompressedImage",
     "/camera/annotations": "foxglove.ImageAnnotations",
     "/vehicle/fix": "foxglove.LocationFix",
+    "/vehicle/track": "foxglove.LocationFix",
     "/detections/fixes": "foxglove.LocationFixes",
     "/onboard/detections": "onboard.detections/1",
     "/onboard/status": "onboard.status/1",
