@@ -472,6 +472,19 @@ class CpuLoad:
             process.wait()
 
 
+#: Where the check's Pythons keep their compiled bytecode (ignored by git).
+BYTECODE_CACHE = ROOT / ".cache" / "pycache"
+
+
+def keep_bytecode() -> None:
+    """The steps' Pythons keep compiled bytecode, in one ignored folder, even where the
+    shell says not to write it (PYTHONDONTWRITEBYTECODE): the suite starts ``onboard``
+    hundreds of times, and without the cache each start compiles pymavlink's dialect and
+    the rest again — 1.8 s of a 3.1 s replay of a short log, minutes of the check."""
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+    os.environ.setdefault("PYTHONPYCACHEPREFIX", str(BYTECODE_CACHE))
+
+
 def cmd_check(under_load: bool = False) -> int:
     if under_load:
         with CpuLoad():
@@ -507,6 +520,7 @@ def _check(under_load: bool) -> int:
     except DevError as error:
         mcap_check_problem = str(error)
     setup_s = time.monotonic() - started
+    keep_bytecode()
     lint_targets = ["onboard", "tools", "tests"]
     quick: List[Tuple[str, List[str]]] = [
         ("ruff check (py38 rules)", [default_python, "-m", "ruff", "check", "."]),

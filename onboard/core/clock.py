@@ -33,6 +33,7 @@ Pure: every time is an argument, in integer nanoseconds.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from dataclasses import dataclass
 from typing import Deque, List, Optional, Tuple
@@ -136,6 +137,8 @@ class ClockSync:
         # each would cost more than the rest of the telemetry together.
         self._timesync_estimate: Optional[ClockEstimate] = None
         self._arrival_estimate: Optional[ClockEstimate] = None
+        #: The local time of the arrival estimate's last fit (refitted ARRIVAL_REFIT_NS after).
+        self._arrival_fitted_ns = 0
 
     # -- samples -----------------------------------------------------------
 
@@ -184,12 +187,24 @@ class ClockSync:
         self._arrivals.append(sample)
         self._trim(self._arrivals, arrival_local_ns)
         cached = self._arrival_estimate
-        # A faster message lowers the envelope at once; otherwise refit at 5 Hz.
-        if cached is not None and (
-            sample.offset_ns < cached.offset_at(arrival_local_ns)
-            or arrival_local_ns - cached.reference_local_ns > ARRIVAL_REFIT_NS
-        ):
-            self._arrival_estimate = None
+        if cached is None:
+            return
+        if arrival_local_ns - self._arrival_fitted_ns > ARRIVAL_REFIT_NS:
+            self._arrival_estimate = None  # the line refitted at 5 Hz
+            return
+        above = cached.offset_at(arrival_local_ns) - sample.offset_ns
+        if above > 0:
+            # A faster message lowers the envelope at once: the offset is its own, on the
+            # fitted drift — what a refit makes of it but for the drift, without going over
+            # the whole window for every such message (a replay of a jittery tlog refitted
+            # 35 times a second: 19 of its 25 s of CPU).
+            self._arrival_estimate = dataclasses.replace(
+                cached,
+                offset_ns=sample.offset_ns,
+                reference_local_ns=arrival_local_ns,
+                best_rtt_ns=cached.best_rtt_ns + above,
+                samples=len(self._arrivals),
+            )
 
     def _trim(self, samples: Deque[_Sample], now_ns: int) -> None:
         while samples and samples[0].local_ns < now_ns - self._window_ns:
@@ -212,6 +227,7 @@ class ClockSync:
         if self._arrivals:
             if self._arrival_estimate is None:
                 self._arrival_estimate = self._from_arrivals()
+                self._arrival_fitted_ns = self._arrival_estimate.reference_local_ns
             return self._arrival_estimate
         return None
 
