@@ -111,6 +111,36 @@ def test_message_times_are_the_fallback_and_keep_to_the_fastest_message() -> Non
     assert 3 * MS <= estimate.offset_at(t) - offset < 5 * MS
 
 
+def test_a_faster_message_lowers_the_offset_at_once_as_a_refit_would() -> None:
+    """Between the 5 Hz refits, a message below the envelope sets the offset on the
+    fitted drift: its own offset, the estimate a fresh fit of the same samples gives."""
+    rng = random.Random(2)
+    offset = 77 * S
+    t = 100 * S
+    clock = ClockSync()
+    lowered = 0
+    for i in range(1500):  # 45 s: a drift (20 ppm) is fitted too
+        t += 30 * MS
+        # A lucky fast packet now and then, among slow ones.
+        latency = 1 * MS if i % 97 == 0 else 5 * MS + rng.randint(0, 40 * MS)
+        remote, arrival = t - offset + (t - 100 * S) // 50_000, t + latency
+        before = clock.estimate(arrival)
+        clock.add_message_time(remote, arrival)
+        cached = clock.estimate(arrival)  # asked after every message, as telemetry does
+        assert cached is not None
+        if before is None or arrival - remote >= before.offset_at(arrival):
+            continue
+        lowered += 1
+        assert cached.offset_at(arrival) == arrival - remote
+        refitted = ClockSync()
+        for sample in list(clock._arrivals):
+            refitted.add_message_time(sample.local_ns - sample.offset_ns, sample.local_ns)
+        expected = refitted.estimate(arrival)
+        assert expected is not None
+        assert cached.offset_at(arrival) == expected.offset_at(arrival)
+    assert lowered >= 5
+
+
 def test_timesync_is_preferred_while_fresh() -> None:
     clock = ClockSync(timesync_stale_ns=5 * S)
     clock.add_message_time(1 * S, 101 * S + 20 * MS)
