@@ -209,3 +209,5 @@ class Sources:
     #: The wall clock less the source's clock (a log: its flight's), for the timestamps
     #: that want a date (Foxglove's); None: this machine's.
     wall_offset_ns: Optional[int] = None
+    #: What the status calls the camera (None: ``[capture] source``; a replay: "replay").
+    camera_name: Optional[str] = None

@@ -333,6 +333,7 @@ class LogPlayer:
             stamp_ns=self.stamp_ns,
             pace=self,
             wall_offset_ns=self.log.wall_offset_ns,
+            camera_name="replay",
         )
 
     @contextlib.asynccontextmanager

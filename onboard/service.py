@@ -436,7 +436,7 @@ class Service:
                 stopping=self.stopping,
                 busy_s=None if busy_since is None else (now - busy_since) / 1e9,
                 link=self._link.health(),
-                camera_source=self.config.capture.source,
+                camera_source=self.sources.camera_name or self.config.capture.source,
                 camera=self._camera.status,
                 state=self.telemetry.state_at(stamp),
                 window=self.stats.summary(now, self.started_ns),

@@ -197,7 +197,7 @@ def test_a_tlog_alone_replays_its_telemetry_status_and_ground_track_at_any_speed
     span_s = (packets[-1] - packets[0]) / 1e9
     status = _channel(replays["max"], "/onboard/status")
     assert len(status) >= int(span_s)
-    assert all(s["frames"]["processed"] == 0 for s in status)
+    assert all(s["frames"]["processed"] == 0 and s["camera"]["source"] == "replay" for s in status)
     track = _channel(replays["max"], "/vehicle/track")
     assert len(track) == len([m for m in telemetry if m["vehicle"]["lat_deg"] is not None])
     assert len(track) >= len(telemetry) - 10

@@ -448,6 +448,11 @@ class FlakyCamera:
 
 def test_a_vanishing_camera_and_a_rebooting_autopilot_are_survived_and_reported() -> None:
     config = loopback_config(rate_hz=4.0, reopen_initial_s=0.3, reopen_max_s=0.6)
+    # The camera is away for about 0.9 s (two failed opens, 0.3 and 0.6 s apart): a status
+    # at 10 Hz sees it; at 1 Hz one loaded run had none inside the window.
+    config = dataclasses.replace(
+        config, service=dataclasses.replace(config.service, status_hz=10.0)
+    )
     keep = KeepSink()
     run = build_sim(
         config,
