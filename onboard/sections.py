@@ -155,9 +155,9 @@ class TelemetryConfig:
     autopilot."""
 
     backend: str = setting(
-        "pymavlink", "", '"pymavlink" (complete: timesync, every altitude source, link '
-        'health) or "mavsdk" (the MAVSDK library; see docs/telemetry.md for what it cannot '
-        'give).', one_of(BACKENDS))
+        "pymavlink", "", '"pymavlink" or "mavsdk" (the MAVSDK library decodes what the '
+        "pymavlink link's connection and checks let in: lock, pinning and signing alike; "
+        'see docs/telemetry.md).', one_of(BACKENDS))
     connection: str = setting(
         "udpin:127.0.0.1:14550", "", "pymavlink connection string: udpin:HOST:PORT, "
         "udpout:HOST:PORT, tcp:HOST:PORT, or a serial port with its baud rate such as "

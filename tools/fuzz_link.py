@@ -32,11 +32,12 @@ import time
 from dataclasses import replace
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
-from onboard.adapters.mavlink_link import MavlinkLink
 from onboard.adapters.pymavlink_import import mavutil
 from onboard.adapters.sockets import free_port
+from onboard.adapters.telemetry_source import open_link
 from onboard.config import default_config
 from onboard.core.telemetry import Telemetry
+from onboard.sections import BACKENDS
 from onboard.types import VehicleState
 
 HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e30, -1e30, 3.4e38, 0.0, -5.0, 1e9)
@@ -80,11 +81,13 @@ def _hostile(mav: Any, rng: random.Random, name: str) -> bytes:
     return bytes(getattr(mav, f"{name}_encode")(*args).pack(mav))
 
 
-def campaign(frames: int, seed: int) -> Dict[str, Any]:
+def campaign(frames: int, seed: int, backend: str = "pymavlink") -> Dict[str, Any]:
     """Run the campaign; every figure of it."""
     rng = random.Random(seed)
     port = _free_udp_port()
-    config = replace(default_config().telemetry, connection=f"udpin:127.0.0.1:{port}")
+    config = replace(
+        default_config().telemetry, backend=backend, connection=f"udpin:127.0.0.1:{port}"
+    )
     telemetry = Telemetry(config, default_config().camera)
     sent: Dict[str, int] = {}
     worst: Dict[str, float] = {"altitude_agl_m": 0.0, "altitude_relative_m": 0.0}
@@ -156,7 +159,7 @@ def campaign(frames: int, seed: int) -> Dict[str, Any]:
                 escaped.append(f"attitude {state.attitude!r}")
 
     async def main() -> Dict[str, Any]:
-        async with MavlinkLink(config, telemetry) as link:
+        async with open_link(config, telemetry) as link:
             thread = threading.Thread(target=attack, daemon=True)
             started = time.monotonic()
             thread.start()
@@ -168,6 +171,7 @@ def campaign(frames: int, seed: int) -> Dict[str, Any]:
             thread.join(5)
             health = link.health()
             return {
+                "backend": backend,
                 "frames": frames,
                 "seconds": time.monotonic() - started,
                 "sent": dict(sorted(sent.items())),
@@ -211,7 +215,7 @@ def _run_scenario(
     done = threading.Event()
 
     async def main() -> Dict[str, Any]:
-        async with MavlinkLink(config, telemetry) as link:
+        async with open_link(config, telemetry) as link:
             thread = threading.Thread(target=send, args=(port, done, sent), daemon=True)
             thread.start()
             stop = time.monotonic() + seconds
@@ -277,7 +281,9 @@ def _sockets(count: int) -> List[socket.socket]:
 SCENARIOS = ("flood", "poison", "teleport")
 
 
-def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict[str, Any]]:
+def scenarios(
+    seconds: float, only: Sequence[str] = SCENARIOS, backend: str = "pymavlink"
+) -> Dict[str, Dict[str, Any]]:
     """The attacks of issue 34, each through its own real link for ``seconds``:
 
     - **flood**: a spoofer with the autopilot's ids on another port floods ten times the
@@ -316,7 +322,9 @@ def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict
             spoofed.append(state.altitude_relative_m)
 
     if "flood" in only:
-        found["flood"] = _run_scenario(seconds, flood, watch_spoofed, relock_after_s=30.0)
+        found["flood"] = _run_scenario(
+            seconds, flood, watch_spoofed, relock_after_s=30.0, backend=backend
+        )
         found["flood"]["spoofed_values_in_state"] = sum(
             1 for v in spoofed if abs(v - SPOOFED_RELATIVE_M) < 1.0
         )
@@ -349,7 +357,9 @@ def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict
 
     if "poison" in only:
         key = SCENARIO_KEY.hex()
-        found["poison"] = _run_scenario(seconds, poison, watch_believed, signing_key=key)
+        found["poison"] = _run_scenario(
+            seconds, poison, watch_believed, signing_key=key, backend=backend
+        )
         found["poison"]["autopilot_values_in_state"] = len(believed)
 
     strays: List[float] = []
@@ -374,7 +384,7 @@ def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict
             strays.append(math.hypot(north, east))
 
     if "teleport" in only:
-        found["teleport"] = _run_scenario(seconds, teleport, watch_position)
+        found["teleport"] = _run_scenario(seconds, teleport, watch_position, backend=backend)
         found["teleport"]["positions_sampled"] = len(strays)
         found["teleport"]["positions_off_by_100_m"] = sum(1 for d in strays if d > 100.0)
     return found
@@ -383,7 +393,8 @@ def scenarios(seconds: float, only: Sequence[str] = SCENARIOS) -> Dict[str, Dict
 def report(figures: Dict[str, Any]) -> str:
     lines = [
         f"fuzz_link: {figures['frames']} attack frames in {figures['seconds']:.1f} s; "
-        f"link {figures['link']['state']}, locked onto system {figures['link']['system_id']}",
+        f"link {figures['link']['state']}, locked onto system {figures['link']['system_id']} "
+        f"(backend {figures['backend']})",
         "  sent: " + ", ".join(f"{k} {v}" for k, v in figures["sent"].items()),
         f"  link: {figures['link']['messages_accepted']} accepted, "
         f"{figures['link']['bad_frames']} bad frames, {figures['link']['unknown_ids']} unknown "
@@ -443,14 +454,20 @@ def main(argv: Sequence[str], out: Callable[[str], None] = print) -> int:
         help="seconds of each scenario (flood, poison, teleport); 0: none",
     )
     parser.add_argument("--only", nargs="+", choices=SCENARIOS, help="these scenarios only")
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="pymavlink",
+        help="the telemetry backend attacked (MAVSDK decodes what the same checks let in)",
+    )
     args = parser.parse_args(argv)
     if args.frames < 1:
         raise SystemExit(f"fuzz_link: --frames must be >= 1, got {args.frames}")
     if not (math.isfinite(args.scenario_s) and 0 <= args.scenario_s <= 3600):
         raise SystemExit(f"fuzz_link: --scenario-s must be within [0, 3600], got {args.scenario_s}")
-    figures = campaign(args.frames, args.seed)
+    figures = campaign(args.frames, args.seed, args.backend)
     if args.scenario_s:
-        figures["scenarios"] = scenarios(args.scenario_s, args.only or SCENARIOS)
+        figures["scenarios"] = scenarios(args.scenario_s, args.only or SCENARIOS, args.backend)
     failures = scenario_failures(figures.get("scenarios", {}))
     figures["failures"] = failures
     out(json.dumps(figures, indent=1) if args.json else report(figures))

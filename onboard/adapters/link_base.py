@@ -122,8 +122,7 @@ class TelemetryLinkBase:
         raise NotImplementedError
 
     def send(self, messages: Sequence[MavlinkOut]) -> int:
-        """Send messages of our own; a backend without a way to (MAVSDK's Python API has
-        no MAVLink passthrough) counts them as unsent."""
+        """Send messages of our own; a backend without a way to counts them as unsent."""
         self.unsent += len(messages)
         return 0
 

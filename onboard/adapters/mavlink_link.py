@@ -239,13 +239,18 @@ class MavlinkLink(TelemetryLinkBase):
             self._lock(sender, self._heartbeats[sender], event)
         if not self.lock.accepts(sender, address):
             return
-        buf = msg.get_msgbuf()
+        frame = bytes(msg.get_msgbuf())
         for listener in self._raw_listeners:
-            listener(arrival_ns, "in", bytes(buf))
+            listener(arrival_ns, "in", frame)
         recovered = self.stats.note_message(arrival_ns, sender, msg.get_seq(), kind)
-        route(kind, msg, arrival_ns, self.telemetry, self)
+        self._deliver(arrival_ns, kind, msg, frame)
         if self._needs_streams_again(recovered):
             self._request_streams()
+
+    def _deliver(self, arrival_ns: int, kind: str, msg: Any, frame: bytes) -> None:
+        """A message the checks above let through, to what reads it: here the core, through
+        :func:`route` (the MAVSDK backend hands the frame to MAVSDK instead)."""
+        route(kind, msg, arrival_ns, self.telemetry, self)
 
     @staticmethod
     def _is_autopilot(msg: Any) -> bool:

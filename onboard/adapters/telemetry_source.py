@@ -20,14 +20,14 @@ def open_link(
     raw_listeners: Sequence[RawListener] = (),
 ) -> TelemetryLinkBase:
     """The link of ``config.backend`` (not yet entered). ``raw_listeners`` get every MAVLink
-    frame's bytes as it crosses the link (the flight recorder); the MAVSDK backend has no
-    raw bytes to give, and ignores them."""
+    frame's bytes as it crosses the link (the flight recorder), from either backend: the
+    MAVSDK backend reads through the pymavlink link's connection and checks."""
     if config.backend == "mavsdk":
         # Lazy, both: only the configured backend is loaded (MAVSDK's native library adds
         # 3.2 MB of RSS to the service when it reads the autopilot with pymavlink).
         from onboard.adapters.mavsdk_link import MavsdkLink
 
-        return MavsdkLink(config, telemetry)
+        return MavsdkLink(config, telemetry, raw_listeners=raw_listeners)
     from onboard.adapters.mavlink_link import MavlinkLink  # lazy: see above
 
     return MavlinkLink(config, telemetry, raw_listeners=raw_listeners)

@@ -6,11 +6,12 @@ import asyncio
 import socket
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from onboard.adapters.sockets import free_port
 from onboard.config import default_config
 from onboard.core.telemetry import Telemetry
+from onboard.ports import RawListener
 from onboard.sections import CameraConfig
 from onboard.sim.autopilot import SimAutopilot, SimOptions, run_in_thread
 
@@ -41,6 +42,7 @@ def fly(
     probe: Optional[Probe] = None,
     probe_every_s: float = 0.1,
     before_link: Optional[Callable[[SimAutopilot], None]] = None,
+    raw_listeners: Sequence[RawListener] = (),
     **sim: Any,
 ) -> Flown:
     """Start the autopilot, open the link, let it run; returns what was seen."""
@@ -59,7 +61,7 @@ def fly(
     async def run() -> Flown:
         from onboard.adapters.telemetry_source import open_link
 
-        async with open_link(config, telemetry) as link:
+        async with open_link(config, telemetry, raw_listeners) as link:
             flown = Flown(autopilot, telemetry, link, None)
             end = time.monotonic() + seconds
             while time.monotonic() < end:

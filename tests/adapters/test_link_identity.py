@@ -7,12 +7,13 @@ import socket
 import threading
 import time
 from dataclasses import replace
-from typing import Any, Callable, List, Optional, Tuple
+from typing import Any, Callable, List, Optional, Tuple, cast
 
 import pytest
 
 from onboard.adapters.mavlink_link import MavlinkLink, MavlinkLinkError
 from onboard.adapters.pymavlink_import import mavutil
+from onboard.adapters.telemetry_source import open_link
 from onboard.core.telemetry import Telemetry
 from tests.adapters.harness import DEFAULTS, free_udp_port
 from tools import fuzz_link
@@ -21,6 +22,9 @@ from tools.fuzz_link import LAT_E7, LON_E7
 KEY = bytes(range(32))
 WRONG_KEY = bytes(range(1, 33))
 MS = 1_000_000
+#: The attacks below, on both backends: the MAVSDK backend decodes what the same checks
+#: let through.
+BOTH_BACKENDS = pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
 
 
 class Sender:
@@ -82,7 +86,8 @@ def run_link(
     done = threading.Event()
 
     async def main() -> Tuple[MavlinkLink, int]:
-        async with MavlinkLink(config, telemetry) as link:
+        async with open_link(config, telemetry) as opened:
+            link = cast(MavlinkLink, opened)
             thread = threading.Thread(target=scenario, args=(port, done), daemon=True)
             thread.start()
             await asyncio.sleep(seconds)
@@ -109,7 +114,8 @@ def autopilot_stream(sender: Sender, done: threading.Event, relative_m: float = 
         time.sleep(0.05)
 
 
-def test_a_spoofer_neither_keeps_the_autopilot_out_nor_changes_the_state() -> None:
+@BOTH_BACKENDS
+def test_a_spoofer_neither_keeps_the_autopilot_out_nor_changes_the_state(backend: str) -> None:
     seen: List[int] = []
 
     def scenario(port: int, done: threading.Event) -> None:
@@ -137,7 +143,7 @@ def test_a_spoofer_neither_keeps_the_autopilot_out_nor_changes_the_state() -> No
         for sender in (first, component_99, same_ids, stray, autopilot):
             sender.close()
 
-    link, stopped_ns = run_link(3.0, scenario)
+    link, stopped_ns = run_link(3.0, scenario, backend=backend)
     health = link.health()
     assert health.system_id == 1
     assert link.lock.address is not None
@@ -170,7 +176,8 @@ def test_a_port_bound_by_another_process_is_one_line() -> None:
         holder.close()
 
 
-def test_with_a_key_only_frames_signed_with_it_are_believed() -> None:
+@BOTH_BACKENDS
+def test_with_a_key_only_frames_signed_with_it_are_believed(backend: str) -> None:
     def scenario(port: int, done: threading.Event) -> None:
         signed = Sender(port, 1, 1, KEY)
         unsigned = Sender(port, 2, 1)
@@ -184,7 +191,7 @@ def test_with_a_key_only_frames_signed_with_it_are_believed() -> None:
         for sender in (signed, unsigned, wrong):
             sender.close()
 
-    link, stopped_ns = run_link(2.5, scenario, signing_key=KEY.hex())
+    link, stopped_ns = run_link(2.5, scenario, signing_key=KEY.hex(), backend=backend)
     health = link.health()
     assert health.system_id == 1
     state = link.telemetry.state_at(stopped_ns - 100 * MS)
@@ -232,7 +239,10 @@ def poisoned_heartbeats(port: int, link_id: int, count: int = 256) -> None:
         out.close()
 
 
-def test_forged_frames_with_a_far_timestamp_do_not_shut_the_signed_autopilot_out() -> None:
+@BOTH_BACKENDS
+def test_forged_frames_with_a_far_timestamp_do_not_shut_the_signed_autopilot_out(
+    backend: str,
+) -> None:
     heights = [40.0]
 
     def scenario(port: int, done: threading.Event) -> None:
@@ -255,7 +265,7 @@ def test_forged_frames_with_a_far_timestamp_do_not_shut_the_signed_autopilot_out
         done.wait(10)
         autopilot.close()
 
-    link, stopped_ns = run_link(3.0, scenario, signing_key=KEY.hex())
+    link, stopped_ns = run_link(3.0, scenario, signing_key=KEY.hex(), backend=backend)
     health = link.health()
     assert health.system_id == 1
     assert health.state == "ok"
@@ -320,7 +330,10 @@ def spoofer_flood(port: int, done: threading.Event, relative_m: float = 900.0) -
     spoofer.close()
 
 
-def test_a_flooding_spoofer_does_not_take_the_lock_when_the_autopilot_falls_silent() -> None:
+@BOTH_BACKENDS
+def test_a_flooding_spoofer_does_not_take_the_lock_when_the_autopilot_falls_silent(
+    backend: str,
+) -> None:
     autopilot = BoundAutopilot()
 
     def scenario(port: int, done: threading.Event) -> None:
@@ -334,7 +347,7 @@ def test_a_flooding_spoofer_does_not_take_the_lock_when_the_autopilot_falls_sile
         time.sleep(0.5)
         spoofer_flood(port, done)
 
-    link, stopped_ns = run_link(6.5, scenario, relock_after_s=30.0)
+    link, stopped_ns = run_link(6.5, scenario, relock_after_s=30.0, backend=backend)
     autopilot.close()
     health = link.health()
     assert list(health.events) == ["locked onto autopilot 1/1"]  # never re-locked
@@ -346,7 +359,8 @@ def test_a_flooding_spoofer_does_not_take_the_lock_when_the_autopilot_falls_sile
     assert health.kernel_drops is not None  # Linux says how many it dropped (0 here)
 
 
-def test_a_pinned_address_keeps_a_spoofer_that_speaks_first_out() -> None:
+@BOTH_BACKENDS
+def test_a_pinned_address_keeps_a_spoofer_that_speaks_first_out(backend: str) -> None:
     autopilot = BoundAutopilot()
 
     def scenario(port: int, done: threading.Event) -> None:
@@ -354,7 +368,7 @@ def test_a_pinned_address_keeps_a_spoofer_that_speaks_first_out() -> None:
         time.sleep(1.0)  # the spoofer is steady long before the autopilot speaks
         autopilot.stream(port, done, 40.0, lambda t: False)
 
-    link, stopped_ns = run_link(3.0, scenario, autopilot_address=autopilot.address)
+    link, stopped_ns = run_link(3.0, scenario, autopilot_address=autopilot.address, backend=backend)
     autopilot.close()
     assert list(link.health().events) == ["locked onto autopilot 1/1"]
     assert link.lock.address == ("127.0.0.1", int(autopilot.address.split(":")[1]))

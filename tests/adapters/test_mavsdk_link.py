@@ -3,35 +3,14 @@
 from __future__ import annotations
 
 import time
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
-import pytest
-
-from onboard.adapters.mavsdk_link import MavsdkLinkError, mavsdk_url
+from onboard.adapters.pymavlink_import import mavutil
 from onboard.core.telemetry import Telemetry
 from onboard.sim.autopilot import SimAutopilot
 from tests.adapters.harness import fly
 
 MS = 1_000_000
-
-
-@pytest.mark.parametrize(
-    ("pymavlink", "mavsdk"),
-    [
-        ("udpin:127.0.0.1:14601", "udpin://127.0.0.1:14601"),
-        ("udpout:127.0.0.1:14601", "udpout://127.0.0.1:14601"),
-        ("tcp:127.0.0.1:5760", "tcpout://127.0.0.1:5760"),
-        ("/dev/ttyTHS0,921600", "serial:///dev/ttyTHS0:921600"),
-        ("udpin://127.0.0.1:1", "udpin://127.0.0.1:1"),
-    ],
-)
-def test_connection_strings_translate(pymavlink: str, mavsdk: str) -> None:
-    assert mavsdk_url(pymavlink) == mavsdk
-
-
-def test_an_untranslatable_string_is_named() -> None:
-    with pytest.raises(MavsdkLinkError, match="'carrier-pigeon' has no MAVSDK form"):
-        mavsdk_url("carrier-pigeon")
 
 
 def test_mavsdk_gives_the_same_state() -> None:
@@ -61,5 +40,30 @@ def test_mavsdk_gives_the_same_state() -> None:
     assert estimate.source == "timesync"  # ours, through mavlink_direct
     # Streams were asked for: the quaternion is off by default on the sim.
     assert flown.telemetry.counts.get("ATTITUDE_QUATERNION", 0) > 0
-    # What MAVSDK cannot tell: losses and bad frames.
+    # The frames MAVSDK decodes came through the pymavlink link's checks and counts.
     assert flown.health.lost_packets == 0
+    assert flown.link.mavsdk_replaced > 0  # its own heartbeats: the link's go instead
+
+
+def test_mavsdk_reads_through_the_links_connection_raw_frames_and_all() -> None:
+    # MAVSDK has a raw connection: the frames it decodes are the ones the link's checks let
+    # in, which the recorder gets byte for byte, and what it sends leaves as ours.
+    frames: List[Tuple[str, bytes]] = []
+    flown = fly(
+        3.0,
+        backend="mavsdk",
+        start_at_s=5.2,
+        raw_listeners=[lambda t_ns, direction, frame: frames.append((direction, frame))],
+    )
+    parser = mavutil.mavlink.MAVLink(None)
+    names: Dict[str, List[str]] = {"in": [], "out": []}
+    for direction, frame in frames:
+        names[direction] += [m.get_type() for m in parser.parse_buffer(frame) or []]
+    # Each ATTITUDE MAVSDK gave back was a frame let in (the first few, handed over before
+    # MAVSDK knew the system and its subscription began, never come back).
+    given_back = flown.telemetry.counts["ATTITUDE"]
+    assert names["in"].count("ATTITUDE") / 2 < given_back <= names["in"].count("ATTITUDE")
+    assert "HEARTBEAT" in names["out"]
+    assert "TIMESYNC" in names["out"]
+    assert flown.link.mavsdk_sent > 0  # MAVSDK's requests to the system it discovered
+    assert names["out"].count("COMMAND_LONG") >= flown.link.mavsdk_sent

@@ -5,11 +5,16 @@ from __future__ import annotations
 
 from typing import List
 
+import pytest
+
 from tools import fuzz_link
 
 
-def test_hostile_frames_are_refused_or_rejected_and_none_reaches_the_state() -> None:
-    figures = fuzz_link.campaign(frames=2000, seed=3)
+# On both backends: MAVSDK decodes what the same checks let in, and its JSON's nulls (a
+# NaN or an infinity) must meet the same gates ("attitude: not finite").
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_hostile_frames_are_refused_or_rejected_and_none_reaches_the_state(backend: str) -> None:
+    figures = fuzz_link.campaign(frames=2000, seed=3, backend=backend)
     assert figures["escaped"] == []
     link = figures["link"]
     assert link["state"] == "ok"
