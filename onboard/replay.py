@@ -77,8 +77,6 @@ SPEEDS = ("1", "2", "max")
 #: Frames read and decoded ahead of the detector in a replay (the bounded queue between
 #: the log's reader thread and the camera's).
 FRAMES_AHEAD = 4
-#: How often the log's periodic messages look again while the detector plays the log.
-REACH_POLL_S = 0.005
 
 
 @dataclass
@@ -261,6 +259,10 @@ class LogPlayer:
         self._wall_started_ns: Optional[int] = None
         #: Set once the log has been played to its end (the camera then ends the replay).
         self.played = threading.Event()
+        #: Woken (from the detector's thread) when the log has been played further or a
+        #: frame is done with: what :meth:`reach` waits for, on its loop.
+        self._progress: Optional[asyncio.Event] = None
+        self._progress_loop: Optional[asyncio.AbstractEventLoop] = None
 
     @property
     def start_ns(self) -> int:
@@ -277,6 +279,7 @@ class LogPlayer:
         self.feed.until(t_ns)
         with self._lock:
             self._reached_ns = max(self._reached_ns, min(t_ns, self._end_ns))
+        self._wake()
 
     def due_ns(self, t_ns: int) -> Optional[int]:
         """The monotonic time at which the log's ``t_ns`` is due at this speed (the first
@@ -298,6 +301,14 @@ class LogPlayer:
             ):
                 self._over.discard(frames[self._next_frame].exposure_ns)
                 self._next_frame += 1
+        self._wake()
+
+    def _wake(self) -> None:
+        """Wake :meth:`reach` (from any thread) to look again."""
+        loop, progress = self._progress_loop, self._progress
+        if loop is not None and progress is not None:
+            with contextlib.suppress(RuntimeError):  # the loop is closed: nobody waits
+                loop.call_soon_threadsafe(progress.set)
 
     def _frontier_ns(self) -> int:
         """The capture time of the first frame not yet done with (the log's time may feed
@@ -317,8 +328,15 @@ class LogPlayer:
         if due is not None:
             await asyncio.sleep(max(0, due - time.monotonic_ns()) / 1e9)
         # Up to the next frame not yet done, the detector plays the log (by its frames).
+        if self._progress is None:
+            self._progress_loop = asyncio.get_running_loop()
+            self._progress = asyncio.Event()
         while self._frontier_ns() < t_ns and self._reached_ns < t_ns:
-            await asyncio.sleep(REACH_POLL_S)
+            self._progress.clear()
+            # Looked at again after the clear: a wake between the two is not lost.
+            if self._frontier_ns() >= t_ns or self._reached_ns >= t_ns:
+                break
+            await self._progress.wait()
         if self._reached_ns < t_ns:
             self.feed_until(t_ns)
         return True
@@ -398,8 +416,6 @@ class LogCamera:
         loop = asyncio.get_event_loop()
         await loop.run_in_executor(None, self._thread.join, 5.0)
         await loop.run_in_executor(None, self._reader.join, 5.0)
-        if self.player.feed is not None and self.status.finished:
-            self.player.feed_until(2**63 - 1)  # what came after the last frame, for a new log
 
     def _offer(self, item: Optional[Tuple[LoggedFrame, Optional[NDArray[np.uint8]]]]) -> bool:
         """Into the queue, waiting while it is full; False once stopping."""

@@ -328,9 +328,7 @@ class Service:
             started = time.thread_time_ns()
             finished = self._detection_done.is_set()
             self.stopping = self.stopping or finished
-            status = self.status()
-            self.report.last_status = status
-            self._queue.put(("status", status, None))
+            self._put_status(None)
             self.cpu.add("status", time.thread_time_ns() - started)
             if finished:
                 self._queue.put(_END)
@@ -372,6 +370,12 @@ class Service:
         )
         self._queue.put(("telemetry", message, None))
 
+    def _put_status(self, t_ns: Optional[int]) -> None:
+        """The ``status`` message stamped ``t_ns`` (None: now), kept as the last and queued."""
+        status = self.status(t_ns)
+        self.report.last_status = status
+        self._queue.put(("status", status, None))
+
     async def _paced_task(self, pace: Pace) -> None:
         """The periodic messages on a source's own time (a replay: the log's): ``telemetry``
         every 1/``telemetry_hz`` and ``status`` every 1/``status_hz`` of it from its start,
@@ -391,9 +395,7 @@ class Service:
                 self._put_telemetry(t_ns)
                 next_telemetry += telemetry_ns
             if t_ns == next_status:
-                status = self.status(t_ns)
-                self.report.last_status = status
-                self._queue.put(("status", status, None))
+                self._put_status(t_ns)
                 next_status += status_ns
             self.cpu.add("status", time.thread_time_ns() - started)
             await self._queue.room()
