@@ -104,9 +104,14 @@ def tracks_line(message: Dict[str, Any], shown: int = 6) -> str:
         parts.append(f"#{t['track_id']} {t['class']} {where}{speed} {t['age_s']:.1f} s{coast}")
     more = f"; {len(tracks) - shown} more" if len(tracks) > shown else ""
     return (
-        f"[{message.get('vehicle_id')}] tracks after frame {message.get('frame_index')}: "
+        f"[{message.get('vehicle_id')}] tracks {_after(message.get('frame_index'))}: "
         f"{len(tracks)}{': ' if parts else ''}{'; '.join(parts)}{more}"
     )
+
+
+def _after(frame_index: Any) -> str:
+    """What a tracks message follows: a frame, or none (a source without frames)."""
+    return "with no frame" if frame_index is None else f"after frame {frame_index}"
 
 
 def status_line(message: Dict[str, Any]) -> str:

@@ -182,6 +182,12 @@ class Pace(Protocol):
         played)."""
         ...
 
+    @property
+    def frameless(self) -> bool:
+        """The source holds no frame (a log of telemetry alone): the service then says at
+        each status that it tracks nothing, with a tracks message of no frame."""
+        ...
+
 
 @dataclass(frozen=True)
 class Sources:

@@ -268,6 +268,10 @@ class LogPlayer:
     def start_ns(self) -> int:
         return self._start_ns
 
+    @property
+    def frameless(self) -> bool:
+        return not self.log.frames
+
     def stamp_ns(self) -> int:
         """The log's time as far as it has been played: the latest instant the telemetry
         was fed to, within the log's span (status and telemetry are stamped with it and

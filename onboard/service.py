@@ -50,6 +50,7 @@ from onboard.core.messages import (
     encoded,
     status_message,
     telemetry_message,
+    tracks_message,
 )
 from onboard.core.service_stats import FrameStat, StatsWindow
 from onboard.core.telemetry import Telemetry
@@ -376,6 +377,13 @@ class Service:
         self.report.last_status = status
         self._queue.put(("status", status, None))
 
+    def _put_no_frame_tracks(self, t_ns: int) -> None:
+        """The ``tracks`` message of no frame at ``t_ns`` (the tracker's, empty), queued."""
+        message = tracks_message(
+            self.config.zenoh.vehicle_id, None, t_ns, None, self.tracking.state
+        )
+        self._queue.put(("tracks", message, None))
+
     async def _paced_task(self, pace: Pace) -> None:
         """The periodic messages on a source's own time (a replay: the log's): ``telemetry``
         every 1/``telemetry_hz`` and ``status`` every 1/``status_hz`` of it from its start,
@@ -396,6 +404,9 @@ class Service:
                 next_telemetry += telemetry_ns
             if t_ns == next_status:
                 self._put_status(t_ns)
+                if pace.frameless:
+                    # No frame will make a tracks message: one says there are none.
+                    self._put_no_frame_tracks(t_ns)
                 next_status += status_ns
             self.cpu.add("status", time.thread_time_ns() - started)
             await self._queue.room()

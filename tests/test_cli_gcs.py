@@ -6,6 +6,7 @@ import asyncio
 import json
 import subprocess
 import sys
+from typing import Any, Dict
 
 import pytest
 
@@ -152,3 +153,6 @@ def test_a_tracks_line_names_each_track_newest_first() -> None:
         "[uav-3] tracks after frame 9: 2: #12 person in the image only 4.2 s (unseen); "
         "#3 car 48.500000, 9.050000 11.9 m/s 4.2 s"
     )
+    # A replayed log without frames says with each status that nothing is tracked.
+    no_frame: Dict[str, Any] = {"vehicle_id": "uav-3", "frame_index": None, "tracks": []}
+    assert tracks_line(no_frame) == "[uav-3] tracks with no frame: 0"

@@ -33,6 +33,7 @@ from onboard.sim.camera import SyntheticCamera
 from onboard.sim.scene import Scene
 from tests.adapters.harness import free_udp_port
 from tests.helpers import assert_one_line_error, assert_second_reader_passes, run_onboard
+from tests.test_service import validator
 
 START_AT_S = 85.0  # the end of the survey leg: nadir, cars below
 ATTITUDE_ID = 30
@@ -202,11 +203,20 @@ def test_a_tlog_alone_replays_its_telemetry_status_and_ground_track_at_any_speed
     status = _channel(replays["max"], "/onboard/status")
     assert len(status) >= int(span_s)
     assert all(s["frames"]["processed"] == 0 and s["camera"]["source"] == "replay" for s in status)
+    # With each periodic status (not the last, the end's), a tracks message of no frame:
+    # nothing is tracked.
+    tracks = _channel(replays["max"], "/onboard/tracks")
+    assert [m["t_exposure_local_ns"] for m in tracks] == [s["t_local_ns"] for s in status[:-1]]
+    check = validator("tracks")
+    for message in tracks:
+        check.validate(message)
+        assert (message["frame_index"], message["expert"], message["tracks"]) == (None, None, [])
     track = _channel(replays["max"], "/vehicle/track")
     assert len(track) == len([m for m in telemetry if m["vehicle"]["lat_deg"] is not None])
     assert len(track) >= len(telemetry) - 10
     assert _channel(replays["2"], "/onboard/telemetry") == telemetry
     assert _channel(replays["2"], "/vehicle/track") == track
+    assert _channel(replays["2"], "/onboard/tracks") == tracks
 
 
 def _truth_of_time(flight: Flight, t_s: float) -> Any:

@@ -629,13 +629,14 @@ def track_records(tracks: TrackerState, t_ns: int) -> List[TrackRecord]:
 
 
 class TracksMessage(TypedDict):
-    """``onboard.tracks/1``: the confirmed tracks after one frame."""
+    """``onboard.tracks/1``: the confirmed tracks after one frame (or, from a source
+    without frames, at a status instant: ``frame_index`` and ``expert`` None)."""
 
     schema: str
     vehicle_id: str
-    frame_index: int
+    frame_index: Optional[int]
     t_exposure_local_ns: int
-    expert: str
+    expert: Optional[str]
     tentative: int
     ended: int
     remembered: int
@@ -643,10 +644,15 @@ class TracksMessage(TypedDict):
 
 
 def tracks_message(
-    vehicle_id: str, frame_index: int, t_ns: int, expert: str, tracks: TrackerState
+    vehicle_id: str,
+    frame_index: Optional[int],
+    t_ns: int,
+    expert: Optional[str],
+    tracks: TrackerState,
 ) -> TracksMessage:
     """The ``tracks`` message after one frame: every confirmed track (seen in the frame
-    or coasting), the tentative ones counted."""
+    or coasting), the tentative ones counted. Without a frame (``frame_index`` and
+    ``expert`` None: a source that has none), the tracks held at ``t_ns``."""
     records = track_records(tracks, t_ns)
     return {
         "schema": SCHEMAS["tracks"],
