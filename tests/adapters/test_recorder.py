@@ -23,7 +23,7 @@ from onboard.config import default_config
 from onboard.logs import read_summary
 from onboard.sim.flight import build_sim, fly
 from tests.helpers import assert_one_line_error, assert_second_reader_passes, run_onboard
-from tests.test_service import KeepSink, loopback_config, loopback_toml, start_sim
+from tests.test_service import KeepSink, fly_until, loopback_config, loopback_toml, start_sim
 
 FOXGLOVE = {
     "/camera/image": "foxglove.CompressedImage",
@@ -214,13 +214,26 @@ def test_a_full_disk_stops_images_first_and_detections_go_on(tmp_path: Path) -> 
         keep = KeepSink()
         run = build_sim(config, seed=0, start_at_s=85.0, extra_sinks=[keep], zenoh=False)
         run.service.warm_up()
-        report = asyncio.run(fly(run, 6.0))
         recorder = next(s for s in run.service.sinks if isinstance(s, FlightRecorder))
+        detections = keep.messages["detections"]
+        when_full: List[int] = []  # how many detections messages when a status first said full
+
+        def went_on() -> bool:
+            # Until a status said the disk full and ten more frames were processed after it:
+            # a fixed 6 s gave 9 frames in all on a loaded machine (3.8 suite, under load).
+            if not when_full and any(
+                s.get("recorder", {}).get("disk_full") for s in keep.messages["status"]
+            ):
+                when_full.append(len(detections))
+            return bool(when_full) and len(detections) >= when_full[0] + 10
+
+        report = asyncio.run(fly_until(run, went_on))
         status = recorder.status()
         assert status["disk_full"]
         assert "No space left" in status["last_error"]
-        # Detection went on: every processed frame reached the other sinks.
-        assert len(keep.messages["detections"]) == report.frames_processed > 10
+        # Detection went on past the full disk: every processed frame reached the other sinks.
+        assert when_full, "no status said the disk full"
+        assert len(detections) == report.frames_processed >= when_full[0] + 10
         assert any(s.get("recorder", {}).get("disk_full") for s in keep.messages["status"])
         # A full disk is a problem a pilot sees, not a counter (issue 34).
         full = [s for s in keep.messages["status"] if s.get("recorder", {}).get("disk_full")]
