@@ -168,8 +168,10 @@ def test_a_replays_status_and_telemetry_are_on_the_logs_clock_with_its_state(
     assert found["/onboard/telemetry"]
     with_altitude = [m for m in found["/onboard/telemetry"] if m["vehicle"]["altitude_agl_m"]]
     assert len(with_altitude) >= len(found["/onboard/telemetry"]) // 2
-    summary = read_summary(str(out))
-    assert summary.duration_s <= (end - start) / 1e9 + 1.0
+    # The new log spans the flight's (its frames are stamped at their exposures, which a
+    # loaded machine's first frame has seconds before its capture), not the replay's time.
+    summary, flown = read_summary(str(out)), read_summary(str(jpeg_flight))
+    assert summary.duration_s <= flown.duration_s + 1.0
 
 
 def test_two_replays_agree_on_every_message_but_the_clocks(
