@@ -31,6 +31,7 @@ from onboard.adapters.systemd_notify import SystemdNotify
 from onboard.adapters.telemetry_source import open_link
 from onboard.adapters.zenoh_bus import ZenohBus
 from onboard.config import Config
+from onboard.core.camera_protocol import identity_of
 from onboard.core.messages import (
     ModelRecord,
     flight_metadata,
@@ -112,7 +113,8 @@ def build_service(
         sources.describe,
     )
     wired: List[Sink] = []
-    targets = MavlinkTargets(config.targets)
+    camera = identity_of(config.mavlink_camera, config.camera, __version__)
+    targets = MavlinkTargets(config.targets, camera, config.mavlink_camera.component_id)
     if zenoh:
         wired.append(ZenohBus(config.zenoh, info=lambda: info, on_target=targets.select_payload))
     if recording is not None:

@@ -30,6 +30,7 @@ from onboard.sections import (
     DetectorConfig,
     ExpertsConfig,
     GeorefConfig,
+    MavlinkCameraConfig,
     RecorderConfig,
     RouterConfig,
     ServiceConfig,
@@ -59,6 +60,7 @@ __all__ = [
     "DetectorConfig",
     "ExpertsConfig",
     "GeorefConfig",
+    "MavlinkCameraConfig",
     "RecorderConfig",
     "RouterConfig",
     "ServiceConfig",
@@ -97,6 +99,7 @@ class Config:
     recorder: RecorderConfig
     tracker: TrackerConfig
     targets: TargetsConfig
+    mavlink_camera: MavlinkCameraConfig
     cot: CotConfig
     router: RouterConfig
 
@@ -115,6 +118,7 @@ _SECTION_TYPES: Dict[str, Type[Any]] = {
     "recorder": RecorderConfig,
     "tracker": TrackerConfig,
     "targets": TargetsConfig,
+    "mavlink_camera": MavlinkCameraConfig,
     "cot": CotConfig,
     "router": RouterConfig,
 }
@@ -170,6 +174,22 @@ def _telemetry_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, st
             "min_amsl_m",
             f"must be below max_amsl_m ({values['max_amsl_m']:g}), got {values['min_amsl_m']:g}",
         )
+    return None
+
+
+def _mavlink_camera_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
+    stream, uri = values["stream"], values["stream_uri"]
+    if stream == "none":
+        return ("stream_uri", 'is set, but stream is "none"') if uri else None
+    if not uri:
+        return ("stream_uri", f'is needed for stream "{stream}"')
+    if stream in ("rtp-udp", "mpegts-udp"):
+        if not (uri.isascii() and uri.isdigit() and 1 <= int(uri) <= 65535):
+            return ("stream_uri", f"must be the UDP port for stream {stream!r}, got {uri!r}")
+        return None
+    scheme = "rtsp://" if stream == "rtsp" else "tcp://"
+    if not uri.startswith(scheme) or len(uri) == len(scheme) or any(c.isspace() for c in uri):
+        return ("stream_uri", f"must be a {scheme} URL for stream {stream!r}, got {uri!r}")
     return None
 
 
@@ -331,6 +351,7 @@ _CROSS_CHECKS: Dict[str, Tuple[CrossCheck, ...]] = {
     "capture": (_capture_cross_checks,),
     "telemetry": (_telemetry_cross_checks,),
     "tracker": (_tracker_cross_checks,),
+    "mavlink_camera": (_mavlink_camera_cross_checks,),
 }
 
 #: The sections in file order: the fields of Config.

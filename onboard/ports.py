@@ -26,6 +26,7 @@ from typing import (
 )
 
 from onboard.core.boxes import Detections
+from onboard.core.camera_protocol import CommandHandler
 from onboard.core.experts import ExpertChoice
 from onboard.core.georef import GroundPoints
 from onboard.core.ground_plane import GroundView
@@ -126,9 +127,18 @@ class Link(Protocol):
 
     def health(self) -> LinkHealth: ...
 
-    def send(self, messages: Sequence[MavlinkOut]) -> int:
-        """Send these messages from the onboard component; how many went out (a link
-        that cannot send, or has no autopilot yet, sends none)."""
+    def send(self, messages: Sequence[MavlinkOut], component: Optional[int] = None) -> int:
+        """Send these messages from the onboard component, or from ``component`` (one
+        :meth:`serve_component` serves); how many went out (a link that cannot send, or
+        has no autopilot yet, sends none)."""
+        ...
+
+    def serve_component(
+        self, component: int, heartbeat: MavlinkOut, on_command: CommandHandler
+    ) -> None:
+        """Speak for another component of ours too (the MAVLink camera): ``heartbeat``
+        with the link's own, every COMMAND_LONG addressed to it that passes the link's
+        checks to ``on_command``, and its answers sent from it."""
         ...
 
 

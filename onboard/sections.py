@@ -16,6 +16,7 @@ from typing import Optional, Tuple
 
 from onboard.settings import (
     at_least,
+    bytes_at_most,
     each,
     each_value,
     greater_than,
@@ -34,6 +35,7 @@ from onboard.settings import (
     unique_and_some,
     within,
     zenoh_endpoint,
+    zero_or_within,
 )
 from onboard.types import SizeWH
 
@@ -619,6 +621,41 @@ class TargetsConfig:
     camera_device_id: int = setting(
         0, "", "CAMERA_TRACKING_*'s camera_device_id: 0 for this component's own camera, "
         "1-6 for a camera attached to the autopilot.", within(0, 6))
+
+
+@dataclass(frozen=True)
+class MavlinkCameraConfig:
+    """The service as a MAVLink camera (onboard/core/camera_protocol.py): a component of its
+    own, with a HEARTBEAT as MAV_TYPE_CAMERA, that QGroundControl and Mission Planner find
+    by themselves, ask what it is (CAMERA_INFORMATION, with the tracking capabilities) and
+    where its video is (VIDEO_STREAM_INFORMATION), and on whose video the operator draws a
+    rectangle or taps a point to pick the target (MAV_CMD_CAMERA_TRACK_RECTANGLE / POINT).
+    The target's CAMERA_TRACKING_* messages then come from this component: a ground station
+    draws the tracked rectangle only from a camera it knows."""
+
+    component_id: int = setting(
+        100, "", "The camera's component id, 100-105 (MAV_COMP_ID_CAMERA to CAMERA6: what "
+        "ground stations look for; another MAVLink camera of the vehicle on 100 needs "
+        "another). 0: no camera component, and the tracking messages come from the onboard "
+        "component ([telemetry] source_component).", zero_or_within(100, 105))
+    vendor: str = setting(
+        "onboard-detector", "", "CAMERA_INFORMATION's vendor name (at most 32 bytes).",
+        not_empty, bytes_at_most(32))
+    model: str = setting(
+        "onboard", "", "CAMERA_INFORMATION's model name (at most 32 bytes): the name a ground "
+        "station lists the camera by.", not_empty, bytes_at_most(32))
+    stream: str = setting(
+        "none", "", 'The video stream announced by VIDEO_STREAM_INFORMATION: "none", "rtsp", '
+        '"rtp-udp" (H.264/H.265 over RTP, QGroundControl\'s default), "mpegts-udp" or '
+        '"tcp-mpeg".', one_of(("none", "rtsp", "rtp-udp", "mpegts-udp", "tcp-mpeg")))
+    stream_uri: str = setting(
+        "", "", "Where the stream is: rtsp and tcp-mpeg, its URL (rtsp://HOST:PORT/PATH); "
+        "rtp-udp and mpegts-udp, the UDP port the ground station listens on (QGroundControl's "
+        "default is 5600). At most 160 bytes.", bytes_at_most(160))
+    stream_encoding: str = setting(
+        "h264", "", 'The stream\'s encoding: "h264" or "h265".', one_of(("h264", "h265")))
+    stream_rate_hz: float = setting(
+        15.0, "Hz", "The stream's frame rate, as announced.", within(0.1, 240))
 
 
 @dataclass(frozen=True)

@@ -64,6 +64,19 @@ def length_in(lengths: Sequence[int]) -> Check:
     return lambda value: None if len(value) in lengths else f"must have {allowed} values"
 
 
+def zero_or_within(low: float, high: float) -> Check:
+    return lambda value: (
+        None if value == 0 or low <= value <= high else f"must be 0 or within [{low:g}, {high:g}]"
+    )
+
+
+def bytes_at_most(most: int) -> Check:
+    """A string that fits a MAVLink field of ``most`` bytes, in UTF-8."""
+    return lambda value: (
+        None if len(value.encode("utf-8")) <= most else f"must be at most {most} bytes in UTF-8"
+    )
+
+
 def length_at_most(most: int) -> Check:
     return lambda value: None if len(value) <= most else f"must be at most {most} long"
 

@@ -257,6 +257,37 @@ BAD_FILES = [
         "no port within 1-65535",
         id="connection-port-99999",
     ),
+    pytest.param(
+        "[mavlink_camera]\ncomponent_id = 99\n",
+        "onboard.toml: mavlink_camera.component_id must be 0 or within [100, 105], got 99",
+        id="camera-component",
+    ),
+    pytest.param(
+        '[mavlink_camera]\nmodel = "' + "é" * 17 + '"\n',
+        "onboard.toml: mavlink_camera.model must be at most 32 bytes in UTF-8",
+        id="camera-model-bytes",
+    ),
+    pytest.param(
+        '[mavlink_camera]\nstream = "rtsp"\n',
+        'onboard.toml: mavlink_camera.stream_uri is needed for stream "rtsp"',
+        id="camera-stream-without-uri",
+    ),
+    pytest.param(
+        '[mavlink_camera]\nstream = "rtp-udp"\nstream_uri = "udp://0.0.0.0:5600"\n',
+        "onboard.toml: mavlink_camera.stream_uri must be the UDP port for stream 'rtp-udp', "
+        "got 'udp://0.0.0.0:5600'",
+        id="camera-udp-stream-not-a-port",
+    ),
+    pytest.param(
+        '[mavlink_camera]\nstream = "rtsp"\nstream_uri = "http://cam/live"\n',
+        "onboard.toml: mavlink_camera.stream_uri must be a rtsp:// URL for stream 'rtsp'",
+        id="camera-rtsp-stream-not-rtsp",
+    ),
+    pytest.param(
+        '[mavlink_camera]\nstream_uri = "rtsp://cam/live"\n',
+        'onboard.toml: mavlink_camera.stream_uri is set, but stream is "none"',
+        id="camera-uri-without-stream",
+    ),
 ]
 
 

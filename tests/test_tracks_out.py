@@ -27,6 +27,8 @@ from tests.adapters.test_zenoh_bus import ground_station, wait_for
 from tests.test_service import GroundStation, KeepSink, loopback_config, validator
 
 VEHICLES = ("car", "van", "truck")
+#: The tracking messages come from the service's MAVLink camera ([mavlink_camera]).
+CAMERA = 100
 
 needs_mavproxy = pytest.mark.skipif(
     shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) is None,
@@ -200,11 +202,11 @@ def test_the_same_confirmed_tracks_reach_zenoh_mavlink_and_cot(tmp_path: Path) -
                 lambda: (
                     any(
                         m.tracking_status == 1 and m.lat != 0
-                        for m in gcs.of("CAMERA_TRACKING_GEO_STATUS", component=191)
+                        for m in gcs.of("CAMERA_TRACKING_GEO_STATUS", component=CAMERA)
                     )
                     and any(
                         m.tracking_status == 1
-                        for m in gcs.of("CAMERA_TRACKING_IMAGE_STATUS", component=191)
+                        for m in gcs.of("CAMERA_TRACKING_IMAGE_STATUS", component=CAMERA)
                     )
                     and gcs.of("STATUSTEXT", component=191)
                 ),
@@ -282,7 +284,7 @@ def test_the_same_confirmed_tracks_reach_zenoh_mavlink_and_cot(tmp_path: Path) -
             continue  # a track seen as a box only (before the clock was synchronised)
         lat, lon = (float(v) for v in where.split(", "))
         assert any(abs(lat - a) < 1e-5 and abs(lon - b) < 1e-5 for a, b in positions[track_id])
-    geo = gcs.of("CAMERA_TRACKING_GEO_STATUS", component=191)
+    geo = gcs.of("CAMERA_TRACKING_GEO_STATUS", component=CAMERA)
     active = [m for m in geo if m.tracking_status == 1 and m.lat != 0]
     assert active, "no target reached the ground station"
     every_position = [p for track in positions.values() for p in track]
@@ -290,7 +292,7 @@ def test_the_same_confirmed_tracks_reach_zenoh_mavlink_and_cot(tmp_path: Path) -
         assert any(
             abs(m.lat / 1e7 - a) < 2e-7 and abs(m.lon / 1e7 - b) < 2e-7 for a, b in every_position
         )
-    image = gcs.of("CAMERA_TRACKING_IMAGE_STATUS", component=191)
+    image = gcs.of("CAMERA_TRACKING_IMAGE_STATUS", component=CAMERA)
     tracking = [m for m in image if m.tracking_status == 1]
     assert tracking
     assert all(0.0 <= m.point_x <= 1.0 and 0.0 <= m.point_y <= 1.0 for m in tracking)

@@ -12,6 +12,7 @@ import contextlib
 import time
 from typing import Any, Callable, Dict, List, Optional, Protocol, Sequence
 
+from onboard.core.camera_protocol import CommandHandler
 from onboard.core.link_health import LinkHealth, LinkStats
 from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
@@ -121,10 +122,16 @@ class TelemetryLinkBase:
         """Ask for every stream in STREAMS_HZ; may return an awaitable."""
         raise NotImplementedError
 
-    def send(self, messages: Sequence[MavlinkOut]) -> int:
+    def send(self, messages: Sequence[MavlinkOut], component: Optional[int] = None) -> int:
         """Send messages of our own; a backend without a way to counts them as unsent."""
         self.unsent += len(messages)
         return 0
+
+    def serve_component(
+        self, component: int, heartbeat: MavlinkOut, on_command: CommandHandler
+    ) -> None:
+        """Speak for another component of ours (:class:`onboard.ports.Link`); a backend
+        that cannot send serves none."""
 
     def on_command_ack(self, command: int, result: int) -> None:
         if command == MAV_CMD_SET_MESSAGE_INTERVAL:

@@ -11,10 +11,11 @@ autopilot. It never transmits.
 from __future__ import annotations
 
 import threading
-from typing import Sequence, Tuple
+from typing import Optional, Sequence, Tuple
 
 from onboard.adapters.link_base import route, undecodable
 from onboard.adapters.pymavlink_import import mavutil
+from onboard.core.camera_protocol import CommandHandler
 from onboard.core.link_health import LinkHealth, LinkStats
 from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
@@ -80,8 +81,13 @@ class LogFeed:
     def on_command_ack(self, command: int, result: int) -> None:
         return None
 
-    def send(self, messages: Sequence[MavlinkOut]) -> int:
+    def send(self, messages: Sequence[MavlinkOut], component: Optional[int] = None) -> int:
         return 0  # a replay never transmits: nobody is flying
+
+    def serve_component(
+        self, component: int, heartbeat: MavlinkOut, on_command: CommandHandler
+    ) -> None:
+        return None  # the flight's ground station spoke to the flight, not to the replay
 
     def health(self) -> LinkHealth:
         with self._lock:

@@ -48,6 +48,7 @@ from onboard.adapters.pymavlink_import import DIALECT, mavutil
 from onboard.adapters.sockets import bind_problem, grow_receive_buffer, kernel_drops
 from onboard.core import signing
 from onboard.core.autopilot_lock import AutopilotLock
+from onboard.core.camera_protocol import Command, CommandHandler
 from onboard.core.link_health import LinkHealth
 from onboard.core.mavlink_map import STREAMS_HZ
 from onboard.core.targets import MavlinkOut
@@ -106,6 +107,12 @@ class MavlinkLink(TelemetryLinkBase):
         self.signature_refusals: Dict[str, int] = {}
         #: The last autopilot HEARTBEAT of each sender (its autopilot type, at the lock).
         self._heartbeats: Dict[Tuple[int, int], Any] = {}
+        #: Other components of ours (serve_component): heartbeat and command handler, and
+        #: the encoder of each (its own sequence numbers).
+        self._components: Dict[int, Tuple[MavlinkOut, CommandHandler]] = {}
+        self._component_mavs: Dict[int, Any] = {}
+        #: Commands to those components, from the locked autopilot's address, answered.
+        self.commands_served = 0
 
     @property
     def _connection(self) -> MavlinkConnection:
@@ -237,6 +244,9 @@ class MavlinkLink(TelemetryLinkBase):
             event = self.lock.message(sender, address, arrival_ns)
         if event is not None:
             self._lock(sender, self._heartbeats[sender], event)
+        if kind == "COMMAND_LONG" and self._for_a_component(msg, address):
+            self._serve(arrival_ns, msg)
+            return
         if not self.lock.accepts(sender, address):
             return
         frame = bytes(msg.get_msgbuf())
@@ -246,6 +256,39 @@ class MavlinkLink(TelemetryLinkBase):
         self._deliver(arrival_ns, kind, msg, frame)
         if self._needs_streams_again(recovered):
             self._request_streams()
+
+    def _for_a_component(self, msg: Any, address: Optional[Hashable]) -> bool:
+        """A command to a component we serve, from the locked autopilot's address: the
+        autopilot (or the router at that address) routes a ground station's commands to
+        us. From anywhere else it is the lock's to refuse and count."""
+        return (
+            int(msg.target_system) == self.config.source_system
+            and int(msg.target_component) in self._components
+            and self.lock.locked is not None
+            and address == self.lock.address
+        )
+
+    def _serve(self, arrival_ns: int, msg: Any) -> None:
+        component = int(msg.target_component)
+        for listener in self._raw_listeners:
+            listener(arrival_ns, "in", bytes(msg.get_msgbuf()))
+        params = tuple(float(getattr(msg, f"param{i}")) for i in range(1, 8))
+        command = Command(
+            msg.get_srcSystem(), msg.get_srcComponent(), int(msg.command), cast(Any, params)
+        )
+        self.commands_served += 1
+        self.send(self._components[component][1](command), component)
+
+    def serve_component(
+        self, component: int, heartbeat: MavlinkOut, on_command: CommandHandler
+    ) -> None:
+        """Speak for another component of ours too (the camera): its HEARTBEAT with ours,
+        the commands addressed to it to ``on_command``, its answers sent from it. Its own
+        sequence numbers; the link's signing."""
+        mav = mavutil.mavlink.MAVLink(None, self.config.source_system, component)
+        mav.signing = self._connection.mav.signing
+        self._components[component] = (heartbeat, on_command)
+        self._component_mavs[component] = mav
 
     def _deliver(self, arrival_ns: int, kind: str, msg: Any, frame: bytes) -> None:
         """A message the checks above let through, to what reads it: here the core, through
@@ -281,8 +324,9 @@ class MavlinkLink(TelemetryLinkBase):
         self.locked.set()
         self._request_streams()
 
-    def _send(self, message: Any) -> None:
+    def _send(self, message: Any, mav: Any = None) -> None:
         conn = self._connection
+        mav = conn.mav if mav is None else mav
         address = self.lock.address
         if address is not None and getattr(conn, "udp_server", False):
             # Replies go to the locked autopilot only, whoever else has written to us.
@@ -290,23 +334,24 @@ class MavlinkLink(TelemetryLinkBase):
             server.clients = {address}
             server.clients_last_alive = {address: time.time()}
         try:
-            buf = message.pack(conn.mav)
-            conn.mav.seq = (conn.mav.seq + 1) % 256
+            buf = message.pack(mav)
+            mav.seq = (mav.seq + 1) % 256
             conn.write(buf)
         except OSError:
             return  # nobody at the other end yet: the next beat tries again
         for listener in self._raw_listeners:
             listener(self._now_ns(), "out", bytes(buf))
 
-    def send(self, messages: Sequence[MavlinkOut]) -> int:
+    def send(self, messages: Sequence[MavlinkOut], component: Optional[int] = None) -> int:
         """Encode each message by its name and send it to the locked autopilot (which
-        routes it on to the ground station); none before an autopilot is locked."""
+        routes it on to the ground station), from our component or from ``component``
+        (one :meth:`serve_component` serves); none before an autopilot is locked."""
         if self._target is None or self._conn is None:
             self.unsent += len(messages)
             return 0
-        mav = self._connection.mav
+        mav = self._connection.mav if component is None else self._component_mavs[component]
         for message in messages:
-            self._send(getattr(mav, f"{message.name}_encode")(**message.as_kwargs()))
+            self._send(getattr(mav, f"{message.name}_encode")(**message.as_kwargs()), mav)
         return len(messages)
 
     def health(self) -> LinkHealth:
@@ -361,6 +406,9 @@ class MavlinkLink(TelemetryLinkBase):
                 mavutil.mavlink.MAV_STATE_ACTIVE,
             )
         )
+        for component, (heartbeat, _) in self._components.items():
+            mav = self._component_mavs[component]
+            self._send(mav.heartbeat_encode(**heartbeat.as_kwargs()), mav)
 
     def on_timesync_request(self, ts1: int) -> None:
         # The autopilot asks us: answer with our time, echoing its ts1.

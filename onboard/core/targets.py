@@ -98,6 +98,11 @@ class TargetsState:
     target_messages: int = 0
     #: The track a ground station selected (None: the rule chooses).
     selected: Optional[int] = None
+    #: The tracking messages' period a ground station asked for (None: ``target_hz``),
+    #: and those it turned off ("geo", "image"): MAV_CMD_SET_MESSAGE_INTERVAL to the
+    #: camera (onboard.core.camera_protocol).
+    period_ns: Optional[int] = None
+    off: Tuple[str, ...] = ()
 
 
 def parse_selection(payload: bytes) -> Tuple[Optional[int], Optional[str]]:
@@ -123,6 +128,17 @@ def parse_selection(payload: bytes) -> Tuple[Optional[int], Optional[str]]:
 def select(state: TargetsState, track_id: Optional[int]) -> TargetsState:
     """The state with a ground station's selection (None: back to the rule)."""
     return replace(state, selected=track_id)
+
+
+def set_interval(state: TargetsState, which: str, interval_us: float) -> TargetsState:
+    """The state after a ground station set a tracking message's interval: -1 turns
+    ``which`` ("geo" or "image") off, 0 gives it the configured rate again, a positive
+    interval (checked by the caller) is the period of both messages, which go together."""
+    off = tuple(sorted(set(state.off) - {which}))
+    if interval_us < 0:
+        return replace(state, off=tuple(sorted({*state.off, which})))
+    period_ns = None if interval_us == 0 else round(interval_us * 1e3)
+    return replace(state, off=off, period_ns=period_ns)
 
 
 def announcement(record: Mapping[str, Any]) -> str:
@@ -269,18 +285,21 @@ def on_tracks(
     target = selected if selected is not None else choose_target(list(records.values()), config)
     last_target_ns, target_messages = state.last_target_ns, state.target_messages
     device = config.camera_device_id
+    geo, image = "geo" not in state.off, "image" not in state.off
     if state.target_id is not None and target != state.target_id and target is None:
-        out.append(_geo_status(None, context, device))
-        if context is not None:
+        if geo:
+            out.append(_geo_status(None, context, device))
+        if context is not None and image:
             out.append(_image_status(None, context, device))
         target_messages += 1
         last_target_ns = None
-    period_ns = round(1e9 / config.target_hz)
+    period_ns = state.period_ns or round(1e9 / config.target_hz)
     due = last_target_ns is None or t_ns - last_target_ns >= period_ns
     if target is not None and (due or target != state.target_id):
         record = records[target]
-        out.append(_geo_status(record, context, device))
-        if context is not None and record["seen"] and record["box_xyxy"] is not None:
+        if geo:
+            out.append(_geo_status(record, context, device))
+        if image and context is not None and record["seen"] and record["box_xyxy"] is not None:
             out.append(_image_status(record, context, device))
         last_target_ns, target_messages = t_ns, target_messages + 1
     after = replace(

@@ -21,7 +21,7 @@ import random
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Set, Tuple
 
 from onboard.adapters.pymavlink_import import DIALECT, mavutil
 from onboard.core.isa import pressure_hpa_at
@@ -71,8 +71,10 @@ class SimOptions:
     extra_rates_hz: Dict[str, float] = field(default_factory=dict)
     #: A second port, the telemetry radio to a ground station or a router (MAVProxy):
     #: the autopilot's HEARTBEAT, GLOBAL_POSITION_INT and what the companion broadcasts
-    #: (its HEARTBEAT, STATUSTEXT, CAMERA_TRACKING_*: no target system), forwarded as
-    #: ArduPilot and PX4 route between their links.
+    #: (its HEARTBEAT, STATUSTEXT, CAMERA_TRACKING_*: no target system) or addresses to
+    #: a system heard on the radio (a COMMAND_ACK to the ground station), forwarded as
+    #: ArduPilot and PX4 route between their links; and back, what the radio addresses to
+    #: another component of this vehicle (a command to the companion's camera).
     radio_connection: Optional[str] = None
 
 
@@ -117,6 +119,10 @@ class SimAutopilot:
         self._radio: Any = None
         #: Messages of the companion forwarded to the radio, by type.
         self.forwarded: Dict[str, int] = {}
+        #: Messages of the radio routed on to the companion, by type.
+        self.routed: Dict[str, int] = {}
+        #: Systems heard on the radio (ground stations): what is addressed to them goes there.
+        self._radio_systems: Set[int] = set()
         self._stop = threading.Event()
         self._outbox: List[Tuple[int, int, bytes]] = []
         self._outbox_seq = 0
@@ -234,6 +240,8 @@ class SimAutopilot:
             and options.silence_at_s <= t_s < options.silence_at_s + options.silence_s
         )
         self._receive(now_ns)
+        if now_ns >= self._down_until_ns:
+            self._receive_radio()
         if options.reboot_at_s is not None and not self._rebooted and t_s >= options.reboot_at_s:
             # Down for 2 s, then up with a fresh clock and the default streams.
             self._rebooted = True
@@ -320,8 +328,10 @@ class SimAutopilot:
             if now_ns < self._down_until_ns:
                 continue  # rebooting: deaf
             kind = msg.get_type()
-            # A broadcast (no target system) is routed on to the radio.
-            broadcast = kind != "BAD_DATA" and getattr(msg, "target_system", 0) == 0
+            # A broadcast (no target system) is routed on to the radio, and what is
+            # addressed to a system heard there.
+            target = getattr(msg, "target_system", 0)
+            broadcast = kind != "BAD_DATA" and (target == 0 or target in self._radio_systems)
             if self._radio is not None and broadcast:
                 self._to_radio(msg.get_msgbuf())
                 self.forwarded[kind] = self.forwarded.get(kind, 0) + 1
@@ -331,6 +341,28 @@ class SimAutopilot:
                 self.timesync_answers += 1
             elif kind == "COMMAND_LONG":
                 self._command(msg, now_ns)
+
+    def _receive_radio(self) -> None:
+        """What the radio brings: a message addressed to another component of this
+        vehicle (the companion's camera) is routed on to the companion, as an autopilot
+        routes by target; the sender's system is remembered, for the way back."""
+        while self._radio is not None:
+            try:
+                msg = self._radio.recv_msg()
+            except OSError:
+                return
+            if msg is None:
+                return
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                continue
+            self._radio_systems.add(msg.get_srcSystem())
+            target = getattr(msg, "target_system", None)
+            component = getattr(msg, "target_component", None)
+            ours = target == self.options.system_id and component not in (None, 0, 1)
+            if ours and not self._muted:
+                self._write(msg.get_msgbuf())
+                self.routed[kind] = self.routed.get(kind, 0) + 1
 
     def _command(self, msg: Any, now_ns: int) -> None:
         mav = self._conn.mav

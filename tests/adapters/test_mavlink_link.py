@@ -7,16 +7,19 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import replace
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Optional
 
 import pytest
 
 from onboard.adapters.pymavlink_import import mavutil
+from onboard.core.camera_protocol import Command
+from onboard.core.targets import MavlinkOut
 from onboard.core.telemetry import Telemetry
 from onboard.sim.autopilot import SimAutopilot
-from tests.adapters.harness import DEFAULTS, fly
+from tests.adapters.harness import DEFAULTS, fly, free_udp_port
 from tests.helpers import ROOT
 
 MS = 1_000_000
@@ -115,8 +118,6 @@ def test_a_second_autopilot_is_ignored() -> None:
                 time.sleep(0.04)
             other.close()
 
-        import threading
-
         threading.Thread(target=chatter, daemon=True).start()
 
     flown = fly(4.5, before_link=intruder, start_at_s=8.0)
@@ -125,6 +126,69 @@ def test_a_second_autopilot_is_ignored() -> None:
     state = flown.telemetry.state_at(time.monotonic_ns() - 100 * MS)
     assert state.altitude_relative_m is not None
     assert state.altitude_relative_m < 100.0
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_commands_to_our_camera_are_served_only_through_the_locked_autopilot(backend: str) -> None:
+    """A ground station's command to the camera component, routed by the autopilot from its
+    radio, is answered back the same way, from the camera's own component; the same
+    command sent straight to the link from another address is refused, never answered."""
+    radio = free_udp_port()
+    station = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{radio}", source_system=255, source_component=190
+    )
+    served: List[Command] = []
+    acks: List[Any] = []
+
+    def answer(command: Command) -> List[MavlinkOut]:
+        served.append(command)
+        return [MavlinkOut("command_ack", (("command", command.command), ("result", 0)))]
+
+    def probe(t_ns: int, telemetry: Telemetry, autopilot: SimAutopilot, link: Any) -> None:
+        if not served and link.lock.locked is not None and not link._components:
+            link.serve_component(100, MavlinkOut("heartbeat", (
+                ("type", 30), ("autopilot", 8), ("base_mode", 0), ("custom_mode", 0),
+                ("system_status", 4)
+            )), answer)  # fmt: skip
+        return None
+
+    def intruder(autopilot: SimAutopilot) -> None:
+        port = int(autopilot.options.connection.rsplit(":", 1)[1])
+        other = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=255, source_component=190
+        )
+
+        def chatter() -> None:
+            time.sleep(2.0)  # locked by now
+            for _ in range(20):
+                other.mav.command_long_send(1, 100, 512, 0, 259, 0, 0, 0, 0, 0, 0)
+                # The ground station by the radio: the autopilot has to be heard first.
+                station.mav.command_long_send(1, 100, 512, 0, 260, 0, 0, 0, 0, 0, 0)
+                message = station.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
+                if message is not None:
+                    acks.append(message)
+            other.close()
+
+        threading.Thread(target=chatter, daemon=True).start()
+
+    try:
+        flown = fly(
+            5.0,
+            backend,
+            before_link=intruder,
+            probe=probe,
+            radio_connection=f"udpout:127.0.0.1:{radio}",
+        )
+    finally:
+        station.close()
+    assert served, "no command reached the camera"
+    assert {c.params[0] for c in served} == {260.0}, "a command from another address was served"
+    assert {(c.source_system, c.source_component) for c in served} == {(255, 190)}
+    assert acks
+    assert {a.get_srcComponent() for a in acks} == {100}
+    assert flown.link.commands_served == len(served)
+    assert dict(flown.health.refused)["other system"] >= 10  # the intruder's, counted
+    assert flown.autopilot.routed["COMMAND_LONG"] >= len(served)
 
 
 def test_the_configured_system_id_is_the_one_locked() -> None:
