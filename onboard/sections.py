@@ -597,9 +597,10 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class TargetsConfig:
-    """What the service tells the autopilot and the ground station over MAVLink, from the
-    onboard component (onboard/core/targets.py): STATUSTEXT announcements of new tracks,
-    and one target as CAMERA_TRACKING_GEO_STATUS and CAMERA_TRACKING_IMAGE_STATUS."""
+    """What the service tells the autopilot and the ground station over MAVLink
+    (onboard/core/targets.py): STATUSTEXT announcements of new tracks, from the onboard
+    component, and one target as CAMERA_TRACKING_GEO_STATUS and
+    CAMERA_TRACKING_IMAGE_STATUS, from the MAVLink camera ([mavlink_camera])."""
 
     announce: Tuple[str, ...] = setting(
         ("person",), "", "A STATUSTEXT when a confirmed track of one of these classes first "
