@@ -19,7 +19,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Sequence, Tuple
 
 import cv2
 import numpy as np
@@ -159,9 +159,9 @@ def test_a_tlog_and_its_video_import_and_replay(flight: Flight, tmp_path: Path) 
     messages = _replayed(out)
     assert len(messages) == len(flight.frames)
     truths = [state for _, state, _ in flight.frames]
-    for message, truth in zip(messages, truths):
+    for message in messages:
         assert message["expert"]["name"] == "bev", message["expert"]
-        _assert_altitude_of(message["vehicle"], truth)
+    _assert_altitudes_of([m["vehicle"] for m in messages], truths)
     assert sum(len(m["detections"]) for m in messages) > 0
 
 
@@ -225,13 +225,24 @@ def _truth_of_time(flight: Flight, t_s: float) -> Any:
     return min(flight.frames, key=lambda f: abs(f[0] - t_s))[1]
 
 
-def _assert_altitude_of(vehicle: Dict[str, Any], truth: Any) -> None:
-    """The altitude a replayed frame had is the autopilot's at its exposure (above the
-    ground, or only above home where the log holds no terrain or rangefinder)."""
-    expected = (
-        truth.altitude_rel_m if vehicle["altitude_source"] == "relative" else truth.altitude_agl_m
-    )
-    assert vehicle["altitude_agl_m"] == pytest.approx(expected, abs=2.0), vehicle
+def _assert_altitudes_of(vehicles: Sequence[Dict[str, Any]], truths: Sequence[Any]) -> None:
+    """The altitude each replayed frame had is the autopilot's at its exposure (above the
+    ground, or only above home where the log holds no terrain or rangefinder); or none,
+    named stale, where the log's newest height was older than the extrapolation bound (a
+    loaded machine's recording starved the autopilot for 350 ms once, Python 3.8, whole
+    check under load): never a value the log does not hold. Most frames have one."""
+    bound_ms = default_config().telemetry.max_extrapolation_ms
+    known = 0
+    for vehicle, truth in zip(vehicles, truths):
+        if vehicle["altitude_agl_m"] is None:
+            assert "altitude_agl" in vehicle["stale"], vehicle
+            assert all(c["age_ms"] > bound_ms for c in vehicle["altitude_candidates"]), vehicle
+            continue
+        source = vehicle["altitude_source"]
+        expected = truth.altitude_rel_m if source == "relative" else truth.altitude_agl_m
+        assert vehicle["altitude_agl_m"] == pytest.approx(expected, abs=2.0), vehicle
+        known += 1
+    assert known >= len(vehicles) / 2, f"{known} of {len(vehicles)} frames had an altitude"
 
 
 def test_the_video_start_from_an_offset_and_bad_starts_are_one_line(
@@ -568,11 +579,11 @@ def test_a_tlog_and_the_photos_the_flight_took_import_and_replay(
     assert_second_reader_passes(out)
     messages = _replayed(out)
     assert len(messages) == len(flight.frames)
-    for message, (t_s, truth, _) in zip(messages, flight.frames):
+    for message, (t_s, _, _) in zip(messages, flight.frames):
         # At the exposure to the hundredth the name holds (the camera's clock put right).
         exposure_s = message["frame"]["t_exposure_local_ns"] / 1e9
         assert exposure_s == pytest.approx(t_s, abs=0.011)
-        _assert_altitude_of(message["vehicle"], truth)
+    _assert_altitudes_of([m["vehicle"] for m in messages], [s for _, s, _ in flight.frames])
 
 
 def test_photos_without_a_time_and_bad_flags_are_one_line(flight: Flight, tmp_path: Path) -> None:
