@@ -29,6 +29,7 @@ from onboard.adapters.cot_sender import CotSender
 from onboard.adapters.recorder import FlightRecorder
 from onboard.adapters.systemd_notify import SystemdNotify
 from onboard.adapters.telemetry_source import open_link
+from onboard.adapters.video_out import VideoOut
 from onboard.adapters.zenoh_bus import ZenohBus
 from onboard.config import Config
 from onboard.core.camera_protocol import identity_of
@@ -96,7 +97,8 @@ def build_service(
     """A ready service over ``sources``: the experts opened, the Zenoh bus (``zenoh``) and
     the flight recorder (``recording``) first among its sinks, the tracks to MAVLink
     (always: a replay's link sends nothing), systemd's notify protocol (where
-    ``$NOTIFY_SOCKET`` is set) and Cursor-on-Target (``[cot] enabled``), then ``sinks``. The path of
+    ``$NOTIFY_SOCKET`` is set), Cursor-on-Target (``[cot] enabled``) and the annotated video
+    (``[video_out] enabled``), then ``sinks``. The path of
     each log file the recorder starts is printed to ``out``."""
     experts = experts or Experts(config)
     # Worked out once, for the info message and the flight log alike.
@@ -113,7 +115,7 @@ def build_service(
         sources.describe,
     )
     wired: List[Sink] = []
-    camera = identity_of(config.mavlink_camera, config.camera, __version__)
+    camera = identity_of(config.mavlink_camera, config.camera, __version__, config.video_out)
     targets = MavlinkTargets(config.targets, camera, config.mavlink_camera.component_id)
     if zenoh:
         wired.append(ZenohBus(config.zenoh, info=lambda: info, on_target=targets.select_payload))
@@ -144,6 +146,8 @@ def build_service(
     wired.append(SystemdNotify(config.service))
     if config.cot.enabled:
         wired.append(CotSender(config.cot, config.zenoh.vehicle_id))
+    if config.video_out.enabled:
+        wired.append(VideoOut(config.video_out))
     return Service(config, sources, [*wired, *sinks], experts, info, linear_sum_assignment)
 
 

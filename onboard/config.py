@@ -37,6 +37,7 @@ from onboard.sections import (
     TargetsConfig,
     TelemetryConfig,
     TrackerConfig,
+    VideoOutConfig,
     ZenohConfig,
 )
 from onboard.settings import METADATA_KEY, Check, Setting
@@ -67,6 +68,7 @@ __all__ = [
     "TargetsConfig",
     "TelemetryConfig",
     "TrackerConfig",
+    "VideoOutConfig",
     "ZenohConfig",
     "config_from_mapping",
     "default_config",
@@ -101,6 +103,7 @@ class Config:
     targets: TargetsConfig
     mavlink_camera: MavlinkCameraConfig
     cot: CotConfig
+    video_out: VideoOutConfig
     router: RouterConfig
 
 
@@ -120,6 +123,7 @@ _SECTION_TYPES: Dict[str, Type[Any]] = {
     "targets": TargetsConfig,
     "mavlink_camera": MavlinkCameraConfig,
     "cot": CotConfig,
+    "video_out": VideoOutConfig,
     "router": RouterConfig,
 }
 
@@ -190,6 +194,14 @@ def _mavlink_camera_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[st
     scheme = "rtsp://" if stream == "rtsp" else "tcp://"
     if not uri.startswith(scheme) or len(uri) == len(scheme) or any(c.isspace() for c in uri):
         return ("stream_uri", f"must be a {scheme} URL for stream {stream!r}, got {uri!r}")
+    return None
+
+
+def _video_out_cross_checks(values: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
+    # H.264's 4:2:0 pictures are whole 2 x 2 blocks: an odd side cannot be encoded.
+    for key in ("width_px", "height_px"):
+        if values[key] % 2:
+            return key, f"must be even (H.264 encodes 4:2:0 pictures), got {values[key]}"
     return None
 
 
@@ -352,6 +364,7 @@ _CROSS_CHECKS: Dict[str, Tuple[CrossCheck, ...]] = {
     "telemetry": (_telemetry_cross_checks,),
     "tracker": (_tracker_cross_checks,),
     "mavlink_camera": (_mavlink_camera_cross_checks,),
+    "video_out": (_video_out_cross_checks,),
 }
 
 #: The sections in file order: the fields of Config.

@@ -55,7 +55,14 @@ from onboard.core.resize import (
     plan_tiles_for_scale,
     policy_target_gsd_m_per_px,
 )
-from onboard.core.tracker import Assign, Measurements, TrackerState, cut_by_edge, step
+from onboard.core.tracker import (
+    Assign,
+    Measurements,
+    TrackerState,
+    confirmed_ids,
+    cut_by_edge,
+    step,
+)
 from onboard.errors import OnboardError
 from onboard.models import model_path
 from onboard.ports import FrameDetections, PlanInputs, ProcessedFrame
@@ -519,13 +526,6 @@ class Tracking:
         )
         self.state = step(self.state, t_ns, measurements, self.config, self.assign)
         return self.state
-
-
-def confirmed_ids(tracks: TrackerState) -> List[Optional[int]]:
-    """Per detection of the last frame, the confirmed track it belongs to (None: none, or
-    a track not yet confirmed)."""
-    confirmed = set(tracks.ids[tracks.is_confirmed].tolist())
-    return [i if i in confirmed else None for i in tracks.assigned]
 
 
 def process(

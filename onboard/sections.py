@@ -33,6 +33,7 @@ from onboard.settings import (
     strictly_increasing,
     udp_address,
     unique_and_some,
+    video_url,
     within,
     zenoh_endpoint,
     zero_or_within,
@@ -657,6 +658,47 @@ class MavlinkCameraConfig:
         "h264", "", 'The stream\'s encoding: "h264" or "h265".', one_of(("h264", "h265")))
     stream_rate_hz: float = setting(
         15.0, "Hz", "The stream's frame rate, as announced.", within(0.1, 240))
+
+
+VIDEO_ENCODERS = ("x264", "jetson")
+
+
+@dataclass(frozen=True)
+class VideoOutConfig:
+    """The operator's video (onboard/adapters/video_out.py): every frame the service
+    processed, with its boxes, class, score, track and a line of expert, height and angle
+    drawn on it, as H.264 over RTP to a ground station (QGroundControl plays
+    udp://0.0.0.0:5600 by default). Encoded on a thread of its own from the newest frame
+    only: a frame that comes while one is being encoded replaces the one waiting (counted),
+    and a slow encoder or a dead network never slows detection. Off by default."""
+
+    enabled: bool = setting(False, "", "Send the annotated video.")
+    url: str = setting(
+        "udp://127.0.0.1:5600", "", "Where the RTP stream goes: udp://HOST:PORT of the "
+        "ground station (QGroundControl's video input listens on port 5600).", video_url)
+    width_px: int = setting(
+        1280, "px", "The stream's width (even); the frame is fitted inside with its aspect "
+        "kept.", within(64, 3840))
+    height_px: int = setting(720, "px", "The stream's height (even).", within(64, 2160))
+    rate_hz: float = setting(
+        15.0, "Hz", "At most this many pictures a second (by exposure time); frames in "
+        "between are not sent.", within(0.5, 60))
+    bitrate_kbps: int = setting(
+        2000, "kbit/s", "The encoder's target bit rate.", within(100, 50_000))
+    keyframe_interval_s: float = setting(
+        1.0, "s", "A key frame (with SPS and PPS) at least this often: how long a ground "
+        "station that joins waits for a picture.", within(0.1, 60))
+    encoder: str = setting(
+        "x264", "", 'The H.264 encoder: "x264" (software, libx264 in the PyAV wheel, on '
+        'any machine) or "jetson" (the Jetson\'s hardware encoder, nvv4l2h264enc through '
+        "JetPack's OpenCV with GStreamer; refused at the start where OpenCV has no "
+        "GStreamer).", one_of(VIDEO_ENCODERS))
+    packet_bytes: int = setting(
+        1200, "bytes", "Largest RTP packet (its UDP payload): below the link's MTU, so that "
+        "no datagram is fragmented on the way.", within(100, 65_000))
+    payload_type: int = setting(
+        96, "", "The RTP payload type (dynamic: 96-127; QGroundControl expects 96).",
+        within(96, 127))
 
 
 @dataclass(frozen=True)

@@ -168,6 +168,18 @@ def mavlink_connection(value: str) -> Optional[str]:
     return None
 
 
+def video_url(value: str) -> Optional[str]:
+    """``udp://HOST:PORT``: where the RTP stream is sent, a host and a port within 1–65535."""
+    usage = "must be udp://HOST:PORT with a port within 1-65535, such as udp://127.0.0.1:5600"
+    if not value.startswith("udp://"):
+        return usage
+    try:
+        host, port = host_port(value[len("udp://") :])
+    except ValueError:
+        return usage
+    return None if host and port else usage
+
+
 def optional_udp_address(value: str) -> Optional[str]:
     """Empty, or ``HOST:PORT`` as :func:`udp_address`."""
     return None if value == "" else udp_address(value)

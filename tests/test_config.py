@@ -288,6 +288,28 @@ BAD_FILES = [
         'onboard.toml: mavlink_camera.stream_uri is set, but stream is "none"',
         id="camera-uri-without-stream",
     ),
+    pytest.param(
+        '[video_out]\nurl = "rtsp://127.0.0.1:8554/live"\n',
+        "onboard.toml: video_out.url must be udp://HOST:PORT with a port within 1-65535, "
+        'such as udp://127.0.0.1:5600, got "rtsp://127.0.0.1:8554/live"',
+        id="video-url-not-udp",
+    ),
+    pytest.param(
+        '[video_out]\nurl = "udp://127.0.0.1:99999"\n',
+        "onboard.toml: video_out.url must be udp://HOST:PORT with a port within 1-65535, "
+        'such as udp://127.0.0.1:5600, got "udp://127.0.0.1:99999"',
+        id="video-url-port",
+    ),
+    pytest.param(
+        "[video_out]\nwidth_px = 1279\n",
+        "onboard.toml: video_out.width_px must be even (H.264 encodes 4:2:0 pictures), got 1279",
+        id="video-odd-width",
+    ),
+    pytest.param(
+        '[video_out]\nencoder = "nvenc"\n',
+        'onboard.toml: video_out.encoder must be one of "x264", "jetson", got "nvenc"',
+        id="video-encoder",
+    ),
 ]
 
 

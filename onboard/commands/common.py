@@ -4,6 +4,7 @@ configuration, checks of numbers given on the command line."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 from pathlib import Path
@@ -12,6 +13,7 @@ from typing import IO, Optional, Sequence, Tuple
 from onboard.config import Config, default_config, load_config
 from onboard.core.gsd import reference_box_px
 from onboard.errors import OnboardError
+from onboard.settings import video_url
 
 
 def config_flag(
@@ -37,6 +39,32 @@ def duration_flag(
     parent = argparse.ArgumentParser(add_help=False)
     parent.add_argument("--duration", type=float, default=default, metavar="S", help=help_text)
     return parent
+
+
+def video_out_flag() -> argparse.ArgumentParser:
+    """``--video-out udp://HOST:PORT``."""
+    parent = argparse.ArgumentParser(add_help=False)
+    parent.add_argument(
+        "--video-out",
+        metavar="URL",
+        help="send the annotated video, H.264 over RTP, to udp://HOST:PORT (a ground "
+        "station's video input: QGroundControl listens on port 5600); [video_out] sets "
+        "the rest",
+    )
+    return parent
+
+
+def with_video_out(command: str, config: Config, url: Optional[str]) -> Config:
+    """The configuration with ``--video-out URL`` on (unchanged without it); a one-line
+    error for a URL the stream cannot be sent to."""
+    if url is None:
+        return config
+    wrong = video_url(url)
+    if wrong is not None:
+        raise OnboardError(f"onboard {command}: --video-out {url!r} {wrong}")
+    return dataclasses.replace(
+        config, video_out=dataclasses.replace(config.video_out, enabled=True, url=url)
+    )
 
 
 def load(path: Optional[str]) -> Tuple[Config, str]:

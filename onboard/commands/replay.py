@@ -8,11 +8,22 @@ import json
 import sys
 from typing import IO
 
-from onboard.commands.common import config_flag, json_flag, load, new_output_file
+from onboard.commands.common import (
+    config_flag,
+    json_flag,
+    load,
+    new_output_file,
+    video_out_flag,
+    with_video_out,
+)
 
 NAME = "replay"
 HELP = "a flight log through the same pipeline (software in the loop)"
-PARENTS = (config_flag(), json_flag("also print every detections message, one per line"))
+PARENTS = (
+    config_flag(),
+    json_flag("also print every detections message, one per line"),
+    video_out_flag(),
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,6 +56,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     from onboard.service_view import exit_status
 
     config, name = load(args.config)
+    config = with_video_out("replay", config, args.video_out)
     if args.out is not None:
         new_output_file("replay", "--out", args.out)
     log = read_log(args.log)
@@ -60,7 +72,8 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         + ("" if log.frames else " (telemetry and status only)")
         + f", {len(log.mavlink)} MAVLink packets; {name}; speed {args.speed}"
         + (f"; publishing as onboard/{config.zenoh.vehicle_id}/" if args.publish else "")
-        + (f"; writing {args.out}" if args.out else ""),
+        + (f"; writing {args.out}" if args.out else "")
+        + (f"; annotated video to {config.video_out.url}" if config.video_out.enabled else ""),
         file=out,
         flush=True,
     )

@@ -16,6 +16,8 @@ from onboard.commands.common import (
     load,
     positive,
     print_lines,
+    video_out_flag,
+    with_video_out,
 )
 from onboard.errors import OnboardError
 from onboard.settings import mavlink_connection
@@ -26,6 +28,7 @@ PARENTS = (
     config_flag(),
     duration_flag(60.0, "seconds to fly (default 60)"),
     json_flag("also print the summary as JSON"),
+    video_out_flag(),
 )
 
 
@@ -64,6 +67,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     config, name = load(args.config)
     positive("sim", "--duration", args.duration)
     flight_times("sim", args.seed, start_at_s=args.start_at_s)
+    config = with_video_out("sim", config, args.video_out)
     if config.capture.source != "sim":
         config = dataclasses.replace(
             config, capture=dataclasses.replace(config.capture, source="sim")
@@ -89,6 +93,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         f"{config.capture.rate_hz:g} Hz, bundled models, Zenoh on {', '.join(endpoints)} as "
         f"onboard/{config.zenoh.vehicle_id}/"
         + (f"; its radio on {args.radio}" if args.radio else "")
+        + (f"; annotated video to {config.video_out.url}" if config.video_out.enabled else "")
         + "; warming up the models",
         file=out,
         flush=True,

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from onboard.core.targets import FrameContext, MavlinkOut
-from onboard.sections import CameraConfig, MavlinkCameraConfig
+from onboard.sections import CameraConfig, MavlinkCameraConfig, VideoOutConfig
 
 # MAV_CMD, MAV_RESULT, message ids and flags of common.xml (pymavlink's values; the
 # core does not import pymavlink).
@@ -113,27 +113,32 @@ class CameraIdentity:
 
 
 def identity_of(
-    config: MavlinkCameraConfig, camera: CameraConfig, version: str
+    config: MavlinkCameraConfig,
+    camera: CameraConfig,
+    version: str,
+    video_out: Optional[VideoOutConfig] = None,
 ) -> Optional[CameraIdentity]:
     """The camera as the configuration describes it; None where there is no camera
-    component (``component_id = 0``). ``version``: the package's, "MAJOR.MINOR.PATCH"."""
+    component (``component_id = 0``). ``version``: the package's, "MAJOR.MINOR.PATCH".
+    With the annotated video on (``video_out`` enabled) the stream is that video: its size
+    and rate, and, where ``stream`` is "none", announced as "rtp-udp" on its port — the
+    one a ground station must listen on."""
     if config.component_id == 0:
         return None
     parts = [int(p) if p.isdigit() else 0 for p in ([*version.split("."), "0", "0"])[:3]]
     # As QGroundControl reads it: major, minor and build in bytes 3, 2 and 1-0.
     firmware = (parts[0] & 0xFF) << 24 | (parts[1] & 0xFF) << 16 | (parts[2] & 0xFFFF)
+    kind, uri, encoding = config.stream, config.stream_uri, config.stream_encoding
+    rate_hz, size_wh = config.stream_rate_hz, (camera.image_width_px, camera.image_height_px)
+    if video_out is not None and video_out.enabled:
+        if kind == "none":
+            port = video_out.url.rpartition(":")[2]
+            kind, uri, encoding = "rtp-udp", port, "h264"
+        rate_hz, size_wh = video_out.rate_hz, (video_out.width_px, video_out.height_px)
     stream = None
-    if config.stream != "none":
+    if kind != "none":
         hfov = 2 * math.degrees(math.atan(camera.sensor_width_mm / (2 * camera.focal_length_mm)))
-        stream = VideoStream(
-            config.stream,
-            config.stream_uri,
-            config.stream_encoding,
-            config.stream_rate_hz,
-            camera.image_width_px,
-            camera.image_height_px,
-            hfov,
-        )
+        stream = VideoStream(kind, uri, encoding, rate_hz, size_wh[0], size_wh[1], hfov)
     return CameraIdentity(
         config.vendor,
         config.model,

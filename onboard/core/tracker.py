@@ -1099,3 +1099,10 @@ def _ground_start(
     p[:, 0, 0] = p[:, 1, 1] = sigma**2
     p[:, 2, 2] = p[:, 3, 3] = config.initial_speed_sigma_mps**2
     return x, p
+
+
+def confirmed_ids(tracks: TrackerState) -> List[Optional[int]]:
+    """Per detection of the last frame, the confirmed track it belongs to (None: none, or
+    a track not yet confirmed)."""
+    confirmed = set(tracks.ids[tracks.is_confirmed].tolist())
+    return [i if i in confirmed else None for i in tracks.assigned]

@@ -9,7 +9,7 @@ from typing import Any, Dict, List
 from onboard.config import CameraConfig, MavlinkCameraConfig
 from onboard.core import camera_protocol as cp
 from onboard.core.targets import FrameContext, TargetsState, on_tracks, select, set_interval
-from onboard.sections import TargetsConfig
+from onboard.sections import TargetsConfig, VideoOutConfig
 
 CAMERA = cp.identity_of(
     MavlinkCameraConfig(stream="rtp-udp", stream_uri="5600"), CameraConfig(), "1.2.3"
@@ -197,3 +197,30 @@ def test_an_interval_turns_a_tracking_message_off_sets_the_period_and_gives_it_b
     assert names(four_hz, times) == [both] * 5
     back = set_interval(set_interval(image_off, "image", 250_000.0), "image", 0.0)
     assert names(back, times) == [both, [], both, [], both]
+
+
+def test_the_annotated_video_is_the_stream_announced_where_none_is_configured() -> None:
+    video = VideoOutConfig(
+        enabled=True, url="udp://192.168.1.20:5601", width_px=960, height_px=540, rate_hz=10
+    )
+    identity = cp.identity_of(MavlinkCameraConfig(), CameraConfig(), "1.2.3", video)
+    assert identity is not None
+    assert identity.stream is not None
+    stream = identity.stream
+    assert (stream.kind, stream.uri, stream.encoding) == ("rtp-udp", "5601", "h264")
+    assert (stream.width_px, stream.height_px, stream.framerate_hz) == (960, 540, 10)
+    assert identity.flags & cp.CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM
+    # A configured stream (an RTSP server beside the service) stays; its size is the video's.
+    rtsp = MavlinkCameraConfig(stream="rtsp", stream_uri="rtsp://10.0.0.2:8554/live")
+    kept = cp.identity_of(rtsp, CameraConfig(), "1.2.3", video)
+    assert kept is not None
+    assert kept.stream is not None
+    assert (kept.stream.kind, kept.stream.uri, kept.stream.width_px) == (
+        "rtsp",
+        "rtsp://10.0.0.2:8554/live",
+        960,
+    )
+    # The video off: no stream unless one is configured.
+    off = cp.identity_of(MavlinkCameraConfig(), CameraConfig(), "1.2.3", VideoOutConfig())
+    assert off is not None
+    assert off.stream is None

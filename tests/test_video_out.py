@@ -1,0 +1,87 @@
+"""`onboard sim --video-out udp://127.0.0.1:PORT`: the simulated flight's annotated video
+reaches a ground station's port as RTP, and FFmpeg's H.264 decoder (PyAV) turns it into
+pictures of the stream's size with the heads-up line drawn on them. The test holds the
+port it listens on (bound before the flight starts: nothing can take it in between) and
+joins the packets into H.264 itself, as RFC 6184 says."""
+
+from __future__ import annotations
+
+import re
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, List
+
+import av
+import numpy as np
+
+from tests.core.test_rtp import rejoin
+from tests.test_service import GroundStation, validator
+from tests.test_systemd_notify import sim_toml
+
+
+def pictures_from(receiver: socket.socket, wanted: int, bound_s: float, sim: Any) -> List[Any]:
+    """Decoded pictures, until ``wanted`` of them, ``bound_s`` or the flight's end."""
+    decoder: Any = av.CodecContext.create("h264", "r")
+    pictures: List[Any] = []
+    picture_packets: List[bytes] = []
+    deadline = time.monotonic() + bound_s
+    receiver.settimeout(1.0)
+    while len(pictures) < wanted and time.monotonic() < deadline and sim.poll() is None:
+        try:
+            datagram = receiver.recv(65536)
+        except socket.timeout:
+            continue
+        picture_packets.append(datagram)
+        if not datagram[1] & 0x80:  # not the picture's last packet yet
+            continue
+        units = rejoin(picture_packets)
+        picture_packets = []
+        annexb = b"".join(b"\x00\x00\x00\x01" + unit for unit in units)
+        for picture in decoder.decode(av.Packet(annexb)):
+            pictures.append(picture.to_ndarray(format="bgr24"))
+    return pictures
+
+
+def test_the_simulated_flights_video_plays_with_its_overlay(tmp_path: Path) -> None:
+    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    receiver.bind(("127.0.0.1", 0))
+    port = receiver.getsockname()[1]
+    toml = sim_toml(tmp_path, "[video_out]\nrate_hz = 5.0\n")
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "onboard", "sim", "--config", str(toml), "--duration", "300",
+         "--video-out", f"udp://127.0.0.1:{port}"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    zenoh = GroundStation(re.findall(r'listen = \["([^"]+)"\]', toml.read_text())[0], 100_000)
+    zenoh.thread.start()
+    try:
+        # A busy machine warms the models up for minutes before the first frame.
+        pictures = pictures_from(receiver, 8, 240.0, sim)
+    finally:
+        sim.terminate()
+        output, _ = sim.communicate(timeout=60)
+        receiver.close()
+        zenoh.thread.join(90.0)  # it ends when the vehicle's liveliness ends
+    assert f"annotated video to udp://127.0.0.1:{port}" in output, output[-2000:]
+    assert len(pictures) >= 8, output[-2000:]
+    for picture in pictures:
+        assert picture.shape == (720, 1280, 3)
+        # The heads-up line: white text on its black bar over the scene's top-left corner.
+        corner = picture[0:20, 0:200].astype(int)
+        assert (corner.max(axis=2) < 40).mean() > 0.4
+        assert (corner.min(axis=2) > 200).any()
+    # The scene itself is there too: a rendered world, not a black stream.
+    assert np.mean([p[100:].std() for p in pictures]) > 5
+    # The service's status says what the video did, valid against its schema.
+    statuses = [m for m in zenoh.messages() if m.get("schema") == "onboard.status/1"]
+    assert statuses, "the ground station heard no status"
+    check = validator("status")
+    for status in statuses:
+        check.validate(status)
+    video = statuses[-1]["video_out"]
+    assert video["url"] == f"udp://127.0.0.1:{port}"
+    assert video["sent"] >= 1
+    assert video["send_errors"] == 0
