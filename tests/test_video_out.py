@@ -2,7 +2,7 @@
 reaches a ground station's port as RTP, and FFmpeg's H.264 decoder (PyAV) turns it into
 pictures of the stream's size with the heads-up line drawn on them. The test holds the
 port it listens on (bound before the flight starts: nothing can take it in between) and
-joins the packets into H.264 itself, as RFC 6184 says."""
+joins the packets into H.264 as RFC 6184 says (onboard/core/rtp.py) for the decoder."""
 
 from __future__ import annotations
 
@@ -10,39 +10,13 @@ import re
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
-from typing import Any, List
 
-import av
 import numpy as np
 
-from tests.core.test_rtp import rejoin
 from tests.test_service import GroundStation, validator
 from tests.test_systemd_notify import sim_toml
-
-
-def pictures_from(receiver: socket.socket, wanted: int, bound_s: float, sim: Any) -> List[Any]:
-    """Decoded pictures, until ``wanted`` of them, ``bound_s`` or the flight's end."""
-    decoder: Any = av.CodecContext.create("h264", "r")
-    pictures: List[Any] = []
-    picture_packets: List[bytes] = []
-    deadline = time.monotonic() + bound_s
-    receiver.settimeout(1.0)
-    while len(pictures) < wanted and time.monotonic() < deadline and sim.poll() is None:
-        try:
-            datagram = receiver.recv(65536)
-        except socket.timeout:
-            continue
-        picture_packets.append(datagram)
-        if not datagram[1] & 0x80:  # not the picture's last packet yet
-            continue
-        units = rejoin(picture_packets)
-        picture_packets = []
-        annexb = b"".join(b"\x00\x00\x00\x01" + unit for unit in units)
-        for picture in decoder.decode(av.Packet(annexb)):
-            pictures.append(picture.to_ndarray(format="bgr24"))
-    return pictures
+from tools.bench_video import pictures_from
 
 
 def test_the_simulated_flights_video_plays_with_its_overlay(tmp_path: Path) -> None:
@@ -59,7 +33,7 @@ def test_the_simulated_flights_video_plays_with_its_overlay(tmp_path: Path) -> N
     zenoh.thread.start()
     try:
         # A busy machine warms the models up for minutes before the first frame.
-        pictures = pictures_from(receiver, 8, 240.0, sim)
+        pictures = pictures_from(receiver, 8, 240.0, lambda: sim.poll() is None)
     finally:
         sim.terminate()
         output, _ = sim.communicate(timeout=60)

@@ -254,6 +254,9 @@ def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
         **error_figures("georef_truth_box", run.score.score.nadir_truth_box_errors_m),
         "provider": run.service.experts.detectors["bev"].model.providers[0],
         "recorder": report.extras.get("recorder"),
+        "wall_s": wall,
+        # Every sink's part of the last status (the recorder's, the video's, ...).
+        "sinks": report.extras,
     }
     for name, values in (
         ("bare", bare_ms),

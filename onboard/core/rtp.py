@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from typing import List, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 RTP_VERSION = 2
 #: The RTP clock of video (RFC 6184 §8.2.1).
@@ -97,6 +97,42 @@ def packetize(
         packets.append(_header(stream, sequence, timestamp, last) + payload)
         sequence = (sequence + 1) & 0xFFFF
     return packets, RtpStream(stream.ssrc, stream.payload_type, sequence)
+
+
+def units_of(packets: Sequence[bytes]) -> List[bytes]:
+    """The NAL units a picture's RTP packets carry, FU-A fragments joined (the receiver's
+    side of :func:`packetize`); a fragment whose start was lost is dropped with it."""
+    joined: List[bytes] = []
+    building: Optional[bytearray] = None
+    for packet in packets:
+        payload = packet[HEADER_BYTES:]
+        if not payload:
+            continue
+        if payload[0] & 0x1F != FU_A:
+            joined.append(bytes(payload))
+            continue
+        if len(payload) < 2:
+            continue
+        indicator, header = payload[0], payload[1]
+        if header & 0x80:
+            building = bytearray([(indicator & 0xE0) | (header & 0x1F)])
+        if building is None:
+            continue
+        building += payload[2:]
+        if header & 0x40:
+            joined.append(bytes(building))
+            building = None
+    return joined
+
+
+def marker(packet: bytes) -> bool:
+    """Whether an RTP packet is its picture's last (the marker bit)."""
+    return len(packet) >= HEADER_BYTES and bool(packet[1] & 0x80)
+
+
+def timestamp_of(packet: bytes) -> int:
+    """An RTP packet's timestamp (90 kHz)."""
+    return int(struct.unpack_from("!I", packet, 4)[0])
 
 
 def sdp(host: str, port: int, payload_type: int = 96, name: str = "onboard") -> str:

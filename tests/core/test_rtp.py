@@ -20,24 +20,6 @@ units = st.lists(
 )
 
 
-def rejoin(packets: List[bytes]) -> List[bytes]:
-    """The NAL units the packets carry, FU-A fragments joined (RFC 6184 §5.8)."""
-    joined: List[bytes] = []
-    building = bytearray()
-    for packet in packets:
-        payload = packet[rtp.HEADER_BYTES :]
-        if payload[0] & 0x1F != rtp.FU_A:
-            joined.append(payload)
-            continue
-        indicator, header = payload[0], payload[1]
-        if header & 0x80:
-            building = bytearray([(indicator & 0xE0) | (header & 0x1F)])
-        building += payload[2:]
-        if header & 0x40:
-            joined.append(bytes(building))
-    return joined
-
-
 def test_annexb_units_come_out_without_start_codes_or_trailing_zeros() -> None:
     stream = b"\x00\x00\x00\x01\x67\x42\x00\x00\x00\x01\x68\xce\x00\x00\x01\x65\x88\x80\x00"
     assert rtp.split_annexb(stream) == [b"\x67\x42", b"\x68\xce", b"\x65\x88\x80"]
@@ -52,7 +34,9 @@ def test_a_pictures_units_fit_the_packets_and_join_back(
     stream = rtp.RtpStream(0x1234ABCD, 96, first)
     packets, after = rtp.packetize(stream, nals, 90_000, size)
     assert all(len(p) <= size for p in packets)
-    assert rejoin(packets) == nals
+    assert rtp.units_of(packets) == nals
+    assert rtp.marker(packets[-1])
+    assert rtp.timestamp_of(packets[0]) == 90_000
     headers = [struct.unpack("!BBHII", p[: rtp.HEADER_BYTES]) for p in packets]
     assert all(h[0] == 0x80 and h[3] == 90_000 and h[4] == 0x1234ABCD for h in headers)
     # The marker bit on the last packet only; sequence numbers consecutive, wrapping.
@@ -91,3 +75,10 @@ def test_the_session_description_names_the_port_payload_and_clock() -> None:
     assert "a=rtpmap:97 H264/90000\r\n" in text
     assert "c=IN IP4 127.0.0.1\r\n" in text
     assert "c=IN IP6 ::1\r\n" in rtp.sdp("::1", 5600)
+
+
+def test_a_picture_whose_first_fragment_was_lost_loses_that_unit_only() -> None:
+    small, large = b"\x67" + b"s" * 50, b"\x65" + b"L" * 2999
+    packets, _ = rtp.packetize(rtp.RtpStream(1), [large, small], 0, 1200)
+    assert rtp.units_of(packets[1:]) == [small]  # the FU-A start is gone
+    assert rtp.units_of([b"\x80" * 12]) == []

@@ -1,0 +1,297 @@
+"""The annotated video's benchmark: what encoding costs, what it costs the service, and how
+late a picture reaches the ground station.
+
+    python3 tools/dev.py bench video [--seconds 12] [--trials 2] [--json]
+
+1. **The encoder alone**: the synthetic camera's 1280 × 720 frames (rendered beforehand)
+   offered to ``[video_out]`` at 15 Hz, with one box, for ``--seconds``; the encoder
+   thread's CPU time per picture (fitting, drawing, encoding, sending) and the latency
+   from the offer to the decoded picture at the receiver.
+2. **The service with and without it**, paired: ``bench service``'s run (real MAVLink
+   from an autopilot process, frames offered at 15 Hz, Zenoh to a ground station) with
+   ``[video_out]`` off and on, trials interleaved. The service's CPU time per processed
+   frame (the whole process's, as its report counts it) in each, and their ratio; with it
+   on, the latency from each frame's exposure to its decoded picture.
+
+The receiver is its own process (the ground station's machine), running in both trials:
+it holds a UDP port it bound itself, joins the RTP packets into H.264 and decodes them with
+FFmpeg (PyAV), and reads each picture's exposure from its RTP timestamp (the service's
+CLOCK_MONOTONIC at 90 kHz: one clock on one machine). Prints figures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import json
+import socket
+import sys
+import time
+from typing import Any, Dict, List, Sequence
+
+import numpy as np
+
+from onboard.adapters.video_out import VideoOut
+from onboard.config import default_config
+from onboard.core import overlay, rtp
+from tools import bench_service
+
+WIDTH, HEIGHT, RATE_HZ = 1280, 720, 15.0
+
+
+class Decoder:
+    """RTP packets in, decoded pictures out (FFmpeg's H.264 decoder through PyAV)."""
+
+    def __init__(self) -> None:
+        import av  # lazy: only the receiver decodes
+
+        self._av = av
+        self._codec: Any = av.CodecContext.create("h264", "r")
+        # One thread: frame threading would hold each picture back by a frame per thread.
+        self._codec.thread_count = 1
+        self._packets: List[bytes] = []
+
+    def packet(self, datagram: bytes) -> List[Any]:
+        """The pictures this packet completes (none until a picture's last packet)."""
+        self._packets.append(datagram)
+        if not rtp.marker(datagram):
+            return []
+        units = rtp.units_of(self._packets)
+        self._packets = []
+        annexb = b"".join(b"\x00\x00\x00\x01" + unit for unit in units)
+        return list(self._codec.decode(self._av.Packet(annexb)))
+
+
+def pictures_from(
+    receiver: socket.socket, wanted: int, bound_s: float, alive: Any = None
+) -> List[Any]:
+    """Decoded pictures (H × W × 3 BGR) from the stream arriving on ``receiver``, until
+    ``wanted``, ``bound_s`` or, with ``alive``, once ``alive()`` is False."""
+    decoder = Decoder()
+    pictures: List[Any] = []
+    deadline = time.monotonic() + bound_s
+    receiver.settimeout(1.0)
+    while len(pictures) < wanted and time.monotonic() < deadline and (alive is None or alive()):
+        try:
+            datagram = receiver.recv(65536)
+        except socket.timeout:
+            continue
+        pictures += [p.to_ndarray(format="bgr24") for p in decoder.packet(datagram)]
+    return pictures
+
+
+def receive(stop_after_s: float) -> None:
+    """The receiver process: prints ``ready PORT``, then, once its stdin closes (or after
+    ``stop_after_s``), one JSON line: the pictures' size and count and each one's latency
+    (ms) from the exposure in its RTP timestamp to its decoding."""
+    import threading
+
+    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    receiver.bind(("127.0.0.1", 0))
+    receiver.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+    print(f"ready {receiver.getsockname()[1]}", flush=True)
+    done = threading.Event()
+
+    def until_stdin_closes() -> None:
+        sys.stdin.read()
+        done.set()
+
+    threading.Thread(target=until_stdin_closes, daemon=True).start()
+    decoder = Decoder()
+    latencies_ms: List[float] = []
+    sizes = set()
+    receiver.settimeout(0.2)
+    deadline = time.monotonic() + stop_after_s
+    while not done.is_set() and time.monotonic() < deadline:
+        try:
+            datagram = receiver.recv(65536)
+        except socket.timeout:
+            continue
+        stamp = rtp.timestamp_of(datagram)
+        for picture in decoder.packet(datagram):
+            now = rtp.timestamp_90k(time.monotonic_ns())
+            latencies_ms.append(((now - stamp) & 0xFFFFFFFF) / rtp.CLOCK_HZ * 1e3)
+            sizes.add(f"{picture.width}x{picture.height}")
+    print(json.dumps({"pictures": len(latencies_ms), "sizes": sorted(sizes),
+                      "latency_ms": latencies_ms}), flush=True)  # fmt: skip
+
+
+def start_receiver() -> Any:
+    process = bench_service.other_machine(
+        [sys.executable, "-m", "tools.bench_video", "--receive"], nice=True
+    )
+    port = int(process.stdout.readline().split()[1])
+    return process, port
+
+
+def stop_receiver(process: Any) -> Dict[str, Any]:
+    out, _ = process.communicate("", timeout=60)
+    return dict(json.loads(out.strip().splitlines()[-1]))
+
+
+def latency_figures(prefix: str, values: Sequence[float]) -> Dict[str, Any]:
+    p50, p99 = bench_service.percentiles(values)
+    return {f"{prefix}_p50_ms": p50, f"{prefix}_p99_ms": p99, f"{prefix}_pictures": len(values)}
+
+
+def encoder_alone(frames: bench_service.Rendered, seconds: float) -> Dict[str, Any]:
+    """The frames offered to the video out at its rate, as the service would."""
+    receiver, port = start_receiver()
+    config = default_config().video_out
+    config = dataclasses.replace(
+        config, enabled=True, url=f"udp://127.0.0.1:{port}", width_px=WIDTH, height_px=HEIGHT
+    )
+    sink = VideoOut(config)
+
+    def overlay_for(rendered: Any) -> Any:
+        """The frame's true boxes drawn as detections would be: as many as the service draws."""
+
+        def draw(placement: overlay.Fit) -> overlay.Overlay:
+            boxes = rendered.boxes_xyxy.tolist()
+            labels = [f"{c} 0.90 #{i}" for c, i in zip(rendered.categories, rendered.object_ids)]
+            return overlay.overlay(placement, boxes, labels, [0] * len(boxes), "#1  bev  AGL 70 m")
+
+        return draw
+
+    async def run() -> None:
+        async with sink:
+            start = time.monotonic()
+            n = 0
+            while time.monotonic() - start < seconds:
+                rendered = frames[n % len(frames)][2]
+                sink.offer(rendered.image, time.monotonic_ns(), overlay_for(rendered))
+                n += 1
+                await asyncio.sleep(max(0.0, start + n / RATE_HZ - time.monotonic()))
+            await asyncio.sleep(0.5)  # the last picture on its way
+
+    asyncio.run(run())
+    heard = stop_receiver(receiver)
+    return {
+        "pictures_sent": sink.sent,
+        "replaced": sink.replaced,
+        "encoder_cpu_ms_per_picture": sink.cpu_ns / sink.sent / 1e6 if sink.sent else None,
+        "encode_wall_ms_mean": sink.encode_ns_total / sink.sent / 1e6 if sink.sent else None,
+        "kbit_per_s": sink.bytes_sent * 8 / 1e3 / seconds,
+        "sizes": heard["sizes"],
+        **latency_figures("offer_to_decoded", heard["latency_ms"]),
+    }
+
+
+def service_trial(
+    config: Any, frames: bench_service.Rendered, args: Any, video: bool
+) -> Dict[str, Any]:
+    receiver, port = start_receiver()
+    if video:
+        config = dataclasses.replace(
+            config,
+            video_out=dataclasses.replace(
+                config.video_out,
+                enabled=True,
+                url=f"udp://127.0.0.1:{port}",
+                width_px=WIDTH,
+                height_px=HEIGHT,
+                rate_hz=RATE_HZ,
+            ),
+        )
+    figures = bench_service.trial(config, frames, args)
+    heard = stop_receiver(receiver)
+    cpu_s = sum(figures["cpu_share"].values()) * figures["wall_s"]
+    result = {
+        "video": video,
+        "frames_processed": figures["frames_processed"],
+        "service_fps": figures["service_fps"],
+        "cpu_ms_per_frame": cpu_s / figures["frames_processed"] * 1e3,
+        "video_out": figures["sinks"].get("video_out"),
+    }
+    if video:
+        result.update(latency_figures("exposure_to_decoded", heard["latency_ms"]))
+    return result
+
+
+def main(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(prog="bench video", description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=12.0)
+    parser.add_argument("--trials", type=int, default=2)
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--receive", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.receive:
+        receive(3600.0)
+        return 0
+    base = default_config()
+    base = dataclasses.replace(base, recorder=dataclasses.replace(base.recorder, enabled=False))
+    frames = bench_service.render_frames(base, 85.0, args.seconds, RATE_HZ)
+    alone = encoder_alone(frames, args.seconds)
+    trial_args = argparse.Namespace(
+        seconds=args.seconds, rate_hz=RATE_HZ, start_at_s=85.0, no_nice=False
+    )
+    trials: List[Dict[str, Any]] = []
+    for _ in range(args.trials):
+        for video in (False, True):
+            trials.append(service_trial(base, frames, trial_args, video))
+    off = [t["cpu_ms_per_frame"] for t in trials if not t["video"]]
+    on = [t["cpu_ms_per_frame"] for t in trials if t["video"]]
+    latencies = [v for t in trials if t["video"] for v in [t["exposure_to_decoded_p99_ms"]]]
+    result: Dict[str, Any] = {
+        "encoder_alone": alone,
+        "trials": trials,
+        "service_cpu_ms_per_frame_off": float(np.median(off)),
+        "service_cpu_ms_per_frame_on": float(np.median(on)),
+        "video_cost": float(np.median(on)) / float(np.median(off)) - 1.0,
+        "exposure_to_decoded_p99_ms_worst": max(latencies) if latencies else None,
+    }
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print_result(result, args)
+    return 0
+
+
+def print_result(result: Dict[str, Any], args: Any) -> None:
+    alone = result["encoder_alone"]
+    print(
+        f"bench video: {WIDTH} x {HEIGHT} at {RATE_HZ:g} Hz, libx264 ultrafast/zerolatency, "
+        f"RTP over loopback UDP to a receiver process decoding with FFmpeg (PyAV)"
+    )
+    print(
+        f"  encoder alone ({args.seconds:g} s): {alone['pictures_sent']} pictures sent, "
+        f"{alone['replaced']} replaced; encoder thread CPU "
+        f"{alone['encoder_cpu_ms_per_picture']:.1f} ms a picture (draw, encode, send; "
+        f"{alone['encode_wall_ms_mean']:.1f} ms wall); {alone['kbit_per_s']:.0f} kbit/s; "
+        f"decoded {alone['offer_to_decoded_pictures']} pictures {', '.join(alone['sizes'])}"
+    )
+    print(
+        f"  offer to decoded picture: p50 {alone['offer_to_decoded_p50_ms']:.1f} ms, "
+        f"p99 {alone['offer_to_decoded_p99_ms']:.1f} ms"
+    )
+    print(
+        f"  the service, {args.trials} interleaved trials each way ({args.seconds:g} s, "
+        f"frames offered at {RATE_HZ:g} Hz):"
+    )
+    for t in result["trials"]:
+        line = (
+            f"    video {'on ' if t['video'] else 'off'}: {t['frames_processed']} frames, "
+            f"{t['service_fps']:.2f} fps, {t['cpu_ms_per_frame']:.1f} ms CPU a frame"
+        )
+        if t["video"]:
+            v = t["video_out"] or {}
+            line += (
+                f"; {v.get('sent')} pictures sent, {v.get('replaced')} replaced; exposure to "
+                f"decoded p50 {t['exposure_to_decoded_p50_ms']:.0f} ms, "
+                f"p99 {t['exposure_to_decoded_p99_ms']:.0f} ms "
+                f"({t['exposure_to_decoded_pictures']} pictures)"
+            )
+        print(line)
+    print(
+        f"  the service's CPU a frame (medians): off {result['service_cpu_ms_per_frame_off']:.1f}"
+        f" ms, on {result['service_cpu_ms_per_frame_on']:.1f} ms: video out costs "
+        f"{100 * result['video_cost']:+.1f} %   goal <= 5 %"
+    )
+    worst = result["exposure_to_decoded_p99_ms_worst"]
+    if worst is not None:
+        print(f"  exposure to decoded picture, p99 (worst trial): {worst:.0f} ms   goal <= 250 ms")
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
