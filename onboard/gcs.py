@@ -16,15 +16,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import queue
+import sys
 import time
 from typing import IO, Any, Dict, List, Optional, Sequence, Tuple
 
 import zenoh
 
+from onboard.adapters.foxglove_live import FoxgloveLive
 from onboard.adapters.zenoh_bus import ZenohBusError, first_line, session_entries
 from onboard.adapters.zenoh_bus import zenoh_config as config_of
 from onboard.config import default_config
-from onboard.core.messages import SCHEMAS, presence_record, target_selection
+from onboard.core.messages import IMAGE, SCHEMAS, presence_record, target_selection
 from onboard.errors import OnboardError
 from onboard.sections import ZenohConfig
 from onboard.settings import zenoh_endpoint
@@ -136,21 +138,39 @@ def watch(
     zenoh_config: Optional[ZenohConfig] = None,
     classes: Sequence[str] = (),
     target: Optional[Tuple[Optional[int]]] = None,
+    foxglove: Optional[Tuple[str, int]] = None,
 ) -> Tuple[int, Dict[str, int]]:
     """Print what arrives until ``count`` detections messages, the duration, or Ctrl-C;
     tracks only of ``classes`` when some are given. With ``target`` (one vehicle), the
     selection — ``(track id,)``, or ``(None,)`` to give the choice back to the
     vehicle's rule — is put on ``onboard/<vehicle>/target`` once the vehicle is online.
+    With ``foxglove`` (host, port; port 0: a free one), every message, telemetry too, is
+    served to Foxglove on the flight log's channels (:mod:`onboard.adapters.foxglove_live`).
 
     Returns the exit status and the messages seen per topic.
     """
     # (topic, key, payload) from Zenoh's threads; queue.Queue[...] is 3.9+ syntax.
     inbox: Any = queue.Queue()
+    live = None
+    # What it says of Foxglove: beside the JSON lines, never among them.
+    notices = sys.stderr if as_json else out
+    if foxglove is not None:
+        live = FoxgloveLive(foxglove[0], foxglove[1], per_vehicle=vehicle == "*")
+        print(
+            f"onboard gcs: Foxglove WebSocket on ws://{foxglove[0]}:{live.port} "
+            "(Foxglove: Open connection, Foxglove WebSocket)",
+            file=notices,
+            flush=True,
+        )
     session = _session(connect, zenoh_config)
     declared: List[Any] = []
-    seen: Dict[str, int] = {"detections": 0, "tracks": 0, "status": 0, "presence": 0, "bad": 0}
+    seen: Dict[str, int] = {
+        "detections": 0, "tracks": 0, "status": 0, "telemetry": 0, "image": 0, "presence": 0,
+        "bad": 0,
+    }  # fmt: skip
+    topics = ("detections", "tracks", "status") + (("telemetry", "image") if live else ())
     try:
-        for topic in ("detections", "tracks", "status"):
+        for topic in topics:
             declared.append(
                 session.declare_subscriber(
                     f"onboard/{vehicle}/{topic}",
@@ -210,6 +230,10 @@ def watch(
                     flush=True,
                 )
                 continue
+            if live is not None and isinstance(message, dict):
+                _serve(live, topic, key, message)
+            if topic in ("telemetry", "image"):
+                continue  # for Foxglove only: the terminal has the status
             is_tracks = isinstance(message, dict) and message.get("schema") == SCHEMAS["tracks"]
             if is_tracks and classes and isinstance(message.get("tracks"), list):
                 kept = [t for t in message["tracks"] if t.get("class") in classes]
@@ -228,4 +252,19 @@ def watch(
         for item in declared:
             item.undeclare()
         session.close()
+        if live is not None:
+            live.close()
+            served = sum(live.sent.values())
+            print(
+                f"onboard gcs: Foxglove: {served} records served, {live.refused} messages "
+                "refused (not what their schema says)",
+                file=notices,
+                flush=True,
+            )
     return 0, seen
+
+
+def _serve(live: FoxgloveLive, topic: str, key: str, message: Dict[str, Any]) -> None:
+    """A message to Foxglove, if its schema is its topic's (another is not the log's)."""
+    if message.get("schema") == SCHEMAS.get(topic, IMAGE if topic == "image" else None):
+        live.put(topic, _vehicle_of(key), message, time.time_ns())

@@ -419,6 +419,13 @@ class ZenohConfig:
         "is after 0.1 s, then doubled): a client is back within about this long of its "
         "router's return. A client whose router is not up at start opens anyway and "
         "keeps trying; messages until then are counted as dropped.", within(0.1, 60))
+    image_hz: float = setting(
+        0.0, "Hz", "Processed frames as JPEG on onboard/<vehicle_id>/image at most this often "
+        "(by exposure time), for a ground station's Foxglove (onboard gcs --foxglove); 0: "
+        "none. Each is about 30-80 KB at 640 px: mind the radio link.", within(0, 30))
+    image_max_side_px: int = setting(
+        640, "px", "Those images are shrunk to this longer side.", within(64, 4096))
+    image_jpeg_quality: int = setting(70, "", "Their JPEG quality.", within(1, 100))
 
 
 # fmt: off

@@ -369,19 +369,10 @@ class FlightRecorder(Sink):
     def _track(self, telemetry: Mapping[str, Any], handed_ns: int) -> None:
         """The vehicle's ground track: its position in every telemetry message that has one
         (a log of telemetry alone, without frames, has a track on the map too)."""
-        vehicle = telemetry["vehicle"]
-        if vehicle["lat_deg"] is None or vehicle["lon_deg"] is None:
-            return
         t_ns = telemetry["t_local_ns"]
-        fix = foxglove.location_fix(
-            t_ns + self._stamp_offset_ns,
-            "vehicle",
-            vehicle["lat_deg"],
-            vehicle["lon_deg"],
-            vehicle["altitude_amsl_m"],
-            None,
-        )
-        self._json("/vehicle/track", t_ns, handed_ns, fix, "foxglove.LocationFix")
+        fix = foxglove.vehicle_location(t_ns + self._stamp_offset_ns, telemetry["vehicle"])
+        if fix is not None:
+            self._json("/vehicle/track", t_ns, handed_ns, fix, "foxglove.LocationFix")
 
     def _run(self) -> None:
         flush_ns = int(self.config.flush_s * 1e9)
@@ -460,7 +451,7 @@ class ChannelBook:
             schema_id = self._schemas.get(schema_name, 0)
             if schema_name and not schema_id:
                 schema_id = self.writer.register_schema(
-                    schema_name, "jsonschema", _schema_bytes(schema_name)
+                    schema_name, "jsonschema", schema_bytes(schema_name)
                 )
                 self._schemas[schema_name] = schema_id
             metadata = MAVLINK_CHANNEL if encoding == MAVLINK_ENCODING else {}
@@ -476,7 +467,7 @@ class ChannelBook:
 _SCHEMA_CACHE: Dict[str, bytes] = {}
 
 
-def _schema_bytes(name: str) -> bytes:
+def schema_bytes(name: str) -> bytes:
     """The JSON Schema a schema name stands for: Foxglove's own (``foxglove.X``:
     ``onboard/schemas/foxglove/X.json``, as Foxglove publishes it), the frame state's, or
     one of the service's messages (``onboard.<topic>/N``:

@@ -5,7 +5,9 @@ Owns one session. Keys: ``onboard/<id>/<topic>`` for every published topic
 ``onboard/<id>/alive`` (ground stations see a vehicle appear and vanish, also
 when it dies without saying so), the queryable ``onboard/<id>/info``, answered
 from a callable, and the subscriber ``onboard/<id>/target``, whose payloads (a
-ground station's target selection) go to a callable as they arrived.
+ground station's target selection) go to a callable as they arrived. With
+``[zenoh] image_hz``, processed frames go as JPEG on ``onboard/<id>/image``
+(``onboard.image/1``), encoded on the publishing task at that rate at most.
 Payloads are UTF-8 JSON. The session's configuration comes from ``[zenoh]``
 (:func:`session_entries`); the default is a peer on loopback with multicast
 scouting off.
@@ -17,13 +19,14 @@ import json
 import threading
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
+import cv2
 import zenoh
 
 from onboard.adapters.protocols import Closable, Undeclarable
-from onboard.core.messages import encoded
+from onboard.core.messages import encoded, image_message
 from onboard.errors import OnboardError
 from onboard.files import file_problem
-from onboard.ports import Sink
+from onboard.ports import ProcessedFrame, Sink
 from onboard.sections import ZenohConfig
 
 KEY_PREFIX = "onboard"
@@ -153,6 +156,7 @@ class ZenohBus(Sink):
         self._lock = threading.Lock()
         self._closing = threading.Event()
         self._opener: Optional[threading.Thread] = None
+        self._last_image_ns: Optional[int] = None
 
     async def __aenter__(self) -> ZenohBus:
         problems = file_problems(self.config, "zenoh")  # before Zenoh reads them, unbounded
@@ -246,6 +250,40 @@ class ZenohBus(Sink):
             self._publishers[topic] = publisher
         publisher.put(data)
         self.published[topic] = self.published.get(topic, 0) + 1
+
+    def frame(self, processed: ProcessedFrame) -> None:
+        """The frame as JPEG on ``image``, where ``image_hz`` asks for it and it is due."""
+        config = self.config
+        frame = processed.frame
+        if config.image_hz <= 0 or self._session is None:
+            return
+        period_ns = round(1e9 / config.image_hz)
+        if self._last_image_ns is not None and frame.t_local_ns - self._last_image_ns < period_ns:
+            return
+        self._last_image_ns = frame.t_local_ns
+        image = frame.image
+        height, width = int(image.shape[0]), int(image.shape[1])
+        scale = min(1.0, config.image_max_side_px / max(width, height))
+        if scale < 1.0:
+            size = (max(1, round(width * scale)), max(1, round(height * scale)))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        ok, jpeg = cv2.imencode(
+            ".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, config.image_jpeg_quality]
+        )
+        if not ok:
+            self.last_error = f"frame {frame.index}: JPEG encoding failed"
+            return
+        self.publish(
+            "image",
+            image_message(
+                config.vehicle_id,
+                frame.index,
+                frame.t_local_ns,
+                jpeg.tobytes(),
+                scale,
+                (int(image.shape[1]), int(image.shape[0])),
+            ),
+        )
 
     async def __aexit__(self, *exc: object) -> None:
         with self._lock:

@@ -7,6 +7,7 @@ from typing import IO, Optional, Tuple
 
 from onboard.commands.common import config_flag, duration_flag, json_flag, load, positive
 from onboard.errors import OnboardError
+from onboard.settings import host_port
 
 NAME = "gcs"
 HELP = "a ground station: every vehicle's detections, tracks and status, live"
@@ -47,6 +48,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="select this confirmed track as the vehicle's MAVLink target (CAMERA_TRACKING_*), "
         "or 'none' to give the choice back to its [targets] rule; needs --vehicle",
     )
+    parser.add_argument(
+        "--foxglove",
+        nargs="?",
+        const="127.0.0.1:8765",
+        metavar="HOST:PORT",
+        help="serve what it hears to Foxglove over its WebSocket protocol, on the flight log's "
+        "channels (default 127.0.0.1:8765; Python 3.10 or newer with foxglove-sdk)",
+    )
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
@@ -74,6 +83,17 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
                 f"onboard gcs: --target must be a track id (1 or more) or none, got {args.target!r}"
             )
     zenoh = load(args.config)[0].zenoh if args.config else None
+    foxglove = None
+    if args.foxglove is not None:
+        try:
+            foxglove = host_port(args.foxglove)
+        except ValueError:
+            foxglove = None
+        if foxglove is None or not foxglove[0]:
+            raise OnboardError(
+                f"onboard gcs: --foxglove must be HOST:PORT, such as 127.0.0.1:8765, got "
+                f"{args.foxglove!r}"
+            )
     status, seen = watch(
         args.connect or ["tcp/127.0.0.1:7447"],
         vehicle,
@@ -84,6 +104,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         zenoh,
         tuple(args.classes),
         target,
+        foxglove,
     )
     if args.count is not None and args.duration is not None and seen["detections"] < args.count:
         raise OnboardError(

@@ -15,6 +15,8 @@ import base64
 import json
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
+from onboard.core.messages import SCHEMAS
+
 #: Outline colours per class index (RGBA, 0–1), cycling.
 PALETTE = (
     (0.12, 0.75, 0.35, 1.0),
@@ -156,3 +158,76 @@ def tracks_geojson(tracks: Sequence[Mapping[str, Any]]) -> Dict[str, Any]:
     ]
     collection = {"type": "FeatureCollection", "features": features}
     return {"geojson": json.dumps(collection, separators=(",", ":"))}
+
+
+def vehicle_location(t_ns: int, vehicle: Mapping[str, Any]) -> Optional[Dict[str, Any]]:
+    """The vehicle on the map from a message's ``vehicle`` part (its position and AMSL
+    altitude); None where it has no position."""
+    if vehicle.get("lat_deg") is None or vehicle.get("lon_deg") is None:
+        return None
+    return location_fix(
+        t_ns, "vehicle", vehicle["lat_deg"], vehicle["lon_deg"], vehicle["altitude_amsl_m"], None
+    )
+
+
+#: A live ground station's Foxglove record: the flight log's topic, schema name, record.
+Record = Tuple[str, str, Dict[str, Any]]
+
+
+def live_records(topic: str, message: Mapping[str, Any], t_ns: int) -> List[Record]:
+    """What the flight log holds of one Zenoh message, as a ground station can make it
+    from the message alone, stamped ``t_ns`` (UTC): the message on ``/onboard/<topic>``;
+    from a detections message the vehicle at the frame (``/vehicle/fix``) and the frame's
+    georeferenced detections (``/detections/fixes``); from a tracks message the confirmed
+    tracks on the map (``/tracks/geojson``); from a telemetry message the vehicle's ground
+    track (``/vehicle/track``). An unknown topic gives nothing."""
+    if topic not in SCHEMAS:
+        return []
+    records: List[Record] = [(f"/onboard/{topic}", SCHEMAS[topic], dict(message))]
+    if topic == "detections":
+        fix = vehicle_location(t_ns, message["vehicle"])
+        if fix is not None:
+            records.append(("/vehicle/fix", "foxglove.LocationFix", fix))
+        boxes = message["detections"]
+        located = [b for b in boxes if b.get("lat_deg") is not None]
+        fixes = location_fixes(
+            t_ns,
+            "detection",
+            [b["lat_deg"] for b in located],
+            [b["lon_deg"] for b in located],
+            [b["sigma_m"] for b in located],
+        )
+        records.append(("/detections/fixes", "foxglove.LocationFixes", fixes))
+    elif topic == "tracks":
+        records.append(("/tracks/geojson", "foxglove.GeoJSON", tracks_geojson(message["tracks"])))
+    elif topic == "telemetry":
+        fix = vehicle_location(t_ns, message["vehicle"])
+        if fix is not None:
+            records.append(("/vehicle/track", "foxglove.LocationFix", fix))
+    return records
+
+
+def _class_colour_index(name: str) -> int:
+    """A class's colour from its name alone (a ground station has no model's indices)."""
+    return sum(name.encode()) % len(PALETTE)
+
+
+def live_image_records(
+    image: Mapping[str, Any], detections: Optional[Mapping[str, Any]], t_ns: int
+) -> List[Record]:
+    """A frame's JPEG (an ``onboard.image/1`` message) as the log's ``/camera/image`` and,
+    with the detections message of the same frame, its boxes as ``/camera/annotations``
+    on the image's timestamp, scaled to it."""
+    picture = compressed_image(t_ns, "camera", base64.b64decode(image["data"]), image["format"])
+    records: List[Record] = [("/camera/image", "foxglove.CompressedImage", picture)]
+    if detections is not None:
+        boxes = detections["detections"]
+        annotations = image_annotations(
+            t_ns,
+            [b["box_xyxy"] for b in boxes],
+            [f"{b['class']} {b['score']:.2f}" for b in boxes],
+            [_class_colour_index(b["class"]) for b in boxes],
+            float(image["scale"]),
+        )
+        records.append(("/camera/annotations", "foxglove.ImageAnnotations", annotations))
+    return records

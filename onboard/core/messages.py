@@ -13,6 +13,7 @@ the wiring only call them. :func:`encoded` makes a message's bytes, once for eve
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 from dataclasses import dataclass
@@ -45,6 +46,9 @@ SCHEMAS = {
 FRAME_STATE = "onboard.frame_state/1"
 #: What ``onboard gcs --json`` prints when a vehicle comes or goes (its liveliness token).
 PRESENCE = "onboard.presence/1"
+#: A processed frame as JPEG on Zenoh (``[zenoh] image_hz``), for a ground station's
+#: Foxglove; not in the flight log (which holds its own images).
+IMAGE = "onboard.image/1"
 
 
 # -- encoding ------------------------------------------------------------------------------
@@ -857,8 +861,8 @@ class DetectorRecord(TypedDict):
 
 class StatusMessage(TypedDict):
     """``onboard.status/1``: the service's health and figures, with each sink's part under
-    its name (``recorder``, ``mavlink_out``, ``cot``, ``systemd``, ``zenoh``: those present,
-    a dict each, after these keys)."""
+    its name (``recorder``, ``mavlink_out``, ``cot``, ``video_out``, ``systemd``, ``zenoh``:
+    those present, a dict each, after these keys)."""
 
     schema: str
     vehicle_id: str
@@ -1065,4 +1069,28 @@ def flight_metadata(
         "models": json.dumps(described),
         "camera": json.dumps(as_dict["camera"]),
         "sources": json.dumps(dict(sources)),
+    }
+
+
+def image_message(
+    vehicle_id: str,
+    frame_index: int,
+    t_exposure_local_ns: int,
+    data: bytes,
+    scale: float,
+    size_wh: Tuple[int, int],
+) -> Dict[str, Any]:
+    """``onboard.image/1``: a processed frame's JPEG (base64), its number and exposure (the
+    detections message of the same frame has the same), the shrink from its native
+    pixels (``scale``: a box's native pixels times it are the image's) and the JPEG's size."""
+    return {
+        "schema": IMAGE,
+        "vehicle_id": vehicle_id,
+        "frame_index": int(frame_index),
+        "t_exposure_local_ns": int(t_exposure_local_ns),
+        "format": "jpeg",
+        "scale": float(scale),
+        "width_px": int(size_wh[0]),
+        "height_px": int(size_wh[1]),
+        "data": base64.b64encode(data).decode("ascii"),
     }

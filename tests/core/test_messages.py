@@ -24,7 +24,7 @@ def test_a_message_is_valid_json_whatever_floats_it_holds() -> None:
 
 SCHEMA_DIR = Path(messages.__file__).resolve().parent.parent / "schemas"
 #: The status's parts each sink adds under its own name (its status()), not typed here.
-SINK_PARTS = {"recorder", "mavlink_out", "cot", "systemd", "zenoh"}
+SINK_PARTS = {"recorder", "mavlink_out", "cot", "video_out", "systemd", "zenoh"}
 
 
 def _object(node: Dict[str, Any]) -> Dict[str, Any]:
@@ -85,3 +85,17 @@ def test_each_message_has_the_keys_of_its_schema_all_the_way_down(topic: str, ty
     assert messages.SCHEMAS[topic] == schema["properties"]["schema"].get(
         "const", messages.SCHEMAS[topic]
     )
+
+
+def test_an_image_message_is_valid_against_its_schema_and_carries_the_jpeg() -> None:
+    import base64
+
+    import jsonschema
+
+    schema = json.loads((SCHEMA_DIR / "image.schema.json").read_text(encoding="utf-8"))
+    jpeg = b"\xff\xd8\xff\xe0 not really a picture \xff\xd9"
+    message = messages.image_message("uav-3", 17, 123_456_789, jpeg, 0.5, (640, 360))
+    jsonschema.Draft202012Validator(schema).validate(message)
+    assert message["schema"] == messages.IMAGE == schema["properties"]["schema"]["const"]
+    assert base64.b64decode(message["data"]) == jpeg
+    assert (message["frame_index"], message["scale"], message["width_px"]) == (17, 0.5, 640)
