@@ -1,5 +1,6 @@
 """The annotated video as a ground station receives it: libx264's stream over RTP on
-loopback, opened by FFmpeg (PyAV) from its session description alone — pictures of the
+loopback at the port the MAVLink camera announces, opened by FFmpeg (PyAV) from its session
+description alone — pictures of the
 configured size, the box where it was drawn, in its colour — and the promises to the
 service: a stuck encoder or a refusing network never holds a frame back, the rate counts
 what it skips, and the Jetson's encoder is refused in one line where OpenCV cannot run it."""
@@ -22,8 +23,9 @@ import pytest
 from onboard.adapters import video_out as vo
 from onboard.core import overlay as ov
 from onboard.core import rtp
+from onboard.core.camera_protocol import identity_of
 from onboard.errors import OnboardError
-from onboard.sections import VideoOutConfig
+from onboard.sections import CameraConfig, MavlinkCameraConfig, VideoOutConfig
 from tests.helpers import ROOT
 
 STATUS = json.loads((ROOT / "onboard" / "schemas" / "status.schema.json").read_text())
@@ -103,13 +105,19 @@ def stream_until(player: Player, sink: vo.VideoOut, bound_s: float) -> None:
         time.sleep(1 / sink.config.rate_hz)
 
 
-def test_ffmpeg_plays_the_stream_with_the_box_where_it_was_drawn(tmp_path: Path) -> None:
+def test_ffmpeg_plays_the_announced_stream_with_the_box_where_it_was_drawn(tmp_path: Path) -> None:
     for _ in range(5):
         port = held_port()
-        player = Player(tmp_path, port, wanted=10)
         config = VideoOutConfig(
             enabled=True, url=f"udp://127.0.0.1:{port}", width_px=640, height_px=360
         )
+        # The player listens where the MAVLink camera says the stream is, as QGroundControl
+        # reads an RTP/UDP stream's URI: the port (udp://0.0.0.0:URI; loopback here).
+        camera = identity_of(MavlinkCameraConfig(), CameraConfig(), "1.0.0", config)
+        assert camera is not None
+        assert camera.stream is not None
+        assert (camera.stream.kind, camera.stream.uri) == ("rtp-udp", str(port))
+        player = Player(tmp_path, int(camera.stream.uri), wanted=10)
         sink = vo.VideoOut(config)
 
         async def run(sink: vo.VideoOut = sink, player: Player = player) -> None:
