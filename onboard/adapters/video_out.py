@@ -270,6 +270,7 @@ class VideoOut(Sink):
         self.sent = 0  # pictures encoded and sent
         self.bytes_sent = 0
         self.send_errors = 0
+        self.encode_errors = 0
         self.last_error = ""
         #: CPU time of the encoder thread (fitting, drawing, encoding, sending).
         self.cpu_ns = 0
@@ -341,6 +342,7 @@ class VideoOut(Sink):
             "skipped_rate": self.skipped_rate,
             "bytes_sent": self.bytes_sent,
             "send_errors": self.send_errors,
+            "encode_errors": self.encode_errors,
             "last_error": self.last_error,
             "encode_ms_mean": round(self.encode_ns_total / self.sent / 1e6, 3)
             if self.sent
@@ -372,4 +374,7 @@ class VideoOut(Sink):
             except OSError as error:  # no route, a full buffer: counted, the flight goes on
                 self.send_errors += 1
                 self.last_error = f"{self.config.url}: {error}"
+            except Exception as error:  # the encoder's own (FFmpeg's): counted, never fatal
+                self.encode_errors += 1
+                self.last_error = f"{self.config.encoder}: {type(error).__name__}: {error}"
             self.cpu_ns = time.thread_time_ns() - started

@@ -1,9 +1,9 @@
 """The annotated video as a ground station receives it: libx264's stream over RTP on
 loopback at the port the MAVLink camera announces, opened by FFmpeg (PyAV) from its session
-description alone — pictures of the
-configured size, the box where it was drawn, in its colour — and the promises to the
-service: a stuck encoder or a refusing network never holds a frame back, the rate counts
-what it skips, and the Jetson's encoder is refused in one line where OpenCV cannot run it."""
+description alone — pictures of the configured size, the box where it was drawn, in its
+colour — and the promises to the service: a stuck encoder or a refusing network never
+holds a frame back, the rate counts what it skips, and the Jetson's encoder is refused in
+one line where OpenCV cannot run it."""
 
 from __future__ import annotations
 
@@ -287,3 +287,37 @@ def test_the_jetson_pipeline_encodes_in_hardware_and_sends_rtp_where_configured(
     assert pipeline.endswith("udpsink host=10.0.0.5 port=5600 sync=false async=false")
     assert vo.opencv_has_gstreamer("  Video I/O:\n    GStreamer:   YES (1.16.3)\n")
     assert not vo.opencv_has_gstreamer("  Video I/O:\n    GStreamer:   NO\n")
+
+
+class Failing:
+    """An encoder that fails on every picture, as FFmpeg's own error would."""
+
+    name = "failing"
+
+    def __init__(self, config: VideoOutConfig) -> None:
+        return None
+
+    def send(self, picture: Any, t_ns: int) -> int:
+        raise ValueError("avcodec_send_frame: Invalid argument")
+
+    def close(self) -> None:
+        return None
+
+
+def test_an_encoder_that_fails_is_counted_and_the_thread_goes_on() -> None:
+    sink = vo.VideoOut(VideoOutConfig(enabled=True, rate_hz=50.0), Failing)
+    image = np.zeros((72, 128, 3), np.uint8)
+
+    async def run() -> None:
+        async with sink:
+            n = 0
+            deadline = time.monotonic() + 60
+            while sink.encode_errors < 3 and time.monotonic() < deadline:
+                n += 1
+                sink.offer(image, n * 20_000_000)
+                await asyncio.sleep(0.02)
+
+    asyncio.run(run())
+    status = valid_status(sink)
+    assert status["encode_errors"] >= 3
+    assert status["last_error"] == "x264: ValueError: avcodec_send_frame: Invalid argument"
