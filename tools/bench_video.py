@@ -223,13 +223,16 @@ def main(argv: Sequence[str]) -> int:
     base = dataclasses.replace(base, recorder=dataclasses.replace(base.recorder, enabled=False))
     frames = bench_service.render_frames(base, 85.0, args.seconds, RATE_HZ)
     alone = encoder_alone(frames, args.seconds)
+    print("bench video: the encoder alone done", file=sys.stderr, flush=True)
     trial_args = argparse.Namespace(
         seconds=args.seconds, rate_hz=RATE_HZ, start_at_s=85.0, no_nice=False
     )
     trials: List[Dict[str, Any]] = []
-    for _ in range(args.trials):
+    for number in range(1, args.trials + 1):
         for video in (False, True):
             trials.append(service_trial(base, frames, trial_args, video))
+            progress = f"trial {number} of {args.trials}, video {'on' if video else 'off'}"
+            print(f"bench video: {progress} done", file=sys.stderr, flush=True)
     off = [t["cpu_ms_per_frame"] for t in trials if not t["video"]]
     on = [t["cpu_ms_per_frame"] for t in trials if t["video"]]
     latencies = [v for t in trials if t["video"] for v in [t["exposure_to_decoded_p99_ms"]]]
