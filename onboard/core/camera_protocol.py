@@ -90,6 +90,8 @@ class VideoStream:
     width_px: int
     height_px: int
     hfov_deg: float
+    #: The encoder's bit rate where the service encodes the stream itself (0: not known).
+    bitrate_bps: int = 0
 
 
 @dataclass(frozen=True)
@@ -130,15 +132,19 @@ def identity_of(
     firmware = (parts[0] & 0xFF) << 24 | (parts[1] & 0xFF) << 16 | (parts[2] & 0xFFFF)
     kind, uri, encoding = config.stream, config.stream_uri, config.stream_encoding
     rate_hz, size_wh = config.stream_rate_hz, (camera.image_width_px, camera.image_height_px)
+    bitrate_bps = 0
     if video_out is not None and video_out.enabled:
         if kind == "none":
             port = video_out.url.rpartition(":")[2]
             kind, uri, encoding = "rtp-udp", port, "h264"
+            bitrate_bps = video_out.bitrate_kbps * 1000
         rate_hz, size_wh = video_out.rate_hz, (video_out.width_px, video_out.height_px)
     stream = None
     if kind != "none":
         hfov = 2 * math.degrees(math.atan(camera.sensor_width_mm / (2 * camera.focal_length_mm)))
-        stream = VideoStream(kind, uri, encoding, rate_hz, size_wh[0], size_wh[1], hfov)
+        stream = VideoStream(
+            kind, uri, encoding, rate_hz, size_wh[0], size_wh[1], hfov, bitrate_bps
+        )
     return CameraIdentity(
         config.vendor,
         config.model,
@@ -265,7 +271,7 @@ def _message(message_id: int, param: float, camera: CameraIdentity, boot_ms: int
             ("framerate", stream.framerate_hz),
             ("resolution_h", stream.width_px),
             ("resolution_v", stream.height_px),
-            ("bitrate", 0),
+            ("bitrate", stream.bitrate_bps),
             ("rotation", 0),
             ("hfov", round(stream.hfov_deg)),
         )

@@ -209,6 +209,7 @@ def test_the_annotated_video_is_the_stream_announced_where_none_is_configured() 
     stream = identity.stream
     assert (stream.kind, stream.uri, stream.encoding) == ("rtp-udp", "5601", "h264")
     assert (stream.width_px, stream.height_px, stream.framerate_hz) == (960, 540, 10)
+    assert stream.bitrate_bps == 2_000_000  # the encoder's, as VIDEO_STREAM_INFORMATION says
     assert identity.flags & cp.CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM
     # A configured stream (an RTSP server beside the service) stays; its size is the video's.
     rtsp = MavlinkCameraConfig(stream="rtsp", stream_uri="rtsp://10.0.0.2:8554/live")
