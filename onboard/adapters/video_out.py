@@ -201,12 +201,16 @@ def draw(waiting: Waiting, output_wh: Tuple[int, int]) -> Picture:
     """The stream's picture: the frame fitted in black bars, its boxes, labels and
     heads-up line drawn."""
     width, height = output_wh
-    picture = np.zeros((height, width, 3), np.uint8)
     (w, h), (x, y) = waiting.placement.size_wh, waiting.placement.offset_xy
-    shrinking = w < waiting.image.shape[1]
-    picture[y : y + h, x : x + w] = cv2.resize(
-        waiting.image, (w, h), interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
-    )
+    image = waiting.image
+    interpolation = cv2.INTER_AREA if w < image.shape[1] else cv2.INTER_LINEAR
+    if (w, h) == (width, height):
+        # The frame fills the stream: one copy (the frame itself is never drawn on).
+        same = (image.shape[1], image.shape[0]) == (w, h)
+        picture = image.copy() if same else cv2.resize(image, (w, h), interpolation=interpolation)
+    else:
+        picture = np.zeros((height, width, 3), np.uint8)
+        picture[y : y + h, x : x + w] = cv2.resize(image, (w, h), interpolation=interpolation)
     font = cv2.FONT_HERSHEY_SIMPLEX
     scale = max(0.35, height / 1440)
     # At least 2 px: a 1 px line loses its colour to 4:2:0 chroma subsampling.

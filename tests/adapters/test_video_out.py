@@ -321,3 +321,17 @@ def test_an_encoder_that_fails_is_counted_and_the_thread_goes_on() -> None:
     status = valid_status(sink)
     assert status["encode_errors"] >= 3
     assert status["last_error"] == "x264: ValueError: avcodec_send_frame: Invalid argument"
+
+
+def test_a_frame_of_another_aspect_is_drawn_between_black_bars_with_its_box() -> None:
+    image = np.full((300, 400, 3), GREY, np.uint8)  # 4:3 into 16:9
+    placement = ov.fit((400, 300), (320, 180))
+    drawn = ov.overlay(placement, [[100.0, 100.0, 300.0, 200.0]], ["car 0.90"], [RED_CLASS], "")
+    picture = vo.draw(vo.Waiting(image, drawn, placement, 0), (320, 180))
+    assert picture.shape == (180, 320, 3)
+    assert placement.offset_xy == (40, 0)
+    assert picture[:, :40].max() == 0  # the bars
+    assert picture[:, 280:].max() == 0
+    assert (picture[90, 160] == GREY).all()  # inside the box: the frame, untouched
+    assert tuple(picture[90, 100]) == ov.class_colour(RED_CLASS)  # its left edge, at x = 100
+    assert (image == GREY).all()  # the frame itself is never drawn on
