@@ -6,6 +6,7 @@ advertises and, for Foxglove's, against Foxglove's published one."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import subprocess
@@ -41,6 +42,8 @@ pytestmark = pytest.mark.skipif(
 def test_foxglove_hears_a_live_flight_on_the_logs_channels(tmp_path: Path) -> None:
     missing = mcap_check_missing()
     if missing is not None:
+        # As the second MCAP reader: in CI it must run (tools/dev.py check installs it).
+        assert not os.environ.get("CI"), f"Foxglove's WebSocket client cannot run: {missing}"
         pytest.skip(f"Foxglove's WebSocket client cannot run: {missing}")
     toml = sim_toml(tmp_path)
     toml.write_text(toml.read_text().replace("[zenoh]\n", "[zenoh]\nimage_hz = 2.0\n", 1))
