@@ -159,6 +159,13 @@ def test_bad_plan_arguments_get_one_line(args: List[str], fragment: str) -> None
         ("sim-autopilot", ["--reboot-at-s", "nan"], "--reboot-at-s must be within [0, "),
         ("sim-autopilot", ["--silence-at-s", "-5"], "--silence-at-s must be within [0, "),
         ("sim", ["--start-at-s", "1e300"], "the survey of seed 0"),
+        (
+            "sim",
+            ["--video-out", "rtsp://127.0.0.1:8554/x"],
+            "--video-out 'rtsp://127.0.0.1:8554/x'",
+        ),
+        ("sim", ["--video-out", "udp://127.0.0.1:0"], "must be udp://HOST:PORT with a port"),
+        ("replay", ["--video-out", "udp://:5600", "missing.mcap"], "must be udp://HOST:PORT"),
     ],
 )
 def test_bad_simulation_arguments_get_one_line(
