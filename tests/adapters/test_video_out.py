@@ -204,6 +204,22 @@ def test_the_rate_skips_by_exposure_time_and_counts_it() -> None:
     assert (sink.skipped_rate, sink.offered) == (25, 30)
 
 
+def offer_until(sink: vo.VideoOut, done: Any, bound_s: float = 60.0) -> None:
+    """Offer small frames 20 ms apart (exposure time) until ``done()`` or ``bound_s``."""
+    image = np.zeros((72, 128, 3), np.uint8)
+
+    async def run() -> None:
+        async with sink:
+            n = 0
+            deadline = time.monotonic() + bound_s
+            while not done() and time.monotonic() < deadline:
+                n += 1
+                sink.offer(image, n * 20_000_000)
+                await asyncio.sleep(0.02)
+
+    asyncio.run(run())
+
+
 class Refused:
     """A network that refuses every send (no route, a full buffer)."""
 
@@ -222,18 +238,7 @@ class Refused:
 
 def test_a_refusing_network_is_counted_in_the_status_not_raised() -> None:
     sink = vo.VideoOut(VideoOutConfig(enabled=True, rate_hz=50.0), Refused)
-    image = np.zeros((72, 128, 3), np.uint8)
-
-    async def run() -> None:
-        async with sink:
-            n = 0
-            deadline = time.monotonic() + 60
-            while sink.send_errors < 3 and time.monotonic() < deadline:
-                n += 1
-                sink.offer(image, n * 20_000_000)
-                await asyncio.sleep(0.02)
-
-    asyncio.run(run())
+    offer_until(sink, lambda: sink.send_errors >= 3)
     status = valid_status(sink)
     assert status["send_errors"] >= 3
     assert status["sent"] == 0
@@ -306,18 +311,7 @@ class Failing:
 
 def test_an_encoder_that_fails_is_counted_and_the_thread_goes_on() -> None:
     sink = vo.VideoOut(VideoOutConfig(enabled=True, rate_hz=50.0), Failing)
-    image = np.zeros((72, 128, 3), np.uint8)
-
-    async def run() -> None:
-        async with sink:
-            n = 0
-            deadline = time.monotonic() + 60
-            while sink.encode_errors < 3 and time.monotonic() < deadline:
-                n += 1
-                sink.offer(image, n * 20_000_000)
-                await asyncio.sleep(0.02)
-
-    asyncio.run(run())
+    offer_until(sink, lambda: sink.encode_errors >= 3)
     status = valid_status(sink)
     assert status["encode_errors"] >= 3
     assert status["last_error"] == "x264: ValueError: avcodec_send_frame: Invalid argument"
