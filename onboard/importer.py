@@ -52,7 +52,7 @@ from onboard.adapters.log_link import LogFeed
 from onboard.adapters.protocols import McapWriter
 from onboard.adapters.pymavlink_import import DFReader, mavutil
 from onboard.adapters.recorder import MAVLINK_ENCODING, ChannelBook
-from onboard.config import Config, default_config
+from onboard.config import default_config
 from onboard.core.dji_srt import SrtError, parse_srt
 from onboard.core.foxglove import compressed_image
 from onboard.core.geometry import quat_from_euler_deg
@@ -62,7 +62,7 @@ from onboard.core.mavlink_out import attitude
 from onboard.core.messages import encoded, telemetry_message
 from onboard.core.photo_meta import photo_metadata, time_from_name
 from onboard.core.targets import MavlinkOut
-from onboard.core.telemetry import Telemetry
+from onboard.core.telemetry import Telemetry, lookahead_ns
 from onboard.errors import OnboardError
 from onboard.files import FileRefused, check_file, open_stream, read_bounded, read_text_bounded
 from onboard.images import ImageRefused, decode_image
@@ -514,15 +514,6 @@ READERS: Dict[str, Callable[[str], Imported]] = {
 }
 
 
-def lookahead_ns(config: Config) -> int:
-    """How far past an instant an imported flight's telemetry reads the log: ``max_age_ms``
-    (no sample further can make a value fresh). The log is whole: between two samples its
-    state is interpolated, where the service in flight could only extrapolate (at most
-    ``max_extrapolation_ms``) — a 2 Hz link's log holds a height at every instant; that
-    flight had none fresh for half of each second."""
-    return int(config.telemetry.max_age_ms * 1e6)
-
-
 def read_flight(source: str) -> Imported:
     """The flight log at ``source``, of any kind READERS knows (told by its bytes), its
     packets in time order; a one-line error for anything else or a damaged file."""
@@ -817,7 +808,7 @@ def import_log(
                 book.write("/mavlink/in", arrival, arrival + utc, data, encoding=MAVLINK_ENCODING)
                 at += 1
                 written["mavlink"] += 1
-            feed.until(t_ns + lookahead_ns(config))
+            feed.until(t_ns + lookahead_ns(config.telemetry))
             if t_ns <= last:
                 message = telemetry_message(
                     "imported",

@@ -4,7 +4,7 @@ against the heights the log itself holds.
 At each instant of the log's timeline (10 Hz, as ``onboard log import`` writes its
 telemetry; a tlog's on the autopilot's clock, :mod:`onboard.core.log_clock`) the
 service's telemetry, fed the log's packets to ``max_age_ms`` past it as the import feeds
-them (:func:`~onboard.importer.lookahead_ns`), gives a height and its source. The log's
+them (:func:`~onboard.core.telemetry.lookahead_ns`), gives a height and its source. The log's
 own samples of that source — the rangefinder's distance (DISTANCE_SENSOR, ArduPilot's
 RANGEFINDER; tilted as the service tilts it), the terrain clearance (TERRAIN_REPORT,
 ALTITUDE), the relative altitude — interpolated linearly at the instant are the truth
@@ -32,8 +32,8 @@ from onboard.adapters.pymavlink_import import mavutil
 from onboard.config import Config, default_config
 from onboard.core.geometry import quat_to_euler
 from onboard.core.mavlink_map import observations
-from onboard.core.telemetry import Telemetry, rangefinder_in_range
-from onboard.importer import TELEMETRY_HZ, Imported, lookahead_ns, read_flight
+from onboard.core.telemetry import Telemetry, lookahead_ns, rangefinder_in_range
+from onboard.importer import TELEMETRY_HZ, Imported, read_flight
 
 #: At or below this the log's height says the vehicle is on the ground (the issue's
 #: tolerance on the ground: a rangefinder reads its own height, 0.12 m).
@@ -120,7 +120,7 @@ def measure(imported: Imported, config: Optional[Config] = None) -> Truth:
     by the telemetry of ``config`` (default: the defaults)."""
     config = config or default_config()
     max_gap_ns = int(config.telemetry.max_age_ms * 1e6)
-    lookahead = lookahead_ns(config)
+    lookahead = lookahead_ns(config.telemetry)
     heights = log_heights(imported.packets, config.telemetry.rangefinder_max_m)
     telemetry = Telemetry(config.telemetry, config.camera)
     feed = LogFeed(imported.packets, telemetry, [], config.telemetry.link_timeout_ms)

@@ -61,7 +61,7 @@ from onboard.adapters.log_link import LogFeed
 from onboard.app import Recording, build_service, run_service
 from onboard.config import Config
 from onboard.core.boxes import match_boxes
-from onboard.core.telemetry import Telemetry
+from onboard.core.telemetry import Telemetry, lookahead_ns
 from onboard.errors import OnboardError
 from onboard.files import open_stream
 from onboard.images import ImageRefused, decode_image
@@ -93,6 +93,8 @@ class LoggedFrame:
     plan_inputs: Optional[PlanInputs] = None
     #: Whether the flight recorded the camera's attitude with the plan inputs.
     camera_recorded: bool = False
+    #: Whether a service processed the frame in flight (False: an imported video or photo).
+    processed: bool = True
 
     def image(self) -> Optional[NDArray[np.uint8]]:
         """The frame decoded; None when it cannot be, or declares more pixels than the
@@ -200,6 +202,7 @@ def read_log(path: str) -> FlightLog:
                 )
         else:
             frame.capture_ns = frame.done_ns = exposure_ns
+            frame.processed = False
     log.frames = sorted(frames.values(), key=lambda f: f.exposure_ns)
     log.mavlink.sort(key=lambda m: m[0])
     return log
@@ -244,6 +247,15 @@ class LogPlayer:
         self.config = config
         self.factor = None if speed == "max" else float(speed)
         self.feed: Optional[LogFeed] = None
+        # No service saw an imported frame in flight: it is read once the log holds the
+        # telemetry that follows its exposure (as the import's own telemetry is), so that
+        # its state is interpolated between the log's samples, not extrapolated past them.
+        settle_ns = lookahead_ns(config.telemetry)
+        last_ns = max((t for t, _ in log.mavlink), default=0)
+        for frame in log.frames:
+            if not frame.processed:
+                read_ns = max(frame.exposure_ns, min(frame.exposure_ns + settle_ns, last_ns))
+                frame.capture_ns = frame.done_ns = read_ns
         self._frames = {f.exposure_ns: f for f in log.frames}
         times = [t for t, _ in log.mavlink] + [f.done_ns for f in log.frames]
         times += [f.capture_ns for f in log.frames]

@@ -207,8 +207,8 @@ class TelemetryConfig:
         500.0, "ms", "A value older than this at a frame's exposure is stale and not used.",
         greater_than(0))
     max_extrapolation_ms: float = setting(
-        300.0, "ms", "A value is extrapolated past its newest sample by at most this (300 ms "
-        "rides out two lost packets of a 10 Hz stream).", at_least(0))
+        200.0, "ms", "A value is extrapolated past its newest sample by at most this (200 ms "
+        "rides out one lost packet of a 10 Hz stream).", at_least(0))
     ground_pressure_samples: int = setting(
         10, "", "Pressure samples averaged at start as the ground reference of barometric "
         "altitude (start the service on the ground).", greater_than(0))

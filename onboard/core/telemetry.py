@@ -66,6 +66,10 @@ UNTIMED_GROUP_NS = 50_000_000
 #: An EXTENDED_SYS_STATE or a disarmed HEARTBEAT is believed this long (autopilots send
 #: them at 1-5 Hz): a stream that stopped must not hold a vehicle that took off at 0 m.
 LANDED_MAX_AGE_NS = 3_000_000_000
+#: A disarm while a measured height (the rangefinder's, else above home) said more than
+#: this is a disarm in flight (a motor stop, a crash): "disarmed" is then no evidence of
+#: being on the ground. Above a barometer's drift over a flight (1-3 m).
+DISARMED_AIRBORNE_M = 3.0
 
 
 def rangefinder_in_range(value: Tuple[float, ...], rangefinder_max_m: float) -> bool:
@@ -74,6 +78,16 @@ def rangefinder_in_range(value: Tuple[float, ...], rangefinder_max_m: float) -> 
     "nothing in range", not a distance)."""
     distance_m, min_m, max_m = value
     return min_m < distance_m < min(max_m, rangefinder_max_m)
+
+
+def lookahead_ns(config: TelemetryConfig) -> int:
+    """How far past an instant a whole log's telemetry is read: ``max_age_ms`` (no sample
+    further can make a value fresh). A log read whole (imported, or replayed for a frame the
+    flight never processed) holds the samples after an instant too: between two its state
+    is interpolated, where the service in flight could only extrapolate (at most
+    ``max_extrapolation_ms``) — a 2 Hz link's log holds a height at every instant; that
+    flight had none fresh for half of each second."""
+    return int(config.max_age_ms * 1e6)
 
 
 class Telemetry:
@@ -304,19 +318,38 @@ class Telemetry:
         where it is not. In this order: the newest EXTENDED_SYS_STATE of the last
         LANDED_MAX_AGE_NS; the newest HEARTBEAT of that time saying disarmed (no autopilot
         flies with its motors disarmed; 2016's ArduPlane sat disarmed on the runway for
-        eight minutes); a "Land complete" with no armed HEARTBEAT after it."""
+        eight minutes) unless the disarm came in flight (:meth:`_disarmed_in_flight`);
+        a "Land complete" with no armed HEARTBEAT after it."""
         report = self._vectors["landed"].held(t_ns)
         if report is not None and t_ns - report[0] <= LANDED_MAX_AGE_NS:
             return t_ns - report[0] if report[1][0] == 1.0 else None
         heartbeat = self._vectors["armed"].held(t_ns)
         fresh = heartbeat is not None and t_ns - heartbeat[0] <= LANDED_MAX_AGE_NS
-        if heartbeat is not None and fresh and heartbeat[1][0] == 0.0:
+        disarmed = heartbeat is not None and fresh and heartbeat[1][0] == 0.0
+        if heartbeat is not None and disarmed and not self._disarmed_in_flight(t_ns):
             return t_ns - heartbeat[0]
         complete = self._vectors["land_complete"].held(t_ns)
         if complete is None:
             return None
         armed = self._vectors["armed"].between(complete[0], t_ns)
         return None if any(value[0] == 1.0 for value in armed) else t_ns - complete[0]
+
+    def _disarmed_in_flight(self, t_ns: int) -> bool:
+        """Whether the disarm held at ``t_ns`` came while a measured height said the
+        vehicle was up (above DISARMED_AIRBORNE_M): the rangefinder's distance in range at
+        the disarm, else the height above home. False where no armed HEARTBEAT precedes
+        the disarmed ones held (the vehicle has not flown in this history)."""
+        disarmed_ns = self._vectors["armed"].run_start(t_ns)
+        if disarmed_ns is None:
+            return False
+        for channel in ("rangefinder", "rangefinder_ardupilot"):
+            reading = self._vectors[channel].at(disarmed_ns)
+            if reading is not None and rangefinder_in_range(
+                reading.value, self.config.rangefinder_max_m
+            ):
+                return reading.value[0] > DISARMED_AIRBORNE_M
+        relative = self._vectors["altitude_relative"].at(disarmed_ns)
+        return relative is not None and relative.value[0] > DISARMED_AIRBORNE_M
 
     def state_at(self, t_local_ns: int) -> VehicleState:
         """The vehicle's state at a local instant, from the data that supports it; nothing

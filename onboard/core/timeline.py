@@ -68,6 +68,19 @@ class _Timeline(Generic[V]):
         index = bisect.bisect_right(self._times, t_ns)
         return (self._times[index - 1], self._values[index - 1]) if index else None
 
+    def run_start(self, t_ns: int) -> Optional[int]:
+        """When the value held at ``t_ns`` (the newest sample at or before it) was first
+        sampled after a different one: the time of a change such as armed → disarmed.
+        None when no sample is held there, or when every older sample held has the same
+        value (what came before is not known)."""
+        index = bisect.bisect_right(self._times, t_ns) - 1
+        if index < 0:
+            return None
+        value = self._values[index]
+        while index > 0 and self._values[index - 1] == value:
+            index -= 1
+        return self._times[index] if index > 0 else None
+
     def between(self, after_ns: int, until_ns: int) -> List[V]:
         """The values of the samples in (``after_ns``, ``until_ns``]."""
         start = bisect.bisect_right(self._times, after_ns)

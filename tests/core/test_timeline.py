@@ -81,3 +81,20 @@ def test_attitudes_are_slerped() -> None:
 def test_a_timeline_needs_room() -> None:
     with pytest.raises(ValueError, match="two samples"):
         VectorTimeline(capacity=1)
+
+
+def test_run_start_is_the_change_to_the_value_held() -> None:
+    """The instant a held value began (armed → disarmed), None where nothing older held
+    differs (what came before is not known) or nothing is held."""
+    line = VectorTimeline(capacity=4)
+    assert line.run_start(0) is None
+    for t_ms, armed in ((0, 0.0), (100, 0.0), (200, 1.0), (300, 0.0)):
+        line.add(t_ms * MS, (armed,))
+    assert line.run_start(150 * MS) is None  # disarmed since the oldest sample
+    assert line.run_start(250 * MS) == 200 * MS
+    assert line.run_start(900 * MS) == 300 * MS
+    line.add(400 * MS, (0.0,))  # the oldest dropped: the armed one is still held
+    assert line.run_start(900 * MS) == 300 * MS
+    line.add(500 * MS, (0.0,))
+    line.add(600 * MS, (0.0,))  # the armed one dropped too
+    assert line.run_start(900 * MS) is None
