@@ -66,9 +66,9 @@ UNTIMED_GROUP_NS = 50_000_000
 #: An EXTENDED_SYS_STATE or a disarmed HEARTBEAT is believed this long (autopilots send
 #: them at 1-5 Hz): a stream that stopped must not hold a vehicle that took off at 0 m.
 LANDED_MAX_AGE_NS = 3_000_000_000
-#: A disarm while a measured height (the rangefinder's, else above home) said more than
-#: this is a disarm in flight (a motor stop, a crash): "disarmed" is then no evidence of
-#: being on the ground. Above a barometer's drift over a flight (1-3 m).
+#: A disarm while the rangefinder said more than this is a disarm in flight (a motor stop,
+#: a crash): "disarmed" is then no evidence of being on the ground. Well above a
+#: rangefinder's own height on the ground (0.1-0.4 m) and a landing gear's.
 DISARMED_AIRBORNE_M = 3.0
 
 
@@ -81,12 +81,14 @@ def rangefinder_in_range(value: Tuple[float, ...], rangefinder_max_m: float) -> 
 
 
 def lookahead_ns(config: TelemetryConfig) -> int:
-    """How far past an instant a whole log's telemetry is read: ``max_age_ms`` (no sample
-    further can make a value fresh). A log read whole (imported, or replayed for a frame the
-    flight never processed) holds the samples after an instant too: between two its state
-    is interpolated, where the service in flight could only extrapolate (at most
-    ``max_extrapolation_ms``) — a 2 Hz link's log holds a height at every instant; that
-    flight had none fresh for half of each second."""
+    """How far past an instant a whole log's telemetry is read: ``max_age_ms``. A log read
+    whole (imported, or replayed for a frame no service saw in flight) holds the samples
+    after an instant too: between two its state is interpolated, where the service in
+    flight could only extrapolate (at most ``max_extrapolation_ms``) — a 2 Hz link's log
+    holds a height at every instant; that flight had none fresh for half of each second.
+    No further: what the log learns later (home's terrain, taken when the vehicle comes
+    back to it) would be applied to instants before it; twice as far made a real
+    quadplane's height 2.0 m off before its landing."""
     return int(config.max_age_ms * 1e6)
 
 
@@ -335,21 +337,22 @@ class Telemetry:
         return None if any(value[0] == 1.0 for value in armed) else t_ns - complete[0]
 
     def _disarmed_in_flight(self, t_ns: int) -> bool:
-        """Whether the disarm held at ``t_ns`` came while a measured height said the
-        vehicle was up (above DISARMED_AIRBORNE_M): the rangefinder's distance in range at
-        the disarm, else the height above home. False where no armed HEARTBEAT precedes
-        the disarmed ones held (the vehicle has not flown in this history)."""
+        """Whether the disarm held at ``t_ns`` came while the rangefinder said the vehicle
+        was up: its distance at the disarm above DISARMED_AIRBORNE_M (in range, or at or
+        past its maximum: nothing below within reach). Only the rangefinder measures the
+        height: the height above home is metres off where the ground is not home's (5.6 m
+        after a real landing), and a home reset after a landing jumps it. False where no
+        armed HEARTBEAT precedes the disarmed ones held (the vehicle has not flown in this
+        history) or no rangefinder sample is near the disarm. Autopilots that send
+        EXTENDED_SYS_STATE say "in air" themselves, before this is asked."""
         disarmed_ns = self._vectors["armed"].run_start(t_ns)
         if disarmed_ns is None:
             return False
         for channel in ("rangefinder", "rangefinder_ardupilot"):
             reading = self._vectors[channel].at(disarmed_ns)
-            if reading is not None and rangefinder_in_range(
-                reading.value, self.config.rangefinder_max_m
-            ):
+            if reading is not None and reading.age_ns <= self._max_age_ns:
                 return reading.value[0] > DISARMED_AIRBORNE_M
-        relative = self._vectors["altitude_relative"].at(disarmed_ns)
-        return relative is not None and relative.value[0] > DISARMED_AIRBORNE_M
+        return False
 
     def state_at(self, t_local_ns: int) -> VehicleState:
         """The vehicle's state at a local instant, from the data that supports it; nothing

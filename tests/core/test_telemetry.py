@@ -446,34 +446,43 @@ def test_ardupilots_land_complete_holds_until_the_vehicle_is_armed_again() -> No
     assert observations("STATUSTEXT", msg(severity=6, text="Throttle disarmed")) == []
 
 
+def rangefinder_at(distance_m: float, boot_ms: int) -> SimpleNamespace:
+    return msg(time_boot_ms=boot_ms, min_distance=20, max_distance=4000,
+               current_distance=int(distance_m * 100), orientation=25, type=0, id=0,
+               covariance=0)  # fmt: skip
+
+
 def test_a_disarm_in_flight_is_no_landing_and_one_on_the_ground_is() -> None:
     """A disarmed HEARTBEAT says "landed" where the vehicle has not flown in the history
-    held (on the runway) or disarmed low; a disarm while the height above home said 40 m
-    (a motor stop, a crash) is no word of the ground: the measured height is published."""
+    held (on the runway) or disarmed where the rangefinder read its own height; a disarm
+    while it read 40 m (a motor stop, a crash) is no word of the ground: the measured
+    height is published as it falls. Without a rangefinder the height above home decides
+    nothing (5.6 m above home on the ground after a real landing)."""
     telemetry = flying()
     for t in range(1000, 4000, 500):  # on the runway, never armed
         feed(telemetry, "HEARTBEAT", heartbeat(armed=False), t)
-        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 0.8), t)
+        feed(telemetry, "DISTANCE_SENSOR", rangefinder_at(0.25, t), t)
     assert telemetry.state_at(3500 * MS).altitude_source == "landed"
-    for t in range(4000, 10_000, 500):  # armed, climbing to 40 m
-        feed(telemetry, "HEARTBEAT", heartbeat(armed=True), t)
-        feed(telemetry, "GLOBAL_POSITION_INT", position(t, (t - 4000) / 150), t)
+    for t in range(4000, 10_000, 100):  # armed, climbing to 40 m
+        if t % 500 == 0:
+            feed(telemetry, "HEARTBEAT", heartbeat(armed=True), t)
+        feed(telemetry, "DISTANCE_SENSOR", rangefinder_at(0.25 + (t - 4000) / 150, t), t)
     for t in range(10_000, 12_000, 100):  # disarmed at 40 m, falling
         if t % 500 == 0:
             feed(telemetry, "HEARTBEAT", heartbeat(armed=False), t)
-        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 40.0 - (t - 10_000) / 60), t)
+        feed(telemetry, "DISTANCE_SENSOR", rangefinder_at(40.0 - (t - 10_000) / 60, t), t)
     falling = telemetry.state_at(11_000 * MS)
-    assert falling.altitude_source == "relative"
-    assert falling.altitude_agl_m == pytest.approx(40.0 - 1000 / 60, abs=0.01)
-    telemetry = flying()
-    for t in range(1000, 4000, 500):  # armed at 1.5 m: a landing, then the disarm
-        feed(telemetry, "HEARTBEAT", heartbeat(armed=True), t)
-        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 1.5), t)
-    for t in range(4000, 8000, 500):
-        feed(telemetry, "HEARTBEAT", heartbeat(armed=False), t)
-        feed(telemetry, "GLOBAL_POSITION_INT", position(t, 1.5), t)
-    landed = telemetry.state_at(7500 * MS)
-    assert (landed.altitude_source, landed.altitude_agl_m) == ("landed", 0.0)
+    assert falling.altitude_source == "rangefinder"
+    assert falling.altitude_agl_m == pytest.approx(40.0 - 1000 / 60, abs=0.02)
+    for with_rangefinder in (True, False):
+        telemetry = flying()
+        for t in range(1000, 8000, 500):  # landed 5.6 m above home, then disarmed
+            feed(telemetry, "HEARTBEAT", heartbeat(armed=t < 4000), t)
+            feed(telemetry, "GLOBAL_POSITION_INT", position(t, 5.6), t)
+            if with_rangefinder:
+                feed(telemetry, "DISTANCE_SENSOR", rangefinder_at(0.3, t), t)
+        landed = telemetry.state_at(7500 * MS)
+        assert (landed.altitude_source, landed.altitude_agl_m) == ("landed", 0.0)
 
 
 def test_a_terrain_report_of_another_place_is_not_the_height_below_the_vehicle() -> None:
