@@ -54,5 +54,8 @@ def test_mavproxy_and_a_ground_station_reach_the_simulated_autopilot_by_its_radi
 
 
 def test_a_radio_that_is_no_endpoint_is_a_one_line_error() -> None:
-    for bad in ("udpout:127.0.0.1:99999", "/dev/ttyUSB0,fast"):
-        assert_one_line_error(run_onboard("sim", "--radio", bad, "--duration", "1"), "--radio")
+    for command in ("sim", "sim-autopilot"):
+        for bad in ("udpout:127.0.0.1:99999", "/dev/ttyUSB0,fast"):
+            done = run_onboard(command, "--radio", bad, "--duration", "1")
+            assert_one_line_error(done, "--radio")
+            assert f"onboard {command}: --radio" in done.stderr

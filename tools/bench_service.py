@@ -155,8 +155,11 @@ def percentiles(values_ms: Sequence[float]) -> Tuple[float, float]:
     return float(p50), float(p99)
 
 
-def autopilot_process(port: int, start_at_s: float, nice: bool) -> Tuple[Any, Dict[str, int]]:
-    """`onboard sim-autopilot` in its own process, as a flight controller is its own device."""
+def autopilot_process(
+    port: int, start_at_s: float, nice: bool, radio: Optional[str] = None
+) -> Tuple[Any, Dict[str, int]]:
+    """`onboard sim-autopilot` in its own process, as a flight controller is its own device
+    (with its telemetry radio at ``radio``, a MAVLink endpoint, where given)."""
     process = other_machine(
         [
             sys.executable,
@@ -168,6 +171,7 @@ def autopilot_process(port: int, start_at_s: float, nice: bool) -> Tuple[Any, Di
             "--start-at-s",
             str(start_at_s),
             "--announce",
+            *(["--radio", radio] if radio else []),
         ],
         nice,
     )
@@ -197,7 +201,9 @@ def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
 
     async def flight() -> Any:
         stop = asyncio.Event()
-        process, clocks = autopilot_process(port, args.start_at_s, nice)
+        process, clocks = autopilot_process(
+            port, args.start_at_s, nice, getattr(args, "radio", None)
+        )
         holder["autopilot"] = process
         run.autopilot.adopt_clocks(clocks["start_local_ns"], clocks["boot_local_ns"])
         task = asyncio.ensure_future(fly(run, args.seconds + 5.0, stop, autopilot_thread=False))

@@ -12,6 +12,11 @@ late a picture reaches the ground station.
    ``[video_out]`` off and on, trials interleaved. The service's CPU time per processed
    frame (the whole process's, as its report counts it) in each, and their ratio; with it
    on, the latency from each frame's exposure to its decoded picture.
+3. **QGroundControl's requests**, in every trial of 2: a ground station process on the
+   autopilot's radio (``sim-autopilot --radio``) asks the camera component for
+   CAMERA_INFORMATION and VIDEO_STREAM_INFORMATION in turn every ASK_EVERY_S, as
+   QGroundControl does at discovery; the time from each request to its message, through
+   the autopilot's routing and the service busy detecting (and encoding).
 
 The receiver is its own process (the ground station's machine), running in both trials:
 it holds a UDP port it bound itself, joins the RTP packets into H.264 and decodes them with
@@ -27,6 +32,7 @@ import dataclasses
 import json
 import socket
 import sys
+import threading
 import time
 from typing import Any, Dict, List, Sequence
 
@@ -34,10 +40,13 @@ import numpy as np
 
 from onboard.adapters.video_out import VideoOut
 from onboard.config import default_config
+from onboard.core import camera_protocol as cp
 from onboard.core import overlay, rtp
 from tools import bench_service
 
 WIDTH, HEIGHT, RATE_HZ = 1280, 720, 15.0
+#: The service's camera component ([mavlink_camera] component_id's default).
+CAMERA_COMPONENT = 100
 
 
 class Decoder:
@@ -85,7 +94,6 @@ def receive(stop_after_s: float) -> None:
     """The receiver process: prints ``ready PORT``, then, once its stdin closes (or after
     ``stop_after_s``), one JSON line: the pictures' size and count and each one's latency
     (ms) from the exposure in its RTP timestamp to its decoding."""
-    import threading
 
     receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     receiver.bind(("127.0.0.1", 0))
@@ -115,6 +123,69 @@ def receive(stop_after_s: float) -> None:
             sizes.add(f"{picture.width}x{picture.height}")
     print(json.dumps({"pictures": len(latencies_ms), "sizes": sorted(sizes),
                       "latency_ms": latencies_ms}), flush=True)  # fmt: skip
+
+
+#: The camera's messages a ground station asks for by REQUEST_MESSAGE, in turn.
+ASKED = {cp.CAMERA_INFORMATION: "CAMERA_INFORMATION",
+         cp.VIDEO_STREAM_INFORMATION: "VIDEO_STREAM_INFORMATION"}  # fmt: skip
+#: How often the ground station asks (QGroundControl asks once at discovery, then again
+#: on each reconnect: this is many discoveries in one run).
+ASK_EVERY_S = 0.5
+
+
+def request_camera() -> None:
+    """QGroundControl's side, a process of its own: prints ``ready PORT`` (the UDP port it
+    listens on, for the autopilot's radio), waits for the camera's HEARTBEAT, then asks for
+    CAMERA_INFORMATION and VIDEO_STREAM_INFORMATION in turn every ASK_EVERY_S by
+    MAV_CMD_REQUEST_MESSAGE, as QGroundControl does (system 255, component 190). Once its
+    stdin closes, one JSON line: each request's time to its COMMAND_ACK and to the message
+    (ms; None: not heard before the next request), and the URIs the stream was said at."""
+    # lazy: only the ground station's process speaks MAVLink (v2, through onboard's import)
+    from onboard.adapters.pymavlink_import import mavutil
+
+    station = mavutil.mavlink_connection(
+        "udpin:127.0.0.1:0", source_system=255, source_component=190
+    )
+    print(f"ready {station.port.getsockname()[1]}", flush=True)
+    done = threading.Event()
+
+    def until_stdin_closes() -> None:
+        sys.stdin.read()
+        done.set()
+
+    threading.Thread(target=until_stdin_closes, daemon=True).start()
+    asked: List[Dict[str, Any]] = []
+    uris = set()
+    camera = None
+    next_ask = 0.0
+    while not done.is_set():
+        message = station.recv_match(blocking=True, timeout=0.01)
+        now = time.monotonic()
+        if message is not None and message.get_srcComponent() == CAMERA_COMPONENT:
+            kind = message.get_type()
+            if kind == "HEARTBEAT":
+                camera = message.get_srcSystem()
+            pending = asked[-1] if asked else None
+            acked = kind == "COMMAND_ACK" and message.command == cp.MAV_CMD_REQUEST_MESSAGE
+            if pending is not None and acked and pending["ack_ms"] is None:
+                pending["ack_ms"] = (now - pending["sent"]) * 1e3
+                pending["result"] = int(message.result)
+            if pending is not None and kind == pending["name"] and pending["reply_ms"] is None:
+                pending["reply_ms"] = (now - pending["sent"]) * 1e3
+                if kind == "VIDEO_STREAM_INFORMATION":
+                    uris.add(str(message.uri))
+        if camera is not None and now >= next_ask:
+            message_id = list(ASKED)[len(asked) % len(ASKED)]
+            station.mav.command_long_send(
+                camera, CAMERA_COMPONENT, cp.MAV_CMD_REQUEST_MESSAGE, 0,
+                message_id, 0, 0, 0, 0, 0, 0,
+            )  # fmt: skip
+            asked.append({"name": ASKED[message_id], "sent": now, "ack_ms": None,
+                          "reply_ms": None, "result": None})  # fmt: skip
+            next_ask = now + ASK_EVERY_S
+    for entry in asked:
+        del entry["sent"]
+    print(json.dumps({"asked": asked, "uris": sorted(uris)}), flush=True)
 
 
 def start_receiver() -> Any:
@@ -194,8 +265,14 @@ def service_trial(
                 rate_hz=RATE_HZ,
             ),
         )
-    figures = bench_service.trial(config, frames, args)
+    # QGroundControl on the autopilot's radio, asking for the camera's messages throughout.
+    station = bench_service.other_machine(
+        [sys.executable, "-m", "tools.bench_video", "--request"], nice=True
+    )
+    radio = f"udpout:127.0.0.1:{int(station.stdout.readline().split()[1])}"
+    figures = bench_service.trial(config, frames, argparse.Namespace(**vars(args), radio=radio))
     heard = stop_receiver(receiver)
+    asked = stop_receiver(station)
     cpu_s = sum(figures["cpu_share"].values()) * figures["wall_s"]
     result = {
         "video": video,
@@ -203,6 +280,8 @@ def service_trial(
         "service_fps": figures["service_fps"],
         "cpu_ms_per_frame": cpu_s / figures["frames_processed"] * 1e3,
         "video_out": figures["sinks"].get("video_out"),
+        "camera_requests": asked["asked"],
+        "stream_uris": asked["uris"],
     }
     if video:
         result.update(latency_figures("exposure_to_decoded", heard["latency_ms"]))
@@ -215,9 +294,13 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--trials", type=int, default=2)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--receive", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--request", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.receive:
         receive(3600.0)
+        return 0
+    if args.request:
+        request_camera()
         return 0
     base = default_config()
     base = dataclasses.replace(base, recorder=dataclasses.replace(base.recorder, enabled=False))
@@ -236,6 +319,7 @@ def main(argv: Sequence[str]) -> int:
     off = [t["cpu_ms_per_frame"] for t in trials if not t["video"]]
     on = [t["cpu_ms_per_frame"] for t in trials if t["video"]]
     latencies = [v for t in trials if t["video"] for v in [t["exposure_to_decoded_p99_ms"]]]
+    requests = [r for t in trials for r in t["camera_requests"]]
     result: Dict[str, Any] = {
         "encoder_alone": alone,
         "trials": trials,
@@ -243,12 +327,29 @@ def main(argv: Sequence[str]) -> int:
         "service_cpu_ms_per_frame_on": float(np.median(on)),
         "video_cost": float(np.median(on)) / float(np.median(off)) - 1.0,
         "exposure_to_decoded_p99_ms_worst": max(latencies) if latencies else None,
+        "camera_requests": request_figures(requests),
+        "stream_uris": sorted({u for t in trials if t["video"] for u in t["stream_uris"]}),
     }
     if args.json:
         print(json.dumps(result))
         return 0
     print_result(result, args)
     return 0
+
+
+def request_figures(requests: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
+    """The ground station's requests: how many, answered and accepted, and the time to
+    the message asked for (p50, p99, max in ms, of those answered)."""
+    replies = [r["reply_ms"] for r in requests if r["reply_ms"] is not None]
+    p50, p99 = bench_service.percentiles(replies)
+    return {
+        "asked": len(requests),
+        "answered": len(replies),
+        "accepted": sum(r["result"] == cp.ACCEPTED for r in requests),
+        "reply_p50_ms": p50,
+        "reply_p99_ms": p99,
+        "reply_max_ms": max(replies) if replies else float("nan"),
+    }
 
 
 def print_result(result: Dict[str, Any], args: Any) -> None:
@@ -294,6 +395,15 @@ def print_result(result: Dict[str, Any], args: Any) -> None:
     worst = result["exposure_to_decoded_p99_ms_worst"]
     if worst is not None:
         print(f"  exposure to decoded picture, p99 (worst trial): {worst:.0f} ms   goal <= 250 ms")
+    asked = result["camera_requests"]
+    print(
+        f"  QGroundControl's requests (REQUEST_MESSAGE for CAMERA_INFORMATION and "
+        f"VIDEO_STREAM_INFORMATION every {ASK_EVERY_S:g} s by the autopilot's radio, every "
+        f"trial): {asked['answered']} of {asked['asked']} answered, {asked['accepted']} "
+        f"accepted; request to message p50 {asked['reply_p50_ms']:.1f} ms, p99 "
+        f"{asked['reply_p99_ms']:.1f} ms, max {asked['reply_max_ms']:.1f} ms   goal <= 100 ms"
+    )
+    print(f"  the stream's URI as VIDEO_STREAM_INFORMATION says it: {result['stream_uris']}")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from typing import IO, Optional, Sequence, Tuple
 from onboard.config import Config, default_config, load_config
 from onboard.core.gsd import reference_box_px
 from onboard.errors import OnboardError
-from onboard.settings import video_url
+from onboard.settings import mavlink_connection, video_url
 
 
 def config_flag(
@@ -52,6 +52,29 @@ def video_out_flag() -> argparse.ArgumentParser:
         "the rest",
     )
     return parent
+
+
+def radio_flag() -> argparse.ArgumentParser:
+    """``--radio ENDPOINT``: the simulated autopilot's second MAVLink port."""
+    parent = argparse.ArgumentParser(add_help=False)
+    parent.add_argument(
+        "--radio",
+        metavar="ENDPOINT",
+        help="the simulated autopilot's second MAVLink port, its telemetry radio, for MAVProxy "
+        "or QGroundControl: udpout:HOST:PORT (sends to a ground station listening there), "
+        "udpin:HOST:PORT, tcp:HOST:PORT or a serial device such as /dev/ttyUSB0,57600",
+    )
+    return parent
+
+
+def radio_endpoint(command: str, endpoint: Optional[str]) -> Optional[str]:
+    """``--radio ENDPOINT`` as given (None without it); a one-line error for an endpoint
+    pymavlink cannot open."""
+    if endpoint is not None:
+        wrong = mavlink_connection(endpoint)
+        if wrong is not None:
+            raise OnboardError(f"onboard {command}: --radio {endpoint!r} {wrong}")
+    return endpoint
 
 
 def with_video_out(command: str, config: Config, url: Optional[str]) -> Config:

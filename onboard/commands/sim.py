@@ -16,11 +16,11 @@ from onboard.commands.common import (
     load,
     positive,
     print_lines,
+    radio_endpoint,
+    radio_flag,
     video_out_flag,
     with_video_out,
 )
-from onboard.errors import OnboardError
-from onboard.settings import mavlink_connection
 
 NAME = "sim"
 HELP = "the main job on one machine: simulated autopilot and camera, the service, Zenoh"
@@ -29,6 +29,7 @@ PARENTS = (
     duration_flag(60.0, "seconds to fly (default 60)"),
     json_flag("also print the summary as JSON"),
     video_out_flag(),
+    radio_flag(),
 )
 
 
@@ -50,13 +51,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "sweep)",
     )
     parser.add_argument("--summary-every-s", type=float, default=5.0, metavar="S")
-    parser.add_argument(
-        "--radio",
-        metavar="ENDPOINT",
-        help="the simulated autopilot's second MAVLink port, its telemetry radio, for MAVProxy "
-        "or QGroundControl: udpout:HOST:PORT (sends to a ground station listening there), "
-        "udpin:HOST:PORT, tcp:HOST:PORT or a serial device such as /dev/ttyUSB0,57600",
-    )
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
@@ -73,19 +67,14 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
             config, capture=dataclasses.replace(config.capture, source="sim")
         )
     endpoints = [*config.zenoh.listen, *config.zenoh.connect]
-    radio = {}
-    if args.radio is not None:
-        wrong = mavlink_connection(args.radio)
-        if wrong is not None:
-            raise OnboardError(f"onboard sim: --radio {args.radio!r} {wrong}")
-        radio = {"radio_connection": args.radio}
+    radio = radio_endpoint("sim", args.radio)
     flight = build_sim(
         config,
         args.seed,
         args.start_at_s,
         [LiveSummary(out, args.summary_every_s)],
         out=out,
-        **radio,
+        radio_connection=radio,
     )
     print(
         f"onboard sim: {name}; simulated autopilot on {config.telemetry.connection} "

@@ -8,12 +8,12 @@ import math
 import signal
 from typing import IO
 
-from onboard.commands.common import flight_times, within
+from onboard.commands.common import flight_times, radio_endpoint, radio_flag, within
 from onboard.errors import OnboardError
 
 NAME = "sim-autopilot"
 HELP = "a simulated ArduPilot/PX4 flying the survey mission over real MAVLink"
-PARENTS = ()
+PARENTS = (radio_flag(),)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -91,6 +91,7 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
         silence_at_s=args.silence_at_s,
         silence_s=args.silence_s,
         start_at_s=args.start_at_s,
+        radio_connection=radio_endpoint(NAME, args.radio),
     )
     # A MAVLink system id is one byte, and 0 is "everyone"; a crystal drifts by tens of ppm,
     # a broken one by hundreds: beyond 1 % no clock sync is meant to hold.
