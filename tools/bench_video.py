@@ -90,6 +90,20 @@ def pictures_from(
     return pictures
 
 
+def ready(port: int) -> threading.Event:
+    """A process of the ground station's: says ``ready PORT`` (the port it listens on),
+    and gives the event set once its stdin closes (the benchmark's word to stop)."""
+    print(f"ready {port}", flush=True)
+    done = threading.Event()
+
+    def until_stdin_closes() -> None:
+        sys.stdin.read()
+        done.set()
+
+    threading.Thread(target=until_stdin_closes, daemon=True).start()
+    return done
+
+
 def receive(stop_after_s: float) -> None:
     """The receiver process: prints ``ready PORT``, then, once its stdin closes (or after
     ``stop_after_s``), one JSON line: the pictures' size and count and each one's latency
@@ -98,14 +112,7 @@ def receive(stop_after_s: float) -> None:
     receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     receiver.bind(("127.0.0.1", 0))
     receiver.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-    print(f"ready {receiver.getsockname()[1]}", flush=True)
-    done = threading.Event()
-
-    def until_stdin_closes() -> None:
-        sys.stdin.read()
-        done.set()
-
-    threading.Thread(target=until_stdin_closes, daemon=True).start()
+    done = ready(receiver.getsockname()[1])
     decoder = Decoder()
     latencies_ms: List[float] = []
     sizes = set()
@@ -146,14 +153,7 @@ def request_camera() -> None:
     station = mavutil.mavlink_connection(
         "udpin:127.0.0.1:0", source_system=255, source_component=190
     )
-    print(f"ready {station.port.getsockname()[1]}", flush=True)
-    done = threading.Event()
-
-    def until_stdin_closes() -> None:
-        sys.stdin.read()
-        done.set()
-
-    threading.Thread(target=until_stdin_closes, daemon=True).start()
+    done = ready(station.port.getsockname()[1])
     asked: List[Dict[str, Any]] = []
     uris = set()
     camera = None
