@@ -1,19 +1,27 @@
-"""End-to-end benchmark of the service: FPS against bare inference, latency to a ground
-station, CPU per task, georeferencing error at nadir.
+"""End-to-end benchmark of the service: FPS against bare inference, paired; latency to a
+ground station, CPU per task, georeferencing error at nadir.
 
-    python3 tools/dev.py bench service [--seconds 20] [--rate-hz 20] [--start-at-s 85] [--json]
+    python3 tools/dev.py bench service [--pairs 10] [--window-s 2] [--rate-hz 40]
+                                       [--start-at-s 85] [--record] [--json]
 
-The simulated autopilot flies in real time over real MAVLink (loopback UDP);
-the service — the code of ``onboard run`` — runs with the bundled models and
-publishes on Zenoh; a ground-station session in this process, connected over
-loopback TCP, stamps each detections message on arrival. The frames are the
-synthetic camera's, rendered *before* the run at the flight times they are
-offered (so that rendering takes no CPU from the service) and offered at
-``--rate-hz`` with a 33 ms exposure-to-read latency, as a camera would.
+The simulated autopilot flies in real time over real MAVLink (loopback UDP) in its own
+process; the service — the code of ``onboard run`` — runs with the bundled models and
+publishes on Zenoh; a ground-station process, connected over loopback TCP, stamps each
+detections message on arrival. The frames are the synthetic camera's, rendered *before*
+the run at the flight times they are offered (so that rendering takes no CPU from the
+service) and offered at ``--rate-hz`` with a 33 ms exposure-to-read latency, as a camera
+would.
 
-Then the same frames the service processed, with the same expert and
-altitude, run back to back through ``detect_frame`` alone: the bare
-inference. Prints figures; asserts nothing.
+**Paired** (tools/paired.py): one run of ``--pairs`` pairs of ``--window-s`` windows, A B B
+A …. In A the camera offers frames and the service detects; in B the camera is silent
+and the frames the service processed in the A window before run back to back through
+``detect_frame`` alone — the bare inference — on a thread of the same process, while the
+service idles (its link, Zenoh and event loop still run: a few % of a core). Per pair the
+service's FPS over the bare one's, and the process's CPU time a frame in each; the median
+with a 95 % interval, and the goal's verdict (service >= 95 % of bare).
+
+Then, for the latency figures, every frame the service processed once more through the
+bare inference. Prints figures; asserts nothing.
 """
 
 from __future__ import annotations
@@ -26,7 +34,8 @@ import os
 import subprocess
 import sys
 import time
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -35,6 +44,7 @@ from onboard.pipeline import detect_frame
 from onboard.ports import ProcessedFrame, Sink
 from onboard.sim.flight import SimCameraReader, build_sim, fly
 from onboard.sim.world import TrueState
+from tools import paired
 
 EXPOSURE_LATENCY_NS = 33_000_000
 #: The other machines' processes: at nice 10 they get the ~10 % of a core they need
@@ -46,12 +56,21 @@ NICE = 10
 Rendered = List[Tuple[float, TrueState, Any]]
 
 
-def render_frames(config: Any, start_at_s: float, seconds: float, rate_hz: float) -> Rendered:
-    """The synthetic camera's frames at the flight times they will be offered."""
+def render_frames(
+    config: Any,
+    start_at_s: float,
+    seconds: float,
+    rate_hz: float,
+    keep: Optional[Callable[[float], bool]] = None,
+) -> Rendered:
+    """The synthetic camera's frames at the flight times they will be offered (only those
+    ``keep`` keeps, by seconds from the first: a camera silent in between)."""
     run = build_sim(config, seed=0, start_at_s=start_at_s, zenoh=False)
     flight, camera = run.autopilot.flight, run.reader.camera
     frames = []
     for k in range(int(seconds * rate_hz)):
+        if keep is not None and not keep(k / rate_hz):
+            continue
         t_s = start_at_s + k / rate_hz
         state = flight.state(t_s)
         frames.append((t_s, state, camera.render_state(state, noise_sigma=2.0)))
@@ -179,8 +198,96 @@ def autopilot_process(
     return process, clocks
 
 
-def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
-    """One run of the service over the frames, then the bare inference over those it took."""
+@dataclass
+class Windows:
+    """Short windows of two conditions alternating in one run (tools/paired.py): after
+    ``lead_s`` (the link's lock, the first frames), ``pairs`` pairs of ``window_s`` each,
+    A B B A …. At each window's start ``switch(condition, run)`` is called on the event
+    loop (``run``: the simulated flight, its service among it).
+    With ``bare_b``, the camera offers frames in the A windows only, and each B window
+    runs the bare inference, on a thread of its own, over the frames the service
+    processed in the A window before it, while the service idles (its link, Zenoh and
+    event loop still running)."""
+
+    pairs: int
+    window_s: float
+    switch: Optional[Callable[[str, Any], None]] = None
+    bare_b: bool = False
+    lead_s: float = 2.0
+
+    def spans(self) -> List[Tuple[int, str, float, float]]:
+        """(pair, condition, start, end): seconds from the first frame's flight time."""
+        spans, start = [], self.lead_s
+        for pair, condition in paired.schedule(self.pairs):
+            spans.append((pair, condition, start, start + self.window_s))
+            start += self.window_s
+        return spans
+
+    @property
+    def seconds(self) -> float:
+        return self.lead_s + 2 * self.pairs * self.window_s
+
+    def offered(self, t_s: float) -> bool:
+        """Whether the camera offers a frame ``t_s`` after the first."""
+        if not self.bare_b or t_s < self.lead_s:
+            return True
+        return any(c == "a" and a <= t_s < b for _, c, a, b in self.spans())
+
+
+def bare_until(run: Any, frames: Sequence[Any], config: Any, deadline_ns: int) -> int:
+    """The bare inference over ``frames`` (image, expert, altitude, _) again and again until
+    ``deadline_ns``: how many it did."""
+    done = 0
+    while frames and time.monotonic_ns() < deadline_ns:
+        image, expert, altitude, _ = frames[done % len(frames)]
+        detector = run.service.experts.detectors[expert]
+        detect_frame(detector, image, altitude, config, gsd_tiles=expert == "bev")
+        done += 1
+    return done
+
+
+async def watch_windows(
+    windows: Windows, run: Any, recorder: Recorder, config: Any, start_ns: int
+) -> List[Dict[str, Any]]:
+    """Each window's figures: frames done (the service's, or the bare inference's), its
+    wall time and the process's CPU time."""
+    measured: List[Dict[str, Any]] = []
+    last_a: List[Any] = []
+    loop = asyncio.get_event_loop()
+    for pair, condition, start_s, end_s in windows.spans():
+        begin_ns, end_ns = start_ns + int(start_s * 1e9), start_ns + int(end_s * 1e9)
+        await asyncio.sleep(max(0, begin_ns - time.monotonic_ns()) / 1e9)
+        if windows.switch is not None:
+            windows.switch(condition, run)
+        cpu_ns, wall_ns, count = paired.process_cpu_ns(), time.monotonic_ns(), len(recorder.frames)
+        bare = condition == "b" and windows.bare_b
+        if bare:
+            frames = await loop.run_in_executor(None, bare_until, run, last_a, config, end_ns)
+        else:
+            await asyncio.sleep(max(0, end_ns - time.monotonic_ns()) / 1e9)
+            frames = len(recorder.frames) - count
+            if condition == "a":
+                last_a = recorder.frames[count:]
+        measured.append(
+            {
+                "pair": pair,
+                "condition": condition,
+                "bare": bare,
+                "frames": frames,
+                "start_ns": wall_ns,
+                "end_ns": time.monotonic_ns(),
+                "wall_s": (time.monotonic_ns() - wall_ns) / 1e9,
+                "cpu_s": (paired.process_cpu_ns() - cpu_ns) / 1e9,
+            }
+        )
+    return measured
+
+
+def trial(
+    config: Any, frames: Rendered, args: Any, windows: Optional[Windows] = None
+) -> Dict[str, Any]:
+    """One run of the service over the frames, then the bare inference over those it took
+    (with ``windows``, each window's figures too, under "windows")."""
     recorder = Recorder()
     played: List[PrerenderedReader] = []
 
@@ -207,11 +314,17 @@ def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
         holder["autopilot"] = process
         run.autopilot.adopt_clocks(clocks["start_local_ns"], clocks["boot_local_ns"])
         task = asyncio.ensure_future(fly(run, args.seconds + 5.0, stop, autopilot_thread=False))
+        if windows is not None:
+            watched = watch_windows(windows, run, recorder, config, run.autopilot.start_local_ns)
+            holder["windows"] = asyncio.ensure_future(watched)
         await asyncio.sleep(0.3)
         gcs = other_machine([sys.executable, "-c", GROUND_STATION, config.zenoh.listen[0]], nice)
         holder["gcs"] = gcs
         await asyncio.get_event_loop().run_in_executor(None, gcs.stdout.readline)
-        return await task
+        report = await task
+        if windows is not None:
+            holder["windows"] = await holder["windows"]
+        return report
 
     try:
         report = asyncio.run(flight())
@@ -224,6 +337,11 @@ def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
 
     done_ns = [t for *_, t in recorder.frames]
     service_fps = (len(done_ns) - 1) / ((done_ns[-1] - done_ns[0]) / 1e9)
+    measured = holder.get("windows")
+    if measured:
+        # The service's rate where it had frames: its windows (it idles in the others).
+        served = [w for w in measured if w["condition"] == "a"]
+        service_fps = sum(w["frames"] for w in served) / sum(w["wall_s"] for w in served)
     bare_ms: List[float] = []
     for image, expert, altitude, _ in recorder.frames:
         detector = run.service.experts.detectors[expert]
@@ -263,6 +381,7 @@ def trial(config: Any, frames: Rendered, args: Any) -> Dict[str, Any]:
         "wall_s": wall,
         # Every sink's part of the last status (the recorder's, the video's, ...).
         "sinks": report.extras,
+        "windows": measured,
     }
     for name, values in (
         ("bare", bare_ms),
@@ -320,9 +439,59 @@ def print_trial(index: int, f: Dict[str, Any]) -> None:
     print(f"  recall {f['recall']:.2f}, precision {f['precision']:.2f} against the world's truth")
 
 
+def window_figures(windows: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
+    """Per pair: the service's FPS over the bare inference's, and the process's CPU time a
+    frame in each; their medians with 95 % intervals (tools/paired.py)."""
+
+    def fps(w: Dict[str, Any]) -> float:
+        return float(w["frames"] / w["wall_s"])
+
+    def cpu_ms(w: Dict[str, Any]) -> float:
+        return float(w["cpu_s"] / max(1, w["frames"]) * 1e3)
+
+    figures = [(w["pair"], w["condition"], w) for w in windows if w["frames"]]
+    over = paired.ratios([(p, c, fps(w)) for p, c, w in figures], lambda a, b: a / b)
+    cpu_a = paired.ratios([(p, c, cpu_ms(w)) for p, c, w in figures], lambda a, b: a)
+    cpu_b = paired.ratios([(p, c, cpu_ms(w)) for p, c, w in figures], lambda a, b: b)
+    cost = paired.ratios([(p, c, cpu_ms(w)) for p, c, w in figures], lambda a, b: a / b - 1)
+    return {
+        "service_over_bare": paired.estimate(over) if over else None,
+        "cpu_ms_service": paired.estimate(cpu_a) if cpu_a else None,
+        "cpu_ms_bare": paired.estimate(cpu_b) if cpu_b else None,
+        "cpu_cost": paired.estimate(cost) if cost else None,
+    }
+
+
+def print_windows(figures: Dict[str, Any], windows: Sequence[Dict[str, Any]], args: Any) -> None:
+    print(
+        f"paired: {args.pairs} pairs of {args.window_s:g} s windows in one run, A B B A ...; "
+        "A the service (frames offered), B the bare inference on the frames of the A "
+        "window before, on a thread of the same process while the service idles"
+    )
+    for w in windows:
+        print(
+            f"  pair {w['pair']:2d} {'bare   ' if w['bare'] else 'service'} "
+            f"{w['frames']:4d} frames {w['frames'] / w['wall_s']:6.2f} fps "
+            f"{w['cpu_s'] / max(1, w['frames']) * 1e3:6.1f} ms CPU a frame"
+        )
+    over, cost = figures["service_over_bare"], figures["cpu_cost"]
+    if over is None or cost is None:
+        print("  no complete pair: nothing to estimate")
+        return
+    print("  " + paired.describe("FPS, service over bare", over, 0.95, at_least=True))
+    service, bare = figures["cpu_ms_service"], figures["cpu_ms_bare"]
+    print(
+        f"  CPU a frame (the process's): service median {service.median:.1f} ms, bare "
+        f"{bare.median:.1f} ms; the service's more, per pair: median "
+        f"{100 * cost.median:+.1f} %, 95 % interval {100 * cost.low:+.1f} to "
+        f"{100 * cost.high:+.1f} %"
+    )
+
+
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="bench service", description=__doc__.split("\n")[0])
-    parser.add_argument("--seconds", type=float, default=12.0)
+    parser.add_argument("--pairs", type=int, default=10, help="pairs of windows (A B)")
+    parser.add_argument("--window-s", type=float, default=2.0, help="each window's length")
     parser.add_argument(
         "--rate-hz",
         type=float,
@@ -330,7 +499,6 @@ def main(argv: Sequence[str]) -> int:
         help="frames offered per second (above the detector's rate)",
     )
     parser.add_argument("--start-at-s", type=float, default=85.0, help="flight time")
-    parser.add_argument("--trials", type=int, default=3)
     parser.add_argument(
         "--no-nice", action="store_true", help="the autopilot and ground station at normal priority"
     )
@@ -339,38 +507,34 @@ def main(argv: Sequence[str]) -> int:
     )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    if args.pairs < 2 or not 0.5 <= args.window_s <= 60:
+        parser.error("--pairs must be at least 2 and --window-s within [0.5, 60]")
 
     config = default_config()
     config = dataclasses.replace(
         config, recorder=dataclasses.replace(config.recorder, enabled=args.record)
     )
+    windows = Windows(args.pairs, args.window_s, bare_b=True)
+    args.seconds = windows.seconds
     render_started = time.perf_counter()
-    frames = render_frames(config, args.start_at_s, args.seconds, args.rate_hz)
+    frames = render_frames(config, args.start_at_s, args.seconds, args.rate_hz, windows.offered)
     render_s = time.perf_counter() - render_started
     if not args.json:
         print(
             f"bench service: {args.seconds:g} s of the simulated flight from t = "
-            f"{args.start_at_s:g} s, {len(frames)} frames offered at {args.rate_hz:g} Hz "
-            f"(rendered beforehand in {render_s:.1f} s); the autopilot in its own process; "
-            f"{args.trials} trials",
+            f"{args.start_at_s:g} s, {len(frames)} frames offered at {args.rate_hz:g} Hz in "
+            f"the service's windows (rendered beforehand in {render_s:.1f} s); the autopilot "
+            "in its own process",
             flush=True,
         )
-    trials = []
-    for index in range(1, args.trials + 1):
-        figures = trial(config, frames, args)
-        trials.append(figures)
-        if not args.json:
-            print_trial(index, figures)
-            sys.stdout.flush()
-    ratios = sorted(t["service_over_bare"] for t in trials)
-    median = float(np.median(ratios))
+    figures = trial(config, frames, args, windows)
+    paired_figures = window_figures(figures["windows"])
     if args.json:
-        print(json.dumps({"trials": trials, "median_service_over_bare": median}))
-    else:
-        print(
-            f"median ratio over {len(trials)} trials: {100 * median:.1f} % "
-            f"(each: {', '.join(f'{100 * r:.1f} %' for r in ratios)})"
-        )
+        shown = {k: dataclasses.asdict(v) if v else None for k, v in paired_figures.items()}
+        print(json.dumps({"run": figures, "paired": shown}))
+        return 0
+    print_trial(1, figures)
+    print_windows(paired_figures, figures["windows"], args)
     return 0
 
 

@@ -1,27 +1,28 @@
 """The annotated video's benchmark: what encoding costs, what it costs the service, and how
 late a picture reaches the ground station.
 
-    python3 tools/dev.py bench video [--seconds 12] [--trials 2] [--json]
+    python3 tools/dev.py bench video [--pairs 10] [--window-s 2] [--json]
 
 1. **The encoder alone**: the synthetic camera's 1280 × 720 frames (rendered beforehand)
-   offered to ``[video_out]`` at 15 Hz, with one box, for ``--seconds``; the encoder
-   thread's CPU time per picture (fitting, drawing, encoding, sending) and the latency
-   from the offer to the decoded picture at the receiver.
-2. **The service with and without it**, paired: ``bench service``'s run (real MAVLink
-   from an autopilot process, frames offered at 15 Hz, Zenoh to a ground station) with
-   ``[video_out]`` off and on, trials interleaved. The service's CPU time per processed
-   frame (the whole process's, as its report counts it) in each, and their ratio; with it
-   on, the latency from each frame's exposure to its decoded picture.
-3. **QGroundControl's requests**, in every trial of 2: a ground station process on the
+   offered to ``[video_out]`` at 15 Hz, with one box, for 10 s; the encoder thread's CPU
+   time per picture (fitting, drawing, encoding, sending) and the latency from the offer
+   to the decoded picture at the receiver.
+2. **The service with and without it**, paired (tools/paired.py): one run of ``bench
+   service``'s (real MAVLink from an autopilot process, frames offered at 15 Hz, Zenoh to
+   a ground station) with ``[video_out]`` on, paused in the A windows and sending in the
+   B ones, A B B A …. The process's CPU time per processed frame in each window; per pair
+   the video's cost (on over off, less one), its median with a 95 % interval, and the
+   goal's verdict; the latency from each frame's exposure to its decoded picture.
+3. **QGroundControl's requests**, throughout that run: a ground station process on the
    autopilot's radio (``sim-autopilot --radio``) asks the camera component for
    CAMERA_INFORMATION and VIDEO_STREAM_INFORMATION in turn every ASK_EVERY_S, as
    QGroundControl does at discovery; the time from each request to its message, through
    the autopilot's routing and the service busy detecting (and encoding).
 
-The receiver is its own process (the ground station's machine), running in both trials:
-it holds a UDP port it bound itself, joins the RTP packets into H.264 and decodes them with
-FFmpeg (PyAV), and reads each picture's exposure from its RTP timestamp (the service's
-CLOCK_MONOTONIC at 90 kHz: one clock on one machine). Prints figures; asserts nothing.
+The receiver is its own process (the ground station's machine): it holds a UDP port it
+bound itself, joins the RTP packets into H.264 and decodes them with FFmpeg (PyAV), and
+reads each picture's exposure from its RTP timestamp (the service's CLOCK_MONOTONIC at
+90 kHz: one clock on one machine). Prints figures; asserts nothing.
 """
 
 from __future__ import annotations
@@ -36,13 +37,11 @@ import threading
 import time
 from typing import Any, Dict, List, Sequence
 
-import numpy as np
-
 from onboard.adapters.video_out import VideoOut
 from onboard.config import default_config
 from onboard.core import camera_protocol as cp
 from onboard.core import overlay, rtp
-from tools import bench_service
+from tools import bench_service, paired
 
 WIDTH, HEIGHT, RATE_HZ = 1280, 720, 15.0
 #: The service's camera component ([mavlink_camera] component_id's default).
@@ -145,8 +144,9 @@ def request_camera() -> None:
     listens on, for the autopilot's radio), waits for the camera's HEARTBEAT, then asks for
     CAMERA_INFORMATION and VIDEO_STREAM_INFORMATION in turn every ASK_EVERY_S by
     MAV_CMD_REQUEST_MESSAGE, as QGroundControl does (system 255, component 190). Once its
-    stdin closes, one JSON line: each request's time to its COMMAND_ACK and to the message
-    (ms; None: not heard before the next request), and the URIs the stream was said at."""
+    stdin closes, one JSON line: each request's instant (CLOCK_MONOTONIC, ns), its time to
+    its COMMAND_ACK and to the message (ms; None: not heard before the next request), and
+    the URIs the stream was said at."""
     # lazy: only the ground station's process speaks MAVLink (v2, through onboard's import)
     from onboard.adapters.pymavlink_import import mavutil
 
@@ -157,10 +157,10 @@ def request_camera() -> None:
     asked: List[Dict[str, Any]] = []
     uris = set()
     camera = None
-    next_ask = 0.0
+    next_ask_ns = 0
     while not done.is_set():
         message = station.recv_match(blocking=True, timeout=0.01)
-        now = time.monotonic()
+        now_ns = time.monotonic_ns()
         if message is not None and message.get_srcComponent() == CAMERA_COMPONENT:
             kind = message.get_type()
             if kind == "HEARTBEAT":
@@ -168,23 +168,21 @@ def request_camera() -> None:
             pending = asked[-1] if asked else None
             acked = kind == "COMMAND_ACK" and message.command == cp.MAV_CMD_REQUEST_MESSAGE
             if pending is not None and acked and pending["ack_ms"] is None:
-                pending["ack_ms"] = (now - pending["sent"]) * 1e3
+                pending["ack_ms"] = (now_ns - pending["sent_ns"]) / 1e6
                 pending["result"] = int(message.result)
             if pending is not None and kind == pending["name"] and pending["reply_ms"] is None:
-                pending["reply_ms"] = (now - pending["sent"]) * 1e3
+                pending["reply_ms"] = (now_ns - pending["sent_ns"]) / 1e6
                 if kind == "VIDEO_STREAM_INFORMATION":
                     uris.add(str(message.uri))
-        if camera is not None and now >= next_ask:
+        if camera is not None and now_ns >= next_ask_ns:
             message_id = list(ASKED)[len(asked) % len(ASKED)]
             station.mav.command_long_send(
                 camera, CAMERA_COMPONENT, cp.MAV_CMD_REQUEST_MESSAGE, 0,
                 message_id, 0, 0, 0, 0, 0, 0,
             )  # fmt: skip
-            asked.append({"name": ASKED[message_id], "sent": now, "ack_ms": None,
+            asked.append({"name": ASKED[message_id], "sent_ns": now_ns, "ack_ms": None,
                           "reply_ms": None, "result": None})  # fmt: skip
-            next_ask = now + ASK_EVERY_S
-    for entry in asked:
-        del entry["sent"]
+            next_ask_ns = now_ns + int(ASK_EVERY_S * 1e9)
     print(json.dumps({"asked": asked, "uris": sorted(uris)}), flush=True)
 
 
@@ -249,49 +247,74 @@ def encoder_alone(frames: bench_service.Rendered, seconds: float) -> Dict[str, A
     }
 
 
-def service_trial(
-    config: Any, frames: bench_service.Rendered, args: Any, video: bool
-) -> Dict[str, Any]:
+def service_run(config: Any, frames: bench_service.Rendered, args: Any) -> Dict[str, Any]:
+    """One run of ``bench service``'s with ``[video_out]`` on, paused in the A windows and
+    sending in the B ones; the receiver and QGroundControl's requests throughout."""
     receiver, port = start_receiver()
-    if video:
-        config = dataclasses.replace(
-            config,
-            video_out=dataclasses.replace(
-                config.video_out,
-                enabled=True,
-                url=f"udp://127.0.0.1:{port}",
-                width_px=WIDTH,
-                height_px=HEIGHT,
-                rate_hz=RATE_HZ,
-            ),
-        )
+    config = dataclasses.replace(
+        config,
+        video_out=dataclasses.replace(
+            config.video_out,
+            enabled=True,
+            url=f"udp://127.0.0.1:{port}",
+            width_px=WIDTH,
+            height_px=HEIGHT,
+            rate_hz=RATE_HZ,
+        ),
+    )
     # QGroundControl on the autopilot's radio, asking for the camera's messages throughout.
     station = bench_service.other_machine(
         [sys.executable, "-m", "tools.bench_video", "--request"], nice=True
     )
     radio = f"udpout:127.0.0.1:{int(station.stdout.readline().split()[1])}"
-    figures = bench_service.trial(config, frames, argparse.Namespace(**vars(args), radio=radio))
+
+    def switch(condition: str, run: Any) -> None:
+        video = next(s for s in run.service.sinks if isinstance(s, VideoOut))
+        video.paused = condition == "a"
+
+    windows = bench_service.Windows(args.pairs, args.window_s, switch)
+    trial_args = argparse.Namespace(**vars(args), seconds=windows.seconds, radio=radio)
+    figures = bench_service.trial(config, frames, trial_args, windows)
     heard = stop_receiver(receiver)
     asked = stop_receiver(station)
-    cpu_s = sum(figures["cpu_share"].values()) * figures["wall_s"]
     result = {
-        "video": video,
         "frames_processed": figures["frames_processed"],
-        "service_fps": figures["service_fps"],
-        "cpu_ms_per_frame": cpu_s / figures["frames_processed"] * 1e3,
+        "windows": figures["windows"],
         "video_out": figures["sinks"].get("video_out"),
-        "camera_requests": asked["asked"],
+        # Those asked while the service ran its windows (not during its warm-up or after).
+        "camera_requests": [
+            r
+            for r in asked["asked"]
+            if figures["windows"][0]["start_ns"] <= r["sent_ns"] < figures["windows"][-1]["end_ns"]
+        ],
         "stream_uris": asked["uris"],
     }
-    if video:
-        result.update(latency_figures("exposure_to_decoded", heard["latency_ms"]))
+    result.update(latency_figures("exposure_to_decoded", heard["latency_ms"]))
     return result
+
+
+def cost_figures(windows: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
+    """Per pair, the process's CPU time a frame with the video over without it, less one;
+    the median with its 95 % interval, and the medians of each."""
+
+    def cpu_ms(w: Dict[str, Any]) -> float:
+        return float(w["cpu_s"] / max(1, w["frames"]) * 1e3)
+
+    figures = [(w["pair"], w["condition"], cpu_ms(w)) for w in windows if w["frames"]]
+    cost = paired.ratios(figures, lambda off, on: on / off - 1)
+    off = paired.ratios(figures, lambda a, b: a)
+    on = paired.ratios(figures, lambda a, b: b)
+    return {
+        "cost": paired.estimate(cost) if cost else None,
+        "cpu_ms_off": paired.median(off) if off else None,
+        "cpu_ms_on": paired.median(on) if on else None,
+    }
 
 
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="bench video", description=__doc__.split("\n")[0])
-    parser.add_argument("--seconds", type=float, default=12.0)
-    parser.add_argument("--trials", type=int, default=2)
+    parser.add_argument("--pairs", type=int, default=10, help="pairs of windows (off, on)")
+    parser.add_argument("--window-s", type=float, default=2.0, help="each window's length")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--receive", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--request", action="store_true", help=argparse.SUPPRESS)
@@ -304,34 +327,23 @@ def main(argv: Sequence[str]) -> int:
         return 0
     base = default_config()
     base = dataclasses.replace(base, recorder=dataclasses.replace(base.recorder, enabled=False))
-    frames = bench_service.render_frames(base, 85.0, args.seconds, RATE_HZ)
-    alone = encoder_alone(frames, args.seconds)
+    windows = bench_service.Windows(args.pairs, args.window_s)
+    frames = bench_service.render_frames(base, 85.0, windows.seconds, RATE_HZ)
+    alone = encoder_alone(frames, min(10.0, windows.seconds))
     print("bench video: the encoder alone done", file=sys.stderr, flush=True)
-    trial_args = argparse.Namespace(
-        seconds=args.seconds, rate_hz=RATE_HZ, start_at_s=85.0, no_nice=False
+    run_args = argparse.Namespace(
+        rate_hz=RATE_HZ, start_at_s=85.0, no_nice=False, pairs=args.pairs, window_s=args.window_s
     )
-    trials: List[Dict[str, Any]] = []
-    for number in range(1, args.trials + 1):
-        for video in (False, True):
-            trials.append(service_trial(base, frames, trial_args, video))
-            progress = f"trial {number} of {args.trials}, video {'on' if video else 'off'}"
-            print(f"bench video: {progress} done", file=sys.stderr, flush=True)
-    off = [t["cpu_ms_per_frame"] for t in trials if not t["video"]]
-    on = [t["cpu_ms_per_frame"] for t in trials if t["video"]]
-    latencies = [v for t in trials if t["video"] for v in [t["exposure_to_decoded_p99_ms"]]]
-    requests = [r for t in trials for r in t["camera_requests"]]
+    run = service_run(base, frames, run_args)
     result: Dict[str, Any] = {
         "encoder_alone": alone,
-        "trials": trials,
-        "service_cpu_ms_per_frame_off": float(np.median(off)),
-        "service_cpu_ms_per_frame_on": float(np.median(on)),
-        "video_cost": float(np.median(on)) / float(np.median(off)) - 1.0,
-        "exposure_to_decoded_p99_ms_worst": max(latencies) if latencies else None,
-        "camera_requests": request_figures(requests),
-        "stream_uris": sorted({u for t in trials if t["video"] for u in t["stream_uris"]}),
+        "run": run,
+        **cost_figures(run["windows"]),
+        "camera_requests": request_figures(run["camera_requests"]),
+        "stream_uris": run["stream_uris"],
     }
     if args.json:
-        print(json.dumps(result))
+        print(json.dumps(result, default=dataclasses.asdict))
         return 0
     print_result(result, args)
     return 0
@@ -359,7 +371,7 @@ def print_result(result: Dict[str, Any], args: Any) -> None:
         f"RTP over loopback UDP to a receiver process decoding with FFmpeg (PyAV)"
     )
     print(
-        f"  encoder alone ({args.seconds:g} s): {alone['pictures_sent']} pictures sent, "
+        f"  encoder alone (10 s): {alone['pictures_sent']} pictures sent, "
         f"{alone['replaced']} replaced; encoder thread CPU "
         f"{alone['encoder_cpu_ms_per_picture']:.1f} ms a picture (draw, encode, send; "
         f"{alone['encode_wall_ms_mean']:.1f} ms wall); {alone['kbit_per_s']:.0f} kbit/s; "
@@ -369,37 +381,38 @@ def print_result(result: Dict[str, Any], args: Any) -> None:
         f"  offer to decoded picture: p50 {alone['offer_to_decoded_p50_ms']:.1f} ms, "
         f"p99 {alone['offer_to_decoded_p99_ms']:.1f} ms"
     )
+    run = result["run"]
     print(
-        f"  the service, {args.trials} interleaved trials each way ({args.seconds:g} s, "
-        f"frames offered at {RATE_HZ:g} Hz):"
+        f"  the service, one run: {args.pairs} pairs of {args.window_s:g} s windows, A B B A "
+        f"...; A the video paused, B sending (frames offered at {RATE_HZ:g} Hz):"
     )
-    for t in result["trials"]:
-        line = (
-            f"    video {'on ' if t['video'] else 'off'}: {t['frames_processed']} frames, "
-            f"{t['service_fps']:.2f} fps, {t['cpu_ms_per_frame']:.1f} ms CPU a frame"
+    for w in run["windows"]:
+        print(
+            f"    pair {w['pair']:2d} video {'on ' if w['condition'] == 'b' else 'off'} "
+            f"{w['frames']:4d} frames {w['frames'] / w['wall_s']:6.2f} fps "
+            f"{w['cpu_s'] / max(1, w['frames']) * 1e3:6.1f} ms CPU a frame"
         )
-        if t["video"]:
-            v = t["video_out"] or {}
-            line += (
-                f"; {v.get('sent')} pictures sent, {v.get('replaced')} replaced; exposure to "
-                f"decoded p50 {t['exposure_to_decoded_p50_ms']:.0f} ms, "
-                f"p99 {t['exposure_to_decoded_p99_ms']:.0f} ms "
-                f"({t['exposure_to_decoded_pictures']} pictures)"
-            )
-        print(line)
+    v = run["video_out"] or {}
     print(
-        f"  the service's CPU a frame (medians): off {result['service_cpu_ms_per_frame_off']:.1f}"
-        f" ms, on {result['service_cpu_ms_per_frame_on']:.1f} ms: video out costs "
-        f"{100 * result['video_cost']:+.1f} %   goal <= 5 %"
+        f"    {v.get('sent')} pictures sent, {v.get('replaced')} replaced; exposure to decoded "
+        f"p50 {run['exposure_to_decoded_p50_ms']:.0f} ms, p99 "
+        f"{run['exposure_to_decoded_p99_ms']:.0f} ms ({run['exposure_to_decoded_pictures']} "
+        "pictures)   goal: p99 <= 250 ms"
     )
-    worst = result["exposure_to_decoded_p99_ms_worst"]
-    if worst is not None:
-        print(f"  exposure to decoded picture, p99 (worst trial): {worst:.0f} ms   goal <= 250 ms")
+    cost = result["cost"]
+    if cost is None:
+        print("  no complete pair: nothing to estimate")
+    else:
+        print(
+            f"  the process's CPU a frame (medians): off {result['cpu_ms_off']:.1f} ms, on "
+            f"{result['cpu_ms_on']:.1f} ms"
+        )
+        print("  " + paired.describe("video out's cost", cost, 0.05, at_least=False))
     asked = result["camera_requests"]
     print(
         f"  QGroundControl's requests (REQUEST_MESSAGE for CAMERA_INFORMATION and "
-        f"VIDEO_STREAM_INFORMATION every {ASK_EVERY_S:g} s by the autopilot's radio, every "
-        f"trial): {asked['answered']} of {asked['asked']} answered, {asked['accepted']} "
+        f"VIDEO_STREAM_INFORMATION every {ASK_EVERY_S:g} s by the autopilot's radio, while the "
+        f"windows ran): {asked['answered']} of {asked['asked']} answered, {asked['accepted']} "
         f"accepted; request to message p50 {asked['reply_p50_ms']:.1f} ms, p99 "
         f"{asked['reply_p99_ms']:.1f} ms, max {asked['reply_max_ms']:.1f} ms   goal <= 100 ms"
     )

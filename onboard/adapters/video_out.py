@@ -268,7 +268,11 @@ class VideoOut(Sink):
         self._waiting: Optional[Waiting] = None
         self._closed = False
         self._last_taken_ns: Optional[int] = None
+        #: While set, offered frames are counted and dropped: no layout, no encoding (a
+        #: benchmark's windows without the video, in the same run).
+        self.paused = False
         self.offered = 0  # frames the service handed over
+        self.skipped_paused = 0
         self.skipped_rate = 0  # not sent: sooner than 1/rate_hz after the last one taken
         self.replaced = 0  # replaced in the mailbox by a newer frame before it was encoded
         self.sent = 0  # pictures encoded and sent
@@ -317,9 +321,12 @@ class VideoOut(Sink):
         overlay_for: Optional[Callable[[layout.Fit], layout.Overlay]] = None,
     ) -> bool:
         """Leave a frame exposed at ``t_ns`` for the encoder, with what ``overlay_for``
-        lays out over it (None: nothing); False where the rate skips it. Never waits for
-        the encoder."""
+        lays out over it (None: nothing); False where the rate skips it or the video is
+        paused. Never waits for the encoder."""
         self.offered += 1
+        if self.paused:
+            self.skipped_paused += 1
+            return False
         period_ns = round(1e9 / self.config.rate_hz)
         if self._last_taken_ns is not None and t_ns - self._last_taken_ns < period_ns:
             self.skipped_rate += 1

@@ -204,6 +204,24 @@ def test_the_rate_skips_by_exposure_time_and_counts_it() -> None:
     assert (sink.skipped_rate, sink.offered) == (25, 30)
 
 
+def test_a_paused_video_takes_nothing_and_lays_nothing_out() -> None:
+    sink = vo.VideoOut(VideoOutConfig(enabled=True, rate_hz=15.0), Stuck)
+    image = np.zeros((72, 128, 3), np.uint8)
+    laid_out: List[ov.Fit] = []
+
+    def lay_out(placement: ov.Fit) -> ov.Overlay:
+        laid_out.append(placement)
+        return the_box(placement)
+
+    sink.paused = True
+    assert not any(sink.offer(image, n * 100_000_000, lay_out) for n in range(5))
+    assert (sink.skipped_paused, sink.skipped_rate, laid_out) == (5, 0, [])
+    sink.paused = False
+    assert sink.offer(image, 500_000_000, lay_out)
+    assert len(laid_out) == 1
+    assert (sink.offered, sink.skipped_paused) == (6, 5)
+
+
 def offer_until(sink: vo.VideoOut, done: Any, bound_s: float = 60.0) -> None:
     """Offer small frames 20 ms apart (exposure time) until ``done()`` or ``bound_s``."""
     image = np.zeros((72, 128, 3), np.uint8)
