@@ -158,12 +158,14 @@ def test_extrapolation_never_climbs_faster_than_the_vehicle_can() -> None:
     telemetry = flying()
     feed(telemetry, "GLOBAL_POSITION_INT", position(1000, 40.0), 1000)
     # 10 m in one millisecond passes the gate (two sources may differ by 15 m) but is a
-    # slope of 10 km/s: 300 ms along it would be 3,000 m.
+    # slope of 10 km/s: 200 ms along it (the extrapolation's bound) would be 2,000 m.
     feed(telemetry, "GLOBAL_POSITION_INT", position(1001, 50.0), 1001)
-    state = telemetry.state_at(1300 * MS)
+    state = telemetry.state_at(1200 * MS)
     assert state.altitude_agl is not None
-    # At most 50 m/s for the 299 ms past the newest sample.
-    assert state.altitude_agl.value <= 50.0 + 50.0 * 0.299 + 1e-6
+    # At most 50 m/s for the 199 ms past the newest sample.
+    assert state.altitude_agl.value <= 50.0 + 50.0 * 0.199 + 1e-6
+    # Past the bound, nothing: stale, not a guess.
+    assert telemetry.state_at(1202 * MS).altitude_agl is None
 
 
 def test_the_state_says_why_the_altitude_is_null() -> None:
