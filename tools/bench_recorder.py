@@ -1,15 +1,19 @@
 """Flight recorder and replay benchmark: the recorder's cost on the service, replay at full
 speed against bare inference on the same frames, and what a SIGKILL loses.
 
-    python3 tools/dev.py bench recorder [--seconds 12] [--trials 2] [--json]
+    python3 tools/dev.py bench recorder [--pairs 10] [--window-s 2] [--replay-pairs 6] [--json]
 
 1. The service benchmark (``bench service``: real MAVLink from an autopilot process,
-   frames offered at 40 Hz, Zenoh to a ground station) with the recorder off and on,
-   trials interleaved; the cost is 1 - FPS(on) / FPS(off), and the writer thread's CPU.
-2. The last recorded log replayed at ``--speed max`` (decoding its JPEG frames, feeding
-   its MAVLink, georeferencing, messages), against ``detect_frame`` alone on the same
-   decoded frames with the same experts and altitudes; then ``onboard replay``'s peak
-   resident memory on that log stretched to 1 and to 10 minutes (a frame a second).
+   frames offered at 40 Hz, Zenoh to a ground station; the 120 m leg at nadir, a steady
+   scene) with the recorder on, paused in
+   the A windows and recording in the B ones, A B B A … in one run (tools/paired.py);
+   per pair the cost, 1 - FPS(on) / FPS(off), and on the process's CPU a frame; their
+   medians with 95 % intervals and the goal's verdict; the writer thread's CPU.
+2. The log recorded replayed at ``--speed max`` (decoding its JPEG frames, feeding its
+   MAVLink, georeferencing, messages), against ``detect_frame`` alone on the same decoded
+   frames with the same experts and altitudes, ``--replay-pairs`` pairs A B B A … in a
+   process of its own; then ``onboard replay``'s peak resident memory on that log
+   stretched to 1 and to 10 minutes (a frame a second).
 3. ``onboard sim`` recording, killed with SIGKILL after 5 s: the seconds between the
    kill and the log's last readable message.
 
@@ -32,56 +36,87 @@ import time
 from pathlib import Path
 from typing import Any, Dict, List, Sequence
 
-import numpy as np
-
 from onboard.adapters import sockets
+from onboard.adapters.recorder import FlightRecorder
 from onboard.config import default_config
 from onboard.logs import read_summary
 from onboard.pipeline import Experts, detect_frame
 from onboard.replay import read_log, replay
-from tools import bench_service
+from tools import bench_service, paired
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def replay_figures(path: str, config: Any) -> Dict[str, Any]:
-    log = read_log(path)
-    experts = Experts(config)
-    experts.warm_up()
+def replay_pass(log: Any, config: Any) -> Dict[str, Any]:
+    """One replay of ``log`` at ``--speed max``: its frames, FPS, the process's CPU a frame,
+    and what the flight made of each frame (for the bare pass)."""
     done = asyncio.run(replay(log, config, "max"))
-    replay_fps = done.service.frames_processed / done.service.wall_s
-    bare_ms: List[float] = []
-    for logged, message in zip(log.images(), done.messages):
-        image = logged.image()
-        assert image is not None
-        expert = message["expert"]
-        detector = experts.detectors[expert["name"]]
-        bev = expert["name"] == "bev"
-        result = detect_frame(detector, image, expert["altitude_agl_m"], config, gsd_tiles=bev)
-        bare_ms.append(result.times.total_ns / 1e6)
-    bare_fps = len(bare_ms) / (sum(bare_ms) / 1e3)
+    frames = done.service.frames_processed
     return {
-        "frames": done.service.frames_processed,
-        "replay_fps": replay_fps,
-        "bare_fps": bare_fps,
-        "replay_over_bare": replay_fps / bare_fps,
+        "frames": frames,
+        "fps": frames / done.service.wall_s,
+        # The run's own (the service's report): opening the models is not the replay's.
+        "cpu_ms": sum(done.service.cpu_s.values()) * 1e3 / max(1, frames),
+        "messages": done.messages,
     }
 
 
-def median_replay(path: str, config: Any, runs: int = 3) -> Dict[str, Any]:
-    """The replay run with the median ratio of ``runs`` (this VM's timings swing)."""
-    figures = sorted(
-        (replay_figures(path, config) for _ in range(runs)), key=lambda f: f["replay_over_bare"]
-    )
-    return figures[len(figures) // 2]
+def bare_pass(log: Any, messages: Sequence[Any], experts: Any, config: Any) -> Dict[str, Any]:
+    """``detect_frame`` alone over the log's frames, decoded as the replay decodes them,
+    with the experts and altitudes the replay used: FPS and CPU a frame of the inference
+    (the decoding apart, as a camera's frames come decoded)."""
+    images = [
+        (logged.image(), message["expert"]) for logged, message in zip(log.images(), messages)
+    ]
+    cpu_ns = paired.process_cpu_ns()
+    wall_ns = time.perf_counter_ns()
+    for image, expert in images:
+        assert image is not None
+        detector = experts.detectors[expert["name"]]
+        bev = expert["name"] == "bev"
+        detect_frame(detector, image, expert["altitude_agl_m"], config, gsd_tiles=bev)
+    wall_s = (time.perf_counter_ns() - wall_ns) / 1e9
+    return {
+        "frames": len(images),
+        "fps": len(images) / wall_s,
+        "cpu_ms": (paired.process_cpu_ns() - cpu_ns) / 1e6 / max(1, len(images)),
+    }
 
 
-def in_a_fresh_process(flag: str, path: str) -> Dict[str, Any]:
-    """This benchmark's ``flag PATH`` (``--replay-only``: :func:`median_replay`) in a
+def paired_replay(path: str, config: Any, pairs: int) -> Dict[str, Any]:
+    """``pairs`` pairs of (a replay of the log, the bare inference over its frames), in the
+    order A B B A … (tools/paired.py): per pair the replay's FPS over the bare one's; the
+    median with its 95 % interval."""
+    log = read_log(path)
+    experts = Experts(config)
+    experts.warm_up()
+    messages = replay_pass(log, config)["messages"]  # a replay to warm up, not measured
+    windows: List[Dict[str, Any]] = []
+    for pair, condition in paired.schedule(pairs):
+        if condition == "a":
+            figures = replay_pass(log, config)
+            del figures["messages"]
+        else:
+            figures = bare_pass(log, messages, experts, config)
+        windows.append({"pair": pair, "condition": condition, **figures})
+    fps = [(w["pair"], w["condition"], w["fps"]) for w in windows]
+    cpu = [(w["pair"], w["condition"], w["cpu_ms"]) for w in windows]
+    over = paired.estimate(paired.ratios(fps, lambda a, b: a / b))
+    cost = paired.estimate(paired.ratios(cpu, lambda a, b: a / b - 1))
+    return {
+        "frames": windows[0]["frames"],
+        "windows": windows,
+        "replay_over_bare": dataclasses.asdict(over),
+        "cpu_cost": dataclasses.asdict(cost),
+    }
+
+
+def in_a_fresh_process(flag: str, path: str, pairs: int) -> Dict[str, Any]:
+    """This benchmark's ``flag PATH`` (``--replay-only``: :func:`paired_replay`) in a
     process of its own, as a user runs a replay: the trials' sessions, threads and memory
     are not there to disturb it."""
     done = subprocess.run(
-        [sys.executable, "-m", "tools.bench_recorder", flag, path],
+        [sys.executable, "-m", "tools.bench_recorder", flag, path, "--replay-pairs", str(pairs)],
         capture_output=True,
         text=True,
         check=True,
@@ -354,49 +389,62 @@ def sigkill_loss(folder: Path) -> Dict[str, Any]:
     }
 
 
+def recorder_windows(config: Any, args: Any) -> Dict[str, Any]:
+    """One run of ``bench service``'s with the recorder on, paused in the A windows and
+    recording in the B ones (tools/paired.py): per pair its cost on the FPS, 1 - on/off,
+    and on the process's CPU a frame, on/off - 1; medians with 95 % intervals."""
+
+    def switch(condition: str, run: Any) -> None:
+        recorder = next(s for s in run.service.sinks if isinstance(s, FlightRecorder))
+        recorder.paused = condition == "a"
+
+    windows = bench_service.Windows(args.pairs, args.window_s, switch)
+    frames = bench_service.render_frames(config, bench_service.LEVEL_LEG_S, windows.seconds, 40.0)
+    trial_args = argparse.Namespace(
+        seconds=windows.seconds, rate_hz=40.0, start_at_s=bench_service.LEVEL_LEG_S, no_nice=False
+    )
+    figures = bench_service.trial(config, frames, trial_args, windows)
+    measured = [w for w in figures["windows"] if w["frames"]]
+    fps = [(w["pair"], w["condition"], w["frames"] / w["wall_s"]) for w in measured]
+    cpu = [(w["pair"], w["condition"], w["cpu_s"] / w["frames"]) for w in measured]
+    return {
+        "windows": figures["windows"],
+        "fps_cost": paired.estimate(paired.ratios(fps, lambda off, on: 1 - on / off)),
+        "cpu_cost": paired.estimate(paired.ratios(cpu, lambda off, on: on / off - 1)),
+        "recorder": figures["recorder"],
+        "wall_s": figures["wall_s"],
+    }
+
+
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="bench recorder", description=__doc__.split("\n")[0])
-    parser.add_argument("--seconds", type=float, default=12.0)
-    parser.add_argument("--trials", type=int, default=2)
+    parser.add_argument("--pairs", type=int, default=10, help="pairs of windows (off, on)")
+    parser.add_argument("--window-s", type=float, default=1.5, help="each window's length")
+    parser.add_argument("--replay-pairs", type=int, default=6, help="pairs of (replay, bare)")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--replay-only", metavar="LOG", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.replay_only:
-        print(json.dumps(median_replay(args.replay_only, default_config())))
+        print(json.dumps(paired_replay(args.replay_only, default_config(), args.replay_pairs)))
         return 0
     folder = Path(tempfile.mkdtemp(prefix="bench-recorder-"))
     base = default_config()
-    configs = {
-        on: dataclasses.replace(
-            base,
-            recorder=dataclasses.replace(base.recorder, enabled=on, directory=str(folder / "runs")),
-        )
-        for on in (False, True)
-    }
-    trial_args = argparse.Namespace(
-        seconds=args.seconds, rate_hz=40.0, start_at_s=85.0, no_nice=False
+    config = dataclasses.replace(
+        base,
+        recorder=dataclasses.replace(base.recorder, enabled=True, directory=str(folder / "runs")),
     )
-    frames = bench_service.render_frames(base, 85.0, args.seconds, 40.0)
-    fps: Dict[bool, List[float]] = {False: [], True: []}
-    recorded: List[Dict[str, Any]] = []
-    for _ in range(args.trials):
-        for on in (False, True):
-            figures = bench_service.trial(configs[on], frames, trial_args)
-            fps[on].append(figures["service_fps"])
-            if on:
-                recorded.append(figures["recorder"])
-    off_fps, on_fps = float(np.median(fps[False])), float(np.median(fps[True]))
-    last = recorded[-1]
-    wall_s = args.seconds + 5.0
+    windows = recorder_windows(config, args)
+    last = windows["recorder"]
+    replayed = in_a_fresh_process("--replay-only", last["file"], args.replay_pairs)
     result = {
-        "service_fps_recorder_off": fps[False],
-        "service_fps_recorder_on": fps[True],
-        "recorder_cost": 1.0 - on_fps / off_fps,
-        "recorder_cpu_share": last["cpu_s"] / wall_s,
+        "windows": windows["windows"],
+        "recorder_fps_cost": dataclasses.asdict(windows["fps_cost"]),
+        "recorder_cpu_cost": dataclasses.asdict(windows["cpu_cost"]),
+        "recorder_cpu_share": last["cpu_s"] / windows["wall_s"],
         "recorded_mb": last["bytes"] / 1e6,
         "recorded_images": last["frames_logged"],
         "recorder_dropped": last["dropped"],
-        **{f"replay_{k}": v for k, v in in_a_fresh_process("--replay-only", last["file"]).items()},
+        "replay": replayed,
         "replay_memory": memory_figures(last["file"], folder),
         "doctor": second_reader(last["file"]),
         "import": import_figures(last["file"], folder),
@@ -406,28 +454,42 @@ def main(argv: Sequence[str]) -> int:
         print(json.dumps(result))
         return 0
     print(
-        f"bench recorder: {args.trials} interleaved trials of bench service "
-        f"({args.seconds:g} s, frames offered at 40 Hz), recorder off and on"
+        f"bench recorder: one run of bench service (frames offered at 40 Hz), {args.pairs} "
+        f"pairs of {args.window_s:g} s windows A B B A ...; A the recorder paused, B recording"
+    )
+    for w in windows["windows"]:
+        print(
+            f"  pair {w['pair']:2d} recorder {'on ' if w['condition'] == 'b' else 'off'} "
+            f"{w['frames']:4d} frames {w['frames'] / w['wall_s']:6.2f} fps "
+            f"{w['cpu_s'] / max(1, w['frames']) * 1e3:6.1f} ms CPU a frame"
+        )
+    print("  " + paired.describe("recorder's cost on the FPS", windows["fps_cost"], 0.03, False))
+    print(
+        "  "
+        + paired.describe("recorder's cost on the CPU a frame", windows["cpu_cost"], 0.03, False)
     )
     print(
-        f"  service fps, recorder off: {', '.join(f'{v:.2f}' for v in fps[False])}  "
-        f"on: {', '.join(f'{v:.2f}' for v in fps[True])}"
+        f"  recorder writer thread: {100 * result['recorder_cpu_share']:.1f} % of one core over "
+        f"the run (paused half of it); {result['recorded_mb']:.1f} MB, "
+        f"{result['recorded_images']} JPEG frames; dropped "
+        f"{result['recorder_dropped'] or 'nothing'}"
     )
     print(
-        f"  recorder cost on the service's FPS (medians): {100 * result['recorder_cost']:.1f} %"
-        "   goal <= 3 %"
+        f"  replay --speed max against the bare inference on its frames, {args.replay_pairs} "
+        f"pairs A B B A ... ({replayed['frames']} frames a pass, a process of its own):"
     )
+    for w in replayed["windows"]:
+        print(
+            f"    pair {w['pair']:2d} {'replay' if w['condition'] == 'a' else 'bare  '} "
+            f"{w['fps']:6.2f} fps {w['cpu_ms']:6.1f} ms CPU a frame"
+        )
+    over = paired.Estimate(**replayed["replay_over_bare"])
+    cost = paired.Estimate(**replayed["cpu_cost"])
+    print("    " + paired.describe("FPS, replay over bare", over, 0.95, at_least=True))
     print(
-        f"  recorder writer thread: {100 * result['recorder_cpu_share']:.1f} % of one core; "
-        f"{result['recorded_mb']:.1f} MB, {result['recorded_images']} JPEG frames in "
-        f"{wall_s:g} s; dropped {result['recorder_dropped'] or 'nothing'}"
-    )
-    print(
-        f"  replay --speed max: {result['replay_frames']} frames at "
-        f"{result['replay_replay_fps']:.2f} fps; bare inference on the same frames "
-        f"{result['replay_bare_fps']:.2f} fps; "
-        f"ratio {100 * result['replay_replay_over_bare']:.1f} %"
-        "   goal >= 95 %"
+        f"    the replay's CPU a frame over the bare one's (decoding its JPEGs included): "
+        f"median {100 * cost.median:+.1f} %, 95 % interval {100 * cost.low:+.1f} to "
+        f"{100 * cost.high:+.1f} %"
     )
     doctor = result["doctor"]
     print(

@@ -47,6 +47,10 @@ from onboard.sim.world import TrueState
 from tools import paired
 
 EXPOSURE_LATENCY_NS = 33_000_000
+#: The fourth survey leg: 120 m above the ground at nadir from 150 to 185 s of the flight.
+#: A sink's windows on and off (bench video, bench recorder) are flown there, where one
+#: window's scene costs what the next one's does.
+LEVEL_LEG_S = 150.0
 #: The other machines' processes: at nice 10 they get the ~10 % of a core they need
 #: (CFS weight 110 against the service's 1024) without contending as equals; at 19
 #: they would starve, and late MAVLink and late arrivals would be measured instead.

@@ -1,7 +1,8 @@
 """Benchmark of the tracks: a simulated flight with moving objects, scored against the
 truth's identities with the MOT Challenge's metrics library (motmetrics).
 
-    python3 tools/dev.py bench tracks [--seconds 60] [--start-at-s 15] [--rate-hz 10] [--json]
+    python3 tools/dev.py bench tracks [--seconds 60] [--start-at-s 15] [--rate-hz 10] [--pairs 12]
+                                      [--json]
 
 The flight is ``onboard sim``'s: the simulated autopilot in real time over real
 MAVLink, the synthetic camera with the world's vehicles driving their lanes
@@ -17,8 +18,11 @@ tracks that never matched an object), and the matched tracks' position error
 (median, p95).
 
 Then the tracker's cost: ``onboard.core.tracker.step`` on 100 objects a frame
-(100 tracks, 100 detections) against the BEV expert's inference on one of
-the flight's frames, both timed in this process, as a ratio. Asserts nothing.
+(100 tracks, 100 detections) and the frame's tracks message, against the BEV
+expert's inference on one of the flight's frames, both CPU time in this
+process, paired (``--pairs`` pairs A B B A …, tools/paired.py): per pair their
+ratio, the median with a 95 % interval and the goal's verdict (<= 2 %).
+Asserts nothing.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ import math
 import socket
 import sys
 import time
-from typing import Any, Dict, List, Optional, Sequence, Set, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Set, Tuple
 
 import numpy as np
 
@@ -45,6 +49,7 @@ from onboard.ports import ProcessedFrame, Sink
 from onboard.sim.flight import NADIR_DEG, SimCameraReader, build_sim, fly
 from onboard.sim.scene import Scene
 from onboard.sim.world import lat_lon_of
+from tools import paired
 from tools.bench_recorder import free_port
 
 GROUPS = {"vehicles": VEHICLE_CLASSES, "people": ("person",)}
@@ -216,19 +221,49 @@ def tracker_cost(objects: int, frames: int, seed: int = 1) -> Tuple[float, float
     return float(np.median(times[5:])), float(np.median(messages[5:]))
 
 
-def detector_cost(config: Any, frames: int = 15) -> float:
-    """Median CPU seconds of the BEV expert on a nadir frame of the flight at 40 m (all
-    threads of this process: ONNX Runtime's pool works for it)."""
+def detector_probe(config: Any) -> Callable[[int], float]:
+    """``probe(frames)``: the median CPU seconds of the BEV expert on a nadir frame of the
+    flight at 40 m over ``frames`` runs (all threads of this process: ONNX Runtime's pool
+    works for it), the first two left out."""
     run = build_sim(config, seed=0, start_at_s=30.0, zenoh=False)
     image = run.reader.camera.render_state(run.autopilot.flight.state(30.0)).image
     detector = run.service.experts.detectors["bev"]
     agl = run.autopilot.flight.state(30.0).altitude_agl_m
-    times = []
-    for _ in range(frames):
-        began = time.process_time()
-        detect_frame(detector, image, agl, config, gsd_tiles=True)
-        times.append(time.process_time() - began)
-    return float(np.median(times[3:]))
+
+    def probe(frames: int) -> float:
+        times = []
+        for _ in range(frames):
+            began = time.process_time()
+            detect_frame(detector, image, agl, config, gsd_tiles=True)
+            times.append(time.process_time() - began)
+        return float(np.median(times[2:]))
+
+    return probe
+
+
+def paired_cost(config: Any, objects: int, pairs: int) -> Dict[str, Any]:
+    """The tracker against the BEV inference, ``pairs`` pairs A B B A … (tools/paired.py):
+    A the tracker's step and its tracks message at ``objects`` objects (30 frames), B the
+    inference (8 frames); per pair their ratio, the median with its 95 % interval."""
+    probe = detector_probe(config)
+    probe(3)  # warm
+    windows: List[Tuple[int, str, float]] = []
+    steps: List[Tuple[float, float]] = []
+    for pair, condition in paired.schedule(pairs):
+        if condition == "a":
+            step_s, message_s = tracker_cost(objects, 30, seed=pair + 1)
+            steps.append((step_s, message_s))
+            windows.append((pair, "a", step_s + message_s))
+        else:
+            windows.append((pair, "b", probe(8)))
+    ratio = paired.estimate(paired.ratios(windows, lambda tracker, bev: tracker / bev))
+    return {
+        "objects": objects,
+        "tracker_ms": paired.median([a for a, _ in steps]) * 1e3,
+        "tracks_message_ms": paired.median([b for _, b in steps]) * 1e3,
+        "detector_ms": paired.median([f for _, c, f in windows if c == "b"]) * 1e3,
+        "ratio": dataclasses.asdict(ratio),
+    }
 
 
 def main(argv: Sequence[str]) -> int:
@@ -239,6 +274,7 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-distance-m", type=float, default=3.0)
     parser.add_argument("--objects", type=int, default=100, help="for the tracker's cost")
+    parser.add_argument("--pairs", type=int, default=12, help="pairs (tracker, inference)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
@@ -264,8 +300,7 @@ def main(argv: Sequence[str]) -> int:
     run.service.warm_up()
     report = asyncio.run(fly(run, args.seconds))
     summary = score.summary()
-    tracker_s, message_s = tracker_cost(args.objects, 80)
-    detector_s = detector_cost(config)
+    cost = paired_cost(config, args.objects, args.pairs)
     result = {
         "flight": {
             "seconds": args.seconds,
@@ -275,13 +310,7 @@ def main(argv: Sequence[str]) -> int:
             "fps": report.frames_processed / report.wall_s if report.wall_s else 0.0,
         },
         "groups": summary,
-        "cost": {
-            "objects": args.objects,
-            "tracker_ms": tracker_s * 1e3,
-            "tracks_message_ms": message_s * 1e3,
-            "detector_ms": detector_s * 1e3,
-            "ratio": tracker_s / detector_s if detector_s else None,
-        },
+        "cost": cost,
     }
     flight = result["flight"]
     print(
@@ -302,13 +331,14 @@ def main(argv: Sequence[str]) -> int:
             f"({f(row['false_tracks_per_min'], '.2f')}/min)  error median "
             f"{f(row['error_median_m'], '.2f')} m, p95 {f(row['error_p95_m'], '.2f')} m"
         )
-    cost = result["cost"]
     print(
-        f"tracker at {args.objects} objects: {cost['tracker_ms']:.2f} ms a frame (and "
-        f"{cost['tracks_message_ms']:.2f} ms for its tracks message); BEV inference "
-        f"{cost['detector_ms']:.1f} ms a frame; ratio of the tracker to the inference "
-        f"{100 * (cost['ratio'] or 0):.2f} %"
+        f"tracker at {args.objects} objects ({args.pairs} pairs A B B A ..., CPU time): "
+        f"{cost['tracker_ms']:.2f} ms a frame and {cost['tracks_message_ms']:.2f} ms for its "
+        f"tracks message; BEV inference {cost['detector_ms']:.1f} ms a frame (medians)"
     )
+    ratio = paired.Estimate(**cost["ratio"])
+    print("  " + paired.describe("the tracker and its message over the inference", ratio, 0.02,
+                                 at_least=False, digits=2))  # fmt: skip
     if args.json:
         print(json.dumps(result))
     return 0

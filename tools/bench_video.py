@@ -9,7 +9,7 @@ late a picture reaches the ground station.
    to the decoded picture at the receiver.
 2. **The service with and without it**, paired (tools/paired.py): one run of ``bench
    service``'s (real MAVLink from an autopilot process, frames offered at 15 Hz, Zenoh to
-   a ground station) with ``[video_out]`` on, paused in the A windows and sending in the
+   a ground station; the 120 m leg at nadir, a steady scene) with ``[video_out]`` on, paused in the A windows and sending in the
    B ones, A B B A …. The process's CPU time per processed frame in each window; per pair
    the video's cost (on over off, less one), its median with a 95 % interval, and the
    goal's verdict; the latency from each frame's exposure to its decoded picture.
@@ -314,7 +314,7 @@ def cost_figures(windows: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="bench video", description=__doc__.split("\n")[0])
     parser.add_argument("--pairs", type=int, default=10, help="pairs of windows (off, on)")
-    parser.add_argument("--window-s", type=float, default=2.0, help="each window's length")
+    parser.add_argument("--window-s", type=float, default=1.5, help="each window's length")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--receive", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--request", action="store_true", help=argparse.SUPPRESS)
@@ -328,11 +328,15 @@ def main(argv: Sequence[str]) -> int:
     base = default_config()
     base = dataclasses.replace(base, recorder=dataclasses.replace(base.recorder, enabled=False))
     windows = bench_service.Windows(args.pairs, args.window_s)
-    frames = bench_service.render_frames(base, 85.0, windows.seconds, RATE_HZ)
+    frames = bench_service.render_frames(base, bench_service.LEVEL_LEG_S, windows.seconds, RATE_HZ)
     alone = encoder_alone(frames, min(10.0, windows.seconds))
     print("bench video: the encoder alone done", file=sys.stderr, flush=True)
     run_args = argparse.Namespace(
-        rate_hz=RATE_HZ, start_at_s=85.0, no_nice=False, pairs=args.pairs, window_s=args.window_s
+        rate_hz=RATE_HZ,
+        start_at_s=bench_service.LEVEL_LEG_S,
+        no_nice=False,
+        pairs=args.pairs,
+        window_s=args.window_s,
     )
     run = service_run(base, frames, run_args)
     result: Dict[str, Any] = {

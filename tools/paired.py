@@ -31,6 +31,9 @@ RESAMPLES = 4000
 
 #: The verdicts.
 MET, NOT_MET, NOT_RESOLVED = "met", "not met", "not resolved"
+#: Fewer pairs than this resolve no goal, whatever their interval: two or three pairs'
+#: bootstrap interval is little more than their range.
+MIN_PAIRS = 5
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,7 @@ def estimate(
     """The median of ``values`` (one per pair) and its percentile-bootstrap interval at
     ``confidence``: the pairs resampled with replacement ``resamples`` times (seeded: the
     same values give the same interval). One pair gives an interval of that one value —
-    no interval at all, which :func:`verdict` calls not resolved."""
+    no interval at all."""
     if not values:
         raise ValueError("no pairs to estimate from")
     if not 0 < confidence < 1:
@@ -82,8 +85,8 @@ def estimate(
 
 def verdict(value: Estimate, goal: float, at_least: bool) -> str:
     """Whether ``value`` meets a goal of "at least ``goal``" (``at_least``) or "at most
-    ``goal``": by its whole interval; a single pair never resolves a goal."""
-    if value.pairs < 2:
+    ``goal``": by its whole interval; fewer than MIN_PAIRS pairs never resolve a goal."""
+    if value.pairs < MIN_PAIRS:
         return NOT_RESOLVED
     if at_least:
         if value.low >= goal:

@@ -133,6 +133,10 @@ class FlightRecorder(Sink):
         self._queue: Any = queue.Queue(config.queue)
         self._thread: Optional[threading.Thread] = None
         self.files: List[str] = []
+        #: While set, nothing is recorded (counted apart): a benchmark's windows without
+        #: the recorder, in the same run. Never set by the service.
+        self.paused = False
+        self.skipped_paused = 0
         self.records = 0
         self.bytes_written = 0
         self.dropped: Dict[str, int] = {}
@@ -153,6 +157,9 @@ class FlightRecorder(Sink):
     # -- the service's side (any thread) -------------------------------------------------
 
     def _enqueue(self, kind: str, item: Tuple[Any, ...]) -> None:
+        if self.paused:
+            self.skipped_paused += 1
+            return
         try:
             if self.wait:
                 self._queue.put(item, timeout=WAIT_S)

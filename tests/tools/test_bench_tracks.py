@@ -11,8 +11,9 @@ from tests.helpers import ROOT
 
 
 def test_a_short_flight_is_scored_against_the_truths_identities() -> None:
+    command = ["--seconds", "5", "--objects", "20", "--pairs", "3", "--json"]
     done = subprocess.run(
-        [sys.executable, "-m", "tools.bench_tracks", "--seconds", "5", "--objects", "20", "--json"],
+        [sys.executable, "-m", "tools.bench_tracks", *command],
         cwd=str(ROOT),
         capture_output=True,
         text=True,
@@ -29,6 +30,9 @@ def test_a_short_flight_is_scored_against_the_truths_identities() -> None:
     assert 0.0 < vehicles["idf1"] <= 1.0
     assert vehicles["error_median_m"] is not None
     assert vehicles["error_median_m"] < 3.0  # the match distance bounds it
-    assert result["cost"]["tracker_ms"] > 0
-    assert result["cost"]["ratio"] > 0
+    cost = result["cost"]
+    assert cost["tracker_ms"] > 0
+    assert cost["ratio"]["pairs"] == 3
+    assert 0 < cost["ratio"]["low"] <= cost["ratio"]["median"] <= cost["ratio"]["high"]
     assert "MOTA" in done.stdout
+    assert "over 3 pairs   goal <= 2.00 %: " in done.stdout

@@ -33,8 +33,11 @@ def test_the_verdict_is_the_intervals_side_of_the_goal() -> None:
     assert paired.verdict(below, 0.95, at_least=False) == paired.MET
     assert paired.verdict(above, 0.95, at_least=False) == paired.NOT_MET
     assert paired.verdict(straddling, 0.95, at_least=False) == paired.NOT_RESOLVED
-    # One pair is no interval: it never resolves a goal, however far from it.
+    # Too few pairs never resolve a goal, however far from it.
     assert paired.verdict(paired.estimate([2.0]), 0.95, at_least=True) == paired.NOT_RESOLVED
+    few = paired.estimate([2.0, 2.1, 2.2, 2.3])
+    assert paired.verdict(few, 0.95, at_least=True) == paired.NOT_RESOLVED
+    assert paired.verdict(paired.estimate([2.0, 2.1, 2.2, 2.3, 2.4]), 0.95, True) == paired.MET
     line = paired.describe("service / bare", below, 0.95, at_least=True)
     assert line == (
         "service / bare: median 90.0 %, 95 % interval 88.0 % to 93.0 % over 10 pairs   "
