@@ -20,6 +20,8 @@ counts the far vehicles it is not meant to see.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 import math
 import random
@@ -32,6 +34,7 @@ from typing import IO, Any, Dict, List, Sequence
 import numpy as np
 
 from onboard.config import Config
+from onboard.core import paired
 from onboard.core.experts import ExpertChoice
 from onboard.core.geometry import Quaternion, off_nadir_deg, quat_from_euler_deg, quat_multiply
 from onboard.core.photo_meta import PhotoPose
@@ -40,6 +43,9 @@ from onboard.sim.camera import RenderedFrame, SyntheticCamera, match_counts
 from onboard.sim.scene import Scene
 from onboard.sim.world import Flight
 
+#: The paired speedup's chunks (frames a window) and its goal (issue 37: >= 5x).
+PAIR_FRAMES = 5
+SPEEDUP_GOAL = 5.0
 #: A scene seed the bundled models' training data did not use.
 BENCH_SEED = 7
 ALTITUDE_RANGE_M = (10.0, 120.0)
@@ -148,10 +154,40 @@ def run_expert(route: str, config: Config, frames: Sequence[SurveyFrame]) -> Dic
     }
 
 
+def _only(detector: Detector, expert: str) -> Detector:
+    return detector
+
+
+def paired_speedup(config: Config, frames: Sequence[SurveyFrame]) -> paired.Estimate:
+    """Both experts over the same frames again, in chunks of PAIR_FRAMES alternating A B B
+    A … (onboard/core/paired.py): per chunk the baseline's time over the BEV expert's, the
+    median with its 95 % interval — a machine whose speed drifts moves both alike."""
+    detectors = {name: open_expert(name, config) for name in ("bev", "baseline")}
+    for detector in detectors.values():
+        warm_up(detector, config)
+    windows = []
+    chunks = [frames[k : k + PAIR_FRAMES] for k in range(0, len(frames), PAIR_FRAMES)]
+    for pair, condition in paired.schedule(len(chunks)):
+        name = "bev" if condition == "a" else "baseline"
+        choice, detector = ROUTES[name], detectors[name]
+        total_ns = 0
+        for frame in chunks[pair]:
+            pose = PhotoPose(
+                config.camera, frame.altitude_agl_m, frame.off_nadir_deg, frame.camera_to_ned, ""
+            )
+            _, result = detect_still(
+                functools.partial(_only, detector), frame.rendered.image, pose, choice, config
+            )
+            total_ns += result.times.total_ns
+        windows.append((pair, condition, float(total_ns)))
+    return paired.estimate(paired.ratios(windows, lambda bev, baseline: baseline / bev))
+
+
 def run_bench(config: Config, count: int) -> Dict[str, Any]:
     frames = survey_frames(config, count)
     adaptive = run_expert("bev", config, frames)
     baseline = run_expert("baseline", config, frames)
+    speedup = paired_speedup(config, frames)
     oblique = survey_frames(config, count, pitch_deg=OBLIQUE_PITCH_DEG)
     ground = run_expert("ground", config, oblique)
     oblique_baseline = run_expert("baseline", config, oblique)
@@ -162,6 +198,7 @@ def run_bench(config: Config, count: int) -> Dict[str, Any]:
         "fps_adaptive": adaptive["fps"],
         "fps_baseline": baseline["fps"],
         "speedup": adaptive["fps"] / baseline["fps"],
+        "speedup_paired": dataclasses.asdict(speedup),
         "adaptive": adaptive,
         "baseline": baseline,
         "oblique_off_nadir_deg": 90.0 + OBLIQUE_PITCH_DEG,
@@ -197,9 +234,19 @@ def print_report(report: Dict[str, Any], out: IO[str]) -> None:
         file=out,
     )
     _rows(report, ("adaptive", "baseline"), out)
-    print(
-        f"  speedup (fps adaptive / fps baseline): {report['speedup']:.2f}x   goal >= 3.0", file=out
+    print(f"  speedup (fps adaptive / fps baseline): {report['speedup']:.2f}x", file=out)
+    speedup = paired.Estimate(**report["speedup_paired"])
+    line = paired.describe(
+        f"  paired, the same frames in chunks of {PAIR_FRAMES} alternating (the baseline's "
+        "time over the BEV expert's)",
+        speedup,
+        SPEEDUP_GOAL,
+        at_least=True,
+        scale=1.0,
+        unit="x",
+        digits=2,
     )
+    print(line, file=out)
     print(
         f"then the same poses {report['oblique_off_nadir_deg']:g}° off nadir, the same frames "
         "for both routes: the BEV expert on the ground plane (the service's route) and the "

@@ -15,6 +15,10 @@ def test_json_report_has_both_experts_and_their_ratio() -> None:
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
     assert report["speedup"] == report["fps_adaptive"] / report["fps_baseline"]
+    # Paired: the frames in chunks of 5, both experts alternating; 2 frames are one pair.
+    paired = report["speedup_paired"]
+    assert paired["pairs"] == 1
+    assert paired["low"] == paired["median"] == paired["high"] > 0
     for key in ("adaptive", "baseline"):
         expert = report[key]
         assert expert["frames"] == 2
@@ -47,6 +51,7 @@ def test_text_report_and_bad_frames() -> None:
     done = run_onboard("bench", "--frames", "2")
     assert done.returncode == 0, done.stderr
     assert "speedup (fps adaptive / fps baseline)" in done.stdout
+    assert "over 1 pairs   goal >= 5.00x: not resolved" in done.stdout  # one pair decides nothing
     assert "  bev " in done.stdout
     assert "  baseline " in done.stdout
     assert "  ground " in done.stdout

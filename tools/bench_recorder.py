@@ -6,7 +6,7 @@ speed against bare inference on the same frames, and what a SIGKILL loses.
 1. The service benchmark (``bench service``: real MAVLink from an autopilot process,
    frames offered at 40 Hz, Zenoh to a ground station; the 120 m leg at nadir, a steady
    scene) with the recorder on, paused in
-   the A windows and recording in the B ones, A B B A … in one run (tools/paired.py);
+   the A windows and recording in the B ones, A B B A … in one run (onboard/core/paired.py);
    per pair the cost, 1 - FPS(on) / FPS(off), and on the process's CPU a frame; their
    medians with 95 % intervals and the goal's verdict; the writer thread's CPU.
 2. The log recorded replayed at ``--speed max`` (decoding its JPEG frames, feeding its
@@ -39,10 +39,11 @@ from typing import Any, Dict, List, Sequence
 from onboard.adapters import sockets
 from onboard.adapters.recorder import FlightRecorder
 from onboard.config import default_config
+from onboard.core import paired
 from onboard.logs import read_summary
 from onboard.pipeline import Experts, detect_frame
 from onboard.replay import read_log, replay
-from tools import bench_service, paired
+from tools import bench_service
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -68,7 +69,7 @@ def bare_pass(log: Any, messages: Sequence[Any], experts: Any, config: Any) -> D
     images = [
         (logged.image(), message["expert"]) for logged, message in zip(log.images(), messages)
     ]
-    cpu_ns = paired.process_cpu_ns()
+    cpu_ns = time.process_time_ns()
     wall_ns = time.perf_counter_ns()
     for image, expert in images:
         assert image is not None
@@ -79,13 +80,13 @@ def bare_pass(log: Any, messages: Sequence[Any], experts: Any, config: Any) -> D
     return {
         "frames": len(images),
         "fps": len(images) / wall_s,
-        "cpu_ms": (paired.process_cpu_ns() - cpu_ns) / 1e6 / max(1, len(images)),
+        "cpu_ms": (time.process_time_ns() - cpu_ns) / 1e6 / max(1, len(images)),
     }
 
 
 def paired_replay(path: str, config: Any, pairs: int) -> Dict[str, Any]:
     """``pairs`` pairs of (a replay of the log, the bare inference over its frames), in the
-    order A B B A … (tools/paired.py): per pair the replay's FPS over the bare one's; the
+    order A B B A … (onboard/core/paired.py): per pair the replay's FPS over the bare one's; the
     median with its 95 % interval."""
     log = read_log(path)
     experts = Experts(config)
@@ -391,7 +392,7 @@ def sigkill_loss(folder: Path) -> Dict[str, Any]:
 
 def recorder_windows(config: Any, args: Any) -> Dict[str, Any]:
     """One run of ``bench service``'s with the recorder on, paused in the A windows and
-    recording in the B ones (tools/paired.py): per pair its cost on the FPS, 1 - on/off,
+    recording in the B ones (onboard/core/paired.py): per pair its cost on the FPS, 1 - on/off,
     and on the process's CPU a frame, on/off - 1; medians with 95 % intervals."""
 
     def switch(condition: str, run: Any) -> None:

@@ -12,7 +12,7 @@ the run at the flight times they are offered (so that rendering takes no CPU fro
 service) and offered at ``--rate-hz`` with a 33 ms exposure-to-read latency, as a camera
 would.
 
-**Paired** (tools/paired.py): one run of ``--pairs`` pairs of ``--window-s`` windows, A B B
+**Paired** (onboard/core/paired.py): one run of ``--pairs`` pairs of ``--window-s`` windows, A B B
 A …. In A the camera offers frames and the service detects; in B the camera is silent
 and the frames the service processed in the A window before run back to back through
 ``detect_frame`` alone — the bare inference — on a thread of the same process, while the
@@ -40,11 +40,11 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from onboard.config import default_config
+from onboard.core import paired
 from onboard.pipeline import detect_frame
 from onboard.ports import ProcessedFrame, Sink
 from onboard.sim.flight import SimCameraReader, build_sim, fly
 from onboard.sim.world import TrueState
-from tools import paired
 
 EXPOSURE_LATENCY_NS = 33_000_000
 #: The fourth survey leg: 120 m above the ground at nadir from 150 to 185 s of the flight.
@@ -204,7 +204,7 @@ def autopilot_process(
 
 @dataclass
 class Windows:
-    """Short windows of two conditions alternating in one run (tools/paired.py): after
+    """Short windows of two conditions alternating in one run (onboard/core/paired.py): after
     ``lead_s`` (the link's lock, the first frames), ``pairs`` pairs of ``window_s`` each,
     A B B A …. At each window's start ``switch(condition, run)`` is called on the event
     loop (``run``: the simulated flight, its service among it).
@@ -263,7 +263,7 @@ async def watch_windows(
         await asyncio.sleep(max(0, begin_ns - time.monotonic_ns()) / 1e9)
         if windows.switch is not None:
             windows.switch(condition, run)
-        cpu_ns, wall_ns, count = paired.process_cpu_ns(), time.monotonic_ns(), len(recorder.frames)
+        cpu_ns, wall_ns, count = time.process_time_ns(), time.monotonic_ns(), len(recorder.frames)
         bare = condition == "b" and windows.bare_b
         if bare:
             frames = await loop.run_in_executor(None, bare_until, run, last_a, config, end_ns)
@@ -281,7 +281,7 @@ async def watch_windows(
                 "start_ns": wall_ns,
                 "end_ns": time.monotonic_ns(),
                 "wall_s": (time.monotonic_ns() - wall_ns) / 1e9,
-                "cpu_s": (paired.process_cpu_ns() - cpu_ns) / 1e9,
+                "cpu_s": (time.process_time_ns() - cpu_ns) / 1e9,
             }
         )
     return measured
@@ -445,7 +445,7 @@ def print_trial(index: int, f: Dict[str, Any]) -> None:
 
 def window_figures(windows: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
     """Per pair: the service's FPS over the bare inference's, and the process's CPU time a
-    frame in each; their medians with 95 % intervals (tools/paired.py)."""
+    frame in each; their medians with 95 % intervals (onboard/core/paired.py)."""
 
     def fps(w: Dict[str, Any]) -> float:
         return float(w["frames"] / w["wall_s"])

@@ -20,7 +20,7 @@ tracks that never matched an object), and the matched tracks' position error
 Then the tracker's cost: ``onboard.core.tracker.step`` on 100 objects a frame
 (100 tracks, 100 detections) and the frame's tracks message, against the BEV
 expert's inference on one of the flight's frames, both CPU time in this
-process, paired (``--pairs`` pairs A B B A …, tools/paired.py): per pair their
+process, paired (``--pairs`` pairs A B B A …, onboard/core/paired.py): per pair their
 ratio, the median with a 95 % interval and the goal's verdict (<= 2 %).
 Asserts nothing.
 """
@@ -40,6 +40,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Set, Tuple
 import numpy as np
 
 from onboard.config import default_config
+from onboard.core import paired
 from onboard.core.classes import VEHICLE_CLASSES
 from onboard.core.georef import meters_per_degree
 from onboard.core.messages import tracks_message
@@ -49,7 +50,6 @@ from onboard.ports import ProcessedFrame, Sink
 from onboard.sim.flight import NADIR_DEG, SimCameraReader, build_sim, fly
 from onboard.sim.scene import Scene
 from onboard.sim.world import lat_lon_of
-from tools import paired
 from tools.bench_recorder import free_port
 
 GROUPS = {"vehicles": VEHICLE_CLASSES, "people": ("person",)}
@@ -242,7 +242,7 @@ def detector_probe(config: Any) -> Callable[[int], float]:
 
 
 def paired_cost(config: Any, objects: int, pairs: int) -> Dict[str, Any]:
-    """The tracker against the BEV inference, ``pairs`` pairs A B B A … (tools/paired.py):
+    """The tracker against the BEV inference, ``pairs`` pairs A B B A … (onboard/core/paired.py):
     A the tracker's step and its tracks message at ``objects`` objects (30 frames), B the
     inference (8 frames); per pair their ratio, the median with its 95 % interval."""
     probe = detector_probe(config)

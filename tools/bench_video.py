@@ -7,12 +7,13 @@ late a picture reaches the ground station.
    offered to ``[video_out]`` at 15 Hz, with one box, for 10 s; the encoder thread's CPU
    time per picture (fitting, drawing, encoding, sending) and the latency from the offer
    to the decoded picture at the receiver.
-2. **The service with and without it**, paired (tools/paired.py): one run of ``bench
-   service``'s (real MAVLink from an autopilot process, frames offered at 15 Hz, Zenoh to
-   a ground station; the 120 m leg at nadir, a steady scene) with ``[video_out]`` on, paused in the A windows and sending in the
-   B ones, A B B A …. The process's CPU time per processed frame in each window; per pair
-   the video's cost (on over off, less one), its median with a 95 % interval, and the
-   goal's verdict; the latency from each frame's exposure to its decoded picture.
+2. **The service with and without it**, paired (onboard/core/paired.py): one run of
+   ``bench service``'s (real MAVLink from an autopilot process, frames offered at 15 Hz,
+   Zenoh to a ground station; the 120 m leg at nadir, a steady scene) with ``[video_out]``
+   on, paused in the A windows and sending in the B ones, A B B A …. The process's CPU
+   time per processed frame in each window; per pair the video's cost (on over off, less
+   one), its median with a 95 % interval, and the goal's verdict; the latency from each
+   frame's exposure to its decoded picture.
 3. **QGroundControl's requests**, throughout that run: a ground station process on the
    autopilot's radio (``sim-autopilot --radio``) asks the camera component for
    CAMERA_INFORMATION and VIDEO_STREAM_INFORMATION in turn every ASK_EVERY_S, as
@@ -40,8 +41,8 @@ from typing import Any, Dict, List, Sequence
 from onboard.adapters.video_out import VideoOut
 from onboard.config import default_config
 from onboard.core import camera_protocol as cp
-from onboard.core import overlay, rtp
-from tools import bench_service, paired
+from onboard.core import overlay, paired, rtp
+from tools import bench_service
 
 WIDTH, HEIGHT, RATE_HZ = 1280, 720, 15.0
 #: The service's camera component ([mavlink_camera] component_id's default).

@@ -15,13 +15,13 @@ CPU time per frame (the process's CPU seconds over the frames) is reported besid
 wall-clock rate: a busy neighbour slows the wall clock far more than it changes the CPU
 a frame takes.
 
-Pure but for :func:`process_cpu_ns`; no figure is asserted here.
+Pure: the values are arguments. Used by the benchmarks (``tools/bench_*.py``) and by
+``onboard bench``.
 """
 
 from __future__ import annotations
 
 import random
-import time
 from dataclasses import dataclass
 from typing import Callable, Dict, Iterator, List, Sequence, Tuple
 
@@ -136,8 +136,3 @@ def ratios(
     for pair, condition, figure in windows:
         by_pair.setdefault(pair, {})[condition] = figure
     return [of(p["a"], p["b"]) for _, p in sorted(by_pair.items()) if "a" in p and "b" in p]
-
-
-def process_cpu_ns() -> int:
-    """CPU time of this process, every thread of it (user and system), in ns."""
-    return time.process_time_ns()

@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from tools import paired
+from onboard.core import paired
 
 
 def test_the_median_and_its_interval_hold_the_centre_of_noisy_pairs() -> None:
