@@ -43,8 +43,7 @@ from onboard.sim.camera import RenderedFrame, SyntheticCamera, match_counts
 from onboard.sim.scene import Scene
 from onboard.sim.world import Flight
 
-#: The paired speedup's chunks (frames a window) and its goal (issue 37: >= 5x).
-PAIR_FRAMES = 5
+#: The paired speedup's goal (issue 37: >= 5x).
 SPEEDUP_GOAL = 5.0
 #: A scene seed the bundled models' training data did not use.
 BENCH_SEED = 7
@@ -158,20 +157,20 @@ def _only(detector: Detector, expert: str) -> Detector:
     return detector
 
 
-def paired_speedup(config: Config, frames: Sequence[SurveyFrame]) -> paired.Estimate:
-    """Both experts over the same frames again, in chunks of PAIR_FRAMES alternating A B B
-    A … (onboard/core/paired.py): per chunk the baseline's time over the BEV expert's, the
-    median with its 95 % interval — a machine whose speed drifts moves both alike."""
+def paired_speedup(config: Config, frames: Sequence[SurveyFrame], pairs: int) -> paired.Estimate:
+    """``pairs`` pairs of passes over the same frames, the BEV expert's and the baseline's,
+    A B B A … (onboard/core/paired.py): per pair the baseline's time over the BEV
+    expert's, the median with its 95 % interval — a machine whose speed drifts moves both
+    passes of a pair alike."""
     detectors = {name: open_expert(name, config) for name in ("bev", "baseline")}
     for detector in detectors.values():
         warm_up(detector, config)
     windows = []
-    chunks = [frames[k : k + PAIR_FRAMES] for k in range(0, len(frames), PAIR_FRAMES)]
-    for pair, condition in paired.schedule(len(chunks)):
+    for pair, condition in paired.schedule(pairs):
         name = "bev" if condition == "a" else "baseline"
         choice, detector = ROUTES[name], detectors[name]
         total_ns = 0
-        for frame in chunks[pair]:
+        for frame in frames:
             pose = PhotoPose(
                 config.camera, frame.altitude_agl_m, frame.off_nadir_deg, frame.camera_to_ned, ""
             )
@@ -183,11 +182,11 @@ def paired_speedup(config: Config, frames: Sequence[SurveyFrame]) -> paired.Esti
     return paired.estimate(paired.ratios(windows, lambda bev, baseline: baseline / bev))
 
 
-def run_bench(config: Config, count: int) -> Dict[str, Any]:
+def run_bench(config: Config, count: int, pairs: int = 6) -> Dict[str, Any]:
     frames = survey_frames(config, count)
     adaptive = run_expert("bev", config, frames)
     baseline = run_expert("baseline", config, frames)
-    speedup = paired_speedup(config, frames)
+    speedup = paired_speedup(config, frames, pairs)
     oblique = survey_frames(config, count, pitch_deg=OBLIQUE_PITCH_DEG)
     ground = run_expert("ground", config, oblique)
     oblique_baseline = run_expert("baseline", config, oblique)
@@ -237,8 +236,8 @@ def print_report(report: Dict[str, Any], out: IO[str]) -> None:
     print(f"  speedup (fps adaptive / fps baseline): {report['speedup']:.2f}x", file=out)
     speedup = paired.Estimate(**report["speedup_paired"])
     line = paired.describe(
-        f"  paired, the same frames in chunks of {PAIR_FRAMES} alternating (the baseline's "
-        "time over the BEV expert's)",
+        "  paired, passes over the same frames alternating (the baseline's time over the "
+        "BEV expert's)",
         speedup,
         SPEEDUP_GOAL,
         at_least=True,
@@ -268,8 +267,8 @@ def print_report(report: Dict[str, Any], out: IO[str]) -> None:
     )
 
 
-def bench_main(config: Config, frames: int, as_json: bool, out: IO[str]) -> int:
-    report = run_bench(config, frames)
+def bench_main(config: Config, frames: int, as_json: bool, out: IO[str], pairs: int = 6) -> int:
+    report = run_bench(config, frames, pairs)
     if as_json:
         print(json.dumps(report), file=out)
     else:

@@ -11,14 +11,14 @@ from tests.helpers import run_onboard
 
 
 def test_json_report_has_both_experts_and_their_ratio() -> None:
-    done = run_onboard("bench", "--frames", "2", "--json")
+    done = run_onboard("bench", "--frames", "2", "--pairs", "5", "--json")
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
     assert report["speedup"] == report["fps_adaptive"] / report["fps_baseline"]
-    # Paired: the frames in chunks of 5, both experts alternating; 2 frames are one pair.
+    # Paired: passes over the same frames, the two experts alternating.
     paired = report["speedup_paired"]
-    assert paired["pairs"] == 1
-    assert paired["low"] == paired["median"] == paired["high"] > 0
+    assert paired["pairs"] == 5
+    assert 0 < paired["low"] <= paired["median"] <= paired["high"]
     for key in ("adaptive", "baseline"):
         expert = report[key]
         assert expert["frames"] == 2
@@ -48,7 +48,7 @@ def test_json_report_has_both_experts_and_their_ratio() -> None:
 
 
 def test_text_report_and_bad_frames() -> None:
-    done = run_onboard("bench", "--frames", "2")
+    done = run_onboard("bench", "--frames", "2", "--pairs", "1")
     assert done.returncode == 0, done.stderr
     assert "speedup (fps adaptive / fps baseline)" in done.stdout
     assert "over 1 pairs   goal >= 5.00x: not resolved" in done.stdout  # one pair decides nothing
@@ -59,3 +59,6 @@ def test_text_report_and_bad_frames() -> None:
     bad = run_onboard("bench", "--frames", "1")
     assert bad.returncode == 2
     assert bad.stderr.strip() == "onboard bench: --frames must be at least 2, got 1"
+    bad = run_onboard("bench", "--pairs", "0")
+    assert bad.returncode == 2
+    assert bad.stderr.strip() == "onboard bench: --pairs must be within [1, 100], got 0"

@@ -12,13 +12,14 @@ the run at the flight times they are offered (so that rendering takes no CPU fro
 service) and offered at ``--rate-hz`` with a 33 ms exposure-to-read latency, as a camera
 would.
 
-**Paired** (onboard/core/paired.py): one run of ``--pairs`` pairs of ``--window-s`` windows, A B B
-A …. In A the camera offers frames and the service detects; in B the camera is silent
-and the frames the service processed in the A window before run back to back through
-``detect_frame`` alone — the bare inference — on a thread of the same process, while the
-service idles (its link, Zenoh and event loop still run: a few % of a core). Per pair the
-service's FPS over the bare one's, and the process's CPU time a frame in each; the median
-with a 95 % interval, and the goal's verdict (service >= 95 % of bare).
+**Paired** (onboard/core/paired.py): one run of ``--pairs`` pairs of ``--window-s``
+windows, A B A B …. In A the camera offers frames and the service detects; in B the
+camera is silent and the frames the service processed in that pair's A window run again,
+back to back, through ``detect_frame`` alone — the bare inference on the same frames — on
+a thread of the same process, while the service idles (its link, Zenoh and event loop
+still run: a few % of a core). Per pair the service's FPS over the bare one's, and the
+process's CPU time a frame in each; the median with a 95 % interval, and the goal's
+verdict (service >= 95 % of bare).
 
 Then, for the latency figures, every frame the service processed once more through the
 bare inference. Prints figures; asserts nothing.
@@ -41,8 +42,11 @@ import numpy as np
 
 from onboard.config import default_config
 from onboard.core import paired
-from onboard.pipeline import detect_frame
-from onboard.ports import ProcessedFrame, Sink
+from onboard.core.experts import ExpertChoice
+from onboard.core.geometry import quat_from_euler_deg
+from onboard.core.photo_meta import PhotoPose
+from onboard.pipeline import detect_still
+from onboard.ports import PlanInputs, ProcessedFrame, Sink
 from onboard.sim.flight import SimCameraReader, build_sim, fly
 from onboard.sim.world import TrueState
 
@@ -109,20 +113,30 @@ class PrerenderedReader(SimCameraReader):
 
 
 class Recorder(Sink):
-    """Keeps what the bare run needs: each processed frame's image, expert, altitude."""
+    """Keeps what the bare run needs: each processed frame's image, the expert and view it
+    was given (the ground plane, the BEV's plan, the baseline), its plan inputs, and when
+    the service was done with it."""
 
     def __init__(self) -> None:
-        self.frames: List[Tuple[Any, str, Optional[float], int]] = []
+        self.frames: List[Tuple[Any, ExpertChoice, PlanInputs, int]] = []
 
     def frame(self, processed: ProcessedFrame) -> None:
         self.frames.append(
-            (
-                processed.frame.image,
-                processed.choice.expert,
-                processed.plan_inputs[1],
-                time.monotonic_ns(),
-            )
+            (processed.frame.image, processed.choice, processed.plan_inputs, time.monotonic_ns())
         )
+
+
+def bare_detect(run: Any, config: Any, frame: Tuple[Any, ExpertChoice, PlanInputs, int]) -> Any:
+    """One recorded frame through the bare detection the service gave it — its expert, on
+    the ground plane where the service took it there — and nothing else
+    (:func:`onboard.pipeline.detect_still`, the service's route for a frame)."""
+    image, choice, (off_nadir_deg, altitude_m, camera_to_ned), _ = frame
+    axis_deg = off_nadir_deg or 0.0
+    # No attitude known: no ground plane was possible, the axis alone stands for it.
+    camera_q = camera_to_ned or quat_from_euler_deg(0.0, axis_deg - 90.0, 0.0)
+    pose = PhotoPose(config.camera, altitude_m, axis_deg, camera_q, "")
+    detectors = run.service.experts.detectors
+    return detect_still(detectors.__getitem__, image, pose, choice, config)[1]
 
 
 #: The ground station: its own process, stamping each detections message on arrival.
@@ -208,10 +222,10 @@ class Windows:
     ``lead_s`` (the link's lock, the first frames), ``pairs`` pairs of ``window_s`` each,
     A B B A …. At each window's start ``switch(condition, run)`` is called on the event
     loop (``run``: the simulated flight, its service among it).
-    With ``bare_b``, the camera offers frames in the A windows only, and each B window
-    runs the bare inference, on a thread of its own, over the frames the service
-    processed in the A window before it, while the service idles (its link, Zenoh and
-    event loop still running)."""
+    With ``bare_b``, A B A B …: the camera offers frames in the A windows only, and each
+    B window runs the bare inference, on a thread of its own, over the frames the service
+    processed in its pair's A window, just before, while the service idles (its link,
+    Zenoh and event loop still running)."""
 
     pairs: int
     window_s: float
@@ -222,7 +236,8 @@ class Windows:
     def spans(self) -> List[Tuple[int, str, float, float]]:
         """(pair, condition, start, end): seconds from the first frame's flight time."""
         spans, start = [], self.lead_s
-        for pair, condition in paired.schedule(self.pairs):
+        # The bare inference runs on its pair's frames: after them, never before.
+        for pair, condition in paired.schedule(self.pairs, alternate=not self.bare_b):
             spans.append((pair, condition, start, start + self.window_s))
             start += self.window_s
         return spans
@@ -239,13 +254,11 @@ class Windows:
 
 
 def bare_until(run: Any, frames: Sequence[Any], config: Any, deadline_ns: int) -> int:
-    """The bare inference over ``frames`` (image, expert, altitude, _) again and again until
+    """The bare inference over ``frames`` (the Recorder's) again and again until
     ``deadline_ns``: how many it did."""
     done = 0
     while frames and time.monotonic_ns() < deadline_ns:
-        image, expert, altitude, _ = frames[done % len(frames)]
-        detector = run.service.experts.detectors[expert]
-        detect_frame(detector, image, altitude, config, gsd_tiles=expert == "bev")
+        bare_detect(run, config, frames[done % len(frames)])
         done += 1
     return done
 
@@ -347,10 +360,8 @@ def trial(
         served = [w for w in measured if w["condition"] == "a"]
         service_fps = sum(w["frames"] for w in served) / sum(w["wall_s"] for w in served)
     bare_ms: List[float] = []
-    for image, expert, altitude, _ in recorder.frames:
-        detector = run.service.experts.detectors[expert]
-        result = detect_frame(detector, image, altitude, config, gsd_tiles=expert == "bev")
-        bare_ms.append(result.times.total_ns / 1e6)
+    for recorded in recorder.frames:
+        bare_ms.append(bare_detect(run, config, recorded).times.total_ns / 1e6)
     bare_fps = len(bare_ms) / (sum(bare_ms) / 1e3)
     messages = [(arrived, json.loads(payload)) for arrived, payload in heard]
     capture_to_gcs = [(a - m["frame"]["t_capture_local_ns"]) / 1e6 for a, m in messages]
@@ -405,8 +416,9 @@ def print_trial(index: int, f: Dict[str, Any]) -> None:
         f"{f['frames_dropped']}"
     )
     print(
-        f"  service     {f['service_fps']:6.2f} fps   bare inference on the same frames "
-        f"{f['bare_fps']:6.2f} fps   ratio {100 * f['service_over_bare']:5.1f} %   goal >= 95 %"
+        f"  the run: service {f['service_fps']:.2f} fps in its windows, the bare inference "
+        f"{f['bare_fps']:.2f} fps after it over every frame it took (the paired figure below "
+        "holds the goal)"
     )
     print(
         f"  per frame: {f['frame_period_ms']:.1f} ms in the service, of which resize+infer+"
@@ -468,7 +480,7 @@ def window_figures(windows: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
 
 def print_windows(figures: Dict[str, Any], windows: Sequence[Dict[str, Any]], args: Any) -> None:
     print(
-        f"paired: {args.pairs} pairs of {args.window_s:g} s windows in one run, A B B A ...; "
+        f"paired: {args.pairs} pairs of {args.window_s:g} s windows in one run, A B A B ...; "
         "A the service (frames offered), B the bare inference on the frames of the A "
         "window before, on a thread of the same process while the service idles"
     )

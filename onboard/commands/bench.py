@@ -21,6 +21,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "each stage, peak RSS, and recall/precision against the truth."
     )
     parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument(
+        "--pairs",
+        type=int,
+        default=6,
+        help="pairs of passes over the frames, the two experts alternating, for the speedup's "
+        "interval (default 6)",
+    )
 
 
 def run(args: argparse.Namespace, out: IO[str]) -> int:
@@ -30,4 +37,6 @@ def run(args: argparse.Namespace, out: IO[str]) -> int:
     config, _ = load(args.config)
     if args.frames < 2:
         raise OnboardError(f"onboard bench: --frames must be at least 2, got {args.frames}")
-    return bench_main(config, args.frames, args.json, out)
+    if not 1 <= args.pairs <= 100:
+        raise OnboardError(f"onboard bench: --pairs must be within [1, 100], got {args.pairs}")
+    return bench_main(config, args.frames, args.json, out, args.pairs)

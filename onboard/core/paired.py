@@ -5,7 +5,8 @@ A benchmark that runs condition A for a minute and then B for a minute measures 
 machine's drift as much as the difference (this 2-core VM's speed moves several-fold
 between days and ±10 % within minutes). Here the two conditions alternate in many short
 windows, in the order A B B A A B B A … (each pair's order alternates, so that a steady
-drift cancels over two pairs), each pair gives one ratio, and the figure is the median
+drift cancels over two pairs; A B A B … where B works on what its pair's A did), each
+pair gives one ratio, and the figure is the median
 ratio with a 95 % interval by bootstrap over the pairs. The goal's verdict follows from
 the interval: **met** when all of it is on the goal's side, **not met** when all of it
 is on the other, **not resolved** when it straddles the goal — then more pairs, not a
@@ -119,10 +120,12 @@ def describe(
     )
 
 
-def schedule(pairs: int) -> Iterator[Tuple[int, str]]:
-    """(pair, condition) in the order A B B A A B B A …: ``pairs`` pairs."""
+def schedule(pairs: int, alternate: bool = True) -> Iterator[Tuple[int, str]]:
+    """(pair, condition) in the order A B B A A B B A … (``alternate``), else A B A B … —
+    for a B that works on what its pair's A did (the same frames again): ``pairs``
+    pairs."""
     for pair in range(pairs):
-        order = ("a", "b") if pair % 2 == 0 else ("b", "a")
+        order = ("b", "a") if alternate and pair % 2 else ("a", "b")
         for condition in order:
             yield pair, condition
 
