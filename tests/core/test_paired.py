@@ -48,6 +48,7 @@ def test_the_verdict_is_the_intervals_side_of_the_goal() -> None:
 def test_the_schedule_alternates_each_pairs_order_and_ratios_pair_them() -> None:
     order = list(paired.schedule(3))
     assert order == [(0, "a"), (0, "b"), (1, "b"), (1, "a"), (2, "a"), (2, "b")]
+    assert list(paired.schedule(2, alternate=False)) == [(0, "a"), (0, "b"), (1, "a"), (1, "b")]
     windows = [(0, "a", 9.0), (0, "b", 10.0), (1, "b", 8.0), (1, "a", 6.0), (2, "a", 1.0)]
     assert paired.ratios(windows, lambda a, b: a / b) == [0.9, 0.75]  # pair 2 incomplete
 
