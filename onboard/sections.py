@@ -275,6 +275,10 @@ class DetectorConfig:
         0, "", "Threads within an operator; 0: onnxruntime's default.", at_least(0))
     inter_op_threads: int = setting(
         0, "", "Threads across operators; 0: onnxruntime's default.", at_least(0))
+    spin_wait: bool = setting(
+        True, "", "onnxruntime's pool threads spin while they wait for work (its default: "
+        "the next run starts sooner). Off, they sleep: less CPU and power on a companion "
+        "computer shared with other work, a little more latency a frame.")
     memory_pattern: bool = setting(
         False, "", "onnxruntime's memory pattern (enable_mem_pattern): one block planned "
         "per input shape from its second run on. With the adaptive model's many shapes "

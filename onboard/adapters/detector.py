@@ -147,6 +147,9 @@ class OnnxModel:
         options = ort.SessionOptions()
         options.intra_op_num_threads = config.intra_op_threads
         options.inter_op_num_threads = config.inter_op_threads
+        spin = "1" if config.spin_wait else "0"
+        options.add_session_config_entry("session.intra_op.allow_spinning", spin)
+        options.add_session_config_entry("session.inter_op.allow_spinning", spin)
         options.enable_mem_pattern = config.memory_pattern
         if config.shared_arena:
             _register_shared_arena()

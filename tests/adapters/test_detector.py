@@ -159,3 +159,16 @@ def test_an_efficientdet_export_with_imagenet_normalisation(tmp_path: Path) -> N
     found = detector.detect(IMAGE, plan)
     assert [detector.decoder.class_name(int(c)) for c in found.classes] == ["c"]
     np.testing.assert_allclose(found.boxes_xyxy[0], np.clip(anchors[100], 0, None) * 2.5)
+
+
+def test_the_pool_threads_spin_or_sleep_as_configured(tmp_path: Path) -> None:
+    """[detector] spin_wait reaches onnxruntime's session: its pool threads spin between
+    runs (its default) or sleep (less CPU on a shared companion computer)."""
+    model = adaptive_model(tmp_path)
+    for spin, entry in ((True, "1"), (False, "0")):
+        detector = open_detector(model, replace(DEFAULTS.detector, spin_wait=spin))
+        options = detector.model.session.get_session_options()
+        assert options.get_session_config_entry("session.intra_op.allow_spinning") == entry
+        assert options.get_session_config_entry("session.inter_op.allow_spinning") == entry
+        found = detector.detect(IMAGE, frame_plan(detector, (1280, 720), 50.0, DEFAULTS))
+        assert len(found.scores) == 2  # and it detects as before
