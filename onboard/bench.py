@@ -27,6 +27,7 @@ import math
 import random
 import resource
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Dict, List, Sequence
@@ -124,6 +125,7 @@ def run_expert(route: str, config: Config, frames: Sequence[SurveyFrame]) -> Dic
         return detector
 
     times, inputs, hits, found_total, true_total = [], [], 0, 0, 0
+    cpu_started_ns = time.process_time_ns()
     for frame in frames:
         pose = PhotoPose(
             config.camera, frame.altitude_agl_m, frame.off_nadir_deg, frame.camera_to_ned, ""
@@ -133,6 +135,7 @@ def run_expert(route: str, config: Config, frames: Sequence[SurveyFrame]) -> Dic
         inputs.append(result.plan.input_wh[0] * result.plan.input_wh[1])
         tp, found, true = match_counts(result, frame.rendered, detector.decoder.service_classes)
         hits, found_total, true_total = hits + tp, found_total + found, true_total + true
+    cpu_ns = time.process_time_ns() - cpu_started_ns
     total_s = sum(t.total_ns for t in times) / 1e9
     return {
         "expert": route,
@@ -140,6 +143,8 @@ def run_expert(route: str, config: Config, frames: Sequence[SurveyFrame]) -> Dic
         "provider": detector.model.providers[0],
         "frames": len(frames),
         "fps": len(frames) / total_s if total_s > 0 else math.inf,
+        # The process's, every thread (onnxruntime's pool among them, spinning or not).
+        "cpu_ms_per_frame": cpu_ns / 1e6 / len(frames),
         "resize_ms": float(np.mean([t.resize_ns for t in times])) / 1e6,
         "inference_ms": float(np.mean([t.inference_ns for t in times])) / 1e6,
         "decode_ms": float(np.mean([t.decode_ns for t in times])) / 1e6,
