@@ -22,9 +22,10 @@ Pure: the values are arguments. Used by the benchmarks (``tools/bench_*.py``) an
 
 from __future__ import annotations
 
-import random
 from dataclasses import dataclass
 from typing import Callable, Dict, Iterator, List, Sequence, Tuple
+
+import numpy as np
 
 #: The interval's confidence, and how many bootstrap resamples make it.
 CONFIDENCE = 0.95
@@ -73,14 +74,12 @@ def estimate(
     centre = median(values)
     if len(values) == 1:
         return Estimate(centre, centre, centre, 1)
-    draw = random.Random(seed)
     n = len(values)
-    medians = sorted(
-        median([values[draw.randrange(n)] for _ in range(n)]) for _ in range(resamples)
-    )
+    draws = np.random.default_rng(seed).integers(0, n, (resamples, n))
+    medians = np.sort(np.median(np.asarray(values, dtype=np.float64)[draws], axis=1))
     tail = (1 - confidence) / 2
-    low = medians[int(tail * (resamples - 1))]
-    high = medians[round((1 - tail) * (resamples - 1))]
+    low = float(medians[int(tail * (resamples - 1))])
+    high = float(medians[round((1 - tail) * (resamples - 1))])
     return Estimate(centre, low, high, n)
 
 
