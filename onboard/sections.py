@@ -276,9 +276,10 @@ class DetectorConfig:
     inter_op_threads: int = setting(
         0, "", "Threads across operators; 0: onnxruntime's default.", at_least(0))
     spin_wait: bool = setting(
-        True, "", "onnxruntime's pool threads spin while they wait for work (its default: "
-        "the next run starts sooner). Off, they sleep: less CPU and power on a companion "
-        "computer shared with other work, a little more latency a frame.")
+        False, "", "onnxruntime's pool threads spin while they wait for work (onnxruntime's "
+        "default) instead of sleeping. Off here: on 2 CPU cores with 2 threads sleeping "
+        "gave 16 % more BEV frames a second for 27 % less CPU a frame (bench threads), "
+        "the spinning threads taking the cores the link, Zenoh and the other expert need.")
     memory_pattern: bool = setting(
         False, "", "onnxruntime's memory pattern (enable_mem_pattern): one block planned "
         "per input shape from its second run on. With the adaptive model's many shapes "
