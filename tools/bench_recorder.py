@@ -405,9 +405,7 @@ def recorder_windows(config: Any, args: Any) -> Dict[str, Any]:
         seconds=windows.seconds, rate_hz=40.0, start_at_s=bench_service.LEVEL_LEG_S, no_nice=False
     )
     figures = bench_service.trial(config, frames, trial_args, windows)
-    measured = [w for w in figures["windows"] if w["frames"]]
-    fps = [(w["pair"], w["condition"], w["frames"] / w["wall_s"]) for w in measured]
-    cpu = [(w["pair"], w["condition"], w["cpu_s"] / w["frames"]) for w in measured]
+    fps, cpu = bench_service.window_rates(figures["windows"])
     return {
         "windows": figures["windows"],
         "fps_cost": paired.estimate(paired.ratios(fps, lambda off, on: 1 - on / off)),

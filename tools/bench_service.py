@@ -455,21 +455,25 @@ def print_trial(index: int, f: Dict[str, Any]) -> None:
     print(f"  recall {f['recall']:.2f}, precision {f['precision']:.2f} against the world's truth")
 
 
+def window_rates(
+    windows: Sequence[Dict[str, Any]],
+) -> Tuple[List[Tuple[int, str, float]], List[Tuple[int, str, float]]]:
+    """Each window that did frames as (pair, condition, FPS) and as (pair, condition, the
+    process's CPU ms a frame): what paired.ratios takes."""
+    done = [w for w in windows if w["frames"]]
+    fps = [(w["pair"], w["condition"], w["frames"] / w["wall_s"]) for w in done]
+    cpu = [(w["pair"], w["condition"], w["cpu_s"] * 1e3 / w["frames"]) for w in done]
+    return fps, cpu
+
+
 def window_figures(windows: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
     """Per pair: the service's FPS over the bare inference's, and the process's CPU time a
     frame in each; their medians with 95 % intervals (onboard/core/paired.py)."""
-
-    def fps(w: Dict[str, Any]) -> float:
-        return float(w["frames"] / w["wall_s"])
-
-    def cpu_ms(w: Dict[str, Any]) -> float:
-        return float(w["cpu_s"] / max(1, w["frames"]) * 1e3)
-
-    figures = [(w["pair"], w["condition"], w) for w in windows if w["frames"]]
-    over = paired.ratios([(p, c, fps(w)) for p, c, w in figures], lambda a, b: a / b)
-    cpu_a = paired.ratios([(p, c, cpu_ms(w)) for p, c, w in figures], lambda a, b: a)
-    cpu_b = paired.ratios([(p, c, cpu_ms(w)) for p, c, w in figures], lambda a, b: b)
-    cost = paired.ratios([(p, c, cpu_ms(w)) for p, c, w in figures], lambda a, b: a / b - 1)
+    fps, cpu = window_rates(windows)
+    over = paired.ratios(fps, lambda a, b: a / b)
+    cpu_a = paired.ratios(cpu, lambda a, b: a)
+    cpu_b = paired.ratios(cpu, lambda a, b: b)
+    cost = paired.ratios(cpu, lambda a, b: a / b - 1)
     return {
         "service_over_bare": paired.estimate(over) if over else None,
         "cpu_ms_service": paired.estimate(cpu_a) if cpu_a else None,

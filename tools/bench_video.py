@@ -297,11 +297,7 @@ def service_run(config: Any, frames: bench_service.Rendered, args: Any) -> Dict[
 def cost_figures(windows: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
     """Per pair, the process's CPU time a frame with the video over without it, less one;
     the median with its 95 % interval, and the medians of each."""
-
-    def cpu_ms(w: Dict[str, Any]) -> float:
-        return float(w["cpu_s"] / max(1, w["frames"]) * 1e3)
-
-    figures = [(w["pair"], w["condition"], cpu_ms(w)) for w in windows if w["frames"]]
+    _, figures = bench_service.window_rates(windows)
     cost = paired.ratios(figures, lambda off, on: on / off - 1)
     off = paired.ratios(figures, lambda a, b: a)
     on = paired.ratios(figures, lambda a, b: b)
