@@ -34,7 +34,10 @@ class-agnostic vehicle recall and precision at the service's score threshold
 ``"complete": false`` marks labels that leave vehicles out (only moving traffic
 labelled): their precision is not a precision, and is shown as "—". ``--draw
 DIR`` writes each image with the truth matched (green), the truth missed
-(yellow), the boxes matched (blue) and the false boxes (red).
+(yellow), the boxes matched (blue) and the false boxes (red). The false boxes
+are counted by what they lie on (:func:`false_kinds`): a second box on a
+vehicle found, a box on a vehicle nobody found (shifted, part-length,
+straddling two), or on no labelled vehicle at all.
 
 AP50, AP70 and COCO mAP (AP at IoU 0.50:0.95) come from pycocotools' COCOeval,
 the reference implementation: nothing here computes an AP of its own; AP70
@@ -63,6 +66,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from onboard.config import Config, default_config
+from onboard.core.boxes import iou_matrix
 from onboard.core.classes import VEHICLE_CLASSES
 from onboard.core.gsd import altitude_agl_m_for_gsd
 from onboard.core.resize import plan_for_altitude
@@ -454,6 +458,39 @@ class StillScore:
     megapixels: float
     ms: float
     off_nadir_deg: float
+    #: the false boxes by kind (:func:`false_kinds`): a second box on a found
+    #: vehicle, a box on a vehicle not found, a box on no vehicle
+    false_duplicate: int = 0
+    false_misplaced: int = 0
+    false_background: int = 0
+
+
+#: A false box overlapping a labelled vehicle by at least this IoU is on it.
+ON_VEHICLE_IOU = 0.1
+
+
+def false_kinds(
+    boxes: np.ndarray, truth: np.ndarray, pairs: Sequence[Tuple[int, int]]
+) -> Tuple[int, int, int]:
+    """The false boxes (those in no pair) by what they lie on: (duplicate, misplaced, background).
+
+    A false box overlapping (IoU ≥ :data:`ON_VEHICLE_IOU`) a vehicle that another box
+    found is a duplicate (a split or doubled vehicle); one overlapping only vehicles
+    nobody found is misplaced (shifted, part-length, straddling two); one on no
+    labelled vehicle is background. Where labels are incomplete, "background" holds
+    the unlabelled vehicles too.
+    """
+    false = sorted(set(range(len(boxes))) - {a for a, _ in pairs})
+    if not false:
+        return 0, 0, 0
+    if not len(truth):
+        return 0, 0, len(false)
+    found = np.zeros(len(truth), dtype=bool)
+    found[[b for _, b in pairs]] = True
+    on = iou_matrix(boxes[false], truth) >= ON_VEHICLE_IOU
+    duplicate = int(np.count_nonzero((on & found).any(axis=1)))
+    misplaced = int(np.count_nonzero(~(on & found).any(axis=1) & on.any(axis=1)))
+    return duplicate, misplaced, len(false) - duplicate - misplaced
 
 
 def _sidecar(path: Optional[Path]) -> Dict[str, Dict[str, Any]]:
@@ -581,6 +618,7 @@ def evaluate_stills(args: argparse.Namespace) -> int:
                     frame.shape[0] * frame.shape[1] / 1e6,
                     found.times.total_ns / 1e6,
                     pose.off_nadir_deg,
+                    *false_kinds(boxes, truth, pairs),
                 )
             )
             if args.draw:
@@ -630,7 +668,7 @@ def print_stills(
     print("vehicles, class-agnostic, IoU 0.5; recall and precision at the service's threshold")
     print(
         f"{'image':<28} {'route':<8} {'angle':>5} {'truth':>5} {'boxes':>5} {'found':>5} "
-        f"{'recall':>6} {'prec.':>6} {'AP50':>6} {'ms':>7}"
+        f"{'recall':>6} {'prec.':>6} {'AP50':>6} {'ms':>7}  false: dup. / off / bg"
     )
     for k, score in enumerate(scores):
         ap = vehicle_scores(dataset, results, [dataset["images"][k]["id"]])["AP50"]
@@ -638,7 +676,8 @@ def print_stills(
         print(
             f"{score.name[:28]:<28} {score.route:<8} {score.off_nadir_deg:5.1f} {score.truth:5d} "
             f"{score.boxes:5d} {score.matched:5d} {_ratio(score.matched, score.truth):>6} "
-            f"{precision:>6} {_format(ap):>6} {score.ms:7.1f}"
+            f"{precision:>6} {_format(ap):>6} {score.ms:7.1f}  "
+            f"{score.false_duplicate:5d} {score.false_misplaced:5d} {score.false_background:4d}"
         )
     for low in range(0, 90, 15):
         binned = [s for s in scores if low <= s.off_nadir_deg < low + 15 and s.truth]
@@ -662,6 +701,11 @@ def print_stills(
             f"precision {_ratio(sum(s.matched for s in complete), sum(s.boxes for s in complete))} "
             f"({len(complete)} with complete labels), AP50 {_format(ap).strip()}, "
             f"{sum(s.ms for s in chosen) / max(1, len(chosen)):.0f} ms an image"
+        )
+        line += (
+            f"; false boxes: {sum(s.false_duplicate for s in chosen)} duplicates, "
+            f"{sum(s.false_misplaced for s in chosen)} misplaced, "
+            f"{sum(s.false_background for s in chosen)} on no vehicle"
         )
         if empty:
             megapixels = sum(s.megapixels for s in empty)

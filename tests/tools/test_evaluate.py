@@ -9,9 +9,19 @@ from pathlib import Path
 from typing import Any, Dict, List
 
 import cv2
+import numpy as np
 import pytest
 
-from tools.evaluate import SIZE_LABELS, by_altitude, coco_scores, input_sides, main, vehicle_scores
+from onboard.core.boxes import match_boxes
+from tools.evaluate import (
+    SIZE_LABELS,
+    by_altitude,
+    coco_scores,
+    false_kinds,
+    input_sides,
+    main,
+    vehicle_scores,
+)
 
 
 def ground_truth() -> Dict[str, Any]:
@@ -46,6 +56,28 @@ def perfect(gt: Dict[str, Any]) -> List[Dict[str, Any]]:
         {"image_id": a["image_id"], "category_id": 1, "bbox": a["bbox"], "score": 0.9}
         for a in gt["annotations"]
     ]
+
+
+def test_false_boxes_are_told_apart_by_what_they_lie_on() -> None:
+    # Two buses in a row; a third vehicle far off; a fourth box on the road.
+    truth = np.array([[0, 0, 120, 30], [130, 0, 250, 30], [400, 400, 424, 410]], dtype=float)
+    boxes = np.array(
+        [
+            [0, 0, 118, 30],  # the first bus, found
+            [60, 0, 120, 30],  # its back half again: a duplicate
+            [100, 0, 160, 30],  # straddling both buses, overlapping the second most
+            [200, 0, 250, 30],  # part of the second bus, too short to match: misplaced
+            [600, 600, 624, 610],  # on no vehicle
+        ],
+        dtype=float,
+    )
+    scores = np.array([0.9, 0.8, 0.7, 0.6, 0.5])
+    pairs = match_boxes(boxes, scores, ["v"] * 5, truth, ["v"] * 3)
+    assert pairs == [(0, 0)]
+    # The straddling box touches the found bus too: counted with the duplicates.
+    assert false_kinds(boxes, truth, pairs) == (2, 1, 1)
+    assert false_kinds(boxes, truth[:0], []) == (0, 0, 5)
+    assert false_kinds(boxes[:1], truth, pairs) == (0, 0, 0)
 
 
 def test_perfect_predictions_score_one() -> None:
@@ -243,7 +275,7 @@ def _table(printed: str) -> Dict[str, List[str]]:
     rows = {}
     for line in printed.splitlines():
         fields = line.split()
-        if len(fields) == 10 and fields[0].endswith((".jpg", ".png", ".JPG")):
+        if len(fields) == 13 and fields[0].endswith((".jpg", ".png", ".JPG")):
             rows[fields[0]] = fields
     return rows
 
@@ -290,6 +322,8 @@ def test_a_users_yolo_labels_judged_image_by_image_and_drawn(
         )
         assert int(truth) == labelled
         assert int(found) <= min(int(truth), int(boxes))
+        # Every false box is of one kind: duplicate, misplaced or on no vehicle.
+        assert sum(int(k) for k in rows[f"img{image['id']}.png"][10:]) == int(boxes) - int(found)
         if int(truth):
             assert float(recall) == pytest.approx(int(found) / int(truth), abs=0.006)
         assert (drawn / f"img{image['id']}.png").is_file()
