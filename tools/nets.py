@@ -28,17 +28,27 @@ from __future__ import annotations
 import hashlib
 from importlib import metadata
 from pathlib import Path
-from typing import Dict, List, Sequence, Tuple
+from typing import Dict, List, Sequence, Tuple, Type, Union
 
 import timm
 import torch
 from torch import nn
 
 
-def _separable(channels: int) -> nn.Sequential:
-    """Depthwise 3×3 then pointwise 1×1, batch norm and SiLU (EfficientDet's head unit)."""
+class NetError(Exception):
+    """A one-line reason why a network cannot be built as asked."""
+
+
+def _separable(channels: int, dilation: int = 1) -> nn.Sequential:
+    """Depthwise 3×3 then pointwise 1×1, batch norm and SiLU (EfficientDet's head unit).
+
+    ``dilation`` spaces the depthwise taps: the same weights and multiply-adds
+    over a wider neighbourhood of the map.
+    """
     return nn.Sequential(
-        nn.Conv2d(channels, channels, 3, padding=1, groups=channels, bias=False),
+        nn.Conv2d(
+            channels, channels, 3, padding=dilation, dilation=dilation, groups=channels, bias=False
+        ),
         nn.Conv2d(channels, channels, 1, bias=False),
         nn.BatchNorm2d(channels),
         nn.SiLU(inplace=True),
@@ -48,12 +58,22 @@ def _separable(channels: int) -> nn.Sequential:
 class Head(nn.Module):
     """A tower of separable convolutions, then box (4) and class (nc) maps in one tensor."""
 
-    def __init__(self, in_channels: int, width: int, depth: int, num_classes: int) -> None:
+    def __init__(
+        self,
+        in_channels: int,
+        width: int,
+        depth: int,
+        num_classes: int,
+        dilations: Sequence[int] = (),
+    ) -> None:
         super().__init__()
+        dilations = tuple(dilations) or (1,) * depth
+        if len(dilations) != depth:
+            raise NetError(f"{len(dilations)} dilations for a tower {depth} deep")
         self.stem = nn.Sequential(
             nn.Conv2d(in_channels, width, 1, bias=False), nn.BatchNorm2d(width), nn.SiLU(True)
         )
-        self.tower = nn.Sequential(*[_separable(width) for _ in range(depth)])
+        self.tower = nn.Sequential(*[_separable(width, d) for d in dilations])
         self.box = nn.Conv2d(width, 4, 3, padding=1)
         self.cls = nn.Conv2d(width, num_classes, 3, padding=1)
         # Focal-loss prior: every cell starts as background with probability 0.99.
@@ -80,10 +100,6 @@ BACKBONES: Dict[str, Tuple[str, Tuple[float, ...], Tuple[float, ...]]] = {
     "lite0": ("tf_efficientnet_lite0", (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)),
     "b0": ("efficientnet_b0", (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)),
 }
-
-
-class NetError(Exception):
-    """A one-line reason why a network cannot be built as asked."""
 
 
 def pretrained_lite0() -> Tuple[Path, str]:
@@ -150,6 +166,10 @@ class BevDetector(nn.Module):
     """The backbone up to stride 8 (40 channels), one head: about 0.1 M parameters."""
 
     strides = (8,)
+    #: how training resizes its images by default (train.py ``--resize``)
+    default_resize = "adaptive"
+    #: the head tower's dilations, one per unit
+    dilations: Tuple[int, ...] = (1, 1, 1)
 
     def __init__(
         self,
@@ -157,22 +177,34 @@ class BevDetector(nn.Module):
         backbone: str = "lite0",
         pretrained: bool = False,
         width: int = 112,
-        depth: int = 3,
     ) -> None:
         super().__init__()
         self.normalise = _Normalise(*BACKBONES[backbone][1:])
         self.backbone = _backbone((2,), backbone, pretrained)
         channels = self.backbone.feature_info.channels()[-1]
-        self.head = Head(channels, width, depth, num_classes)
+        self.head = Head(channels, width, len(self.dilations), num_classes, self.dilations)
 
     def forward(self, images: torch.Tensor) -> List[torch.Tensor]:
         return [self.head(self.backbone(self.normalise(images))[-1])]
+
+
+class BevContextDetector(BevDetector):
+    """The BEV detector with its head's units dilated 1, 2 and 4: the same weights and cost.
+
+    Why: a car is 24 × 10 px at the target GSD, and what tells it from a
+    dormer, a skylight or a bench is around it (a roof, a plaza). The plain
+    head adds 48 px of receptive field at stride 8; dilated, 112 px (21 m at
+    19 cm/px), for no parameter and no multiply-add more.
+    """
+
+    dilations = (1, 2, 4)
 
 
 class FpnDetector(nn.Module):
     """The backbone, a top-down FPN over strides 8/16/32, one head shared by the levels."""
 
     strides = (8, 16, 32)
+    default_resize = "fixed"
 
     def __init__(
         self,
@@ -200,7 +232,11 @@ class FpnDetector(nn.Module):
         return [self.head(smooth(x)) for smooth, x in zip(self.smooth, laterals)]
 
 
-ARCHITECTURES = {"bev": BevDetector, "fpn": FpnDetector}
+ARCHITECTURES: Dict[str, Union[Type[BevDetector], Type[FpnDetector]]] = {
+    "bev": BevDetector,
+    "bev_context": BevContextDetector,
+    "fpn": FpnDetector,
+}
 
 
 def build(

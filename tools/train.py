@@ -603,7 +603,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
     torch.manual_seed(args.seed)
     random.seed(args.seed)
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
-    resize = args.resize or ("adaptive" if args.net == "bev" else "fixed")
+    resize = args.resize or nets.ARCHITECTURES[args.net].default_resize
     nadir_only = args.nadir_only if args.nadir_only is not None else resize == "adaptive"
     recipe = Recipe(
         resize, reference_policy(args.reference_area_px2), parse_wh(args.input), nadir_only

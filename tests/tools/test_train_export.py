@@ -74,8 +74,12 @@ def _export(out: Path, name: str) -> Path:
     return model
 
 
-def test_bev_trains_exports_and_runs_in_the_service_path(dataset: Path, tmp_path: Path) -> None:
-    record = _train(dataset, tmp_path, "--net", "bev")
+@pytest.mark.parametrize("net", ["bev", "bev_context"])
+def test_bev_trains_exports_and_runs_in_the_service_path(
+    net: str, dataset: Path, tmp_path: Path
+) -> None:
+    record = _train(dataset, tmp_path, "--net", net)
+    assert record["net"] == net
     assert record["training"]["iterations"] == 2
     assert record["backbone"] == "lite0"
     assert record["pretrained"]["sha256"] == nets.LITE0_CHECKPOINT[2]
@@ -128,6 +132,37 @@ def test_the_fpn_baseline_exports_at_its_fixed_size_within_10_mb(
     detector = open_detector(model, default_config().detector)
     assert detector.spec.fixed_input_wh == (320, 192)
     assert detector.spec.strides == (8, 16, 32)
+
+
+def _reach_px(model: Any) -> int:
+    """How far from a map cell's centre (in input pixels, along a row) an input pixel moves it."""
+    model.eval()
+    images = torch.zeros(1, 3, 512, 512, requires_grad=True)
+    out = model(images)[0]
+    centre = out.shape[-1] // 2
+    out[0, :, centre, centre].sum().backward()
+    assert images.grad is not None
+    middle_px = centre * 8 + 4
+    row = images.grad[0].abs().sum(dim=0)[middle_px]
+    reached = (row > 0).nonzero().flatten()
+    return max(middle_px - int(reached[0]), int(reached[-1]) - middle_px)
+
+
+def test_the_context_head_sees_farther_with_the_same_weights() -> None:
+    torch.manual_seed(0)
+    plain, context = nets.build("bev", 4), nets.build("bev_context", 4)
+    assert nets.parameter_count(plain) == nets.parameter_count(context)
+    assert [m.dilation for m in context.head.tower.modules() if isinstance(m, torch.nn.Conv2d)][
+        ::2
+    ] == [(1, 1), (2, 2), (4, 4)]
+    # Each unit of the plain tower adds one stride-8 cell each side; dilated
+    # 1, 2 and 4, the tower adds 7 cells instead of 3: 32 px more each side.
+    assert _reach_px(context) - _reach_px(plain) == 32
+
+
+def test_a_tower_of_other_depth_than_its_dilations_is_refused() -> None:
+    with pytest.raises(nets.NetError, match="2 dilations for a tower 3 deep"):
+        nets.Head(40, 16, 3, 4, dilations=(1, 2))
 
 
 def test_a_few_steps_on_one_batch_lower_the_loss() -> None:
