@@ -134,14 +134,21 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--config", help="a configuration (its [detector] thresholds count)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    models = {"bev": str(model_path("bev")), "baseline": str(model_path("baseline"))}
-    for item in args.model:
-        expert, _, path = item.partition("=")
-        if not path:
-            raise SystemExit(f"false_positives: --model must be EXPERT=FILE, got {item!r}")
-        models[expert] = path
     try:
         config = load_config(args.config) if args.config else default_config()
+        # The configured models and precision, as the service would open them.
+        models = {
+            expert: str(model_path(expert, configured, config.detector.precision))
+            for expert, configured in (
+                ("bev", config.experts.bev_model),
+                ("baseline", config.experts.baseline_model),
+            )
+        }
+        for item in args.model:
+            expert, _, path = item.partition("=")
+            if not path:
+                raise SystemExit(f"false_positives: --model must be EXPERT=FILE, got {item!r}")
+            models[expert] = path
         results = measure(models, config)
     except (OnboardError, real_imagery.RealImageryError) as error:
         raise SystemExit(f"false_positives: {error}") from None
