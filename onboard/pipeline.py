@@ -341,7 +341,8 @@ def open_expert(
     ``layout`` and ``labels_file`` override the configured ones and the model's metadata."""
     experts = config.experts
     bev = expert == "bev"
-    path = model or str(model_path(expert, experts.bev_model if bev else experts.baseline_model))
+    configured = experts.bev_model if bev else experts.baseline_model
+    path = model or str(model_path(expert, configured, config.detector.precision))
     configured_layout = experts.bev_layout if bev else experts.baseline_layout
     labels = labels_file or (experts.bev_labels_file if bev else experts.baseline_labels_file)
     return open_detector(path, config.detector, layout or configured_layout or None, labels)

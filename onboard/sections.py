@@ -144,6 +144,8 @@ LAYOUTS = (
 FIXED_INPUT_POLICIES = ("tiles", "letterbox")
 #: What happens to the classes a class map does not name.
 UNMAPPED_POLICIES = ("keep", "drop")
+#: [detector] precision: the bundled experts' weights (onboard/models: bev.onnx or bev.int8.onnx).
+PRECISIONS = ("fp32", "int8")
 
 #: Sources of the altitude above ground, as the configuration names them.
 ALTITUDE_SOURCES = ("rangefinder", "terrain", "relative", "barometric")
@@ -271,6 +273,12 @@ class DetectorConfig:
     engine_cache_dir: str = setting(
         "/var/cache/onboard/trt", "", "Where TensorRT keeps the engines it builds (one per "
         "input shape).")
+    precision: str = setting(
+        "fp32", "", 'The bundled experts\' weights: "fp32", or "int8" — the static INT8 '
+        'experts (ONNX QDQ, calibrated on training frames) beside them, 1.6x less CPU a '
+        'frame on this x86 CPU for at most 1 AP50 (bench int8, the model card). A model '
+        'file configured in [experts] is used as it is. With TensorRT keep "fp32": it '
+        'builds FP16 engines from it (tensorrt_fp16).', one_of(PRECISIONS))
     intra_op_threads: int = setting(
         0, "", "Threads within an operator; 0: onnxruntime's default.", at_least(0))
     inter_op_threads: int = setting(

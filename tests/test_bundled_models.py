@@ -8,6 +8,7 @@ pre-processing or a decoder out of step with the nets, not a point of AP.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -17,7 +18,7 @@ from onboard.bench import survey_frames
 from onboard.config import default_config
 from onboard.core.boxes import match_boxes
 from onboard.core.classes import VEHICLE_CLASSES
-from onboard.models import BUNDLED, MODELS_DIR
+from onboard.models import BUNDLED, BUNDLED_INT8, MODELS_DIR
 from onboard.pipeline import detect_frame, open_expert
 from onboard.sim.camera import MATCH_IOU, match_counts
 
@@ -106,3 +107,52 @@ def test_the_baseline_finds_vehicles_in_oblique_frames_with_a_horizon() -> None:
         hits, truths = hits + len(pairs), truths + int(chosen.sum())
     assert truths > 20
     assert hits / truths >= 0.3
+
+
+@pytest.mark.parametrize("expert", sorted(BUNDLED_INT8))
+def test_the_int8_twin_is_the_float_expert_quantized_on_training_frames(expert: str) -> None:
+    onnx = pytest.importorskip("onnx", reason="reading the graph needs the onnx package")
+    int8 = dataclasses.replace(
+        CONFIG, detector=dataclasses.replace(CONFIG.detector, precision="int8")
+    )
+    spec = open_expert(expert, int8).spec
+    float_spec = open_expert(expert, CONFIG).spec
+    assert spec.metadata["onboard.precision"] == "int8"
+    calibration = json.loads(spec.metadata["onboard.calibration"])
+    assert calibration["split"] == "train"
+    assert calibration["frames"] >= 32
+    # The same model otherwise: its name, version, training and data are the float one's.
+    for key in ("onboard.name", "onboard.version", "onboard.training", "onboard.data"):
+        assert spec.metadata[key] == float_spec.metadata[key]
+    graph = onnx.load(str(MODELS_DIR / BUNDLED_INT8[expert])).graph
+    made = {o for n in graph.node for o in n.output if n.op_type == "DequantizeLinear"}
+    convs = [n for n in graph.node if n.op_type == "Conv"]
+    # Every convolution reads quantized tensors (ONNX Runtime fuses it into a
+    # QLinearConv), and no computed Pad stands in front of one.
+    assert convs
+    assert all(n.input[0] in made and n.input[1] in made for n in convs)
+    assert not [n for n in graph.node if n.op_type == "Pad"]
+
+
+@pytest.mark.parametrize("expert", sorted(BUNDLED_INT8))
+def test_the_int8_twin_finds_what_the_float_expert_finds(expert: str, frames: list) -> None:
+    int8 = dataclasses.replace(
+        CONFIG, detector=dataclasses.replace(CONFIG.detector, precision="int8")
+    )
+    quantized, exact = open_expert(expert, int8), open_expert(expert, CONFIG)
+    assert quantized.path != exact.path
+    same = total = 0
+    for frame in frames:
+        a = detect_frame(exact, frame.rendered.image, frame.altitude_agl_m, CONFIG).detections
+        b = detect_frame(quantized, frame.rendered.image, frame.altitude_agl_m, CONFIG).detections
+        names = exact.spec.classes
+        pairs = match_boxes(
+            a.boxes_xyxy,
+            a.scores,
+            [names[int(c)] for c in a.classes],
+            b.boxes_xyxy,
+            [names[int(c)] for c in b.classes],
+        )
+        same, total = same + len(pairs), total + max(len(a), len(b))
+    assert total > 20
+    assert same / total >= 0.8

@@ -310,6 +310,11 @@ BAD_FILES = [
         'onboard.toml: video_out.encoder must be one of "x264", "jetson", got "nvenc"',
         id="video-encoder",
     ),
+    pytest.param(
+        '[detector]\nprecision = "int4"\n',
+        'onboard.toml: detector.precision must be one of "fp32", "int8", got "int4"',
+        id="detector-precision",
+    ),
 ]
 
 
