@@ -80,8 +80,16 @@ def differences(
             continue
         for (t_a, one), (t_b, other) in zip(left, right):
             if (t_a, one) != (t_b, other):
+                # Where they part, with some of what comes before: a long message's first
+                # 200 characters are often the same in both.
+                at = next(
+                    (k for k, (x, y) in enumerate(zip(one, other)) if x != y),
+                    min(len(one), len(other)),
+                )
+                start = max(0, at - 120)
                 found.append(
-                    f"{name}: the message at {t_a} ns differs: {one[:200]} | {other[:200]}"
+                    f"{name}: the message at {t_a} ns differs at character {at}: "
+                    f"…{one[start : at + 80]} | …{other[start : at + 80]}"
                 )
                 break
     return found
