@@ -21,8 +21,9 @@ summary printed:
 
 Where this onnxruntime has neither the TensorRT nor the CUDA provider (the pip wheel: CPU
 only) it says so in one line and exits 2 before doing anything. INT8 engines are not
-built: the INT8 experts do not exist yet (issue 37, item 2). Prints figures; asserts
-nothing.
+built: the bundled INT8 twins (``[detector] precision = "int8"``) are made for the CPU,
+with unsigned activations and zero points, which TensorRT's explicit quantization does
+not take (the model card). Prints figures; asserts nothing.
 """
 
 from __future__ import annotations
