@@ -7,6 +7,7 @@ readers of real dataset files live in ``tools/datasets.py``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
@@ -101,3 +102,13 @@ def below_altitude_fraction(images: Sequence[Image], fraction: float) -> List[Im
     low, high = min(altitudes), max(altitudes)
     limit = low + fraction * (high - low)
     return [i for i, a in zip(placed, altitudes) if a <= limit]
+
+
+def recorded_camera(camera: CameraConfig, image: Mapping[str, Any]) -> CameraConfig:
+    """``camera`` with what a dataset image records of its own (``make_dataset`` writes
+    each image's camera); ``camera`` itself where the image records none."""
+    recorded = image.get("camera")
+    if not isinstance(recorded, Mapping):
+        return camera
+    fields = {f.name for f in dataclasses.fields(camera)}
+    return dataclasses.replace(camera, **{k: v for k, v in recorded.items() if k in fields})

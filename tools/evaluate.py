@@ -70,7 +70,7 @@ from onboard.core.boxes import iou_matrix
 from onboard.core.classes import VEHICLE_CLASSES
 from onboard.core.gsd import altitude_agl_m_for_gsd
 from onboard.core.resize import plan_for_altitude
-from tools.dataset_splits import is_birds_eye
+from tools.dataset_splits import is_birds_eye, recorded_camera
 
 ALTITUDE_BINS_M: Tuple[Tuple[float, float], ...] = (
     (0.0, 25.0),
@@ -525,10 +525,7 @@ def still_pose(
         None if pitch is None else abs(90.0 + pitch),
         image.get("off_nadir_deg"),
     )
-    camera = config.camera
-    if isinstance(image.get("camera"), dict):  # our synthetic sets say their camera
-        known = {k: v for k, v in image["camera"].items() if hasattr(camera, k)}
-        camera = dataclasses.replace(camera, **known)
+    camera = recorded_camera(config.camera, image)  # our synthetic sets say their camera
     wh = (int(image["width"]), int(image["height"]))
     return photo_pose(photo_metadata(read_head(str(path))), camera, wh, altitude, gsd, off_nadir)
 

@@ -54,6 +54,7 @@ from onnx import helper, numpy_helper
 from onboard.config import Config, default_config
 from onboard.models import model_path
 from onboard.pipeline import Detector, frame_plan, open_detector
+from tools.dataset_splits import recorded_camera
 
 
 class QuantizeError(Exception):
@@ -172,14 +173,6 @@ def prune(model: onnx.ModelProto) -> None:
         graph.initializer.remove(initializer)
 
 
-def camera_config(config: Config, image: Dict[str, Any]) -> Config:
-    """The configuration with the camera a synthetic frame says it was taken with."""
-    if not isinstance(image.get("camera"), dict):
-        return config
-    known = {k: v for k, v in image["camera"].items() if hasattr(config.camera, k)}
-    return dataclasses.replace(config, camera=dataclasses.replace(config.camera, **known))
-
-
 def calibration_inputs(
     detector: Detector, dataset: Path, frames: int, config: Config, seed: int = 0
 ) -> Iterator[np.ndarray]:
@@ -204,7 +197,8 @@ def calibration_inputs(
         if frame is None:
             raise QuantizeError(f"{dataset / image['file_name']}: not a readable image")
         wh = (int(frame.shape[1]), int(frame.shape[0]))
-        plan = frame_plan(detector, wh, image.get("altitude_agl_m"), camera_config(config, image))
+        seen_by = dataclasses.replace(config, camera=recorded_camera(config.camera, image))
+        plan = frame_plan(detector, wh, image.get("altitude_agl_m"), seen_by)
         yield np.array(detector.prepare(frame, plan))
 
 
@@ -226,33 +220,35 @@ def quantize(args: argparse.Namespace) -> Dict[str, Any]:
     padded = constant_same_padding(model)
     float_path = out.with_suffix(".float.onnx")
     onnx.save(model, str(float_path))
-    detector = open_detector(str(source), config.detector)
-    inputs = list(calibration_inputs(detector, args.dataset, args.frames, config, args.seed))
-    check_rewritten(source, float_path, inputs[:4])
+    try:
+        detector = open_detector(str(source), config.detector)
+        inputs = list(calibration_inputs(detector, args.dataset, args.frames, config, args.seed))
+        check_rewritten(source, float_path, inputs[:4])
 
-    class Reader(CalibrationDataReader):
-        def __init__(self) -> None:
-            self.items = iter(inputs)
+        class Reader(CalibrationDataReader):
+            def __init__(self) -> None:
+                self.items = iter(inputs)
 
-        def get_next(self) -> Optional[Dict[str, np.ndarray]]:
-            item = next(self.items, None)
-            return None if item is None else {"images": item}
+            def get_next(self) -> Optional[Dict[str, np.ndarray]]:
+                item = next(self.items, None)
+                return None if item is None else {"images": item}
 
-    # The quantizer's advice to pre-process (shape inference and fusions) is logged
-    # at WARNING; the rewriting above is that pre-processing, checked.
-    logging.getLogger().setLevel(logging.ERROR)
-    quantize_static(
-        str(float_path),
-        str(out),
-        Reader(),
-        quant_format=QuantFormat.QDQ,
-        per_channel=True,
-        activation_type=QuantType.QUInt8,
-        weight_type=QuantType.QInt8,
-        calibrate_method=CalibrationMethod.MinMax,
-        reduce_range=True,
-    )
-    float_path.unlink()
+        # The quantizer's advice to pre-process (shape inference and fusions) is logged
+        # at WARNING; the rewriting above is that pre-processing, checked.
+        logging.getLogger().setLevel(logging.ERROR)
+        quantize_static(
+            str(float_path),
+            str(out),
+            Reader(),
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            calibrate_method=CalibrationMethod.MinMax,
+            reduce_range=True,
+        )
+    finally:
+        float_path.unlink(missing_ok=True)
     quantized = onnx.load(str(out))
     # The activations' Clip folded into the quantized ranges leave their bounds behind.
     prune(quantized)

@@ -67,7 +67,7 @@ from onboard.preprocess import prepare_input
 from onboard.sections import AdaptiveConfig, CameraConfig
 from onboard.types import ResizePlan
 from tools import nets, recorded_command
-from tools.dataset_splits import below_altitude_fraction, is_birds_eye
+from tools.dataset_splits import below_altitude_fraction, is_birds_eye, recorded_camera
 from tools.evaluate import coco_results, coco_scores
 
 #: Input normalisation of our models: RGB scaled to 0–1, padding black.
@@ -102,10 +102,7 @@ class Recipe:
 
 def camera_of(image: Dict[str, Any]) -> CameraConfig:
     """The image's camera (``make_dataset`` records it per image), else the default one."""
-    camera = default_config().camera
-    fields = {f.name for f in dataclasses.fields(camera)}
-    recorded = {k: v for k, v in image.get("camera", {}).items() if k in fields}
-    return dataclasses.replace(camera, **recorded)
+    return recorded_camera(default_config().camera, image)
 
 
 def reference_policy(area_px2: float) -> AdaptiveConfig:

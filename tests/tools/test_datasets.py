@@ -351,3 +351,14 @@ def test_pascal_voc_xml_with_its_one_based_pixels_and_difficult_objects(tmp_path
     (tmp_path / "Annotations" / "000002.xml").write_text("<annotation><filename>")
     with pytest.raises(DatasetError, match=r"000002\.xml: not XML"):
         read_voc(tmp_path)
+
+
+def test_an_image_s_recorded_camera_replaces_the_configured_one_field_by_field() -> None:
+    from onboard.config import default_config
+    from tools.dataset_splits import recorded_camera
+
+    camera = default_config().camera
+    assert recorded_camera(camera, {"id": 1}) is camera
+    seen = recorded_camera(camera, {"camera": {"focal_length_mm": 8.0, "lens": "unknown"}})
+    assert seen.focal_length_mm == 8.0
+    assert seen.sensor_width_mm == camera.sensor_width_mm
