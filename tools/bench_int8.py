@@ -32,6 +32,7 @@ import numpy as np
 from onboard.bench import survey_frames
 from onboard.config import Config, default_config
 from onboard.core import paired
+from onboard.models import model_path
 from onboard.pipeline import Detector, frame_plan, open_expert
 
 #: Issue 37's goal: the INT8 expert takes at most 1/1.8 of the float one's CPU a frame.
@@ -114,7 +115,7 @@ def accuracy(expert: str, config: Config, dataset: Path) -> Dict[str, Dict[str, 
     figures: Dict[str, Dict[str, float]] = {}
     for precision in ("fp32", "int8"):
         at_ap = ap_config(with_precision(config, precision))
-        path = Path(open_expert(expert, with_precision(config, precision)).path)
+        path = model_path(expert, "", precision)
         for subset in SUBSETS[expert]:
             result = evaluate_model(path, truth, dataset, subset_images(truth, subset), at_ap)
             figures.setdefault(subset, {})[precision] = 100.0 * float(result["AP50"])

@@ -94,3 +94,4 @@ def test_bad_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert err.startswith("quantize: ")
     assert "train.json" in err
     assert len(err.splitlines()) == 1
+    assert not (tmp_path / "x.float.onnx").exists()  # the rewritten float graph, removed
